@@ -1,0 +1,1 @@
+//! `policy_node`: see `ARCHITECTURE.md`. Not built yet: its issue comes after the trainer core.

@@ -1,0 +1,1 @@
+//! `sim_node`: see `ARCHITECTURE.md`. Not built yet: its issue comes after the trainer core.

@@ -1,0 +1,185 @@
+//! The `trainer` command line. `main` parses and calls [`run`]; tests call [`run`] too.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use clap::{Parser, Subcommand, ValueEnum};
+use serde::Serialize;
+
+use crate::model::Model;
+use crate::task::{Task, TaskKind, H, T};
+use crate::trajopt::{feedback_gains, solve, Problem, SolverOptions};
+
+/// Learns neural-network feedback controllers from trajectory optimization
+/// (Mordatch & Todorov, RSS 2014).
+#[derive(Debug, Parser)]
+#[command(name = "trainer", version)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Solve one trajectory-optimization problem and compute its feedback gains.
+    Optimize(OptimizeArgs),
+    /// Time the trajectory optimizer and the gains; prints medians.
+    Bench(crate::bench::BenchArgs),
+}
+
+/// Which task to solve.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum TaskName {
+    /// 3D humanoid arm (shoulder 3 DOF + elbow), reaching a point in space.
+    Arm,
+    /// Planar N-link arm (see --links), reaching a point in the plane.
+    Nlink,
+}
+
+/// The task flags shared by every subcommand.
+#[derive(Debug, Clone, clap::Args)]
+pub struct TaskArgs {
+    /// The task.
+    #[arg(long, value_enum, default_value_t = TaskName::Arm)]
+    pub task: TaskName,
+    /// Number of links of the nlink arm (1 to 50; files for 2, 5 and 10 are shipped).
+    #[arg(long, value_name = "N")]
+    pub links: Option<usize>,
+    /// Read the robot from this URDF file instead of the shipped one (same joints expected).
+    #[arg(long, value_name = "FILE")]
+    pub urdf: Option<PathBuf>,
+}
+
+impl TaskArgs {
+    /// Builds the task these flags describe.
+    pub fn task(&self) -> Result<Task> {
+        let kind = match (self.task, self.links) {
+            (TaskName::Arm, None) => TaskKind::Arm,
+            (TaskName::Arm, Some(_)) => bail!("--links applies to --task nlink only"),
+            (TaskName::Nlink, links) => TaskKind::Nlink {
+                links: links.unwrap_or(5),
+            },
+        };
+        let task = match &self.urdf {
+            None => Task::new(kind)?,
+            Some(path) => {
+                let xml = std::fs::read_to_string(path)
+                    .with_context(|| format!("cannot read URDF {}", path.display()))?;
+                Task::with_urdf(kind, &xml).with_context(|| format!("robot {}", path.display()))?
+            }
+        };
+        Ok(task)
+    }
+}
+
+#[derive(Debug, clap::Args)]
+pub struct OptimizeArgs {
+    #[command(flatten)]
+    pub task: TaskArgs,
+    /// Seed of the random initial pose and target.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Write the trajectory (states, controls, gains) to this JSON file.
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
+    /// Print the summary as one JSON object instead of a sentence.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The one-line summary of `trainer optimize`.
+#[derive(Debug, Serialize)]
+pub struct OptimizeSummary {
+    pub task: String,
+    pub seed: u64,
+    pub cost: f64,
+    pub task_error: f64,
+    pub iterations: usize,
+    pub converged: bool,
+    /// Wall time of the solve plus the gains.
+    pub seconds: f64,
+}
+
+/// The trajectory file written by `trainer optimize --out`.
+#[derive(Debug, Serialize)]
+pub struct TrajectoryFile {
+    pub task: String,
+    pub seed: u64,
+    pub h: f64,
+    pub joint_names: Vec<String>,
+    pub target: [f64; 3],
+    /// `T+1` rows: joint positions then joint velocities.
+    pub states: Vec<Vec<f64>>,
+    /// `T` rows of joint torques.
+    pub controls: Vec<Vec<f64>>,
+    /// `T` matrices `∂u_t/∂x_t` of controls × state dimension.
+    pub gains: Vec<Vec<Vec<f64>>>,
+    pub cost: f64,
+    pub task_error: f64,
+    pub iterations: usize,
+    pub converged: bool,
+}
+
+/// Runs a parsed command line.
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Optimize(args) => optimize(args),
+        Command::Bench(args) => crate::bench::run(args),
+    }
+}
+
+fn optimize(args: OptimizeArgs) -> Result<()> {
+    let task = args.task.task()?;
+    let trial = task
+        .sample_trials(args.seed, 1)
+        .pop()
+        .context("no trial sampled")?;
+    let problem = Problem::for_trial(&task.model, &trial, task.weights, H, T);
+    let start = Instant::now();
+    let sol = solve(&problem, None, &SolverOptions::default())?;
+    let gains = feedback_gains(&problem, &sol)?;
+    let seconds = start.elapsed().as_secs_f64();
+    let summary = OptimizeSummary {
+        task: task.kind.name(),
+        seed: args.seed,
+        cost: sol.cost,
+        task_error: sol.task_error,
+        iterations: sol.iterations,
+        converged: sol.converged,
+        seconds,
+    };
+    if let Some(path) = &args.out {
+        let file = TrajectoryFile {
+            task: summary.task.clone(),
+            seed: args.seed,
+            h: H,
+            joint_names: task.model.joint_names().to_vec(),
+            target: trial.target,
+            states: sol.states.clone(),
+            controls: sol.controls.clone(),
+            gains,
+            cost: sol.cost,
+            task_error: sol.task_error,
+            iterations: sol.iterations,
+            converged: sol.converged,
+        };
+        let text = serde_json::to_string(&file)?;
+        std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    if args.json {
+        println!("{}", serde_json::to_string(&summary)?);
+    } else {
+        println!(
+            "{} seed {}: cost {:.4e}, final hand–target distance {:.2} mm, {} iterations{}, {:.1} ms",
+            summary.task,
+            summary.seed,
+            summary.cost,
+            summary.task_error * 1e3,
+            summary.iterations,
+            if summary.converged { "" } else { " (not converged)" },
+            seconds * 1e3
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,11 @@
+//! Offline training: robot models, direct trajectory optimization through inverse dynamics,
+//! and the locally optimal feedback gains of each trajectory (Mordatch & Todorov, RSS 2014,
+//! sections II–III).
+
+pub mod bench;
+pub mod cli;
+pub mod model;
+pub mod robots;
+pub mod rollout;
+pub mod task;
+pub mod trajopt;

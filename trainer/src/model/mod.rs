@@ -1,0 +1,93 @@
+//! Robot models: the dynamics, written once and generic over the scalar type.
+//!
+//! A [`Model`] gives the inverse dynamics `τ = ID(q, q̇, q̈)` (the optimizer's workhorse, paper
+//! section III-A), the joint-space mass matrix, forward dynamics, and the task point (the hand or
+//! the tip) by forward kinematics. [`Chain`] is a fixed-base rigid-body tree read from a URDF file;
+//! [`LinearModel`] is a linear mechanical system used to check the optimizer and its gains against
+//! closed-form LQR.
+//!
+//! # Extending to the later tasks
+//! The interface is built so the ball, swimmer and walker can join without a redesign:
+//! - a **floating planar or 3D base** is a chain whose first joints are unactuated prismatic and
+//!   revolute joints: [`Model::actuated`] marks them, and the optimizer turns their generalized
+//!   force into a physics residual (the inverse dynamics must produce zero force there) instead of
+//!   a control;
+//! - **external forces** (fluid drag, smooth contact) are functions of `(q, q̇)` and enter the
+//!   inverse dynamics as `τ = M q̈ + c + g + D q̇ − Jᵀ f_ext(q, q̇)`; since they are written over
+//!   the same [`Scalar`], their derivatives come for free.
+
+mod chain;
+mod linear;
+pub mod scalar;
+pub mod urdf;
+
+pub use chain::{Body, Chain, JointKind, TaskPoint};
+pub use linear::LinearModel;
+pub use scalar::Scalar;
+pub use urdf::{load_urdf, load_urdf_str};
+
+use nalgebra::{DMatrix, DVector};
+
+/// The dynamics of a mechanical system with `dof()` generalized coordinates.
+pub trait Model: Send + Sync {
+    /// Number of generalized coordinates (= velocities = generalized forces).
+    fn dof(&self) -> usize;
+
+    /// Names of the coordinates, in order (URDF joint names for a [`Chain`]).
+    fn joint_names(&self) -> &[String];
+
+    /// Inverse dynamics: the generalized forces that produce acceleration `a` at `(q, v)`,
+    /// including gravity, joint damping and any external force model.
+    fn inverse_dynamics<S: Scalar>(&self, q: &[S], v: &[S], a: &[S], tau: &mut [S]);
+
+    /// World position of the task point (hand, tip) at configuration `q`.
+    fn task_point<S: Scalar>(&self, q: &[S]) -> [S; 3];
+
+    /// Symmetric bound on each generalized force; `f64::INFINITY` where there is none.
+    fn effort_limits(&self) -> &[f64];
+
+    /// Lower and upper position limit of each coordinate (±∞ for continuous joints).
+    fn position_limits(&self) -> &[(f64, f64)];
+
+    /// Which coordinates have an actuator. Unactuated coordinates (a floating base) must have zero
+    /// generalized force; the optimizer penalizes it instead of treating it as a control.
+    fn actuated(&self) -> Vec<bool> {
+        vec![true; self.dof()]
+    }
+
+    /// Joint-space mass matrix `M(q)`, from the inverse dynamics: column `j` is
+    /// `ID(q, 0, e_j) − ID(q, 0, 0)`. Models with a cheaper route override it.
+    fn mass_matrix(&self, q: &[f64]) -> DMatrix<f64> {
+        let n = self.dof();
+        let zero = vec![0.0; n];
+        let mut bias = vec![0.0; n];
+        self.inverse_dynamics(q, &zero, &zero, &mut bias);
+        let mut m = DMatrix::zeros(n, n);
+        let mut e = vec![0.0; n];
+        let mut col = vec![0.0; n];
+        for j in 0..n {
+            e[j] = 1.0;
+            self.inverse_dynamics(q, &zero, &e, &mut col);
+            for i in 0..n {
+                m[(i, j)] = col[i] - bias[i];
+            }
+            e[j] = 0.0;
+        }
+        // Symmetrize away round-off so that Cholesky sees an exactly symmetric matrix.
+        let mt = m.transpose();
+        (m + mt) * 0.5
+    }
+
+    /// Forward dynamics: the acceleration produced by generalized force `tau` at `(q, v)`,
+    /// `q̈ = M(q)⁻¹ (τ − ID(q, v, 0))`. Returns `None` if the mass matrix is not positive definite.
+    fn forward_dynamics(&self, q: &[f64], v: &[f64], tau: &[f64]) -> Option<Vec<f64>> {
+        let n = self.dof();
+        let zero = vec![0.0; n];
+        let mut bias = vec![0.0; n];
+        self.inverse_dynamics(q, v, &zero, &mut bias);
+        let m = self.mass_matrix(q);
+        let rhs = DVector::from_iterator(n, tau.iter().zip(&bias).map(|(t, b)| t - b));
+        let chol = m.cholesky()?;
+        Some(chol.solve(&rhs).iter().copied().collect())
+    }
+}

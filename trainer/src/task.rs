@@ -1,0 +1,217 @@
+//! The reaching tasks of paper section IV: `arm` (IV-C) and planar `nlink` (V-D).
+//!
+//! A task is a robot model, a cost, and the distributions its trials are drawn from.
+//!
+//! **Cost** (per trajectory, with h = 0.02 s and T = 100 steps):
+//! `L = Σ_{t=1..T} h·(w_task·‖p(q_t) − target‖² + w_velocity·‖q̇_t‖²) + Σ_{t=0..T−1} h·w_effort·‖u_t‖²`
+//! plus, only where a torque exceeds its URDF effort limit, `w_limit·(|u| − u_max)²`.
+//!
+//! | task | w_task | w_effort | w_velocity | w_limit |
+//! |---|---|---|---|---|
+//! | arm | 1 | 1e-5 | 3e-3 | 0 |
+//! | nlink | 1 | 1e-3 | 3e-3 | 0 |
+//!
+//! The effort weight is small so that the arm can hold itself against gravity and still reach
+//! (a larger one trades centimetres of reach for less gravity torque). The small joint-velocity
+//! weight is a regularizer: without it the redundant directions (the arm's elbow swivel, an
+//! N-link arm's self-motion) are nearly free, the optimum is a long flat curved valley, and
+//! Gauss–Newton needs hundreds of iterations instead of about ten (measured: see the closing
+//! note of issue 2). The torque-limit penalty is available but off: the optimal torques stay well
+//! inside the URDF limits on these tasks, and the policy clamps to them at run time.
+//! The **task error** is the final distance `‖p(q_T) − target‖` (m).
+//!
+//! **Trials**: initial poses are at rest, each joint uniform in the task's `init_range`; targets are
+//! the task point of a second pose drawn from the same ranges, so every target is reachable.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::model::{load_urdf_str, Chain, Model};
+use crate::robots;
+
+/// Discrete time step (s), as in the paper.
+pub const H: f64 = 0.02;
+/// Horizon (steps), as in the paper: 2 s.
+pub const T: usize = 100;
+
+/// Which task.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "task", rename_all = "lowercase")]
+pub enum TaskKind {
+    /// 3D humanoid arm, 4 DOF.
+    Arm,
+    /// Planar arm with `links` equal links.
+    Nlink { links: usize },
+}
+
+/// Weights of the cost terms (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CostWeights {
+    /// Weight of the squared hand–target distance, per second.
+    pub task: f64,
+    /// Weight of the squared joint torques, per second.
+    pub effort: f64,
+    /// Weight of the squared joint velocities, per second: a small regularizer that gives the
+    /// redundant (self-motion) directions of the arm some curvature.
+    pub velocity: f64,
+    /// Weight of the squared torque-limit violation, per step.
+    pub limit: f64,
+}
+
+/// One trial: an initial state and a target.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Trial {
+    pub q0: Vec<f64>,
+    pub v0: Vec<f64>,
+    pub target: [f64; 3],
+}
+
+/// Why a task could not be set up.
+#[derive(Debug, thiserror::Error)]
+pub enum TaskError {
+    #[error("an N-link arm needs at least 1 link (got {0})")]
+    NoLinks(usize),
+    #[error("an N-link arm has at most {max} links here (got {0})", max = MAX_LINKS)]
+    TooManyLinks(usize),
+    #[error(transparent)]
+    Urdf(#[from] crate::model::urdf::UrdfError),
+    #[error("robot has {got} joints but task `{task}` expects {want}")]
+    WrongDof {
+        task: String,
+        got: usize,
+        want: usize,
+    },
+}
+
+/// The largest N-link arm accepted.
+pub const MAX_LINKS: usize = 50;
+
+/// A reaching task: robot, cost weights and trial distributions.
+#[derive(Debug, Clone)]
+pub struct Task {
+    pub kind: TaskKind,
+    pub model: Chain,
+    pub weights: CostWeights,
+    /// Per-joint range of the initial (and target-generating) poses.
+    pub init_range: Vec<(f64, f64)>,
+}
+
+impl Task {
+    /// The task with its shipped robot.
+    pub fn new(kind: TaskKind) -> Result<Task, TaskError> {
+        let (xml, link) = match kind {
+            TaskKind::Arm => (robots::ARM_URDF.to_string(), robots::ARM_TASK_LINK),
+            TaskKind::Nlink { links } => {
+                check_links(links)?;
+                (robots::nlink_urdf_text(links), robots::NLINK_TASK_LINK)
+            }
+        };
+        let task = Task::with_urdf(kind, &xml)?;
+        debug_assert_eq!(task.task_link(), link);
+        Ok(task)
+    }
+
+    /// The task on another description of its robot (same joints, other numbers).
+    pub fn with_urdf(kind: TaskKind, xml: &str) -> Result<Task, TaskError> {
+        let (want, link) = match kind {
+            TaskKind::Arm => (4, robots::ARM_TASK_LINK),
+            TaskKind::Nlink { links } => {
+                check_links(links)?;
+                (links, robots::NLINK_TASK_LINK)
+            }
+        };
+        let model = load_urdf_str(xml, link)?;
+        if model.dof() != want {
+            return Err(TaskError::WrongDof {
+                task: kind.name(),
+                got: model.dof(),
+                want,
+            });
+        }
+        let (weights, init_range) = match kind {
+            TaskKind::Arm => (
+                CostWeights {
+                    task: 1.0,
+                    effort: 1e-5,
+                    velocity: 3e-3,
+                    limit: 0.0,
+                },
+                // shoulder flexion, abduction, rotation, elbow flexion (rad)
+                vec![(-0.3, 1.5), (0.0, 1.0), (-0.6, 0.6), (0.2, 1.8)],
+            ),
+            TaskKind::Nlink { links } => {
+                let spread = (3.0 / links as f64).min(1.2);
+                let mut r = vec![(-spread, spread); links];
+                r[0] = (-std::f64::consts::PI, std::f64::consts::PI);
+                (
+                    CostWeights {
+                        task: 1.0,
+                        effort: 1e-3,
+                        velocity: 3e-3,
+                        limit: 0.0,
+                    },
+                    r,
+                )
+            }
+        };
+        Ok(Task {
+            kind,
+            model,
+            weights,
+            init_range,
+        })
+    }
+
+    /// The link the task point is attached to.
+    pub fn task_link(&self) -> &'static str {
+        match self.kind {
+            TaskKind::Arm => robots::ARM_TASK_LINK,
+            TaskKind::Nlink { .. } => robots::NLINK_TASK_LINK,
+        }
+    }
+
+    /// `count` trials drawn from the task's distributions; the same seed gives the same trials.
+    pub fn sample_trials(&self, seed: u64, count: usize) -> Vec<Trial> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        (0..count)
+            .map(|_| {
+                let q0 = self.sample_pose(&mut rng);
+                let qt = self.sample_pose(&mut rng);
+                let target = self.model.task_point(&qt);
+                Trial {
+                    v0: vec![0.0; q0.len()],
+                    q0,
+                    target,
+                }
+            })
+            .collect()
+    }
+
+    fn sample_pose(&self, rng: &mut ChaCha8Rng) -> Vec<f64> {
+        self.init_range
+            .iter()
+            .map(|&(lo, hi)| rng.random_range(lo..=hi))
+            .collect()
+    }
+}
+
+impl TaskKind {
+    /// `arm`, or `nlink` with its size: `nlink5`.
+    pub fn name(&self) -> String {
+        match self {
+            TaskKind::Arm => "arm".into(),
+            TaskKind::Nlink { links } => format!("nlink{links}"),
+        }
+    }
+}
+
+fn check_links(links: usize) -> Result<(), TaskError> {
+    if links < 1 {
+        Err(TaskError::NoLinks(links))
+    } else if links > MAX_LINKS {
+        Err(TaskError::TooManyLinks(links))
+    } else {
+        Ok(())
+    }
+}

@@ -1,0 +1,241 @@
+//! Symmetric banded matrices and their Cholesky factorization.
+//!
+//! The Gauss–Newton matrix of the trajectory problem is block-banded: the residuals of step `t`
+//! touch `q_{t−1}, q_t, q_{t+1}`, so `JᵀJ` couples blocks up to two steps apart and its scalar
+//! half-bandwidth is `3n − 1`. Factoring it costs `O(N·kd²) = O(T·n³)`, not the `O((T·n)³)` of a
+//! dense solve.
+
+/// A symmetric matrix of size `n` with half-bandwidth `kd`, lower band stored row by row:
+/// `A[i][i − d]` at `data[i·(kd+1) + d]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Band {
+    pub n: usize,
+    pub kd: usize,
+    data: Vec<f64>,
+}
+
+/// The matrix was not positive definite at this pivot.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[error("matrix is not positive definite (pivot {0})")]
+pub struct NotPositiveDefinite(pub usize);
+
+impl Band {
+    pub fn zeros(n: usize, kd: usize) -> Band {
+        Band {
+            n,
+            kd,
+            data: vec![0.0; n * (kd + 1)],
+        }
+    }
+
+    pub fn fill_zero(&mut self) {
+        self.data.iter_mut().for_each(|x| *x = 0.0);
+    }
+
+    /// `A[i][j]` for any `i, j` (zero outside the band).
+    #[inline]
+    pub fn get(&self, i: usize, j: usize) -> f64 {
+        let (i, j) = if i >= j { (i, j) } else { (j, i) };
+        let d = i - j;
+        if d > self.kd {
+            0.0
+        } else {
+            self.data[i * (self.kd + 1) + d]
+        }
+    }
+
+    /// Adds `v` to `A[i][j]` (`i ≥ j`, inside the band).
+    #[inline]
+    pub fn add_lower(&mut self, i: usize, j: usize, v: f64) {
+        debug_assert!(i >= j && i - j <= self.kd);
+        self.data[i * (self.kd + 1) + (i - j)] += v;
+    }
+
+    #[inline]
+    fn at(&self, i: usize, j: usize) -> f64 {
+        self.data[i * (self.kd + 1) + (i - j)]
+    }
+
+    /// The trailing principal submatrix starting at `start`.
+    pub fn trailing(&self, start: usize) -> Band {
+        let n = self.n - start;
+        let mut out = Band::zeros(n, self.kd);
+        for i in 0..n {
+            for d in 0..=self.kd.min(i) {
+                out.data[i * (self.kd + 1) + d] = self.at(start + i, start + i - d);
+            }
+        }
+        out
+    }
+
+    /// The same matrix with rows and columns in reverse order.
+    pub fn reversed(&self) -> Band {
+        let n = self.n;
+        let mut out = Band::zeros(n, self.kd);
+        for i in 0..n {
+            for d in 0..=self.kd.min(i) {
+                // A'[i][i−d] = A[n−1−i][n−1−i+d] = A[n−1−i+d][n−1−i] (symmetric, lower).
+                out.data[i * (self.kd + 1) + d] = self.at(n - 1 - i + d, n - 1 - i);
+            }
+        }
+        out
+    }
+
+    /// Adds `mu · max(A_ii, floor)` to each diagonal entry (Marquardt damping).
+    pub fn damp(&mut self, mu: f64, floor: f64) {
+        for i in 0..self.n {
+            let k = i * (self.kd + 1);
+            self.data[k] += mu * self.data[k].max(floor);
+        }
+    }
+
+    /// In-place Cholesky `A = L Lᵀ`; afterwards the band holds `L`.
+    pub fn cholesky(&mut self) -> Result<(), NotPositiveDefinite> {
+        let kd = self.kd;
+        let w = kd + 1;
+        for j in 0..self.n {
+            let j0 = j.saturating_sub(kd);
+            let mut s = self.data[j * w];
+            for k in j0..j {
+                let l = self.data[j * w + (j - k)];
+                s -= l * l;
+            }
+            if !(s > 0.0) || !s.is_finite() {
+                return Err(NotPositiveDefinite(j));
+            }
+            let ljj = s.sqrt();
+            self.data[j * w] = ljj;
+            let iend = (j + kd + 1).min(self.n);
+            for i in (j + 1)..iend {
+                let k0 = i.saturating_sub(kd);
+                let mut s = self.data[i * w + (i - j)];
+                for k in k0..j {
+                    s -= self.data[i * w + (i - k)] * self.data[j * w + (j - k)];
+                }
+                self.data[i * w + (i - j)] = s / ljj;
+            }
+        }
+        Ok(())
+    }
+
+    /// `L[i][j]` of a factored band (`i ≥ j`).
+    #[inline]
+    pub fn l(&self, i: usize, j: usize) -> f64 {
+        if i - j > self.kd {
+            0.0
+        } else {
+            self.at(i, j)
+        }
+    }
+
+    /// Solves `L Lᵀ x = b` in place, after [`Band::cholesky`].
+    pub fn solve(&self, b: &mut [f64]) {
+        let kd = self.kd;
+        let w = kd + 1;
+        for i in 0..self.n {
+            let mut s = b[i];
+            for k in i.saturating_sub(kd)..i {
+                s -= self.data[i * w + (i - k)] * b[k];
+            }
+            b[i] = s / self.data[i * w];
+        }
+        for i in (0..self.n).rev() {
+            let mut s = b[i];
+            for k in (i + 1)..(i + kd + 1).min(self.n) {
+                s -= self.data[k * w + (k - i)] * b[k];
+            }
+            b[i] = s / self.data[i * w];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{DMatrix, DVector};
+
+    fn random_band(n: usize, kd: usize, seed: u64) -> (Band, DMatrix<f64>) {
+        // A = Bᵀ B + I with B banded: symmetric positive definite with half-bandwidth kd.
+        let mut s = seed;
+        let mut rnd = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((s >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+        };
+        let mut b = DMatrix::zeros(n, n);
+        for i in 0..n {
+            for j in i..(i + kd / 2 + 1).min(n) {
+                b[(i, j)] = rnd();
+            }
+        }
+        let a = b.transpose() * &b + DMatrix::identity(n, n);
+        let mut band = Band::zeros(n, kd);
+        for i in 0..n {
+            for j in i.saturating_sub(kd)..=i {
+                band.add_lower(i, j, a[(i, j)]);
+            }
+        }
+        (band, a)
+    }
+
+    #[test]
+    fn banded_cholesky_solves_like_dense() {
+        for (n, kd) in [(1, 0), (7, 2), (40, 11), (60, 29)] {
+            let (mut band, a) = random_band(n, kd, n as u64);
+            for i in 0..n {
+                for j in 0..n {
+                    assert_eq!(
+                        band.get(i, j),
+                        if i.abs_diff(j) <= kd { a[(i, j)] } else { 0.0 }
+                    );
+                }
+            }
+            let rhs = DVector::from_fn(n, |i, _| (i as f64 * 0.37).sin());
+            let want = a.clone().cholesky().unwrap().solve(&rhs);
+            band.cholesky().unwrap();
+            let mut x: Vec<f64> = rhs.iter().copied().collect();
+            band.solve(&mut x);
+            for i in 0..n {
+                assert!(
+                    (x[i] - want[i]).abs() < 1e-10 * (1.0 + want[i].abs()),
+                    "n={n} i={i}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn reversed_and_trailing_are_permutations() {
+        let (band, a) = random_band(20, 5, 3);
+        let r = band.reversed();
+        let t = band.trailing(8);
+        for i in 0..20 {
+            for j in 0..20 {
+                assert_eq!(r.get(i, j), band.get(19 - i, 19 - j));
+            }
+        }
+        for i in 0..12 {
+            for j in 0..12 {
+                assert_eq!(
+                    t.get(i, j),
+                    a[(8 + i, 8 + j)]
+                        * if (i as i64 - j as i64).abs() <= 5 {
+                            1.0
+                        } else {
+                            0.0
+                        }
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn indefinite_matrix_is_refused() {
+        let mut b = Band::zeros(2, 1);
+        b.add_lower(0, 0, 1.0);
+        b.add_lower(1, 0, 2.0);
+        b.add_lower(1, 1, 1.0);
+        assert_eq!(b.cholesky(), Err(NotPositiveDefinite(1)));
+    }
+}

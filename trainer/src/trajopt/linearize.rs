@@ -1,0 +1,292 @@
+//! Residuals, Jacobians and the (Gauss–)Newton matrix of a [`Problem`].
+//!
+//! Every stage `t` has residuals that depend on `z_t = (q_{t−1}, q_t, q_{t+1})` only. Their
+//! Jacobian comes from `3n` forward-mode passes with `Dual64` through the same generic inverse
+//! dynamics the model uses everywhere; second-order terms come from hyper-dual passes.
+
+use num_dual::{Dual64, HyperDual};
+
+use super::band::Band;
+use super::{Problem, Solution, MAX_DOF, UNACTUATED_WEIGHT};
+use crate::model::Model;
+
+/// Residuals, Gauss–Newton matrix and gradient at one point, over the extended unknowns
+/// `q_{−1} … q_T` (block `k` is `q_{k−1}`).
+pub(crate) struct Linearization {
+    /// `JᵀJ` over all `T + 2` blocks, plus the exact Newton term of the task residual.
+    pub hess: Band,
+    /// `Jᵀr`.
+    pub grad: Vec<f64>,
+    /// `∂u_t/∂(q_{t−1}, q_t, q_{t+1})`, `T` blocks of `n × 3n`, row-major.
+    pub du: Vec<f64>,
+    /// Stage residuals, `T` blocks of `m`.
+    pub res: Vec<f64>,
+    pub task_cost: f64,
+    pub admm_cost: f64,
+}
+
+impl Linearization {
+    pub(crate) fn new(n: usize, m: usize, horizon: usize) -> Self {
+        Linearization {
+            hess: Band::zeros((horizon + 2) * n, 3 * n - 1),
+            grad: vec![0.0; (horizon + 2) * n],
+            du: vec![0.0; horizon * n * 3 * n],
+            res: vec![0.0; horizon * m],
+            task_cost: 0.0,
+            admm_cost: 0.0,
+        }
+    }
+
+    pub(crate) fn objective(&self) -> f64 {
+        self.task_cost + self.admm_cost
+    }
+}
+
+impl<M: Model> Problem<'_, M> {
+    /// Residuals (and, with `jac`, their Jacobians, the Gauss–Newton matrix and the gradient)
+    /// at the extended positions `qe`.
+    pub(crate) fn linearize(&self, qe: &[f64], jac: bool, lin: &mut Linearization) {
+        let n = self.dof();
+        let m = self.residual_count();
+        let nz = 3 * n;
+        let actuated = self.model.actuated();
+        lin.hess.fill_zero();
+        lin.grad.iter_mut().for_each(|x| *x = 0.0);
+        lin.task_cost = 0.0;
+        lin.admm_cost = 0.0;
+        let mut u = vec![0.0; n];
+        let mut jr = vec![0.0; m * nz];
+        let mut zd = vec![Dual64::from_re(0.0); nz];
+        let mut rd = vec![Dual64::from_re(0.0); m];
+        let mut ud = vec![Dual64::from_re(0.0); n];
+        for t in 0..self.horizon {
+            let z = &qe[t * n..t * n + nz];
+            let r = &mut lin.res[t * m..(t + 1) * m];
+            if !jac {
+                self.stage_residuals(t, &z[..n], &z[n..2 * n], &z[2 * n..], &actuated, &mut u, r);
+            } else {
+                let du = &mut lin.du[t * n * nz..(t + 1) * n * nz];
+                // One forward-mode pass per unknown of the stage: column d of the Jacobian.
+                for (zi, x) in zd.iter_mut().zip(z) {
+                    *zi = Dual64::from_re(*x);
+                }
+                for d in 0..nz {
+                    zd[d].eps = 1.0;
+                    let (a, rest) = zd.split_at(n);
+                    let (b, c) = rest.split_at(n);
+                    self.stage_residuals(t, a, b, c, &actuated, &mut ud, &mut rd);
+                    zd[d].eps = 0.0;
+                    for i in 0..m {
+                        jr[i * nz + d] = rd[i].eps;
+                    }
+                    for i in 0..n {
+                        du[i * nz + d] = ud[i].eps;
+                    }
+                }
+                for i in 0..m {
+                    r[i] = rd[i].re;
+                }
+                let base = t * n;
+                for a in 0..nz {
+                    let mut g = 0.0;
+                    for i in 0..m {
+                        g += jr[i * nz + a] * r[i];
+                    }
+                    lin.grad[base + a] += g;
+                    for b in 0..=a {
+                        let mut s = 0.0;
+                        for i in 0..m {
+                            s += jr[i * nz + a] * jr[i * nz + b];
+                        }
+                        if s != 0.0 {
+                            lin.hess.add_lower(base + a, base + b, s);
+                        }
+                    }
+                }
+                self.add_task_newton_term(z, r, base, &mut lin.hess);
+            }
+            let (tc, ac) = self.split_cost(r);
+            lin.task_cost += tc;
+            lin.admm_cost += ac;
+        }
+    }
+
+    /// Adds `Σ_k r_k ∇²r_k` of the task residual (which depends on `q_{t+1}` only) to the
+    /// stage block at `base`. It is exact and cheap: second derivatives of forward kinematics.
+    /// The hand is far from the target early in a reach, so this residual is large and leaving
+    /// its curvature out would slow Gauss–Newton down.
+    fn add_task_newton_term(&self, z: &[f64], r: &[f64], base: usize, hess: &mut Band) {
+        let n = self.dof();
+        let st = (self.h * self.weights.task).sqrt();
+        let task = self.layout().task;
+        let mut qh = [HyperDual::from_re(0.0); MAX_DOF];
+        for (a, x) in qh.iter_mut().zip(&z[2 * n..]) {
+            *a = HyperDual::from_re(*x);
+        }
+        for a in 0..n {
+            for b in 0..=a {
+                qh[a].eps1 = 1.0;
+                qh[b].eps2 = 1.0;
+                let p = self.model.task_point(&qh[..n]);
+                qh[a].eps1 = 0.0;
+                qh[b].eps2 = 0.0;
+                let s: f64 = (0..3).map(|k| r[task + k] * st * p[k].eps1eps2).sum();
+                if s != 0.0 {
+                    hess.add_lower(base + 2 * n + a, base + 2 * n + b, s);
+                }
+            }
+        }
+    }
+
+    /// Adds the exact second-order term of the control-dependent residuals,
+    /// `Σ_i w_i ∇²u_i(z)` with `w_i = Σ_k r_k ∂r_k/∂u_i`, for every stage: with it, `hess` is
+    /// the exact Hessian of the objective (halved).
+    ///
+    /// The inverse dynamics are linear in `q̈`, so only the `(q, q̇)` block and the `q`–`q̈` cross
+    /// block are nonzero; they are computed in `(q, q̇, q̈)` coordinates and mapped to the
+    /// stage's `(q_{t−1}, q_t, q_{t+1})` by the finite-difference matrix.
+    pub(crate) fn add_effort_newton_terms(&self, qe: &[f64], lin: &mut Linearization) {
+        let n = self.dof();
+        let m = self.residual_count();
+        let h = self.h;
+        let ny = 3 * n;
+        let mut y = vec![0.0; ny];
+        let mut hy = vec![0.0; ny * ny];
+        let mut yh = vec![HyperDual::from_re(0.0); ny];
+        let mut th = vec![HyperDual::from_re(0.0); n];
+        // dq/dz = (0, 1, 0), dv/dz = (−1/h, 1/h, 0), da/dz = (1/h², −2/h², 1/h²).
+        let l = [
+            [0.0, 1.0, 0.0],
+            [-1.0 / h, 1.0 / h, 0.0],
+            [1.0 / (h * h), -2.0 / (h * h), 1.0 / (h * h)],
+        ];
+        for t in 0..self.horizon {
+            let z = &qe[t * n..t * n + ny];
+            let w = self.control_weights(&lin.res[t * m..(t + 1) * m]);
+            let (qm, q, qp) = (&z[..n], &z[n..2 * n], &z[2 * n..]);
+            for i in 0..n {
+                y[i] = q[i];
+                y[n + i] = (q[i] - qm[i]) / h;
+                y[2 * n + i] = (qp[i] - 2.0 * q[i] + qm[i]) / (h * h);
+            }
+            hy.iter_mut().for_each(|x| *x = 0.0);
+            let pairs = (0..2 * n)
+                .flat_map(|a| (0..=a).map(move |b| (a, b)))
+                .chain((0..n).flat_map(|a| (2 * n..3 * n).map(move |b| (a, b))));
+            for (a, b) in pairs {
+                for (d, x) in yh.iter_mut().zip(&y) {
+                    *d = HyperDual::from_re(*x);
+                }
+                yh[a].eps1 = 1.0;
+                yh[b].eps2 = 1.0;
+                self.model
+                    .inverse_dynamics(&yh[..n], &yh[n..2 * n], &yh[2 * n..], &mut th);
+                let s: f64 = (0..n).map(|i| w[i] * th[i].eps1eps2).sum();
+                hy[a * ny + b] = s;
+                hy[b * ny + a] = s;
+            }
+            // H_z = Lᵀ H_y L, with L acting blockwise on each coordinate.
+            let base = t * n;
+            for zi in 0..ny {
+                let (bi, ci) = (zi / n, zi % n);
+                for zj in 0..=zi {
+                    let (bj, cj) = (zj / n, zj % n);
+                    let mut s = 0.0;
+                    for (ya, la) in l.iter().map(|row| row[bi]).enumerate() {
+                        if la == 0.0 {
+                            continue;
+                        }
+                        for (yb, lb) in l.iter().map(|row| row[bj]).enumerate() {
+                            if lb != 0.0 {
+                                s += la * lb * hy[(ya * n + ci) * ny + yb * n + cj];
+                            }
+                        }
+                    }
+                    if s != 0.0 {
+                        lin.hess.add_lower(base + zi, base + zj, s);
+                    }
+                }
+            }
+        }
+    }
+
+    /// `w_i = Σ_k r_k ∂r_k/∂u_i` for a stage's residuals `r` (effort, limit and ADMM-control
+    /// residuals are linear in `u`, or piecewise so, with known slopes).
+    fn control_weights(&self, r: &[f64]) -> Vec<f64> {
+        let n = self.dof();
+        let lay = self.layout();
+        let actuated = self.model.actuated();
+        let se = (self.h * self.weights.effort).sqrt();
+        let sl = self.weights.limit.sqrt();
+        (0..n)
+            .map(|i| {
+                let slope = if actuated[i] {
+                    se
+                } else {
+                    UNACTUATED_WEIGHT.sqrt()
+                };
+                let mut wi = r[i] * slope + r[lay.limit + i] * sl;
+                if let Some(ad) = &self.admm {
+                    wi += r[lay.admm_u + i] * (0.5 * ad.rho).sqrt();
+                }
+                wi
+            })
+            .collect()
+    }
+
+    /// Extended positions `q_{−1}, q_0, q_1 … q_T` from the unknowns.
+    pub(crate) fn extend(&self, q: &[Vec<f64>]) -> Vec<f64> {
+        let mut qe = self.q_minus1();
+        qe.extend_from_slice(&self.q0);
+        for qt in q {
+            qe.extend_from_slice(qt);
+        }
+        qe
+    }
+
+    /// The solution record at extended positions `qe`.
+    pub(crate) fn solution_at(
+        &self,
+        qe: &[f64],
+        lin: &Linearization,
+        iterations: usize,
+        converged: bool,
+    ) -> Solution {
+        let n = self.dof();
+        let h = self.h;
+        let q: Vec<Vec<f64>> = (0..=self.horizon)
+            .map(|t| qe[(t + 1) * n..(t + 2) * n].to_vec())
+            .collect();
+        let states = (0..=self.horizon)
+            .map(|t| {
+                let prev = &qe[t * n..(t + 1) * n];
+                let mut x = q[t].clone();
+                x.extend(q[t].iter().zip(prev).map(|(a, b)| (a - b) / h));
+                x
+            })
+            .collect();
+        let controls = (0..self.horizon)
+            .map(|t| {
+                let z = &qe[t * n..(t + 3) * n];
+                let mut u = vec![0.0; n];
+                self.stage_control(&z[..n], &z[n..2 * n], &z[2 * n..], &mut u);
+                u
+            })
+            .collect();
+        let p = self.model.task_point(&q[self.horizon]);
+        let task_error = (0..3)
+            .map(|k| (p[k] - self.target[k]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        Solution {
+            q,
+            states,
+            controls,
+            cost: lin.task_cost,
+            objective: lin.objective(),
+            task_error,
+            iterations,
+            converged,
+        }
+    }
+}

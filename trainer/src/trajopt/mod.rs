@@ -1,0 +1,225 @@
+//! Direct trajectory optimization through inverse dynamics (paper eq. 1 and eq. 4, section III-A).
+//!
+//! The unknowns are the joint positions `q_1 … q_T` (`q_0` and `q_{−1} = q_0 − h·v_0` are fixed by
+//! the initial state). Velocities and accelerations are finite differences,
+//! `v_t = (q_t − q_{t−1})/h`, `a_t = (q_{t+1} − 2q_t + q_{t−1})/h²`, and the controls come from
+//! inverse dynamics, `u_t = ID(q_t, v_t, a_t)`. This is the exact inverse of the semi-implicit
+//! Euler step of [`crate::rollout`], so rolling the optimized controls forward reproduces the
+//! optimized states.
+//!
+//! The objective is a sum of squared residuals, the task cost of [`crate::task`] plus the two ADMM
+//! terms of eq. (4), `ρ/2‖x_t − x̄_t‖² + ρ/2‖u_t − ū_t‖²`, minimized by Levenberg–Marquardt on the
+//! block-banded normal equations (module [`band`]).
+
+pub mod band;
+mod gains;
+pub mod init;
+mod linearize;
+mod solver;
+
+pub use gains::feedback_gains;
+pub use solver::{solve, SecondOrder, SolveError, SolverOptions};
+
+use serde::{Deserialize, Serialize};
+
+use crate::model::{Model, Scalar};
+use crate::task::{CostWeights, Trial};
+
+/// Weight of the squared generalized force on an unactuated coordinate (a physics residual).
+pub const UNACTUATED_WEIGHT: f64 = 1e4;
+
+/// The two quadratic ADMM terms of eq. (4).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AdmmTerms {
+    /// ρ of eq. (4).
+    pub rho: f64,
+    /// `X^R − X^λ`: the state each `x_t = (q_t, v_t)` is pulled towards, `T+1` rows of `2n`
+    /// (row 0 is unused: the initial state is fixed).
+    pub x_ref: Vec<Vec<f64>>,
+    /// `U^R − U^λ`: the control each `u_t` is pulled towards, `T` rows of `n`.
+    pub u_ref: Vec<Vec<f64>>,
+}
+
+/// One trajectory-optimization problem: eq. (4) for one trial.
+#[derive(Debug, Clone)]
+pub struct Problem<'a, M: Model> {
+    pub model: &'a M,
+    /// Time step (s).
+    pub h: f64,
+    /// Number of control steps `T`.
+    pub horizon: usize,
+    pub q0: Vec<f64>,
+    pub v0: Vec<f64>,
+    pub target: [f64; 3],
+    pub weights: CostWeights,
+    pub admm: Option<AdmmTerms>,
+}
+
+/// The result of a solve.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Solution {
+    /// `q_0 … q_T`.
+    pub q: Vec<Vec<f64>>,
+    /// `x_t = (q_t, v_t)`, `T+1` rows of `2n`.
+    pub states: Vec<Vec<f64>>,
+    /// `u_0 … u_{T−1}`.
+    pub controls: Vec<Vec<f64>>,
+    /// Task cost `L(X, U)` (without the ADMM terms).
+    pub cost: f64,
+    /// The minimized objective: task cost plus ADMM terms.
+    pub objective: f64,
+    /// Final distance between task point and target (m).
+    pub task_error: f64,
+    pub iterations: usize,
+    pub converged: bool,
+}
+
+impl<'a, M: Model> Problem<'a, M> {
+    /// The problem of one trial with the task's weights, horizon and time step.
+    pub fn for_trial(
+        model: &'a M,
+        trial: &Trial,
+        weights: CostWeights,
+        h: f64,
+        horizon: usize,
+    ) -> Self {
+        Problem {
+            model,
+            h,
+            horizon,
+            q0: trial.q0.clone(),
+            v0: trial.v0.clone(),
+            target: trial.target,
+            weights,
+            admm: None,
+        }
+    }
+
+    pub fn dof(&self) -> usize {
+        self.model.dof()
+    }
+
+    /// Residuals of one stage.
+    pub(crate) fn residual_count(&self) -> usize {
+        self.layout().len
+    }
+
+    /// Where each residual block of a stage starts.
+    pub(crate) fn layout(&self) -> Layout {
+        let n = self.dof();
+        let admm_u = 3 * n + 3;
+        Layout {
+            limit: n,
+            task: 2 * n,
+            velocity: 2 * n + 3,
+            admm_u,
+            admm_x: admm_u + n,
+            len: if self.admm.is_some() {
+                admm_u + 3 * n
+            } else {
+                admm_u
+            },
+        }
+    }
+
+    /// `q_{−1}`, fixed by the initial velocity.
+    pub(crate) fn q_minus1(&self) -> Vec<f64> {
+        self.q0
+            .iter()
+            .zip(&self.v0)
+            .map(|(q, v)| q - self.h * v)
+            .collect()
+    }
+
+    /// Inverse dynamics of stage `t` from three consecutive positions.
+    #[inline]
+    pub(crate) fn stage_control<S: Scalar>(&self, qm: &[S], q: &[S], qp: &[S], u: &mut [S]) {
+        let n = q.len();
+        let ih = 1.0 / self.h;
+        let ih2 = ih * ih;
+        let mut v = [S::zero(); MAX_DOF];
+        let mut a = [S::zero(); MAX_DOF];
+        for i in 0..n {
+            v[i] = (q[i] - qm[i]) * ih;
+            a[i] = (qp[i] - q[i] * 2.0 + qm[i]) * ih2;
+        }
+        self.model.inverse_dynamics(q, &v[..n], &a[..n], u);
+    }
+
+    /// The residuals of stage `t` (control `u_t`, state `x_{t+1}`), written into `r`:
+    /// `[effort (n) | limit (n) | task (3) | velocity (n) | ADMM control (n) | ADMM state (2n)]`.
+    pub(crate) fn stage_residuals<S: Scalar>(
+        &self,
+        t: usize,
+        qm: &[S],
+        q: &[S],
+        qp: &[S],
+        actuated: &[bool],
+        u: &mut [S],
+        r: &mut [S],
+    ) {
+        let n = q.len();
+        let h = self.h;
+        let w = &self.weights;
+        self.stage_control(qm, q, qp, u);
+        let se = (h * w.effort).sqrt();
+        let sl = w.limit.sqrt();
+        let su = UNACTUATED_WEIGHT.sqrt();
+        let limits = self.model.effort_limits();
+        for i in 0..n {
+            r[i] = if actuated[i] { u[i] * se } else { u[i] * su };
+            let lim = limits[i];
+            let ur = u[i].real();
+            r[n + i] = if ur > lim {
+                (u[i] - lim) * sl
+            } else if ur < -lim {
+                (u[i] + lim) * sl
+            } else {
+                S::zero()
+            };
+        }
+        let lay = self.layout();
+        let p = self.model.task_point(qp);
+        let st = (h * w.task).sqrt();
+        for k in 0..3 {
+            r[lay.task + k] = (p[k] - self.target[k]) * st;
+        }
+        let sv = (h * w.velocity).sqrt();
+        for i in 0..n {
+            r[lay.velocity + i] = (qp[i] - q[i]) * (sv / h);
+        }
+        if let Some(ad) = &self.admm {
+            let s = (0.5 * ad.rho).sqrt();
+            for i in 0..n {
+                r[lay.admm_u + i] = (u[i] - ad.u_ref[t][i]) * s;
+            }
+            let xr = &ad.x_ref[t + 1];
+            for i in 0..n {
+                r[lay.admm_x + i] = (qp[i] - xr[i]) * s;
+                r[lay.admm_x + n + i] = ((qp[i] - q[i]) * (1.0 / h) - xr[n + i]) * s;
+            }
+        }
+    }
+
+    /// Splits a stage's squared residuals into (task cost, ADMM cost).
+    pub(crate) fn split_cost(&self, r: &[f64]) -> (f64, f64) {
+        let o = self.layout().admm_u;
+        let task: f64 = r[..o].iter().map(|x| x * x).sum();
+        let admm: f64 = r[o..].iter().map(|x| x * x).sum();
+        (task, admm)
+    }
+}
+
+/// Offsets of the residual blocks of one stage (the effort block starts at 0).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Layout {
+    pub limit: usize,
+    pub task: usize,
+    pub velocity: usize,
+    pub admm_u: usize,
+    pub admm_x: usize,
+    pub len: usize,
+}
+
+/// Most coordinates a model may have (stack buffers in the hot loop are this long).
+pub const MAX_DOF: usize = 64;

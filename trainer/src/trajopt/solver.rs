@@ -1,0 +1,245 @@
+//! Levenberg–Marquardt on the stacked residuals of a [`Problem`].
+
+use super::band::Band;
+use super::linearize::Linearization;
+use super::{Problem, Solution, MAX_DOF};
+use crate::model::Model;
+
+/// Stopping rules and damping of the Levenberg–Marquardt iteration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SolverOptions {
+    /// Cap on accepted plus rejected steps.
+    pub max_iterations: usize,
+    /// Converged when an accepted step lowers the objective by less than this fraction of it…
+    pub relative_decrease: f64,
+    /// …or when the largest gradient entry is below this (times `1 + objective`).
+    pub gradient_tolerance: f64,
+    /// Initial Marquardt damping, relative to the diagonal of the Gauss–Newton matrix.
+    pub initial_damping: f64,
+    /// How the second-order term of the inverse-dynamics residuals is modelled.
+    pub second_order: SecondOrder,
+}
+
+/// The model of `Σ r_i ∇²r_i` for the control residuals (the task residual's is always exact).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SecondOrder {
+    /// Leave it out: Gauss–Newton. Cheap per iteration; with the task's velocity regularizer it
+    /// converges in about ten iterations on the arm.
+    GaussNewton,
+    /// Exact, by hyper-dual numbers: Newton's method. Several times the cost per iteration,
+    /// fewer iterations near the optimum.
+    Exact,
+}
+
+impl Default for SolverOptions {
+    fn default() -> Self {
+        SolverOptions {
+            max_iterations: 200,
+            relative_decrease: 1e-10,
+            gradient_tolerance: 1e-10,
+            initial_damping: 1e-4,
+            second_order: SecondOrder::GaussNewton,
+        }
+    }
+}
+
+/// Why a problem could not be solved.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SolveError {
+    #[error("invalid problem: {0}")]
+    Invalid(String),
+    #[error("the objective is not finite at the initial guess")]
+    NotFinite,
+}
+
+impl<M: Model> Problem<'_, M> {
+    /// Checks sizes, finiteness and signs; every solve starts with it.
+    pub fn validate(&self) -> Result<(), SolveError> {
+        let n = self.dof();
+        let bad = |s: String| Err(SolveError::Invalid(s));
+        if n == 0 || n > MAX_DOF {
+            return bad(format!(
+                "model has {n} coordinates (1 to {MAX_DOF} supported)"
+            ));
+        }
+        if self.horizon == 0 {
+            return bad("horizon must be at least one step".into());
+        }
+        if !(self.h > 0.0 && self.h.is_finite()) {
+            return bad(format!(
+                "time step must be positive and finite (got {})",
+                self.h
+            ));
+        }
+        if self.q0.len() != n || self.v0.len() != n {
+            return bad(format!(
+                "initial state has {} positions and {} velocities; the model has {n} coordinates",
+                self.q0.len(),
+                self.v0.len()
+            ));
+        }
+        let finite = self
+            .q0
+            .iter()
+            .chain(&self.v0)
+            .chain(&self.target)
+            .all(|x| x.is_finite());
+        if !finite {
+            return bad("initial state or target is not finite".into());
+        }
+        let w = &self.weights;
+        let all = [w.task, w.effort, w.velocity, w.limit];
+        if !(w.effort > 0.0) || all.iter().any(|x| !x.is_finite() || *x < 0.0) {
+            return bad(format!(
+                "weights must be finite and ≥ 0, effort > 0 (got {w:?})"
+            ));
+        }
+        if let Some(ad) = &self.admm {
+            if !(ad.rho >= 0.0 && ad.rho.is_finite()) {
+                return bad(format!("ADMM ρ must be finite and ≥ 0 (got {})", ad.rho));
+            }
+            if ad.x_ref.len() != self.horizon + 1 || ad.x_ref.iter().any(|x| x.len() != 2 * n) {
+                return bad(format!(
+                    "ADMM state reference must be {} rows of {}",
+                    self.horizon + 1,
+                    2 * n
+                ));
+            }
+            if ad.u_ref.len() != self.horizon || ad.u_ref.iter().any(|u| u.len() != n) {
+                return bad(format!(
+                    "ADMM control reference must be {} rows of {n}",
+                    self.horizon
+                ));
+            }
+            if ad
+                .x_ref
+                .iter()
+                .chain(&ad.u_ref)
+                .flatten()
+                .any(|x| !x.is_finite())
+            {
+                return bad("ADMM references are not finite".into());
+            }
+        }
+        Ok(())
+    }
+}
+
+/// `y = A x` for a symmetric band.
+fn band_mul(a: &Band, x: &[f64], y: &mut [f64]) {
+    for (i, yi) in y.iter_mut().enumerate() {
+        let lo = i.saturating_sub(a.kd);
+        let hi = (i + a.kd + 1).min(a.n);
+        *yi = (lo..hi).map(|j| a.get(i, j) * x[j]).sum();
+    }
+}
+
+/// Solves a trajectory problem by Levenberg–Marquardt.
+///
+/// `warm` is an initial guess for `q_1 … q_T` (a previous solution); without it the guess of
+/// [`Problem::initial_guess`] is used. The result reports whether the convergence test was met
+/// within the iteration cap; a solution that did not converge is still the best point found.
+pub fn solve<M: Model>(
+    problem: &Problem<'_, M>,
+    warm: Option<&[Vec<f64>]>,
+    options: &SolverOptions,
+) -> Result<Solution, SolveError> {
+    problem.validate()?;
+    let n = problem.dof();
+    let horizon = problem.horizon;
+    let init: Vec<Vec<f64>> = match warm {
+        Some(w) => {
+            let ok = w.len() == horizon
+                && w.iter()
+                    .all(|q| q.len() == n && q.iter().all(|x| x.is_finite()));
+            if !ok {
+                return Err(SolveError::Invalid(format!(
+                    "warm start must be {horizon} finite rows of {n} positions (q_1 … q_T)"
+                )));
+            }
+            w.to_vec()
+        }
+        None => problem.initial_guess(),
+    };
+    let m = problem.residual_count();
+    let linearize = |qe: &[f64], lin: &mut Linearization| {
+        problem.linearize(qe, true, lin);
+        if options.second_order == SecondOrder::Exact {
+            problem.add_effort_newton_terms(qe, lin);
+        }
+    };
+    let mut qe = problem.extend(&init);
+    let mut lin = Linearization::new(n, m, horizon);
+    let mut trial = Linearization::new(n, m, horizon);
+    linearize(&qe, &mut lin);
+    if !lin.objective().is_finite() {
+        return Err(SolveError::NotFinite);
+    }
+    let off = 2 * n; // the first unknown, q_1, in the extended vector
+    let mut mu = options.initial_damping;
+    let mut nu = 2.0;
+    let mut converged = false;
+    let mut iterations = 0;
+    let mut step = vec![0.0; horizon * n];
+    let mut hstep = vec![0.0; horizon * n];
+    let mut qn = qe.clone();
+    while iterations < options.max_iterations {
+        let f = lin.objective();
+        let grad = &lin.grad[off..];
+        let ginf = grad.iter().fold(0.0_f64, |m, g| m.max(g.abs()));
+        if ginf <= options.gradient_tolerance * (1.0 + f) {
+            converged = true;
+            break;
+        }
+        iterations += 1;
+        let hu = lin.hess.trailing(off);
+        let mut a = hu.clone();
+        a.damp(mu, 1e-12);
+        if a.cholesky().is_err() {
+            // Only possible with the exact Hessian away from a minimum: damp more.
+            mu = (mu * nu).max(1e-12);
+            nu *= 2.0;
+            continue;
+        }
+        for (s, g) in step.iter_mut().zip(grad) {
+            *s = -g;
+        }
+        a.solve(&mut step);
+        band_mul(&hu, &step, &mut hstep);
+        let gs: f64 = step.iter().zip(grad).map(|(s, g)| s * g).sum();
+        let shs: f64 = step.iter().zip(&hstep).map(|(s, h)| s * h).sum();
+        let predicted = -(2.0 * gs + shs);
+        for (i, s) in step.iter().enumerate() {
+            qn[off + i] = qe[off + i] + s;
+        }
+        linearize(&qn, &mut trial);
+        let fnew = trial.objective();
+        if fnew.is_finite() && fnew < f {
+            let gain = (f - fnew) / predicted.max(f64::MIN_POSITIVE);
+            std::mem::swap(&mut qe, &mut qn);
+            std::mem::swap(&mut lin, &mut trial);
+            // Trust the model more when it predicted well. The damping is relative to the
+            // diagonal, which the stiff effort terms make large, so it must be able to fall by
+            // orders of magnitude within a few steps.
+            if gain > 0.75 {
+                mu /= 10.0;
+            } else if gain < 0.25 {
+                mu *= 2.0;
+            }
+            nu = 2.0;
+            if f - fnew <= options.relative_decrease * f {
+                converged = true;
+                break;
+            }
+        } else {
+            mu = (mu * nu).max(1e-12);
+            nu *= 2.0;
+            if mu > 1e16 {
+                // No descent at machine precision along any damped direction: a minimum.
+                converged = true;
+                break;
+            }
+        }
+    }
+    Ok(problem.solution_at(&qe, &lin, iterations, converged))
+}
