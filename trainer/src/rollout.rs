@@ -1,7 +1,13 @@
 //! Forward simulation in the trainer's own model: the semi-implicit Euler step that the
 //! optimizer's finite differences invert exactly.
 //!
-//! `q̈_t = M(q_t)⁻¹ (u_t − ID(q_t, v_t, 0))`, `v_{t+1} = v_t + h q̈_t`, `q_{t+1} = q_t + h v_{t+1}`.
+//! `(M(q_t) + h D) q̈_t = u_t − ID(q_t, v_t, 0) − D v_t`, `v_{t+1} = v_t + h q̈_t`,
+//! `q_{t+1} = q_t + h v_{t+1}`.
+//!
+//! The joint damping `D` acts on the end velocity `v_{t+1}` (implicitly): light distal links
+//! have tiny inertias, and an explicit damping term `h·D/I > 2` would make the step unstable
+//! (it did, on the 5- and 10-link arms). The optimizer's controls are
+//! `u_t = ID(q_t, v_t, a_t) + D v_{t+1}`, so this step is their exact inverse.
 
 use crate::model::Model;
 
@@ -13,7 +19,7 @@ pub fn step<M: Model>(
     v: &[f64],
     u: &[f64],
 ) -> Option<(Vec<f64>, Vec<f64>)> {
-    let a = model.forward_dynamics(q, v, u)?;
+    let a = model.forward_dynamics_implicit(q, v, u, h)?;
     let v1: Vec<f64> = v.iter().zip(&a).map(|(v, a)| v + h * a).collect();
     let q1: Vec<f64> = q.iter().zip(&v1).map(|(q, v)| q + h * v).collect();
     Some((q1, v1))

@@ -153,7 +153,11 @@ impl Model for Chain {
         self.point_position(q, &self.task_point)
     }
 
-    /// Recursive Newton–Euler: τ = M(q) q̈ + c(q, q̇) + g(q) + D q̇.
+    fn joint_damping(&self, i: usize) -> f64 {
+        self.bodies[i].damping
+    }
+
+    /// Recursive Newton–Euler: τ = M(q) q̈ + c(q, q̇) + g(q).
     fn inverse_dynamics<S: Scalar>(&self, q: &[S], v: &[S], a: &[S], tau: &mut [S]) {
         let n = self.bodies.len();
         debug_assert!(q.len() == n && v.len() == n && a.len() == n && tau.len() == n);
@@ -224,7 +228,7 @@ impl Model for Chain {
                 JointKind::Revolute => v_dot(axis, fm[i]),
                 JointKind::Prismatic => v_dot(axis, ff[i]),
             };
-            tau[i] = t + v[i] * b.damping;
+            tau[i] = t;
             if let Some(pi) = b.parent {
                 // Force transform to the parent: f_p = Eᵀ f, n_p = Eᵀ n + r × (Eᵀ f).
                 let fpar = m_tmul_v(&xe[i], ff[i]);

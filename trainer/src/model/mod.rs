@@ -36,9 +36,16 @@ pub trait Model: Send + Sync {
     /// Names of the coordinates, in order (URDF joint names for a [`Chain`]).
     fn joint_names(&self) -> &[String];
 
-    /// Inverse dynamics: the generalized forces that produce acceleration `a` at `(q, v)`,
-    /// including gravity, joint damping and any external force model.
+    /// Inverse dynamics of the rigid bodies: the generalized forces that produce acceleration
+    /// `a` at `(q, v)`, including gravity and any external force model, but not the viscous
+    /// joint damping of [`Model::joint_damping`] (which the time discretization treats
+    /// implicitly, see [`crate::rollout`]).
     fn inverse_dynamics<S: Scalar>(&self, q: &[S], v: &[S], a: &[S], tau: &mut [S]);
+
+    /// Viscous damping of coordinate `i` (N·m·s/rad or N·s/m): a force `−d_i q̇_i`.
+    fn joint_damping(&self, _i: usize) -> f64 {
+        0.0
+    }
 
     /// World position of the task point (hand, tip) at configuration `q`.
     fn task_point<S: Scalar>(&self, q: &[S]) -> [S; 3];
@@ -78,15 +85,34 @@ pub trait Model: Send + Sync {
         (m + mt) * 0.5
     }
 
-    /// Forward dynamics: the acceleration produced by generalized force `tau` at `(q, v)`,
-    /// `q̈ = M(q)⁻¹ (τ − ID(q, v, 0))`. Returns `None` if the mass matrix is not positive definite.
+    /// Forward dynamics in continuous time: the acceleration produced by generalized force `tau`
+    /// at `(q, v)`, `q̈ = M(q)⁻¹ (τ − ID(q, v, 0) − D v)`. `None` if `M` is not positive definite.
     fn forward_dynamics(&self, q: &[f64], v: &[f64], tau: &[f64]) -> Option<Vec<f64>> {
+        self.forward_dynamics_implicit(q, v, tau, 0.0)
+    }
+
+    /// The acceleration of one semi-implicit step of length `h` with the damping taken at the
+    /// end velocity: `(M + h D) q̈ = τ − ID(q, v, 0) − D v`. With `h = 0` it is
+    /// [`Model::forward_dynamics`].
+    fn forward_dynamics_implicit(
+        &self,
+        q: &[f64],
+        v: &[f64],
+        tau: &[f64],
+        h: f64,
+    ) -> Option<Vec<f64>> {
         let n = self.dof();
         let zero = vec![0.0; n];
         let mut bias = vec![0.0; n];
         self.inverse_dynamics(q, v, &zero, &mut bias);
-        let m = self.mass_matrix(q);
-        let rhs = DVector::from_iterator(n, tau.iter().zip(&bias).map(|(t, b)| t - b));
+        let mut m = self.mass_matrix(q);
+        for i in 0..n {
+            m[(i, i)] += h * self.joint_damping(i);
+        }
+        let rhs = DVector::from_iterator(
+            n,
+            (0..n).map(|i| tau[i] - bias[i] - self.joint_damping(i) * v[i]),
+        );
         let chol = m.cholesky()?;
         Some(chol.solve(&rhs).iter().copied().collect())
     }

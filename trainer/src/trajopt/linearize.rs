@@ -142,8 +142,8 @@ impl<M: Model> Problem<'_, M> {
     /// `Σ_i w_i ∇²u_i(z)` with `w_i = Σ_k r_k ∂r_k/∂u_i`, for every stage: with it, `hess` is
     /// the exact Hessian of the objective (halved).
     ///
-    /// The inverse dynamics are linear in `q̈`, so only the `(q, q̇)` block and the `q`–`q̈` cross
-    /// block are nonzero; they are computed in `(q, q̇, q̈)` coordinates and mapped to the
+    /// The inverse dynamics are linear in `q̈` (and the damping term linear in `z`), so only the
+    /// `(q, q̇)` block and the `q`–`q̈` cross block are nonzero; they are computed in `(q, q̇, q̈)` coordinates and mapped to the
     /// stage's `(q_{t−1}, q_t, q_{t+1})` by the finite-difference matrix.
     pub(crate) fn add_effort_newton_terms(&self, qe: &[f64], lin: &mut Linearization) {
         let n = self.dof();

@@ -3,9 +3,9 @@
 //! The unknowns are the joint positions `q_1 … q_T` (`q_0` and `q_{−1} = q_0 − h·v_0` are fixed by
 //! the initial state). Velocities and accelerations are finite differences,
 //! `v_t = (q_t − q_{t−1})/h`, `a_t = (q_{t+1} − 2q_t + q_{t−1})/h²`, and the controls come from
-//! inverse dynamics, `u_t = ID(q_t, v_t, a_t)`. This is the exact inverse of the semi-implicit
-//! Euler step of [`crate::rollout`], so rolling the optimized controls forward reproduces the
-//! optimized states.
+//! inverse dynamics, `u_t = ID(q_t, v_t, a_t) + D v_{t+1}` (joint damping at the end velocity).
+//! This is the exact inverse of the semi-implicit Euler step of [`crate::rollout`], so rolling the
+//! optimized controls forward reproduces the optimized states.
 //!
 //! The objective is a sum of squared residuals, the task cost of [`crate::task`] plus the two ADMM
 //! terms of eq. (4), `ρ/2‖x_t − x̄_t‖² + ρ/2‖u_t − ū_t‖²`, minimized by Levenberg–Marquardt on the
@@ -16,6 +16,8 @@ mod gains;
 pub mod init;
 mod linearize;
 mod solver;
+#[cfg(test)]
+mod tests;
 
 pub use gains::feedback_gains;
 pub use solver::{solve, SecondOrder, SolveError, SolverOptions};
@@ -144,6 +146,13 @@ impl<'a, M: Model> Problem<'a, M> {
             a[i] = (qp[i] - q[i] * 2.0 + qm[i]) * ih2;
         }
         self.model.inverse_dynamics(q, &v[..n], &a[..n], u);
+        // Joint damping at the end velocity v_{t+1}: see `crate::rollout`.
+        for i in 0..n {
+            let d = self.model.joint_damping(i);
+            if d != 0.0 {
+                u[i] += (qp[i] - q[i]) * (d * ih);
+            }
+        }
     }
 
     /// The residuals of stage `t` (control `u_t`, state `x_{t+1}`), written into `r`:

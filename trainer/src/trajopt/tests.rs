@@ -1,0 +1,108 @@
+//! Derivative checks of the trajectory objective: the assembled gradient and Hessian against
+//! finite differences.
+
+use super::linearize::Linearization;
+use super::{AdmmTerms, Problem};
+use crate::model::Model;
+use crate::task::{Task, TaskKind, H};
+
+/// An arm problem with every residual block active (ADMM terms included), away from optimum.
+fn setup(task: &Task, horizon: usize) -> (Problem<'_, crate::model::Chain>, Vec<f64>) {
+    let trial = task.sample_trials(7, 1).pop().unwrap();
+    let n = task.model.dof();
+    let mut p = Problem::for_trial(&task.model, &trial, task.weights, H, horizon);
+    p.admm = Some(AdmmTerms {
+        rho: 0.3,
+        x_ref: (0..=horizon)
+            .map(|t| (0..2 * n).map(|i| 0.1 * ((t + i) as f64).sin()).collect())
+            .collect(),
+        u_ref: (0..horizon)
+            .map(|t| (0..n).map(|i| ((t * i) as f64).cos()).collect())
+            .collect(),
+    });
+    let mut guess = p.initial_guess();
+    for (t, q) in guess.iter_mut().enumerate() {
+        for (i, x) in q.iter_mut().enumerate() {
+            *x += 0.05 * ((3 * t + 7 * i) as f64).sin();
+        }
+    }
+    let qe = p.extend(&guess);
+    (p, qe)
+}
+
+fn objective(p: &Problem<'_, crate::model::Chain>, qe: &[f64]) -> f64 {
+    let mut lin = Linearization::new(p.dof(), p.residual_count(), p.horizon);
+    p.linearize(qe, false, &mut lin);
+    lin.objective()
+}
+
+#[test]
+fn gradient_matches_finite_differences() {
+    let task = Task::new(TaskKind::Arm).unwrap();
+    let horizon = 12;
+    let (p, qe) = setup(&task, horizon);
+    let n = p.dof();
+    let mut lin = Linearization::new(n, p.residual_count(), horizon);
+    p.linearize(&qe, true, &mut lin);
+    let eps = 1e-6;
+    let mut worst: f64 = 0.0;
+    for j in 2 * n..qe.len() {
+        let mut a = qe.clone();
+        a[j] += eps;
+        let mut b = qe.clone();
+        b[j] -= eps;
+        // objective = ‖r‖², grad = Jᵀr = ½ ∇objective.
+        let fd = (objective(&p, &a) - objective(&p, &b)) / (2.0 * eps) / 2.0;
+        worst = worst.max((lin.grad[j] - fd).abs() / (1e-3 + fd.abs()));
+    }
+    assert!(worst < 1e-5, "worst relative gradient error {worst:e}");
+}
+
+#[test]
+fn exact_hessian_matches_finite_differences_of_the_gradient() {
+    let task = Task::new(TaskKind::Arm).unwrap();
+    let horizon = 6;
+    let (p, qe) = setup(&task, horizon);
+    let n = p.dof();
+    let m = p.residual_count();
+    let mut lin = Linearization::new(n, m, horizon);
+    p.linearize(&qe, true, &mut lin);
+    p.add_effort_newton_terms(&qe, &mut lin);
+    let grad_at = |x: &[f64]| {
+        let mut l = Linearization::new(n, m, horizon);
+        p.linearize(x, true, &mut l);
+        l.grad
+    };
+    let eps = 1e-6;
+    let mut worst: f64 = 0.0;
+    let mut scale: f64 = 0.0;
+    for j in 2 * n..qe.len() {
+        let mut a = qe.clone();
+        a[j] += eps;
+        let mut b = qe.clone();
+        b[j] -= eps;
+        let (ga, gb) = (grad_at(&a), grad_at(&b));
+        for i in 2 * n..qe.len() {
+            let fd = (ga[i] - gb[i]) / (2.0 * eps);
+            scale = scale.max(fd.abs());
+            worst = worst.max((lin.hess.get(i, j) - fd).abs());
+        }
+    }
+    assert!(
+        worst < 1e-6 * scale,
+        "worst Hessian error {worst:e} (largest entry {scale:e})"
+    );
+    // And the Gauss–Newton matrix alone is measurably different: the test can fail.
+    let mut gn = Linearization::new(n, m, horizon);
+    p.linearize(&qe, true, &mut gn);
+    let mut diff: f64 = 0.0;
+    for i in 2 * n..qe.len() {
+        for j in 2 * n..qe.len() {
+            diff = diff.max((gn.hess.get(i, j) - lin.hess.get(i, j)).abs());
+        }
+    }
+    assert!(
+        diff > 100.0 * worst,
+        "second-order term {diff:e} too small to be checked"
+    );
+}

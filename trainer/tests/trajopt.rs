@@ -1,0 +1,174 @@
+//! Trajectory optimization on the real tasks: it converges, the forward model reproduces what it
+//! optimized, warm starts work, bad problems are refused, and the feedback gains predict how the
+//! re-optimized controls change when the state is perturbed.
+
+use trainer::model::Model;
+use trainer::rollout::open_loop;
+use trainer::task::{Task, TaskKind, H, T};
+use trainer::trajopt::{feedback_gains, solve, Problem, SecondOrder, SolveError, SolverOptions};
+
+fn tight() -> SolverOptions {
+    SolverOptions {
+        max_iterations: 500,
+        relative_decrease: 1e-14,
+        gradient_tolerance: 1e-13,
+        second_order: SecondOrder::Exact,
+        ..SolverOptions::default()
+    }
+}
+
+#[test]
+fn arm_and_nlink_solves_converge_and_reach() {
+    for (kind, count) in [
+        (TaskKind::Arm, 8),
+        (TaskKind::Nlink { links: 2 }, 4),
+        (TaskKind::Nlink { links: 5 }, 3),
+    ] {
+        let task = Task::new(kind).unwrap();
+        for trial in task.sample_trials(11, count) {
+            let p = Problem::for_trial(&task.model, &trial, task.weights, H, T);
+            let s = solve(&p, None, &SolverOptions::default()).unwrap();
+            assert!(s.converged, "{} did not converge", kind.name());
+            assert!(
+                s.task_error < 0.05,
+                "{}: final distance {} m",
+                kind.name(),
+                s.task_error
+            );
+            assert_eq!(s.states.len(), T + 1);
+            assert_eq!(s.controls.len(), T);
+        }
+    }
+}
+
+#[test]
+fn rolling_the_optimized_controls_forward_reproduces_the_optimized_states() {
+    for kind in [TaskKind::Arm, TaskKind::Nlink { links: 5 }] {
+        let task = Task::new(kind).unwrap();
+        let trial = task.sample_trials(3, 1).pop().unwrap();
+        let p = Problem::for_trial(&task.model, &trial, task.weights, H, T);
+        let s = solve(&p, None, &SolverOptions::default()).unwrap();
+        let rolled = open_loop(&task.model, H, &trial.q0, &trial.v0, &s.controls).unwrap();
+        let mut worst: f64 = 0.0;
+        for (a, b) in rolled.iter().zip(&s.states) {
+            let norm = b.iter().map(|x| x * x).sum::<f64>().sqrt().max(1.0);
+            let diff = a
+                .iter()
+                .zip(b)
+                .map(|(x, y)| (x - y).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            worst = worst.max(diff / norm);
+        }
+        println!(
+            "{}: rollout deviates from the optimized states by {worst:e} (relative)",
+            kind.name()
+        );
+        assert!(
+            worst < 1e-8,
+            "{}: rollout deviates by {worst:e} relative",
+            kind.name()
+        );
+    }
+}
+
+#[test]
+fn warm_start_from_the_solution_stops_at_once_and_a_nearby_problem_is_cheaper_warm() {
+    let task = Task::new(TaskKind::Arm).unwrap();
+    let trial = task.sample_trials(1, 1).pop().unwrap();
+    let mut p = Problem::for_trial(&task.model, &trial, task.weights, H, T);
+    let o = SolverOptions::default();
+    let cold = solve(&p, None, &o).unwrap();
+    let again = solve(&p, Some(&cold.q[1..]), &o).unwrap();
+    assert!(
+        again.iterations <= 2,
+        "{} iterations from the optimum",
+        again.iterations
+    );
+    assert!((again.cost - cold.cost).abs() <= 1e-8 * cold.cost);
+    p.target[1] += 0.02;
+    let warm = solve(&p, Some(&cold.q[1..]), &o).unwrap();
+    let cold2 = solve(&p, None, &o).unwrap();
+    assert!(warm.converged && cold2.converged);
+    assert!(
+        (warm.cost - cold2.cost).abs() < 1e-6 * cold2.cost,
+        "{} vs {}",
+        warm.cost,
+        cold2.cost
+    );
+    assert!(
+        warm.iterations < cold2.iterations,
+        "warm {} cold {}",
+        warm.iterations,
+        cold2.iterations
+    );
+}
+
+#[test]
+fn invalid_problems_are_refused_with_a_reason() {
+    let task = Task::new(TaskKind::Arm).unwrap();
+    let trial = task.sample_trials(0, 1).pop().unwrap();
+    let base = Problem::for_trial(&task.model, &trial, task.weights, H, T);
+    let o = SolverOptions::default();
+    let mut p = base.clone();
+    p.target[2] = f64::NAN;
+    assert!(matches!(solve(&p, None, &o), Err(SolveError::Invalid(m)) if m.contains("not finite")));
+    let mut p = base.clone();
+    p.q0.pop();
+    assert!(
+        matches!(solve(&p, None, &o), Err(SolveError::Invalid(m)) if m.contains("coordinates"))
+    );
+    let mut p = base.clone();
+    p.weights.effort = 0.0;
+    assert!(matches!(solve(&p, None, &o), Err(SolveError::Invalid(m)) if m.contains("effort")));
+    let p = base.clone();
+    let short = vec![vec![0.0; 4]; T - 1];
+    assert!(
+        matches!(solve(&p, Some(&short), &o), Err(SolveError::Invalid(m)) if m.contains("warm start"))
+    );
+}
+
+/// The gain K_t predicts the first control of the problem re-optimized from a perturbed state
+/// x_t + δ: central differences over ±δ along each state direction, against K_t·e_j.
+#[test]
+fn arm_gains_predict_the_reoptimized_control() {
+    let task = Task::new(TaskKind::Arm).unwrap();
+    let n = task.model.dof();
+    let trial = task.sample_trials(2, 1).pop().unwrap();
+    let p = Problem::for_trial(&task.model, &trial, task.weights, H, T);
+    let s = solve(&p, None, &tight()).unwrap();
+    assert!(s.converged);
+    let gains = feedback_gains(&p, &s).unwrap();
+    let mut worst: f64 = 0.0;
+    for t in [0, 25, 60, 95] {
+        let x = &s.states[t];
+        // The tail problem from step t with the state perturbed: horizon T − t.
+        let reopt = |dx: &[f64]| {
+            let mut tail = p.clone();
+            tail.horizon = T - t;
+            tail.q0 = (0..n).map(|i| x[i] + dx[i]).collect();
+            tail.v0 = (0..n).map(|i| x[n + i] + dx[n + i]).collect();
+            let warm: Vec<Vec<f64>> = s.q[t + 1..].to_vec();
+            let r = solve(&tail, Some(&warm), &tight()).unwrap();
+            assert!(r.converged);
+            r.controls[0].clone()
+        };
+        for j in 0..2 * n {
+            let delta = if j < n { 1e-4 } else { 1e-3 };
+            let mut dp = vec![0.0; 2 * n];
+            dp[j] = delta;
+            let mut dm = vec![0.0; 2 * n];
+            dm[j] = -delta;
+            let (up, um) = (reopt(&dp), reopt(&dm));
+            let fd: Vec<f64> = (0..n).map(|i| (up[i] - um[i]) / (2.0 * delta)).collect();
+            let norm = fd.iter().map(|x| x * x).sum::<f64>().sqrt();
+            let err = (0..n)
+                .map(|i| (gains[t][i][j] - fd[i]).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            worst = worst.max(err / norm.max(1e-3));
+        }
+    }
+    println!("arm gains vs re-optimized controls: worst relative error {worst:e}");
+    assert!(worst < 1e-3, "worst relative gain error {worst:e}");
+}
