@@ -1,14 +1,107 @@
-//! `trainer bench`: medians of the optimizer's hot paths.
+//! `trainer bench`: medians of the optimizer's hot paths, single-threaded.
+//!
+//! For each task it times, on the same trial every repetition: a cold solve (from the
+//! inverse-kinematics guess), a warm-started solve after the target moves by 1 cm, and the
+//! feedback gains of the solved trajectory.
 
-use anyhow::Result;
+use std::time::Instant;
+
+use anyhow::{bail, Result};
+
+use crate::task::{Task, TaskKind, H, T};
+use crate::trajopt::{feedback_gains, solve, Problem, SolverOptions};
 
 #[derive(Debug, clap::Args)]
 pub struct BenchArgs {
-    /// Repetitions of each measurement.
-    #[arg(long, default_value_t = 20)]
+    /// Repetitions of each measurement (the median is printed).
+    #[arg(long, default_value_t = 15)]
     pub reps: usize,
+    /// Trial seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
 }
 
-pub fn run(_args: BenchArgs) -> Result<()> {
+/// Median and iteration count of one measured operation.
+struct Timing {
+    median_ms: f64,
+    iterations: usize,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+fn time<F: FnMut() -> Result<usize>>(reps: usize, mut f: F) -> Result<Timing> {
+    let mut samples = Vec::with_capacity(reps);
+    let mut iterations = 0;
+    for _ in 0..reps {
+        let start = Instant::now();
+        iterations = f()?;
+        samples.push(start.elapsed().as_secs_f64() * 1e3);
+    }
+    Ok(Timing {
+        median_ms: median(samples),
+        iterations,
+    })
+}
+
+pub fn run(args: BenchArgs) -> Result<()> {
+    if args.reps == 0 {
+        bail!("--reps must be at least 1");
+    }
+    println!(
+        "trajectory optimization, T = {T}, h = {H} s, one thread, median of {} runs (seed {})",
+        args.reps, args.seed
+    );
+    println!(
+        "{:<8} {:>16} {:>20} {:>10} {:>18}",
+        "task", "cold solve (its)", "warm +1 cm (its)", "gains", "cold solve + gains"
+    );
+    for kind in [
+        TaskKind::Arm,
+        TaskKind::Nlink { links: 2 },
+        TaskKind::Nlink { links: 5 },
+        TaskKind::Nlink { links: 10 },
+    ] {
+        let task = Task::new(kind)?;
+        let trial = task.sample_trials(args.seed, 1).pop().expect("one trial");
+        let problem = Problem::for_trial(&task.model, &trial, task.weights, H, T);
+        let options = SolverOptions::default();
+        let solution = solve(&problem, None, &options)?;
+        let cold = time(
+            args.reps,
+            || Ok(solve(&problem, None, &options)?.iterations),
+        )?;
+        let mut moved = problem.clone();
+        moved.target[0] += 0.01;
+        let warm = time(args.reps, || {
+            Ok(solve(&moved, Some(&solution.q[1..]), &options)?.iterations)
+        })?;
+        let gains = time(args.reps, || {
+            feedback_gains(&problem, &solution)?;
+            Ok(0)
+        })?;
+        let both = time(args.reps, || {
+            let s = solve(&problem, None, &options)?;
+            feedback_gains(&problem, &s)?;
+            Ok(s.iterations)
+        })?;
+        println!(
+            "{:<8} {:>10.2} ms ({:>2}) {:>13.2} ms ({:>2}) {:>7.2} ms {:>15.2} ms",
+            kind.name(),
+            cold.median_ms,
+            cold.iterations,
+            warm.median_ms,
+            warm.iterations,
+            gains.median_ms,
+            both.median_ms
+        );
+    }
     Ok(())
 }

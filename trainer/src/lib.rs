@@ -2,6 +2,9 @@
 //! and the locally optimal feedback gains of each trajectory (Mordatch & Todorov, RSS 2014,
 //! sections II–III).
 
+// Numerical kernels index several arrays with one counter; iterator chains would hide that.
+#![allow(clippy::needless_range_loop)]
+
 pub mod bench;
 pub mod cli;
 pub mod model;

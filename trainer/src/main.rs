@@ -9,9 +9,17 @@ fn main() -> std::process::ExitCode {
             return std::process::ExitCode::SUCCESS;
         }
         Err(e) => {
-            // One clear line, not a page of usage.
+            // One clear line, not a page of usage (but keep the list of valid values).
             let text = e.to_string();
-            eprintln!("{}", text.lines().next().unwrap_or("invalid arguments"));
+            let first = text.lines().next().unwrap_or("error: invalid arguments");
+            match text
+                .lines()
+                .map(str::trim)
+                .find(|l| l.starts_with("[possible values"))
+            {
+                Some(values) => eprintln!("{first} {values}"),
+                None => eprintln!("{first}"),
+            }
             return std::process::ExitCode::from(2);
         }
     };

@@ -121,7 +121,7 @@ pub fn load_urdf_str(xml: &str, task_link: &str) -> Result<Chain, UrdfError> {
                 Some(kind) => {
                     let a = j.axis.xyz.0;
                     let norm = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
-                    if !(norm > 1e-12) || !norm.is_finite() {
+                    if norm.is_nan() || norm <= 1e-12 || !norm.is_finite() {
                         return Err(UrdfError::ZeroAxis {
                             joint: j.name.clone(),
                         });

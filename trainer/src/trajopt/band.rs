@@ -100,7 +100,7 @@ impl Band {
                 let l = self.data[j * w + (j - k)];
                 s -= l * l;
             }
-            if !(s > 0.0) || !s.is_finite() {
+            if s.is_nan() || s <= 0.0 || !s.is_finite() {
                 return Err(NotPositiveDefinite(j));
             }
             let ljj = s.sqrt();

@@ -63,7 +63,7 @@ impl<M: Model> Problem<'_, M> {
             let z = &qe[t * n..t * n + nz];
             let r = &mut lin.res[t * m..(t + 1) * m];
             if !jac {
-                self.stage_residuals(t, &z[..n], &z[n..2 * n], &z[2 * n..], &actuated, &mut u, r);
+                self.stage_residuals(t, z, &actuated, &mut u, r);
             } else {
                 let du = &mut lin.du[t * n * nz..(t + 1) * n * nz];
                 // One forward-mode pass per unknown of the stage: column d of the Jacobian.
@@ -72,9 +72,7 @@ impl<M: Model> Problem<'_, M> {
                 }
                 for d in 0..nz {
                     zd[d].eps = 1.0;
-                    let (a, rest) = zd.split_at(n);
-                    let (b, c) = rest.split_at(n);
-                    self.stage_residuals(t, a, b, c, &actuated, &mut ud, &mut rd);
+                    self.stage_residuals(t, &zd, &actuated, &mut ud, &mut rd);
                     zd[d].eps = 0.0;
                     for i in 0..m {
                         jr[i * nz + d] = rd[i].eps;

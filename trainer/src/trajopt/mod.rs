@@ -157,17 +157,18 @@ impl<'a, M: Model> Problem<'a, M> {
 
     /// The residuals of stage `t` (control `u_t`, state `x_{t+1}`), written into `r`:
     /// `[effort (n) | limit (n) | task (3) | velocity (n) | ADMM control (n) | ADMM state (2n)]`.
+    /// `z = (q_{t−1}, q_t, q_{t+1})`; `u` receives the control.
     pub(crate) fn stage_residuals<S: Scalar>(
         &self,
         t: usize,
-        qm: &[S],
-        q: &[S],
-        qp: &[S],
+        z: &[S],
         actuated: &[bool],
         u: &mut [S],
         r: &mut [S],
     ) {
-        let n = q.len();
+        let n = self.dof();
+        let (qm, rest) = z.split_at(n);
+        let (q, qp) = rest.split_at(n);
         let h = self.h;
         let w = &self.weights;
         self.stage_control(qm, q, qp, u);

@@ -89,7 +89,7 @@ impl<M: Model> Problem<'_, M> {
         }
         let w = &self.weights;
         let all = [w.task, w.effort, w.velocity, w.limit];
-        if !(w.effort > 0.0) || all.iter().any(|x| !x.is_finite() || *x < 0.0) {
+        if w.effort.is_nan() || w.effort <= 0.0 || all.iter().any(|x| !x.is_finite() || *x < 0.0) {
             return bad(format!(
                 "weights must be finite and ≥ 0, effort > 0 (got {w:?})"
             ));
