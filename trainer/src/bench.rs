@@ -16,9 +16,13 @@ pub struct BenchArgs {
     /// Repetitions of each measurement (the median is printed).
     #[arg(long, default_value_t = 15)]
     pub reps: usize,
-    /// Trial seed.
+    /// Trial seed of the timed problems.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Also solve this many different trials per task once each and summarize them
+    /// (0 to skip).
+    #[arg(long, default_value_t = 20)]
+    pub sweep: usize,
 }
 
 /// Median and iteration count of one measured operation.
@@ -101,6 +105,50 @@ pub fn run(args: BenchArgs) -> Result<()> {
             warm.iterations,
             gains.median_ms,
             both.median_ms
+        );
+    }
+    if args.sweep > 0 {
+        sweep(args.sweep)?;
+    }
+    Ok(())
+}
+
+/// Cold solve plus gains on `count` different trials per task: the spread over problems.
+fn sweep(count: usize) -> Result<()> {
+    println!("\ncold solve + gains over {count} trials (the first {count} of seed 0), one thread");
+    println!(
+        "{:<8} {:>10} {:>10} {:>10} {:>10} {:>14} {:>14}",
+        "task", "median ms", "max ms", "mean its", "max its", "mean dist mm", "max dist mm"
+    );
+    for kind in [
+        TaskKind::Arm,
+        TaskKind::Nlink { links: 2 },
+        TaskKind::Nlink { links: 5 },
+        TaskKind::Nlink { links: 10 },
+    ] {
+        let task = Task::new(kind)?;
+        let options = SolverOptions::default();
+        let (mut ms, mut its, mut dist) = (Vec::new(), Vec::new(), Vec::new());
+        for trial in task.sample_trials(0, count) {
+            let problem = Problem::for_trial(&task.model, &trial, task.weights, H, T);
+            let start = Instant::now();
+            let s = solve(&problem, None, &options)?;
+            feedback_gains(&problem, &s)?;
+            ms.push(start.elapsed().as_secs_f64() * 1e3);
+            its.push(s.iterations as f64);
+            dist.push(s.task_error * 1e3);
+        }
+        let max = |v: &[f64]| v.iter().copied().fold(f64::MIN, f64::max);
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        println!(
+            "{:<8} {:>10.2} {:>10.2} {:>10.1} {:>10.0} {:>14.2} {:>14.2}",
+            kind.name(),
+            median(ms.clone()),
+            max(&ms),
+            mean(&its),
+            max(&its),
+            mean(&dist),
+            max(&dist)
         );
     }
     Ok(())

@@ -236,3 +236,39 @@ fn gravity_torque_of_the_horizontal_arm_is_weight_times_lever() {
         tau[3]
     );
 }
+
+/// A cart-pole (prismatic cart along x, pole hinged about y): the prismatic path of the
+/// recursion, against the Lagrangian equations of motion derived by hand.
+#[test]
+fn cart_pole_matches_lagrangian_equations_of_motion() {
+    let (mc, mp, l, inertia) = (1.5, 0.4, 0.35, 0.02);
+    let xml = format!(
+        r#"<robot name="cartpole">
+  <link name="rail"/>
+  <joint name="slider" type="prismatic"><parent link="rail"/><child link="cart"/>
+    <axis xyz="1 0 0"/><limit lower="-2" upper="2" effort="50" velocity="5"/></joint>
+  <link name="cart"><inertial><mass value="{mc}"/>
+    <inertia ixx="0.1" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.1"/></inertial></link>
+  <joint name="hinge" type="continuous"><parent link="cart"/><child link="pole"/>
+    <axis xyz="0 1 0"/></joint>
+  <link name="pole"><inertial><origin xyz="0 0 {}"/><mass value="{mp}"/>
+    <inertia ixx="0.01" ixy="0" ixz="0" iyy="{inertia}" iyz="0" izz="0.01"/></inertial></link>
+</robot>"#,
+        -l
+    );
+    let m = load_urdf_str(&xml, "pole").unwrap();
+    let g = 9.81;
+    for (q, v, a) in [
+        ([0.2_f64, 0.4], [0.5, -1.3], [0.7, 2.1]),
+        ([-0.5, 2.6], [-1.0, 0.8], [-2.0, 0.3]),
+    ] {
+        let (th, thd) = (q[1], v[1]);
+        let (xdd, thdd) = (a[0], a[1]);
+        let f = (mc + mp) * xdd - mp * l * th.cos() * thdd + mp * l * th.sin() * thd * thd;
+        let t = -mp * l * th.cos() * xdd + (mp * l * l + inertia) * thdd + mp * g * l * th.sin();
+        let mut tau = [0.0; 2];
+        m.inverse_dynamics(&q, &v, &a, &mut tau);
+        assert!((tau[0] - f).abs() < 1e-12, "cart force {} vs {f}", tau[0]);
+        assert!((tau[1] - t).abs() < 1e-12, "pole torque {} vs {t}", tau[1]);
+    }
+}

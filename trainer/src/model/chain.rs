@@ -87,13 +87,25 @@ impl Chain {
     #[inline]
     fn joint_transform<S: Scalar>(&self, i: usize, q: S) -> (M3<S>, V3<S>) {
         let b = &self.bodies[i];
-        let rt: M3<S> = m_c(&b.rot_tree);
         let pt: V3<S> = v_c(b.pos_tree);
+        let identity = b.rot_tree == IDENTITY3;
         match b.kind {
-            JointKind::Revolute => (m_mul_m(&rt, &axis_angle(b.axis, q)), pt),
+            JointKind::Revolute => {
+                let rj = axis_angle(b.axis, q);
+                if identity {
+                    (rj, pt)
+                } else {
+                    (cm_mul_m(&b.rot_tree, &rj), pt)
+                }
+            }
             JointKind::Prismatic => {
-                let d = m_mul_v(&rt, v_scale(v_c(b.axis), q));
-                (rt, v_add(pt, d))
+                let d = c_scale(b.axis, q);
+                let d = if identity {
+                    d
+                } else {
+                    cm_mul_v(&b.rot_tree, d)
+                };
+                (m_c(&b.rot_tree), v_add(pt, d))
             }
         }
     }
@@ -161,83 +173,93 @@ impl Model for Chain {
     fn inverse_dynamics<S: Scalar>(&self, q: &[S], v: &[S], a: &[S], tau: &mut [S]) {
         let n = self.bodies.len();
         debug_assert!(q.len() == n && v.len() == n && a.len() == n && tau.len() == n);
-        // Per body: rotation parent→body (E = Rᵀ), body origin in parent coordinates,
-        // spatial velocity (w, vl), spatial acceleration (al, aa), spatial force (fn_, ff).
-        let mut xe: Vec<M3<S>> = Vec::with_capacity(n);
-        let mut xr: Vec<V3<S>> = Vec::with_capacity(n);
-        let mut w: Vec<V3<S>> = Vec::with_capacity(n);
-        let mut vl: Vec<V3<S>> = Vec::with_capacity(n);
-        let mut aw: Vec<V3<S>> = Vec::with_capacity(n);
-        let mut al: Vec<V3<S>> = Vec::with_capacity(n);
-        let mut fm: Vec<V3<S>> = Vec::with_capacity(n);
-        let mut ff: Vec<V3<S>> = Vec::with_capacity(n);
         // The base accelerates upward at g: gravity acts on every body through the recursion.
         let base_acc: V3<S> = v_c([-self.gravity[0], -self.gravity[1], -self.gravity[2]]);
-
+        // One allocation per call; every entry is written before it is read.
+        let mut st: Vec<RneaBody<S>> = Vec::with_capacity(n);
         for i in 0..n {
             let b = &self.bodies[i];
+            // R: body orientation in the parent, p: body origin in parent coordinates.
             let (r, p) = self.joint_transform(i, q[i]);
-            // E = Rᵀ maps parent coordinates to body coordinates.
-            let e = [
-                [r[0][0], r[1][0], r[2][0]],
-                [r[0][1], r[1][1], r[2][1]],
-                [r[0][2], r[1][2], r[2][2]],
-            ];
             let (wp, vp, awp, alp) = match b.parent {
                 None => (v_zero(), v_zero(), v_zero(), base_acc),
-                Some(pi) => (w[pi], vl[pi], aw[pi], al[pi]),
+                Some(pi) => {
+                    let s = &st[pi];
+                    (s.w, s.v, s.aw, s.al)
+                }
             };
-            // Motion transform X = [E 0; −E r× E].
-            let xw = m_mul_v(&e, wp);
-            let xv = m_mul_v(&e, v_sub(vp, v_cross(p, wp)));
-            let xaw = m_mul_v(&e, awp);
-            let xal = m_mul_v(&e, v_sub(alp, v_cross(p, awp)));
-            let axis: V3<S> = v_c(b.axis);
-            // Joint motion S q̇ and S q̈.
-            let (sw, sv, sdw, sdv) = match b.kind {
+            // Motion transform to the body: ω' = Rᵀω, v' = Rᵀ(v − p × ω).
+            let xw = m_tmul_v(&r, wp);
+            let xv = m_tmul_v(&r, v_sub(vp, v_cross(p, wp)));
+            let xaw = m_tmul_v(&r, awp);
+            let xal = m_tmul_v(&r, v_sub(alp, v_cross(p, awp)));
+            // Joint motion S q̇ and S q̈, and a_i = X a_p + S q̈ + v_i ×m (S q̇) with
+            // (ω, v) ×m (ω', v') = (ω × ω', ω × v' + v × ω').
+            let (wi, vi, awi, ali) = match b.kind {
                 JointKind::Revolute => {
-                    (v_scale(axis, v[i]), v_zero(), v_scale(axis, a[i]), v_zero())
+                    let sw = c_scale(b.axis, v[i]);
+                    let wi = v_add(xw, sw);
+                    let awi = v_add(v_add(xaw, c_scale(b.axis, a[i])), v_cross(wi, sw));
+                    let ali = v_add(xal, v_cross(xv, sw));
+                    (wi, xv, awi, ali)
                 }
                 JointKind::Prismatic => {
-                    (v_zero(), v_scale(axis, v[i]), v_zero(), v_scale(axis, a[i]))
+                    let sv = c_scale(b.axis, v[i]);
+                    let vi = v_add(xv, sv);
+                    let ali = v_add(v_add(xal, c_scale(b.axis, a[i])), v_cross(xw, sv));
+                    (xw, vi, xaw, ali)
                 }
             };
-            let wi = v_add(xw, sw);
-            let vi = v_add(xv, sv);
-            // a_i = X a_p + S q̈ + v_i ×m (S q̇), with (ω, v) ×m (ω', v') = (ω×ω', ω×v' + v×ω').
-            let awi = v_add(v_add(xaw, sdw), v_cross(wi, sw));
-            let ali = v_add(v_add(xal, sdv), v_add(v_cross(wi, sv), v_cross(vi, sw)));
             // f = I a + v ×* (I v).
             let (ha, hl) = self.spatial_inertia_mul(i, wi, vi);
             let (ia, il) = self.spatial_inertia_mul(i, awi, ali);
-            let fmi = v_add(ia, v_add(v_cross(wi, ha), v_cross(vi, hl)));
-            let ffi = v_add(il, v_cross(wi, hl));
-            xe.push(e);
-            xr.push(p);
-            w.push(wi);
-            vl.push(vi);
-            aw.push(awi);
-            al.push(ali);
-            fm.push(fmi);
-            ff.push(ffi);
+            let fm = v_add(ia, v_add(v_cross(wi, ha), v_cross(vi, hl)));
+            let ff = v_add(il, v_cross(wi, hl));
+            st.push(RneaBody {
+                r,
+                p,
+                w: wi,
+                v: vi,
+                aw: awi,
+                al: ali,
+                fm,
+                ff,
+            });
         }
         for i in (0..n).rev() {
             let b = &self.bodies[i];
-            let axis: V3<S> = v_c(b.axis);
-            let t = match b.kind {
-                JointKind::Revolute => v_dot(axis, fm[i]),
-                JointKind::Prismatic => v_dot(axis, ff[i]),
+            let (fm, ff) = (st[i].fm, st[i].ff);
+            tau[i] = match b.kind {
+                JointKind::Revolute => c_dot_v(b.axis, fm),
+                JointKind::Prismatic => c_dot_v(b.axis, ff),
             };
-            tau[i] = t;
             if let Some(pi) = b.parent {
-                // Force transform to the parent: f_p = Eᵀ f, n_p = Eᵀ n + r × (Eᵀ f).
-                let fpar = m_tmul_v(&xe[i], ff[i]);
-                let npar = v_add(m_tmul_v(&xe[i], fm[i]), v_cross(xr[i], fpar));
-                fm[pi] = v_add(fm[pi], npar);
-                ff[pi] = v_add(ff[pi], fpar);
+                // Force transform to the parent: f_p = R f, n_p = R n + p × (R f).
+                let fpar = m_mul_v(&st[i].r, ff);
+                let npar = v_add(m_mul_v(&st[i].r, fm), v_cross(st[i].p, fpar));
+                let parent = &mut st[pi];
+                parent.fm = v_add(parent.fm, npar);
+                parent.ff = v_add(parent.ff, fpar);
             }
         }
     }
+}
+
+/// Per-body state of one Newton–Euler pass, in the body's frame.
+struct RneaBody<S> {
+    /// Orientation of the body in its parent.
+    r: M3<S>,
+    /// Origin of the body in parent coordinates.
+    p: V3<S>,
+    /// Spatial velocity (angular, linear).
+    w: V3<S>,
+    v: V3<S>,
+    /// Spatial acceleration (angular, linear).
+    aw: V3<S>,
+    al: V3<S>,
+    /// Spatial force (moment, force), accumulated from the children.
+    fm: V3<S>,
+    ff: V3<S>,
 }
 
 impl Chain {
@@ -246,10 +268,9 @@ impl Chain {
     #[inline(always)]
     fn spatial_inertia_mul<S: Scalar>(&self, i: usize, w: V3<S>, v: V3<S>) -> (V3<S>, V3<S>) {
         let b = &self.bodies[i];
-        let c: V3<S> = v_c(b.com);
-        let m = S::c(b.mass);
-        let lin = v_scale(v_add(v, v_cross(w, c)), m);
-        let ang = v_add(m_mul_v(&m_c(&b.inertia), w), v_cross(c, lin));
+        let vc = v_add(v, v_cross_c(w, b.com));
+        let lin = [vc[0] * b.mass, vc[1] * b.mass, vc[2] * b.mass];
+        let ang = v_add(cm_mul_v(&b.inertia, w), c_cross_v(b.com, lin));
         (ang, lin)
     }
 }

@@ -90,6 +90,47 @@ pub fn m_mul_m<S: Scalar>(a: &M3<S>, b: &M3<S>) -> M3<S> {
     }
     out
 }
+/// `c · m` for a constant matrix `c`: real × dual products are cheaper than dual × dual.
+#[inline(always)]
+pub fn cm_mul_m<S: Scalar>(c: &[[f64; 3]; 3], m: &M3<S>) -> M3<S> {
+    std::array::from_fn(|i| {
+        std::array::from_fn(|j| m[0][j] * c[i][0] + m[1][j] * c[i][1] + m[2][j] * c[i][2])
+    })
+}
+/// `c · a` for a constant matrix `c`.
+#[inline(always)]
+pub fn cm_mul_v<S: Scalar>(c: &[[f64; 3]; 3], a: V3<S>) -> V3<S> {
+    std::array::from_fn(|i| a[0] * c[i][0] + a[1] * c[i][1] + a[2] * c[i][2])
+}
+/// `a × c` for a constant vector `c`.
+#[inline(always)]
+pub fn v_cross_c<S: Scalar>(a: V3<S>, c: [f64; 3]) -> V3<S> {
+    [
+        a[1] * c[2] - a[2] * c[1],
+        a[2] * c[0] - a[0] * c[2],
+        a[0] * c[1] - a[1] * c[0],
+    ]
+}
+/// `c × a` for a constant vector `c`.
+#[inline(always)]
+pub fn c_cross_v<S: Scalar>(c: [f64; 3], a: V3<S>) -> V3<S> {
+    [
+        a[2] * c[1] - a[1] * c[2],
+        a[0] * c[2] - a[2] * c[0],
+        a[1] * c[0] - a[0] * c[1],
+    ]
+}
+/// `c · a` for a constant vector `c`.
+#[inline(always)]
+pub fn c_dot_v<S: Scalar>(c: [f64; 3], a: V3<S>) -> S {
+    a[0] * c[0] + a[1] * c[1] + a[2] * c[2]
+}
+/// `a · s` for a constant vector `c` scaled by `s`: `c s`.
+#[inline(always)]
+pub fn c_scale<S: Scalar>(c: [f64; 3], s: S) -> V3<S> {
+    [s * c[0], s * c[1], s * c[2]]
+}
+
 /// Lifts a constant matrix.
 #[inline(always)]
 pub fn m_c<S: Scalar>(m: &[[f64; 3]; 3]) -> M3<S> {

@@ -25,6 +25,45 @@ pub(crate) struct Linearization {
     pub admm_cost: f64,
 }
 
+/// Scratch buffers of one stage's control Jacobian, allocated once per linearization.
+struct StageWork {
+    v: Vec<f64>,
+    a: Vec<f64>,
+    qd: Vec<Dual64>,
+    vd: Vec<Dual64>,
+    ad: Vec<Dual64>,
+    td: Vec<Dual64>,
+    id_q: Vec<f64>,
+    id_v: Vec<f64>,
+    mass: Vec<f64>,
+    /// Always zero: the velocity of the mass-matrix evaluations.
+    zero: Vec<f64>,
+    unit: Vec<f64>,
+    bias: Vec<f64>,
+    col: Vec<f64>,
+}
+
+impl StageWork {
+    fn new(n: usize) -> Self {
+        let d = vec![Dual64::from_re(0.0); n];
+        StageWork {
+            v: vec![0.0; n],
+            a: vec![0.0; n],
+            qd: d.clone(),
+            vd: d.clone(),
+            ad: d.clone(),
+            td: d,
+            id_q: vec![0.0; n * n],
+            id_v: vec![0.0; n * n],
+            mass: vec![0.0; n * n],
+            zero: vec![0.0; n],
+            unit: vec![0.0; n],
+            bias: vec![0.0; n],
+            col: vec![0.0; n],
+        }
+    }
+}
+
 impl Linearization {
     pub(crate) fn new(n: usize, m: usize, horizon: usize) -> Self {
         Linearization {
@@ -56,33 +95,56 @@ impl<M: Model> Problem<'_, M> {
         lin.admm_cost = 0.0;
         let mut u = vec![0.0; n];
         let mut jr = vec![0.0; m * nz];
-        let mut zd = vec![Dual64::from_re(0.0); nz];
-        let mut rd = vec![Dual64::from_re(0.0); m];
-        let mut ud = vec![Dual64::from_re(0.0); n];
+        let mut dp = vec![[0.0; 3]; n];
+        let mut work = StageWork::new(n);
+        let lay = self.layout();
+        let h = self.h;
+        let w = &self.weights;
+        let se = (h * w.effort).sqrt();
+        let sl = w.limit.sqrt();
+        let st = (h * w.task).sqrt();
+        let sv = (h * w.velocity).sqrt() / h;
+        let limits = self.model.effort_limits();
         for t in 0..self.horizon {
             let z = &qe[t * n..t * n + nz];
             let r = &mut lin.res[t * m..(t + 1) * m];
-            if !jac {
-                self.stage_residuals(t, z, &actuated, &mut u, r);
-            } else {
+            self.stage_residuals(t, z, &actuated, &mut u, r);
+            if jac {
                 let du = &mut lin.du[t * n * nz..(t + 1) * n * nz];
-                // One forward-mode pass per unknown of the stage: column d of the Jacobian.
-                for (zi, x) in zd.iter_mut().zip(z) {
-                    *zi = Dual64::from_re(*x);
-                }
-                for d in 0..nz {
-                    zd[d].eps = 1.0;
-                    self.stage_residuals(t, &zd, &actuated, &mut ud, &mut rd);
-                    zd[d].eps = 0.0;
-                    for i in 0..m {
-                        jr[i * nz + d] = rd[i].eps;
+                self.control_jacobian(z, &mut work, du);
+                self.task_jacobian(&z[2 * n..], &mut dp);
+                // Rows of the stage Jacobian, from the structure of each residual block.
+                jr.iter_mut().for_each(|x| *x = 0.0);
+                for i in 0..n {
+                    let slope = if actuated[i] {
+                        se
+                    } else {
+                        UNACTUATED_WEIGHT.sqrt()
+                    };
+                    let lim = if u[i].abs() > limits[i] { sl } else { 0.0 };
+                    for d in 0..nz {
+                        jr[i * nz + d] = slope * du[i * nz + d];
+                        jr[(lay.limit + i) * nz + d] = lim * du[i * nz + d];
                     }
+                    // v_{t+1} = (q_{t+1} − q_t)/h
+                    jr[(lay.velocity + i) * nz + 2 * n + i] = sv;
+                    jr[(lay.velocity + i) * nz + n + i] = -sv;
+                }
+                for k in 0..3 {
+                    for j in 0..n {
+                        jr[(lay.task + k) * nz + 2 * n + j] = st * dp[j][k];
+                    }
+                }
+                if let Some(ad) = &self.admm {
+                    let sa = (0.5 * ad.rho).sqrt();
                     for i in 0..n {
-                        du[i * nz + d] = ud[i].eps;
+                        for d in 0..nz {
+                            jr[(lay.admm_u + i) * nz + d] = sa * du[i * nz + d];
+                        }
+                        jr[(lay.admm_x + i) * nz + 2 * n + i] = sa;
+                        jr[(lay.admm_x + n + i) * nz + 2 * n + i] = sa / h;
+                        jr[(lay.admm_x + n + i) * nz + n + i] = -sa / h;
                     }
-                }
-                for i in 0..m {
-                    r[i] = rd[i].re;
                 }
                 let base = t * n;
                 for a in 0..nz {
@@ -106,6 +168,84 @@ impl<M: Model> Problem<'_, M> {
             let (tc, ac) = self.split_cost(r);
             lin.task_cost += tc;
             lin.admm_cost += ac;
+        }
+    }
+
+    /// `∂u_t/∂(q_{t−1}, q_t, q_{t+1})` (row-major `n × 3n`) by the chain rule through
+    /// `v = (q_t − q_{t−1})/h`, `a = (q_{t+1} − 2q_t + q_{t−1})/h²`: `2n` dual passes give
+    /// `∂ID/∂q` and `∂ID/∂v`; the inverse dynamics are affine in `a` with slope `M(q)`, which
+    /// `n + 1` real evaluations give.
+    fn control_jacobian(&self, z: &[f64], w: &mut StageWork, du: &mut [f64]) {
+        let n = self.dof();
+        let nz = 3 * n;
+        let h = self.h;
+        let (qm, rest) = z.split_at(n);
+        let (q, qp) = rest.split_at(n);
+        for i in 0..n {
+            w.v[i] = (q[i] - qm[i]) / h;
+            w.a[i] = (qp[i] - 2.0 * q[i] + qm[i]) / (h * h);
+        }
+        for i in 0..n {
+            w.qd[i] = Dual64::from_re(q[i]);
+            w.vd[i] = Dual64::from_re(w.v[i]);
+            w.ad[i] = Dual64::from_re(w.a[i]);
+        }
+        for d in 0..n {
+            w.qd[d].eps = 1.0;
+            self.model.inverse_dynamics(&w.qd, &w.vd, &w.ad, &mut w.td);
+            w.qd[d].eps = 0.0;
+            for i in 0..n {
+                w.id_q[i * n + d] = w.td[i].eps;
+            }
+            w.vd[d].eps = 1.0;
+            self.model.inverse_dynamics(&w.qd, &w.vd, &w.ad, &mut w.td);
+            w.vd[d].eps = 0.0;
+            for i in 0..n {
+                w.id_v[i * n + d] = w.td[i].eps;
+            }
+        }
+        // M(q): columns ID(q, 0, e_j) − ID(q, 0, 0).
+        w.unit.iter_mut().for_each(|x| *x = 0.0);
+        self.model
+            .inverse_dynamics(q, &w.zero, &w.unit, &mut w.bias);
+        for j in 0..n {
+            w.unit[j] = 1.0;
+            self.model.inverse_dynamics(q, &w.zero, &w.unit, &mut w.col);
+            w.unit[j] = 0.0;
+            for i in 0..n {
+                w.mass[i * n + j] = w.col[i] - w.bias[i];
+            }
+        }
+        let ih = 1.0 / h;
+        let ih2 = ih * ih;
+        for i in 0..n {
+            for j in 0..n {
+                let mij = w.mass[i * n + j];
+                let (gq, gv) = (w.id_q[i * n + j], w.id_v[i * n + j]);
+                let damp = if i == j {
+                    self.model.joint_damping(i) * ih
+                } else {
+                    0.0
+                };
+                du[i * nz + j] = -gv * ih + mij * ih2;
+                du[i * nz + n + j] = gq + gv * ih - 2.0 * mij * ih2 - damp;
+                du[i * nz + 2 * n + j] = mij * ih2 + damp;
+            }
+        }
+    }
+
+    /// `∂p/∂q` of the task point at `q` (`n` dual passes); `dp[j][k] = ∂p_k/∂q_j`.
+    fn task_jacobian(&self, q: &[f64], dp: &mut [[f64; 3]]) {
+        let n = self.dof();
+        let mut qd = [Dual64::from_re(0.0); MAX_DOF];
+        for (a, x) in qd.iter_mut().zip(q) {
+            *a = Dual64::from_re(*x);
+        }
+        for j in 0..n {
+            qd[j].eps = 1.0;
+            let p = self.model.task_point(&qd[..n]);
+            qd[j].eps = 0.0;
+            dp[j] = [p[0].eps, p[1].eps, p[2].eps];
         }
     }
 
