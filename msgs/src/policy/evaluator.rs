@@ -1,0 +1,244 @@
+//! Running a policy: the control and its Jacobian for a state and target, allocation-free.
+
+use super::{Feature, Policy};
+
+/// Why an evaluation was refused (the inputs, never the policy: that was validated on load).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EvalError {
+    #[error("{what} has {got} values, the policy expects {want}")]
+    Size {
+        what: &'static str,
+        got: usize,
+        want: usize,
+    },
+    #[error("{0} is not finite")]
+    NonFinite(&'static str),
+}
+
+/// `ln(1 + eˣ)`, without overflow.
+#[inline]
+pub fn softplus(x: f64) -> f64 {
+    if x > 30.0 {
+        x
+    } else {
+        x.exp().ln_1p()
+    }
+}
+
+/// The derivative of softplus, the logistic function.
+#[inline]
+pub fn sigmoid(x: f64) -> f64 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+/// Scratch space for evaluating one policy; create it once, call it every control period.
+#[derive(Debug, Clone)]
+pub struct Evaluator<'p> {
+    policy: &'p Policy,
+    /// Normalized inputs.
+    z: Vec<f64>,
+    /// Per layer: outputs (activated for hidden layers), pre-activations' slopes.
+    act: Vec<Vec<f64>>,
+    slope: Vec<Vec<f64>>,
+    /// Tangents: ∂(normalized input)/∂(q, v) and per layer ∂(layer output)/∂(q, v), row-major
+    /// `width × 2n`.
+    tz: Vec<f64>,
+    tan: Vec<Vec<f64>>,
+    chain_q: Vec<f64>,
+    chain_jac: Vec<[f64; 3]>,
+}
+
+impl Policy {
+    /// An evaluator for this policy (allocates its buffers once).
+    pub fn evaluator(&self) -> Evaluator<'_> {
+        let d = 2 * self.joints();
+        let nc = self.meta.chain.as_ref().map_or(0, |c| c.joints.len());
+        Evaluator {
+            policy: self,
+            z: vec![0.0; self.inputs()],
+            act: self.layers.iter().map(|l| vec![0.0; l.outputs]).collect(),
+            slope: self.layers.iter().map(|l| vec![0.0; l.outputs]).collect(),
+            tz: vec![0.0; self.inputs() * d],
+            tan: self
+                .layers
+                .iter()
+                .map(|l| vec![0.0; l.outputs * d])
+                .collect(),
+            chain_q: vec![0.0; nc],
+            chain_jac: vec![[0.0; 3]; nc],
+        }
+    }
+}
+
+impl Evaluator<'_> {
+    /// The raw (unclamped) command `u` for joint positions `q` and velocities `v` (in the
+    /// policy's `joint_names` order) and `target`.
+    pub fn control(
+        &mut self,
+        q: &[f64],
+        v: &[f64],
+        target: &[f64; 3],
+        u: &mut [f64],
+    ) -> Result<(), EvalError> {
+        self.run(q, v, target, u, None)
+    }
+
+    /// The command and its Jacobian `∂u/∂(q, v)`, row-major `outputs × 2n`.
+    pub fn control_and_jacobian(
+        &mut self,
+        q: &[f64],
+        v: &[f64],
+        target: &[f64; 3],
+        u: &mut [f64],
+        jac: &mut [f64],
+    ) -> Result<(), EvalError> {
+        let want = self.policy.outputs() * 2 * self.policy.joints();
+        if jac.len() != want {
+            return Err(EvalError::Size {
+                what: "the Jacobian buffer",
+                got: jac.len(),
+                want,
+            });
+        }
+        self.run(q, v, target, u, Some(jac))
+    }
+
+    /// Clamps a command to the policy's control limits, in place.
+    pub fn clamp(&self, u: &mut [f64]) {
+        for (x, l) in u.iter_mut().zip(&self.policy.meta.control_limits) {
+            *x = x.clamp(-l, *l);
+        }
+    }
+
+    fn run(
+        &mut self,
+        q: &[f64],
+        v: &[f64],
+        target: &[f64; 3],
+        u: &mut [f64],
+        jac: Option<&mut [f64]>,
+    ) -> Result<(), EvalError> {
+        let p = self.policy;
+        let n = p.joints();
+        let d = 2 * n;
+        let check = |what, got: usize, want| {
+            if got == want {
+                Ok(())
+            } else {
+                Err(EvalError::Size { what, got, want })
+            }
+        };
+        check("the joint positions", q.len(), n)?;
+        check("the joint velocities", v.len(), n)?;
+        check("the command buffer", u.len(), p.outputs())?;
+        if !q.iter().all(|x| x.is_finite()) {
+            return Err(EvalError::NonFinite("a joint position"));
+        }
+        if !v.iter().all(|x| x.is_finite()) {
+            return Err(EvalError::NonFinite("a joint velocity"));
+        }
+        if !target.iter().all(|x| x.is_finite()) {
+            return Err(EvalError::NonFinite("the target"));
+        }
+        let tangents = jac.is_some();
+        // Features and their derivatives with respect to (q, v).
+        if tangents {
+            self.tz.iter_mut().for_each(|x| *x = 0.0);
+        }
+        let norm = &p.norm;
+        let mut k = 0;
+        for f in &p.meta.features {
+            match f {
+                Feature::JointPositions | Feature::JointVelocities => {
+                    let (src, col0) = if *f == Feature::JointPositions {
+                        (q, 0)
+                    } else {
+                        (v, n)
+                    };
+                    for i in 0..n {
+                        self.z[k + i] = src[i];
+                        if tangents {
+                            self.tz[(k + i) * d + col0 + i] = 1.0;
+                        }
+                    }
+                }
+                Feature::TaskPoint => {
+                    let chain = p.meta.chain.as_ref().expect("validated on load");
+                    for (cq, &i) in self.chain_q.iter_mut().zip(&p.chain_index) {
+                        *cq = q[i];
+                    }
+                    let pt = chain.point_and_jacobian(&self.chain_q, &mut self.chain_jac);
+                    for c in 0..3 {
+                        self.z[k + c] = pt[c];
+                        if tangents {
+                            for (j, &i) in p.chain_index.iter().enumerate() {
+                                self.tz[(k + c) * d + i] += self.chain_jac[j][c];
+                            }
+                        }
+                    }
+                }
+                Feature::Target => self.z[k..k + 3].copy_from_slice(target),
+            }
+            k += f.width(n);
+        }
+        for i in 0..self.z.len() {
+            let s = norm.input_std[i];
+            self.z[i] = (self.z[i] - norm.input_mean[i]) / s;
+            if tangents {
+                for c in 0..d {
+                    self.tz[i * d + c] /= s;
+                }
+            }
+        }
+        // Layers.
+        let last = p.layers.len() - 1;
+        for (li, layer) in p.layers.iter().enumerate() {
+            let (before, after) = self.act.split_at_mut(li);
+            let input: &[f64] = if li == 0 { &self.z } else { &before[li - 1] };
+            let out = &mut after[0];
+            for o in 0..layer.outputs {
+                let row = &layer.weight[o * layer.inputs..(o + 1) * layer.inputs];
+                let a: f64 = layer.bias[o] + row.iter().zip(input).map(|(w, x)| w * x).sum::<f64>();
+                if li == last {
+                    out[o] = a;
+                    self.slope[li][o] = 1.0;
+                } else {
+                    out[o] = softplus(a);
+                    self.slope[li][o] = sigmoid(a);
+                }
+            }
+            if tangents {
+                let (tb, ta) = self.tan.split_at_mut(li);
+                let tin: &[f64] = if li == 0 { &self.tz } else { &tb[li - 1] };
+                let tout = &mut ta[0];
+                for o in 0..layer.outputs {
+                    let s = self.slope[li][o];
+                    let row = &layer.weight[o * layer.inputs..(o + 1) * layer.inputs];
+                    for c in 0..d {
+                        let mut acc = 0.0;
+                        for (i, w) in row.iter().enumerate() {
+                            acc += w * tin[i * d + c];
+                        }
+                        tout[o * d + c] = s * acc;
+                    }
+                }
+            }
+        }
+        let y = &self.act[last];
+        for o in 0..u.len() {
+            u[o] = norm.output_mean[o] + norm.output_std[o] * y[o];
+        }
+        if !u.iter().all(|x| x.is_finite()) {
+            return Err(EvalError::NonFinite("the network output"));
+        }
+        if let Some(jac) = jac {
+            let t = &self.tan[last];
+            for o in 0..u.len() {
+                for c in 0..d {
+                    jac[o * d + c] = norm.output_std[o] * t[o * d + c];
+                }
+            }
+        }
+        Ok(())
+    }
+}

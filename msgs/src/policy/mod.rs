@@ -1,0 +1,289 @@
+//! The policy file: a trained network and everything needed to run it on a robot.
+//!
+//! A safetensors file (see `docs/policy-file.md`). Tensors, all `F64`:
+//! `layer{i}.weight` (`outputs × inputs`, row-major), `layer{i}.bias`, `input_mean`,
+//! `input_std`, `output_mean`, `output_std`. Metadata: `format` = [`FORMAT`],
+//! `format_version` = [`FORMAT_VERSION`], `meta` = the JSON of [`PolicyMeta`], and `checksum`,
+//! an FNV-1a-64 hash of the `meta` text followed by the tensor bytes in name order, so that a
+//! flipped bit anywhere is caught.
+//!
+//! The network is `u = μ_u + σ_u ⊙ N((z − μ_z) / σ_z)` with `z` the input features in file
+//! order and `N` fully connected with softplus hidden units and linear outputs.
+
+mod evaluator;
+mod file;
+pub mod kinematics;
+
+pub use evaluator::{EvalError, Evaluator};
+pub use file::PolicyError;
+pub use kinematics::{ChainJoint, JointType, KinematicChain};
+
+use serde::{Deserialize, Serialize};
+
+/// The `format` metadata value of every policy file.
+pub const FORMAT: &str = "lfc-policy";
+/// The file format version this code reads and writes.
+pub const FORMAT_VERSION: u32 = 1;
+
+/// One block of the network's input vector, in file order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Feature {
+    /// The positions of every joint in `joint_names`, in that order.
+    JointPositions,
+    /// The velocities of every joint in `joint_names`, in that order.
+    JointVelocities,
+    /// The task point (hand, tip) by forward kinematics of `chain`: 3 values.
+    TaskPoint,
+    /// The task target: 3 values.
+    Target,
+}
+
+impl Feature {
+    /// Number of inputs this feature contributes for a robot with `n` joints.
+    pub fn width(&self, n: usize) -> usize {
+        match self {
+            Feature::JointPositions | Feature::JointVelocities => n,
+            Feature::TaskPoint | Feature::Target => 3,
+        }
+    }
+}
+
+/// The hidden-unit activation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Activation {
+    /// `ln(1 + eˣ)`, the smooth rectifier of the paper (section IV-E).
+    Softplus,
+}
+
+/// How the policy was trained (free-form numbers are kept as JSON).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Provenance {
+    /// `regression`, `regression-gains` or `admm`.
+    pub method: String,
+    /// Hyper-parameters, e.g. `{"alpha": 1.0, "hidden": [10, 10]}`.
+    pub hyperparameters: serde_json::Value,
+    /// Number of training trials and samples.
+    pub trials: usize,
+    pub samples: usize,
+    /// Seed of the training trials.
+    pub seed: u64,
+    /// Final loss terms and any costs measured during training.
+    pub results: serde_json::Value,
+}
+
+/// The metadata of a policy file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PolicyMeta {
+    /// Task name, e.g. `arm` or `nlink5`.
+    pub task: String,
+    /// Robot name (the URDF `<robot name>`).
+    pub robot: String,
+    /// The joints whose positions and velocities the policy reads, in input order.
+    pub joint_names: Vec<String>,
+    /// The commanded joints, in output order (a forward command controller's `joints`).
+    pub command_names: Vec<String>,
+    /// The input features, in order.
+    pub features: Vec<Feature>,
+    pub activation: Activation,
+    /// Symmetric limit of each output: commands are clamped to `±limit`.
+    pub control_limits: Vec<f64>,
+    /// The control period the policy was trained for (s).
+    pub period: f64,
+    /// Kinematics of the task point; required if `features` has `task_point`.
+    pub chain: Option<KinematicChain>,
+    pub training: Provenance,
+}
+
+/// One fully connected layer: `y = W x + b`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Layer {
+    pub inputs: usize,
+    pub outputs: usize,
+    /// `outputs × inputs`, row-major.
+    pub weight: Vec<f64>,
+    pub bias: Vec<f64>,
+}
+
+/// Input and output normalization.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Normalization {
+    pub input_mean: Vec<f64>,
+    pub input_std: Vec<f64>,
+    pub output_mean: Vec<f64>,
+    pub output_std: Vec<f64>,
+}
+
+/// A validated policy: build one with [`Policy::new`] or [`Policy::from_bytes`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Policy {
+    meta: PolicyMeta,
+    layers: Vec<Layer>,
+    norm: Normalization,
+    /// For each chain joint, its index in `joint_names`.
+    chain_index: Vec<usize>,
+}
+
+impl Policy {
+    /// Checks every size, name and number, and builds the policy.
+    pub fn new(
+        meta: PolicyMeta,
+        layers: Vec<Layer>,
+        norm: Normalization,
+    ) -> Result<Policy, PolicyError> {
+        let bad = |s: String| Err(PolicyError::Invalid(s));
+        let n = meta.joint_names.len();
+        if n == 0 {
+            return bad("no joints".into());
+        }
+        let mut seen = std::collections::HashSet::new();
+        for name in meta.joint_names.iter().chain(&meta.command_names) {
+            if name.is_empty() {
+                return bad("empty joint name".into());
+            }
+        }
+        for name in &meta.joint_names {
+            if !seen.insert(name) {
+                return bad(format!("joint `{name}` listed twice"));
+            }
+        }
+        if meta.features.is_empty() {
+            return bad("no input features".into());
+        }
+        let n_in: usize = meta.features.iter().map(|f| f.width(n)).sum();
+        let n_out = meta.command_names.len();
+        if n_out == 0 {
+            return bad("no commanded joints".into());
+        }
+        if meta.control_limits.len() != n_out {
+            return bad(format!(
+                "{} control limits for {n_out} commands",
+                meta.control_limits.len()
+            ));
+        }
+        if meta.control_limits.iter().any(|l| l.is_nan() || *l <= 0.0) {
+            return bad("control limits must be positive".into());
+        }
+        if !(meta.period.is_finite() && meta.period > 0.0) {
+            return bad(format!("period must be positive (got {})", meta.period));
+        }
+        let mut chain_index = Vec::new();
+        if meta.features.contains(&Feature::TaskPoint) {
+            let Some(chain) = &meta.chain else {
+                return bad("feature task_point needs a kinematic chain".into());
+            };
+            chain.validate().map_err(PolicyError::Invalid)?;
+            for j in &chain.joints {
+                match meta.joint_names.iter().position(|x| *x == j.joint) {
+                    Some(i) => chain_index.push(i),
+                    None => return bad(format!("chain joint `{}` is not an input joint", j.joint)),
+                }
+            }
+        }
+        if layers.is_empty() {
+            return bad("no layers".into());
+        }
+        let mut width = n_in;
+        for (i, l) in layers.iter().enumerate() {
+            if l.inputs != width
+                || l.weight.len() != l.inputs * l.outputs
+                || l.bias.len() != l.outputs
+                || l.outputs == 0
+            {
+                return Err(PolicyError::Shape(format!(
+                    "layer {i} is {}×{} with {} weights and {} biases, after a layer of width {width}",
+                    l.outputs,
+                    l.inputs,
+                    l.weight.len(),
+                    l.bias.len()
+                )));
+            }
+            if l.weight.iter().chain(&l.bias).any(|x| !x.is_finite()) {
+                return Err(PolicyError::NonFinite(format!("layer{i}")));
+            }
+            width = l.outputs;
+        }
+        if width != n_out {
+            return Err(PolicyError::Shape(format!(
+                "network has {width} outputs for {n_out} commands"
+            )));
+        }
+        let sizes = [
+            ("input_mean", &norm.input_mean, n_in),
+            ("input_std", &norm.input_std, n_in),
+            ("output_mean", &norm.output_mean, n_out),
+            ("output_std", &norm.output_std, n_out),
+        ];
+        for (name, v, want) in sizes {
+            if v.len() != want {
+                return Err(PolicyError::Shape(format!(
+                    "{name} has {} entries, expected {want}",
+                    v.len()
+                )));
+            }
+            if v.iter().any(|x| !x.is_finite()) {
+                return Err(PolicyError::NonFinite(name.into()));
+            }
+        }
+        if norm
+            .input_std
+            .iter()
+            .chain(&norm.output_std)
+            .any(|s| *s <= 0.0)
+        {
+            return bad("normalization scales must be positive".into());
+        }
+        Ok(Policy {
+            meta,
+            layers,
+            norm,
+            chain_index,
+        })
+    }
+
+    pub fn meta(&self) -> &PolicyMeta {
+        &self.meta
+    }
+    pub fn layers(&self) -> &[Layer] {
+        &self.layers
+    }
+    pub fn normalization(&self) -> &Normalization {
+        &self.norm
+    }
+    /// Number of network inputs.
+    pub fn inputs(&self) -> usize {
+        self.layers[0].inputs
+    }
+    /// Number of commands.
+    pub fn outputs(&self) -> usize {
+        self.meta.command_names.len()
+    }
+    /// Number of state joints.
+    pub fn joints(&self) -> usize {
+        self.meta.joint_names.len()
+    }
+
+    /// Refuses a policy made for another robot: the robot must have every joint the policy
+    /// reads and commands (in any order).
+    pub fn check_robot(&self, robot_joints: &[String]) -> Result<(), PolicyError> {
+        let missing: Vec<&String> = self
+            .meta
+            .joint_names
+            .iter()
+            .chain(&self.meta.command_names)
+            .filter(|j| !robot_joints.contains(j))
+            .collect();
+        if missing.is_empty() {
+            Ok(())
+        } else {
+            Err(PolicyError::WrongRobot(format!(
+                "policy for robot `{}` needs joints {:?} that this robot lacks",
+                self.meta.robot, missing
+            )))
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;

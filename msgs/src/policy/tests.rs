@@ -1,0 +1,328 @@
+//! The policy file: round trip, every refusal the loader promises, and the evaluator's
+//! Jacobian against finite differences.
+
+use std::collections::HashMap;
+
+use safetensors::tensor::{Dtype, TensorView};
+
+use super::file::{checksum, tensors};
+use super::*;
+
+fn rot_z(a: f64) -> [[f64; 3]; 3] {
+    let (s, c) = a.sin_cos();
+    [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+}
+
+/// A small arm-like policy: 3 joints, features q, v, task point, target; hidden 5, 4.
+pub(crate) fn sample_policy() -> Policy {
+    let joints: Vec<String> = ["j0", "j1", "j2"].iter().map(|s| s.to_string()).collect();
+    let chain = KinematicChain {
+        joints: vec![
+            ChainJoint {
+                joint: "j0".into(),
+                kind: JointType::Revolute,
+                axis: [0.0, 0.0, 1.0],
+                translation: [0.0, 0.0, 0.1],
+                rotation: rot_z(0.3),
+            },
+            ChainJoint {
+                joint: "j2".into(),
+                kind: JointType::Revolute,
+                axis: [0.0, 1.0, 0.0],
+                translation: [0.4, 0.0, 0.0],
+                rotation: rot_z(-0.2),
+            },
+            ChainJoint {
+                joint: "j1".into(),
+                kind: JointType::Prismatic,
+                axis: [1.0, 0.0, 0.0],
+                translation: [0.3, 0.1, 0.0],
+                rotation: rot_z(0.0),
+            },
+        ],
+        offset: [0.1, 0.0, -0.05],
+    };
+    let n_in = 3 + 3 + 3 + 3;
+    let sizes = [n_in, 5, 4, 3];
+    let mut seed = 1u64;
+    let mut rnd = move || {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+    };
+    let layers = sizes
+        .windows(2)
+        .map(|w| Layer {
+            inputs: w[0],
+            outputs: w[1],
+            weight: (0..w[0] * w[1]).map(|_| rnd()).collect(),
+            bias: (0..w[1]).map(|_| rnd()).collect(),
+        })
+        .collect();
+    let norm = Normalization {
+        input_mean: (0..n_in).map(|i| 0.1 * i as f64).collect(),
+        input_std: (0..n_in).map(|i| 0.5 + 0.1 * i as f64).collect(),
+        output_mean: vec![0.2, -0.1, 0.3],
+        output_std: vec![2.0, 1.5, 0.7],
+    };
+    let meta = PolicyMeta {
+        task: "test".into(),
+        robot: "testbot".into(),
+        joint_names: joints.clone(),
+        command_names: joints,
+        features: vec![
+            Feature::JointPositions,
+            Feature::JointVelocities,
+            Feature::TaskPoint,
+            Feature::Target,
+        ],
+        activation: Activation::Softplus,
+        control_limits: vec![5.0, 6.0, 7.0],
+        period: 0.02,
+        chain: Some(chain),
+        training: Provenance {
+            method: "regression-gains".into(),
+            hyperparameters: serde_json::json!({"alpha": 1.0}),
+            trials: 1,
+            samples: 100,
+            seed: 0,
+            results: serde_json::json!({}),
+        },
+    };
+    Policy::new(meta, layers, norm).unwrap()
+}
+
+/// A file from raw parts, for writing files the writer never would.
+fn raw_file(
+    policy: &Policy,
+    edit: impl FnOnce(&mut HashMap<String, String>, &mut Vec<(String, Vec<usize>, Vec<u8>)>),
+) -> Vec<u8> {
+    let meta_json = serde_json::to_string(policy.meta()).unwrap();
+    let mut ts = tensors(policy);
+    let mut info = HashMap::new();
+    info.insert("format".to_string(), FORMAT.to_string());
+    info.insert("format_version".to_string(), FORMAT_VERSION.to_string());
+    info.insert("meta".to_string(), meta_json);
+    edit(&mut info, &mut ts);
+    ts.sort_by(|a, b| a.0.cmp(&b.0));
+    if !info.contains_key("checksum") {
+        let named: Vec<(String, &[u8])> = ts
+            .iter()
+            .map(|(n, _, b)| (n.clone(), b.as_slice()))
+            .collect();
+        let sum = checksum(&info["meta"], &named);
+        info.insert("checksum".to_string(), sum);
+    }
+    let views: Vec<(String, TensorView)> = ts
+        .iter()
+        .map(|(n, s, b)| {
+            (
+                n.clone(),
+                TensorView::new(Dtype::F64, s.clone(), b).unwrap(),
+            )
+        })
+        .collect();
+    safetensors::serialize(views, Some(info)).unwrap()
+}
+
+#[test]
+fn round_trip_is_exact() {
+    let p = sample_policy();
+    let bytes = p.to_bytes().unwrap();
+    assert_eq!(Policy::from_bytes(&bytes).unwrap(), p);
+    // The writer's own bytes go through the raw path unchanged too.
+    assert_eq!(Policy::from_bytes(&raw_file(&p, |_, _| {})).unwrap(), p);
+}
+
+#[test]
+fn every_truncation_is_refused_as_truncated() {
+    let bytes = sample_policy().to_bytes().unwrap();
+    for len in 0..bytes.len() {
+        match Policy::from_bytes(&bytes[..len]) {
+            Err(PolicyError::Truncated(_)) => {}
+            other => panic!("cut at {len} of {}: {other:?}", bytes.len()),
+        }
+    }
+}
+
+#[test]
+fn every_flipped_byte_is_refused_and_nothing_panics() {
+    let bytes = sample_policy().to_bytes().unwrap();
+    let header_len = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    for i in 0..bytes.len() {
+        let mut b = bytes.clone();
+        b[i] ^= 0x20;
+        let r = Policy::from_bytes(&b);
+        // A flip in the JSON header may still parse (e.g. change a digit of a shape); a flip
+        // in the tensor data always breaks the checksum.
+        if i >= 8 + header_len {
+            assert!(
+                matches!(r, Err(PolicyError::Corrupted(_))),
+                "flip at {i}: {r:?}"
+            );
+        } else if let Ok(p) = r {
+            panic!("flip at {i} accepted: {:?}", p.meta().task);
+        }
+    }
+}
+
+#[test]
+fn unknown_version_and_foreign_files_are_refused_by_name() {
+    let p = sample_policy();
+    let v2 = raw_file(&p, |info, _| {
+        info.insert("format_version".into(), "2".into());
+    });
+    assert!(
+        matches!(Policy::from_bytes(&v2), Err(PolicyError::UnsupportedVersion { found, .. }) if found == "2")
+    );
+    let foreign = raw_file(&p, |info, _| {
+        info.insert("format".into(), "pt".into());
+    });
+    assert!(matches!(
+        Policy::from_bytes(&foreign),
+        Err(PolicyError::NotAPolicy(_))
+    ));
+    let no_meta = raw_file(&p, |info, _| {
+        info.remove("meta");
+        info.insert("checksum".into(), "0".into());
+    });
+    assert!(matches!(
+        Policy::from_bytes(&no_meta),
+        Err(PolicyError::NotAPolicy(_))
+    ));
+}
+
+#[test]
+fn inconsistent_shapes_and_non_finite_weights_are_refused() {
+    let p = sample_policy();
+    // A layer whose input width does not follow the previous layer.
+    let shapes = raw_file(&p, |_, ts| {
+        let w = ts.iter_mut().find(|t| t.0 == "layer1.weight").unwrap();
+        w.1 = vec![2, 10];
+    });
+    assert!(
+        matches!(Policy::from_bytes(&shapes), Err(PolicyError::Shape(_))),
+        "{:?}",
+        Policy::from_bytes(&shapes)
+    );
+    let missing = raw_file(&p, |_, ts| ts.retain(|t| t.0 != "output_std"));
+    assert!(
+        matches!(Policy::from_bytes(&missing), Err(PolicyError::Shape(m)) if m.contains("output_std"))
+    );
+    let nan = raw_file(&p, |_, ts| {
+        let w = ts.iter_mut().find(|t| t.0 == "layer2.bias").unwrap();
+        w.2[..8].copy_from_slice(&f64::NAN.to_le_bytes());
+    });
+    assert!(matches!(Policy::from_bytes(&nan), Err(PolicyError::NonFinite(t)) if t == "layer2"));
+    let inf = raw_file(&p, |_, ts| {
+        let w = ts.iter_mut().find(|t| t.0 == "input_mean").unwrap();
+        w.2[8..16].copy_from_slice(&f64::INFINITY.to_le_bytes());
+    });
+    assert!(
+        matches!(Policy::from_bytes(&inf), Err(PolicyError::NonFinite(t)) if t == "input_mean")
+    );
+}
+
+#[test]
+fn policy_for_another_robot_is_refused() {
+    let p = sample_policy();
+    let ok: Vec<String> = ["j2", "extra", "j0", "j1"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    assert!(p.check_robot(&ok).is_ok());
+    let other: Vec<String> = ["j0", "j1", "elbow"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    assert!(matches!(p.check_robot(&other), Err(PolicyError::WrongRobot(m)) if m.contains("j2")));
+}
+
+#[test]
+fn evaluator_jacobian_matches_finite_differences() {
+    let p = sample_policy();
+    let mut ev = p.evaluator();
+    let q = [0.3, -0.2, 0.7];
+    let v = [0.5, 1.1, -0.4];
+    let target = [0.2, 0.4, -0.1];
+    let mut u = [0.0; 3];
+    let mut jac = [0.0; 18];
+    ev.control_and_jacobian(&q, &v, &target, &mut u, &mut jac)
+        .unwrap();
+    let mut u2 = [0.0; 3];
+    ev.control(&q, &v, &target, &mut u2).unwrap();
+    assert_eq!(u, u2);
+    let eps = 1e-6;
+    for c in 0..6 {
+        let (mut qp, mut vp, mut qm, mut vm) = (q, v, q, v);
+        if c < 3 {
+            qp[c] += eps;
+            qm[c] -= eps;
+        } else {
+            vp[c - 3] += eps;
+            vm[c - 3] -= eps;
+        }
+        let (mut up, mut um) = ([0.0; 3], [0.0; 3]);
+        ev.control(&qp, &vp, &target, &mut up).unwrap();
+        ev.control(&qm, &vm, &target, &mut um).unwrap();
+        for o in 0..3 {
+            let fd = (up[o] - um[o]) / (2.0 * eps);
+            assert!(
+                (jac[o * 6 + c] - fd).abs() < 1e-7 * (1.0 + fd.abs()),
+                "∂u{o}/∂x{c}: {} vs {fd}",
+                jac[o * 6 + c]
+            );
+        }
+    }
+}
+
+#[test]
+fn kinematic_chain_jacobian_matches_finite_differences() {
+    let chain = sample_policy().meta().chain.clone().unwrap();
+    let q = [0.4, -1.1, 0.25];
+    let mut jac = [[0.0; 3]; 3];
+    chain.point_and_jacobian(&q, &mut jac);
+    let eps = 1e-6;
+    let mut scratch = [[0.0; 3]; 3];
+    for j in 0..3 {
+        let (mut qp, mut qm) = (q, q);
+        qp[j] += eps;
+        qm[j] -= eps;
+        let a = chain.point_and_jacobian(&qp, &mut scratch);
+        let b = chain.point_and_jacobian(&qm, &mut scratch);
+        for k in 0..3 {
+            let fd = (a[k] - b[k]) / (2.0 * eps);
+            assert!((jac[j][k] - fd).abs() < 1e-8, "∂p{k}/∂q{j}");
+        }
+    }
+}
+
+#[test]
+fn evaluator_refuses_wrong_sizes_and_non_finite_inputs() {
+    let p = sample_policy();
+    let mut ev = p.evaluator();
+    let mut u = [0.0; 3];
+    assert!(matches!(
+        ev.control(&[0.0; 2], &[0.0; 3], &[0.0; 3], &mut u),
+        Err(EvalError::Size { .. })
+    ));
+    assert!(matches!(
+        ev.control(&[0.0; 3], &[0.0; 3], &[0.0; 3], &mut [0.0; 4]),
+        Err(EvalError::Size { .. })
+    ));
+    assert!(matches!(
+        ev.control(&[0.0, f64::NAN, 0.0], &[0.0; 3], &[0.0; 3], &mut u),
+        Err(EvalError::NonFinite(_))
+    ));
+    assert!(matches!(
+        ev.control(&[0.0; 3], &[0.0; 3], &[0.0, f64::INFINITY, 0.0], &mut u),
+        Err(EvalError::NonFinite(_))
+    ));
+    let mut big = [0.0; 3];
+    ev.control(&[0.1; 3], &[0.0; 3], &[0.0; 3], &mut big)
+        .unwrap();
+    let mut c = [100.0, -100.0, 1.0];
+    ev.clamp(&mut c);
+    assert_eq!(c, [5.0, -6.0, 1.0]);
+}
