@@ -16,7 +16,7 @@
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
     <limit lower="-1.0" upper="3.0" effort="60" velocity="10"/>
-    <dynamics damping="0.2" friction="0"/>
+    <dynamics damping="1.0" friction="0"/>
   </joint>
   <link name="shoulder_gimbal1">
     <inertial>
@@ -32,7 +32,7 @@
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="-1 0 0"/>
     <limit lower="-0.5" upper="2.5" effort="60" velocity="10"/>
-    <dynamics damping="0.2" friction="0"/>
+    <dynamics damping="1.0" friction="0"/>
   </joint>
   <link name="shoulder_gimbal2">
     <inertial>
@@ -48,7 +48,7 @@
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
     <limit lower="-1.5" upper="1.5" effort="30" velocity="10"/>
-    <dynamics damping="0.2" friction="0"/>
+    <dynamics damping="1.0" friction="0"/>
   </joint>
   <!-- Solid cylinder r = 0.045 m, L = 0.30 m, COM at 0.436 L from the shoulder. -->
   <link name="upper_arm">
@@ -69,7 +69,7 @@
     <origin xyz="0 0 -0.30" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
     <limit lower="0.0" upper="2.6" effort="45" velocity="10"/>
-    <dynamics damping="0.1" friction="0"/>
+    <dynamics damping="1.0" friction="0"/>
   </joint>
   <!-- Solid cylinder r = 0.035 m, L = 0.27 m, COM at 0.43 L from the elbow. -->
   <link name="forearm">

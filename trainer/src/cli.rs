@@ -24,8 +24,67 @@ pub struct Cli {
 pub enum Command {
     /// Solve one trajectory-optimization problem and compute its feedback gains.
     Optimize(OptimizeArgs),
+    /// Train a policy network from optimized trajectories and write the policy file.
+    Train(TrainArgs),
+    /// Roll a policy out from fresh random trials and print its expected cost.
+    Eval(EvalArgs),
     /// Time the trajectory optimizer and the gains; prints medians.
     Bench(crate::bench::BenchArgs),
+}
+
+/// Which regression method.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum MethodName {
+    /// Fit the optimal controls only (α = 0).
+    Regression,
+    /// Fit the optimal controls and feedback gains (tangent propagation).
+    RegressionGains,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct TrainArgs {
+    #[command(flatten)]
+    pub task: TaskArgs,
+    /// Training method.
+    #[arg(long, value_enum, default_value_t = MethodName::RegressionGains)]
+    pub method: MethodName,
+    /// Number of training trials (each gives T = 100 samples).
+    #[arg(long, default_value_t = 100)]
+    pub trials: usize,
+    /// Seed of the training trials and of the network's initial weights.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Hidden layer widths, comma separated.
+    #[arg(long, value_delimiter = ',', default_value = "10,10")]
+    pub hidden: Vec<usize>,
+    /// Weight α of the gain term of eq. (8) (regression-gains only).
+    #[arg(long, default_value_t = 1.0)]
+    pub alpha: f64,
+    /// Cap on L-BFGS iterations.
+    #[arg(long, default_value_t = 1000)]
+    pub max_iterations: usize,
+    /// Where to write the policy file.
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+    /// Print the training report as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct EvalArgs {
+    /// The policy file to evaluate.
+    #[arg(long, value_name = "FILE")]
+    pub policy: PathBuf,
+    /// Number of test trials.
+    #[arg(long, default_value_t = 1000)]
+    pub trials: usize,
+    /// Seed of the test trials (training uses 0 by default, so the default test set is fresh).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Print the result as JSON (`expected_cost`, `task_error`, `trials`, …).
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// Which task to solve.
@@ -125,8 +184,81 @@ pub struct TrajectoryFile {
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Optimize(args) => optimize(args),
+        Command::Train(args) => train(args),
+        Command::Eval(args) => eval(args),
         Command::Bench(args) => crate::bench::run(args),
     }
+}
+
+fn train(args: TrainArgs) -> Result<()> {
+    let task = args.task.task()?;
+    let opts = crate::train::TrainOptions {
+        method: match args.method {
+            MethodName::Regression => crate::train::Method::Regression,
+            MethodName::RegressionGains => crate::train::Method::RegressionGains,
+        },
+        trials: args.trials,
+        seed: args.seed,
+        hidden: args.hidden.clone(),
+        alpha: args.alpha,
+        max_iterations: args.max_iterations,
+    };
+    let (policy, report) = crate::train::train(&task, &opts)?;
+    policy
+        .write(&args.out)
+        .with_context(|| format!("cannot write {}", args.out.display()))?;
+    if args.json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        println!(
+            "{} {}: {} trials ({} samples) optimized in {:.1} s, network fitted in {:.1} s ({} L-BFGS iterations); control loss {:.3e}, gain loss {:.3e}; wrote {}",
+            task.kind.name(),
+            opts.method.name(),
+            report.trials,
+            report.samples,
+            report.trajectory_seconds,
+            report.regression_seconds,
+            report.lbfgs_iterations,
+            report.control_loss,
+            report.gain_loss,
+            args.out.display()
+        );
+    }
+    Ok(())
+}
+
+fn eval(args: EvalArgs) -> Result<()> {
+    let policy = msgs::policy::Policy::read(&args.policy)?;
+    let kind = task_kind_of(&policy.meta().task)?;
+    let task = Task::new(kind)?;
+    let report = crate::eval::evaluate(&task, &policy, args.seed, args.trials)?;
+    if args.json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        println!(
+            "{} ({}): expected cost {:.4e} over {} trials, mean final distance {:.2} mm (worst {:.2} mm)",
+            policy.meta().task,
+            policy.meta().training.method,
+            report.expected_cost,
+            report.trials,
+            report.task_error * 1e3,
+            report.worst_task_error * 1e3
+        );
+    }
+    Ok(())
+}
+
+/// The task a policy file names.
+fn task_kind_of(name: &str) -> Result<TaskKind> {
+    if name == "arm" {
+        return Ok(TaskKind::Arm);
+    }
+    if let Some(n) = name.strip_prefix("nlink") {
+        if let Ok(links) = n.parse() {
+            return Ok(TaskKind::Nlink { links });
+        }
+    }
+    bail!("the policy is for task `{name}`, which this trainer does not know")
 }
 
 fn optimize(args: OptimizeArgs) -> Result<()> {

@@ -7,8 +7,12 @@
 
 pub mod bench;
 pub mod cli;
+pub mod eval;
 pub mod model;
+pub mod policy;
+pub mod regression;
 pub mod robots;
 pub mod rollout;
 pub mod task;
+pub mod train;
 pub mod trajopt;

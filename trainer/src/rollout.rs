@@ -50,3 +50,23 @@ pub fn open_loop<M: Model>(
     }
     Some(out)
 }
+
+/// [`step`], then the joint speeds saturated at `vmax` (the drives' speed limits); where a speed
+/// saturates, the position moves with the saturated speed.
+pub fn step_saturated<M: Model>(
+    model: &M,
+    h: f64,
+    q: &[f64],
+    v: &[f64],
+    u: &[f64],
+    vmax: &[f64],
+) -> Option<(Vec<f64>, Vec<f64>)> {
+    let (mut q1, mut v1) = step(model, h, q, v, u)?;
+    for i in 0..q1.len() {
+        if v1[i].abs() > vmax[i] {
+            v1[i] = v1[i].clamp(-vmax[i], vmax[i]);
+            q1[i] = q[i] + h * v1[i];
+        }
+    }
+    Some((q1, v1))
+}

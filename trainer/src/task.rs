@@ -8,16 +8,19 @@
 //!
 //! | task | w_task | w_effort | w_velocity | w_limit |
 //! |---|---|---|---|---|
-//! | arm | 1 | 1e-5 | 3e-3 | 0 |
+//! | arm | 1 | 1e-4 | 3e-3 | 1 |
 //! | nlink | 1 | 1e-3 | 3e-3 | 0 |
 //!
 //! The effort weight is small so that the arm can hold itself against gravity and still reach
-//! (a larger one trades centimetres of reach for less gravity torque). The small joint-velocity
-//! weight is a regularizer: without it the redundant directions (the arm's elbow swivel, an
-//! N-link arm's self-motion) are nearly free, the optimum is a long flat curved valley, and
-//! Gauss–Newton needs hundreds of iterations instead of about ten (measured: see the closing
-//! note of issue 2). The torque-limit penalty is available but off: the optimal torques stay well
-//! inside the URDF limits on these tasks, and the policy clamps to them at run time.
+//! (a larger one trades centimetres of reach for less gravity torque; a smaller one, 1e-5, gave
+//! first-step torque spikes of 160 N·m and policies that went unstable). The small
+//! joint-velocity weight is a regularizer: without it the redundant directions (the arm's elbow
+//! swivel, an N-link arm's self-motion) are nearly free, the optimum is a long flat curved valley,
+//! and Gauss–Newton needs hundreds of iterations instead of about ten (see
+//! `docs/decisions/001-discretization-and-solver.md`). On the arm the limit penalty keeps the
+//! optimal torques within the URDF effort limits, which the policy is clamped to at run time; on
+//! the N-link arms it is off (their optimal torques stay inside the limits, and the penalty's kink
+//! made Gauss–Newton cycle on `nlink2`).
 //! The **task error** is the final distance `‖p(q_T) − target‖` (m).
 //!
 //! **Trials**: initial poses are at rest, each joint uniform in the task's `init_range`; targets are
@@ -133,9 +136,9 @@ impl Task {
             TaskKind::Arm => (
                 CostWeights {
                     task: 1.0,
-                    effort: 1e-5,
+                    effort: 1e-4,
                     velocity: 3e-3,
-                    limit: 0.0,
+                    limit: 1.0,
                 },
                 // shoulder flexion, abduction, rotation, elbow flexion (rad)
                 vec![(-0.3, 1.5), (0.0, 1.0), (-0.6, 0.6), (0.2, 1.8)],

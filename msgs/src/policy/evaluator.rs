@@ -1,6 +1,7 @@
 //! Running a policy: the control and its Jacobian for a state and target, allocation-free.
 
-use super::{Feature, Policy};
+use super::features::FeatureScratch;
+use super::Policy;
 
 /// Why an evaluation was refused (the inputs, never the policy: that was validated on load).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -44,15 +45,13 @@ pub struct Evaluator<'p> {
     /// `width × 2n`.
     tz: Vec<f64>,
     tan: Vec<Vec<f64>>,
-    chain_q: Vec<f64>,
-    chain_jac: Vec<[f64; 3]>,
+    fs: FeatureScratch,
 }
 
 impl Policy {
     /// An evaluator for this policy (allocates its buffers once).
     pub fn evaluator(&self) -> Evaluator<'_> {
         let d = 2 * self.joints();
-        let nc = self.meta.chain.as_ref().map_or(0, |c| c.joints.len());
         Evaluator {
             policy: self,
             z: vec![0.0; self.inputs()],
@@ -64,8 +63,7 @@ impl Policy {
                 .iter()
                 .map(|l| vec![0.0; l.outputs * d])
                 .collect(),
-            chain_q: vec![0.0; nc],
-            chain_jac: vec![[0.0; 3]; nc],
+            fs: self.features.scratch(),
         }
     }
 }
@@ -141,46 +139,13 @@ impl Evaluator<'_> {
             return Err(EvalError::NonFinite("the target"));
         }
         let tangents = jac.is_some();
-        // Features and their derivatives with respect to (q, v).
-        if tangents {
-            self.tz.iter_mut().for_each(|x| *x = 0.0);
-        }
         let norm = &p.norm;
-        let mut k = 0;
-        for f in &p.meta.features {
-            match f {
-                Feature::JointPositions | Feature::JointVelocities => {
-                    let (src, col0) = if *f == Feature::JointPositions {
-                        (q, 0)
-                    } else {
-                        (v, n)
-                    };
-                    for i in 0..n {
-                        self.z[k + i] = src[i];
-                        if tangents {
-                            self.tz[(k + i) * d + col0 + i] = 1.0;
-                        }
-                    }
-                }
-                Feature::TaskPoint => {
-                    let chain = p.meta.chain.as_ref().expect("validated on load");
-                    for (cq, &i) in self.chain_q.iter_mut().zip(&p.chain_index) {
-                        *cq = q[i];
-                    }
-                    let pt = chain.point_and_jacobian(&self.chain_q, &mut self.chain_jac);
-                    for c in 0..3 {
-                        self.z[k + c] = pt[c];
-                        if tangents {
-                            for (j, &i) in p.chain_index.iter().enumerate() {
-                                self.tz[(k + c) * d + i] += self.chain_jac[j][c];
-                            }
-                        }
-                    }
-                }
-                Feature::Target => self.z[k..k + 3].copy_from_slice(target),
-            }
-            k += f.width(n);
-        }
+        let dz = if tangents {
+            Some(&mut self.tz[..])
+        } else {
+            None
+        };
+        p.features.eval(q, v, target, &mut self.z, dz, &mut self.fs);
         for i in 0..self.z.len() {
             let s = norm.input_std[i];
             self.z[i] = (self.z[i] - norm.input_mean[i]) / s;

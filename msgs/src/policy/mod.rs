@@ -11,10 +11,12 @@
 //! order and `N` fully connected with softplus hidden units and linear outputs.
 
 mod evaluator;
+mod features;
 mod file;
 pub mod kinematics;
 
-pub use evaluator::{EvalError, Evaluator};
+pub use evaluator::{sigmoid, softplus, EvalError, Evaluator};
+pub use features::{FeatureMap, FeatureScratch};
 pub use file::PolicyError;
 pub use kinematics::{ChainJoint, JointType, KinematicChain};
 
@@ -121,8 +123,7 @@ pub struct Policy {
     meta: PolicyMeta,
     layers: Vec<Layer>,
     norm: Normalization,
-    /// For each chain joint, its index in `joint_names`.
-    chain_index: Vec<usize>,
+    features: FeatureMap,
 }
 
 impl Policy {
@@ -168,19 +169,8 @@ impl Policy {
         if !(meta.period.is_finite() && meta.period > 0.0) {
             return bad(format!("period must be positive (got {})", meta.period));
         }
-        let mut chain_index = Vec::new();
-        if meta.features.contains(&Feature::TaskPoint) {
-            let Some(chain) = &meta.chain else {
-                return bad("feature task_point needs a kinematic chain".into());
-            };
-            chain.validate().map_err(PolicyError::Invalid)?;
-            for j in &chain.joints {
-                match meta.joint_names.iter().position(|x| *x == j.joint) {
-                    Some(i) => chain_index.push(i),
-                    None => return bad(format!("chain joint `{}` is not an input joint", j.joint)),
-                }
-            }
-        }
+        let chain_index = chain_indices(&meta.joint_names, &meta.features, meta.chain.as_ref())
+            .map_err(PolicyError::Invalid)?;
         if layers.is_empty() {
             return bad("no layers".into());
         }
@@ -234,11 +224,12 @@ impl Policy {
         {
             return bad("normalization scales must be positive".into());
         }
+        let features = FeatureMap::new(n, meta.features.clone(), meta.chain.clone(), chain_index);
         Ok(Policy {
             meta,
             layers,
             norm,
-            chain_index,
+            features,
         })
     }
 
@@ -250,6 +241,10 @@ impl Policy {
     }
     pub fn normalization(&self) -> &Normalization {
         &self.norm
+    }
+    /// The input features.
+    pub fn feature_map(&self) -> &FeatureMap {
+        &self.features
     }
     /// Number of network inputs.
     pub fn inputs(&self) -> usize {
@@ -283,6 +278,29 @@ impl Policy {
             )))
         }
     }
+}
+
+/// For each chain joint, its index among `joints`; checks the chain is there when needed.
+pub fn chain_indices(
+    joints: &[String],
+    features: &[Feature],
+    chain: Option<&KinematicChain>,
+) -> Result<Vec<usize>, String> {
+    if !features.contains(&Feature::TaskPoint) {
+        return Ok(Vec::new());
+    }
+    let chain = chain.ok_or("feature task_point needs a kinematic chain")?;
+    chain.validate()?;
+    chain
+        .joints
+        .iter()
+        .map(|j| {
+            joints
+                .iter()
+                .position(|x| *x == j.joint)
+                .ok_or_else(|| format!("chain joint `{}` is not an input joint", j.joint))
+        })
+        .collect()
 }
 
 #[cfg(test)]

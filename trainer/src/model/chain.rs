@@ -41,6 +41,8 @@ pub struct Body {
     pub effort: f64,
     /// Position limits.
     pub limits: (f64, f64),
+    /// Speed limit (rad/s or m/s).
+    pub velocity: f64,
 }
 
 /// A point rigidly attached to one body (or to the base), e.g. the hand.
@@ -163,6 +165,10 @@ impl Model for Chain {
 
     fn task_point<S: Scalar>(&self, q: &[S]) -> [S; 3] {
         self.point_position(q, &self.task_point)
+    }
+
+    fn velocity_limits(&self) -> Vec<f64> {
+        self.bodies.iter().map(|b| b.velocity).collect()
     }
 
     fn joint_damping(&self, i: usize) -> f64 {

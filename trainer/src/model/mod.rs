@@ -53,6 +53,11 @@ pub trait Model: Send + Sync {
     /// Symmetric bound on each generalized force; `f64::INFINITY` where there is none.
     fn effort_limits(&self) -> &[f64];
 
+    /// Speed limit of each coordinate (`f64::INFINITY` where there is none).
+    fn velocity_limits(&self) -> Vec<f64> {
+        vec![f64::INFINITY; self.dof()]
+    }
+
     /// Lower and upper position limit of each coordinate (±∞ for continuous joints).
     fn position_limits(&self) -> &[(f64, f64)];
 

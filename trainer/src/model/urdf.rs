@@ -5,7 +5,7 @@
 //! mass and inertias combined by the parallel-axis theorem). `floating`, `planar` and `spherical`
 //! joints are refused with an error. Gravity is `(0, 0, −9.81)` in the root link's frame. Joint
 //! `<dynamics damping>` becomes viscous damping; `friction` is not modelled. A missing or
-//! non-positive `<limit effort>` means no effort limit.
+//! non-positive `<limit effort>` (or `velocity`) means no such limit.
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -149,6 +149,11 @@ pub fn load_urdf_str(xml: &str, task_link: &str) -> Result<Chain, UrdfError> {
                         damping: j.dynamics.as_ref().map_or(0.0, |d| d.damping),
                         effort,
                         limits,
+                        velocity: if j.limit.velocity > 0.0 {
+                            j.limit.velocity
+                        } else {
+                            f64::INFINITY
+                        },
                     });
                     Frame {
                         body: Some(bodies.len() - 1),

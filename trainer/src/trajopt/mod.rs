@@ -19,7 +19,7 @@ mod solver;
 #[cfg(test)]
 mod tests;
 
-pub use gains::feedback_gains;
+pub use gains::{feedback_gains, Gains};
 pub use solver::{solve, SecondOrder, SolveError, SolverOptions};
 
 use serde::{Deserialize, Serialize};

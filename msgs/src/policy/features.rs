@@ -1,0 +1,108 @@
+//! The input features of a policy: the same code builds the training inputs in the trainer
+//! and the network inputs on the robot, so the two cannot drift apart.
+
+use super::{Feature, KinematicChain};
+
+/// Computes the raw feature vector `z(q, v, target)` and its Jacobian `∂z/∂(q, v)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FeatureMap {
+    joints: usize,
+    features: Vec<Feature>,
+    chain: Option<KinematicChain>,
+    /// For each chain joint, its index among the state joints.
+    chain_index: Vec<usize>,
+}
+
+/// Buffers for [`FeatureMap::eval`].
+#[derive(Debug, Clone)]
+pub struct FeatureScratch {
+    q: Vec<f64>,
+    jac: Vec<[f64; 3]>,
+}
+
+impl FeatureMap {
+    /// `chain_index[j]` is the state index of chain joint `j`; the chain must be present if a
+    /// feature needs it (checked by [`super::Policy::new`]).
+    pub fn new(
+        joints: usize,
+        features: Vec<Feature>,
+        chain: Option<KinematicChain>,
+        chain_index: Vec<usize>,
+    ) -> Self {
+        FeatureMap {
+            joints,
+            features,
+            chain,
+            chain_index,
+        }
+    }
+
+    /// Number of features.
+    pub fn width(&self) -> usize {
+        self.features.iter().map(|f| f.width(self.joints)).sum()
+    }
+
+    pub fn scratch(&self) -> FeatureScratch {
+        let nc = self.chain_index.len();
+        FeatureScratch {
+            q: vec![0.0; nc],
+            jac: vec![[0.0; 3]; nc],
+        }
+    }
+
+    /// Writes `z` (length [`FeatureMap::width`]) and, if given, `dz = ∂z/∂(q, v)` (row-major
+    /// `width × 2n`, overwritten). Inputs must have been checked for size.
+    pub fn eval(
+        &self,
+        q: &[f64],
+        v: &[f64],
+        target: &[f64; 3],
+        z: &mut [f64],
+        mut dz: Option<&mut [f64]>,
+        s: &mut FeatureScratch,
+    ) {
+        let n = self.joints;
+        let d = 2 * n;
+        if let Some(dz) = dz.as_deref_mut() {
+            dz.iter_mut().for_each(|x| *x = 0.0);
+        }
+        let mut k = 0;
+        for f in &self.features {
+            match f {
+                Feature::JointPositions | Feature::JointVelocities => {
+                    let (src, col0) = if *f == Feature::JointPositions {
+                        (q, 0)
+                    } else {
+                        (v, n)
+                    };
+                    z[k..k + n].copy_from_slice(src);
+                    if let Some(dz) = dz.as_deref_mut() {
+                        for i in 0..n {
+                            dz[(k + i) * d + col0 + i] = 1.0;
+                        }
+                    }
+                }
+                Feature::TaskPoint => {
+                    let chain = self
+                        .chain
+                        .as_ref()
+                        .expect("validated: task_point has a chain");
+                    for (cq, &i) in s.q.iter_mut().zip(&self.chain_index) {
+                        *cq = q[i];
+                    }
+                    let p = chain.point_and_jacobian(&s.q, &mut s.jac);
+                    z[k..k + 3].copy_from_slice(&p);
+                    if let Some(dz) = dz.as_deref_mut() {
+                        for c in 0..3 {
+                            for (j, &i) in self.chain_index.iter().enumerate() {
+                                dz[(k + c) * d + i] += s.jac[j][c];
+                            }
+                        }
+                    }
+                }
+                Feature::Target => z[k..k + 3].copy_from_slice(target),
+            }
+            k += f.width(n);
+        }
+    }
+}

@@ -1,0 +1,87 @@
+//! Evaluation of a policy as in paper section V-A: forward rollouts in the trainer's model from
+//! fresh random initial states and targets; the expected total cost is the mean of the task
+//! cost `L(X, U)` over the trials.
+//!
+//! The rollout clamps the commands to the effort limits and saturates the joint speeds at the
+//! URDF velocity limits, as the drives of a real arm would. Without the speed limit, a policy
+//! that goes unstable would drive the explicit integrator to infinity and make the expected cost
+//! meaningless; with it, instability shows as a large but finite cost.
+
+use rayon::prelude::*;
+use serde::Serialize;
+
+use msgs::policy::Policy;
+
+use crate::model::Model;
+use crate::rollout::step_saturated;
+use crate::task::{Task, Trial, H, T};
+
+/// What `trainer eval` prints.
+#[derive(Debug, Clone, Serialize)]
+pub struct EvalReport {
+    pub trials: usize,
+    /// Mean total cost of the rollouts.
+    pub expected_cost: f64,
+    /// Mean final hand–target distance (m).
+    pub task_error: f64,
+    /// Worst final distance (m).
+    pub worst_task_error: f64,
+}
+
+/// Total cost and final distance of one rollout under the (clamped) policy.
+pub fn rollout_cost(task: &Task, policy: &Policy, trial: &Trial) -> anyhow::Result<(f64, f64)> {
+    let model = &task.model;
+    let w = task.weights;
+    let n = model.dof();
+    let mut ev = policy.evaluator();
+    let mut q = trial.q0.clone();
+    let mut v = trial.v0.clone();
+    let mut u = vec![0.0; n];
+    let mut cost = 0.0;
+    let vmax = model.velocity_limits();
+    for _ in 0..T {
+        ev.control(&q, &v, &trial.target, &mut u)?;
+        ev.clamp(&mut u);
+        let (q1, v1) = step_saturated(model, H, &q, &v, &u, &vmax)
+            .ok_or_else(|| anyhow::anyhow!("singular mass matrix"))?;
+        q = q1;
+        v = v1;
+        let p: [f64; 3] = model.task_point(&q);
+        let d2: f64 = (0..3).map(|k| (p[k] - trial.target[k]).powi(2)).sum();
+        let u2: f64 = u.iter().map(|x| x * x).sum();
+        let v2: f64 = v.iter().map(|x| x * x).sum();
+        cost += H * (w.task * d2 + w.effort * u2 + w.velocity * v2);
+        if !cost.is_finite() || !q.iter().chain(&v).all(|x| x.is_finite()) {
+            return Ok((f64::INFINITY, f64::INFINITY));
+        }
+    }
+    let p: [f64; 3] = model.task_point(&q);
+    let dist = (0..3)
+        .map(|k| (p[k] - trial.target[k]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    Ok((cost, dist))
+}
+
+/// Rolls the policy out on `count` trials drawn with `seed`. Deterministic for a seed.
+pub fn evaluate(
+    task: &Task,
+    policy: &Policy,
+    seed: u64,
+    count: usize,
+) -> anyhow::Result<EvalReport> {
+    anyhow::ensure!(count > 0, "at least one evaluation trial is needed");
+    policy.check_robot(task.model.joint_names())?;
+    let trials = task.sample_trials(seed, count);
+    let results: Vec<(f64, f64)> = trials
+        .par_iter()
+        .map(|t| rollout_cost(task, policy, t))
+        .collect::<anyhow::Result<_>>()?;
+    let k = results.len() as f64;
+    Ok(EvalReport {
+        trials: count,
+        expected_cost: results.iter().map(|r| r.0).sum::<f64>() / k,
+        task_error: results.iter().map(|r| r.1).sum::<f64>() / k,
+        worst_task_error: results.iter().map(|r| r.1).fold(0.0, f64::max),
+    })
+}

@@ -1,0 +1,95 @@
+//! From a trained network to the policy file of `msgs`: features, kinematics, normalization and
+//! provenance.
+
+use msgs::policy::{
+    chain_indices, Activation, ChainJoint, Feature, FeatureMap, JointType, KinematicChain, Layer,
+    Normalization, Policy, PolicyError, PolicyMeta, Provenance,
+};
+
+use crate::model::{Chain, JointKind, Model};
+use crate::regression::Architecture;
+use crate::task::{Task, H};
+
+/// The inputs of every reaching policy: joint angles, velocities, hand position, target position
+/// (paper section IV-C).
+pub const FEATURES: [Feature; 4] = [
+    Feature::JointPositions,
+    Feature::JointVelocities,
+    Feature::TaskPoint,
+    Feature::Target,
+];
+
+/// The serial chain from the base to the task point, in the file's form.
+pub fn kinematic_chain(chain: &Chain) -> KinematicChain {
+    let mut path = Vec::new();
+    let mut body = chain.task_point.body;
+    while let Some(b) = body {
+        path.push(b);
+        body = chain.bodies[b].parent;
+    }
+    path.reverse();
+    KinematicChain {
+        joints: path
+            .iter()
+            .map(|&b| {
+                let body = &chain.bodies[b];
+                ChainJoint {
+                    joint: body.joint.clone(),
+                    kind: match body.kind {
+                        JointKind::Revolute => JointType::Revolute,
+                        JointKind::Prismatic => JointType::Prismatic,
+                    },
+                    axis: body.axis,
+                    translation: body.pos_tree,
+                    rotation: body.rot_tree,
+                }
+            })
+            .collect(),
+        offset: chain.task_point.offset,
+    }
+}
+
+/// The feature map of a task's policy.
+pub fn feature_map(task: &Task) -> FeatureMap {
+    let names = task.model.joint_names();
+    let chain = kinematic_chain(&task.model);
+    let index =
+        chain_indices(names, &FEATURES, Some(&chain)).expect("the chain's joints are the model's");
+    FeatureMap::new(names.len(), FEATURES.to_vec(), Some(chain), index)
+}
+
+/// Packs a trained network into a validated policy.
+pub fn build_policy(
+    task: &Task,
+    arch: &Architecture,
+    params: &[f64],
+    norm: Normalization,
+    training: Provenance,
+) -> Result<Policy, PolicyError> {
+    let names = task.model.joint_names().to_vec();
+    let layers = (0..arch.layers())
+        .map(|l| {
+            let (fi, fo) = (arch.widths[l], arch.widths[l + 1]);
+            let o = arch.offset(l);
+            Layer {
+                inputs: fi,
+                outputs: fo,
+                weight: params[o..o + fi * fo].to_vec(),
+                bias: params[o + fi * fo..o + fi * fo + fo].to_vec(),
+            }
+        })
+        .collect();
+    let meta = PolicyMeta {
+        task: task.kind.name(),
+        robot: task.model.name.clone(),
+        joint_names: names.clone(),
+        command_names: names,
+        features: FEATURES.to_vec(),
+        activation: Activation::Softplus,
+        control_limits: task.model.effort_limits().to_vec(),
+        period: H,
+        chain: Some(kinematic_chain(&task.model)),
+        training,
+    };
+    Policy::new(meta, layers, norm)
+}
