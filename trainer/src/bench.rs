@@ -23,6 +23,19 @@ pub struct BenchArgs {
     /// (0 to skip).
     #[arg(long, default_value_t = 20)]
     pub sweep: usize,
+    /// Which part to time.
+    #[arg(long, value_enum, default_value_t = Part::All)]
+    pub part: Part,
+}
+
+/// The parts `trainer bench` can time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Part {
+    All,
+    /// Trajectory optimization and gains.
+    Trajopt,
+    /// One loss-and-gradient evaluation of the policy regression.
+    Regression,
 }
 
 /// Median and iteration count of one measured operation.
@@ -59,6 +72,64 @@ pub fn run(args: BenchArgs) -> Result<()> {
     if args.reps == 0 {
         bail!("--reps must be at least 1");
     }
+    if args.part != Part::Regression {
+        trajopt(&args)?;
+    }
+    if args.part != Part::Trajopt {
+        regression(args.reps)?;
+    }
+    Ok(())
+}
+
+/// One loss-and-gradient evaluation over the arm's 100-trial dataset (10,000 samples) with the
+/// default network, with and without the tangent term, on one thread and on all.
+fn regression(reps: usize) -> Result<()> {
+    use crate::policy::feature_map;
+    use crate::regression::{fit_normalization, loss_and_gradient, Architecture, Dataset};
+    use crate::train::{samples, solve_trials};
+    let task = Task::new(TaskKind::Arm)?;
+    let trials = task.sample_trials(0, 100);
+    let solved = solve_trials(&task, &trials)?;
+    let raw = samples(&trials, &solved);
+    let fmap = feature_map(&task);
+    let norm = fit_normalization(&raw, &fmap);
+    let data = Dataset::build(&raw, &fmap, &norm);
+    let arch = Architecture::new(fmap.width(), &[10, 10], 4);
+    let params = arch.initial_parameters(0);
+    let mut grad = vec![0.0; params.len()];
+    let all = rayon::current_num_threads();
+    println!(
+        "\npolicy regression, arm, {} samples, network {:?} ({} parameters), median of {reps}",
+        data.len(),
+        arch.widths,
+        params.len()
+    );
+    println!(
+        "{:<26} {:>12} {:>14}",
+        "loss + gradient",
+        "1 thread",
+        format!("{all} threads")
+    );
+    for (label, alpha) in [("controls only (α = 0)", 0.0), ("with gains (α = 1)", 1.0)] {
+        let mut cells = Vec::new();
+        for threads in [1, all] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()?;
+            let t = pool.install(|| {
+                time(reps, || {
+                    loss_and_gradient(&arch, &params, &data, alpha, Some(&mut grad));
+                    Ok(0)
+                })
+            })?;
+            cells.push(t.median_ms);
+        }
+        println!("{label:<26} {:>9.2} ms {:>11.2} ms", cells[0], cells[1]);
+    }
+    Ok(())
+}
+
+fn trajopt(args: &BenchArgs) -> Result<()> {
     println!(
         "trajectory optimization, T = {T}, h = {H} s, one thread, median of {} runs (seed {})",
         args.reps, args.seed

@@ -66,6 +66,10 @@ pub struct TrainArgs {
     /// Where to write the policy file.
     #[arg(long, value_name = "FILE")]
     pub out: PathBuf,
+    /// After training, roll the policy out on this many fresh test trials (seed 1) and print
+    /// its expected cost, as `trainer eval` would (0 to skip).
+    #[arg(long, default_value_t = 0)]
+    pub eval_trials: usize,
     /// Print the training report as JSON.
     #[arg(long)]
     pub json: bool,
@@ -224,19 +228,23 @@ fn train(args: TrainArgs) -> Result<()> {
             args.out.display()
         );
     }
+    if args.eval_trials > 0 {
+        let eval = crate::eval::evaluate(&task, &policy, 1, args.eval_trials)?;
+        print_eval(&policy, &eval, args.json)?;
+    }
     Ok(())
 }
 
-fn eval(args: EvalArgs) -> Result<()> {
-    let policy = msgs::policy::Policy::read(&args.policy)?;
-    let kind = task_kind_of(&policy.meta().task)?;
-    let task = Task::new(kind)?;
-    let report = crate::eval::evaluate(&task, &policy, args.seed, args.trials)?;
-    if args.json {
-        println!("{}", serde_json::to_string(&report)?);
+fn print_eval(
+    policy: &msgs::policy::Policy,
+    report: &crate::eval::EvalReport,
+    json: bool,
+) -> Result<()> {
+    if json {
+        println!("{}", serde_json::to_string(report)?);
     } else {
         println!(
-            "{} ({}): expected cost {:.4e} over {} trials, mean final distance {:.2} mm (worst {:.2} mm)",
+            "{} ({}): expected cost {:.4e} over {} test trials, mean final distance {:.2} mm (worst {:.2} mm)",
             policy.meta().task,
             policy.meta().training.method,
             report.expected_cost,
@@ -246,6 +254,14 @@ fn eval(args: EvalArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+fn eval(args: EvalArgs) -> Result<()> {
+    let policy = msgs::policy::Policy::read(&args.policy)?;
+    let kind = task_kind_of(&policy.meta().task)?;
+    let task = Task::new(kind)?;
+    let report = crate::eval::evaluate(&task, &policy, args.seed, args.trials)?;
+    print_eval(&policy, &report, args.json)
 }
 
 /// The task a policy file names.

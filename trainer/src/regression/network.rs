@@ -7,12 +7,17 @@
 //! the gradient with respect to the weights comes from back-propagating through both the primal
 //! and the tangent pass (Simard et al., tangent propagation).
 //!
+//! Per sample and layer: forward `a_l = W_l h_{l−1} + b_l`, `h_l = softplus(a_l)`,
+//! `Ȧ_l = W_l Ḣ_{l−1}`, `Ḣ_l = σ(a_l) ⊙ Ȧ_l`; backward, with `δa`, `δȦ` the errors at layer `l`:
+//! `∂W_l += δa h_{l−1}ᵀ + δȦ Ḣ_{l−1}ᵀ`, `δḢ = W_lᵀ δȦ`, `δȦ_{l−1} = σ ⊙ δḢ`,
+//! `δa_{l−1} = σ ⊙ W_lᵀ δa + σ(1 − σ) ⊙ Σ_d δḢ_d ⊙ Ȧ_{l−1,d}`.
+//!
 //! Parameters are one flat vector: for each layer, `W` (`outputs × inputs`, row-major) then `b`.
 
+use nalgebra::{DMatrix, DMatrixView};
 use rayon::prelude::*;
 
 use super::dataset::Dataset;
-use msgs::policy::{sigmoid, softplus};
 
 /// Layer widths, input first: `[n_in, hidden…, n_out]`.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -71,47 +76,66 @@ impl LossTerms {
     }
 }
 
-/// Per-thread scratch: every buffer a sample needs, allocated once per chunk.
+/// Samples per block: each block's layers are evaluated as matrix products.
+const BLOCK: usize = 128;
+
+/// Per-task scratch: the block matrices, allocated once per rayon job, reused for every block.
+/// Layouts are column-major (nalgebra): activations `B × width` (a row per sample), tangents
+/// `(B·D) × width` (a row per sample and tangent direction, direction fastest).
 struct Scratch {
-    /// Per layer `l = 0..=L`: activations `h_l` (h_0 = input; for the output layer, a_L).
-    h: Vec<Vec<f64>>,
-    /// Tangents `Ḣ_l` (`width × D`).
-    ht: Vec<Vec<f64>>,
-    /// Pre-activation tangents `Ȧ_l` of hidden layers, and σ', σ''.
-    at: Vec<Vec<f64>>,
-    s1: Vec<Vec<f64>>,
-    s2: Vec<Vec<f64>>,
-    /// Back-propagated errors for the current layer and the one below.
-    da: Vec<f64>,
-    dat: Vec<f64>,
-    dh: Vec<f64>,
-    dht: Vec<f64>,
+    /// Per layer `l = 0..=L`: `h_l` (`h_0` = inputs; for the output layer, `a_L`).
+    h: Vec<DMatrix<f64>>,
+    /// Tangents `Ḣ_l`.
+    ht: Vec<DMatrix<f64>>,
+    /// Pre-activation tangents `Ȧ_l`, and σ'(a_l), σ''(a_l) of hidden layers.
+    at: Vec<DMatrix<f64>>,
+    s1: Vec<DMatrix<f64>>,
+    s2: Vec<DMatrix<f64>>,
+    /// Errors back-propagated to layer `l`'s pre-activations, and their tangents.
+    da: Vec<DMatrix<f64>>,
+    dat: Vec<DMatrix<f64>>,
+    /// `W_l` as an `outputs × inputs` column-major matrix (the parameters hold `W_lᵀ` so).
+    w: Vec<DMatrix<f64>>,
     grad: Vec<f64>,
     terms: LossTerms,
 }
 
 impl Scratch {
-    fn new(arch: &Architecture, d: usize) -> Self {
+    fn new(arch: &Architecture, params: &[f64], d: usize) -> Self {
         let w = &arch.widths;
-        let max = *w.iter().max().expect("widths");
+        let mats = |rows: usize| {
+            w.iter()
+                .map(|&k| DMatrix::zeros(rows, k))
+                .collect::<Vec<_>>()
+        };
         Scratch {
-            h: w.iter().map(|&k| vec![0.0; k]).collect(),
-            ht: w.iter().map(|&k| vec![0.0; k * d]).collect(),
-            at: w.iter().map(|&k| vec![0.0; k * d]).collect(),
-            s1: w.iter().map(|&k| vec![0.0; k]).collect(),
-            s2: w.iter().map(|&k| vec![0.0; k]).collect(),
-            da: vec![0.0; max],
-            dat: vec![0.0; max * d],
-            dh: vec![0.0; max],
-            dht: vec![0.0; max * d],
+            h: mats(BLOCK),
+            ht: mats(BLOCK * d),
+            at: mats(BLOCK * d),
+            s1: mats(BLOCK),
+            s2: mats(BLOCK),
+            da: mats(BLOCK),
+            dat: mats(BLOCK * d),
+            w: (0..arch.layers())
+                .map(|l| weight_t(arch, params, l).transpose())
+                .collect(),
             grad: vec![0.0; arch.parameter_count()],
             terms: LossTerms::default(),
         }
     }
 }
 
+/// `W_lᵀ` (`inputs × outputs`): the row-major `W_l` of the parameter vector read column-major.
+fn weight_t<'a>(arch: &Architecture, params: &'a [f64], l: usize) -> DMatrixView<'a, f64> {
+    let (fi, fo) = (arch.widths[l], arch.widths[l + 1]);
+    let o = arch.offset(l);
+    DMatrixView::from_slice(&params[o..o + fi * fo], fi, fo)
+}
+
 /// Loss terms and, when `grad` is given, the gradient of `control + α·gains` with respect to
-/// the parameters. Parallel over samples (rayon); no allocation per sample.
+/// the parameters. Blocks of samples are evaluated as matrix products (BLAS-like kernels of
+/// `matrixmultiply` through nalgebra), blocks in parallel (rayon); nothing is allocated per
+/// sample or per block.
 pub fn loss_and_gradient(
     arch: &Architecture,
     params: &[f64],
@@ -120,34 +144,40 @@ pub fn loss_and_gradient(
     grad: Option<&mut [f64]>,
 ) -> LossTerms {
     let n = data.len();
-    if n == 0 {
-        if let Some(g) = grad {
-            g.iter_mut().for_each(|x| *x = 0.0);
-        }
-        return LossTerms::default();
-    }
     let want_grad = grad.is_some();
     let tangents = alpha > 0.0;
     let d = data.tangent_dim();
-    // Chunks big enough to amortize the scratch, small enough to balance two to many cores.
-    let chunk = (n / (4 * rayon::current_num_threads()).max(1)).clamp(64, 4096);
-    let parts: Vec<Scratch> = (0..n)
+    let blocks = n.div_ceil(BLOCK);
+    // One contiguous run of blocks per thread, so that each thread builds one scratch.
+    let per_thread = blocks.div_ceil(rayon::current_num_threads()).max(1);
+    let parts: Vec<Scratch> = (0..blocks)
         .into_par_iter()
-        .step_by(chunk)
-        .map(|start| {
-            let mut s = Scratch::new(arch, d);
-            for i in start..(start + chunk).min(n) {
-                sample(arch, params, data, i, alpha, tangents, want_grad, &mut s);
-            }
-            s
-        })
+        .with_min_len(per_thread)
+        .fold(
+            || Scratch::new(arch, params, d),
+            |mut s, b| {
+                let start = b * BLOCK;
+                block(
+                    arch,
+                    params,
+                    data,
+                    start,
+                    (start + BLOCK).min(n),
+                    alpha,
+                    tangents,
+                    want_grad,
+                    &mut s,
+                );
+                s
+            },
+        )
         .collect();
     let mut terms = LossTerms::default();
     for p in &parts {
         terms.control += p.terms.control;
         terms.gains += p.terms.gains;
     }
-    let inv = 1.0 / n as f64;
+    let inv = if n > 0 { 1.0 / n as f64 } else { 0.0 };
     terms.control *= inv;
     terms.gains *= inv;
     if let Some(g) = grad {
@@ -162,14 +192,56 @@ pub fn loss_and_gradient(
     terms
 }
 
-/// One sample's loss, accumulated into the scratch (and its gradient, with `want_grad`).
-#[allow(clippy::too_many_arguments)]
+/// `C += Aᵀ B` over the first `rows` rows of column-major `A` (`rows × m`) and `B` (`rows × n`),
+/// into column-major `C` (`m × n`): the transpose is a stride, not a copy.
+fn gemm_tn(a: &DMatrix<f64>, b: &DMatrix<f64>, rows: usize, c: &mut [f64]) {
+    let (m, n) = (a.ncols(), b.ncols());
+    let (lda, ldb) = (a.nrows() as isize, b.nrows() as isize);
+    debug_assert_eq!(c.len(), m * n);
+    // SAFETY: the slices hold `lda·m`, `ldb·n` and `m·n` elements and the strides stay inside
+    // them: Aᵀ is m × rows with row stride lda and column stride 1, B is rows × n with column
+    // stride ldb, C is m × n column-major.
+    unsafe {
+        matrixmultiply::dgemm(
+            m,
+            rows,
+            n,
+            1.0,
+            a.as_ptr(),
+            lda,
+            1,
+            b.as_ptr(),
+            1,
+            ldb,
+            1.0,
+            c.as_mut_ptr(),
+            1,
+            m as isize,
+        );
+    }
+}
+
+/// Softplus, its slope σ and curvature σ(1 − σ), from one exponential.
 #[inline]
-fn sample(
+fn softplus_parts(a: f64) -> (f64, f64, f64) {
+    let e = (-a.abs()).exp();
+    let sp = a.max(0.0) + e.ln_1p();
+    let sg = if a >= 0.0 {
+        1.0 / (1.0 + e)
+    } else {
+        e / (1.0 + e)
+    };
+    (sp, sg, sg * (1.0 - sg))
+}
+
+/// Loss (and gradient) of samples `start..end` (at most [`BLOCK`]), accumulated into `s`.
+#[allow(clippy::too_many_arguments)]
+fn block(
     arch: &Architecture,
     params: &[f64],
     data: &Dataset,
-    idx: usize,
+    start: usize,
+    end: usize,
     alpha: f64,
     tangents: bool,
     want_grad: bool,
@@ -178,143 +250,151 @@ fn sample(
     let w = &arch.widths;
     let nl = arch.layers();
     let d = data.tangent_dim();
-    s.h[0].copy_from_slice(data.input(idx));
-    if tangents {
-        s.ht[0].copy_from_slice(data.input_tangent(idx));
-    }
-    // Forward.
-    for l in 1..=nl {
-        let (fi, fo) = (w[l - 1], w[l]);
-        let o = arch.offset(l - 1);
-        let wm = &params[o..o + fi * fo];
-        let b = &params[o + fi * fo..o + fi * fo + fo];
-        let (lo, hi) = s.h.split_at_mut(l);
-        let (input, out) = (&lo[l - 1], &mut hi[0]);
-        for r in 0..fo {
-            let row = &wm[r * fi..(r + 1) * fi];
-            let mut a = b[r];
-            for c in 0..fi {
-                a += row[c] * input[c];
+    let b = end - start;
+    let bd = b * d;
+    // Inputs and input tangents; rows past `b` stay zero and contribute nothing.
+    for (r, i) in (start..end).enumerate() {
+        let z = data.input(i);
+        for c in 0..w[0] {
+            s.h[0][(r, c)] = z[c];
+        }
+        if tangents {
+            let g = data.input_tangent(i);
+            for c in 0..w[0] {
+                for k in 0..d {
+                    s.ht[0][(r * d + k, c)] = g[c * d + k];
+                }
             }
+        }
+    }
+    // Forward: a_l = h_{l−1} W_lᵀ + b_l, Ȧ_l = Ḣ_{l−1} W_lᵀ.
+    for l in 1..=nl {
+        let wt = weight_t(arch, params, l - 1);
+        let o = arch.offset(l - 1) + w[l - 1] * w[l];
+        let bias = &params[o..o + w[l]];
+        let (lo, hi) = s.h.split_at_mut(l);
+        let (hin, hout) = (&lo[l - 1], &mut hi[0]);
+        hout.rows_mut(0, b).gemm(1.0, &hin.rows(0, b), &wt, 0.0);
+        if tangents {
+            let (lo, _) = s.ht.split_at(l);
+            s.at[l]
+                .rows_mut(0, bd)
+                .gemm(1.0, &lo[l - 1].rows(0, bd), &wt, 0.0);
+        }
+        let rows = hout.nrows();
+        for c in 0..w[l] {
+            let hc = &mut hout.as_mut_slice()[c * rows..c * rows + b];
             if l < nl {
-                let sg = sigmoid(a);
-                s.s1[l][r] = sg;
-                s.s2[l][r] = sg * (1.0 - sg);
-                out[r] = softplus(a);
+                let s1c = &mut s.s1[l].as_mut_slice()[c * rows..c * rows + b];
+                let s2c = &mut s.s2[l].as_mut_slice()[c * rows..c * rows + b];
+                for r in 0..b {
+                    let (sp, sg, cv) = softplus_parts(hc[r] + bias[c]);
+                    hc[r] = sp;
+                    s1c[r] = sg;
+                    s2c[r] = cv;
+                }
             } else {
-                out[r] = a;
+                for x in hc.iter_mut() {
+                    *x += bias[c];
+                }
             }
         }
         if tangents {
-            let (lo, hi) = s.ht.split_at_mut(l);
-            let (tin, tout) = (&lo[l - 1], &mut hi[0]);
-            let at = &mut s.at[l];
-            for r in 0..fo {
-                let row = &wm[r * fi..(r + 1) * fi];
-                let acc = &mut at[r * d..(r + 1) * d];
-                acc.iter_mut().for_each(|x| *x = 0.0);
-                for c in 0..fi {
-                    let wrc = row[c];
-                    let t = &tin[c * d..(c + 1) * d];
-                    for k in 0..d {
-                        acc[k] += wrc * t[k];
+            let trows = s.at[l].nrows();
+            let (at, ht) = (&s.at[l], &mut s.ht[l]);
+            for c in 0..w[l] {
+                let atc = &at.as_slice()[c * trows..c * trows + bd];
+                let htc = &mut ht.as_mut_slice()[c * trows..c * trows + bd];
+                if l < nl {
+                    let s1c = &s.s1[l].as_slice()[c * rows..c * rows + b];
+                    for (r, sg) in s1c.iter().enumerate() {
+                        for k in 0..d {
+                            htc[r * d + k] = sg * atc[r * d + k];
+                        }
                     }
-                }
-                let scale = if l < nl { s.s1[l][r] } else { 1.0 };
-                for k in 0..d {
-                    tout[r * d + k] = scale * acc[k];
+                } else {
+                    htc.copy_from_slice(atc);
                 }
             }
         }
     }
     // Output errors.
     let no = w[nl];
-    let y = data.target(idx);
-    let mut lc = 0.0;
-    for r in 0..no {
-        let e = s.h[nl][r] - y[r];
-        s.da[r] = e;
-        lc += 0.5 * e * e;
-    }
-    s.terms.control += lc;
-    if tangents {
-        let k = data.gain_target(idx);
-        let mut lg = 0.0;
-        for i in 0..no * d {
-            let e = s.ht[nl][i] - k[i];
-            s.dat[i] = alpha * e;
-            lg += 0.5 * e * e;
+    for (r, i) in (start..end).enumerate() {
+        let y = data.target(i);
+        for c in 0..no {
+            let e = s.h[nl][(r, c)] - y[c];
+            s.da[nl][(r, c)] = e;
+            s.terms.control += 0.5 * e * e;
         }
-        s.terms.gains += lg;
+        if tangents {
+            let kt = data.gain_target(i);
+            for c in 0..no {
+                for k in 0..d {
+                    let e = s.ht[nl][(r * d + k, c)] - kt[c * d + k];
+                    s.dat[nl][(r * d + k, c)] = alpha * e;
+                    s.terms.gains += 0.5 * e * e;
+                }
+            }
+        }
     }
     if !want_grad {
         return;
     }
-    // Backward through layers L … 1.
+    // Backward.
     for l in (1..=nl).rev() {
         let (fi, fo) = (w[l - 1], w[l]);
         let o = arch.offset(l - 1);
-        let wm = &params[o..o + fi * fo];
-        let (gw, gb) = s.grad[o..o + fi * fo + fo].split_at_mut(fi * fo);
-        let hin = &s.h[l - 1];
-        for r in 0..fo {
-            let dar = s.da[r];
-            gb[r] += dar;
-            let grow = &mut gw[r * fi..(r + 1) * fi];
-            for c in 0..fi {
-                grow[c] += dar * hin[c];
-            }
+        {
+            // ∂/∂W_lᵀ = h_{l−1}ᵀ δa_l + Ḣ_{l−1}ᵀ δȦ_l; ∂/∂b_l = Σ_rows δa_l.
+            let (gw, gb) = s.grad[o..o + fi * fo + fo].split_at_mut(fi * fo);
+            gemm_tn(&s.h[l - 1], &s.da[l], b, gw);
             if tangents {
-                let dat = &s.dat[r * d..(r + 1) * d];
-                let tin = &s.ht[l - 1];
-                for c in 0..fi {
-                    let t = &tin[c * d..(c + 1) * d];
-                    let mut acc = 0.0;
-                    for k in 0..d {
-                        acc += dat[k] * t[k];
-                    }
-                    grow[c] += acc;
-                }
+                gemm_tn(&s.ht[l - 1], &s.dat[l], bd, gw);
+            }
+            for c in 0..fo {
+                gb[c] += s.da[l].column(c).rows(0, b).sum();
             }
         }
         if l == 1 {
             break;
         }
-        // δh = Wᵀ δa, δḢ = Wᵀ δȦ, then through the softplus of layer l − 1.
-        for c in 0..fi {
-            s.dh[c] = 0.0;
-        }
-        if tangents {
-            s.dht[..fi * d].iter_mut().for_each(|x| *x = 0.0);
-        }
-        for r in 0..fo {
-            let row = &wm[r * fi..(r + 1) * fi];
-            let dar = s.da[r];
-            for c in 0..fi {
-                s.dh[c] += row[c] * dar;
-            }
-            if tangents {
-                for c in 0..fi {
-                    let wrc = row[c];
-                    for k in 0..d {
-                        s.dht[c * d + k] += wrc * s.dat[r * d + k];
-                    }
-                }
-            }
-        }
+        // δh_{l−1} = δa_l W_l, δḢ_{l−1} = δȦ_l W_l, then through the softplus of layer l − 1.
         let lb = l - 1;
+        let (dlo, dhi) = s.da.split_at_mut(l);
+        dlo[lb]
+            .rows_mut(0, b)
+            .gemm(1.0, &dhi[0].rows(0, b), &s.w[l - 1], 0.0);
+        if tangents {
+            let (tlo, thi) = s.dat.split_at_mut(l);
+            tlo[lb]
+                .rows_mut(0, bd)
+                .gemm(1.0, &thi[0].rows(0, bd), &s.w[l - 1], 0.0);
+        }
+        let rows = s.da[lb].nrows();
+        let trows = s.dat[lb].nrows();
         for c in 0..fi {
-            let mut da = s.s1[lb][c] * s.dh[c];
+            let s1c = &s.s1[lb].as_slice()[c * rows..c * rows + b];
+            let s2c = &s.s2[lb].as_slice()[c * rows..c * rows + b];
+            let dac = &mut s.da[lb].as_mut_slice()[c * rows..c * rows + b];
             if tangents {
-                let mut cross = 0.0;
-                for k in 0..d {
-                    let g = s.dht[c * d + k];
-                    cross += g * s.at[lb][c * d + k];
-                    s.dat[c * d + k] = s.s1[lb][c] * g;
+                let atc = &s.at[lb].as_slice()[c * trows..c * trows + bd];
+                let datc = &mut s.dat[lb].as_mut_slice()[c * trows..c * trows + bd];
+                for r in 0..b {
+                    let sg = s1c[r];
+                    let mut cross = 0.0;
+                    for k in 0..d {
+                        let i = r * d + k;
+                        cross += datc[i] * atc[i];
+                        datc[i] *= sg;
+                    }
+                    dac[r] = sg * dac[r] + s2c[r] * cross;
                 }
-                da += s.s2[lb][c] * cross;
+            } else {
+                for r in 0..b {
+                    dac[r] *= s1c[r];
+                }
             }
-            s.da[c] = da;
         }
     }
 }

@@ -1,0 +1,98 @@
+"""Evaluates a policy file with numpy alone and compares it with the Rust evaluator.
+
+Usage: policy_check.py POLICY.safetensors CASES.json
+
+CASES.json is a list of {"q": [...], "v": [...], "target": [x, y, z], "u": [...]} where "u" is
+what the Rust evaluator computed. Prints one JSON line {"cases": N, "max_abs_error": e,
+"max_rel_error": r} and exits 0 if every control matches to 1e-12 (relative to max(1, |u|)),
+1 otherwise. Written from docs/policy-file.md alone: it is the format's second implementation.
+"""
+
+import json
+import sys
+
+import numpy as np
+from safetensors import safe_open
+
+
+def softplus(x):
+    return np.where(x > 30.0, x, np.log1p(np.exp(np.minimum(x, 30.0))))
+
+
+def axis_angle(axis, angle):
+    x, y, z = axis
+    s, c = np.sin(angle), np.cos(angle)
+    t = 1.0 - c
+    return np.array(
+        [
+            [t * x * x + c, t * x * y - s * z, t * x * z + s * y],
+            [t * x * y + s * z, t * y * y + c, t * y * z - s * x],
+            [t * x * z - s * y, t * y * z + s * x, t * z * z + c],
+        ]
+    )
+
+
+def task_point(chain, joint_names, q):
+    rot = np.eye(3)
+    pos = np.zeros(3)
+    for j in chain["joints"]:
+        qj = q[joint_names.index(j["joint"])]
+        pos = pos + rot @ np.array(j["translation"])
+        rot = rot @ np.array(j["rotation"])
+        axis = np.array(j["axis"])
+        if j["type"] == "revolute":
+            rot = rot @ axis_angle(axis, qj)
+        elif j["type"] == "prismatic":
+            pos = pos + (rot @ axis) * qj
+        else:
+            raise ValueError("unknown joint type " + j["type"])
+    return pos + rot @ np.array(chain["offset"])
+
+
+def main():
+    path, cases_path = sys.argv[1], sys.argv[2]
+    with safe_open(path, framework="np") as f:
+        info = f.metadata()
+        tensors = {k: f.get_tensor(k) for k in f.keys()}
+    assert info["format"] == "lfc-policy", info["format"]
+    assert info["format_version"] == "1", info["format_version"]
+    meta = json.loads(info["meta"])
+    names = meta["joint_names"]
+    count = sum(1 for k in tensors if k.endswith(".weight"))
+    layers = [(tensors[f"layer{i}.weight"], tensors[f"layer{i}.bias"]) for i in range(count)]
+    for w, b in layers:
+        assert w.dtype == np.float64 and b.dtype == np.float64
+    cases = json.load(open(cases_path))
+    max_abs = 0.0
+    max_rel = 0.0
+    for case in cases:
+        q = np.array(case["q"])
+        v = np.array(case["v"])
+        parts = []
+        for feat in meta["features"]:
+            if feat == "joint_positions":
+                parts.append(q)
+            elif feat == "joint_velocities":
+                parts.append(v)
+            elif feat == "task_point":
+                parts.append(task_point(meta["chain"], names, q))
+            elif feat == "target":
+                parts.append(np.array(case["target"]))
+            else:
+                raise ValueError("unknown feature " + feat)
+        z = (np.concatenate(parts) - tensors["input_mean"]) / tensors["input_std"]
+        h = z
+        for i, (w, b) in enumerate(layers):
+            a = w @ h + b
+            h = softplus(a) if i + 1 < len(layers) else a
+        u = tensors["output_mean"] + tensors["output_std"] * h
+        want = np.array(case["u"])
+        err = np.abs(u - want)
+        max_abs = max(max_abs, float(err.max()))
+        max_rel = max(max_rel, float((err / np.maximum(1.0, np.abs(want))).max()))
+    print(json.dumps({"cases": len(cases), "max_abs_error": max_abs, "max_rel_error": max_rel}))
+    sys.exit(0 if max_rel <= 1e-12 else 1)
+
+
+if __name__ == "__main__":
+    main()

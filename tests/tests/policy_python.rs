@@ -1,0 +1,83 @@
+//! The policy file is loadable outside Rust: Python (`safetensors` + `numpy`, installed by
+//! `.ci/run`) evaluates a trained arm policy from the file alone and must match the Rust
+//! evaluator to 1e-12 on random states and targets.
+//!
+//! Without those packages the test says so and passes locally; under CI (`CI` set) their absence
+//! is a failure.
+
+use std::process::Command;
+
+use rand::{Rng, SeedableRng};
+use trainer::task::{Task, TaskKind};
+use trainer::train::{train, Method, TrainOptions};
+
+fn python_ready() -> bool {
+    Command::new("python3")
+        .args(["-c", "import numpy, safetensors"])
+        .output()
+        .map(|o| o.status.success())
+        .unwrap_or(false)
+}
+
+#[test]
+fn python_evaluates_the_policy_file_like_rust() {
+    if !python_ready() {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "CI must install the Python packages numpy and safetensors"
+        );
+        eprintln!(
+            "skipped: python3 with numpy and safetensors not found (pip install numpy safetensors)"
+        );
+        return;
+    }
+    let task = Task::new(TaskKind::Arm).unwrap();
+    let opts = TrainOptions {
+        method: Method::RegressionGains,
+        trials: 4,
+        seed: 5,
+        hidden: vec![10, 10],
+        alpha: 1.0,
+        max_iterations: 30,
+    };
+    let (policy, _) = train(&task, &opts).unwrap();
+    let dir = std::env::temp_dir().join(format!("policy-python-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("arm.safetensors");
+    policy.write(&file).unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(42);
+    let mut ev = policy.evaluator();
+    let mut cases = Vec::new();
+    for _ in 0..200 {
+        let q: Vec<f64> = (0..4).map(|_| rng.random_range(-1.5..1.5)).collect();
+        let v: Vec<f64> = (0..4).map(|_| rng.random_range(-3.0..3.0)).collect();
+        let target = [
+            rng.random_range(-0.6..0.6),
+            rng.random_range(-0.6..0.6),
+            rng.random_range(-0.6..0.2),
+        ];
+        let mut u = vec![0.0; 4];
+        ev.control(&q, &v, &target, &mut u).unwrap();
+        cases.push(serde_json::json!({"q": q, "v": v, "target": target, "u": u}));
+    }
+    let cases_file = dir.join("cases.json");
+    std::fs::write(&cases_file, serde_json::to_string(&cases).unwrap()).unwrap();
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/python/policy_check.py");
+    let out = Command::new("python3")
+        .arg(script)
+        .arg(&file)
+        .arg(&cases_file)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    println!("python: {stdout}");
+    assert!(
+        out.status.success(),
+        "python disagrees: {stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(report["cases"], 200);
+    assert!(report["max_rel_error"].as_f64().unwrap() <= 1e-12);
+    std::fs::remove_dir_all(&dir).ok();
+}

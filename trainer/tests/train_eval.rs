@@ -1,0 +1,141 @@
+//! `trainer train` and `trainer eval` end to end, on small problems: the policy file is written
+//! and readable, evaluation is reproducible from its seed, a broken file is refused, and on the
+//! arm the gains make the learned controller better (paper section V-A, at reduced size).
+
+use std::process::Command;
+
+use trainer::eval::evaluate;
+use trainer::task::{Task, TaskKind};
+use trainer::train::{train, Method, TrainOptions};
+
+fn trainer() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_trainer"))
+}
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("trainer-train-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+#[test]
+fn train_writes_a_policy_that_eval_reads_reproducibly() {
+    let file = tmp("nlink2.safetensors");
+    let out = trainer()
+        .args([
+            "train",
+            "--task",
+            "nlink",
+            "--links",
+            "2",
+            "--trials",
+            "6",
+            "--max-iterations",
+            "60",
+            "--json",
+            "--out",
+        ])
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(report["samples"], 600);
+    assert!(report["control_loss"].as_f64().unwrap().is_finite());
+    let policy = msgs::policy::Policy::read(&file).unwrap();
+    assert_eq!(policy.meta().task, "nlink2");
+    assert_eq!(policy.meta().training.method, "regression-gains");
+    assert_eq!(policy.meta().joint_names, ["joint0", "joint1"]);
+    let eval = |seed: &str| {
+        let out = trainer()
+            .args([
+                "eval", "--trials", "20", "--json", "--seed", seed, "--policy",
+            ])
+            .arg(&file)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap()
+    };
+    let (a, b, c) = (eval("3"), eval("3"), eval("4"));
+    for key in ["expected_cost", "task_error", "trials"] {
+        assert!(a[key].is_number(), "{key} missing: {a}");
+    }
+    assert_eq!(a, b, "same seed, same numbers");
+    assert_ne!(
+        a["expected_cost"], c["expected_cost"],
+        "another seed, other trials"
+    );
+}
+
+#[test]
+fn eval_refuses_a_corrupted_policy_file_with_one_line() {
+    let file = tmp("corrupt.safetensors");
+    let task = Task::new(TaskKind::Nlink { links: 2 }).unwrap();
+    let opts = TrainOptions {
+        method: Method::Regression,
+        trials: 2,
+        seed: 1,
+        hidden: vec![4],
+        alpha: 0.0,
+        max_iterations: 5,
+    };
+    let (policy, _) = train(&task, &opts).unwrap();
+    let mut bytes = policy.to_bytes().unwrap();
+    let last = bytes.len() - 3;
+    bytes[last] ^= 1;
+    std::fs::write(&file, &bytes).unwrap();
+    let out = trainer()
+        .args(["eval", "--policy"])
+        .arg(&file)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(err.contains("corrupted"), "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    std::fs::write(&file, &bytes[..bytes.len() / 2]).unwrap();
+    let out = trainer()
+        .args(["eval", "--policy"])
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&out.stderr).contains("truncated"));
+}
+
+/// Section V-A at reduced size (40 training trials, 300 test trials): fitting the gains too
+/// must give a lower expected cost than fitting the controls alone. The full-size comparison
+/// (100 trials, 1000 test trials) is in the closing note of the regression issue.
+#[test]
+fn on_the_arm_regression_with_gains_beats_plain_regression() {
+    let task = Task::new(TaskKind::Arm).unwrap();
+    let run = |method, alpha| {
+        let opts = TrainOptions {
+            method,
+            trials: 40,
+            seed: 0,
+            hidden: vec![10, 10],
+            alpha,
+            max_iterations: 400,
+        };
+        let (policy, _) = train(&task, &opts).unwrap();
+        evaluate(&task, &policy, 1, 300).unwrap()
+    };
+    let plain = run(Method::Regression, 0.0);
+    let gains = run(Method::RegressionGains, 1.0);
+    println!("regression {plain:?}\nregression-gains {gains:?}");
+    assert!(
+        gains.expected_cost < plain.expected_cost,
+        "regression-gains {} ≥ regression {}",
+        gains.expected_cost,
+        plain.expected_cost
+    );
+}
