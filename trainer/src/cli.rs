@@ -39,6 +39,8 @@ pub enum MethodName {
     Regression,
     /// Fit the optimal controls and feedback gains (tangent propagation).
     RegressionGains,
+    /// Algorithm 1: trajectory optimization and regression coupled by ADMM.
+    Admm,
 }
 
 #[derive(Debug, clap::Args)]
@@ -60,9 +62,22 @@ pub struct TrainArgs {
     /// Weight α of the gain term of eq. (8) (regression-gains only).
     #[arg(long, default_value_t = 1.0)]
     pub alpha: f64,
-    /// Cap on L-BFGS iterations.
+    /// Cap on L-BFGS iterations (for ADMM: of the first regression).
     #[arg(long, default_value_t = 1000)]
     pub max_iterations: usize,
+    /// ADMM: ρ of eqs. (4)–(6), in units of the standard deviations of states and controls.
+    #[arg(long, default_value_t = 0.01)]
+    pub rho: f64,
+    /// ADMM: cap on iterations.
+    #[arg(long, default_value_t = 15)]
+    pub admm_iterations: usize,
+    /// ADMM: L-BFGS iterations of each warm-started regression.
+    #[arg(long, default_value_t = 200)]
+    pub fit_iterations: usize,
+    /// ADMM: read the hyper-parameters (trials, seed, hidden, alpha, rho, iterations,
+    /// tolerance, first_fit_iterations, fit_iterations) from this TOML file instead of the flags.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
     /// Where to write the policy file.
     #[arg(long, value_name = "FILE")]
     pub out: PathBuf,
@@ -195,11 +210,17 @@ pub fn run(cli: Cli) -> Result<()> {
 }
 
 fn train(args: TrainArgs) -> Result<()> {
+    if args.method == MethodName::Admm {
+        return train_admm(args);
+    }
+    if args.config.is_some() {
+        bail!("--config applies to --method admm only");
+    }
     let task = args.task.task()?;
     let opts = crate::train::TrainOptions {
         method: match args.method {
             MethodName::Regression => crate::train::Method::Regression,
-            MethodName::RegressionGains => crate::train::Method::RegressionGains,
+            MethodName::RegressionGains | MethodName::Admm => crate::train::Method::RegressionGains,
         },
         trials: args.trials,
         seed: args.seed,
@@ -231,6 +252,59 @@ fn train(args: TrainArgs) -> Result<()> {
     if args.eval_trials > 0 {
         let eval = crate::eval::evaluate(&task, &policy, 1, args.eval_trials)?;
         print_eval(&policy, &eval, args.json)?;
+    }
+    Ok(())
+}
+
+fn train_admm(args: TrainArgs) -> Result<()> {
+    let task = args.task.task()?;
+    let opts = match &args.config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("cannot read {}", path.display()))?;
+            toml::from_str::<crate::admm::AdmmOptions>(&text)
+                .with_context(|| format!("invalid config {}", path.display()))?
+        }
+        None => crate::admm::AdmmOptions {
+            trials: args.trials,
+            seed: args.seed,
+            hidden: args.hidden.clone(),
+            alpha: args.alpha,
+            rho: args.rho,
+            iterations: args.admm_iterations,
+            first_fit_iterations: args.max_iterations,
+            fit_iterations: args.fit_iterations,
+            ..Default::default()
+        },
+    };
+    let json = args.json;
+    let (policy, report) = crate::admm::train_admm(&task, &opts, |r| {
+        if !json {
+            eprintln!(
+                "ADMM iteration {:>2}: task cost {:.4e}, reconstruction cost {:.4e}, primal residual {:.3e}, change {:.2e} ({:.1} s trajectories, {:.1} s regression, {:.2} s reconstruction)",
+                r.iteration, r.task_cost, r.reconstruction_cost, r.primal_residual, r.change,
+                r.trajectory_seconds, r.regression_seconds, r.reconstruction_seconds
+            );
+        }
+    })?;
+    policy
+        .write(&args.out)
+        .with_context(|| format!("cannot write {}", args.out.display()))?;
+    if json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        println!(
+            "{} admm: {} iterations{} in {:.1} s; wrote {}",
+            task.kind.name(),
+            report.iterations.len(),
+            if report.converged { " (converged)" } else { "" },
+            report.total_seconds,
+            args.out.display()
+        );
+    }
+    if args.eval_trials > 0 {
+        let eval = crate::eval::evaluate(&task, &policy, 1, args.eval_trials)?;
+        print_eval(&policy, &eval, json)?;
     }
     Ok(())
 }

@@ -5,6 +5,7 @@
 // Numerical kernels index several arrays with one counter; iterator chains would hide that.
 #![allow(clippy::needless_range_loop)]
 
+pub mod admm;
 pub mod bench;
 pub mod cli;
 pub mod eval;

@@ -69,8 +69,12 @@ fn check(rho: f64) {
         velocity: 0.0,
         limit: 0.0,
     };
+    // Weights w_x, w_u: the ADMM terms are ρ/2‖W(x − x̄)‖², so Q gains ρ/2·W_x² and R ρ/2·W_u².
+    let (wx, wu) = ([1.0, 0.5, 2.0, 1.5], [0.7, 1.3]);
     let admm = (rho > 0.0).then(|| AdmmTerms {
         rho,
+        x_weight: wx.to_vec(),
+        u_weight: wu.to_vec(),
         x_ref: (0..=horizon)
             .map(|t| vec![0.1 * t as f64, -0.2, 0.3, 0.05])
             .collect(),
@@ -95,8 +99,13 @@ fn check(rho: f64) {
     let mut q = DMatrix::zeros(2 * n, 2 * n);
     q.view_mut((0, 0), (n, n))
         .copy_from(&(c.transpose() * &c * (h * weights.task)));
-    q += DMatrix::identity(2 * n, 2 * n) * (rho / 2.0);
-    let r = DMatrix::identity(n, n) * (h * weights.effort + rho / 2.0);
+    for i in 0..2 * n {
+        q[(i, i)] += rho / 2.0 * wx[i] * wx[i];
+    }
+    let mut r = DMatrix::identity(n, n) * (h * weights.effort);
+    for i in 0..n {
+        r[(i, i)] += rho / 2.0 * wu[i] * wu[i];
+    }
     let (a, b) = discrete(&m, h);
     let lqr = riccati(&a, &b, &q, &r, horizon);
     let mut worst: f64 = 0.0;

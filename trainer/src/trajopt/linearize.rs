@@ -138,12 +138,14 @@ impl<M: Model> Problem<'_, M> {
                 if let Some(ad) = &self.admm {
                     let sa = (0.5 * ad.rho).sqrt();
                     for i in 0..n {
+                        let su = sa * ad.u_weight[i];
                         for d in 0..nz {
-                            jr[(lay.admm_u + i) * nz + d] = sa * du[i * nz + d];
+                            jr[(lay.admm_u + i) * nz + d] = su * du[i * nz + d];
                         }
-                        jr[(lay.admm_x + i) * nz + 2 * n + i] = sa;
-                        jr[(lay.admm_x + n + i) * nz + 2 * n + i] = sa / h;
-                        jr[(lay.admm_x + n + i) * nz + n + i] = -sa / h;
+                        let (sq, sv) = (sa * ad.x_weight[i], sa * ad.x_weight[n + i]);
+                        jr[(lay.admm_x + i) * nz + 2 * n + i] = sq;
+                        jr[(lay.admm_x + n + i) * nz + 2 * n + i] = sv / h;
+                        jr[(lay.admm_x + n + i) * nz + n + i] = -sv / h;
                     }
                 }
                 let base = t * n;
@@ -365,7 +367,7 @@ impl<M: Model> Problem<'_, M> {
                 };
                 let mut wi = r[i] * slope + r[lay.limit + i] * sl;
                 if let Some(ad) = &self.admm {
-                    wi += r[lay.admm_u + i] * (0.5 * ad.rho).sqrt();
+                    wi += r[lay.admm_u + i] * (0.5 * ad.rho).sqrt() * ad.u_weight[i];
                 }
                 wi
             })

@@ -30,11 +30,17 @@ use crate::task::{CostWeights, Trial};
 /// Weight of the squared generalized force on an unactuated coordinate (a physics residual).
 pub const UNACTUATED_WEIGHT: f64 = 1e4;
 
-/// The two quadratic ADMM terms of eq. (4).
+/// The two quadratic ADMM terms of eq. (4), `ρ/2‖W_x(x_t − x̄_t)‖² + ρ/2‖W_u(u_t − ū_t)‖²`,
+/// with diagonal weights `W` that put states and controls in common units (the ADMM trainer
+/// uses one over their standard deviations; ones give the paper's plain norms).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct AdmmTerms {
     /// ρ of eq. (4).
     pub rho: f64,
+    /// Weight of each state coordinate, `2n` (positions then velocities).
+    pub x_weight: Vec<f64>,
+    /// Weight of each control, `n`.
+    pub u_weight: Vec<f64>,
     /// `X^R − X^λ`: the state each `x_t = (q_t, v_t)` is pulled towards, `T+1` rows of `2n`
     /// (row 0 is unused: the initial state is fixed).
     pub x_ref: Vec<Vec<f64>>,
@@ -201,12 +207,13 @@ impl<'a, M: Model> Problem<'a, M> {
         if let Some(ad) = &self.admm {
             let s = (0.5 * ad.rho).sqrt();
             for i in 0..n {
-                r[lay.admm_u + i] = (u[i] - ad.u_ref[t][i]) * s;
+                r[lay.admm_u + i] = (u[i] - ad.u_ref[t][i]) * (s * ad.u_weight[i]);
             }
             let xr = &ad.x_ref[t + 1];
             for i in 0..n {
-                r[lay.admm_x + i] = (qp[i] - xr[i]) * s;
-                r[lay.admm_x + n + i] = ((qp[i] - q[i]) * (1.0 / h) - xr[n + i]) * s;
+                r[lay.admm_x + i] = (qp[i] - xr[i]) * (s * ad.x_weight[i]);
+                r[lay.admm_x + n + i] =
+                    ((qp[i] - q[i]) * (1.0 / h) - xr[n + i]) * (s * ad.x_weight[n + i]);
             }
         }
     }

@@ -111,6 +111,20 @@ impl<M: Model> Problem<'_, M> {
                     self.horizon
                 ));
             }
+            if ad.x_weight.len() != 2 * n || ad.u_weight.len() != n {
+                return bad(format!(
+                    "ADMM weights must be {} state and {n} control weights",
+                    2 * n
+                ));
+            }
+            let weights_ok = ad
+                .x_weight
+                .iter()
+                .chain(&ad.u_weight)
+                .all(|w| w.is_finite() && *w >= 0.0);
+            if !weights_ok {
+                return bad("ADMM weights must be finite and ≥ 0".into());
+            }
             if ad
                 .x_ref
                 .iter()

@@ -13,6 +13,8 @@ fn setup(task: &Task, horizon: usize) -> (Problem<'_, crate::model::Chain>, Vec<
     let mut p = Problem::for_trial(&task.model, &trial, task.weights, H, horizon);
     p.admm = Some(AdmmTerms {
         rho: 0.3,
+        x_weight: (0..2 * n).map(|i| 0.5 + 0.25 * i as f64).collect(),
+        u_weight: (0..n).map(|i| 2.0 - 0.3 * i as f64).collect(),
         x_ref: (0..=horizon)
             .map(|t| (0..2 * n).map(|i| 0.1 * ((t + i) as f64).sin()).collect())
             .collect(),
