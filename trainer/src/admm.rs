@@ -41,6 +41,11 @@ pub struct AdmmOptions {
     pub alpha: f64,
     /// ρ of eqs. (4)–(6), in normalized units.
     pub rho: f64,
+    /// κ, the weight of the reconstruction cost `R` against the task cost `L` in the joint
+    /// objective (3): `(1/N) Σ L + κ R`. It enters step (6) only. The paper leaves it implicit in
+    /// its units; here `L` is about 4e-4 per step and `R` about 0.3 per sample, so `κ = 1`
+    /// would let learnability override the task entirely.
+    pub kappa: f64,
     /// Cap on ADMM iterations (the paper saw at most 15).
     pub iterations: usize,
     /// Stop when the relative changes of `(X^L, U^L)` and of `(X^R, U^R)` in an iteration both
@@ -59,6 +64,7 @@ impl Default for AdmmOptions {
             hidden: vec![10, 10],
             alpha: 1.0,
             rho: 0.01,
+            kappa: 1e-3,
             iterations: 15,
             tolerance: 1e-3,
             first_fit_iterations: 1000,
@@ -77,6 +83,10 @@ pub struct IterationRecord {
     pub reconstruction_cost: f64,
     /// `‖X^L − X^R‖ + ‖U^L − U^R‖` (normalized units, over all samples).
     pub primal_residual: f64,
+    /// Trajectory solves of this iteration that hit the iteration cap.
+    pub unconverged: usize,
+    /// The largest increase of one trial's task cost in this iteration.
+    pub worst_cost_increase: f64,
     /// Relative change of `(X^L, U^L)` or of `(X^R, U^R)` in this iteration, the larger.
     pub change: f64,
     pub trajectory_seconds: f64,
@@ -122,13 +132,14 @@ pub fn dual_update(lambda: &mut [Vec<f64>], l: &[Vec<f64>], r: &[Vec<f64>]) {
 }
 
 /// Eq. (6) for one sample, in normalized units: minimizes
-/// `½‖(π(x) − u)/σ_u‖² + ρ/2‖(c_x − x)/σ_x‖² + ρ/2‖(c_u − u)/σ_u‖²` over `(x, u)`, where
+/// `κ/2‖(π(x) − u)/σ_u‖² + ρ/2‖(c_x − x)/σ_x‖² + ρ/2‖(c_u − u)/σ_u‖²` over `(x, u)`, where
 /// `c_x = X^L + X^λ`, `c_u = U^L + U^λ`. For a fixed `x` the best `u` is
-/// `(π(x) + ρ c_u)/(1 + ρ)`; the remaining problem in `x` is solved by Levenberg–Marquardt with
-/// the network's Jacobian. Returns `(x, u)`.
+/// `(κ π(x) + ρ c_u)/(κ + ρ)`; the remaining problem in `x` is solved by Levenberg–Marquardt
+/// with the network's Jacobian. Returns `(x, u)`.
 pub struct Reconstruction<'a> {
     pub policy: &'a Policy,
     pub rho: f64,
+    pub kappa: f64,
     pub sx: &'a [f64],
     pub su: &'a [f64],
 }
@@ -151,7 +162,7 @@ impl Reconstruction<'_> {
         }
         let mut f = 0.0;
         for i in 0..n {
-            f += 0.5 * ((pi[i] - u[i]) / self.su[i]).powi(2)
+            f += 0.5 * self.kappa * ((pi[i] - u[i]) / self.su[i]).powi(2)
                 + 0.5 * self.rho * ((cu[i] - u[i]) / self.su[i]).powi(2);
         }
         for k in 0..2 * n {
@@ -165,12 +176,13 @@ impl Reconstruction<'_> {
         let n = self.su.len();
         let d = 2 * n;
         let rho = self.rho;
-        let k = (rho / (1.0 + rho)).sqrt();
+        let kappa = self.kappa;
+        let k = (kappa * rho / (kappa + rho)).sqrt();
         let sr = rho.sqrt();
         let mut ev = self.policy.evaluator();
         let mut pi = vec![0.0; n];
         let mut jac = vec![0.0; n * d];
-        // Reduced objective ψ(x) = ½‖k(π(x) − c_u)/σ_u‖² + ½‖√ρ (x − c_x)/σ_x‖².
+        // Reduced objective ψ(x) = ½‖k(π(x) − c_u)/σ_u‖² + ½‖√ρ (x − c_x)/σ_x‖², k² = κρ/(κ+ρ).
         let psi = |ev: &mut msgs::policy::Evaluator, x: &[f64], pi: &mut [f64]| -> f64 {
             if ev.control(&x[..n], &x[n..], target, pi).is_err() {
                 return f64::INFINITY;
@@ -242,7 +254,7 @@ impl Reconstruction<'_> {
             return (cx.to_vec(), cu.to_vec());
         }
         let u = (0..n)
-            .map(|i| (pi[i] + rho * cu[i]) / (1.0 + rho))
+            .map(|i| (kappa * pi[i] + rho * cu[i]) / (kappa + rho))
             .collect();
         (x, u)
     }
@@ -258,6 +270,7 @@ struct Solved {
     q: Rows,
     gains: Gains,
     cost: f64,
+    converged: bool,
 }
 
 /// Samples from the trials' states: inputs `X^R`, targets `U^R`, gains of `X^L`.
@@ -402,10 +415,12 @@ pub fn train_admm(
                     q: sol.q,
                     gains: g,
                     cost: sol.cost,
+                    converged: sol.converged,
                 })
             })
             .collect();
         let (mut change_num, mut change_den) = (0.0, 0.0);
+        let (mut unconverged, mut worst_cost_increase) = (0, f64::NEG_INFINITY);
         for (s, r) in states.iter_mut().zip(updated) {
             let Solved {
                 xl,
@@ -413,7 +428,10 @@ pub fn train_admm(
                 q,
                 gains: g,
                 cost,
+                converged,
             } = r?;
+            unconverged += usize::from(!converged);
+            worst_cost_increase = worst_cost_increase.max(cost - s.cost);
             change_num += norm2(&xl, &s.xl, &sx) + norm2(&ul, &s.ul, &su);
             change_den += norm2(&xl, &vec![vec![0.0; 2 * n]; T + 1], &sx)
                 + norm2(&ul, &vec![vec![0.0; n]; T], &su);
@@ -438,6 +456,7 @@ pub fn train_admm(
         let rec = Reconstruction {
             policy: &policy,
             rho: opts.rho,
+            kappa: opts.kappa,
             sx: &sx,
             su: &su,
         };
@@ -485,6 +504,8 @@ pub fn train_admm(
             task_cost: states.iter().map(|s| s.cost).sum::<f64>() / k,
             reconstruction_cost: reconstruction_cost / k,
             primal_residual: primal.sqrt(),
+            unconverged,
+            worst_cost_increase,
             change,
             trajectory_seconds,
             regression_seconds,

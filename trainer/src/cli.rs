@@ -68,13 +68,16 @@ pub struct TrainArgs {
     /// ADMM: ρ of eqs. (4)–(6), in units of the standard deviations of states and controls.
     #[arg(long, default_value_t = 0.01)]
     pub rho: f64,
+    /// ADMM: κ, the weight of the reconstruction cost against the task cost in eq. (3).
+    #[arg(long, default_value_t = 1e-3)]
+    pub kappa: f64,
     /// ADMM: cap on iterations.
     #[arg(long, default_value_t = 15)]
     pub admm_iterations: usize,
     /// ADMM: L-BFGS iterations of each warm-started regression.
     #[arg(long, default_value_t = 200)]
     pub fit_iterations: usize,
-    /// ADMM: read the hyper-parameters (trials, seed, hidden, alpha, rho, iterations,
+    /// ADMM: read the hyper-parameters (trials, seed, hidden, alpha, rho, kappa, iterations,
     /// tolerance, first_fit_iterations, fit_iterations) from this TOML file instead of the flags.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
@@ -271,6 +274,7 @@ fn train_admm(args: TrainArgs) -> Result<()> {
             hidden: args.hidden.clone(),
             alpha: args.alpha,
             rho: args.rho,
+            kappa: args.kappa,
             iterations: args.admm_iterations,
             first_fit_iterations: args.max_iterations,
             fit_iterations: args.fit_iterations,
@@ -281,8 +285,8 @@ fn train_admm(args: TrainArgs) -> Result<()> {
     let (policy, report) = crate::admm::train_admm(&task, &opts, |r| {
         if !json {
             eprintln!(
-                "ADMM iteration {:>2}: task cost {:.4e}, reconstruction cost {:.4e}, primal residual {:.3e}, change {:.2e} ({:.1} s trajectories, {:.1} s regression, {:.2} s reconstruction)",
-                r.iteration, r.task_cost, r.reconstruction_cost, r.primal_residual, r.change,
+                "ADMM iteration {:>2}: task cost {:.4e}, reconstruction cost {:.4e}, primal residual {:.3e}, change {:.2e}, {} unconverged, worst trial cost increase {:.2e} ({:.1} s trajectories, {:.1} s regression, {:.2} s reconstruction)",
+                r.iteration, r.task_cost, r.reconstruction_cost, r.primal_residual, r.change, r.unconverged, r.worst_cost_increase,
                 r.trajectory_seconds, r.regression_seconds, r.reconstruction_seconds
             );
         }

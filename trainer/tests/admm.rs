@@ -29,10 +29,11 @@ fn reconstruction_step_matches_brute_force_minimization() {
     };
     let (policy, _) = train(&task, &opts).unwrap();
     let (sx, su) = ([0.8, 1.7], [8.0]);
-    for rho in [0.2, 1.0] {
+    for (rho, kappa) in [(0.2, 1.0), (1.0, 1.0), (0.01, 1e-3)] {
         let rec = Reconstruction {
             policy: &policy,
             rho,
+            kappa,
             sx: &sx,
             su: &su,
         };
@@ -101,8 +102,9 @@ fn primal_residual_shrinks_over_the_iterations() {
         seed: 3,
         hidden: vec![8],
         alpha: 1.0,
-        rho: 0.05,
-        iterations: 5,
+        rho: 0.1,
+        kappa: 1e-3,
+        iterations: 6,
         tolerance: 0.0,
         first_fit_iterations: 150,
         fit_iterations: 60,
@@ -114,7 +116,16 @@ fn primal_residual_shrinks_over_the_iterations() {
         .map(|i| i.primal_residual)
         .collect();
     println!("primal residuals {r:?}");
-    assert_eq!(r.len(), 5);
-    assert!(r[4] < r[0], "primal residual did not shrink: {r:?}");
+    assert_eq!(r.len(), 6);
+    assert!(r[5] < 0.5 * r[0], "primal residual did not shrink: {r:?}");
     assert_eq!(policy.meta().training.method, "admm");
+    // Reproducible from the seed, bit for bit.
+    let (again, report2) = train_admm(&task, &opts, |_| {}).unwrap();
+    let r2: Vec<f64> = report2
+        .iterations
+        .iter()
+        .map(|i| i.primal_residual)
+        .collect();
+    assert_eq!(r, r2);
+    assert_eq!(policy.layers(), again.layers());
 }

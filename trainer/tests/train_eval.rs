@@ -139,3 +139,28 @@ fn on_the_arm_regression_with_gains_beats_plain_regression() {
         plain.expected_cost
     );
 }
+
+/// Training is reproducible from its seed, bit for bit, whatever the number of threads.
+#[test]
+fn training_is_bitwise_reproducible_across_thread_counts() {
+    let task = Task::new(TaskKind::Nlink { links: 2 }).unwrap();
+    let opts = TrainOptions {
+        method: Method::RegressionGains,
+        trials: 10,
+        seed: 4,
+        hidden: vec![6, 6],
+        alpha: 1.0,
+        max_iterations: 80,
+    };
+    let run = |threads| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| train(&task, &opts).unwrap().0)
+    };
+    let (a, b, c) = (run(1), run(2), run(2));
+    assert_eq!(a.layers(), b.layers(), "1 vs 2 threads");
+    assert_eq!(b.layers(), c.layers(), "two runs on 2 threads");
+    assert_eq!(a.normalization(), b.normalization());
+}

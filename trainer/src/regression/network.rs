@@ -78,6 +78,8 @@ impl LossTerms {
 
 /// Samples per block: each block's layers are evaluated as matrix products.
 const BLOCK: usize = 128;
+/// Runs of blocks evaluated in parallel (each with its own scratch): the most threads used.
+const RUNS: usize = 4;
 
 /// Per-task scratch: the block matrices, allocated once per rayon job, reused for every block.
 /// Layouts are column-major (nalgebra): activations `B × width` (a row per sample), tangents
@@ -148,14 +150,17 @@ pub fn loss_and_gradient(
     let tangents = alpha > 0.0;
     let d = data.tangent_dim();
     let blocks = n.div_ceil(BLOCK);
-    // One contiguous run of blocks per thread, so that each thread builds one scratch.
-    let per_thread = blocks.div_ceil(rayon::current_num_threads()).max(1);
-    let parts: Vec<Scratch> = (0..blocks)
+    // A fixed partition of the blocks into contiguous runs, each summed in order, and the runs
+    // summed in order: the result is bit-for-bit the same whatever the thread count or the
+    // scheduling (a `fold` would split where work-stealing happens to, and the floating-point
+    // sums, and so the whole L-BFGS path, would differ from run to run).
+    let runs = blocks.clamp(1, RUNS);
+    let per_run = blocks.div_ceil(runs);
+    let parts: Vec<Scratch> = (0..runs)
         .into_par_iter()
-        .with_min_len(per_thread)
-        .fold(
-            || Scratch::new(arch, params, d),
-            |mut s, b| {
+        .map(|run| {
+            let mut s = Scratch::new(arch, params, d);
+            for b in run * per_run..((run + 1) * per_run).min(blocks) {
                 let start = b * BLOCK;
                 block(
                     arch,
@@ -168,9 +173,9 @@ pub fn loss_and_gradient(
                     want_grad,
                     &mut s,
                 );
-                s
-            },
-        )
+            }
+            s
+        })
         .collect();
     let mut terms = LossTerms::default();
     for p in &parts {
