@@ -68,7 +68,7 @@ impl Default for AdmmOptions {
             iterations: 15,
             tolerance: 1e-3,
             first_fit_iterations: 1000,
-            fit_iterations: 200,
+            fit_iterations: 100,
         }
     }
 }
@@ -408,6 +408,9 @@ pub fn train_admm(
                     u_ref,
                 });
                 let sol = solve(&p, Some(&s.q[1..]), &SolverOptions::default())?;
+                // The gains of problem (4) itself, ADMM terms included (`U_X^L` of the paper).
+                // Gains of the task cost alone at X^L were tried: the arm policy came out worse
+                // (expected cost 0.073 against 0.062).
                 let g = feedback_gains(&p, &sol)?;
                 Ok(Solved {
                     xl: sol.states,

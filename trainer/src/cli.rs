@@ -75,7 +75,7 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 15)]
     pub admm_iterations: usize,
     /// ADMM: L-BFGS iterations of each warm-started regression.
-    #[arg(long, default_value_t = 200)]
+    #[arg(long, default_value_t = 100)]
     pub fit_iterations: usize,
     /// ADMM: read the hyper-parameters (trials, seed, hidden, alpha, rho, kappa, iterations,
     /// tolerance, first_fit_iterations, fit_iterations) from this TOML file instead of the flags.

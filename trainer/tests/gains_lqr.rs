@@ -118,6 +118,7 @@ fn check(rho: f64) {
             }
         }
     }
+    println!("ρ = {rho}: worst relative gain error against Riccati {worst:e}");
     assert!(
         worst < 1e-6,
         "ρ = {rho}: worst relative gain error {worst:e}"
