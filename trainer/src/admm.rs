@@ -514,6 +514,15 @@ pub fn train_admm(
             regression_seconds,
             reconstruction_seconds,
         };
+        tracing::info!(
+            iteration,
+            task_cost = record.task_cost,
+            reconstruction_cost = record.reconstruction_cost,
+            primal_residual = record.primal_residual,
+            change = record.change,
+            unconverged = record.unconverged,
+            "ADMM iteration"
+        );
         progress(&record);
         records.push(record);
         if change < opts.tolerance {

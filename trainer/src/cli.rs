@@ -28,6 +28,9 @@ pub enum Command {
     Train(TrainArgs),
     /// Roll a policy out from fresh random trials and print its expected cost.
     Eval(EvalArgs),
+    /// Train Regression, Regression+Gains and ADMM on the same data and write a report
+    /// (paper section V): Markdown, JSON and SVG plots.
+    Compare(CompareArgs),
     /// Time the trajectory optimizer and the gains; prints medians.
     Bench(crate::bench::BenchArgs),
 }
@@ -91,6 +94,31 @@ pub struct TrainArgs {
     /// Print the training report as JSON.
     #[arg(long)]
     pub json: bool,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct CompareArgs {
+    /// `arm`: performance, small dataset, timing, Fig. 5 and 7. `nlink`: the same for
+    /// `--links N`, or without it the scaling table over N = 2, 5, 10.
+    #[arg(long, value_enum, default_value_t = TaskName::Arm)]
+    pub task: TaskName,
+    #[arg(long, value_name = "N")]
+    pub links: Option<usize>,
+    /// Where to write the report.
+    #[arg(long, value_name = "DIR", default_value = "report")]
+    pub report: PathBuf,
+    /// Training trials of the normal dataset.
+    #[arg(long, default_value_t = 100)]
+    pub trials: usize,
+    /// Training trials of the small dataset (V-B).
+    #[arg(long, default_value_t = 10)]
+    pub small_trials: usize,
+    /// Test trials of every evaluation.
+    #[arg(long, default_value_t = 1000)]
+    pub test_trials: usize,
+    /// Seed of the training trials; the test trials use seed + 1.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
 }
 
 #[derive(Debug, clap::Args)]
@@ -208,6 +236,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Optimize(args) => optimize(args),
         Command::Train(args) => train(args),
         Command::Eval(args) => eval(args),
+        Command::Compare(args) => compare(args),
         Command::Bench(args) => crate::bench::run(args),
     }
 }
@@ -282,8 +311,30 @@ fn train_admm(args: TrainArgs) -> Result<()> {
         },
     };
     let json = args.json;
+    // A progress bar on a terminal; a plain line per iteration otherwise (logs, CI).
+    let bar = indicatif::ProgressBar::new(opts.iterations as u64);
+    let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    if tty && !json {
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("ADMM {bar:30} {pos}/{len} {msg}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        bar.set_message("optimizing the initial trajectories and the first regression");
+    } else {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
     let (policy, report) = crate::admm::train_admm(&task, &opts, |r| {
-        if !json {
+        bar.inc(1);
+        bar.set_message(format!(
+            "L {:.3e}, R {:.3e}, primal {:.2e} ({:.1} s + {:.1} s + {:.2} s)",
+            r.task_cost,
+            r.reconstruction_cost,
+            r.primal_residual,
+            r.trajectory_seconds,
+            r.regression_seconds,
+            r.reconstruction_seconds
+        ));
+        if !json && !tty {
             eprintln!(
                 "ADMM iteration {:>2}: task cost {:.4e}, reconstruction cost {:.4e}, primal residual {:.3e}, change {:.2e}, {} unconverged, worst trial cost increase {:.2e} ({:.1} s trajectories, {:.1} s regression, {:.2} s reconstruction)",
                 r.iteration, r.task_cost, r.reconstruction_cost, r.primal_residual, r.change, r.unconverged, r.worst_cost_increase,
@@ -291,6 +342,7 @@ fn train_admm(args: TrainArgs) -> Result<()> {
             );
         }
     })?;
+    bar.finish_and_clear();
     policy
         .write(&args.out)
         .with_context(|| format!("cannot write {}", args.out.display()))?;
@@ -310,6 +362,49 @@ fn train_admm(args: TrainArgs) -> Result<()> {
         let eval = crate::eval::evaluate(&task, &policy, 1, args.eval_trials)?;
         print_eval(&policy, &eval, json)?;
     }
+    Ok(())
+}
+
+fn compare(args: CompareArgs) -> Result<()> {
+    let opts = crate::compare::CompareOptions {
+        trials: args.trials,
+        small_trials: args.small_trials,
+        test_trials: args.test_trials,
+        seed: args.seed,
+        admm: crate::admm::AdmmOptions::default(),
+        max_iterations: 1000,
+    };
+    match (args.task, args.links) {
+        (TaskName::Nlink, None) => {
+            let rows = crate::compare::scaling(&[2, 5, 10], &opts, &args.report)?;
+            for (n, r) in rows {
+                println!(
+                    "nlink{n}: task error regression {:.3e}, regression-gains {:.3e}, admm {:.3e}",
+                    r[0].task_error, r[1].task_error, r[2].task_error
+                );
+            }
+        }
+        (task, links) => {
+            let kind = TaskArgs {
+                task,
+                links,
+                urdf: None,
+            }
+            .task()?
+            .kind;
+            let report = crate::compare::compare(kind, &opts, &args.report)?;
+            for m in &report.performance {
+                println!(
+                    "{}: expected cost {:.4e} ({} trials)",
+                    m.method, m.expected_cost, m.trials
+                );
+            }
+            for c in &report.claims {
+                println!("{c}");
+            }
+        }
+    }
+    println!("wrote the report to {}", args.report.display());
     Ok(())
 }
 

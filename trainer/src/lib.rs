@@ -8,6 +8,7 @@
 pub mod admm;
 pub mod bench;
 pub mod cli;
+pub mod compare;
 pub mod eval;
 pub mod model;
 pub mod policy;

@@ -109,6 +109,11 @@ pub fn train(
     let start = Instant::now();
     let solved = solve_trials(task, &trials)?;
     let trajectory_seconds = start.elapsed().as_secs_f64();
+    tracing::info!(
+        trials = opts.trials,
+        seconds = trajectory_seconds,
+        "trajectories optimized"
+    );
     let raw = samples(&trials, &solved);
     let fmap = feature_map(task);
     let norm = fit_normalization(&raw, &fmap);
@@ -127,6 +132,14 @@ pub fn train(
         },
     };
     let report: FitReport = fit(&arch, &mut params, &data, &fit_opts);
+    tracing::info!(
+        iterations = report.lbfgs.iterations,
+        control_loss = report.terms.control,
+        gain_loss = report.terms.gains,
+        seconds = report.seconds,
+        stop = ?report.lbfgs.stop,
+        "network fitted"
+    );
     let mean_cost = solved.iter().map(|(s, _)| s.cost).sum::<f64>() / solved.len() as f64;
     let unconverged = solved.iter().filter(|(s, _)| !s.converged).count();
     let train_report = TrainReport {

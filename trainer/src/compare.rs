@@ -1,0 +1,485 @@
+//! `trainer compare`: the experiments of paper section V on our models — the three methods on
+//! the same data, the small-dataset run, the timings, the N-link scaling — written as a Markdown
+//! report, a JSON file with the same numbers, and plots (Fig. 5 and Fig. 7) as SVG and PNG.
+//!
+//! Claims are measured, not asserted: the report states for each expected ordering
+//! (ADMM ≤ Regression+Gains ≤ Regression) whether it held.
+
+use std::fmt::Write as _;
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use serde::Serialize;
+
+use msgs::policy::Policy;
+
+use crate::admm::{train_admm, AdmmOptions, IterationRecord};
+use crate::eval::evaluate;
+use crate::model::Model;
+use crate::task::{Task, TaskKind, H, T};
+use crate::train::{train, Method, TrainOptions};
+use crate::trajopt::{feedback_gains, solve, Problem, SolverOptions};
+
+/// One method's result on one dataset.
+#[derive(Debug, Clone, Serialize)]
+pub struct MethodResult {
+    pub method: String,
+    pub trials: usize,
+    pub expected_cost: f64,
+    pub task_error: f64,
+    pub worst_task_error: f64,
+    /// Wall time of the whole training (trajectories + regression, or the ADMM run).
+    pub train_seconds: f64,
+}
+
+/// The timing table (paper section V-A, second table), seconds.
+#[derive(Debug, Clone, Serialize)]
+pub struct Timing {
+    pub trajectory_optimization: f64,
+    pub regression_no_gains: f64,
+    pub regression_with_gains: f64,
+    pub xr_ur_minimization: f64,
+    pub total_regression: f64,
+    pub total_regression_gains: f64,
+    pub total_admm: f64,
+}
+
+/// Everything the report shows.
+#[derive(Debug, Clone, Serialize)]
+pub struct CompareReport {
+    pub task: String,
+    pub test_trials: usize,
+    pub performance: Vec<MethodResult>,
+    pub small_dataset: Vec<MethodResult>,
+    pub timing: Timing,
+    pub admm_iterations: Vec<IterationRecord>,
+    /// Reconstruction cost of Regression+Gains on its own trajectories (per trial, normalized),
+    /// for Fig. 5.
+    pub regression_gains_reconstruction: f64,
+    pub claims: Vec<String>,
+}
+
+/// Options of a comparison.
+#[derive(Debug, Clone)]
+pub struct CompareOptions {
+    pub trials: usize,
+    pub small_trials: usize,
+    pub test_trials: usize,
+    pub seed: u64,
+    pub admm: AdmmOptions,
+    pub max_iterations: usize,
+}
+
+/// A named, coloured line of a chart.
+type Series<'a> = (&'a str, Vec<(f64, f64)>, plotters::style::RGBColor);
+
+/// The three methods trained and evaluated on one dataset: results, policies, timings, and the
+/// ADMM iterations.
+type MethodsRun = (Vec<MethodResult>, Vec<Policy>, Timing, Vec<IterationRecord>);
+
+fn run_methods(task: &Task, opts: &CompareOptions, trials: usize) -> Result<MethodsRun> {
+    let mut results = Vec::new();
+    let mut policies = Vec::new();
+    let mut reg_seconds = [0.0; 2];
+    let mut traj_seconds = 0.0;
+    let mut totals = [0.0; 2];
+    for (k, method) in [Method::Regression, Method::RegressionGains]
+        .into_iter()
+        .enumerate()
+    {
+        let start = Instant::now();
+        let (policy, report) = train(
+            task,
+            &TrainOptions {
+                method,
+                trials,
+                seed: opts.seed,
+                hidden: opts.admm.hidden.clone(),
+                alpha: opts.admm.alpha,
+                max_iterations: opts.max_iterations,
+            },
+        )?;
+        let seconds = start.elapsed().as_secs_f64();
+        traj_seconds = report.trajectory_seconds;
+        reg_seconds[k] = report.regression_seconds;
+        totals[k] = seconds;
+        let e = evaluate(task, &policy, opts.seed + 1, opts.test_trials)?;
+        results.push(MethodResult {
+            method: method.name().into(),
+            trials,
+            expected_cost: e.expected_cost,
+            task_error: e.task_error,
+            worst_task_error: e.worst_task_error,
+            train_seconds: seconds,
+        });
+        policies.push(policy);
+    }
+    let admm_opts = AdmmOptions {
+        trials,
+        seed: opts.seed,
+        first_fit_iterations: opts.max_iterations,
+        ..opts.admm.clone()
+    };
+    let (policy, report) = train_admm(task, &admm_opts, |_| {})?;
+    let e = evaluate(task, &policy, opts.seed + 1, opts.test_trials)?;
+    results.push(MethodResult {
+        method: "admm".into(),
+        trials,
+        expected_cost: e.expected_cost,
+        task_error: e.task_error,
+        worst_task_error: e.worst_task_error,
+        train_seconds: report.total_seconds,
+    });
+    policies.push(policy);
+    let xr: f64 = report
+        .iterations
+        .iter()
+        .map(|r| r.reconstruction_seconds)
+        .sum();
+    let timing = Timing {
+        trajectory_optimization: traj_seconds,
+        regression_no_gains: reg_seconds[0],
+        regression_with_gains: reg_seconds[1],
+        xr_ur_minimization: xr,
+        total_regression: totals[0],
+        total_regression_gains: totals[1],
+        total_admm: report.total_seconds,
+    };
+    Ok((results, policies, timing, report.iterations))
+}
+
+/// Mean reconstruction cost per trial of a policy on the optimal trajectories of the trials.
+fn reconstruction_cost(task: &Task, policy: &Policy, trials: usize, seed: u64) -> Result<f64> {
+    let trials = task.sample_trials(seed, trials);
+    let solved = crate::train::solve_trials(task, &trials)?;
+    let su = &policy.normalization().output_std;
+    let n = task.model.dof();
+    let mut ev = policy.evaluator();
+    let mut u = vec![0.0; n];
+    let mut total = 0.0;
+    for (trial, (s, _)) in trials.iter().zip(&solved) {
+        for t in 0..T {
+            let x = &s.states[t];
+            ev.control(&x[..n], &x[n..], &trial.target, &mut u)?;
+            total += (0..n)
+                .map(|i| 0.5 * ((u[i] - s.controls[t][i]) / su[i]).powi(2))
+                .sum::<f64>();
+        }
+    }
+    Ok(total / trials.len() as f64)
+}
+
+/// Runs the comparison and writes `report.md`, `report.json`, and `fig5`, `fig7` as `.svg` and
+/// `.png`.
+pub fn compare(kind: TaskKind, opts: &CompareOptions, dir: &Path) -> Result<CompareReport> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let task = Task::new(kind)?;
+    let (performance, policies, timing, admm_iterations) = run_methods(&task, opts, opts.trials)?;
+    let (small_dataset, _, _, _) = run_methods(&task, opts, opts.small_trials)?;
+    let rg_rec = reconstruction_cost(&task, &policies[1], opts.trials, opts.seed)?;
+    let mut claims = Vec::new();
+    for (name, rs) in [
+        ("normal dataset", &performance),
+        ("small dataset", &small_dataset),
+    ] {
+        let (r, g, a) = (
+            rs[0].expected_cost,
+            rs[1].expected_cost,
+            rs[2].expected_cost,
+        );
+        claims.push(format!(
+            "{name}: Regression+Gains ≤ Regression {}; ADMM ≤ Regression+Gains {}.",
+            if g <= r { "holds" } else { "FAILS" },
+            if a <= g { "holds" } else { "FAILS" }
+        ));
+    }
+    let report = CompareReport {
+        task: kind.name(),
+        test_trials: opts.test_trials,
+        performance,
+        small_dataset,
+        timing,
+        admm_iterations,
+        regression_gains_reconstruction: rg_rec,
+        claims,
+    };
+    std::fs::write(
+        dir.join("report.json"),
+        serde_json::to_string_pretty(&report)?,
+    )?;
+    std::fs::write(dir.join("report.md"), markdown(&report))?;
+    fig5(&report, &dir.join("fig5.svg"))?;
+    fig7(
+        &task,
+        &policies[0],
+        &policies[2],
+        opts.seed + 1,
+        &dir.join("fig7.svg"),
+    )?;
+    Ok(report)
+}
+
+fn markdown(r: &CompareReport) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "# `{}`: Regression, Regression+Gains and ADMM\n", r.task);
+    let _ = writeln!(
+        s,
+        "Expected total cost of forward rollouts in the trainer's model over {} fresh test trials (paper section V-A). Generated by `trainer compare`; every number is measured in this run.\n",
+        r.test_trials
+    );
+    let table = |s: &mut String, rows: &[MethodResult]| {
+        let _ = writeln!(s, "| method | trials | expected cost | mean final distance (mm) | worst (mm) | training time (s) |");
+        let _ = writeln!(s, "|---|---|---|---|---|---|");
+        for m in rows {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {:.3e} | {:.1} | {:.1} | {:.1} |",
+                m.method,
+                m.trials,
+                m.expected_cost,
+                m.task_error * 1e3,
+                m.worst_task_error * 1e3,
+                m.train_seconds
+            );
+        }
+    };
+    let _ = writeln!(s, "## Performance (V-A)\n");
+    table(&mut s, &r.performance);
+    let _ = writeln!(s, "\n## Small dataset (V-B)\n");
+    table(&mut s, &r.small_dataset);
+    let t = &r.timing;
+    let _ = writeln!(s, "\n## Timing (s, this machine)\n");
+    let _ = writeln!(s, "| phase | seconds |\n|---|---|");
+    for (name, v) in [
+        ("trajectory optimization", t.trajectory_optimization),
+        ("network regression (no gains)", t.regression_no_gains),
+        ("network regression (with gains)", t.regression_with_gains),
+        (
+            "X^R and U^R minimization (all iterations)",
+            t.xr_ur_minimization,
+        ),
+        ("total for Regression", t.total_regression),
+        ("total for Regression+Gains", t.total_regression_gains),
+        ("total for ADMM", t.total_admm),
+    ] {
+        let _ = writeln!(s, "| {name} | {v:.2} |");
+    }
+    let _ = writeln!(s, "\n## ADMM iterations (Fig. 5)\n\n![Fig. 5](fig5.png)\n");
+    let _ = writeln!(
+        s,
+        "| iteration | task cost L | reconstruction cost R | primal residual |\n|---|---|---|---|"
+    );
+    for it in &r.admm_iterations {
+        let _ = writeln!(
+            s,
+            "| {} | {:.4e} | {:.4e} | {:.3e} |",
+            it.iteration, it.task_cost, it.reconstruction_cost, it.primal_residual
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\nRegression+Gains, on its own (unchanged) trajectories: reconstruction cost {:.4e}.\n",
+        r.regression_gains_reconstruction
+    );
+    let _ = writeln!(s, "## Claims\n");
+    for c in &r.claims {
+        let _ = writeln!(s, "- {c}");
+    }
+    let _ = writeln!(s, "\n## Gains (Fig. 7)\n\nOptimal gains of one test trajectory beside the network's ∂π/∂x for Regression and ADMM.\n\n![Fig. 7](fig7.png)");
+    s
+}
+
+/// A line chart of several series, written as `path` (SVG) and beside it as PNG.
+fn line_chart(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series<'_>],
+) -> Result<()> {
+    let mut svg = String::new();
+    draw_chart(&mut svg, title, x_label, y_label, series)?;
+    std::fs::write(path, &svg).with_context(|| format!("cannot write {}", path.display()))?;
+    let png = path.with_extension("png");
+    std::fs::write(&png, rasterize(&svg)?)
+        .with_context(|| format!("cannot write {}", png.display()))?;
+    Ok(())
+}
+
+/// SVG to PNG with the system's fonts. Without any font installed the text is left out (and a
+/// warning says so): install `fonts-dejavu-core`.
+fn rasterize(svg: &str) -> Result<Vec<u8>> {
+    use resvg::{tiny_skia, usvg};
+    let mut opt = usvg::Options::default();
+    opt.fontdb_mut().load_system_fonts();
+    if opt.fontdb.is_empty() {
+        tracing::warn!(
+            "no system fonts found: the PNG plots have no text (install fonts-dejavu-core)"
+        );
+    }
+    let tree = usvg::Tree::from_str(svg, &opt).context("cannot parse the plot's SVG")?;
+    let size = tree.size().to_int_size();
+    let mut pixmap = tiny_skia::Pixmap::new(size.width(), size.height()).context("empty plot")?;
+    resvg::render(&tree, tiny_skia::Transform::default(), &mut pixmap.as_mut());
+    pixmap.encode_png().context("cannot encode the PNG")
+}
+
+fn draw_chart(
+    out: &mut String,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series<'_>],
+) -> Result<()> {
+    use plotters::prelude::*;
+    let all: Vec<(f64, f64)> = series.iter().flat_map(|s| s.1.iter().copied()).collect();
+    let (x0, x1) = all
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.0), b.max(p.0)));
+    let (y0, y1) = all
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.1), b.max(p.1)));
+    let pad = ((y1 - y0) * 0.05).max(1e-12);
+    let root = SVGBackend::with_string(out, (800, 500)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 20))
+        .margin(15)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x0..x1.max(x0 + 1e-9), (y0 - pad)..(y1 + pad))?;
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc(y_label)
+        .draw()?;
+    for (name, pts, color) in series {
+        let c = *color;
+        chart
+            .draw_series(LineSeries::new(pts.iter().copied(), c.stroke_width(2)))?
+            .label(*name)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()?;
+    root.present()?;
+    Ok(())
+}
+
+/// Fig. 5: the task and reconstruction costs per ADMM iteration (normalized to their first
+/// values so both fit one axis), with Regression+Gains' reconstruction cost as a reference.
+fn fig5(r: &CompareReport, path: &Path) -> Result<()> {
+    use plotters::style::RGBColor;
+    let its = &r.admm_iterations;
+    if its.is_empty() {
+        return Ok(());
+    }
+    let (l0, r0) = (its[0].task_cost, its[0].reconstruction_cost);
+    let l: Vec<(f64, f64)> = its
+        .iter()
+        .map(|i| (i.iteration as f64, i.task_cost / l0))
+        .collect();
+    let rr: Vec<(f64, f64)> = its
+        .iter()
+        .map(|i| (i.iteration as f64, i.reconstruction_cost / r0))
+        .collect();
+    let last = its.last().map_or(1.0, |i| i.iteration as f64);
+    let g = vec![
+        (1.0, r.regression_gains_reconstruction / r0),
+        (last, r.regression_gains_reconstruction / r0),
+    ];
+    line_chart(
+        path,
+        &format!(
+            "{}: ADMM cost terms per iteration (relative to iteration 1)",
+            r.task
+        ),
+        "ADMM iteration",
+        "cost / first value",
+        &[
+            ("ADMM task cost L", l, RGBColor(0, 150, 0)),
+            ("ADMM reconstruction cost R", rr, RGBColor(0, 0, 0)),
+            ("Regression+Gains R", g, RGBColor(120, 120, 120)),
+        ],
+    )
+}
+
+/// Fig. 7: one test trajectory's optimal gain ∂u₀/∂q₀ over time beside the networks'.
+fn fig7(task: &Task, regression: &Policy, admm: &Policy, seed: u64, path: &Path) -> Result<()> {
+    use plotters::style::RGBColor;
+    let trial = task.sample_trials(seed, 1).pop().context("one trial")?;
+    let p = Problem::for_trial(&task.model, &trial, task.weights, H, T);
+    let s = solve(&p, None, &SolverOptions::default())?;
+    let gains = feedback_gains(&p, &s)?;
+    let n = task.model.dof();
+    let optimal: Vec<(f64, f64)> = (0..T).map(|t| (t as f64 * H, gains[t][0][0])).collect();
+    let net = |policy: &Policy| -> Result<Vec<(f64, f64)>> {
+        let mut ev = policy.evaluator();
+        let mut u = vec![0.0; n];
+        let mut jac = vec![0.0; n * 2 * n];
+        (0..T)
+            .map(|t| {
+                let x = &s.states[t];
+                ev.control_and_jacobian(&x[..n], &x[n..], &trial.target, &mut u, &mut jac)?;
+                Ok((t as f64 * H, jac[0]))
+            })
+            .collect()
+    };
+    let name = &task.model.joint_names()[0];
+    line_chart(
+        path,
+        &format!(
+            "{}: ∂u/∂q of `{name}` along a test trajectory",
+            task.kind.name()
+        ),
+        "time (s)",
+        "gain (N·m/rad)",
+        &[
+            ("optimal (KKT)", optimal, RGBColor(0, 150, 0)),
+            ("Regression ∂π/∂x", net(regression)?, RGBColor(200, 0, 0)),
+            ("ADMM ∂π/∂x", net(admm)?, RGBColor(0, 0, 200)),
+        ],
+    )
+}
+
+/// The N-link scaling table (paper section V-D): the three methods on N = 2, 5, 10, with the
+/// mean final distance as the task error. Writes `scaling.md` and `scaling.json`.
+pub fn scaling(
+    links: &[usize],
+    opts: &CompareOptions,
+    dir: &Path,
+) -> Result<Vec<(usize, Vec<MethodResult>)>> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let mut rows = Vec::new();
+    for &n in links {
+        let task = Task::new(TaskKind::Nlink { links: n })?;
+        let (results, _, _, _) = run_methods(&task, opts, opts.trials)?;
+        rows.push((n, results));
+    }
+    let mut s = String::from("# N-link scaling (V-D)\n\nMean final tip–target distance (m) over fresh test trials; expected cost in brackets.\n\n| method |");
+    for (n, _) in &rows {
+        let _ = write!(s, " N = {n} |");
+    }
+    s.push_str("\n|---|");
+    for _ in &rows {
+        s.push_str("---|");
+    }
+    s.push('\n');
+    for m in 0..3 {
+        let _ = write!(s, "| {} |", rows[0].1[m].method);
+        for (_, r) in &rows {
+            let _ = write!(s, " {:.2e} ({:.2e}) |", r[m].task_error, r[m].expected_cost);
+        }
+        s.push('\n');
+    }
+    std::fs::write(dir.join("scaling.md"), s)?;
+    std::fs::write(
+        dir.join("scaling.json"),
+        serde_json::to_string_pretty(&rows)?,
+    )?;
+    Ok(rows)
+}

@@ -1,0 +1,58 @@
+//! `trainer compare` at toy size: every table, the JSON with the same numbers, and the plots as
+//! SVG and valid PNG files.
+
+use trainer::admm::AdmmOptions;
+use trainer::compare::{compare, CompareOptions};
+use trainer::task::TaskKind;
+
+#[test]
+fn compare_writes_report_json_and_plots() {
+    let dir = std::env::temp_dir().join(format!("trainer-compare-{}", std::process::id()));
+    let opts = CompareOptions {
+        trials: 4,
+        small_trials: 2,
+        test_trials: 12,
+        seed: 0,
+        admm: AdmmOptions {
+            hidden: vec![6],
+            iterations: 2,
+            first_fit_iterations: 40,
+            fit_iterations: 10,
+            ..AdmmOptions::default()
+        },
+        max_iterations: 40,
+    };
+    let report = compare(TaskKind::Nlink { links: 2 }, &opts, &dir).unwrap();
+    assert_eq!(report.performance.len(), 3);
+    assert_eq!(report.small_dataset.len(), 3);
+    assert_eq!(report.admm_iterations.len(), 2);
+    let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    for needle in [
+        "## Performance (V-A)",
+        "## Small dataset (V-B)",
+        "## Timing",
+        "## Claims",
+        "| admm | 4 |",
+        "fig5.png",
+    ] {
+        assert!(md.contains(needle), "report.md lacks {needle}");
+    }
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
+    let cost = json["performance"][2]["expected_cost"].as_f64().unwrap();
+    assert_eq!(
+        cost, report.performance[2].expected_cost,
+        "JSON and report agree"
+    );
+    for fig in ["fig5", "fig7"] {
+        let svg = std::fs::read_to_string(dir.join(format!("{fig}.svg"))).unwrap();
+        assert!(
+            svg.starts_with("<svg") && svg.contains("polyline"),
+            "{fig}.svg has no lines"
+        );
+        let png = std::fs::read(dir.join(format!("{fig}.png"))).unwrap();
+        assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "{fig}.png is not a PNG");
+        assert!(png.len() > 5000, "{fig}.png is suspiciously small");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
