@@ -38,6 +38,14 @@ pub enum Part {
     Regression,
 }
 
+/// The tasks every trajectory benchmark covers.
+const TASKS: [TaskKind; 4] = [
+    TaskKind::Arm,
+    TaskKind::Nlink { links: 2 },
+    TaskKind::Nlink { links: 5 },
+    TaskKind::Nlink { links: 10 },
+];
+
 /// Median and iteration count of one measured operation.
 struct Timing {
     median_ms: f64,
@@ -138,12 +146,7 @@ fn trajopt(args: &BenchArgs) -> Result<()> {
         "{:<8} {:>16} {:>20} {:>10} {:>18}",
         "task", "cold solve (its)", "warm +1 cm (its)", "gains", "cold solve + gains"
     );
-    for kind in [
-        TaskKind::Arm,
-        TaskKind::Nlink { links: 2 },
-        TaskKind::Nlink { links: 5 },
-        TaskKind::Nlink { links: 10 },
-    ] {
+    for kind in TASKS {
         let task = Task::new(kind)?;
         let trial = task.sample_trials(args.seed, 1).pop().expect("one trial");
         let problem = Problem::for_trial(&task.model, &trial, task.weights, H, T);
@@ -191,12 +194,7 @@ fn sweep(count: usize) -> Result<()> {
         "{:<8} {:>10} {:>10} {:>10} {:>10} {:>14} {:>14}",
         "task", "median ms", "max ms", "mean its", "max its", "mean dist mm", "max dist mm"
     );
-    for kind in [
-        TaskKind::Arm,
-        TaskKind::Nlink { links: 2 },
-        TaskKind::Nlink { links: 5 },
-        TaskKind::Nlink { links: 10 },
-    ] {
+    for kind in TASKS {
         let task = Task::new(kind)?;
         let options = SolverOptions::default();
         let (mut ms, mut its, mut dist) = (Vec::new(), Vec::new(), Vec::new());

@@ -34,6 +34,28 @@ fn random_data(samples: usize, seed: u64) -> (Dataset, FeatureMap) {
     (Dataset::build(&raw, &fmap, &norm), fmap)
 }
 
+/// The network's output at normalized input `z`, written out plainly as a reference.
+fn forward(arch: &Architecture, params: &[f64], z: &[f64]) -> Vec<f64> {
+    let w = &arch.widths;
+    let mut h = z.to_vec();
+    for l in 0..arch.layers() {
+        let o = arch.offset(l);
+        let (fi, fo) = (w[l], w[l + 1]);
+        h = (0..fo)
+            .map(|r| {
+                let a = params[o + fi * fo + r]
+                    + (0..fi).map(|c| params[o + r * fi + c] * h[c]).sum::<f64>();
+                if l + 1 < arch.layers() {
+                    msgs::policy::softplus(a)
+                } else {
+                    a
+                }
+            })
+            .collect();
+    }
+    h
+}
+
 fn check_gradient(alpha: f64) {
     let (data, fmap) = random_data(37, 3);
     let arch = Architecture::new(fmap.width(), &[6, 5], 2);
@@ -81,26 +103,7 @@ fn tangent_term_measures_the_networks_jacobian() {
     let params = arch.initial_parameters(2);
     let terms = loss_and_gradient(&arch, &params, &data, 1.0, None);
     // Recompute from scratch: the network output along each tangent direction.
-    let out = |z: &[f64]| -> Vec<f64> {
-        let w = &arch.widths;
-        let mut h = z.to_vec();
-        for l in 0..arch.layers() {
-            let o = arch.offset(l);
-            let (fi, fo) = (w[l], w[l + 1]);
-            h = (0..fo)
-                .map(|r| {
-                    let a = params[o + fi * fo + r]
-                        + (0..fi).map(|c| params[o + r * fi + c] * h[c]).sum::<f64>();
-                    if l + 1 < arch.layers() {
-                        msgs::policy::softplus(a)
-                    } else {
-                        a
-                    }
-                })
-                .collect();
-        }
-        h
-    };
+    let out = |z: &[f64]| forward(&arch, &params, z);
     let z = data.input(0);
     let g = data.input_tangent(0);
     let k = data.gain_target(0);
@@ -132,24 +135,7 @@ fn fit_recovers_a_network_that_generated_the_data() {
     // Overwrite the targets with the true network's outputs (controls only).
     let mut probe = data.clone();
     for i in 0..data.len() {
-        let z = probe.input(i).to_vec();
-        let mut h = z;
-        let w = &arch.widths;
-        for l in 0..arch.layers() {
-            let o = arch.offset(l);
-            let (fi, fo) = (w[l], w[l + 1]);
-            h = (0..fo)
-                .map(|r| {
-                    let a = truth[o + fi * fo + r]
-                        + (0..fi).map(|c| truth[o + r * fi + c] * h[c]).sum::<f64>();
-                    if l + 1 < arch.layers() {
-                        msgs::policy::softplus(a)
-                    } else {
-                        a
-                    }
-                })
-                .collect();
-        }
+        let h = forward(&arch, &truth, probe.input(i));
         probe.set_target(i, &h);
     }
     data = probe;
