@@ -54,9 +54,9 @@ pub struct CompareReport {
     pub small_dataset: Vec<MethodResult>,
     pub timing: Timing,
     pub admm_iterations: Vec<IterationRecord>,
-    /// Reconstruction cost of Regression+Gains on its own trajectories (per trial, normalized),
-    /// for Fig. 5.
-    pub regression_gains_reconstruction: f64,
+    /// Regression+Gains with ADMM's regression budget: `(L, R)` after each ADMM-iteration's
+    /// worth of L-BFGS iterations (Fig. 5's dashed curves).
+    pub regression_gains_same_budget: Vec<(f64, f64)>,
     pub claims: Vec<String>,
 }
 
@@ -149,25 +149,38 @@ fn run_methods(task: &Task, opts: &CompareOptions, trials: usize) -> Result<Meth
     Ok((results, policies, timing, report.iterations))
 }
 
-/// Mean reconstruction cost per trial of a policy on the optimal trajectories of the trials.
-fn reconstruction_cost(task: &Task, policy: &Policy, trials: usize, seed: u64) -> Result<f64> {
-    let trials = task.sample_trials(seed, trials);
+/// Regression+Gains given the same regression budget as ADMM (Fig. 5's dashed curves): the
+/// first fit, then one warm-started fit of `fit_iterations` per ADMM iteration on the unchanged
+/// trajectories. Returns `(task cost L, reconstruction cost R)` per iteration, `R` per trial in
+/// the normalized units ADMM reports (`T` × the mean control loss).
+fn regression_gains_same_budget(task: &Task, opts: &CompareOptions) -> Result<Vec<(f64, f64)>> {
+    use crate::policy::feature_map;
+    use crate::regression::{
+        fit, fit_normalization, Architecture, Dataset, FitOptions, LbfgsOptions,
+    };
+    let trials = task.sample_trials(opts.seed, opts.trials);
     let solved = crate::train::solve_trials(task, &trials)?;
-    let su = &policy.normalization().output_std;
-    let n = task.model.dof();
-    let mut ev = policy.evaluator();
-    let mut u = vec![0.0; n];
-    let mut total = 0.0;
-    for (trial, (s, _)) in trials.iter().zip(&solved) {
-        for t in 0..T {
-            let x = &s.states[t];
-            ev.control(&x[..n], &x[n..], &trial.target, &mut u)?;
-            total += (0..n)
-                .map(|i| 0.5 * ((u[i] - s.controls[t][i]) / su[i]).powi(2))
-                .sum::<f64>();
-        }
-    }
-    Ok(total / trials.len() as f64)
+    let raw = crate::train::samples(&trials, &solved);
+    let fmap = feature_map(task);
+    let norm = fit_normalization(&raw, &fmap);
+    let data = Dataset::build(&raw, &fmap, &norm);
+    let arch = Architecture::new(fmap.width(), &opts.admm.hidden, task.model.dof());
+    let mut params = arch.initial_parameters(opts.seed);
+    let l = solved.iter().map(|(s, _)| s.cost).sum::<f64>() / solved.len() as f64;
+    let run = |params: &mut Vec<f64>, iterations| {
+        let fo = FitOptions {
+            alpha: opts.admm.alpha,
+            lbfgs: LbfgsOptions {
+                max_iterations: iterations,
+                ..LbfgsOptions::default()
+            },
+        };
+        fit(&arch, params, &data, &fo).terms.control * T as f64
+    };
+    run(&mut params, opts.max_iterations);
+    Ok((0..opts.admm.iterations)
+        .map(|_| (l, run(&mut params, opts.admm.fit_iterations)))
+        .collect())
 }
 
 /// Runs the comparison and writes `report.md`, `report.json`, and `fig5`, `fig7` as `.svg` and
@@ -175,9 +188,23 @@ fn reconstruction_cost(task: &Task, policy: &Policy, trials: usize, seed: u64) -
 pub fn compare(kind: TaskKind, opts: &CompareOptions, dir: &Path) -> Result<CompareReport> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let task = Task::new(kind)?;
+    eprintln!(
+        "[1/4] {}: the three methods on {} trials",
+        kind.name(),
+        opts.trials
+    );
     let (performance, policies, timing, admm_iterations) = run_methods(&task, opts, opts.trials)?;
+    eprintln!(
+        "[2/4] {}: the three methods on {} trials (small dataset)",
+        kind.name(),
+        opts.small_trials
+    );
     let (small_dataset, _, _, _) = run_methods(&task, opts, opts.small_trials)?;
-    let rg_rec = reconstruction_cost(&task, &policies[1], opts.trials, opts.seed)?;
+    eprintln!(
+        "[3/4] {}: Regression+Gains with ADMM's regression budget (Fig. 5)",
+        kind.name()
+    );
+    let rg_curve = regression_gains_same_budget(&task, opts)?;
     let mut claims = Vec::new();
     for (name, rs) in [
         ("normal dataset", &performance),
@@ -201,7 +228,7 @@ pub fn compare(kind: TaskKind, opts: &CompareOptions, dir: &Path) -> Result<Comp
         small_dataset,
         timing,
         admm_iterations,
-        regression_gains_reconstruction: rg_rec,
+        regression_gains_same_budget: rg_curve,
         claims,
     };
     std::fs::write(
@@ -209,6 +236,7 @@ pub fn compare(kind: TaskKind, opts: &CompareOptions, dir: &Path) -> Result<Comp
         serde_json::to_string_pretty(&report)?,
     )?;
     std::fs::write(dir.join("report.md"), markdown(&report))?;
+    eprintln!("[4/4] {}: plots", kind.name());
     fig5(&report, &dir.join("fig5.svg"))?;
     fig7(
         &task,
@@ -266,22 +294,21 @@ fn markdown(r: &CompareReport) -> String {
         let _ = writeln!(s, "| {name} | {v:.2} |");
     }
     let _ = writeln!(s, "\n## ADMM iterations (Fig. 5)\n\n![Fig. 5](fig5.png)\n");
-    let _ = writeln!(
-        s,
-        "| iteration | task cost L | reconstruction cost R | primal residual |\n|---|---|---|---|"
-    );
-    for it in &r.admm_iterations {
+    let _ = writeln!(s, "Regression+Gains is given the same regression budget: one warm-started fit of as many L-BFGS iterations per ADMM iteration, on its unchanged trajectories.\n");
+    let _ = writeln!(s, "| iteration | ADMM L | ADMM R | ADMM primal residual | Regression+Gains L | Regression+Gains R |\n|---|---|---|---|---|---|");
+    for (k, it) in r.admm_iterations.iter().enumerate() {
+        let (gl, gr) = r
+            .regression_gains_same_budget
+            .get(k)
+            .copied()
+            .unwrap_or((f64::NAN, f64::NAN));
         let _ = writeln!(
             s,
-            "| {} | {:.4e} | {:.4e} | {:.3e} |",
-            it.iteration, it.task_cost, it.reconstruction_cost, it.primal_residual
+            "| {} | {:.4e} | {:.4e} | {:.3e} | {:.4e} | {:.4e} |",
+            it.iteration, it.task_cost, it.reconstruction_cost, it.primal_residual, gl, gr
         );
     }
-    let _ = writeln!(
-        s,
-        "\nRegression+Gains, on its own (unchanged) trajectories: reconstruction cost {:.4e}.\n",
-        r.regression_gains_reconstruction
-    );
+    s.push('\n');
     let _ = writeln!(s, "## Claims\n");
     for c in &r.claims {
         let _ = writeln!(s, "- {c}");
@@ -370,8 +397,8 @@ fn draw_chart(
     Ok(())
 }
 
-/// Fig. 5: the task and reconstruction costs per ADMM iteration (normalized to their first
-/// values so both fit one axis), with Regression+Gains' reconstruction cost as a reference.
+/// Fig. 5: the task cost L and reconstruction cost R per ADMM iteration, with Regression+Gains
+/// given the same regression budget, each relative to ADMM's first value so both fit one axis.
 fn fig5(r: &CompareReport, path: &Path) -> Result<()> {
     use plotters::style::RGBColor;
     let its = &r.admm_iterations;
@@ -387,23 +414,30 @@ fn fig5(r: &CompareReport, path: &Path) -> Result<()> {
         .iter()
         .map(|i| (i.iteration as f64, i.reconstruction_cost / r0))
         .collect();
-    let last = its.last().map_or(1.0, |i| i.iteration as f64);
-    let g = vec![
-        (1.0, r.regression_gains_reconstruction / r0),
-        (last, r.regression_gains_reconstruction / r0),
-    ];
+    let g = &r.regression_gains_same_budget;
+    let gl: Vec<(f64, f64)> = g
+        .iter()
+        .enumerate()
+        .map(|(k, p)| ((k + 1) as f64, p.0 / l0))
+        .collect();
+    let gr: Vec<(f64, f64)> = g
+        .iter()
+        .enumerate()
+        .map(|(k, p)| ((k + 1) as f64, p.1 / r0))
+        .collect();
     line_chart(
         path,
         &format!(
-            "{}: ADMM cost terms per iteration (relative to iteration 1)",
+            "{}: cost terms per ADMM iteration (relative to ADMM's first)",
             r.task
         ),
         "ADMM iteration",
-        "cost / first value",
+        "cost / ADMM's first value",
         &[
             ("ADMM task cost L", l, RGBColor(0, 150, 0)),
             ("ADMM reconstruction cost R", rr, RGBColor(0, 0, 0)),
-            ("Regression+Gains R", g, RGBColor(120, 120, 120)),
+            ("Regression+Gains L", gl, RGBColor(140, 210, 140)),
+            ("Regression+Gains R", gr, RGBColor(150, 150, 150)),
         ],
     )
 }
