@@ -339,11 +339,24 @@ fn line_chart(
 fn rasterize(svg: &str) -> Result<Vec<u8>> {
     use resvg::{tiny_skia, usvg};
     let mut opt = usvg::Options::default();
-    opt.fontdb_mut().load_system_fonts();
-    if opt.fontdb.is_empty() {
-        tracing::warn!(
-            "no system fonts found: the PNG plots have no text (install fonts-dejavu-core)"
-        );
+    let db = opt.fontdb_mut();
+    db.load_system_fonts();
+    // The plots ask for the generic `sans-serif`, which fontdb maps to Arial: point it at a sans
+    // face that is installed (DejaVu Sans on Debian), if there is one.
+    let families: Vec<String> = db
+        .faces()
+        .flat_map(|f| f.families.iter().map(|(name, _)| name.clone()))
+        .collect();
+    let sans = families.iter().find(|n| *n == "DejaVu Sans").or_else(|| {
+        families
+            .iter()
+            .find(|n| n.contains("Sans") && !n.contains("Mono"))
+    });
+    match sans {
+        Some(name) => db.set_sans_serif_family(name.clone()),
+        None => tracing::warn!(
+            "no sans-serif system font: the PNG plots have no text (install fonts-dejavu-core)"
+        ),
     }
     let tree = usvg::Tree::from_str(svg, &opt).context("cannot parse the plot's SVG")?;
     let size = tree.size().to_int_size();
@@ -516,4 +529,38 @@ pub fn scaling(
         serde_json::to_string_pretty(&rows)?,
     )?;
     Ok(rows)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::rasterize;
+
+    /// Text in the plots is drawn (a regression test: the generic `sans-serif` family once
+    /// resolved to a font that is not installed, and every PNG came out without text).
+    #[test]
+    fn png_plots_carry_their_text() {
+        let fonts =
+            std::path::Path::new("/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf").exists();
+        if !fonts {
+            assert!(
+                std::env::var_os("CI").is_none(),
+                "CI must install fonts-dejavu-core"
+            );
+            eprintln!("skipped: no DejaVu Sans (apt-get install fonts-dejavu-core)");
+            return;
+        }
+        let svg = |text: &str| {
+            format!(
+                r#"<svg xmlns="http://www.w3.org/2000/svg" width="200" height="60"><rect width="200" height="60" fill="white"/><text x="10" y="40" font-family="sans-serif" font-size="30" fill="black">{text}</text></svg>"#
+            )
+        };
+        let dark = |png: Vec<u8>| {
+            let p = resvg::tiny_skia::Pixmap::decode_png(&png).unwrap();
+            p.data().chunks(4).filter(|c| c[0] < 100).count()
+        };
+        let with = dark(rasterize(&svg("Fig. 5")).unwrap());
+        let without = dark(rasterize(&svg("")).unwrap());
+        assert_eq!(without, 0);
+        assert!(with > 100, "the text drew {with} dark pixels");
+    }
 }
