@@ -46,6 +46,8 @@ pub struct AdmmOptions {
     /// its units; here `L` is about 4e-4 per step and `R` about 0.3 per sample, so `κ = 1`
     /// would let learnability override the task entirely.
     pub kappa: f64,
+    /// Scale of the control term of (4) relative to the state term: ρ_u = ρ·s².
+    pub control_scale: f64,
     /// Cap on ADMM iterations (the paper saw at most 15).
     pub iterations: usize,
     /// Stop when the relative changes of `(X^L, U^L)` and of `(X^R, U^R)` in an iteration both
@@ -65,6 +67,7 @@ impl Default for AdmmOptions {
             alpha: 1.0,
             rho: 0.01,
             kappa: 1e-3,
+            control_scale: 1.0,
             iterations: 15,
             tolerance: 1e-3,
             first_fit_iterations: 1000,
@@ -312,6 +315,14 @@ pub fn train_admm(
 ) -> anyhow::Result<(Policy, AdmmReport)> {
     anyhow::ensure!(opts.trials > 0, "at least one training trial is needed");
     anyhow::ensure!(
+        opts.kappa.is_finite() && opts.kappa > 0.0,
+        "κ must be positive and finite"
+    );
+    anyhow::ensure!(
+        opts.control_scale.is_finite() && opts.control_scale >= 0.0,
+        "the control scale must be finite and ≥ 0"
+    );
+    anyhow::ensure!(
         opts.rho.is_finite() && opts.rho > 0.0,
         "ρ must be positive and finite"
     );
@@ -367,7 +378,8 @@ pub fn train_admm(
     let provenance = |records: &[IterationRecord]| msgs::policy::Provenance {
         method: "admm".into(),
         hyperparameters: serde_json::json!({
-            "alpha": opts.alpha, "rho": opts.rho, "hidden": opts.hidden, "iterations": opts.iterations,
+            "alpha": opts.alpha, "rho": opts.rho, "kappa": opts.kappa, "control_scale": opts.control_scale,
+            "hidden": opts.hidden, "iterations": opts.iterations,
             "tolerance": opts.tolerance, "h": H, "horizon": T, "weights": task.weights,
         }),
         trials: opts.trials,
@@ -382,7 +394,7 @@ pub fn train_admm(
     let mut records = Vec::new();
     let mut converged = false;
     let x_weight: Vec<f64> = sx.iter().map(|s| 1.0 / s).collect();
-    let u_weight: Vec<f64> = su.iter().map(|s| 1.0 / s).collect();
+    let u_weight: Vec<f64> = su.iter().map(|s| opts.control_scale / s).collect();
     for iteration in 1..=opts.iterations {
         // Line 4, eq. (4): the trajectory problems, warm-started.
         let t0 = Instant::now();

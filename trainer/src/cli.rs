@@ -74,13 +74,16 @@ pub struct TrainArgs {
     /// ADMM: κ, the weight of the reconstruction cost against the task cost in eq. (3).
     #[arg(long, default_value_t = 1e-3)]
     pub kappa: f64,
+    /// ADMM: scale of the control terms of (4) against the state terms (ρ_u = ρ·s²).
+    #[arg(long, default_value_t = 1.0)]
+    pub control_scale: f64,
     /// ADMM: cap on iterations.
     #[arg(long, default_value_t = 15)]
     pub admm_iterations: usize,
     /// ADMM: L-BFGS iterations of each warm-started regression.
     #[arg(long, default_value_t = 100)]
     pub fit_iterations: usize,
-    /// ADMM: read the hyper-parameters (trials, seed, hidden, alpha, rho, kappa, iterations,
+    /// ADMM: read the hyper-parameters (trials, seed, hidden, alpha, rho, kappa, control_scale, iterations,
     /// tolerance, first_fit_iterations, fit_iterations) from this TOML file instead of the flags.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
@@ -304,6 +307,7 @@ fn train_admm(args: TrainArgs) -> Result<()> {
             alpha: args.alpha,
             rho: args.rho,
             kappa: args.kappa,
+            control_scale: args.control_scale,
             iterations: args.admm_iterations,
             first_fit_iterations: args.max_iterations,
             fit_iterations: args.fit_iterations,
