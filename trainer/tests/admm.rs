@@ -104,6 +104,7 @@ fn primal_residual_shrinks_over_the_iterations() {
         alpha: 1.0,
         rho: 0.1,
         kappa: 1e-3,
+        control_scale: 1.0,
         iterations: 6,
         tolerance: 0.0,
         first_fit_iterations: 150,
