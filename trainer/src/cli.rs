@@ -29,7 +29,7 @@ pub enum Command {
     /// Roll a policy out from fresh random trials and print its expected cost.
     Eval(EvalArgs),
     /// Train Regression, Regression+Gains and ADMM on the same data and write a report
-    /// (paper section V): Markdown, JSON and SVG plots.
+    /// (paper section V): Markdown, JSON, and plots as SVG and PNG.
     Compare(CompareArgs),
     /// Time the trajectory optimizer and the gains; prints medians.
     Bench(crate::bench::BenchArgs),
@@ -105,6 +105,7 @@ pub struct CompareArgs {
     /// `--links N`, or without it the scaling table over N = 2, 5, 10.
     #[arg(long, value_enum, default_value_t = TaskName::Arm)]
     pub task: TaskName,
+    /// Number of links of the nlink arm (without it, `--task nlink` runs N = 2, 5, 10).
     #[arg(long, value_name = "N")]
     pub links: Option<usize>,
     /// Where to write the report.
