@@ -294,6 +294,7 @@ fn reconstruction_samples(states: &[TrialState]) -> Vec<RawSample> {
     out
 }
 
+/// `Σ ‖(a − b)/scale‖²` over rows.
 fn norm2(a: &[Vec<f64>], b: &[Vec<f64>], scale: &[f64]) -> f64 {
     a.iter()
         .zip(b)
@@ -307,13 +308,25 @@ fn norm2(a: &[Vec<f64>], b: &[Vec<f64>], scale: &[f64]) -> f64 {
         .sum()
 }
 
+/// `Σ ‖a/scale‖²` over rows.
+fn sq_norm(a: &[Vec<f64>], scale: &[f64]) -> f64 {
+    a.iter()
+        .map(|x| {
+            x.iter()
+                .zip(scale)
+                .map(|(p, s)| (p / s).powi(2))
+                .sum::<f64>()
+        })
+        .sum()
+}
+
 /// Trains a policy by ADMM. `progress` is called after every iteration.
 pub fn train_admm(
     task: &Task,
     opts: &AdmmOptions,
     mut progress: impl FnMut(&IterationRecord),
 ) -> anyhow::Result<(Policy, AdmmReport)> {
-    anyhow::ensure!(opts.trials > 0, "at least one training trial is needed");
+    crate::train::check_network_options(opts.trials, &opts.hidden, opts.alpha)?;
     anyhow::ensure!(
         opts.kappa.is_finite() && opts.kappa > 0.0,
         "κ must be positive and finite"
@@ -325,14 +338,6 @@ pub fn train_admm(
     anyhow::ensure!(
         opts.rho.is_finite() && opts.rho > 0.0,
         "ρ must be positive and finite"
-    );
-    anyhow::ensure!(
-        opts.alpha.is_finite() && opts.alpha >= 0.0,
-        "α must be finite and ≥ 0"
-    );
-    anyhow::ensure!(
-        opts.hidden.iter().all(|&h| h > 0),
-        "hidden layer widths must be positive"
     );
     let start = Instant::now();
     let n = task.model.dof();
@@ -448,8 +453,7 @@ pub fn train_admm(
             unconverged += usize::from(!converged);
             worst_cost_increase = worst_cost_increase.max(cost - s.cost);
             change_num += norm2(&xl, &s.xl, &sx) + norm2(&ul, &s.ul, &su);
-            change_den += norm2(&xl, &vec![vec![0.0; 2 * n]; T + 1], &sx)
-                + norm2(&ul, &vec![vec![0.0; n]; T], &su);
+            change_den += sq_norm(&xl, &sx) + sq_norm(&ul, &su);
             s.xl = xl;
             s.ul = ul;
             s.q = q;
@@ -490,8 +494,7 @@ pub fn train_admm(
         let (mut rchange_num, mut rchange_den) = (0.0, 0.0);
         for (s, (xr, ur)) in states.iter().zip(&previous_r) {
             rchange_num += norm2(&s.xr, xr, &sx) + norm2(&s.ur, ur, &su);
-            rchange_den += norm2(xr, &vec![vec![0.0; 2 * n]; T + 1], &sx)
-                + norm2(ur, &vec![vec![0.0; n]; T], &su);
+            rchange_den += sq_norm(xr, &sx) + sq_norm(ur, &su);
         }
         // Line 7, eq. (7): the dual update, and the figures of this iteration.
         let mut primal = 0.0;

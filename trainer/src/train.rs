@@ -59,6 +59,20 @@ pub struct TrainReport {
     pub mean_trajectory_cost: f64,
 }
 
+/// The checks every training method shares: some trials, positive layer widths, α ≥ 0.
+pub fn check_network_options(trials: usize, hidden: &[usize], alpha: f64) -> anyhow::Result<()> {
+    anyhow::ensure!(trials > 0, "at least one training trial is needed");
+    anyhow::ensure!(
+        hidden.iter().all(|&h| h > 0),
+        "hidden layer widths must be positive"
+    );
+    anyhow::ensure!(
+        alpha.is_finite() && alpha >= 0.0,
+        "α must be finite and ≥ 0"
+    );
+    Ok(())
+}
+
 /// Solves every trial (in parallel) and computes its gains.
 pub fn solve_trials(task: &Task, trials: &[Trial]) -> anyhow::Result<Vec<(Solution, Gains)>> {
     trials
@@ -96,15 +110,7 @@ pub fn train(
     task: &Task,
     opts: &TrainOptions,
 ) -> anyhow::Result<(msgs::policy::Policy, TrainReport)> {
-    anyhow::ensure!(opts.trials > 0, "at least one training trial is needed");
-    anyhow::ensure!(
-        opts.hidden.iter().all(|&h| h > 0),
-        "hidden layer widths must be positive"
-    );
-    anyhow::ensure!(
-        opts.alpha.is_finite() && opts.alpha >= 0.0,
-        "α must be finite and ≥ 0"
-    );
+    check_network_options(opts.trials, &opts.hidden, opts.alpha)?;
     let trials = task.sample_trials(opts.seed, opts.trials);
     let start = Instant::now();
     let solved = solve_trials(task, &trials)?;

@@ -1,22 +1,12 @@
 //! The `trainer` command line as a user runs it.
 
-use std::process::Command;
+mod common;
 
-fn trainer() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_trainer"))
-}
+use common::{run_ok, tmp_dir, trainer};
 
 #[test]
 fn optimize_json_summary_has_the_documented_fields() {
-    let out = trainer()
-        .args(["optimize", "--task", "arm", "--seed", "3", "--json"])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = run_ok(trainer().args(["optimize", "--task", "arm", "--seed", "3", "--json"]));
     let text = String::from_utf8(out.stdout).unwrap();
     assert_eq!(text.lines().count(), 1, "one line: {text}");
     let v: serde_json::Value = serde_json::from_str(&text).unwrap();
@@ -30,18 +20,12 @@ fn optimize_json_summary_has_the_documented_fields() {
 
 #[test]
 fn optimize_out_writes_states_controls_and_gains_of_the_documented_shapes() {
-    let dir = std::env::temp_dir().join(format!("trainer-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = tmp_dir("cli");
     let path = dir.join("traj.json");
-    let out = trainer()
-        .args(["optimize", "--task", "nlink", "--links", "5", "--out"])
-        .arg(&path)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    run_ok(
+        trainer()
+            .args(["optimize", "--task", "nlink", "--links", "5", "--out"])
+            .arg(&path),
     );
     let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
     assert_eq!(v["h"], 0.02);
@@ -65,8 +49,7 @@ fn optimize_out_writes_states_controls_and_gains_of_the_documented_shapes() {
 /// Bad arguments: one clear line on stderr and a non-zero exit, never a panic.
 #[test]
 fn bad_arguments_give_one_clear_line_and_fail() {
-    let dir = std::env::temp_dir().join(format!("trainer-cli-bad-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = tmp_dir("cli-bad");
     let broken = dir.join("broken.urdf");
     std::fs::write(&broken, "<robot name=\"x\"><link name=\"a\"></robot").unwrap();
     let missing = dir.join("missing.urdf");

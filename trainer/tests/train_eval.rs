@@ -2,46 +2,37 @@
 //! and readable, evaluation is reproducible from its seed, a broken file is refused, and on the
 //! arm the gains make the learned controller better (paper section V-A, at reduced size).
 
-use std::process::Command;
+mod common;
+
+use common::{run_ok, tmp_dir, trainer};
 
 use trainer::eval::evaluate;
 use trainer::task::{Task, TaskKind};
 use trainer::train::{train, Method, TrainOptions};
 
-fn trainer() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_trainer"))
-}
-
 fn tmp(name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("trainer-train-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+    tmp_dir("train").join(name)
 }
 
 #[test]
 fn train_writes_a_policy_that_eval_reads_reproducibly() {
     let file = tmp("nlink2.safetensors");
-    let out = trainer()
-        .args([
-            "train",
-            "--task",
-            "nlink",
-            "--links",
-            "2",
-            "--trials",
-            "6",
-            "--max-iterations",
-            "60",
-            "--json",
-            "--out",
-        ])
-        .arg(&file)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let out = run_ok(
+        trainer()
+            .args([
+                "train",
+                "--task",
+                "nlink",
+                "--links",
+                "2",
+                "--trials",
+                "6",
+                "--max-iterations",
+                "60",
+                "--json",
+                "--out",
+            ])
+            .arg(&file),
     );
     let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(report["samples"], 600);
@@ -51,17 +42,12 @@ fn train_writes_a_policy_that_eval_reads_reproducibly() {
     assert_eq!(policy.meta().training.method, "regression-gains");
     assert_eq!(policy.meta().joint_names, ["joint0", "joint1"]);
     let eval = |seed: &str| {
-        let out = trainer()
-            .args([
-                "eval", "--trials", "20", "--json", "--seed", seed, "--policy",
-            ])
-            .arg(&file)
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
+        let out = run_ok(
+            trainer()
+                .args([
+                    "eval", "--trials", "20", "--json", "--seed", seed, "--policy",
+                ])
+                .arg(&file),
         );
         serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap()
     };
