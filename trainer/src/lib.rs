@@ -13,7 +13,8 @@ pub mod eval;
 pub mod model;
 pub mod policy;
 pub mod regression;
-pub mod robots;
+/// The shipped robots live in `msgs` (the simulator loads the same files); re-exported here.
+pub use msgs::robots;
 pub mod rollout;
 pub mod task;
 pub mod train;

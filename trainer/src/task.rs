@@ -140,23 +140,17 @@ impl Task {
                     velocity: 3e-3,
                     limit: 1.0,
                 },
-                // shoulder flexion, abduction, rotation, elbow flexion (rad)
-                vec![(-0.3, 1.5), (0.0, 1.0), (-0.6, 0.6), (0.2, 1.8)],
+                robots::ARM_POSE_RANGES.to_vec(),
             ),
-            TaskKind::Nlink { links } => {
-                let spread = (3.0 / links as f64).min(1.2);
-                let mut r = vec![(-spread, spread); links];
-                r[0] = (-std::f64::consts::PI, std::f64::consts::PI);
-                (
-                    CostWeights {
-                        task: 1.0,
-                        effort: 1e-3,
-                        velocity: 3e-3,
-                        limit: 0.0,
-                    },
-                    r,
-                )
-            }
+            TaskKind::Nlink { links } => (
+                CostWeights {
+                    task: 1.0,
+                    effort: 1e-3,
+                    velocity: 3e-3,
+                    limit: 0.0,
+                },
+                robots::nlink_pose_ranges(links),
+            ),
         };
         Ok(Task {
             kind,

@@ -1,4 +1,6 @@
-//! The robots the project ships, described in URDF files under `robots/`.
+//! The robots the project ships, described in URDF files under `robots/`, and the part of each
+//! task that trainer and simulator must agree on: the task link and the range of poses trials
+//! (and the simulator's random targets) are drawn from.
 //!
 //! The files are the single source of truth: the trainer reads them (compiled in, so the binary
 //! runs from anywhere; `--urdf` reads another file), and the simulator loads the same files.
@@ -11,6 +13,22 @@ pub const ARM_URDF: &str = include_str!("../../robots/arm.urdf");
 pub const ARM_TASK_LINK: &str = "hand_tip";
 /// The task link of an N-link arm: the tip of the last link.
 pub const NLINK_TASK_LINK: &str = "tip";
+
+/// Per-joint range (rad) of the arm's initial and target-generating poses: shoulder flexion,
+/// abduction, rotation, elbow flexion. Inside the joint limits, away from the singular
+/// straight-elbow pose.
+pub const ARM_POSE_RANGES: [(f64, f64); 4] = [(-0.3, 1.5), (0.0, 1.0), (-0.6, 0.6), (0.2, 1.8)];
+
+/// Per-joint pose range of an N-link arm: the base joint anywhere, the others spread so the
+/// whole arm stays within a few radians of straight.
+pub fn nlink_pose_ranges(n: usize) -> Vec<(f64, f64)> {
+    let spread = (3.0 / n as f64).min(1.2);
+    let mut r = vec![(-spread, spread); n];
+    if let Some(first) = r.first_mut() {
+        *first = (-std::f64::consts::PI, std::f64::consts::PI);
+    }
+    r
+}
 
 /// Shipped N-link files, for the sizes the paper uses.
 pub const NLINK_SHIPPED: [(usize, &str); 3] = [

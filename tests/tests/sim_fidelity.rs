@@ -1,0 +1,145 @@
+//! The "reality gap": the same torque sequence, applied open loop from the same start to the
+//! trainer's forward model and to the rapier robot, and how far their joint angles drift apart.
+//!
+//! Two comparisons:
+//! - *physics check*: the trainer's model stepped at rapier's step. Both integrate the same
+//!   rigid-body dynamics with first-order methods, so their difference must shrink in proportion
+//!   to the step: at 1 ms and at 0.25 ms it must fall about fourfold. A wrong axis, frame,
+//!   inertia rotation, damping or actuation would leave a gap that does not shrink.
+//! - *reality gap*: the trainer's model at its own h = 20 ms (what the optimizer and the policy
+//!   were trained with) against rapier at 1 ms, the figure the closing note reports.
+//!
+//! `cargo test -p tests --test sim_fidelity -- --nocapture` prints the divergences.
+
+use msgs::robots;
+use sim_node::robot::{Robot, RobotOptions};
+use trainer::model::Model;
+use trainer::rollout;
+use trainer::task::{Task, TaskKind};
+
+const CONTROL_H: f64 = 0.02;
+const SIM_DT: f64 = 0.001;
+/// A four times finer step for the convergence check.
+const FINE_DT: f64 = 0.00025;
+
+/// Smooth torques of a few N·m per joint, different frequency and phase on each, held for 20 ms.
+fn torque(t_step: usize, joint: usize, amplitude: f64) -> f64 {
+    let t = t_step as f64 * CONTROL_H;
+    let f = 0.7 + 0.45 * joint as f64;
+    amplitude * (2.0 * std::f64::consts::PI * f * t + 0.9 * joint as f64).sin()
+}
+
+fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
+}
+
+struct Divergence {
+    /// (time, max joint-angle difference) against the trainer at 1 ms and at 20 ms.
+    fine: Vec<(f64, f64)>,
+    coarse: Vec<(f64, f64)>,
+}
+
+fn compare(
+    task: &Task,
+    xml: &str,
+    q0: &[f64],
+    amplitude: f64,
+    seconds: f64,
+    sim_dt: f64,
+) -> Divergence {
+    let model = &task.model;
+    let n = model.dof();
+    let options = RobotOptions {
+        limits: false,
+        ..RobotOptions::default()
+    };
+    let mut robot = Robot::from_urdf(xml, sim_dt, &options).expect("URDF loads into rapier");
+    assert_eq!(robot.joint_names(), model.joint_names());
+    robot.set_state(q0, &vec![0.0; n]).unwrap();
+    let diff = max_abs_diff(&robot.positions(), q0);
+    assert!(diff < 1e-12, "set_state put the robot {diff} rad off");
+
+    let substeps = (CONTROL_H / sim_dt).round() as usize;
+    let (mut qf, mut vf) = (q0.to_vec(), vec![0.0; n]);
+    let (mut qc, mut vc) = (q0.to_vec(), vec![0.0; n]);
+    let mut out = Divergence {
+        fine: vec![],
+        coarse: vec![],
+    };
+    let steps = (seconds / CONTROL_H).round() as usize;
+    for k in 0..steps {
+        let u: Vec<f64> = (0..n).map(|j| torque(k, j, amplitude)).collect();
+        robot.set_torques(&u).unwrap();
+        for _ in 0..substeps {
+            robot.step();
+            (qf, vf) = rollout::step(model, sim_dt, &qf, &vf, &u).expect("regular mass matrix");
+        }
+        (qc, vc) = rollout::step(model, CONTROL_H, &qc, &vc, &u).expect("regular mass matrix");
+        let t = (k + 1) as f64 * CONTROL_H;
+        let q = robot.positions();
+        out.fine.push((t, max_abs_diff(&q, &qf)));
+        out.coarse.push((t, max_abs_diff(&q, &qc)));
+    }
+    // The tool point agrees too (same kinematics).
+    let p_sim = robot.point(task.task_link(), [0.0; 3]).unwrap();
+    let p_model = model.task_point(&robot.positions());
+    let dp = max_abs_diff(&p_sim, &p_model);
+    assert!(dp < 1e-9, "task point differs by {dp} m at the same joint angles");
+    out
+}
+
+fn at(series: &[(f64, f64)], t: f64) -> f64 {
+    series
+        .iter()
+        .find(|(s, _)| (s - t).abs() < 1e-9)
+        .map(|(_, d)| *d)
+        .expect("time in series")
+}
+
+/// Runs both comparisons, prints them, checks first-order convergence and bounds the gap.
+fn check(name: &str, task: &Task, xml: &str, q0: &[f64], amplitude: f64, gap: (f64, f64)) {
+    let d = compare(task, xml, q0, amplitude, 2.0, SIM_DT);
+    let fine = compare(task, xml, q0, amplitude, 2.0, FINE_DT);
+    let (f05, f2) = (at(&d.fine, 0.5), at(&d.fine, 2.0));
+    let (g05, g2) = (at(&fine.fine, 0.5), at(&fine.fine, 2.0));
+    let (c05, c2) = (at(&d.coarse, 0.5), at(&d.coarse, 2.0));
+    println!(
+        "{name}: max joint-angle divergence after 0.5 s / 2 s. Same step, 1 ms: {f05:.2e} / \
+         {f2:.2e} rad; 0.25 ms: {g05:.2e} / {g2:.2e} rad. Reality gap, rapier at 1 ms vs the \
+         trainer at h = 20 ms: {c05:.2e} / {c2:.2e} rad"
+    );
+    assert!(f05 < 5e-3 && f2 < 5e-3, "{name}: same-step divergence {f05}, {f2}");
+    for (coarse, finer) in [(f05, g05), (f2, g2)] {
+        assert!(
+            finer < 0.35 * coarse,
+            "{name}: divergence {coarse} at 1 ms only fell to {finer} at 0.25 ms: not the same physics"
+        );
+    }
+    assert!(
+        c05 < gap.0 && c2 < gap.1,
+        "{name}: reality gap {c05}, {c2} above {gap:?}"
+    );
+}
+
+#[test]
+fn arm_open_loop_matches_the_trainer_model() {
+    let task = Task::new(TaskKind::Arm).unwrap();
+    let q0: Vec<f64> = robots::ARM_POSE_RANGES
+        .iter()
+        .map(|(lo, hi)| 0.5 * (lo + hi))
+        .collect();
+    check("arm", &task, robots::ARM_URDF, &q0, 3.0, (0.03, 0.05));
+}
+
+#[test]
+fn nlink_open_loop_matches_the_trainer_model() {
+    for links in [2, 5] {
+        let task = Task::new(TaskKind::Nlink { links }).unwrap();
+        let xml = robots::nlink_urdf_text(links);
+        let q0: Vec<f64> = (0..links).map(|i| 0.3 - 0.1 * i as f64).collect();
+        check(&format!("nlink{links}"), &task, &xml, &q0, 0.3, (0.05, 0.1));
+    }
+}
