@@ -8,3 +8,5 @@
 //! - [`zenoh_front`]: the zenoh front end with its lockstep and real-time clocks.
 
 pub mod robot;
+pub mod sim;
+pub mod targets;

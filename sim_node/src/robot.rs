@@ -271,6 +271,15 @@ impl Robot {
     /// Records each joint's multibody link and generalized-coordinate index, and sets the
     /// multibody damping to the URDF values.
     fn index_joints(&mut self) {
+        // rapier treats a new multibody's root as free (6 degrees of freedom) until forward
+        // kinematics sees that its body is fixed; settle that first so the indices are final.
+        if let Some(index) = self.multibody_index() {
+            let (bodies, multibodies) = (&mut self.world.bodies, &mut self.world.multibody_joints);
+            if let Some(mb) = multibodies.get_multibody_mut(index) {
+                mb.forward_kinematics(bodies, true);
+                mb.update_rigid_bodies(bodies, true);
+            }
+        }
         let mut damping = Vec::new();
         for joint in &mut self.joints {
             let link = *self

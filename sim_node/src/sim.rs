@@ -1,0 +1,574 @@
+//! The simulator core: robot, held command, target script and tracking statistics, with no
+//! network. Front ends (and tests) drive it: [`Simulator::joint_state`] and
+//! [`Simulator::target`] are what to publish, [`Simulator::command_bytes`] takes what arrived,
+//! [`Simulator::advance`] moves one control period.
+
+use serde::Serialize;
+
+use msgs::robots;
+use msgs::wire::{self, Float64MultiArray, Header, JointState, Point, PointStamped, Time};
+
+use crate::robot::{Robot, RobotError, RobotOptions};
+use crate::targets::{DragParams, TargetKind, TargetSample, TargetScript};
+
+/// The robot and task the simulator stands in for.
+#[derive(Debug, Clone)]
+pub struct SimTask {
+    /// `arm` or `nlinkN`.
+    pub name: String,
+    pub urdf: String,
+    /// The link whose origin is the task point (the hand).
+    pub task_link: String,
+    /// Poses jump targets (and the initial pose) are drawn from.
+    pub pose_ranges: Vec<(f64, f64)>,
+    /// The pose the robot starts in, at rest.
+    pub initial_pose: Vec<f64>,
+    /// Plane of the drags (two orthonormal directions).
+    pub drag_plane: [[f64; 3]; 2],
+    /// Default drag radius (m).
+    pub drag_radius: f64,
+}
+
+impl SimTask {
+    /// The 3D arm: starts at the middle of its pose ranges; drags in the body's frontal (y–z)
+    /// plane through the hand's starting point.
+    pub fn arm() -> SimTask {
+        let ranges = robots::ARM_POSE_RANGES.to_vec();
+        SimTask {
+            name: "arm".into(),
+            urdf: robots::ARM_URDF.into(),
+            task_link: robots::ARM_TASK_LINK.into(),
+            initial_pose: ranges.iter().map(|(lo, hi)| 0.5 * (lo + hi)).collect(),
+            pose_ranges: ranges,
+            drag_plane: [[0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+            drag_radius: 0.1,
+        }
+    }
+
+    /// The planar N-link arm: starts along x with its joints bent to half their pose range;
+    /// drags in its x–y plane.
+    pub fn nlink(links: usize) -> SimTask {
+        let ranges = robots::nlink_pose_ranges(links);
+        let mut initial: Vec<f64> = ranges.iter().map(|(_, hi)| 0.4 * hi).collect();
+        if let Some(first) = initial.first_mut() {
+            *first = 0.0;
+        }
+        SimTask {
+            name: format!("nlink{links}"),
+            urdf: robots::nlink_urdf_text(links),
+            task_link: robots::NLINK_TASK_LINK.into(),
+            pose_ranges: ranges,
+            initial_pose: initial,
+            drag_plane: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
+            drag_radius: 0.1,
+        }
+    }
+}
+
+/// What to do when a command is rejected.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum OnBadCommand {
+    /// Keep applying the last valid command.
+    Hold,
+    /// Apply zero torque until a valid command arrives.
+    Zero,
+}
+
+/// How the simulation runs.
+#[derive(Debug, Clone)]
+pub struct SimConfig {
+    /// Control and state-publication rate (Hz): commands are held for 1/rate seconds.
+    pub rate: f64,
+    /// Internal physics step (s); the control period is a whole number of them.
+    pub physics_dt: f64,
+    pub on_bad_command: OnBadCommand,
+    /// Enforce the URDF position limits.
+    pub limits: bool,
+    /// A jump target counts as reached once the hand is this close (m).
+    pub reach_radius: f64,
+    /// Drag statistics leave out this many seconds at the start of each drag segment.
+    pub settle: f64,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        SimConfig {
+            rate: 50.0,
+            physics_dt: 0.001,
+            on_bad_command: OnBadCommand::Hold,
+            limits: true,
+            reach_radius: 0.05,
+            settle: 1.0,
+        }
+    }
+}
+
+/// Why a command was not applied.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CommandError {
+    #[error("undecodable command: {0}")]
+    Decode(#[from] wire::WireError),
+    #[error("command has {got} values, the robot has {want} joints")]
+    WrongLength { want: usize, got: usize },
+    #[error("command value {index} is {value} (not finite)")]
+    NonFinite { index: usize, value: f64 },
+}
+
+/// Counters of everything that happened to commands.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize)]
+pub struct CommandStats {
+    pub accepted: u64,
+    pub undecodable: u64,
+    pub wrong_length: u64,
+    pub non_finite: u64,
+    /// Accepted commands with at least one value clamped to the effort limit.
+    pub saturated: u64,
+    /// Real time: periods that ended with no new command (the last one was held).
+    pub missing: u64,
+    /// Real time: commands that arrived after their period had ended.
+    pub late: u64,
+    /// Lockstep: commands answering an older state, discarded.
+    pub stale: u64,
+}
+
+impl CommandStats {
+    pub fn rejected(&self) -> u64 {
+        self.undecodable + self.wrong_length + self.non_finite
+    }
+}
+
+/// Tracking quality over one segment of the target script.
+#[derive(Debug, Clone, Serialize)]
+pub struct SegmentReport {
+    pub kind: String,
+    pub seconds: f64,
+    /// Hand–target distance, mean and worst, after the settle time for drags (m).
+    pub mean_distance: f64,
+    pub max_distance: f64,
+    /// Jumps: seconds from the first state published with each new target until the hand was
+    /// within the reach radius (`None`: not before the next jump).
+    pub reach_times: Vec<Option<f64>>,
+}
+
+/// The whole run.
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    pub task: String,
+    pub seconds: f64,
+    pub steps: u64,
+    pub reach_radius: f64,
+    pub segments: Vec<SegmentReport>,
+    pub commands: CommandStats,
+}
+
+impl Report {
+    /// A few lines for a person.
+    pub fn to_text(&self) -> String {
+        let mut s = format!(
+            "{}: {:.1} s simulated, {} control steps\n",
+            self.task, self.seconds, self.steps
+        );
+        for seg in &self.segments {
+            s += &format!(
+                "  {:<8} {:5.1} s  hand-target distance mean {:.3} m, worst {:.3} m",
+                seg.kind, seg.seconds, seg.mean_distance, seg.max_distance
+            );
+            if !seg.reach_times.is_empty() {
+                let reached: Vec<f64> = seg.reach_times.iter().flatten().copied().collect();
+                let mean = reached.iter().sum::<f64>() / reached.len().max(1) as f64;
+                let worst = reached.iter().copied().fold(0.0, f64::max);
+                s += &format!(
+                    "; reached {}/{} jumps within {:.0} cm, time to reach mean {:.2} s, worst {:.2} s",
+                    reached.len(),
+                    seg.reach_times.len(),
+                    self.reach_radius * 100.0,
+                    mean,
+                    worst
+                );
+            }
+            s.push('\n');
+        }
+        let c = &self.commands;
+        s += &format!(
+            "  commands: {} accepted, {} rejected ({} undecodable, {} wrong length, {} non-finite), \
+             {} saturated, {} missing, {} late, {} stale\n",
+            c.accepted,
+            c.rejected(),
+            c.undecodable,
+            c.wrong_length,
+            c.non_finite,
+            c.saturated,
+            c.missing,
+            c.late,
+            c.stale
+        );
+        s
+    }
+}
+
+#[derive(Debug, Clone, Default)]
+struct SegmentAcc {
+    sum: f64,
+    count: u64,
+    max: f64,
+    reach_times: Vec<Option<f64>>,
+    current_jump: Option<(usize, f64)>,
+}
+
+/// The simulator core.
+pub struct Simulator {
+    task: SimTask,
+    config: SimConfig,
+    robot: Robot,
+    names: Vec<String>,
+    efforts: Vec<f64>,
+    command: Vec<f64>,
+    substeps: usize,
+    period: f64,
+    steps: u64,
+    script: TargetScript,
+    target: TargetSample,
+    stats: CommandStats,
+    segments: Vec<SegmentAcc>,
+}
+
+/// Why the simulator could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error(transparent)]
+    Robot(#[from] RobotError),
+    #[error("rate must be positive and finite, got {0} Hz")]
+    Rate(f64),
+    #[error("physics step must be positive and at most the control period, got {0} s")]
+    PhysicsDt(f64),
+    #[error("target: {0}")]
+    Target(String),
+}
+
+impl Simulator {
+    /// A simulator of `task` at its initial pose, with targets from `segments`.
+    /// `center` overrides the drag centre (default: the hand at the initial pose).
+    pub fn new(
+        task: SimTask,
+        config: SimConfig,
+        segments: Vec<(TargetKind, f64)>,
+        drag: DragOverrides,
+    ) -> Result<Simulator, SimError> {
+        if !(config.rate.is_finite() && config.rate > 0.0) {
+            return Err(SimError::Rate(config.rate));
+        }
+        let period = 1.0 / config.rate;
+        if !(config.physics_dt.is_finite()
+            && config.physics_dt > 0.0
+            && config.physics_dt <= period * (1.0 + 1e-9))
+        {
+            return Err(SimError::PhysicsDt(config.physics_dt));
+        }
+        let substeps = (period / config.physics_dt).round().max(1.0) as usize;
+        let options = RobotOptions {
+            limits: config.limits,
+            ..RobotOptions::default()
+        };
+        // The physics step is adjusted so that a whole number of them make one period.
+        let mut robot = Robot::from_urdf(&task.urdf, period / substeps as f64, &options)?;
+        let n = robot.joints().len();
+        robot.set_state(&task.initial_pose, &vec![0.0; n])?;
+        let start = robot.point(&task.task_link, [0.0; 3])?;
+
+        // Jump targets: the hand at random poses, through a scratch copy of the robot.
+        let mut fk_robot = Robot::from_urdf(&task.urdf, config.physics_dt, &options)?;
+        let link = task.task_link.clone();
+        let zeros = vec![0.0; n];
+        let jumps = TargetScript::random_jumps(drag.seed, 64, &task.pose_ranges, |q| {
+            fk_robot
+                .set_state(q, &zeros)
+                .and_then(|_| fk_robot.point(&link, [0.0; 3]))
+                .unwrap_or(start)
+        });
+        let params = DragParams {
+            center: drag.center.unwrap_or(start),
+            plane: task.drag_plane,
+            radius: drag.radius.unwrap_or(task.drag_radius),
+            period: drag.period,
+            interval: drag.interval,
+            seed: drag.seed,
+        };
+        let script = TargetScript::new(segments, params, jumps).map_err(SimError::Target)?;
+        let target = script.at(0.0);
+        let names = robot.joint_names();
+        let efforts = robot.joints().iter().map(|j| j.effort).collect();
+        let segments = vec![SegmentAcc::default(); script.segments().len()];
+        Ok(Simulator {
+            task,
+            config,
+            robot,
+            names,
+            efforts,
+            command: vec![0.0; n],
+            substeps,
+            period,
+            steps: 0,
+            script,
+            target,
+            stats: CommandStats::default(),
+            segments,
+        })
+    }
+
+    pub fn joint_names(&self) -> &[String] {
+        &self.names
+    }
+
+    /// Seconds per control step.
+    pub fn period(&self) -> f64 {
+        self.period
+    }
+
+    /// Simulated seconds since the start.
+    pub fn time(&self) -> f64 {
+        self.steps as f64 * self.period
+    }
+
+    /// Control steps taken.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    pub fn script(&self) -> &TargetScript {
+        &self.script
+    }
+
+    pub fn stats(&self) -> &CommandStats {
+        &self.stats
+    }
+
+    /// For front ends: count a period that ended without a command (real time).
+    pub fn note_missing(&mut self) {
+        self.stats.missing += 1;
+    }
+
+    /// For front ends: count a command that came after its period (real time).
+    pub fn note_late(&mut self) {
+        self.stats.late += 1;
+    }
+
+    /// For front ends: count a command that answered an older state (lockstep).
+    pub fn note_stale(&mut self) {
+        self.stats.stale += 1;
+    }
+
+    /// The torques being applied.
+    pub fn command(&self) -> &[f64] {
+        &self.command
+    }
+
+    pub fn positions(&self) -> Vec<f64> {
+        self.robot.positions()
+    }
+
+    pub fn velocities(&self) -> Vec<f64> {
+        self.robot.velocities()
+    }
+
+    /// World position of the task point (the hand).
+    pub fn hand(&self) -> [f64; 3] {
+        self.robot
+            .point(&self.task.task_link, [0.0; 3])
+            .expect("the task link was checked at construction")
+    }
+
+    /// The current target.
+    pub fn target_point(&self) -> [f64; 3] {
+        self.target.point
+    }
+
+    /// The state to publish now, stamped with simulated time.
+    pub fn joint_state(&self) -> JointState {
+        JointState {
+            header: Header {
+                stamp: Time::from_secs(self.time()),
+                frame_id: String::new(),
+            },
+            name: self.names.clone(),
+            position: self.robot.positions(),
+            velocity: self.robot.velocities(),
+            effort: self.command.clone(),
+        }
+    }
+
+    /// The target to publish now.
+    pub fn target(&self) -> PointStamped {
+        PointStamped {
+            header: Header {
+                stamp: Time::from_secs(self.time()),
+                frame_id: "world".into(),
+            },
+            point: Point::from_array(self.target.point),
+        }
+    }
+
+    /// A target dragged by a client, from the `target` topic. Non-finite points are refused.
+    pub fn external_target(&mut self, p: [f64; 3]) -> Result<(), CommandError> {
+        if let Some(index) = p.iter().position(|x| !x.is_finite()) {
+            return Err(CommandError::NonFinite {
+                index,
+                value: p[index],
+            });
+        }
+        self.script.set_external(p);
+        self.target = self.script.at(self.time());
+        Ok(())
+    }
+
+    /// Takes a serialized `Float64MultiArray` command.
+    pub fn command_bytes(&mut self, payload: &[u8]) -> Result<(), CommandError> {
+        match wire::decode::<Float64MultiArray>(payload) {
+            Ok(msg) => self.command_values(&msg.data),
+            Err(e) => {
+                self.stats.undecodable += 1;
+                self.reject();
+                Err(CommandError::Decode(e))
+            }
+        }
+    }
+
+    /// Takes a command vector: checked, clamped to the effort limits, held until the next one.
+    /// A rejected command leaves the last valid one (or zero, per configuration) in force.
+    pub fn command_values(&mut self, data: &[f64]) -> Result<(), CommandError> {
+        if data.len() != self.names.len() {
+            self.stats.wrong_length += 1;
+            self.reject();
+            return Err(CommandError::WrongLength {
+                want: self.names.len(),
+                got: data.len(),
+            });
+        }
+        if let Some(index) = data.iter().position(|x| !x.is_finite()) {
+            self.stats.non_finite += 1;
+            self.reject();
+            return Err(CommandError::NonFinite {
+                index,
+                value: data[index],
+            });
+        }
+        let mut saturated = false;
+        for ((c, &u), &limit) in self.command.iter_mut().zip(data).zip(&self.efforts) {
+            *c = u.clamp(-limit, limit);
+            saturated |= *c != u;
+        }
+        self.stats.accepted += 1;
+        self.stats.saturated += saturated as u64;
+        Ok(())
+    }
+
+    fn reject(&mut self) {
+        if self.config.on_bad_command == OnBadCommand::Zero {
+            self.command.iter_mut().for_each(|c| *c = 0.0);
+        }
+    }
+
+    /// Advances one control period under the held command, then moves the target and records
+    /// how far the hand is from it.
+    pub fn advance(&mut self) {
+        self.robot
+            .set_torques(&self.command)
+            .expect("command length is checked on arrival");
+        for _ in 0..self.substeps {
+            self.robot.step();
+        }
+        self.steps += 1;
+        let t = self.time();
+        self.target = self.script.at(t);
+        self.record(t);
+    }
+
+    fn record(&mut self, t: f64) {
+        let hand = self.hand();
+        let target = self.target;
+        let d = (0..3)
+            .map(|i| (hand[i] - target.point[i]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        let seg_start: f64 = self.script.segments()[..target.segment]
+            .iter()
+            .map(|(_, d)| d)
+            .sum();
+        let acc = &mut self.segments[target.segment];
+        let drag = !matches!(target.kind, TargetKind::Jumps);
+        if !drag || t - seg_start >= self.config.settle {
+            acc.sum += d;
+            acc.count += 1;
+            acc.max = acc.max.max(d);
+        }
+        if let Some(k) = target.jump {
+            match acc.current_jump {
+                Some((j, _)) if j == k => {}
+                _ => {
+                    // A new jump: the previous one, if still unreached, stays `None`.
+                    acc.reach_times.push(None);
+                    acc.current_jump = Some((k, t));
+                }
+            }
+            let (_, since) = acc.current_jump.expect("set above");
+            if d <= self.config.reach_radius {
+                if let Some(slot @ None) = acc.reach_times.last_mut() {
+                    *slot = Some(t - since);
+                }
+            }
+        }
+    }
+
+    /// Tracking and command statistics so far.
+    pub fn report(&self) -> Report {
+        let segments = self
+            .script
+            .segments()
+            .iter()
+            .zip(&self.segments)
+            .map(|((kind, secs), acc)| SegmentReport {
+                kind: kind.to_string(),
+                seconds: *secs,
+                mean_distance: if acc.count > 0 {
+                    acc.sum / acc.count as f64
+                } else {
+                    f64::NAN
+                },
+                max_distance: acc.max,
+                reach_times: acc.reach_times.clone(),
+            })
+            .collect();
+        Report {
+            task: self.task.name.clone(),
+            seconds: self.time(),
+            steps: self.steps,
+            reach_radius: self.config.reach_radius,
+            segments,
+            commands: self.stats.clone(),
+        }
+    }
+}
+
+/// Command-line overrides of the drag geometry.
+#[derive(Debug, Clone)]
+pub struct DragOverrides {
+    pub center: Option<[f64; 3]>,
+    pub radius: Option<f64>,
+    pub period: f64,
+    pub interval: f64,
+    pub seed: u64,
+}
+
+impl Default for DragOverrides {
+    fn default() -> Self {
+        DragOverrides {
+            center: None,
+            radius: None,
+            period: 10.0,
+            interval: 2.5,
+            seed: 1,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;

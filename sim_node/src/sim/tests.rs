@@ -1,0 +1,170 @@
+use super::*;
+
+fn nlink2(segments: Vec<(TargetKind, f64)>, config: SimConfig) -> Simulator {
+    Simulator::new(SimTask::nlink(2), config, segments, DragOverrides::default()).unwrap()
+}
+
+fn fixed() -> Vec<(TargetKind, f64)> {
+    vec![(TargetKind::Fixed, 10.0)]
+}
+
+#[test]
+fn bad_commands_are_counted_and_the_last_valid_one_is_held() {
+    let mut sim = nlink2(fixed(), SimConfig::default());
+    sim.command_values(&[1.0, -2.0]).unwrap();
+    assert!(matches!(
+        sim.command_values(&[1.0]),
+        Err(CommandError::WrongLength { want: 2, got: 1 })
+    ));
+    assert!(matches!(
+        sim.command_values(&[f64::NAN, 0.0]),
+        Err(CommandError::NonFinite { index: 0, .. })
+    ));
+    assert!(matches!(
+        sim.command_values(&[0.0, f64::INFINITY]),
+        Err(CommandError::NonFinite { index: 1, .. })
+    ));
+    assert!(matches!(
+        sim.command_bytes(&[0xde, 0xad, 0xbe, 0xef, 1, 2]),
+        Err(CommandError::Decode(_))
+    ));
+    assert_eq!(sim.command(), &[1.0, -2.0], "the last valid command is held");
+    let s = sim.stats();
+    assert_eq!(
+        (s.accepted, s.wrong_length, s.non_finite, s.undecodable, s.rejected()),
+        (1, 1, 2, 1, 4)
+    );
+    // A good payload works through the same path.
+    let ok = wire::encode(&Float64MultiArray::vector("joints", vec![0.5, 0.25])).unwrap();
+    sim.command_bytes(&ok).unwrap();
+    assert_eq!(sim.command(), &[0.5, 0.25]);
+    sim.advance();
+    assert!(sim.positions().iter().all(|q| q.is_finite()));
+}
+
+#[test]
+fn zero_on_bad_command_when_configured() {
+    let config = SimConfig {
+        on_bad_command: OnBadCommand::Zero,
+        ..SimConfig::default()
+    };
+    let mut sim = nlink2(fixed(), config);
+    sim.command_values(&[1.0, -2.0]).unwrap();
+    let _ = sim.command_values(&[1.0, 2.0, 3.0]);
+    assert_eq!(sim.command(), &[0.0, 0.0]);
+}
+
+#[test]
+fn efforts_are_clamped_to_the_urdf_limits() {
+    let mut sim = nlink2(fixed(), SimConfig::default());
+    sim.command_values(&[100.0, -3.0]).unwrap();
+    assert_eq!(sim.command(), &[20.0, -3.0]);
+    assert_eq!(sim.stats().saturated, 1);
+    assert_eq!(sim.joint_state().effort, vec![20.0, -3.0]);
+}
+
+#[test]
+fn torque_moves_the_robot_and_state_is_stamped_with_sim_time() {
+    let mut sim = nlink2(fixed(), SimConfig::default());
+    let q0 = sim.positions();
+    // The planar arm moves in the horizontal plane: without torque it stays where it is.
+    for _ in 0..10 {
+        sim.advance();
+    }
+    let still = sim.positions();
+    assert!(q0.iter().zip(&still).all(|(a, b)| (a - b).abs() < 1e-9));
+    sim.command_values(&[0.5, 0.0]).unwrap();
+    for _ in 0..10 {
+        sim.advance();
+    }
+    let moved = sim.positions();
+    assert!(moved[0] - q0[0] > 1e-3, "a positive base torque turns the base positively");
+    let js = sim.joint_state();
+    assert_eq!(js.name, vec!["joint0", "joint1"]);
+    assert_eq!(js.header.stamp, Time { sec: 0, nanosec: 400_000_000 });
+    assert_eq!(sim.target().header.frame_id, "world");
+}
+
+#[test]
+fn a_kilohertz_rate_steps_the_physics_once_per_period() {
+    let config = SimConfig {
+        rate: 1000.0,
+        ..SimConfig::default()
+    };
+    let mut sim = nlink2(fixed(), config);
+    sim.advance();
+    assert_eq!(sim.time(), 0.001);
+    assert!(Simulator::new(
+        SimTask::nlink(2),
+        SimConfig {
+            rate: 0.0,
+            ..SimConfig::default()
+        },
+        fixed(),
+        DragOverrides::default()
+    )
+    .is_err());
+    assert!(Simulator::new(
+        SimTask::nlink(2),
+        SimConfig {
+            rate: 2000.0,
+            ..SimConfig::default()
+        },
+        fixed(),
+        DragOverrides::default()
+    )
+    .is_err());
+}
+
+#[test]
+fn tracking_statistics_of_a_still_hand() {
+    // The hand starts at the drag centre and, without torque, stays there.
+    let segments = vec![(TargetKind::Fixed, 2.0), (TargetKind::Jumps, 5.0)];
+    let mut sim = nlink2(segments, SimConfig::default());
+    let start = sim.hand();
+    for _ in 0..(7.0 / sim.period()).round() as usize {
+        sim.advance();
+    }
+    let report = sim.report();
+    assert_eq!(report.steps, 350);
+    let fixed = &report.segments[0];
+    assert!(fixed.max_distance < 1e-9 && fixed.mean_distance < 1e-9);
+    let jumps = &report.segments[1];
+    // One jump each 2.5 s: at 2, 4.5 (and 7.0, the very last state, also a new jump).
+    assert_eq!(jumps.reach_times.len(), 3);
+    let mut expected_max: f64 = 0.0;
+    for k in 0..2 {
+        let p = sim.script().at(2.0 + 2.5 * k as f64 + 0.01).point;
+        let d = (0..3).map(|i| (p[i] - start[i]).powi(2)).sum::<f64>().sqrt();
+        expected_max = expected_max.max(d);
+        // A still hand reaches a jump target only if it was already there.
+        assert_eq!(jumps.reach_times[k].is_some(), d <= 0.05);
+    }
+    assert!(jumps.max_distance >= expected_max - 1e-9);
+    assert!(report.to_text().contains("jumps"));
+}
+
+#[test]
+fn external_targets_are_checked() {
+    let mut sim = nlink2(vec![(TargetKind::Topic, 5.0)], SimConfig::default());
+    sim.external_target([0.3, 0.4, 0.0]).unwrap();
+    assert_eq!(sim.target_point(), [0.3, 0.4, 0.0]);
+    assert!(sim.external_target([f64::NAN, 0.0, 0.0]).is_err());
+    assert_eq!(sim.target_point(), [0.3, 0.4, 0.0]);
+}
+
+#[test]
+fn the_arm_falls_under_gravity_without_torque() {
+    let mut sim = Simulator::new(
+        SimTask::arm(),
+        SimConfig::default(),
+        fixed(),
+        DragOverrides::default(),
+    )
+    .unwrap();
+    let z0 = sim.hand()[2];
+    for _ in 0..25 {
+        sim.advance();
+    }
+    assert!(sim.hand()[2] < z0 - 0.01, "the hand should drop");
+}
