@@ -39,10 +39,7 @@ pub fn check_name(name: &str) -> Result<(), NameError> {
         if token.is_empty() {
             return Err(err("empty token (`//`)"));
         }
-        if !token
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || c == '_')
-        {
+        if !token.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
             return Err(err("only ASCII letters, digits, `_` and `/` are allowed"));
         }
         if token.starts_with(|c: char| c.is_ascii_digit()) {

@@ -10,3 +10,4 @@
 pub mod robot;
 pub mod sim;
 pub mod targets;
+pub mod zenoh_front;

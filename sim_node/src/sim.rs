@@ -211,7 +211,8 @@ struct SegmentAcc {
     sum: f64,
     count: u64,
     max: f64,
-    reach_times: Vec<Option<f64>>,
+    /// Per jump: when it happened and how long the hand took to get there.
+    reach_times: Vec<(f64, Option<f64>)>,
     current_jump: Option<(usize, f64)>,
 }
 
@@ -224,6 +225,7 @@ pub struct Simulator {
     efforts: Vec<f64>,
     command: Vec<f64>,
     substeps: usize,
+    substep_in_period: usize,
     period: f64,
     steps: u64,
     script: TargetScript,
@@ -306,6 +308,7 @@ impl Simulator {
             efforts,
             command: vec![0.0; n],
             substeps,
+            substep_in_period: 0,
             period,
             steps: 0,
             script,
@@ -317,6 +320,16 @@ impl Simulator {
 
     pub fn joint_names(&self) -> &[String] {
         &self.names
+    }
+
+    /// Physics steps per control period.
+    pub fn substeps(&self) -> usize {
+        self.substeps
+    }
+
+    /// Seconds per physics step.
+    pub fn physics_dt(&self) -> f64 {
+        self.robot.dt()
     }
 
     /// Seconds per control step.
@@ -470,16 +483,27 @@ impl Simulator {
     /// Advances one control period under the held command, then moves the target and records
     /// how far the hand is from it.
     pub fn advance(&mut self) {
+        while !self.substep() {}
+    }
+
+    /// Advances one physics step under the held command (a real-time front end applies each
+    /// command at the first step after it arrives). Returns true when this step completed a
+    /// control period: the target has moved and the tracking is recorded, so the state is due.
+    pub fn substep(&mut self) -> bool {
         self.robot
             .set_torques(&self.command)
             .expect("command length is checked on arrival");
-        for _ in 0..self.substeps {
-            self.robot.step();
+        self.robot.step();
+        self.substep_in_period += 1;
+        if self.substep_in_period < self.substeps {
+            return false;
         }
+        self.substep_in_period = 0;
         self.steps += 1;
         let t = self.time();
         self.target = self.script.at(t);
         self.record(t);
+        true
     }
 
     fn record(&mut self, t: f64) {
@@ -505,13 +529,13 @@ impl Simulator {
                 Some((j, _)) if j == k => {}
                 _ => {
                     // A new jump: the previous one, if still unreached, stays `None`.
-                    acc.reach_times.push(None);
+                    acc.reach_times.push((t, None));
                     acc.current_jump = Some((k, t));
                 }
             }
             let (_, since) = acc.current_jump.expect("set above");
             if d <= self.config.reach_radius {
-                if let Some(slot @ None) = acc.reach_times.last_mut() {
+                if let Some((_, slot @ None)) = acc.reach_times.last_mut() {
                     *slot = Some(t - since);
                 }
             }
@@ -534,7 +558,17 @@ impl Simulator {
                     f64::NAN
                 },
                 max_distance: acc.max,
-                reach_times: acc.reach_times.clone(),
+                // A jump the run ended too soon to judge (unreached, less than one interval
+                // before the end) is left out.
+                reach_times: acc
+                    .reach_times
+                    .iter()
+                    .filter(|(start, reached)| {
+                        reached.is_some()
+                            || self.time() - start >= self.script.params().interval - 1e-9
+                    })
+                    .map(|(_, reached)| *reached)
+                    .collect(),
             })
             .collect();
         Report {

@@ -189,7 +189,13 @@ impl TargetScript {
         unreachable!("the last segment catches every time")
     }
 
-    fn sample(&self, kind: TargetKind, segment: usize, t: f64, jumps_before: usize) -> TargetSample {
+    fn sample(
+        &self,
+        kind: TargetKind,
+        segment: usize,
+        t: f64,
+        jumps_before: usize,
+    ) -> TargetSample {
         let p = &self.params;
         let [u, v] = p.plane;
         let w = TAU * t / p.period;
@@ -291,7 +297,10 @@ mod tests {
         assert_eq!(s.duration(), 5.5);
         assert_eq!(s.at(0.5).kind, TargetKind::Fixed);
         let j = s.at(1.2);
-        assert_eq!((j.kind, j.jump, j.point[0]), (TargetKind::Jumps, Some(0), 1.0));
+        assert_eq!(
+            (j.kind, j.jump, j.point[0]),
+            (TargetKind::Jumps, Some(0), 1.0)
+        );
         assert_eq!(s.at(2.2).jump, Some(1));
         assert_eq!(s.at(3.4).jump, Some(2));
         assert_eq!(s.at(4.0).segment, 2);
@@ -331,7 +340,9 @@ mod tests {
         let a = TargetScript::random_jumps(7, 5, &[(0.0, 1.0), (-1.0, 0.0)], fk);
         let b = TargetScript::random_jumps(7, 5, &[(0.0, 1.0), (-1.0, 0.0)], fk);
         assert_eq!(a, b);
-        assert!(a.iter().all(|p| (0.0..=1.0).contains(&p[0]) && (-1.0..=0.0).contains(&p[1])));
+        assert!(a
+            .iter()
+            .all(|p| (0.0..=1.0).contains(&p[0]) && (-1.0..=0.0).contains(&p[1])));
         let c = TargetScript::random_jumps(8, 5, &[(0.0, 1.0), (-1.0, 0.0)], fk);
         assert_ne!(a, c);
     }

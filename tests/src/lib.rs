@@ -1,2 +1,150 @@
-//! Workspace-level integration tests live in `tests/tests/`. The closed-loop tests over each
-//! transport join them with the simulator and policy-node issues.
+//! Workspace-level integration tests live in `tests/tests/`; this library holds what they share:
+//! loopback zenoh sessions on free ports, the shipped policy, and the two nodes wired together
+//! in one process (each with its own zenoh session, talking over TCP on 127.0.0.1).
+
+use std::future::Future;
+use std::net::TcpListener;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use policy_node::controller::{Controller, ControllerConfig, Counters};
+use policy_node::reload::PolicyWatcher;
+use sim_node::sim::{Report, Simulator};
+use transport::zenoh::{self, Session};
+
+/// The policy the project ships (`policies/arm.safetensors`).
+pub fn shipped_policy() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../policies/arm.safetensors")
+}
+
+/// A TCP port on 127.0.0.1 that was free a moment ago.
+pub fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free loopback port")
+}
+
+/// A zenoh peer on loopback only: no multicast scouting, explicit endpoints.
+pub async fn session(listen: Option<u16>, connect: Option<u16>) -> Session {
+    let mut config = zenoh::Config::default();
+    let set = |c: &mut zenoh::Config, k: &str, v: String| c.insert_json5(k, &v).unwrap();
+    set(&mut config, "mode", "\"peer\"".into());
+    set(&mut config, "scouting/multicast/enabled", "false".into());
+    let listen = listen.map_or("tcp/127.0.0.1:0".to_string(), |p| {
+        format!("tcp/127.0.0.1:{p}")
+    });
+    set(&mut config, "listen/endpoints", format!("[\"{listen}\"]"));
+    if let Some(p) = connect {
+        set(
+            &mut config,
+            "connect/endpoints",
+            format!("[\"tcp/127.0.0.1:{p}\"]"),
+        );
+    }
+    zenoh::open(config)
+        .await
+        .expect("zenoh session on loopback")
+}
+
+/// Key expressions of both nodes under one namespace.
+pub fn keys(namespace: &str) -> (sim_node::zenoh_front::Keys, policy_node::zenoh_front::Keys) {
+    let k = |t: &str| msgs::topics::key_expr(namespace, t).unwrap();
+    let commands = k(&msgs::topics::commands(msgs::topics::DEFAULT_CONTROLLER));
+    (
+        sim_node::zenoh_front::Keys {
+            joint_states: k(msgs::topics::JOINT_STATES),
+            target: k(msgs::topics::TARGET),
+            commands: commands.clone(),
+        },
+        policy_node::zenoh_front::Keys {
+            joint_states: k(msgs::topics::JOINT_STATES),
+            target: k(msgs::topics::TARGET),
+            commands,
+            reload: k(msgs::topics::RELOAD),
+        },
+    )
+}
+
+/// A running policy node: stop it to get its counters.
+pub struct PolicyTask {
+    stop: tokio::sync::oneshot::Sender<()>,
+    handle: tokio::task::JoinHandle<anyhow::Result<Counters>>,
+    pub session: Session,
+}
+
+impl PolicyTask {
+    pub async fn stop(self) -> Counters {
+        let _ = self.stop.send(());
+        let counters = tokio::time::timeout(Duration::from_secs(10), self.handle)
+            .await
+            .expect("policy node stops")
+            .expect("policy task joined")
+            .expect("policy node ran without error");
+        self.session.close().await.ok();
+        counters
+    }
+}
+
+/// Starts a policy node on its own session listening on `port`.
+pub async fn start_policy(
+    policy_file: &Path,
+    config: ControllerConfig,
+    port: u16,
+    keys: policy_node::zenoh_front::Keys,
+    watch: Option<Duration>,
+) -> PolicyTask {
+    let mut watcher = PolicyWatcher::new(policy_file);
+    let policy = watcher.load().expect("policy loads");
+    let controller = Controller::new(policy, config).expect("controller");
+    let session = session(Some(port), None).await;
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    let s = session.clone();
+    let handle = tokio::spawn(async move {
+        let options = policy_node::zenoh_front::RunOptions { watch };
+        let stop = async move {
+            let _ = rx.await;
+        };
+        policy_node::zenoh_front::run(controller, watcher, &s, &keys, &options, stop).await
+    });
+    PolicyTask {
+        stop: tx,
+        handle,
+        session,
+    }
+}
+
+/// Runs `sim` in lockstep over its own session connected to `port`, bounded by `limit` of wall
+/// time so a broken loop fails instead of hanging.
+pub async fn run_sim_lockstep(
+    sim: Simulator,
+    port: u16,
+    keys: sim_node::zenoh_front::Keys,
+    duration: f64,
+    limit: Duration,
+) -> anyhow::Result<Report> {
+    let session = session(None, Some(port)).await;
+    let options = sim_node::zenoh_front::RunOptions {
+        lockstep: true,
+        duration: Some(duration),
+        timeout: Duration::from_secs(20),
+        republish: Duration::from_millis(50),
+    };
+    let result = with_limit(
+        limit,
+        sim_node::zenoh_front::run(sim, &session, &keys, &options),
+    )
+    .await;
+    session.close().await.ok();
+    result
+}
+
+/// `fut`, or an error after `limit`.
+pub async fn with_limit<T>(
+    limit: Duration,
+    fut: impl Future<Output = anyhow::Result<T>>,
+) -> anyhow::Result<T> {
+    tokio::time::timeout(limit, fut)
+        .await
+        .map_err(|_| anyhow::anyhow!("no result within {limit:?}"))?
+}

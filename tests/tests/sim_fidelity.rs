@@ -87,7 +87,10 @@ fn compare(
     let p_sim = robot.point(task.task_link(), [0.0; 3]).unwrap();
     let p_model = model.task_point(&robot.positions());
     let dp = max_abs_diff(&p_sim, &p_model);
-    assert!(dp < 1e-9, "task point differs by {dp} m at the same joint angles");
+    assert!(
+        dp < 1e-9,
+        "task point differs by {dp} m at the same joint angles"
+    );
     out
 }
 
@@ -111,7 +114,10 @@ fn check(name: &str, task: &Task, xml: &str, q0: &[f64], amplitude: f64, gap: (f
          {f2:.2e} rad; 0.25 ms: {g05:.2e} / {g2:.2e} rad. Reality gap, rapier at 1 ms vs the \
          trainer at h = 20 ms: {c05:.2e} / {c2:.2e} rad"
     );
-    assert!(f05 < 5e-3 && f2 < 5e-3, "{name}: same-step divergence {f05}, {f2}");
+    assert!(
+        f05 < 5e-3 && f2 < 5e-3,
+        "{name}: same-step divergence {f05}, {f2}"
+    );
     for (coarse, finer) in [(f05, g05), (f2, g2)] {
         assert!(
             finer < 0.35 * coarse,

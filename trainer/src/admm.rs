@@ -186,7 +186,10 @@ impl Reconstruction<'_> {
         let mut pi = vec![0.0; n];
         let mut jac = vec![0.0; n * d];
         // Reduced objective ψ(x) = ½‖k(π(x) − c_u)/σ_u‖² + ½‖√ρ (x − c_x)/σ_x‖², k² = κρ/(κ+ρ).
-        let psi = |ev: &mut msgs::policy::Evaluator, x: &[f64], pi: &mut [f64]| -> f64 {
+        let psi = |ev: &mut msgs::policy::Evaluator<&msgs::policy::Policy>,
+                   x: &[f64],
+                   pi: &mut [f64]|
+         -> f64 {
             if ev.control(&x[..n], &x[n..], target, pi).is_err() {
                 return f64::INFINITY;
             }

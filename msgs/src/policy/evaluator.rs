@@ -1,5 +1,7 @@
 //! Running a policy: the control and its Jacobian for a state and target, allocation-free.
 
+use std::ops::Deref;
+
 use super::features::FeatureScratch;
 use super::Policy;
 
@@ -33,9 +35,11 @@ pub fn sigmoid(x: f64) -> f64 {
 }
 
 /// Scratch space for evaluating one policy; create it once, call it every control period.
+/// `P` is how it holds the policy: a borrow (`Policy::evaluator`) or a shared pointer such as
+/// `Arc<Policy>` ([`Evaluator::new`]), so a node can own both and swap them together.
 #[derive(Debug, Clone)]
-pub struct Evaluator<'p> {
-    policy: &'p Policy,
+pub struct Evaluator<P: Deref<Target = Policy> + Clone> {
+    policy: P,
     /// Normalized inputs.
     z: Vec<f64>,
     /// Per layer: outputs (activated for hidden layers), pre-activations' slopes.
@@ -49,26 +53,38 @@ pub struct Evaluator<'p> {
 }
 
 impl Policy {
-    /// An evaluator for this policy (allocates its buffers once).
-    pub fn evaluator(&self) -> Evaluator<'_> {
-        let d = 2 * self.joints();
-        Evaluator {
-            policy: self,
-            z: vec![0.0; self.inputs()],
-            act: self.layers.iter().map(|l| vec![0.0; l.outputs]).collect(),
-            slope: self.layers.iter().map(|l| vec![0.0; l.outputs]).collect(),
-            tz: vec![0.0; self.inputs() * d],
-            tan: self
-                .layers
-                .iter()
-                .map(|l| vec![0.0; l.outputs * d])
-                .collect(),
-            fs: self.features.scratch(),
-        }
+    /// An evaluator borrowing this policy (allocates its buffers once).
+    pub fn evaluator(&self) -> Evaluator<&Policy> {
+        Evaluator::new(self)
     }
 }
 
-impl Evaluator<'_> {
+impl<P: Deref<Target = Policy> + Clone> Evaluator<P> {
+    /// An evaluator holding `policy` (allocates its buffers once).
+    pub fn new(policy: P) -> Evaluator<P> {
+        let p: &Policy = &policy;
+        let d = 2 * p.joints();
+        let z = vec![0.0; p.inputs()];
+        let act = p.layers.iter().map(|l| vec![0.0; l.outputs]).collect();
+        let slope = p.layers.iter().map(|l| vec![0.0; l.outputs]).collect();
+        let tz = vec![0.0; p.inputs() * d];
+        let tan = p.layers.iter().map(|l| vec![0.0; l.outputs * d]).collect();
+        let fs = p.features.scratch();
+        Evaluator {
+            policy,
+            z,
+            act,
+            slope,
+            tz,
+            tan,
+            fs,
+        }
+    }
+
+    /// The policy being evaluated.
+    pub fn policy(&self) -> &Policy {
+        &self.policy
+    }
     /// The raw (unclamped) command `u` for joint positions `q` and velocities `v` (in the
     /// policy's `joint_names` order) and `target`.
     pub fn control(
@@ -116,7 +132,8 @@ impl Evaluator<'_> {
         u: &mut [f64],
         jac: Option<&mut [f64]>,
     ) -> Result<(), EvalError> {
-        let p = self.policy;
+        let p = self.policy.clone();
+        let p: &Policy = &p;
         let n = p.joints();
         let d = 2 * n;
         let check = |what, got: usize, want| {

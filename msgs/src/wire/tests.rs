@@ -84,7 +84,10 @@ fn float64_multi_array_matches_hand_derived_bytes() {
     want.extend(le_f64(-2.0)); // 40
     assert_eq!(encode(&msg).unwrap(), want);
     assert_eq!(decode::<Float64MultiArray>(&want).unwrap(), msg);
-    assert_eq!(Float64MultiArray::TYPE_NAME, "std_msgs/msg/Float64MultiArray");
+    assert_eq!(
+        Float64MultiArray::TYPE_NAME,
+        "std_msgs/msg/Float64MultiArray"
+    );
 }
 
 #[test]
@@ -157,7 +160,13 @@ fn garbage_is_rejected_without_panic() {
 #[test]
 fn time_conversions() {
     let t = Time::from_secs(12.25);
-    assert_eq!(t, Time { sec: 12, nanosec: 250_000_000 });
+    assert_eq!(
+        t,
+        Time {
+            sec: 12,
+            nanosec: 250_000_000
+        }
+    );
     assert!((t.as_secs() - 12.25).abs() < 1e-12);
     assert_eq!(Time::from_secs(f64::NAN), Time::default());
     assert_eq!(Time::from_secs(-3.0), Time::default());

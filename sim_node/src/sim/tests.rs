@@ -1,7 +1,13 @@
 use super::*;
 
 fn nlink2(segments: Vec<(TargetKind, f64)>, config: SimConfig) -> Simulator {
-    Simulator::new(SimTask::nlink(2), config, segments, DragOverrides::default()).unwrap()
+    Simulator::new(
+        SimTask::nlink(2),
+        config,
+        segments,
+        DragOverrides::default(),
+    )
+    .unwrap()
 }
 
 fn fixed() -> Vec<(TargetKind, f64)> {
@@ -28,10 +34,20 @@ fn bad_commands_are_counted_and_the_last_valid_one_is_held() {
         sim.command_bytes(&[0xde, 0xad, 0xbe, 0xef, 1, 2]),
         Err(CommandError::Decode(_))
     ));
-    assert_eq!(sim.command(), &[1.0, -2.0], "the last valid command is held");
+    assert_eq!(
+        sim.command(),
+        &[1.0, -2.0],
+        "the last valid command is held"
+    );
     let s = sim.stats();
     assert_eq!(
-        (s.accepted, s.wrong_length, s.non_finite, s.undecodable, s.rejected()),
+        (
+            s.accepted,
+            s.wrong_length,
+            s.non_finite,
+            s.undecodable,
+            s.rejected()
+        ),
         (1, 1, 2, 1, 4)
     );
     // A good payload works through the same path.
@@ -78,10 +94,19 @@ fn torque_moves_the_robot_and_state_is_stamped_with_sim_time() {
         sim.advance();
     }
     let moved = sim.positions();
-    assert!(moved[0] - q0[0] > 1e-3, "a positive base torque turns the base positively");
+    assert!(
+        moved[0] - q0[0] > 1e-3,
+        "a positive base torque turns the base positively"
+    );
     let js = sim.joint_state();
     assert_eq!(js.name, vec!["joint0", "joint1"]);
-    assert_eq!(js.header.stamp, Time { sec: 0, nanosec: 400_000_000 });
+    assert_eq!(
+        js.header.stamp,
+        Time {
+            sec: 0,
+            nanosec: 400_000_000
+        }
+    );
     assert_eq!(sim.target().header.frame_id, "world");
 }
 
@@ -130,12 +155,16 @@ fn tracking_statistics_of_a_still_hand() {
     let fixed = &report.segments[0];
     assert!(fixed.max_distance < 1e-9 && fixed.mean_distance < 1e-9);
     let jumps = &report.segments[1];
-    // One jump each 2.5 s: at 2, 4.5 (and 7.0, the very last state, also a new jump).
-    assert_eq!(jumps.reach_times.len(), 3);
+    // One jump each 2.5 s: at 2 and 4.5; the one starting at 7.0, the very last state, is too
+    // recent to judge and left out.
+    assert_eq!(jumps.reach_times.len(), 2);
     let mut expected_max: f64 = 0.0;
     for k in 0..2 {
         let p = sim.script().at(2.0 + 2.5 * k as f64 + 0.01).point;
-        let d = (0..3).map(|i| (p[i] - start[i]).powi(2)).sum::<f64>().sqrt();
+        let d = (0..3)
+            .map(|i| (p[i] - start[i]).powi(2))
+            .sum::<f64>()
+            .sqrt();
         expected_max = expected_max.max(d);
         // A still hand reaches a jump target only if it was already there.
         assert_eq!(jumps.reach_times[k].is_some(), d <= 0.05);

@@ -1,0 +1,498 @@
+//! The controller core: latest state and target in, command out, with the safety rules of a real
+//! controller. No network: the front ends feed it bytes and publish what it returns; tests drive
+//! it directly.
+//!
+//! - **Inputs.** A joint state is matched to the policy's joints *by name*, in any order. It is
+//!   refused (kept out, counted, the error returned for the front end to log) when it does not
+//!   decode, when its arrays disagree in length, when a value the policy reads is not finite,
+//!   when a joint the policy needs is missing, when a name repeats, or, unless extra joints are
+//!   allowed, when it names a joint the policy does not know. A target must be finite.
+//! - **Watchdog.** Until a valid state and a target have arrived, and whenever the last valid
+//!   state is older than the timeout, the command is the safe output (zero torque, or the last
+//!   command held) and says why. Good input brings the policy back by itself.
+//! - **Hot reload.** [`Controller::swap_policy`] validates a new policy against the commanded
+//!   joints and replaces policy and evaluator together; the front end calls it between two
+//!   control updates, so no update ever sees half of each.
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use msgs::policy::{Evaluator, Policy, PolicyError};
+use msgs::wire::{self, Float64MultiArray, JointState, PointStamped};
+use serde::Serialize;
+
+/// What the controller outputs when it cannot run the policy.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SafeOutput {
+    /// Zero torque on every joint.
+    Zero,
+    /// The last command the policy produced (zero before the first).
+    Hold,
+}
+
+/// Controller settings.
+#[derive(Debug, Clone)]
+pub struct ControllerConfig {
+    /// A state older than this is stale. `None`: 1.5 control periods of the policy.
+    pub timeout: Option<Duration>,
+    pub safe_output: SafeOutput,
+    /// Accept states that also name joints the policy does not use.
+    pub allow_extra_joints: bool,
+    /// The joint order of the published command (a forward command controller's `joints`
+    /// parameter); `None`: the policy's command order.
+    pub command_order: Option<Vec<String>>,
+}
+
+impl Default for ControllerConfig {
+    fn default() -> Self {
+        ControllerConfig {
+            timeout: None,
+            safe_output: SafeOutput::Zero,
+            allow_extra_joints: false,
+            command_order: None,
+        }
+    }
+}
+
+/// Why an input was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum InputError {
+    #[error("undecodable {what}: {error}")]
+    Decode {
+        what: &'static str,
+        error: wire::WireError,
+    },
+    #[error("joint state has {names} names but {positions} positions and {velocities} velocities")]
+    Lengths {
+        names: usize,
+        positions: usize,
+        velocities: usize,
+    },
+    #[error("joint state lacks joint {0:?} that the policy reads")]
+    MissingJoint(String),
+    #[error("joint state names joint {0:?}, which the policy does not know")]
+    UnknownJoint(String),
+    #[error("joint state names joint {0:?} twice")]
+    DuplicateJoint(String),
+    #[error("{what} of joint {joint:?} is {value} (not finite)")]
+    NonFinite {
+        what: &'static str,
+        joint: String,
+        value: f64,
+    },
+    #[error("target coordinate {axis} is {value} (not finite)")]
+    NonFiniteTarget { axis: char, value: f64 },
+}
+
+/// Why the safe output is being commanded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SafeReason {
+    /// No valid joint state yet.
+    NoState,
+    /// The last valid state is older than the timeout.
+    StaleState,
+    /// No valid target yet.
+    NoTarget,
+    /// The network produced a non-finite command (cannot happen with a validated policy on
+    /// finite inputs; kept as a last line of defence).
+    EvaluationFailed,
+}
+
+/// One command, ready to publish.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Command {
+    /// In the published joint order.
+    pub data: Vec<f64>,
+    /// Set when this is the safe output.
+    pub safe: Option<SafeReason>,
+    /// Sequence number of the state it was computed from, when the front end supplied one.
+    pub answers: Option<u64>,
+}
+
+/// Counters of everything the controller has seen.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize)]
+pub struct Counters {
+    pub states: u64,
+    pub targets: u64,
+    pub bad_states: u64,
+    pub bad_targets: u64,
+    pub undecodable: u64,
+    pub wrong_lengths: u64,
+    pub missing_joints: u64,
+    pub unknown_joints: u64,
+    pub duplicate_joints: u64,
+    pub non_finite: u64,
+    pub commands: u64,
+    pub safe_commands: u64,
+    pub reloads: u64,
+    pub refused_reloads: u64,
+}
+
+/// Why a new policy was refused by [`Controller::swap_policy`].
+#[derive(Debug, thiserror::Error)]
+pub enum ReloadError {
+    #[error(transparent)]
+    Policy(#[from] PolicyError),
+    #[error("new policy commands joints {new:?}, the running one {old:?}: the robot's controller cannot change")]
+    Commands { old: Vec<String>, new: Vec<String> },
+}
+
+/// The controller.
+pub struct Controller {
+    eval: Evaluator<Arc<Policy>>,
+    config: ControllerConfig,
+    timeout: Duration,
+    /// For each published command slot, the policy output it takes.
+    out_index: Vec<usize>,
+    command_names: Vec<String>,
+    /// The last state's name list and, for each policy joint, its index there.
+    names: Vec<String>,
+    index: Vec<usize>,
+    q: Vec<f64>,
+    v: Vec<f64>,
+    state_at: Option<Instant>,
+    state_seq: Option<u64>,
+    /// The last valid state as received, for re-reading after a policy swap.
+    last_msg: Option<JointState>,
+    target: Option<[f64; 3]>,
+    u: Vec<f64>,
+    last: Vec<f64>,
+    safe: Option<SafeReason>,
+    counters: Counters,
+}
+
+fn output_order(policy: &Policy, order: Option<&[String]>) -> Result<Vec<usize>, PolicyError> {
+    let names = &policy.meta().command_names;
+    let Some(order) = order else {
+        return Ok((0..names.len()).collect());
+    };
+    let mut sorted_a = names.clone();
+    let mut sorted_b = order.to_vec();
+    sorted_a.sort();
+    sorted_b.sort();
+    if sorted_a != sorted_b {
+        return Err(PolicyError::WrongRobot(format!(
+            "command joints {order:?} are not the policy's commanded joints {names:?}"
+        )));
+    }
+    Ok(order
+        .iter()
+        .map(|n| names.iter().position(|m| m == n).expect("same set"))
+        .collect())
+}
+
+impl Controller {
+    /// A controller running `policy`. Fails when `config.command_order` is not a permutation of
+    /// the policy's commanded joints.
+    pub fn new(policy: Policy, config: ControllerConfig) -> Result<Controller, PolicyError> {
+        let out_index = output_order(&policy, config.command_order.as_deref())?;
+        let timeout = config
+            .timeout
+            .unwrap_or_else(|| Duration::from_secs_f64(1.5 * policy.meta().period));
+        let n = policy.joints();
+        let m = policy.outputs();
+        let command_names = out_index
+            .iter()
+            .map(|&i| policy.meta().command_names[i].clone())
+            .collect();
+        Ok(Controller {
+            eval: Evaluator::new(Arc::new(policy)),
+            config,
+            timeout,
+            out_index,
+            command_names,
+            names: Vec::new(),
+            index: Vec::new(),
+            q: vec![0.0; n],
+            v: vec![0.0; n],
+            state_at: None,
+            state_seq: None,
+            last_msg: None,
+            target: None,
+            u: vec![0.0; m],
+            last: vec![0.0; m],
+            safe: Some(SafeReason::NoState),
+            counters: Counters::default(),
+        })
+    }
+
+    pub fn policy(&self) -> &Policy {
+        self.eval.policy()
+    }
+
+    /// The published joint order.
+    pub fn command_names(&self) -> &[String] {
+        &self.command_names
+    }
+
+    pub fn timeout(&self) -> Duration {
+        self.timeout
+    }
+
+    pub fn counters(&self) -> &Counters {
+        &self.counters
+    }
+
+    /// Why the last command was the safe output, if it was.
+    pub fn safe_reason(&self) -> Option<SafeReason> {
+        self.safe
+    }
+
+    /// Takes a serialized `JointState` received at `now`, with the sender's sequence number if
+    /// it sent one.
+    pub fn on_state_bytes(
+        &mut self,
+        payload: &[u8],
+        now: Instant,
+        seq: Option<u64>,
+    ) -> Result<(), InputError> {
+        match wire::decode::<JointState>(payload) {
+            Ok(msg) => self.on_state(&msg, now, seq),
+            Err(error) => {
+                self.counters.bad_states += 1;
+                self.counters.undecodable += 1;
+                Err(InputError::Decode {
+                    what: "joint state",
+                    error,
+                })
+            }
+        }
+    }
+
+    /// Takes a joint state received at `now`.
+    pub fn on_state(
+        &mut self,
+        msg: &JointState,
+        now: Instant,
+        seq: Option<u64>,
+    ) -> Result<(), InputError> {
+        match self.read_state(msg) {
+            Ok(()) => {
+                self.counters.states += 1;
+                self.state_at = Some(now);
+                self.state_seq = seq;
+                match &mut self.last_msg {
+                    Some(m) => m.clone_from(msg),
+                    None => self.last_msg = Some(msg.clone()),
+                }
+                Ok(())
+            }
+            Err(e) => {
+                self.counters.bad_states += 1;
+                let c = &mut self.counters;
+                match &e {
+                    InputError::Lengths { .. } => c.wrong_lengths += 1,
+                    InputError::MissingJoint(_) => c.missing_joints += 1,
+                    InputError::UnknownJoint(_) => c.unknown_joints += 1,
+                    InputError::DuplicateJoint(_) => c.duplicate_joints += 1,
+                    InputError::NonFinite { .. } => c.non_finite += 1,
+                    _ => {}
+                }
+                Err(e)
+            }
+        }
+    }
+
+    /// Checks a state and copies it into `q`, `v`; on error nothing changes.
+    fn read_state(&mut self, msg: &JointState) -> Result<(), InputError> {
+        let k = msg.name.len();
+        if msg.position.len() != k || msg.velocity.len() != k {
+            return Err(InputError::Lengths {
+                names: k,
+                positions: msg.position.len(),
+                velocities: msg.velocity.len(),
+            });
+        }
+        if msg.name != self.names {
+            self.remap(&msg.name)?;
+        }
+        let joints = &self.policy().meta().joint_names;
+        for (j, &i) in self.index.iter().enumerate() {
+            for (what, value) in [("position", msg.position[i]), ("velocity", msg.velocity[i])] {
+                if !value.is_finite() {
+                    return Err(InputError::NonFinite {
+                        what,
+                        joint: joints[j].clone(),
+                        value,
+                    });
+                }
+            }
+        }
+        for (j, &i) in self.index.iter().enumerate() {
+            self.q[j] = msg.position[i];
+            self.v[j] = msg.velocity[i];
+        }
+        Ok(())
+    }
+
+    /// Rebuilds the name → index map for a new name list (the list usually never changes, so
+    /// this runs once).
+    fn remap(&mut self, names: &[String]) -> Result<(), InputError> {
+        for (i, n) in names.iter().enumerate() {
+            if names[..i].contains(n) {
+                return Err(InputError::DuplicateJoint(n.clone()));
+            }
+        }
+        let joints = &self.eval.policy().meta().joint_names;
+        let mut index = Vec::with_capacity(joints.len());
+        for j in joints {
+            match names.iter().position(|n| n == j) {
+                Some(i) => index.push(i),
+                None => return Err(InputError::MissingJoint(j.clone())),
+            }
+        }
+        if !self.config.allow_extra_joints {
+            if let Some(extra) = names.iter().find(|n| !joints.contains(n)) {
+                return Err(InputError::UnknownJoint(extra.clone()));
+            }
+        }
+        self.index = index;
+        self.names = names.to_vec();
+        Ok(())
+    }
+
+    /// Takes a serialized `PointStamped` target.
+    pub fn on_target_bytes(&mut self, payload: &[u8]) -> Result<(), InputError> {
+        match wire::decode::<PointStamped>(payload) {
+            Ok(msg) => self.on_target(msg.point.to_array()),
+            Err(error) => {
+                self.counters.bad_targets += 1;
+                self.counters.undecodable += 1;
+                Err(InputError::Decode {
+                    what: "target",
+                    error,
+                })
+            }
+        }
+    }
+
+    /// Takes a target point.
+    pub fn on_target(&mut self, p: [f64; 3]) -> Result<(), InputError> {
+        if let Some(i) = p.iter().position(|x| !x.is_finite()) {
+            self.counters.bad_targets += 1;
+            self.counters.non_finite += 1;
+            return Err(InputError::NonFiniteTarget {
+                axis: ['x', 'y', 'z'][i],
+                value: p[i],
+            });
+        }
+        self.counters.targets += 1;
+        self.target = Some(p);
+        Ok(())
+    }
+
+    /// Whether the policy can run at `now`, and if not why.
+    pub fn check(&self, now: Instant) -> Option<SafeReason> {
+        match (self.state_at, self.target) {
+            (None, _) => Some(SafeReason::NoState),
+            (Some(t), _) if now.saturating_duration_since(t) > self.timeout => {
+                Some(SafeReason::StaleState)
+            }
+            (_, None) => Some(SafeReason::NoTarget),
+            _ => None,
+        }
+    }
+
+    /// The command for `now`: the policy's output on the latest state and target, clamped to the
+    /// control limits, or the safe output.
+    pub fn command(&mut self, now: Instant) -> Command {
+        let mut reason = self.check(now);
+        if reason.is_none() {
+            let target = self.target.expect("checked");
+            let ok = self
+                .eval
+                .control(&self.q, &self.v, &target, &mut self.u)
+                .is_ok()
+                && self.u.iter().all(|x| x.is_finite());
+            if ok {
+                self.eval.clamp(&mut self.u);
+                self.last.copy_from_slice(&self.u);
+            } else {
+                reason = Some(SafeReason::EvaluationFailed);
+            }
+        }
+        let source: Vec<f64> = match (reason, self.config.safe_output) {
+            (None, _) => self.u.clone(),
+            (Some(_), SafeOutput::Hold) => self.last.clone(),
+            (Some(_), SafeOutput::Zero) => vec![0.0; self.u.len()],
+        };
+        self.safe = reason;
+        self.counters.commands += 1;
+        self.counters.safe_commands += reason.is_some() as u64;
+        Command {
+            data: self.out_index.iter().map(|&i| source[i]).collect(),
+            safe: reason,
+            answers: self.state_seq,
+        }
+    }
+
+    /// The command as a `Float64MultiArray` (the dimension labelled `joints`).
+    pub fn message(command: &Command) -> Float64MultiArray {
+        Float64MultiArray::vector("joints", command.data.clone())
+    }
+
+    /// Replaces the running policy with `policy`, which must command the same joints; the state
+    /// mapping is rebuilt on the next state. On error the running policy is untouched.
+    pub fn swap_policy(&mut self, policy: Policy) -> Result<(), ReloadError> {
+        let result = self.try_swap(policy);
+        match &result {
+            Ok(()) => self.counters.reloads += 1,
+            Err(_) => self.counters.refused_reloads += 1,
+        }
+        result
+    }
+
+    /// Counts a replacement refused before it reached [`Controller::swap_policy`] (the file
+    /// did not read or validate).
+    pub fn refuse_reload(&mut self) {
+        self.counters.refused_reloads += 1;
+    }
+
+    fn try_swap(&mut self, policy: Policy) -> Result<(), ReloadError> {
+        let mut old = self.policy().meta().command_names.clone();
+        let mut new = policy.meta().command_names.clone();
+        old.sort();
+        new.sort();
+        if old != new {
+            return Err(ReloadError::Commands { old, new });
+        }
+        let out_index = output_order(&policy, Some(&self.command_names))?;
+        let n = policy.joints();
+        let m = policy.outputs();
+        // The held command keeps its meaning: same joints, in the new policy's output order.
+        let old_names = self.policy().meta().command_names.clone();
+        let last: Vec<f64> = policy
+            .meta()
+            .command_names
+            .iter()
+            .map(|name| {
+                let i = old_names.iter().position(|o| o == name).expect("same set");
+                self.last[i]
+            })
+            .collect();
+        if self.config.timeout.is_none() {
+            self.timeout = Duration::from_secs_f64(1.5 * policy.meta().period);
+        }
+        self.eval = Evaluator::new(Arc::new(policy));
+        self.out_index = out_index;
+        self.names.clear();
+        self.index.clear();
+        self.q = vec![0.0; n];
+        self.v = vec![0.0; n];
+        self.u = vec![0.0; m];
+        self.last = last;
+        // Re-read the last state through the new policy's joint mapping, so the very next
+        // command runs the new policy; if it does not fit, wait for a state that does.
+        if let Some(msg) = self.last_msg.take() {
+            if self.read_state(&msg).is_err() {
+                self.state_at = None;
+            }
+            self.last_msg = Some(msg);
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,257 @@
+use super::*;
+use crate::testing::small_policy;
+use msgs::wire::{Header, Time};
+
+fn state(names: &[&str], q: &[f64], v: &[f64]) -> JointState {
+    JointState {
+        header: Header {
+            stamp: Time::default(),
+            frame_id: String::new(),
+        },
+        name: names.iter().map(|s| s.to_string()).collect(),
+        position: q.to_vec(),
+        velocity: v.to_vec(),
+        effort: vec![],
+    }
+}
+
+fn controller() -> Controller {
+    Controller::new(
+        small_policy(&["a", "b", "c"], 1),
+        ControllerConfig::default(),
+    )
+    .unwrap()
+}
+
+/// The policy's own (clamped) output for q, v in its joint order.
+fn reference(c: &Controller, q: &[f64], v: &[f64], target: [f64; 3]) -> Vec<f64> {
+    let mut e = c.policy().evaluator();
+    let mut u = vec![0.0; 3];
+    e.control(q, v, &target, &mut u).unwrap();
+    e.clamp(&mut u);
+    u
+}
+
+#[test]
+fn joints_are_matched_by_name_in_any_order() {
+    let mut c = controller();
+    let t0 = Instant::now();
+    c.on_target([0.1, 0.2, 0.3]).unwrap();
+    // The state lists the joints as c, a, b.
+    c.on_state(
+        &state(&["c", "a", "b"], &[0.3, 0.1, 0.2], &[-0.3, -0.1, -0.2]),
+        t0,
+        Some(7),
+    )
+    .unwrap();
+    let cmd = c.command(t0);
+    assert_eq!(cmd.safe, None);
+    assert_eq!(cmd.answers, Some(7));
+    let want = reference(&c, &[0.1, 0.2, 0.3], &[-0.1, -0.2, -0.3], [0.1, 0.2, 0.3]);
+    assert_eq!(cmd.data, want);
+    assert!(
+        want.iter().any(|u| u.abs() > 1e-6),
+        "a trivial policy proves nothing"
+    );
+}
+
+#[test]
+fn commands_are_clamped_and_published_in_the_requested_order() {
+    let config = ControllerConfig {
+        command_order: Some(vec!["b".into(), "c".into(), "a".into()]),
+        ..ControllerConfig::default()
+    };
+    let mut c = Controller::new(small_policy(&["a", "b", "c"], 1), config).unwrap();
+    let t0 = Instant::now();
+    c.on_target([5.0, -5.0, 5.0]).unwrap();
+    let q = [3.0, -2.0, 4.0];
+    c.on_state(&state(&["a", "b", "c"], &q, &[9.0, 9.0, -9.0]), t0, None)
+        .unwrap();
+    let want = reference(&c, &q, &[9.0, 9.0, -9.0], [5.0, -5.0, 5.0]);
+    let cmd = c.command(t0);
+    assert_eq!(cmd.data, vec![want[1], want[2], want[0]]);
+    assert!(cmd.data.iter().all(|u| u.abs() <= 1.5));
+    assert_eq!(c.command_names(), &["b", "c", "a"]);
+    let bad = ControllerConfig {
+        command_order: Some(vec!["a".into(), "b".into(), "x".into()]),
+        ..ControllerConfig::default()
+    };
+    assert!(Controller::new(small_policy(&["a", "b", "c"], 1), bad).is_err());
+}
+
+#[test]
+fn bad_states_are_refused_counted_and_change_nothing() {
+    let mut c = controller();
+    let t0 = Instant::now();
+    c.on_target([0.0; 3]).unwrap();
+    let good = state(&["a", "b", "c"], &[0.1, 0.2, 0.3], &[0.0; 3]);
+    c.on_state(&good, t0, Some(1)).unwrap();
+    let before = c.command(t0).data;
+
+    let cases: Vec<(JointState, fn(&InputError) -> bool)> = vec![
+        (
+            state(&["a", "b"], &[0.1, 0.2], &[0.0, 0.0]),
+            |e| matches!(e, InputError::MissingJoint(j) if j == "c"),
+        ),
+        (
+            state(&["a", "b", "c", "gripper"], &[0.0; 4], &[0.0; 4]),
+            |e| matches!(e, InputError::UnknownJoint(j) if j == "gripper"),
+        ),
+        (
+            state(&["a", "b", "a"], &[0.0; 3], &[0.0; 3]),
+            |e| matches!(e, InputError::DuplicateJoint(j) if j == "a"),
+        ),
+        (state(&["a", "b", "c"], &[0.0; 2], &[0.0; 3]), |e| {
+            matches!(e, InputError::Lengths { .. })
+        }),
+        (
+            state(&["a", "b", "c"], &[0.0, f64::NAN, 0.0], &[0.0; 3]),
+            |e| matches!(e, InputError::NonFinite { what: "position", joint, .. } if joint == "b"),
+        ),
+        (
+            state(&["a", "b", "c"], &[0.0; 3], &[f64::INFINITY, 0.0, 0.0]),
+            |e| {
+                matches!(
+                    e,
+                    InputError::NonFinite {
+                        what: "velocity",
+                        ..
+                    }
+                )
+            },
+        ),
+    ];
+    for (msg, check) in &cases {
+        let e = c.on_state(msg, t0, Some(99)).unwrap_err();
+        assert!(check(&e), "unexpected error {e}");
+    }
+    assert!(matches!(
+        c.on_state_bytes(&[1, 2, 3, 4, 5, 6, 7], t0, Some(99)),
+        Err(InputError::Decode { .. })
+    ));
+    assert!(c.on_target([f64::NAN, 0.0, 0.0]).is_err());
+    assert!(c.on_target_bytes(b"garbage!").is_err());
+    let k = c.counters();
+    assert_eq!(k.bad_states, 7);
+    assert_eq!(
+        (
+            k.missing_joints,
+            k.unknown_joints,
+            k.duplicate_joints,
+            k.wrong_lengths
+        ),
+        (1, 1, 1, 1)
+    );
+    assert_eq!(k.non_finite, 3);
+    assert_eq!(k.undecodable, 2);
+    assert_eq!(k.bad_targets, 2);
+    // The good state still stands, with its sequence.
+    let after = c.command(t0);
+    assert_eq!(after.data, before);
+    assert_eq!(after.answers, Some(1));
+}
+
+#[test]
+fn extra_joints_are_accepted_when_allowed() {
+    let config = ControllerConfig {
+        allow_extra_joints: true,
+        ..ControllerConfig::default()
+    };
+    let mut c = Controller::new(small_policy(&["a", "b", "c"], 1), config).unwrap();
+    let t0 = Instant::now();
+    c.on_target([0.0; 3]).unwrap();
+    c.on_state(
+        &state(
+            &["gripper", "c", "b", "a"],
+            &[9.0, 0.3, 0.2, 0.1],
+            &[f64::NAN, 0.0, 0.0, 0.0],
+        ),
+        t0,
+        None,
+    )
+    .unwrap();
+    let cmd = c.command(t0);
+    assert_eq!(cmd.safe, None);
+    assert_eq!(
+        cmd.data,
+        reference(&c, &[0.1, 0.2, 0.3], &[0.0; 3], [0.0; 3])
+    );
+}
+
+#[test]
+fn watchdog_commands_the_safe_output_and_recovers() {
+    let mut c = controller();
+    let t0 = Instant::now();
+    assert_eq!(c.command(t0).safe, Some(SafeReason::NoState));
+    let good = state(&["a", "b", "c"], &[0.1, 0.2, 0.3], &[0.0; 3]);
+    c.on_state(&good, t0, None).unwrap();
+    assert_eq!(c.command(t0).safe, Some(SafeReason::NoTarget));
+    c.on_target([0.2, 0.0, 0.1]).unwrap();
+    let live = c.command(t0);
+    assert_eq!(live.safe, None);
+    // Default timeout: 1.5 periods of the policy (30 ms).
+    assert_eq!(c.timeout(), Duration::from_millis(30));
+    let late = t0 + Duration::from_millis(31);
+    let safe = c.command(late);
+    assert_eq!(safe.safe, Some(SafeReason::StaleState));
+    assert_eq!(safe.data, vec![0.0; 3]);
+    assert_eq!(c.safe_reason(), Some(SafeReason::StaleState));
+    // A fresh state brings the policy back.
+    c.on_state(&good, late, None).unwrap();
+    let back = c.command(late);
+    assert_eq!(back.safe, None);
+    assert_eq!(back.data, live.data);
+    assert_eq!(c.counters().safe_commands, 3);
+}
+
+#[test]
+fn hold_keeps_the_last_policy_command() {
+    let config = ControllerConfig {
+        safe_output: SafeOutput::Hold,
+        ..ControllerConfig::default()
+    };
+    let mut c = Controller::new(small_policy(&["a", "b", "c"], 1), config).unwrap();
+    let t0 = Instant::now();
+    c.on_target([0.2, 0.0, 0.1]).unwrap();
+    c.on_state(
+        &state(&["a", "b", "c"], &[0.1, 0.2, 0.3], &[0.0; 3]),
+        t0,
+        None,
+    )
+    .unwrap();
+    let live = c.command(t0);
+    let held = c.command(t0 + Duration::from_secs(1));
+    assert_eq!(held.safe, Some(SafeReason::StaleState));
+    assert_eq!(held.data, live.data);
+}
+
+#[test]
+fn hot_swap_runs_the_new_policy_on_the_next_command() {
+    let mut c = controller();
+    let t0 = Instant::now();
+    c.on_target([0.2, 0.0, 0.1]).unwrap();
+    c.on_state(
+        &state(&["b", "c", "a"], &[0.2, 0.3, 0.1], &[0.0; 3]),
+        t0,
+        Some(4),
+    )
+    .unwrap();
+    let old = c.command(t0);
+    let new_policy = small_policy(&["a", "b", "c"], 2);
+    c.swap_policy(new_policy).unwrap();
+    let new = c.command(t0);
+    assert_eq!(new.safe, None, "no command is missed across a swap");
+    assert_eq!(new.answers, Some(4));
+    assert_eq!(
+        new.data,
+        reference(&c, &[0.1, 0.2, 0.3], &[0.0; 3], [0.2, 0.0, 0.1])
+    );
+    assert_ne!(new.data, old.data);
+    // A policy for other joints is refused and the running one keeps going.
+    let err = c
+        .swap_policy(small_policy(&["a", "b", "x"], 3))
+        .unwrap_err();
+    assert!(matches!(err, ReloadError::Commands { .. }), "{err}");
+    assert_eq!(c.command(t0).data, new.data);
+    assert_eq!((c.counters().reloads, c.counters().refused_reloads), (1, 1));
+}

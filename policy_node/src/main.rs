@@ -1,0 +1,139 @@
+//! `policy_node`: runs a trained policy file as a feedback controller over zenoh.
+//! `policy_node --help` lists the options.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::Context;
+use clap::Parser;
+
+use policy_node::controller::{Controller, ControllerConfig, SafeOutput};
+use policy_node::reload::PolicyWatcher;
+use policy_node::zenoh_front::{self, Keys, RunOptions};
+use transport::{ZenohArgs, DEFAULT_POLICY_ENDPOINT};
+
+/// Runs a trained policy as a feedback controller: reads sensor_msgs/JointState on joint_states
+/// and geometry_msgs/PointStamped on target, publishes std_msgs/Float64MultiArray torques on
+/// <controller>/commands (what a ros2_control forward command controller takes).
+///
+/// By default it runs embedded zenoh in peer mode, listening on tcp/127.0.0.1:7447, with no
+/// router and no discovery beyond loopback.
+#[derive(Parser, Debug)]
+#[command(version, about, long_about)]
+struct Cli {
+    /// The policy file (written by `trainer train`).
+    #[arg(long, value_name = "FILE")]
+    policy: PathBuf,
+    /// Middleware.
+    #[arg(long, default_value = "zenoh", value_parser = ["zenoh"])]
+    transport: String,
+    /// Controller name: commands go to <controller>/commands.
+    #[arg(long, default_value = msgs::topics::DEFAULT_CONTROLLER)]
+    controller: String,
+    /// A state older than this many seconds is stale and the safe output is commanded
+    /// (default: 1.5 control periods of the policy).
+    #[arg(long, value_name = "SECONDS")]
+    state_timeout: Option<f64>,
+    /// The output when the policy cannot run (no state, stale state, no target).
+    #[arg(long, value_enum, default_value = "zero")]
+    safe_output: SafeOutput,
+    /// Accept joint states that also list joints the policy does not use.
+    #[arg(long)]
+    allow_extra_joints: bool,
+    /// Joint order of the published command, comma-separated (the forward command
+    /// controller's `joints`); default: the policy's order.
+    #[arg(long, value_delimiter = ',', value_name = "JOINTS")]
+    command_joints: Option<Vec<String>>,
+    /// How often to check the policy file for changes, in seconds (0: never; reload on request
+    /// with a query on policy_node/reload).
+    #[arg(long, default_value_t = 0.5, value_name = "SECONDS")]
+    watch: f64,
+    /// Stop after this many seconds (default: run until Ctrl-C).
+    #[arg(long, value_name = "SECONDS")]
+    duration: Option<f64>,
+    #[command(flatten)]
+    zenoh: ZenohArgs,
+}
+
+fn seconds(name: &str, v: f64) -> anyhow::Result<Duration> {
+    if v.is_finite() && v > 0.0 {
+        Ok(Duration::from_secs_f64(v))
+    } else {
+        anyhow::bail!("{name} must be a positive number of seconds, got {v}")
+    }
+}
+
+async fn run(cli: Cli) -> anyhow::Result<()> {
+    let mut watcher = PolicyWatcher::new(&cli.policy);
+    let policy = watcher
+        .load()
+        .with_context(|| format!("loading {}", cli.policy.display()))?;
+    let config = ControllerConfig {
+        timeout: cli
+            .state_timeout
+            .map(|t| seconds("--state-timeout", t))
+            .transpose()?,
+        safe_output: cli.safe_output,
+        allow_extra_joints: cli.allow_extra_joints,
+        command_order: cli.command_joints.clone(),
+    };
+    let meta = policy.meta().clone();
+    let controller = Controller::new(policy, config).context("--command-joints")?;
+    let keys = Keys {
+        joint_states: cli.zenoh.key(msgs::topics::JOINT_STATES)?,
+        target: cli.zenoh.key(msgs::topics::TARGET)?,
+        commands: cli
+            .zenoh
+            .key(&msgs::topics::commands(&cli.controller))
+            .context("--controller")?,
+        reload: cli.zenoh.key(msgs::topics::RELOAD)?,
+    };
+    let options = RunOptions {
+        watch: (cli.watch != 0.0)
+            .then(|| seconds("--watch", cli.watch))
+            .transpose()?,
+    };
+    let duration = cli.duration.map(|d| seconds("--duration", d)).transpose()?;
+    let session = cli.zenoh.open(&[DEFAULT_POLICY_ENDPOINT], &[]).await?;
+    tracing::info!(
+        "policy_node: {} policy for {} ({} method), joints {}, state timeout {:?}; {} + {} → {}",
+        meta.task,
+        meta.robot,
+        meta.training.method,
+        controller.command_names().join(", "),
+        controller.timeout(),
+        keys.joint_states,
+        keys.target,
+        keys.commands
+    );
+    let stop = async move {
+        match duration {
+            Some(d) => tokio::select! {
+                _ = tokio::time::sleep(d) => {}
+                _ = tokio::signal::ctrl_c() => {}
+            },
+            None => {
+                let _ = tokio::signal::ctrl_c().await;
+            }
+        }
+    };
+    let result = zenoh_front::run(controller, watcher, &session, &keys, &options, stop).await;
+    let _ = session.close().await;
+    let counters = result?;
+    eprintln!("policy_node: {}", serde_json::to_string(&counters)?);
+    Ok(())
+}
+
+#[tokio::main]
+async fn main() -> ExitCode {
+    transport::init_tracing();
+    let cli = Cli::parse();
+    match run(cli).await {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("policy_node: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

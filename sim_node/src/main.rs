@@ -1,0 +1,188 @@
+//! `sim_node`: the rapier stand-in robot over zenoh. `sim_node --help` lists the options.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::Context;
+use clap::Parser;
+
+use sim_node::sim::{DragOverrides, OnBadCommand, SimConfig, SimTask, Simulator};
+use sim_node::targets::parse_segments;
+use sim_node::zenoh_front::{self, Keys, RunOptions};
+use transport::{ZenohArgs, DEFAULT_POLICY_ENDPOINT};
+
+/// A rapier simulation of a robot from its URDF, standing in for the real one: publishes joint
+/// states, applies the torque commands it receives, and drags the reach target around.
+///
+/// By default it runs embedded zenoh in peer mode on loopback and connects to a policy_node
+/// listening on tcp/127.0.0.1:7447; at the end it prints how well the hand followed the target.
+#[derive(Parser, Debug)]
+#[command(version, about, long_about)]
+struct Cli {
+    /// The robot and task: arm (3D arm, 4 joints) or nlink (planar arm of --links joints).
+    #[arg(long, default_value = "arm", value_parser = ["arm", "nlink"])]
+    task: String,
+    /// Number of links for --task nlink.
+    #[arg(long, default_value_t = 2)]
+    links: usize,
+    /// Simulate this URDF instead of the shipped one (same joints, other numbers).
+    #[arg(long, value_name = "FILE")]
+    urdf: Option<PathBuf>,
+    /// Target motion: fixed, circle, figure8, jumps or topic (follow the `target` topic), or a
+    /// comma-separated sequence such as figure8,jumps or figure8:20,jumps:30 (seconds each;
+    /// without seconds the segments share --duration, or run 30 s each).
+    #[arg(long, default_value = "figure8")]
+    target: String,
+    /// Step only when the command for the current state has arrived (deterministic).
+    #[arg(long)]
+    lockstep: bool,
+    /// Control rate: state published, and commands held, at this rate (Hz).
+    #[arg(long, default_value_t = 50.0)]
+    rate: f64,
+    /// Internal physics step (s); the control period is a whole number of them.
+    #[arg(long, default_value_t = 0.001)]
+    physics_dt: f64,
+    /// Stop after this many simulated seconds (default: the target script's length, or until
+    /// Ctrl-C for a single segment without seconds).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Drag centre x,y,z (m); default: the hand's starting point.
+    #[arg(long, value_parser = zenoh_front::parse_point)]
+    center: Option<[f64; 3]>,
+    /// Drag radius (m): circle radius, figure-eight half-width.
+    #[arg(long)]
+    radius: Option<f64>,
+    /// Seconds per lap of a circle or figure-eight (the drag speed).
+    #[arg(long, default_value_t = 10.0)]
+    period: f64,
+    /// Seconds between random jumps.
+    #[arg(long, default_value_t = 2.5)]
+    jump_interval: f64,
+    /// Seed of the random jump targets.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// A jump counts as reached within this distance (m).
+    #[arg(long, default_value_t = 0.05)]
+    reach_radius: f64,
+    /// What a rejected command leaves in force.
+    #[arg(long, value_enum, default_value = "hold")]
+    on_bad_command: OnBadCommand,
+    /// Do not enforce the URDF joint position limits.
+    #[arg(long)]
+    no_limits: bool,
+    /// Controller name: commands are read from <controller>/commands.
+    #[arg(long, default_value = msgs::topics::DEFAULT_CONTROLLER)]
+    controller: String,
+    /// Lockstep: fail after this many seconds without a command for the current state.
+    #[arg(long, default_value_t = 10.0)]
+    lockstep_timeout: f64,
+    /// Write the tracking report as JSON here.
+    #[arg(long, value_name = "FILE")]
+    report: Option<PathBuf>,
+    #[command(flatten)]
+    zenoh: ZenohArgs,
+}
+
+fn task(cli: &Cli) -> anyhow::Result<SimTask> {
+    let mut task = match cli.task.as_str() {
+        "arm" => SimTask::arm(),
+        _ => {
+            if !(1..=50).contains(&cli.links) {
+                anyhow::bail!("--links must be between 1 and 50, got {}", cli.links);
+            }
+            SimTask::nlink(cli.links)
+        }
+    };
+    if let Some(path) = &cli.urdf {
+        task.urdf = std::fs::read_to_string(path)
+            .with_context(|| format!("reading URDF {}", path.display()))?;
+    }
+    Ok(task)
+}
+
+async fn run(cli: Cli) -> anyhow::Result<()> {
+    let explicit = cli.target.contains(':');
+    let share = cli
+        .duration
+        .unwrap_or(30.0 * cli.target.split(',').count() as f64);
+    let segments = parse_segments(&cli.target, share).map_err(anyhow::Error::msg)?;
+    let single_open_ended = cli.duration.is_none() && !explicit && segments.len() == 1;
+    let duration = match cli.duration {
+        Some(d) if d.is_finite() && d > 0.0 => Some(d),
+        Some(d) => anyhow::bail!("--duration must be positive, got {d}"),
+        None if single_open_ended => None,
+        None => Some(segments.iter().map(|(_, d)| d).sum()),
+    };
+    let config = SimConfig {
+        rate: cli.rate,
+        physics_dt: cli.physics_dt,
+        on_bad_command: cli.on_bad_command,
+        limits: !cli.no_limits,
+        reach_radius: cli.reach_radius,
+        ..SimConfig::default()
+    };
+    let drag = DragOverrides {
+        center: cli.center,
+        radius: cli.radius,
+        period: cli.period,
+        interval: cli.jump_interval,
+        seed: cli.seed,
+    };
+    let sim = Simulator::new(task(&cli)?, config, segments, drag)?;
+    let keys = Keys {
+        joint_states: cli.zenoh.key(msgs::topics::JOINT_STATES)?,
+        target: cli.zenoh.key(msgs::topics::TARGET)?,
+        commands: cli
+            .zenoh
+            .key(&msgs::topics::commands(&cli.controller))
+            .context("--controller")?,
+    };
+    if !(cli.lockstep_timeout.is_finite() && cli.lockstep_timeout > 0.0) {
+        anyhow::bail!("--lockstep-timeout must be positive");
+    }
+    let options = RunOptions {
+        lockstep: cli.lockstep,
+        duration,
+        timeout: Duration::from_secs_f64(cli.lockstep_timeout),
+        republish: Duration::from_millis(50),
+    };
+    let session = cli.zenoh.open(&[], &[DEFAULT_POLICY_ENDPOINT]).await?;
+    tracing::info!(
+        "sim_node: {} at {} Hz ({} physics steps of {:.2} ms), {}, publishing {} and {}, commands \
+         from {}",
+        sim.joint_names().join(", "),
+        cli.rate,
+        sim.substeps(),
+        sim.physics_dt() * 1e3,
+        if cli.lockstep {
+            "lockstep"
+        } else {
+            "real time"
+        },
+        keys.joint_states,
+        keys.target,
+        keys.commands
+    );
+    let result = zenoh_front::run(sim, &session, &keys, &options).await;
+    let _ = session.close().await;
+    let report = result?;
+    print!("{}", report.to_text());
+    if let Some(path) = &cli.report {
+        zenoh_front::write_report(path, &report)?;
+    }
+    Ok(())
+}
+
+#[tokio::main]
+async fn main() -> ExitCode {
+    transport::init_tracing();
+    let cli = Cli::parse();
+    match run(cli).await {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("sim_node: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
