@@ -177,13 +177,20 @@ impl Report {
                 let reached: Vec<f64> = seg.reach_times.iter().flatten().copied().collect();
                 let mean = reached.iter().sum::<f64>() / reached.len().max(1) as f64;
                 let worst = reached.iter().copied().fold(0.0, f64::max);
+                let each: Vec<String> = seg
+                    .reach_times
+                    .iter()
+                    .map(|t| t.map_or("never".to_string(), |t| format!("{t:.2}")))
+                    .collect();
                 s += &format!(
-                    "; reached {}/{} jumps within {:.0} cm, time to reach mean {:.2} s, worst {:.2} s",
+                    "\n           reached {}/{} jumps within {:.0} cm; time to reach mean {:.2} s, \
+                     worst {:.2} s; each: {} s",
                     reached.len(),
                     seg.reach_times.len(),
                     self.reach_radius * 100.0,
                     mean,
-                    worst
+                    worst,
+                    each.join(", ")
                 );
             }
             s.push('\n');

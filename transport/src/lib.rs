@@ -194,10 +194,11 @@ impl BurstLog {
     }
 }
 
-/// Logging for the node binaries: `RUST_LOG` filters, `info` by default, to stderr.
+/// Logging for the node binaries: `RUST_LOG` filters; by default `info` for ours and `error`
+/// for zenoh (which warns about routine start-up waits), to stderr.
 pub fn init_tracing() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn"));
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=error"));
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)

@@ -88,7 +88,8 @@ fn bad_states_are_refused_counted_and_change_nothing() {
     c.on_state(&good, t0, Some(1)).unwrap();
     let before = c.command(t0).data;
 
-    let cases: Vec<(JointState, fn(&InputError) -> bool)> = vec![
+    type Case = (JointState, fn(&InputError) -> bool);
+    let cases: Vec<Case> = vec![
         (
             state(&["a", "b"], &[0.1, 0.2], &[0.0, 0.0]),
             |e| matches!(e, InputError::MissingJoint(j) if j == "c"),

@@ -1,0 +1,362 @@
+//! Benchmarks of the deployed loop, printing medians (never asserted: machines are noisy).
+//!
+//! `cargo run --release -p tests --bin loop_bench -- [--part all|sim|lockstep|latency|eval]`
+//!
+//! - `sim`: real-time factor of the arm simulation alone (the core, no network).
+//! - `lockstep`: the same in lockstep over zenoh loopback against a trivial controller (a
+//!   subscriber that answers every state with zero torque).
+//! - `latency`: a state published at 1 kHz for `--seconds`, time until the command answering
+//!   it arrives, through policy_node's real front end with the shipped arm policy; beside it,
+//!   in the same run, a raw zenoh ping-pong with the same payload sizes (the echo side answers
+//!   each state with a pre-encoded command). p50, p99, max, missed cycles.
+//! - `eval`: the network evaluation alone (features, normalization, layers, clamp).
+//!
+//! Run it inside a private network namespace like the tests (`unshare -n`, loopback up).
+
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use clap::Parser;
+use msgs::policy::Policy;
+use msgs::wire::{self, Float64MultiArray, Header, JointState, Point, PointStamped, Time};
+use policy_node::controller::ControllerConfig;
+use sim_node::sim::{DragOverrides, SimConfig, SimTask, Simulator};
+use sim_node::targets::TargetKind;
+use tests::{free_port, keys, session, shipped_policy, start_policy};
+use transport::zenoh::sample::Sample;
+use transport::zenoh::Session;
+use transport::Seq;
+
+#[derive(Parser)]
+struct Cli {
+    #[arg(long, default_value = "all", value_parser = ["all", "sim", "lockstep", "latency", "eval"])]
+    part: String,
+    /// Seconds of the latency run (at 1 kHz).
+    #[arg(long, default_value_t = 10.0)]
+    seconds: f64,
+    /// Repetitions of the real-time-factor runs.
+    #[arg(long, default_value_t = 5)]
+    reps: usize,
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    let i = ((sorted.len() as f64 - 1.0) * p).round() as usize;
+    sorted[i.min(sorted.len() - 1)]
+}
+
+fn arm_sim(rate: f64) -> Simulator {
+    Simulator::new(
+        SimTask::arm(),
+        SimConfig {
+            rate,
+            ..SimConfig::default()
+        },
+        vec![(TargetKind::Figure8, 1e9)],
+        DragOverrides::default(),
+    )
+    .expect("arm simulator")
+}
+
+fn bench_sim(reps: usize) {
+    let seconds = 10.0;
+    let mut rtf = Vec::new();
+    for _ in 0..reps {
+        let mut sim = arm_sim(50.0);
+        let steps = (seconds / sim.period()).round() as usize;
+        let t0 = Instant::now();
+        for k in 0..steps {
+            let u = [0.5 * (k as f64 * 0.01).sin(), 0.0, 0.0, 0.0];
+            sim.command_values(&u).unwrap();
+            sim.advance();
+        }
+        rtf.push(seconds / t0.elapsed().as_secs_f64());
+    }
+    println!(
+        "sim alone: arm, 1 ms physics, 50 Hz control: real-time factor median {:.0}x over {reps} runs of {seconds} s",
+        median(&mut rtf)
+    );
+}
+
+async fn bench_lockstep(reps: usize) {
+    let seconds = 4.0;
+    let mut rtf = Vec::new();
+    for rep in 0..reps {
+        let port = free_port();
+        let (sim_keys, _) = keys(&format!("bench{rep}"));
+        // The trivial controller: answer each state with zero torque, tagged with its sequence.
+        let controller = session(Some(port), None).await;
+        let zero = wire::encode(&Float64MultiArray::vector("joints", vec![0.0; 4])).unwrap();
+        let publisher = controller
+            .declare_publisher(sim_keys.commands.clone())
+            .express(true)
+            .await
+            .unwrap();
+        let publisher = Arc::new(publisher);
+        let p = publisher.clone();
+        let _sub = controller
+            .declare_subscriber(sim_keys.joint_states.clone())
+            .callback(move |s: Sample| {
+                let seq = Seq::from_attachment(s.attachment()).unwrap_or(Seq(0));
+                use transport::zenoh::Wait;
+                let _ = p.put(zero.clone()).attachment(seq.to_attachment()).wait();
+            })
+            .await
+            .unwrap();
+        let sim = arm_sim(50.0);
+        let t0 = Instant::now();
+        tests::run_sim_lockstep(sim, port, sim_keys, seconds, Duration::from_secs(60))
+            .await
+            .expect("lockstep run");
+        rtf.push(seconds / t0.elapsed().as_secs_f64());
+        controller.close().await.ok();
+    }
+    println!(
+        "sim in lockstep over zenoh loopback, trivial controller: real-time factor median {:.1}x over {reps} runs of {seconds} s (50 Hz)",
+        median(&mut rtf)
+    );
+}
+
+/// Publishes the arm state at 1 kHz on `key_state` (and the target once), and records when
+/// the answer tagged with each sequence arrives on `key_cmd`.
+async fn ping(
+    robot: &Session,
+    key_state: &str,
+    key_target: &str,
+    key_cmd: &str,
+    seconds: f64,
+) -> (Vec<f64>, usize, usize) {
+    let n = (seconds * 1000.0) as usize;
+    let sent: Arc<Mutex<Vec<Option<Instant>>>> = Arc::new(Mutex::new(vec![None; n]));
+    let got: Arc<Mutex<Vec<Option<Instant>>>> = Arc::new(Mutex::new(vec![None; n]));
+    let g = got.clone();
+    let _sub = robot
+        .declare_subscriber(key_cmd.to_string())
+        .callback(move |s: Sample| {
+            let now = Instant::now();
+            if let Some(Seq(k)) = Seq::from_attachment(s.attachment()) {
+                if let Some(slot) = g.lock().unwrap().get_mut(k as usize) {
+                    slot.get_or_insert(now);
+                }
+            }
+        })
+        .await
+        .unwrap();
+    let target = wire::encode(&PointStamped {
+        header: Header::default(),
+        point: Point {
+            x: 0.25,
+            y: 0.0,
+            z: -0.3,
+        },
+    })
+    .unwrap();
+    let names = [
+        "shoulder_flexion",
+        "shoulder_abduction",
+        "shoulder_rotation",
+        "elbow_flexion",
+    ];
+    let state_pub = robot
+        .declare_publisher(key_state.to_string())
+        .express(true)
+        .await
+        .unwrap();
+    // Warm up: let the node see the target and a few states.
+    for k in 0..50u64 {
+        robot.put(key_target, target.clone()).await.unwrap();
+        let js = arm_state(&names, k);
+        state_pub
+            .put(wire::encode(&js).unwrap())
+            .attachment(Seq(u64::MAX - 1).to_attachment())
+            .await
+            .unwrap();
+        tokio::time::sleep(Duration::from_millis(2)).await;
+    }
+    let mut ticker = tokio::time::interval(Duration::from_millis(1));
+    ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    for k in 0..n {
+        ticker.tick().await;
+        let js = arm_state(&names, k as u64);
+        let payload = wire::encode(&js).unwrap();
+        sent.lock().unwrap()[k] = Some(Instant::now());
+        state_pub
+            .put(payload)
+            .attachment(Seq(k as u64).to_attachment())
+            .await
+            .unwrap();
+    }
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let sent = sent.lock().unwrap();
+    let got = got.lock().unwrap();
+    let mut lat = Vec::new();
+    let mut missed = 0;
+    for k in 0..n {
+        match (sent[k], got[k]) {
+            (Some(s), Some(g)) => {
+                let d = g.duration_since(s).as_secs_f64();
+                if d > 1e-3 {
+                    missed += 1;
+                }
+                lat.push(d);
+            }
+            _ => missed += 1,
+        }
+    }
+    lat.sort_by(|a, b| a.total_cmp(b));
+    (lat, missed, n)
+}
+
+fn arm_state(names: &[&str], k: u64) -> JointState {
+    let t = k as f64 * 1e-3;
+    JointState {
+        header: Header {
+            stamp: Time::from_secs(t),
+            frame_id: String::new(),
+        },
+        name: names.iter().map(|s| s.to_string()).collect(),
+        position: vec![0.6 + 0.1 * t.sin(), 0.5, 0.0, 1.0],
+        velocity: vec![0.1 * t.cos(), 0.0, 0.0, 0.0],
+        effort: vec![0.0; 4],
+    }
+}
+
+fn print_latency(what: &str, lat: &[f64], missed: usize, n: usize) -> f64 {
+    let us = |x: f64| x * 1e6;
+    let p50 = percentile(lat, 0.5);
+    println!(
+        "{what}: p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; missed cycles (no answer within 1 ms) {missed} of {n}",
+        us(p50),
+        us(percentile(lat, 0.99)),
+        us(*lat.last().unwrap_or(&f64::NAN)),
+    );
+    p50
+}
+
+async fn bench_latency(seconds: f64) {
+    let payload_state = wire::encode(&arm_state(
+        &[
+            "shoulder_flexion",
+            "shoulder_abduction",
+            "shoulder_rotation",
+            "elbow_flexion",
+        ],
+        0,
+    ))
+    .unwrap()
+    .len();
+    let command = wire::encode(&Float64MultiArray::vector("joints", vec![0.1; 4])).unwrap();
+    println!(
+        "latency, 1 kHz for {seconds} s over zenoh TCP loopback: state payload {payload_state} B, command payload {} B",
+        command.len()
+    );
+
+    // Baseline: raw ping-pong, the echo answering with a pre-encoded command of the same size.
+    let port = free_port();
+    let (_, k) = keys("raw");
+    let echo = session(Some(port), None).await;
+    let echo_pub = Arc::new(
+        echo.declare_publisher(k.commands.clone())
+            .express(true)
+            .await
+            .unwrap(),
+    );
+    let p = echo_pub.clone();
+    let _echo_sub = echo
+        .declare_subscriber(k.joint_states.clone())
+        .callback(move |s: Sample| {
+            use transport::zenoh::Wait;
+            let seq = Seq::from_attachment(s.attachment()).unwrap_or(Seq(0));
+            let _ = p
+                .put(command.clone())
+                .attachment(seq.to_attachment())
+                .wait();
+        })
+        .await
+        .unwrap();
+    let robot = session(None, Some(port)).await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let (lat, missed, n) = ping(&robot, &k.joint_states, &k.target, &k.commands, seconds).await;
+    let raw = print_latency("  raw zenoh ping-pong", &lat, missed, n);
+    robot.close().await.ok();
+    echo.close().await.ok();
+
+    // The node: policy_node's front end with the shipped policy.
+    let port = free_port();
+    let (_, k) = keys("node");
+    let node = start_policy(
+        &shipped_policy(),
+        ControllerConfig::default(),
+        port,
+        k.clone(),
+        None,
+    )
+    .await;
+    let robot = session(None, Some(port)).await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let (lat, missed, n) = ping(&robot, &k.joint_states, &k.target, &k.commands, seconds).await;
+    let with_node = print_latency("  through policy_node", &lat, missed, n);
+    robot.close().await.ok();
+    let counters = node.stop().await;
+    println!(
+        "  policy_node adds {:+.0}% to the raw p50 round trip ({} states, {} bad)",
+        100.0 * (with_node / raw - 1.0),
+        counters.states,
+        counters.bad_states
+    );
+}
+
+fn bench_eval() {
+    let policy = Policy::read(&shipped_policy()).expect("shipped policy");
+    let mut e = policy.evaluator();
+    let q = [0.6, 0.5, 0.0, 1.0];
+    let v = [0.1, 0.0, -0.1, 0.2];
+    let target = [0.25, 0.0, -0.3];
+    let mut u = [0.0; 4];
+    let mut per_call = Vec::new();
+    for _ in 0..15 {
+        let reps = 100_000;
+        let t0 = Instant::now();
+        for k in 0..reps {
+            let mut qk = q;
+            qk[0] += k as f64 * 1e-9;
+            e.control(std::hint::black_box(&qk), &v, &target, &mut u)
+                .unwrap();
+            e.clamp(&mut u);
+            std::hint::black_box(&u);
+        }
+        per_call.push(t0.elapsed().as_secs_f64() / reps as f64);
+    }
+    println!(
+        "network evaluation (arm policy, layer widths {:?}, with forward kinematics of the hand): median {:.2} µs per call",
+        policy.layers().iter().map(|l| l.outputs).collect::<Vec<_>>(),
+        median(&mut per_call) * 1e6
+    );
+}
+
+#[tokio::main]
+async fn main() {
+    let cli = Cli::parse();
+    let all = cli.part == "all";
+    if all || cli.part == "eval" {
+        bench_eval();
+    }
+    if all || cli.part == "sim" {
+        bench_sim(cli.reps);
+    }
+    if all || cli.part == "lockstep" {
+        bench_lockstep(cli.reps).await;
+    }
+    if all || cli.part == "latency" {
+        bench_latency(cli.seconds).await;
+    }
+}
