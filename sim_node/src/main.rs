@@ -47,6 +47,10 @@ struct Cli {
     /// Ctrl-C for a single segment without seconds).
     #[arg(long)]
     duration: Option<f64>,
+    /// Initial joint positions, comma-separated in the URDF's joint order (rad); default: the
+    /// middle of the task's pose ranges (arm) or a slightly bent arm (nlink).
+    #[arg(long, value_delimiter = ',', value_name = "Q")]
+    initial_pose: Option<Vec<f64>>,
     /// Drag centre x,y,z (m); default: the hand's starting point.
     #[arg(long, value_parser = zenoh_front::parse_point)]
     center: Option<[f64; 3]>,
@@ -94,6 +98,16 @@ fn task(cli: &Cli) -> anyhow::Result<SimTask> {
             SimTask::nlink(cli.links)
         }
     };
+    if let Some(q) = &cli.initial_pose {
+        if q.len() != task.initial_pose.len() || q.iter().any(|x| !x.is_finite()) {
+            anyhow::bail!(
+                "--initial-pose needs {} finite joint positions, got {:?}",
+                task.initial_pose.len(),
+                q
+            );
+        }
+        task.initial_pose = q.clone();
+    }
     if let Some(path) = &cli.urdf {
         task.urdf = std::fs::read_to_string(path)
             .with_context(|| format!("reading URDF {}", path.display()))?;

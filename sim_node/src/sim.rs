@@ -159,6 +159,9 @@ pub struct Report {
     pub reach_radius: f64,
     pub segments: Vec<SegmentReport>,
     pub commands: CommandStats,
+    /// Where the hand and the target were at the end (m).
+    pub final_hand: [f64; 3],
+    pub final_target: [f64; 3],
 }
 
 impl Report {
@@ -585,6 +588,8 @@ impl Simulator {
             reach_radius: self.config.reach_radius,
             segments,
             commands: self.stats.clone(),
+            final_hand: self.hand(),
+            final_target: self.target.point,
         }
     }
 }

@@ -441,3 +441,147 @@ async fn lockstep_runs_are_identical() {
     }
     assert_eq!(reports[0], reports[1], "lockstep must not depend on timing");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_client_drags_the_target_over_the_topic() {
+    let port = free_port();
+    let (sim_keys, policy_keys) = keys("drag");
+    let policy = start_policy(
+        &shipped_policy(),
+        lockstep_config(),
+        port,
+        policy_keys.clone(),
+        None,
+    )
+    .await;
+    // A person's drag, replayed in simulated time so the test is deterministic: on each joint
+    // state the client publishes the target for that state's time stamp, sliding 10 cm along
+    // y over 2 s, then resting.
+    let hand = arm_sim(vec![(TargetKind::Fixed, 1.0)]).hand();
+    let client = session(None, Some(port)).await;
+    let key = policy_keys.target.clone();
+    let c = client.clone();
+    let _drag = client
+        .declare_subscriber(&policy_keys.joint_states)
+        .callback(move |sample| {
+            let Ok(js) = wire::decode::<JointState>(&sample.payload().to_bytes()) else {
+                return;
+            };
+            let s = (js.header.stamp.as_secs() / 2.0).min(1.0);
+            let p = PointStamped {
+                header: js.header.clone(),
+                point: Point {
+                    x: hand[0],
+                    y: hand[1] + 0.1 * s,
+                    z: hand[2],
+                },
+            };
+            use transport::zenoh::Wait;
+            let _ = c.put(&key, wire::encode(&p).unwrap()).wait();
+        })
+        .await
+        .unwrap();
+    let sim = arm_sim(vec![(TargetKind::Topic, 4.0)]);
+    let report = run_sim_lockstep(sim, port, sim_keys, 4.0, Duration::from_secs(120))
+        .await
+        .unwrap();
+    let counters = policy.stop().await;
+    client.close().await.ok();
+    print!("{}", report.to_text());
+    // The simulator tracked the client's target (its report measures the distance to it), and
+    // the hand followed it.
+    let seg = &report.segments[0];
+    assert!(counters.targets > 0);
+    let moved = report.final_target[1] - hand[1];
+    assert!(
+        (moved - 0.1).abs() < 1e-9,
+        "the client's drag reached the simulator: {moved}"
+    );
+    let gap: f64 = (0..3)
+        .map(|i| (report.final_hand[i] - report.final_target[i]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(
+        gap < 0.03,
+        "the hand ended {gap:.3} m from the dragged target"
+    );
+    assert!(
+        seg.mean_distance < DRAG_MEAN && seg.max_distance < 0.15,
+        "following the client's target: mean {:.3}, worst {:.3}",
+        seg.mean_distance,
+        seg.max_distance
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_loop_runs_at_one_kilohertz() {
+    let port = free_port();
+    let (sim_keys, policy_keys) = keys("khz");
+    let policy = start_policy(
+        &shipped_policy(),
+        lockstep_config(),
+        port,
+        policy_keys,
+        None,
+    )
+    .await;
+    let sim = Simulator::new(
+        SimTask::arm(),
+        SimConfig {
+            rate: 1000.0,
+            ..SimConfig::default()
+        },
+        vec![(TargetKind::Figure8, 3.0)],
+        DragOverrides {
+            period: 10.0,
+            ..DragOverrides::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(sim.substeps(), 1);
+    let report = run_sim_lockstep(sim, port, sim_keys, 3.0, Duration::from_secs(120))
+        .await
+        .unwrap();
+    policy.stop().await;
+    print!("{}", report.to_text());
+    assert_eq!(report.steps, 3000);
+    assert_eq!(report.commands.accepted, 3000);
+    let seg = &report.segments[0];
+    assert!(seg.mean_distance < DRAG_MEAN && seg.max_distance < DRAG_WORST);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn real_time_mode_holds_commands_and_counts() {
+    // Real time depends on the machine, so only what must hold on any machine is checked: the
+    // run ends on time, the policy's commands arrive and are applied, the arm stays on target.
+    let port = free_port();
+    let (sim_keys, policy_keys) = keys("rt");
+    let policy = start_policy(
+        &shipped_policy(),
+        lockstep_config(),
+        port,
+        policy_keys,
+        None,
+    )
+    .await;
+    let session = session(None, Some(port)).await;
+    let options = sim_node::zenoh_front::RunOptions {
+        lockstep: false,
+        duration: Some(3.0),
+        timeout: Duration::from_secs(10),
+        republish: Duration::from_millis(50),
+    };
+    let sim = arm_sim(vec![(TargetKind::Figure8, 3.0)]);
+    let report = tests::with_limit(
+        Duration::from_secs(60),
+        sim_node::zenoh_front::run(sim, &session, &sim_keys, &options),
+    )
+    .await
+    .unwrap();
+    policy.stop().await;
+    session.close().await.ok();
+    print!("{}", report.to_text());
+    assert_eq!(report.steps, 150);
+    assert!(report.commands.accepted > 75, "{:?}", report.commands);
+    assert!(report.segments[0].mean_distance < 0.1);
+}

@@ -104,6 +104,7 @@ impl ZenohArgs {
 
     /// The key expression of a topic under this namespace.
     pub fn key(&self, topic: &str) -> anyhow::Result<String> {
+        msgs::topics::check_name(&self.namespace).context("--namespace")?;
         Ok(msgs::topics::key_expr(&self.namespace, topic)?)
     }
 

@@ -1,0 +1,73 @@
+//! The `policy_node` command: help, and bad arguments or bad policy files as one clear line and
+//! a failing exit code (nothing here opens a network session).
+
+use std::process::Command;
+
+fn policy_node(args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_policy_node"))
+        .args(args)
+        .output()
+        .expect("policy_node runs");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn help_names_the_main_options() {
+    let (ok, out, _) = policy_node(&["--help"]);
+    assert!(ok);
+    for flag in [
+        "--policy",
+        "--transport",
+        "--namespace",
+        "--state-timeout",
+        "--listen",
+        "--zenoh-config",
+    ] {
+        assert!(out.contains(flag), "help lacks {flag}");
+    }
+}
+
+#[test]
+fn bad_files_and_arguments_fail_with_one_clear_line() {
+    let dir = std::env::temp_dir().join(format!("policy-node-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let junk = dir.join("junk.safetensors");
+    std::fs::write(&junk, b"definitely not a policy").unwrap();
+    let good = dir.join("good.safetensors");
+    policy_node::testing::small_policy(&["a", "b"], 1)
+        .write(&good)
+        .unwrap();
+    let junk = junk.to_str().unwrap();
+    let good = good.to_str().unwrap();
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (
+            vec!["--policy", "/nonexistent/p.safetensors"],
+            "/nonexistent/p.safetensors",
+        ),
+        (vec!["--policy", junk], "policy file"),
+        (
+            vec!["--policy", good, "--command-joints", "a,x"],
+            "command joints",
+        ),
+        (
+            vec!["--policy", good, "--state-timeout", "0"],
+            "--state-timeout",
+        ),
+        (vec!["--policy", good, "--namespace", "1bad"], "namespace"),
+        (
+            vec!["--policy", good, "--transport", "carrier-pigeon"],
+            "carrier-pigeon",
+        ),
+    ];
+    for (args, needle) in &cases {
+        let (ok, _, err) = policy_node(args);
+        assert!(!ok, "{args:?} succeeded");
+        assert!(err.contains(needle), "{args:?}: {err:?} lacks {needle:?}");
+        assert!(!err.contains("panicked"), "{args:?} panicked: {err}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
