@@ -129,11 +129,5 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
 async fn main() -> ExitCode {
     transport::init_tracing();
     let cli = Cli::parse();
-    match run(cli).await {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("policy_node: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    transport::exit("policy_node", run(cli).await)
 }

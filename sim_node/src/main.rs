@@ -192,11 +192,5 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
 async fn main() -> ExitCode {
     transport::init_tracing();
     let cli = Cli::parse();
-    match run(cli).await {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("sim_node: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    transport::exit("sim_node", run(cli).await)
 }

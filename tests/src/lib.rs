@@ -12,6 +12,33 @@ use policy_node::reload::PolicyWatcher;
 use sim_node::sim::{Report, Simulator};
 use transport::zenoh::{self, Session};
 
+/// The arm's joints, in URDF order.
+pub const ARM_JOINTS: [&str; 4] = [
+    "shoulder_flexion",
+    "shoulder_abduction",
+    "shoulder_rotation",
+    "elbow_flexion",
+];
+
+/// A joint state as a robot would publish it (no efforts).
+pub fn joint_state(names: &[&str], q: &[f64], v: &[f64]) -> msgs::wire::JointState {
+    msgs::wire::JointState {
+        header: msgs::wire::Header::default(),
+        name: names.iter().map(|s| s.to_string()).collect(),
+        position: q.to_vec(),
+        velocity: v.to_vec(),
+        effort: vec![],
+    }
+}
+
+/// A target message at `p`.
+pub fn target(p: [f64; 3]) -> msgs::wire::PointStamped {
+    msgs::wire::PointStamped {
+        header: msgs::wire::Header::default(),
+        point: msgs::wire::Point::from_array(p),
+    }
+}
+
 /// The policy the project ships (`policies/arm.safetensors`).
 pub fn shipped_policy() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../policies/arm.safetensors")

@@ -7,11 +7,14 @@
 use std::time::{Duration, Instant};
 
 use msgs::policy::{Layer, Policy};
-use msgs::wire::{self, Float64MultiArray, Header, JointState, Point, PointStamped};
-use policy_node::controller::ControllerConfig;
-use sim_node::sim::{DragOverrides, SimConfig, SimTask, Simulator};
+use msgs::wire::{self, Float64MultiArray, JointState, Point, PointStamped};
+use policy_node::controller::{ControllerConfig, Counters};
+use sim_node::sim::{DragOverrides, Report, SimConfig, SimTask, Simulator};
 use sim_node::targets::TargetKind;
-use tests::{free_port, keys, run_sim_lockstep, session, shipped_policy, start_policy};
+use tests::{
+    free_port, joint_state, keys, run_sim_lockstep, session, shipped_policy, start_policy, target,
+    ARM_JOINTS,
+};
 use transport::Seq;
 
 /// Hand–target distance bounds for the slow figure-eight (10 cm half-width, 10 s a lap, i.e.
@@ -43,10 +46,10 @@ fn lockstep_config() -> ControllerConfig {
     }
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn arm_follows_a_dragged_target_and_reaches_jumps_in_lockstep() {
+/// The shipped policy and `sim` in lockstep for `seconds`, under namespace `ns`.
+async fn lockstep_loop(ns: &str, sim: Simulator, seconds: f64) -> (Report, Counters) {
     let port = free_port();
-    let (sim_keys, policy_keys) = keys("loop");
+    let (sim_keys, policy_keys) = keys(ns);
     let policy = start_policy(
         &shipped_policy(),
         lockstep_config(),
@@ -55,11 +58,16 @@ async fn arm_follows_a_dragged_target_and_reaches_jumps_in_lockstep() {
         None,
     )
     .await;
-    let sim = arm_sim(vec![(TargetKind::Figure8, 10.0), (TargetKind::Jumps, 10.0)]);
-    let report = run_sim_lockstep(sim, port, sim_keys, 20.0, Duration::from_secs(120))
+    let report = run_sim_lockstep(sim, port, sim_keys, seconds, Duration::from_secs(120))
         .await
         .expect("the closed loop runs to the end");
-    let counters = policy.stop().await;
+    (report, policy.stop().await)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn arm_follows_a_dragged_target_and_reaches_jumps_in_lockstep() {
+    let sim = arm_sim(vec![(TargetKind::Figure8, 10.0), (TargetKind::Jumps, 10.0)]);
+    let (report, counters) = lockstep_loop("loop", sim, 20.0).await;
     print!("{}", report.to_text());
     println!("policy_node counters: {counters:?}");
 
@@ -84,16 +92,6 @@ async fn arm_follows_a_dragged_target_and_reaches_jumps_in_lockstep() {
     assert!(counters.states >= 1000);
 }
 
-fn joint_state(names: &[&str], q: &[f64], v: &[f64]) -> JointState {
-    JointState {
-        header: Header::default(),
-        name: names.iter().map(|s| s.to_string()).collect(),
-        position: q.to_vec(),
-        velocity: v.to_vec(),
-        effort: vec![],
-    }
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bad_input_on_every_topic_is_counted_and_the_loop_keeps_going() {
     let port = free_port();
@@ -111,12 +109,7 @@ async fn bad_input_on_every_topic_is_counted_and_the_loop_keeps_going() {
     let k = policy_keys.clone();
     let vandal_session = vandal.clone();
     let flood = tokio::spawn(async move {
-        let arm = [
-            "shoulder_flexion",
-            "shoulder_abduction",
-            "shoulder_rotation",
-            "elbow_flexion",
-        ];
+        let arm = ARM_JOINTS;
         let bad_states = [
             b"\x00\x01\x00\x00garbage".to_vec(),
             vec![0xff; 3],
@@ -137,15 +130,7 @@ async fn bad_input_on_every_topic_is_counted_and_the_loop_keeps_going() {
         ];
         let bad_targets = [
             vec![1, 2, 3],
-            wire::encode(&PointStamped {
-                header: Header::default(),
-                point: Point {
-                    x: f64::INFINITY,
-                    y: 0.0,
-                    z: 0.0,
-                },
-            })
-            .unwrap(),
+            wire::encode(&target([f64::INFINITY, 0.0, 0.0])).unwrap(),
         ];
         let bad_commands = [
             b"\x00\x01\x00\x00\xff\xff\xff\xff".to_vec(),
@@ -219,22 +204,8 @@ async fn watchdog_commands_zero_when_state_stops_and_recovers() {
         .declare_subscriber(&policy_keys.commands)
         .await
         .unwrap();
-    let names = [
-        "shoulder_flexion",
-        "shoulder_abduction",
-        "shoulder_rotation",
-        "elbow_flexion",
-    ];
-    let target = wire::encode(&PointStamped {
-        header: Header::default(),
-        point: Point {
-            x: 0.25,
-            y: 0.0,
-            z: -0.3,
-        },
-    })
-    .unwrap();
-    let state = wire::encode(&joint_state(&names, &[0.6, 0.5, 0.0, 1.0], &[0.0; 4])).unwrap();
+    let target = wire::encode(&target([0.25, 0.0, -0.3])).unwrap();
+    let state = wire::encode(&joint_state(&ARM_JOINTS, &[0.6, 0.5, 0.0, 1.0], &[0.0; 4])).unwrap();
     // Wait until the node hears us (the first commands answer states).
     let period = Duration::from_millis(20);
     let mut seq = 0u64;
@@ -422,21 +393,8 @@ async fn hot_reload_swaps_mid_run_and_refuses_a_corrupt_file() {
 async fn lockstep_runs_are_identical() {
     let mut reports = Vec::new();
     for run in 0..2 {
-        let port = free_port();
-        let (sim_keys, policy_keys) = keys(&format!("same{run}"));
-        let policy = start_policy(
-            &shipped_policy(),
-            lockstep_config(),
-            port,
-            policy_keys,
-            None,
-        )
-        .await;
         let sim = arm_sim(vec![(TargetKind::Figure8, 3.0), (TargetKind::Jumps, 3.0)]);
-        let report = run_sim_lockstep(sim, port, sim_keys, 6.0, Duration::from_secs(120))
-            .await
-            .unwrap();
-        policy.stop().await;
+        let (report, _) = lockstep_loop(&format!("same{run}"), sim, 6.0).await;
         reports.push(serde_json::to_string(&report).unwrap());
     }
     assert_eq!(reports[0], reports[1], "lockstep must not depend on timing");
@@ -515,16 +473,6 @@ async fn a_client_drags_the_target_over_the_topic() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_loop_runs_at_one_kilohertz() {
-    let port = free_port();
-    let (sim_keys, policy_keys) = keys("khz");
-    let policy = start_policy(
-        &shipped_policy(),
-        lockstep_config(),
-        port,
-        policy_keys,
-        None,
-    )
-    .await;
     let sim = Simulator::new(
         SimTask::arm(),
         SimConfig {
@@ -539,10 +487,7 @@ async fn the_loop_runs_at_one_kilohertz() {
     )
     .unwrap();
     assert_eq!(sim.substeps(), 1);
-    let report = run_sim_lockstep(sim, port, sim_keys, 3.0, Duration::from_secs(120))
-        .await
-        .unwrap();
-    policy.stop().await;
+    let (report, _) = lockstep_loop("khz", sim, 3.0).await;
     print!("{}", report.to_text());
     assert_eq!(report.steps, 3000);
     assert_eq!(report.commands.accepted, 3000);

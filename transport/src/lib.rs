@@ -195,6 +195,17 @@ impl BurstLog {
     }
 }
 
+/// The exit of a node binary: success, or the error chain on one line and a failing code.
+pub fn exit(program: &str, result: anyhow::Result<()>) -> std::process::ExitCode {
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("{program}: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
 /// Logging for the node binaries: `RUST_LOG` filters; by default `info` for ours and `error`
 /// for zenoh (which warns about routine start-up waits), to stderr.
 pub fn init_tracing() {

@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 
 use clap::Parser;
 use msgs::policy::Policy;
-use msgs::wire::{self, Float64MultiArray, Header, JointState, Point, PointStamped, Time};
+use msgs::wire::{self, Float64MultiArray, Header, JointState, Time};
 use policy_node::controller::ControllerConfig;
 use sim_node::sim::{DragOverrides, SimConfig, SimTask, Simulator};
 use sim_node::targets::TargetKind;
@@ -151,21 +151,8 @@ async fn ping(
         })
         .await
         .unwrap();
-    let target = wire::encode(&PointStamped {
-        header: Header::default(),
-        point: Point {
-            x: 0.25,
-            y: 0.0,
-            z: -0.3,
-        },
-    })
-    .unwrap();
-    let names = [
-        "shoulder_flexion",
-        "shoulder_abduction",
-        "shoulder_rotation",
-        "elbow_flexion",
-    ];
+    let target = wire::encode(&tests::target([0.25, 0.0, -0.3])).unwrap();
+    let names = tests::ARM_JOINTS;
     let state_pub = robot
         .declare_publisher(key_state.to_string())
         .express(true)
