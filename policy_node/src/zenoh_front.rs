@@ -1,18 +1,21 @@
 //! The zenoh front end: `joint_states` and `target` in, `<controller>/commands` out, a watchdog
 //! timer, the policy file watched for changes, and a `policy_node/reload` queryable.
 //!
-//! One task owns the controller and handles one event at a time (a state, a target, a watchdog
-//! tick, a reload), so a policy swap always falls between two control updates. A command is
-//! computed and published as soon as a valid state arrives; its attachment carries the state's
-//! sequence number (see the `transport` crate). While the state is missing or stale, the
+//! States and targets are handled in zenoh's sample callbacks, in arrival order; a task runs the
+//! watchdog, the file watch and reload requests. Both take the controller's lock for a whole
+//! update, so a policy swap always falls between two control updates. A command is computed and
+//! published as soon as a valid state arrives; its attachment carries the state's sequence number
+//! (see the `transport` crate). While the state is missing or stale, the
 //! watchdog publishes the safe output once per control period, marked with the last state's
 //! sequence (or [`NO_STATE`] before any), so a lockstep simulator never mistakes it for an answer.
 
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use transport::zenoh::qos::CongestionControl;
-use transport::zenoh::Session;
+use transport::zenoh::sample::Sample;
+use transport::zenoh::{Session, Wait};
 use transport::{BurstLog, Seq};
 
 use msgs::wire;
@@ -39,7 +42,8 @@ pub struct RunOptions {
     pub watch: Option<Duration>,
 }
 
-async fn publish(
+/// Publishes a command from any thread (zenoh's synchronous put: no executor needed).
+fn publish(
     publisher: &transport::zenoh::pubsub::Publisher<'static>,
     command: &Command,
 ) -> anyhow::Result<()> {
@@ -48,7 +52,7 @@ async fn publish(
     publisher
         .put(payload)
         .attachment(seq.to_attachment())
-        .await
+        .wait()
         .map_err(|e| anyhow::anyhow!("publishing a command: {e}"))
 }
 
@@ -68,27 +72,93 @@ fn reload(
     result
 }
 
+/// What the sample callbacks and the task share.
+struct Shared {
+    controller: Controller,
+    bad_states: BurstLog,
+    bad_targets: BurstLog,
+    was_safe: Option<SafeReason>,
+    /// A publication that failed inside a callback (reported by the task).
+    publish_error: Option<String>,
+}
+
+fn lock(shared: &Mutex<Shared>) -> std::sync::MutexGuard<'_, Shared> {
+    // A panic while holding the lock cannot leave the controller half-updated in a way that
+    // matters more than stopping the robot would: keep serving.
+    shared
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
 /// Runs the controller until `stop` completes, and returns its counters.
+///
+/// States and targets are handled in zenoh's sample callbacks, in arrival order (so a target
+/// published before a state is always taken first) and without a hop through a channel to a
+/// task: the command goes out from the thread that received the state. The controller sits
+/// behind a mutex shared with the task that runs the watchdog, the file watch and reload
+/// requests, so a policy swap still falls between two control updates.
 pub async fn run(
-    mut controller: Controller,
+    controller: Controller,
     mut watcher: PolicyWatcher,
     session: &Session,
     keys: &Keys,
     options: &RunOptions,
     stop: impl std::future::Future<Output = ()>,
 ) -> anyhow::Result<Counters> {
-    let commands = session
-        .declare_publisher(keys.commands.clone())
-        .congestion_control(CongestionControl::Block)
-        .express(true)
-        .await
-        .map_err(|e| anyhow::anyhow!("declaring publisher on {}: {e}", keys.commands))?;
-    let states = session
+    let commands = Arc::new(
+        session
+            .declare_publisher(keys.commands.clone())
+            .congestion_control(CongestionControl::Block)
+            .express(true)
+            .await
+            .map_err(|e| anyhow::anyhow!("declaring publisher on {}: {e}", keys.commands))?,
+    );
+    let period = Duration::from_secs_f64(controller.policy().meta().period);
+    let timeout = controller.timeout();
+    let shared = Arc::new(Mutex::new(Shared {
+        controller,
+        bad_states: BurstLog::new("bad joint state", Duration::from_secs(2)),
+        bad_targets: BurstLog::new("bad target", Duration::from_secs(2)),
+        was_safe: Some(SafeReason::NoState),
+        publish_error: None,
+    }));
+
+    let (s, p) = (shared.clone(), commands.clone());
+    let _states = session
         .declare_subscriber(keys.joint_states.clone())
+        .callback(move |sample: Sample| {
+            let now = Instant::now();
+            let seq = Seq::from_attachment(sample.attachment()).map(|s| s.0);
+            let mut sh = lock(&s);
+            let sh = &mut *sh;
+            match sh
+                .controller
+                .on_state_bytes(&sample.payload().to_bytes(), now, seq)
+            {
+                Ok(()) => {
+                    let command = sh.controller.command(now);
+                    note_mode(&mut sh.was_safe, command.safe);
+                    if let Err(e) = publish(&p, &command) {
+                        sh.publish_error = Some(e.to_string());
+                    }
+                }
+                Err(e) => {
+                    sh.bad_states.bad(&e);
+                }
+            }
+        })
         .await
         .map_err(|e| anyhow::anyhow!("subscribing to {}: {e}", keys.joint_states))?;
-    let targets = session
+    let s = shared.clone();
+    let _targets = session
         .declare_subscriber(keys.target.clone())
+        .callback(move |sample: Sample| {
+            let mut sh = lock(&s);
+            let sh = &mut *sh;
+            if let Err(e) = sh.controller.on_target_bytes(&sample.payload().to_bytes()) {
+                sh.bad_targets.bad(&e);
+            }
+        })
         .await
         .map_err(|e| anyhow::anyhow!("subscribing to {}: {e}", keys.target))?;
     let reloads = session
@@ -96,56 +166,32 @@ pub async fn run(
         .await
         .map_err(|e| anyhow::anyhow!("declaring queryable {}: {e}", keys.reload))?;
 
-    let period = Duration::from_secs_f64(controller.policy().meta().period);
-    let mut watchdog =
-        tokio::time::interval((controller.timeout() / 4).max(Duration::from_millis(1)));
+    let mut watchdog = tokio::time::interval((timeout / 4).max(Duration::from_millis(1)));
     watchdog.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let mut watch = tokio::time::interval(options.watch.unwrap_or(Duration::from_secs(3600)));
     watch.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     tokio::pin!(stop);
-
-    let mut bad_states = BurstLog::new("bad joint state", Duration::from_secs(2));
-    let mut bad_targets = BurstLog::new("bad target", Duration::from_secs(2));
     let mut last_safe_publish: Option<Instant> = None;
-    let mut was_safe: Option<SafeReason> = Some(SafeReason::NoState);
     let started = Instant::now();
 
     loop {
         tokio::select! {
-            // Biased, in this order: a target and a state that are both waiting are taken
-            // target first, as they were published, so the command uses the target that came
-            // with its state (an unbiased select would pick at random).
-            biased;
-            sample = targets.recv_async() => {
-                let sample = sample.map_err(|e| anyhow::anyhow!("target subscription closed: {e}"))?;
-                if let Err(e) = controller.on_target_bytes(&sample.payload().to_bytes()) {
-                    bad_targets.bad(&e);
-                }
-            }
-            sample = states.recv_async() => {
-                let sample = sample.map_err(|e| anyhow::anyhow!("state subscription closed: {e}"))?;
-                let now = Instant::now();
-                let seq = Seq::from_attachment(sample.attachment()).map(|s| s.0);
-                match controller.on_state_bytes(&sample.payload().to_bytes(), now, seq) {
-                    Ok(()) => {
-                        let command = controller.command(now);
-                        note_mode(&mut was_safe, command.safe);
-                        publish(&commands, &command).await?;
-                    }
-                    Err(e) => { bad_states.bad(&e); }
-                }
-            }
             _ = watchdog.tick() => {
                 let now = Instant::now();
-                if controller.check(now).is_some() {
+                let mut sh = lock(&shared);
+                let sh = &mut *sh;
+                if let Some(e) = sh.publish_error.take() {
+                    anyhow::bail!("publishing a command: {e}");
+                }
+                if sh.controller.check(now).is_some() {
                     // Once per control period while unable to run; the first one at once.
                     let due = last_safe_publish.is_none_or(|t| now.duration_since(t) >= period);
                     // Give a starting system one timeout to deliver its first state.
-                    let starting = now.duration_since(started) < controller.timeout();
+                    let starting = now.duration_since(started) < timeout;
                     if due && !starting {
-                        let command = controller.command(now);
-                        note_mode(&mut was_safe, command.safe);
-                        publish(&commands, &command).await?;
+                        let command = sh.controller.command(now);
+                        note_mode(&mut sh.was_safe, command.safe);
+                        publish(&commands, &command)?;
                         last_safe_publish = Some(now);
                     }
                 } else {
@@ -154,7 +200,7 @@ pub async fn run(
             }
             _ = watch.tick(), if options.watch.is_some() => {
                 if let Some(result) = watcher.poll() {
-                    match swap(&mut controller, result) {
+                    match swap(&mut lock(&shared).controller, result) {
                         Ok(()) => tracing::info!("policy file changed: reloaded {}", watcher.path().display()),
                         Err(e) => tracing::error!(
                             "policy file changed but was refused, the running policy continues: {e}"
@@ -164,7 +210,8 @@ pub async fn run(
             }
             query = reloads.recv_async() => {
                 let query = query.map_err(|e| anyhow::anyhow!("reload queryable closed: {e}"))?;
-                let reply = match reload(&mut controller, &mut watcher, "requested") {
+                let outcome = reload(&mut lock(&shared).controller, &mut watcher, "requested");
+                let reply = match outcome {
                     Ok(()) => serde_json::json!({"ok": true, "policy": watcher.path()}),
                     Err(e) => serde_json::json!({"ok": false, "error": e}),
                 };
@@ -175,7 +222,8 @@ pub async fn run(
             _ = &mut stop => break,
         }
     }
-    Ok(controller.counters().clone())
+    let counters = lock(&shared).controller.counters().clone();
+    Ok(counters)
 }
 
 /// Swaps in a freshly read policy, counting a refusal whichever check failed.
