@@ -7,21 +7,24 @@
 //!   dropped); then advance one control period. The state is republished every `republish` while waiting, so
 //!   the loop starts by itself whichever node comes up first, and the run fails with a clear
 //!   error after `timeout` without an answer. Nothing depends on machine speed.
-//! - **Real time**: the physics steps with the wall clock; a command is applied at the first
-//!   physics step after it arrives and held; the state is published every control period.
+//! - **Real time**: the physics steps with the wall clock (a thread sleeping to absolute
+//!   deadlines); a command is applied at the first physics step after it arrives and held; the
+//!   state is published every control period.
 //!   Periods without a new command are counted missing, commands computed from an older state
 //!   than the last published one are counted late.
 //!
 //! Everything arriving from the network goes through the simulator core's checks; a bad sample
 //! is counted and logged once per burst, never fatal.
 
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{bail, Context};
-use tokio::time::{Instant, MissedTickBehavior};
+use tokio::time::Instant;
 use transport::zenoh::qos::CongestionControl;
 use transport::zenoh::sample::{Locality, Sample};
-use transport::zenoh::Session;
+use transport::zenoh::{Session, Wait};
 use transport::{BurstLog, Seq};
 
 use msgs::wire::{self, PointStamped};
@@ -102,20 +105,20 @@ impl Io {
         })
     }
 
-    async fn publish(&self, sim: &Simulator) -> anyhow::Result<()> {
+    fn publish(&self, sim: &Simulator) -> anyhow::Result<()> {
         // The target first: a controller then has it when the state arrives.
         if sim.script().at(sim.time()).kind != TargetKind::Topic {
             let target = wire::encode(&sim.target())?;
             self.target_pub
                 .put(target)
-                .await
+                .wait()
                 .map_err(|e| anyhow::anyhow!("publishing the target: {e}"))?;
         }
         let state = wire::encode(&sim.joint_state())?;
         self.state_pub
             .put(state)
             .attachment(Seq(sim.steps()).to_attachment())
-            .await
+            .wait()
             .map_err(|e| anyhow::anyhow!("publishing the joint state: {e}"))?;
         Ok(())
     }
@@ -173,10 +176,18 @@ pub async fn run(
             _ = &mut interrupted => Ok(()),
         }
     } else {
-        tokio::select! {
-            r = real_time(&mut sim, &mut io, options) => r,
-            _ = &mut interrupted => Ok(()),
-        }
+        // The real-time clock runs on this thread, blocking: tokio's timers tick in whole
+        // milliseconds and bunch up, which at 1 kHz made a third of the periods end before their
+        // command could arrive. A plain thread sleeping to absolute deadlines keeps the period.
+        let stop = Arc::new(AtomicBool::new(false));
+        let flag = stop.clone();
+        let watcher = tokio::spawn(async move {
+            let _ = tokio::signal::ctrl_c().await;
+            flag.store(true, Ordering::Relaxed);
+        });
+        let r = tokio::task::block_in_place(|| real_time(&mut sim, &mut io, options, &stop));
+        watcher.abort();
+        r
     };
     result.map(|_| sim.report())
 }
@@ -184,7 +195,7 @@ pub async fn run(
 async fn lockstep(sim: &mut Simulator, io: &mut Io, options: &RunOptions) -> anyhow::Result<()> {
     while !done(sim, options) {
         io.drain_targets(sim);
-        io.publish(sim).await?;
+        io.publish(sim)?;
         let seq = Seq(sim.steps());
         let deadline = Instant::now() + options.timeout;
         loop {
@@ -218,7 +229,7 @@ async fn lockstep(sim: &mut Simulator, io: &mut Io, options: &RunOptions) -> any
                 ),
                 Err(_) => {
                     io.drain_targets(sim);
-                    io.publish(sim).await?;
+                    io.publish(sim)?;
                 }
             }
         }
@@ -227,16 +238,27 @@ async fn lockstep(sim: &mut Simulator, io: &mut Io, options: &RunOptions) -> any
     Ok(())
 }
 
-async fn real_time(sim: &mut Simulator, io: &mut Io, options: &RunOptions) -> anyhow::Result<()> {
+fn real_time(
+    sim: &mut Simulator,
+    io: &mut Io,
+    options: &RunOptions,
+    stop: &AtomicBool,
+) -> anyhow::Result<()> {
     let dt = Duration::from_secs_f64(sim.physics_dt());
-    let mut ticker = tokio::time::interval(dt);
-    // Behind schedule (a loaded machine), catch up: simulated time keeps pace with wall time.
-    ticker.set_missed_tick_behavior(MissedTickBehavior::Burst);
-    io.publish(sim).await?;
+    io.publish(sim)?;
     let mut got_any = false;
     let mut got_this_period = false;
-    while !done(sim, options) {
-        ticker.tick().await;
+    let start = std::time::Instant::now();
+    let mut step: u32 = 0;
+    while !done(sim, options) && !stop.load(Ordering::Relaxed) {
+        // Sleep to the absolute deadline of this physics step; behind schedule (a loaded
+        // machine), no sleep: simulated time catches up with wall time.
+        step += 1;
+        let deadline = start + dt * step;
+        let now = std::time::Instant::now();
+        if deadline > now {
+            std::thread::sleep(deadline - now);
+        }
         io.drain_targets(sim);
         while let Ok(Some(sample)) = io.commands.try_recv() {
             if let Some(s) = Seq::from_attachment(sample.attachment()) {
@@ -253,7 +275,7 @@ async fn real_time(sim: &mut Simulator, io: &mut Io, options: &RunOptions) -> an
                 sim.note_missing();
             }
             got_this_period = false;
-            io.publish(sim).await?;
+            io.publish(sim)?;
         }
     }
     Ok(())
