@@ -260,6 +260,19 @@ impl Controller {
         }
     }
 
+    /// Counts a joint state whose payload a transport could not decode (the ROS 2 front end
+    /// receives decoded messages or the decoder's error, never bytes).
+    pub fn refuse_undecodable_state(&mut self) {
+        self.counters.bad_states += 1;
+        self.counters.undecodable += 1;
+    }
+
+    /// Counts an undecodable target payload.
+    pub fn refuse_undecodable_target(&mut self) {
+        self.counters.bad_targets += 1;
+        self.counters.undecodable += 1;
+    }
+
     /// Takes a joint state received at `now`.
     pub fn on_state(
         &mut self,

@@ -7,6 +7,7 @@
 
 pub mod controller;
 pub mod reload;
+pub mod ros2_front;
 #[doc(hidden)]
 pub mod testing;
 pub mod zenoh_front;

@@ -11,6 +11,7 @@ use clap::Parser;
 use policy_node::controller::{Controller, ControllerConfig, SafeOutput};
 use policy_node::reload::PolicyWatcher;
 use policy_node::zenoh_front::{self, Keys, RunOptions};
+use transport::ros2::Ros2Args;
 use transport::{ZenohArgs, DEFAULT_POLICY_ENDPOINT};
 
 /// Runs a trained policy as a feedback controller: reads sensor_msgs/JointState on joint_states
@@ -25,8 +26,9 @@ struct Cli {
     /// The policy file (written by `trainer train`).
     #[arg(long, value_name = "FILE")]
     policy: PathBuf,
-    /// Middleware.
-    #[arg(long, default_value = "zenoh", value_parser = ["zenoh"])]
+    /// Middleware: zenoh (embedded peer, the default) or ros2 (DDS via ros2-client; no ROS
+    /// installation needed).
+    #[arg(long, default_value = "zenoh", value_parser = ["zenoh", "ros2"])]
     transport: String,
     /// Controller name: commands go to <controller>/commands.
     #[arg(long, default_value = msgs::topics::DEFAULT_CONTROLLER)]
@@ -54,6 +56,8 @@ struct Cli {
     duration: Option<f64>,
     #[command(flatten)]
     zenoh: ZenohArgs,
+    #[command(flatten)]
+    ros2: Ros2Args,
 }
 
 fn seconds(name: &str, v: f64) -> anyhow::Result<Duration> {
@@ -95,18 +99,6 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
             .transpose()?,
     };
     let duration = cli.duration.map(|d| seconds("--duration", d)).transpose()?;
-    let session = cli.zenoh.open(&[DEFAULT_POLICY_ENDPOINT], &[]).await?;
-    tracing::info!(
-        "policy_node: {} policy for {} ({} method), joints {}, state timeout {:?}; {} + {} → {}",
-        meta.task,
-        meta.robot,
-        meta.training.method,
-        controller.command_names().join(", "),
-        controller.timeout(),
-        keys.joint_states,
-        keys.target,
-        keys.commands
-    );
     let stop = async move {
         match duration {
             Some(d) => tokio::select! {
@@ -118,8 +110,44 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
             }
         }
     };
-    let result = zenoh_front::run(controller, watcher, &session, &keys, &options, stop).await;
-    let _ = session.close().await;
+    tracing::info!(
+        "policy_node: {} policy for {} ({} method), joints {}, state timeout {:?}, over {}",
+        meta.task,
+        meta.robot,
+        meta.training.method,
+        controller.command_names().join(", "),
+        controller.timeout(),
+        cli.transport
+    );
+    let result = if cli.transport == "ros2" {
+        let context = cli.ros2.context()?;
+        let mut node = cli
+            .ros2
+            .node(&context, &cli.zenoh.namespace, "policy_node")?;
+        let topics = policy_node::ros2_front::Topics {
+            joint_states: msgs::topics::JOINT_STATES.into(),
+            target: msgs::topics::TARGET.into(),
+            commands: msgs::topics::commands(&cli.controller),
+        };
+        let endpoints = policy_node::ros2_front::Endpoints::new(&mut node, &cli.ros2, &topics)?;
+        tracing::info!(
+            "ROS 2 domain {}, node {}",
+            cli.ros2.domain()?,
+            node.fully_qualified_name()
+        );
+        policy_node::ros2_front::run(controller, watcher, endpoints, options.watch, stop).await
+    } else {
+        let session = cli.zenoh.open(&[DEFAULT_POLICY_ENDPOINT], &[]).await?;
+        tracing::info!(
+            "zenoh: {} + {} → {}",
+            keys.joint_states,
+            keys.target,
+            keys.commands
+        );
+        let result = zenoh_front::run(controller, watcher, &session, &keys, &options, stop).await;
+        let _ = session.close().await;
+        result
+    };
     let counters = result?;
     eprintln!("policy_node: {}", serde_json::to_string(&counters)?);
     Ok(())

@@ -5,9 +5,12 @@
 //! - [`targets`]: target sources (fixed, circle, figure-eight, random jumps, external);
 //! - [`sim`]: the simulator core, a plain struct with no network: commands in (validated,
 //!   counted, held between control updates), state and target out, tracking statistics;
-//! - [`zenoh_front`]: the zenoh front end with its lockstep and real-time clocks.
+//! - [`clock`]: the lockstep and real-time clocks, over any front end;
+//! - [`zenoh_front`], [`ros2_front`]: the zenoh and ROS 2 front ends.
 
+pub mod clock;
 pub mod robot;
+pub mod ros2_front;
 pub mod sim;
 pub mod targets;
 pub mod zenoh_front;

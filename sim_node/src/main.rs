@@ -10,6 +10,7 @@ use clap::Parser;
 use sim_node::sim::{DragOverrides, OnBadCommand, SimConfig, SimTask, Simulator};
 use sim_node::targets::parse_segments;
 use sim_node::zenoh_front::{self, Keys, RunOptions};
+use transport::ros2::Ros2Args;
 use transport::{ZenohArgs, DEFAULT_POLICY_ENDPOINT};
 
 /// A rapier simulation of a robot from its URDF, standing in for the real one: publishes joint
@@ -84,8 +85,14 @@ struct Cli {
     /// Write the tracking report as JSON here.
     #[arg(long, value_name = "FILE")]
     report: Option<PathBuf>,
+    /// Middleware: zenoh (embedded peer, the default) or ros2 (DDS via ros2-client; no ROS
+    /// installation needed).
+    #[arg(long, default_value = "zenoh", value_parser = ["zenoh", "ros2"])]
+    transport: String,
     #[command(flatten)]
     zenoh: ZenohArgs,
+    #[command(flatten)]
+    ros2: Ros2Args,
 }
 
 fn task(cli: &Cli) -> anyhow::Result<SimTask> {
@@ -161,10 +168,8 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         timeout: Duration::from_secs_f64(cli.lockstep_timeout),
         republish: Duration::from_millis(50),
     };
-    let session = cli.zenoh.open(&[], &[DEFAULT_POLICY_ENDPOINT]).await?;
     tracing::info!(
-        "sim_node: {} at {} Hz ({} physics steps of {:.2} ms), {}, publishing {} and {}, commands \
-         from {}",
+        "sim_node: {} at {} Hz ({} physics steps of {:.2} ms), {}, over {}",
         sim.joint_names().join(", "),
         cli.rate,
         sim.substeps(),
@@ -174,12 +179,35 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         } else {
             "real time"
         },
-        keys.joint_states,
-        keys.target,
-        keys.commands
+        cli.transport
     );
-    let result = zenoh_front::run(sim, &session, &keys, &options).await;
-    let _ = session.close().await;
+    let result = if cli.transport == "ros2" {
+        let context = cli.ros2.context()?;
+        let mut node = cli.ros2.node(&context, &cli.zenoh.namespace, "sim_node")?;
+        let topics = sim_node::ros2_front::Topics {
+            joint_states: msgs::topics::JOINT_STATES.into(),
+            target: msgs::topics::TARGET.into(),
+            commands: msgs::topics::commands(&cli.controller),
+        };
+        let io = sim_node::ros2_front::Io::new(&mut node, &cli.ros2, &topics, &sim)?;
+        tracing::info!(
+            "ROS 2 domain {}, node {}",
+            cli.ros2.domain()?,
+            node.fully_qualified_name()
+        );
+        sim_node::ros2_front::run(sim, io, &options).await
+    } else {
+        let session = cli.zenoh.open(&[], &[DEFAULT_POLICY_ENDPOINT]).await?;
+        tracing::info!(
+            "zenoh: publishing {} and {}, commands from {}",
+            keys.joint_states,
+            keys.target,
+            keys.commands
+        );
+        let result = zenoh_front::run(sim, &session, &keys, &options).await;
+        let _ = session.close().await;
+        result
+    };
     let report = result?;
     print!("{}", report.to_text());
     if let Some(path) = &cli.report {

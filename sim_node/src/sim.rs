@@ -112,6 +112,8 @@ pub enum CommandError {
     WrongLength { want: usize, got: usize },
     #[error("command value {index} is {value} (not finite)")]
     NonFinite { index: usize, value: f64 },
+    #[error("undecodable command: {0}")]
+    Transport(String),
 }
 
 /// Counters of everything that happened to commands.
@@ -363,6 +365,13 @@ impl Simulator {
 
     pub fn stats(&self) -> &CommandStats {
         &self.stats
+    }
+
+    /// For front ends whose transport decodes: count a command it could not decode (the
+    /// configured hold or zero applies).
+    pub fn note_undecodable(&mut self) {
+        self.stats.undecodable += 1;
+        self.reject();
     }
 
     /// For front ends: count a period that ended without a command (real time).

@@ -1,27 +1,12 @@
-//! The zenoh front end: publishes `target` and `joint_states`, takes `<controller>/commands`
-//! (and, in `topic` segments, the `target` a client drags), under one of two clocks.
-//!
-//! - **Lockstep**: publish the target, then the state with its sequence number; wait for the
-//!   command that answers *this* state (its attachment carries the same sequence; a command with
-//!   none is taken as the answer if it is valid; answers to older states are counted stale and
-//!   dropped); then advance one control period. The state is republished every `republish` while waiting, so
-//!   the loop starts by itself whichever node comes up first, and the run fails with a clear
-//!   error after `timeout` without an answer. Nothing depends on machine speed.
-//! - **Real time**: the physics steps with the wall clock (a thread sleeping to absolute
-//!   deadlines); a command is applied at the first physics step after it arrives and held; the
-//!   state is published every control period.
-//!   Periods without a new command are counted missing, commands computed from an older state
-//!   than the last published one are counted late.
-//!
-//! Everything arriving from the network goes through the simulator core's checks; a bad sample
-//! is counted and logged once per burst, never fatal.
+//! The zenoh front end: publishes `target` and `joint_states` (with the state's sequence number
+//! in the zenoh attachment), takes `<controller>/commands` (whose attachment says which state
+//! each answers) and, in `topic` segments, the `target` a client drags. The clocks are in
+//! [`crate::clock`]. Everything arriving from the network goes through the simulator core's
+//! checks; a bad sample is counted and logged once per burst, never fatal.
 
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{bail, Context};
-use tokio::time::Instant;
 use transport::zenoh::qos::CongestionControl;
 use transport::zenoh::sample::{Locality, Sample};
 use transport::zenoh::{Session, Wait};
@@ -29,7 +14,8 @@ use transport::{BurstLog, Seq};
 
 use msgs::wire::{self, PointStamped};
 
-use crate::sim::{Report, Simulator};
+use crate::clock::{now_nanos, Answer, Incoming, Payload, SimIo};
+use crate::sim::{CommandError, Report, Simulator};
 use crate::targets::TargetKind;
 
 /// The key expressions the simulator uses.
@@ -40,19 +26,9 @@ pub struct Keys {
     pub commands: String,
 }
 
-/// How the front end runs.
-#[derive(Debug, Clone)]
-pub struct RunOptions {
-    pub lockstep: bool,
-    /// Stop after this much simulated time; `None`: until interrupted.
-    pub duration: Option<f64>,
-    /// Lockstep: give up after this long without an answer.
-    pub timeout: Duration,
-    /// Lockstep: republish the waiting state this often.
-    pub republish: Duration,
-}
+pub use crate::clock::RunOptions;
 
-struct Io {
+pub struct Io {
     state_pub: transport::zenoh::pubsub::Publisher<'static>,
     target_pub: transport::zenoh::pubsub::Publisher<'static>,
     commands: transport::zenoh::pubsub::Subscriber<
@@ -68,7 +44,8 @@ struct Io {
 }
 
 impl Io {
-    async fn new(session: &Session, keys: &Keys, sim: &Simulator) -> anyhow::Result<Io> {
+    /// Declares the publishers and subscribers on `session`.
+    pub async fn new(session: &Session, keys: &Keys, sim: &Simulator) -> anyhow::Result<Io> {
         let publisher = |key: String| async move {
             session
                 .declare_publisher(key.clone())
@@ -104,8 +81,10 @@ impl Io {
             bad_targets: BurstLog::new("bad target", Duration::from_secs(2)),
         })
     }
+}
 
-    fn publish(&self, sim: &Simulator) -> anyhow::Result<()> {
+impl SimIo for Io {
+    fn publish(&mut self, sim: &Simulator) -> anyhow::Result<i64> {
         // The target first: a controller then has it when the state arrives.
         if sim.script().at(sim.time()).kind != TargetKind::Topic {
             let target = wire::encode(&sim.target())?;
@@ -115,15 +94,15 @@ impl Io {
                 .map_err(|e| anyhow::anyhow!("publishing the target: {e}"))?;
         }
         let state = wire::encode(&sim.joint_state())?;
+        let at = now_nanos();
         self.state_pub
             .put(state)
             .attachment(Seq(sim.steps()).to_attachment())
             .wait()
             .map_err(|e| anyhow::anyhow!("publishing the joint state: {e}"))?;
-        Ok(())
+        Ok(at)
     }
 
-    /// Applies every target a client published since the last call.
     fn drain_targets(&mut self, sim: &mut Simulator) {
         let Some(sub) = &self.targets else { return };
         while let Ok(Some(sample)) = sub.try_recv() {
@@ -140,145 +119,44 @@ impl Io {
         }
     }
 
-    /// Hands a command to the simulator; false when it was refused.
-    fn apply(&mut self, sim: &mut Simulator, sample: &Sample) -> bool {
-        let payload = sample.payload().to_bytes();
-        match sim.command_bytes(&payload) {
-            Ok(()) => true,
-            Err(e) => {
-                self.bad_commands.bad(&e);
-                false
-            }
+    fn try_command(&mut self) -> anyhow::Result<Option<Incoming>> {
+        match self.commands.try_recv() {
+            Ok(sample) => Ok(sample.map(|s| incoming(&s))),
+            Err(e) => bail!("command subscription closed: {e}"),
         }
+    }
+
+    async fn next_command(&mut self, wait: Duration) -> anyhow::Result<Option<Incoming>> {
+        match tokio::time::timeout(wait, self.commands.recv_async()).await {
+            Ok(Ok(sample)) => Ok(Some(incoming(&sample))),
+            Ok(Err(e)) => bail!("command subscription closed: {e}"),
+            Err(_) => Ok(None),
+        }
+    }
+
+    fn log_bad_command(&mut self, e: &CommandError) {
+        self.bad_commands.bad(e);
     }
 }
 
-fn done(sim: &Simulator, options: &RunOptions) -> bool {
-    options
-        .duration
-        .is_some_and(|d| sim.time() >= d - 0.5 * sim.period())
+fn incoming(sample: &Sample) -> Incoming {
+    Incoming {
+        payload: Payload::Bytes(sample.payload().to_bytes().into_owned()),
+        answer: Seq::from_attachment(sample.attachment())
+            .map_or(Answer::Untagged, |s| Answer::Seq(s.0)),
+    }
 }
 
 /// Runs the simulation over `session` until the duration is reached or Ctrl-C, and returns the
 /// tracking report.
 pub async fn run(
-    mut sim: Simulator,
+    sim: Simulator,
     session: &Session,
     keys: &Keys,
     options: &RunOptions,
 ) -> anyhow::Result<Report> {
     let mut io = Io::new(session, keys, &sim).await?;
-    let interrupted = tokio::signal::ctrl_c();
-    tokio::pin!(interrupted);
-    let result = if options.lockstep {
-        tokio::select! {
-            r = lockstep(&mut sim, &mut io, options) => r,
-            _ = &mut interrupted => Ok(()),
-        }
-    } else {
-        // The real-time clock runs on this thread, blocking: tokio's timers tick in whole
-        // milliseconds and bunch up, which at 1 kHz made a third of the periods end before their
-        // command could arrive. A plain thread sleeping to absolute deadlines keeps the period.
-        let stop = Arc::new(AtomicBool::new(false));
-        let flag = stop.clone();
-        let watcher = tokio::spawn(async move {
-            let _ = tokio::signal::ctrl_c().await;
-            flag.store(true, Ordering::Relaxed);
-        });
-        let r = tokio::task::block_in_place(|| real_time(&mut sim, &mut io, options, &stop));
-        watcher.abort();
-        r
-    };
-    result.map(|_| sim.report())
-}
-
-async fn lockstep(sim: &mut Simulator, io: &mut Io, options: &RunOptions) -> anyhow::Result<()> {
-    while !done(sim, options) {
-        io.drain_targets(sim);
-        io.publish(sim)?;
-        let seq = Seq(sim.steps());
-        let deadline = Instant::now() + options.timeout;
-        loop {
-            let wait = options
-                .republish
-                .min(deadline.saturating_duration_since(Instant::now()));
-            match tokio::time::timeout(wait, io.commands.recv_async()).await {
-                Ok(Ok(sample)) => match Seq::from_attachment(sample.attachment()) {
-                    Some(s) if s < seq => sim.note_stale(),
-                    Some(s) if s > seq => {
-                        // An answer to a state not yet published: another simulator is on the
-                        // same keys. Refuse it rather than mix two loops.
-                        sim.note_stale();
-                    }
-                    tagged => {
-                        // A valid command answers; so does a bad one from the controller itself
-                        // (the held command then applies). An untagged bad sample is someone
-                        // else's garbage: counted, and the wait goes on.
-                        if io.apply(sim, &sample) || tagged.is_some() {
-                            break;
-                        }
-                    }
-                },
-                Ok(Err(e)) => bail!("command subscription closed: {e}"),
-                Err(_) if Instant::now() >= deadline => bail!(
-                    "lockstep: no command for state {} (t = {:.3} s) within {:?}; is policy_node \
-                     running and connected?",
-                    seq.0,
-                    sim.time(),
-                    options.timeout
-                ),
-                Err(_) => {
-                    io.drain_targets(sim);
-                    io.publish(sim)?;
-                }
-            }
-        }
-        sim.advance();
-    }
-    Ok(())
-}
-
-fn real_time(
-    sim: &mut Simulator,
-    io: &mut Io,
-    options: &RunOptions,
-    stop: &AtomicBool,
-) -> anyhow::Result<()> {
-    let dt = Duration::from_secs_f64(sim.physics_dt());
-    io.publish(sim)?;
-    let mut got_any = false;
-    let mut got_this_period = false;
-    let start = std::time::Instant::now();
-    let mut step: u32 = 0;
-    while !done(sim, options) && !stop.load(Ordering::Relaxed) {
-        // Sleep to the absolute deadline of this physics step; behind schedule (a loaded
-        // machine), no sleep: simulated time catches up with wall time.
-        step += 1;
-        let deadline = start + dt * step;
-        let now = std::time::Instant::now();
-        if deadline > now {
-            std::thread::sleep(deadline - now);
-        }
-        io.drain_targets(sim);
-        while let Ok(Some(sample)) = io.commands.try_recv() {
-            if let Some(s) = Seq::from_attachment(sample.attachment()) {
-                if s.0 < sim.steps() {
-                    sim.note_late();
-                }
-            }
-            let _ = io.apply(sim, &sample);
-            got_any = true;
-            got_this_period = true;
-        }
-        if sim.substep() {
-            if got_any && !got_this_period {
-                sim.note_missing();
-            }
-            got_this_period = false;
-            io.publish(sim)?;
-        }
-    }
-    Ok(())
+    crate::clock::run(sim, &mut io, options).await
 }
 
 /// Parses `x,y,z`.

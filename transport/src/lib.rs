@@ -20,7 +20,10 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context};
 use zenoh::bytes::ZBytes;
 
+pub use ros2_client;
 pub use zenoh;
+
+pub mod ros2;
 
 /// Where `policy_node` listens by default, and `sim_node` connects.
 pub const DEFAULT_POLICY_ENDPOINT: &str = "tcp/127.0.0.1:7447";
@@ -207,10 +210,12 @@ pub fn exit(program: &str, result: anyhow::Result<()>) -> std::process::ExitCode
 }
 
 /// Logging for the node binaries: `RUST_LOG` filters; by default `info` for ours and `error`
-/// for zenoh (which warns about routine start-up waits), to stderr.
+/// for zenoh (which warns about routine start-up waits), none from RustDDS (which logs routine
+/// shutdown steps as errors), to stderr.
 pub fn init_tracing() {
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=error"));
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| {
+        tracing_subscriber::EnvFilter::new("info,zenoh=error,rustdds=off,ros2_client=error")
+    });
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)

@@ -1,0 +1,188 @@
+//! The ROS 2 front end (ros2-client, pure-Rust DDS): publishes `joint_states`
+//! (`sensor_msgs/msg/JointState`, sensor-data QoS) and `target` (`geometry_msgs/msg/PointStamped`),
+//! takes `<controller>/commands` (`std_msgs/msg/Float64MultiArray`, reliable) and, in `topic`
+//! segments, the target a client drags. The clocks are in [`crate::clock`].
+//!
+//! DDS carries no per-sample attachment, so a lockstep command is matched to its state by the
+//! time it was written (the DDS source timestamp): one written before the state was published
+//! cannot answer it. Undecodable samples (wrong type on the topic) arrive as the reader's
+//! deserialization error and are counted like any other bad command.
+
+use std::time::Duration;
+
+use transport::ros2::{self, Ros2Args};
+use transport::ros2_client::{Node, Publisher, Subscription};
+use transport::BurstLog;
+
+use msgs::wire::{Float64MultiArray, JointState, PointStamped};
+
+use crate::clock::{now_nanos, Answer, Incoming, Payload, RunOptions, SimIo};
+use crate::sim::{CommandError, Report, Simulator};
+use crate::targets::TargetKind;
+
+/// Topic names (relative ones resolve in the node's namespace).
+#[derive(Debug, Clone)]
+pub struct Topics {
+    pub joint_states: String,
+    pub target: String,
+    pub commands: String,
+}
+
+/// The simulator's DDS endpoints.
+pub struct Io {
+    states: Publisher<JointState>,
+    targets_out: Publisher<PointStamped>,
+    targets_in: Option<Subscription<PointStamped>>,
+    commands: Subscription<Float64MultiArray>,
+    bad_commands: BurstLog,
+    bad_targets: BurstLog,
+}
+
+impl Io {
+    /// Creates the topics and endpoints on `node`.
+    pub fn new(
+        node: &mut Node,
+        args: &Ros2Args,
+        topics: &Topics,
+        sim: &Simulator,
+    ) -> anyhow::Result<Io> {
+        let topic = |node: &mut Node, name: &str, ty, qos| {
+            let name = args.topic_name(name)?;
+            node.create_topic(&name, ty, &qos)
+                .map_err(|e| anyhow::anyhow!("creating topic {name}: {e:?}"))
+        };
+        let t_states = topic(
+            node,
+            &topics.joint_states,
+            ros2::type_name::<JointState>(),
+            ros2::sensor_data(),
+        )?;
+        let t_target = topic(
+            node,
+            &topics.target,
+            ros2::type_name::<PointStamped>(),
+            ros2::target(),
+        )?;
+        let t_commands = topic(
+            node,
+            &topics.commands,
+            ros2::type_name::<Float64MultiArray>(),
+            ros2::commands(),
+        )?;
+        let err =
+            |what: &str, e: &dyn std::fmt::Debug| anyhow::anyhow!("creating the {what}: {e:?}");
+        let targets_in = if sim.script().uses_topic() {
+            Some(
+                node.create_subscription(&t_target, None)
+                    .map_err(|e| err("target subscription", &e))?,
+            )
+        } else {
+            None
+        };
+        Ok(Io {
+            states: node
+                .create_publisher(&t_states, None)
+                .map_err(|e| err("state publisher", &e))?,
+            targets_out: node
+                .create_publisher(&t_target, None)
+                .map_err(|e| err("target publisher", &e))?,
+            targets_in,
+            commands: node
+                .create_subscription(&t_commands, None)
+                .map_err(|e| err("command subscription", &e))?,
+            bad_commands: BurstLog::new("bad command", Duration::from_secs(2)),
+            bad_targets: BurstLog::new("bad target", Duration::from_secs(2)),
+        })
+    }
+}
+
+type Taken = Result<
+    (Float64MultiArray, transport::ros2_client::MessageInfo),
+    transport::ros2_client::ReadError,
+>;
+
+fn incoming(taken: Taken) -> Incoming {
+    match taken {
+        Ok((msg, info)) => Incoming {
+            payload: Payload::Values(msg.data),
+            answer: info
+                .source_timestamp()
+                .map_or(Answer::Untagged, |t| Answer::SentAt(t.to_nanos())),
+        },
+        Err(e) => Incoming {
+            payload: Payload::Undecodable(format!("{e:?}")),
+            answer: Answer::Untagged,
+        },
+    }
+}
+
+/// A sample that failed to deserialize is one bad command (the reader has moved past it); any
+/// other read error means the reader is gone.
+fn checked(e: transport::ros2_client::ReadError) -> anyhow::Result<Incoming> {
+    match e {
+        transport::ros2_client::ReadError::Deserialization { .. } => Ok(incoming(Err(e))),
+        other => anyhow::bail!("reading commands: {other:?}"),
+    }
+}
+
+impl SimIo for Io {
+    fn publish(&mut self, sim: &Simulator) -> anyhow::Result<i64> {
+        if sim.script().at(sim.time()).kind != TargetKind::Topic {
+            self.targets_out
+                .publish(sim.target())
+                .map_err(|e| anyhow::anyhow!("publishing the target: {e:?}"))?;
+        }
+        let at = now_nanos();
+        self.states
+            .publish(sim.joint_state())
+            .map_err(|e| anyhow::anyhow!("publishing the joint state: {e:?}"))?;
+        Ok(at)
+    }
+
+    fn drain_targets(&mut self, sim: &mut Simulator) {
+        let Some(sub) = &self.targets_in else { return };
+        loop {
+            match sub.take() {
+                Ok(Some((msg, _))) => {
+                    if let Err(e) = sim.external_target(msg.point.to_array()) {
+                        self.bad_targets.bad(&e);
+                    }
+                }
+                Ok(None) => break,
+                Err(e @ transport::ros2_client::ReadError::Deserialization { .. }) => {
+                    self.bad_targets.bad(&format!("undecodable target: {e:?}"));
+                }
+                Err(e) => {
+                    self.bad_targets
+                        .bad(&format!("target reader failed: {e:?}"));
+                    break;
+                }
+            }
+        }
+    }
+
+    fn try_command(&mut self) -> anyhow::Result<Option<Incoming>> {
+        match self.commands.take() {
+            Ok(Some(t)) => Ok(Some(incoming(Ok(t)))),
+            Ok(None) => Ok(None),
+            Err(e) => checked(e).map(Some),
+        }
+    }
+
+    async fn next_command(&mut self, wait: Duration) -> anyhow::Result<Option<Incoming>> {
+        match tokio::time::timeout(wait, self.commands.async_take()).await {
+            Ok(Ok(t)) => Ok(Some(incoming(Ok(t)))),
+            Ok(Err(e)) => checked(e).map(Some),
+            Err(_) => Ok(None),
+        }
+    }
+
+    fn log_bad_command(&mut self, e: &CommandError) {
+        self.bad_commands.bad(e);
+    }
+}
+
+/// Runs the simulation over ROS 2 until the duration is reached or Ctrl-C.
+pub async fn run(sim: Simulator, mut io: Io, options: &RunOptions) -> anyhow::Result<Report> {
+    crate::clock::run(sim, &mut io, options).await
+}

@@ -1,0 +1,330 @@
+//! The closed loop of `closed_loop_zenoh.rs` over ROS 2 (ros2-client, pure-Rust DDS): each node
+//! has its own DDS participant, confined to loopback, on a domain of its own per test; lockstep,
+//! same bounds. `cargo test -p tests --test closed_loop_ros2 -- --nocapture` prints the reports.
+
+use std::time::{Duration, Instant};
+
+use msgs::wire::{Float64MultiArray, JointState, PointStamped};
+use policy_node::controller::{Controller, ControllerConfig, Counters};
+use policy_node::reload::PolicyWatcher;
+use sim_node::clock::RunOptions;
+use sim_node::sim::{DragOverrides, Report, SimConfig, SimTask, Simulator};
+use sim_node::targets::TargetKind;
+use tests::{joint_state, shipped_policy, target, with_limit, ARM_JOINTS};
+use transport::ros2::{self, Ros2Args};
+use transport::ros2_client::{Context, Node};
+
+const DRAG_MEAN: f64 = 0.04;
+const DRAG_WORST: f64 = 0.08;
+const REACH_TIME: f64 = 2.0;
+
+fn args(domain: u16) -> Ros2Args {
+    Ros2Args {
+        domain_id: Some(domain),
+        node_name: None,
+        remap: vec![],
+        all_interfaces: false,
+    }
+}
+
+fn policy_topics() -> policy_node::ros2_front::Topics {
+    policy_node::ros2_front::Topics {
+        joint_states: msgs::topics::JOINT_STATES.into(),
+        target: msgs::topics::TARGET.into(),
+        commands: msgs::topics::commands(msgs::topics::DEFAULT_CONTROLLER),
+    }
+}
+
+fn sim_topics() -> sim_node::ros2_front::Topics {
+    sim_node::ros2_front::Topics {
+        joint_states: msgs::topics::JOINT_STATES.into(),
+        target: msgs::topics::TARGET.into(),
+        commands: msgs::topics::commands(msgs::topics::DEFAULT_CONTROLLER),
+    }
+}
+
+struct PolicyNode {
+    stop: tokio::sync::oneshot::Sender<()>,
+    handle: tokio::task::JoinHandle<anyhow::Result<Counters>>,
+    _node: Node,
+    _context: Context,
+}
+
+impl PolicyNode {
+    async fn start(domain: u16, config: ControllerConfig) -> PolicyNode {
+        let a = args(domain);
+        let context = a.context().unwrap();
+        let mut node = a.node(&context, "", "policy_node").unwrap();
+        let endpoints =
+            policy_node::ros2_front::Endpoints::new(&mut node, &a, &policy_topics()).unwrap();
+        let mut watcher = PolicyWatcher::new(&shipped_policy());
+        let controller = Controller::new(watcher.load().unwrap(), config).unwrap();
+        let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+        let handle = tokio::spawn(async move {
+            let stop = async move {
+                let _ = rx.await;
+            };
+            policy_node::ros2_front::run(controller, watcher, endpoints, None, stop).await
+        });
+        PolicyNode {
+            stop: tx,
+            handle,
+            _node: node,
+            _context: context,
+        }
+    }
+
+    async fn stop(self) -> Counters {
+        let _ = self.stop.send(());
+        tokio::time::timeout(Duration::from_secs(10), self.handle)
+            .await
+            .expect("policy node stops")
+            .unwrap()
+            .unwrap()
+    }
+}
+
+fn lockstep_config() -> ControllerConfig {
+    ControllerConfig {
+        timeout: Some(Duration::from_secs(2)),
+        ..ControllerConfig::default()
+    }
+}
+
+fn arm_sim(segments: Vec<(TargetKind, f64)>) -> Simulator {
+    Simulator::new(
+        SimTask::arm(),
+        SimConfig::default(),
+        segments,
+        DragOverrides {
+            period: 10.0,
+            interval: 2.5,
+            ..DragOverrides::default()
+        },
+    )
+    .unwrap()
+}
+
+async fn run_sim(domain: u16, sim: Simulator, seconds: f64) -> Report {
+    let a = args(domain);
+    let context = a.context().unwrap();
+    let mut node = a.node(&context, "", "sim_node").unwrap();
+    let io = sim_node::ros2_front::Io::new(&mut node, &a, &sim_topics(), &sim).unwrap();
+    let options = RunOptions {
+        lockstep: true,
+        duration: Some(seconds),
+        timeout: Duration::from_secs(20),
+        republish: Duration::from_millis(50),
+    };
+    with_limit(
+        Duration::from_secs(120),
+        sim_node::ros2_front::run(sim, io, &options),
+    )
+    .await
+    .expect("the closed loop over ROS 2 runs to the end")
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn arm_follows_a_dragged_target_and_reaches_jumps_over_ros2() {
+    let policy = PolicyNode::start(41, lockstep_config()).await;
+    let sim = arm_sim(vec![(TargetKind::Figure8, 10.0), (TargetKind::Jumps, 10.0)]);
+    let report = run_sim(41, sim, 20.0).await;
+    let counters = policy.stop().await;
+    print!("{}", report.to_text());
+    println!("policy_node counters: {counters:?}");
+    assert_eq!(report.steps, 1000);
+    let drag = &report.segments[0];
+    assert!(
+        drag.mean_distance < DRAG_MEAN && drag.max_distance < DRAG_WORST,
+        "figure-eight over ROS 2: mean {:.3} m, worst {:.3} m",
+        drag.mean_distance,
+        drag.max_distance
+    );
+    let jumps = &report.segments[1];
+    assert_eq!(jumps.reach_times.len(), 4);
+    for (k, t) in jumps.reach_times.iter().enumerate() {
+        let t = t.unwrap_or_else(|| panic!("jump {k} never reached"));
+        assert!(t <= REACH_TIME, "jump {k} took {t:.2} s");
+    }
+    assert_eq!(report.commands.rejected(), 0);
+    assert_eq!(counters.bad_states, 0);
+}
+
+/// A third participant on the same domain with publishers on the loop's topics.
+struct Robot {
+    _context: Context,
+    _node: Node,
+    states: transport::ros2_client::Publisher<JointState>,
+    garbage_states: transport::ros2_client::Publisher<Garbage>,
+    targets: transport::ros2_client::Publisher<PointStamped>,
+    commands: transport::ros2_client::Publisher<Float64MultiArray>,
+    garbage_commands: transport::ros2_client::Publisher<Garbage>,
+    heard: transport::ros2_client::Subscription<Float64MultiArray>,
+}
+
+/// A struct that is not the topic's type: readers fail to deserialize it.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct Garbage {
+    x: u8,
+}
+
+impl Robot {
+    fn new(domain: u16) -> Robot {
+        let a = args(domain);
+        let context = a.context().unwrap();
+        let mut node = a.node(&context, "", "test_robot").unwrap();
+        let t = |node: &mut Node, name: &str, ty, qos| {
+            node.create_topic(&a.topic_name(name).unwrap(), ty, &qos)
+                .unwrap()
+        };
+        let t_states = t(
+            &mut node,
+            "joint_states",
+            ros2::type_name::<JointState>(),
+            ros2::sensor_data(),
+        );
+        let t_target = t(
+            &mut node,
+            "target",
+            ros2::type_name::<PointStamped>(),
+            ros2::target(),
+        );
+        let cmd = msgs::topics::commands(msgs::topics::DEFAULT_CONTROLLER);
+        let t_cmd = t(
+            &mut node,
+            &cmd,
+            ros2::type_name::<Float64MultiArray>(),
+            ros2::commands(),
+        );
+        Robot {
+            states: node.create_publisher(&t_states, None).unwrap(),
+            garbage_states: node.create_publisher(&t_states, None).unwrap(),
+            targets: node.create_publisher(&t_target, None).unwrap(),
+            commands: node.create_publisher(&t_cmd, None).unwrap(),
+            garbage_commands: node.create_publisher(&t_cmd, None).unwrap(),
+            heard: node.create_subscription(&t_cmd, None).unwrap(),
+            _node: node,
+            _context: context,
+        }
+    }
+
+    fn drain_heard(&self) -> Vec<Vec<f64>> {
+        let mut out = Vec::new();
+        while let Ok(Some((m, _))) = self.heard.take() {
+            out.push(m.data);
+        }
+        out
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bad_input_over_ros2_is_counted_and_the_loop_keeps_going() {
+    let policy = PolicyNode::start(42, lockstep_config()).await;
+    let vandal = Robot::new(42);
+    let flood = tokio::spawn(async move {
+        for _ in 0..60 {
+            let _ = vandal.garbage_states.publish(Garbage { x: 7 });
+            let _ = vandal.states.publish(joint_state(
+                &ARM_JOINTS,
+                &[0.1, f64::NAN, 0.0, 0.5],
+                &[0.0; 4],
+            ));
+            let _ = vandal.states.publish(joint_state(
+                &["elbow", "wrist", "a", "b"],
+                &[0.0; 4],
+                &[0.0; 4],
+            ));
+            let _ = vandal.targets.publish(target([f64::NAN, 0.0, 0.0]));
+            let _ = vandal
+                .commands
+                .publish(Float64MultiArray::vector("joints", vec![1.0, 2.0]));
+            let _ = vandal.commands.publish(Float64MultiArray::vector(
+                "joints",
+                vec![0.0, f64::NAN, 0.0, 0.0],
+            ));
+            let _ = vandal.garbage_commands.publish(Garbage { x: 9 });
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        vandal
+    });
+    let sim = arm_sim(vec![(TargetKind::Figure8, 8.0)]);
+    let report = run_sim(42, sim, 8.0).await;
+    let _vandal = flood.await.unwrap();
+    let counters = policy.stop().await;
+    print!("{}", report.to_text());
+    println!("policy_node counters: {counters:?}");
+    assert_eq!(report.steps, 400);
+    assert!(counters.undecodable > 0 && counters.non_finite > 0 && counters.missing_joints > 0);
+    assert!(counters.bad_targets > 0);
+    assert!(
+        report.commands.rejected() > 0,
+        "bad commands reached the simulator"
+    );
+    let drag = &report.segments[0];
+    assert!(drag.mean_distance < DRAG_MEAN && drag.max_distance < DRAG_WORST);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn watchdog_over_ros2_commands_zero_and_recovers() {
+    let policy = PolicyNode::start(43, ControllerConfig::default()).await;
+    let robot = Robot::new(43);
+    let state = joint_state(&ARM_JOINTS, &[0.6, 0.5, 0.0, 1.0], &[0.0; 4]);
+    let period = Duration::from_millis(20);
+    let publish = |r: &Robot| {
+        let _ = r.targets.publish(target([0.25, 0.0, -0.3]));
+        let _ = r.states.publish(state.clone());
+    };
+    // Live until the policy answers with a non-zero command (discovery takes ~0.1 s).
+    let mut live = false;
+    for _ in 0..300 {
+        publish(&robot);
+        tokio::time::sleep(period).await;
+        live |= robot
+            .drain_heard()
+            .iter()
+            .any(|u| u.iter().any(|x| *x != 0.0));
+        if live {
+            break;
+        }
+    }
+    assert!(live, "the policy never ran over ROS 2");
+    let mut last_state = Instant::now();
+    for _ in 0..10 {
+        publish(&robot);
+        last_state = Instant::now();
+        tokio::time::sleep(period).await;
+    }
+    let _ = robot.drain_heard();
+    // Silence: a zero command must come.
+    let silent = last_state;
+    let mut first_zero = None;
+    while silent.elapsed() < Duration::from_millis(500) && first_zero.is_none() {
+        tokio::time::sleep(Duration::from_millis(2)).await;
+        if robot
+            .drain_heard()
+            .iter()
+            .any(|u| u.iter().all(|x| *x == 0.0))
+        {
+            first_zero = Some(silent.elapsed());
+        }
+    }
+    let delay = first_zero.expect("a safe (zero) command after the state stopped");
+    println!("first safe command {delay:?} after the last state over ROS 2");
+    assert!(delay < Duration::from_millis(400));
+    // Back: the policy resumes.
+    let mut resumed = false;
+    for _ in 0..50 {
+        publish(&robot);
+        tokio::time::sleep(period).await;
+        resumed |= robot
+            .drain_heard()
+            .iter()
+            .any(|u| u.iter().any(|x| *x != 0.0));
+        if resumed {
+            break;
+        }
+    }
+    assert!(resumed, "the policy did not resume");
+    let counters = policy.stop().await;
+    assert!(counters.safe_commands > 0);
+}
