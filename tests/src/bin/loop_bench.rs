@@ -29,7 +29,7 @@ use transport::Seq;
 
 #[derive(Parser)]
 struct Cli {
-    #[arg(long, default_value = "all", value_parser = ["all", "sim", "lockstep", "latency", "eval"])]
+    #[arg(long, default_value = "all", value_parser = ["all", "sim", "lockstep", "latency", "latency-ros2", "eval"])]
     part: String,
     /// Seconds of the latency run (at 1 kHz).
     #[arg(long, default_value_t = 10.0)]
@@ -302,6 +302,232 @@ async fn bench_latency(seconds: f64) {
     );
 }
 
+mod ros2_bench {
+    use super::*;
+    use futures::StreamExt;
+    use transport::ros2::{self, Ros2Args};
+    use transport::ros2_client::{Context, Node, Publisher, Subscription};
+
+    pub fn args(domain: u16) -> Ros2Args {
+        Ros2Args {
+            domain_id: Some(domain),
+            node_name: None,
+            remap: vec![],
+            all_interfaces: false,
+        }
+    }
+
+    pub struct Ends {
+        pub _context: Context,
+        pub _node: Node,
+        pub states: Publisher<JointState>,
+        pub targets: Publisher<msgs::wire::PointStamped>,
+        pub commands_in: Subscription<Float64MultiArray>,
+    }
+
+    pub fn robot(domain: u16) -> Ends {
+        let a = args(domain);
+        let context = a.context().unwrap();
+        let mut node = a.node(&context, "", "bench_robot").unwrap();
+        let t_s = node
+            .create_topic(
+                &a.topic_name("joint_states").unwrap(),
+                ros2::type_name::<JointState>(),
+                &ros2::sensor_data(),
+            )
+            .unwrap();
+        let t_t = node
+            .create_topic(
+                &a.topic_name("target").unwrap(),
+                ros2::type_name::<msgs::wire::PointStamped>(),
+                &ros2::target(),
+            )
+            .unwrap();
+        let t_c = node
+            .create_topic(
+                &a.topic_name("effort_controller/commands").unwrap(),
+                ros2::type_name::<Float64MultiArray>(),
+                &ros2::commands(),
+            )
+            .unwrap();
+        Ends {
+            states: node.create_publisher(&t_s, None).unwrap(),
+            targets: node.create_publisher(&t_t, None).unwrap(),
+            commands_in: node.create_subscription(&t_c, None).unwrap(),
+            _node: node,
+            _context: context,
+        }
+    }
+
+    /// The raw baseline: answers each state with a pre-built command of the node's size.
+    pub fn echo(domain: u16) -> (Context, Node, tokio::task::JoinHandle<()>) {
+        let a = args(domain);
+        let context = a.context().unwrap();
+        let mut node = a.node(&context, "", "bench_echo").unwrap();
+        let t_s = node
+            .create_topic(
+                &a.topic_name("joint_states").unwrap(),
+                ros2::type_name::<JointState>(),
+                &ros2::sensor_data(),
+            )
+            .unwrap();
+        let t_c = node
+            .create_topic(
+                &a.topic_name("effort_controller/commands").unwrap(),
+                ros2::type_name::<Float64MultiArray>(),
+                &ros2::commands(),
+            )
+            .unwrap();
+        let sub: Subscription<JointState> = node.create_subscription(&t_s, None).unwrap();
+        let publisher: Publisher<Float64MultiArray> = node.create_publisher(&t_c, None).unwrap();
+        let task = tokio::spawn(async move {
+            let mut stream = std::pin::pin!(sub.async_stream());
+            while let Some(item) = stream.next().await {
+                if let Ok((js, _)) = item {
+                    // The state's index rides in the first value (same payload size).
+                    let k = (js.header.stamp.as_secs() * 1000.0).round();
+                    let command = Float64MultiArray::vector("joints", vec![k, 0.1, 0.1, 0.1]);
+                    let _ = publisher.async_publish(command).await;
+                }
+            }
+        });
+        (context, node, task)
+    }
+
+    /// Publishes states at 1 kHz; `identify` says which state a command answers (DDS carries no
+    /// sequence: the echo writes the index into the first value, the node's answers are matched
+    /// against the policy's own output for each state).
+    pub async fn ping(
+        ends: &Ends,
+        seconds: f64,
+        identify: impl Fn(&[f64]) -> Option<usize>,
+    ) -> (Vec<f64>, usize, usize) {
+        let n = (seconds * 1000.0) as usize;
+        for k in 0..100u64 {
+            let _ = ends.targets.publish(tests::target([0.25, 0.0, -0.3]));
+            let _ = ends.states.publish(arm_state(&tests::ARM_JOINTS, k));
+            tokio::time::sleep(Duration::from_millis(2)).await;
+        }
+        while let Ok(Some(_)) = ends.commands_in.take() {}
+        let sent: Arc<Mutex<Vec<Instant>>> = Arc::new(Mutex::new(Vec::with_capacity(n)));
+        let got: Arc<Mutex<Vec<Option<Instant>>>> = Arc::new(Mutex::new(vec![None; n]));
+        let (s2, g2) = (sent.clone(), got.clone());
+        let sub = &ends.commands_in;
+        let receiver = async {
+            let mut stream = std::pin::pin!(sub.async_stream());
+            while let Some(item) = stream.next().await {
+                if let Ok((cmd, _)) = item {
+                    let now = Instant::now();
+                    if let Some(k) = identify(&cmd.data) {
+                        if let Some(slot) = g2.lock().unwrap().get_mut(k) {
+                            slot.get_or_insert(now);
+                        }
+                    }
+                }
+            }
+        };
+        let sender = async {
+            let mut ticker = tokio::time::interval(Duration::from_millis(1));
+            ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+            for k in 0..n {
+                ticker.tick().await;
+                let js = arm_state(&tests::ARM_JOINTS, k as u64);
+                s2.lock().unwrap().push(Instant::now());
+                let _ = ends.states.publish(js);
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        };
+        tokio::select! {
+            _ = receiver => {}
+            _ = sender => {}
+        }
+        let sent = sent.lock().unwrap();
+        let got = got.lock().unwrap();
+        let mut lat = Vec::new();
+        let mut missed = 0;
+        for (s, r) in sent.iter().zip(got.iter()) {
+            match r {
+                Some(r) => {
+                    let d = r.duration_since(*s).as_secs_f64();
+                    missed += (d > 1e-3) as usize;
+                    lat.push(d);
+                }
+                None => missed += 1,
+            }
+        }
+        lat.sort_by(|a, b| a.total_cmp(b));
+        (lat, missed, sent.len())
+    }
+}
+
+async fn bench_latency_ros2(seconds: f64) {
+    println!("latency, 1 kHz for {seconds} s over ROS 2 (RustDDS, UDP on loopback): JointState (sensor-data QoS) → Float64MultiArray (reliable)");
+    let (_c, _n, echo) = ros2_bench::echo(61);
+    let robot = ros2_bench::robot(61);
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let (lat, missed, n) =
+        ros2_bench::ping(&robot, seconds, |u| u.first().map(|k| *k as usize)).await;
+    let raw = print_latency("  raw ros2-client ping-pong", &lat, missed, n);
+    echo.abort();
+    drop(robot);
+
+    let a = ros2_bench::args(62);
+    let context = a.context().unwrap();
+    let mut node = a.node(&context, "", "policy_node").unwrap();
+    let topics = policy_node::ros2_front::Topics {
+        joint_states: "joint_states".into(),
+        target: "target".into(),
+        commands: "effort_controller/commands".into(),
+    };
+    let endpoints = policy_node::ros2_front::Endpoints::new(&mut node, &a, &topics).unwrap();
+    let mut watcher = policy_node::reload::PolicyWatcher::new(&shipped_policy());
+    let controller = policy_node::controller::Controller::new(
+        watcher.load().unwrap(),
+        ControllerConfig::default(),
+    )
+    .unwrap();
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    let task = tokio::spawn(async move {
+        policy_node::ros2_front::run(controller, watcher, endpoints, None, async move {
+            let _ = rx.await;
+        })
+        .await
+    });
+    // The policy's command for every state the robot will send, to recognize the answers.
+    let policy = Policy::read(&shipped_policy()).unwrap();
+    let mut e = policy.evaluator();
+    let mut expected = std::collections::HashMap::new();
+    for k in 0..(seconds * 1000.0) as usize {
+        let js = arm_state(&tests::ARM_JOINTS, k as u64);
+        let mut u = [0.0; 4];
+        e.control(&js.position, &js.velocity, &[0.25, 0.0, -0.3], &mut u)
+            .unwrap();
+        e.clamp(&mut u);
+        expected.insert(u.map(f64::to_bits), k);
+    }
+    let robot = ros2_bench::robot(62);
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let (lat, missed, n) = ros2_bench::ping(&robot, seconds, |u| {
+        let key: [u64; 4] = u
+            .iter()
+            .map(|x| x.to_bits())
+            .collect::<Vec<_>>()
+            .try_into()
+            .ok()?;
+        expected.get(&key).copied()
+    })
+    .await;
+    let with_node = print_latency("  through policy_node", &lat, missed, n);
+    let _ = tx.send(());
+    let counters = task.await.unwrap().unwrap();
+    println!(
+        "  policy_node adds {:+.0}% to the raw p50 round trip ({} states, {} bad)",
+        100.0 * (with_node / raw - 1.0),
+        counters.states,
+        counters.bad_states
+    );
+}
+
 fn bench_eval() {
     let policy = Policy::read(&shipped_policy()).expect("shipped policy");
     let mut e = policy.evaluator();
@@ -345,5 +571,8 @@ async fn main() {
     }
     if all || cli.part == "latency" {
         bench_latency(cli.seconds).await;
+    }
+    if all || cli.part == "latency-ros2" {
+        bench_latency_ros2(cli.seconds).await;
     }
 }
