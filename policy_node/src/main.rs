@@ -124,11 +124,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         let mut node = cli
             .ros2
             .node(&context, &cli.zenoh.namespace, "policy_node")?;
-        let topics = policy_node::ros2_front::Topics {
-            joint_states: msgs::topics::JOINT_STATES.into(),
-            target: msgs::topics::TARGET.into(),
-            commands: msgs::topics::commands(&cli.controller),
-        };
+        let topics = transport::ros2::TopicNames::new(&cli.controller);
         let endpoints = policy_node::ros2_front::Endpoints::new(&mut node, &cli.ros2, &topics)?;
         tracing::info!(
             "ROS 2 domain {}, node {}",

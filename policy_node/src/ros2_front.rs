@@ -22,13 +22,7 @@ use msgs::wire::{Float64MultiArray, JointState, PointStamped};
 use crate::controller::{Controller, Counters};
 use crate::reload::PolicyWatcher;
 
-/// Topic names (relative ones resolve in the node's namespace).
-#[derive(Debug, Clone)]
-pub struct Topics {
-    pub joint_states: String,
-    pub target: String,
-    pub commands: String,
-}
+pub use transport::ros2::TopicNames as Topics;
 
 /// The node's DDS endpoints.
 pub struct Endpoints {
@@ -40,41 +34,18 @@ pub struct Endpoints {
 impl Endpoints {
     /// Creates the topics, the two subscriptions and the command publisher on `node`.
     pub fn new(node: &mut Node, args: &Ros2Args, topics: &Topics) -> anyhow::Result<Endpoints> {
-        let topic = |node: &mut Node, name: &str, ty, qos| {
-            let name = args.topic_name(name)?;
-            node.create_topic(&name, ty, &qos)
-                .map_err(|e| anyhow::anyhow!("creating topic {name}: {e:?}"))
-        };
-        let t_states = topic(
-            node,
-            &topics.joint_states,
-            ros2::type_name::<JointState>(),
-            ros2::sensor_data(),
-        )?;
-        let t_target = topic(
-            node,
-            &topics.target,
-            ros2::type_name::<PointStamped>(),
-            ros2::target(),
-        )?;
-        let t_commands = topic(
-            node,
-            &topics.commands,
-            ros2::type_name::<Float64MultiArray>(),
-            ros2::commands(),
-        )?;
-        let err =
-            |what: &str, e: &dyn std::fmt::Debug| anyhow::anyhow!("creating the {what}: {e:?}");
+        let t = ros2::LoopTopics::new(node, args, topics)?;
+        let err = ros2::create_error;
         Ok(Endpoints {
             states: node
-                .create_subscription(&t_states, None)
-                .map_err(|e| err("joint state subscription", &e))?,
+                .create_subscription(&t.joint_states, None)
+                .map_err(|e| err("joint state subscription", e))?,
             targets: node
-                .create_subscription(&t_target, None)
-                .map_err(|e| err("target subscription", &e))?,
+                .create_subscription(&t.target, None)
+                .map_err(|e| err("target subscription", e))?,
             commands: node
-                .create_publisher(&t_commands, None)
-                .map_err(|e| err("command publisher", &e))?,
+                .create_publisher(&t.commands, None)
+                .map_err(|e| err("command publisher", e))?,
         })
     }
 }

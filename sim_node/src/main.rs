@@ -184,11 +184,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
     let result = if cli.transport == "ros2" {
         let context = cli.ros2.context()?;
         let mut node = cli.ros2.node(&context, &cli.zenoh.namespace, "sim_node")?;
-        let topics = sim_node::ros2_front::Topics {
-            joint_states: msgs::topics::JOINT_STATES.into(),
-            target: msgs::topics::TARGET.into(),
-            commands: msgs::topics::commands(&cli.controller),
-        };
+        let topics = transport::ros2::TopicNames::new(&cli.controller);
         let io = sim_node::ros2_front::Io::new(&mut node, &cli.ros2, &topics, &sim)?;
         tracing::info!(
             "ROS 2 domain {}, node {}",

@@ -20,13 +20,7 @@ use crate::clock::{now_nanos, Answer, Incoming, Payload, RunOptions, SimIo};
 use crate::sim::{CommandError, Report, Simulator};
 use crate::targets::TargetKind;
 
-/// Topic names (relative ones resolve in the node's namespace).
-#[derive(Debug, Clone)]
-pub struct Topics {
-    pub joint_states: String,
-    pub target: String,
-    pub commands: String,
-}
+pub use transport::ros2::TopicNames as Topics;
 
 /// The simulator's DDS endpoints.
 pub struct Io {
@@ -46,50 +40,27 @@ impl Io {
         topics: &Topics,
         sim: &Simulator,
     ) -> anyhow::Result<Io> {
-        let topic = |node: &mut Node, name: &str, ty, qos| {
-            let name = args.topic_name(name)?;
-            node.create_topic(&name, ty, &qos)
-                .map_err(|e| anyhow::anyhow!("creating topic {name}: {e:?}"))
-        };
-        let t_states = topic(
-            node,
-            &topics.joint_states,
-            ros2::type_name::<JointState>(),
-            ros2::sensor_data(),
-        )?;
-        let t_target = topic(
-            node,
-            &topics.target,
-            ros2::type_name::<PointStamped>(),
-            ros2::target(),
-        )?;
-        let t_commands = topic(
-            node,
-            &topics.commands,
-            ros2::type_name::<Float64MultiArray>(),
-            ros2::commands(),
-        )?;
-        let err =
-            |what: &str, e: &dyn std::fmt::Debug| anyhow::anyhow!("creating the {what}: {e:?}");
+        let t = ros2::LoopTopics::new(node, args, topics)?;
+        let err = ros2::create_error;
         let targets_in = if sim.script().uses_topic() {
             Some(
-                node.create_subscription(&t_target, None)
-                    .map_err(|e| err("target subscription", &e))?,
+                node.create_subscription(&t.target, None)
+                    .map_err(|e| err("target subscription", e))?,
             )
         } else {
             None
         };
         Ok(Io {
             states: node
-                .create_publisher(&t_states, None)
-                .map_err(|e| err("state publisher", &e))?,
+                .create_publisher(&t.joint_states, None)
+                .map_err(|e| err("state publisher", e))?,
             targets_out: node
-                .create_publisher(&t_target, None)
-                .map_err(|e| err("target publisher", &e))?,
+                .create_publisher(&t.target, None)
+                .map_err(|e| err("target publisher", e))?,
             targets_in,
             commands: node
-                .create_subscription(&t_commands, None)
-                .map_err(|e| err("command subscription", &e))?,
+                .create_subscription(&t.commands, None)
+                .map_err(|e| err("command subscription", e))?,
             bad_commands: BurstLog::new("bad command", Duration::from_secs(2)),
             bad_targets: BurstLog::new("bad target", Duration::from_secs(2)),
         })

@@ -27,20 +27,8 @@ fn args(domain: u16) -> Ros2Args {
     }
 }
 
-fn policy_topics() -> policy_node::ros2_front::Topics {
-    policy_node::ros2_front::Topics {
-        joint_states: msgs::topics::JOINT_STATES.into(),
-        target: msgs::topics::TARGET.into(),
-        commands: msgs::topics::commands(msgs::topics::DEFAULT_CONTROLLER),
-    }
-}
-
-fn sim_topics() -> sim_node::ros2_front::Topics {
-    sim_node::ros2_front::Topics {
-        joint_states: msgs::topics::JOINT_STATES.into(),
-        target: msgs::topics::TARGET.into(),
-        commands: msgs::topics::commands(msgs::topics::DEFAULT_CONTROLLER),
-    }
+fn topics() -> ros2::TopicNames {
+    ros2::TopicNames::new(msgs::topics::DEFAULT_CONTROLLER)
 }
 
 struct PolicyNode {
@@ -55,8 +43,7 @@ impl PolicyNode {
         let a = args(domain);
         let context = a.context().unwrap();
         let mut node = a.node(&context, "", "policy_node").unwrap();
-        let endpoints =
-            policy_node::ros2_front::Endpoints::new(&mut node, &a, &policy_topics()).unwrap();
+        let endpoints = policy_node::ros2_front::Endpoints::new(&mut node, &a, &topics()).unwrap();
         let mut watcher = PolicyWatcher::new(&shipped_policy());
         let controller = Controller::new(watcher.load().unwrap(), config).unwrap();
         let (tx, rx) = tokio::sync::oneshot::channel::<()>();
@@ -109,7 +96,7 @@ async fn run_sim(domain: u16, sim: Simulator, seconds: f64) -> Report {
     let a = args(domain);
     let context = a.context().unwrap();
     let mut node = a.node(&context, "", "sim_node").unwrap();
-    let io = sim_node::ros2_front::Io::new(&mut node, &a, &sim_topics(), &sim).unwrap();
+    let io = sim_node::ros2_front::Io::new(&mut node, &a, &topics(), &sim).unwrap();
     let options = RunOptions {
         lockstep: true,
         duration: Some(seconds),
@@ -173,36 +160,14 @@ impl Robot {
         let a = args(domain);
         let context = a.context().unwrap();
         let mut node = a.node(&context, "", "test_robot").unwrap();
-        let t = |node: &mut Node, name: &str, ty, qos| {
-            node.create_topic(&a.topic_name(name).unwrap(), ty, &qos)
-                .unwrap()
-        };
-        let t_states = t(
-            &mut node,
-            "joint_states",
-            ros2::type_name::<JointState>(),
-            ros2::sensor_data(),
-        );
-        let t_target = t(
-            &mut node,
-            "target",
-            ros2::type_name::<PointStamped>(),
-            ros2::target(),
-        );
-        let cmd = msgs::topics::commands(msgs::topics::DEFAULT_CONTROLLER);
-        let t_cmd = t(
-            &mut node,
-            &cmd,
-            ros2::type_name::<Float64MultiArray>(),
-            ros2::commands(),
-        );
+        let t = ros2::LoopTopics::new(&mut node, &a, &topics()).unwrap();
         Robot {
-            states: node.create_publisher(&t_states, None).unwrap(),
-            garbage_states: node.create_publisher(&t_states, None).unwrap(),
-            targets: node.create_publisher(&t_target, None).unwrap(),
-            commands: node.create_publisher(&t_cmd, None).unwrap(),
-            garbage_commands: node.create_publisher(&t_cmd, None).unwrap(),
-            heard: node.create_subscription(&t_cmd, None).unwrap(),
+            states: node.create_publisher(&t.joint_states, None).unwrap(),
+            garbage_states: node.create_publisher(&t.joint_states, None).unwrap(),
+            targets: node.create_publisher(&t.target, None).unwrap(),
+            commands: node.create_publisher(&t.commands, None).unwrap(),
+            garbage_commands: node.create_publisher(&t.commands, None).unwrap(),
+            heard: node.create_subscription(&t.commands, None).unwrap(),
             _node: node,
             _context: context,
         }

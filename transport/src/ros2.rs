@@ -12,8 +12,8 @@ use std::net::Ipv4Addr;
 use std::time::Duration;
 
 use anyhow::{bail, Context as _};
-use msgs::wire::RosMessage;
-use ros2_client::dds::rustdds::DomainParticipantBuilder;
+use msgs::wire::{Float64MultiArray, JointState, PointStamped, RosMessage};
+use ros2_client::dds::rustdds::{DomainParticipantBuilder, Topic};
 use ros2_client::qos::{Durability, History, QosProfile, Reliability, WhenFull};
 use ros2_client::{Context, MessageTypeName, Name, Node, NodeName, NodeOptions};
 
@@ -103,6 +103,62 @@ impl Ros2Args {
     }
 }
 
+/// The loop's three topic names (relative ones resolve in the node's namespace).
+#[derive(Debug, Clone)]
+pub struct TopicNames {
+    pub joint_states: String,
+    pub target: String,
+    pub commands: String,
+}
+
+impl TopicNames {
+    /// `joint_states`, `target`, `<controller>/commands`.
+    pub fn new(controller: &str) -> TopicNames {
+        TopicNames {
+            joint_states: msgs::topics::JOINT_STATES.into(),
+            target: msgs::topics::TARGET.into(),
+            commands: msgs::topics::commands(controller),
+        }
+    }
+}
+
+/// The loop's three topics on one node, each with its message type and QoS.
+pub struct LoopTopics {
+    pub joint_states: Topic,
+    pub target: Topic,
+    pub commands: Topic,
+}
+
+impl LoopTopics {
+    pub fn new(node: &mut Node, args: &Ros2Args, names: &TopicNames) -> anyhow::Result<LoopTopics> {
+        let topic = |node: &mut Node, name: &str, ty, qos| {
+            let name = args.topic_name(name)?;
+            node.create_topic(&name, ty, &qos)
+                .map_err(|e| anyhow::anyhow!("creating topic {name}: {e:?}"))
+        };
+        Ok(LoopTopics {
+            joint_states: topic(
+                node,
+                &names.joint_states,
+                type_name::<JointState>(),
+                sensor_data(),
+            )?,
+            target: topic(node, &names.target, type_name::<PointStamped>(), target())?,
+            commands: topic(
+                node,
+                &names.commands,
+                type_name::<Float64MultiArray>(),
+                commands(),
+            )?,
+        })
+    }
+}
+
+/// An endpoint-creation error with what was being created.
+pub fn create_error(what: &str, e: impl std::fmt::Debug) -> anyhow::Error {
+    anyhow::anyhow!("creating the {what}: {e:?}")
+}
+
 /// `a/b/c` (relative) or `/a/b/c` (absolute) as a ros2-client name.
 pub fn parse_name(name: &str) -> anyhow::Result<Name> {
     msgs::topics::check_name(name).context("topic name")?;
@@ -160,7 +216,6 @@ pub fn target() -> QosProfile {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use msgs::wire::{Float64MultiArray, JointState, PointStamped};
 
     #[test]
     fn type_names_are_the_rmw_names() {

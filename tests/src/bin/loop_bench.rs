@@ -329,31 +329,12 @@ mod ros2_bench {
         let a = args(domain);
         let context = a.context().unwrap();
         let mut node = a.node(&context, "", "bench_robot").unwrap();
-        let t_s = node
-            .create_topic(
-                &a.topic_name("joint_states").unwrap(),
-                ros2::type_name::<JointState>(),
-                &ros2::sensor_data(),
-            )
-            .unwrap();
-        let t_t = node
-            .create_topic(
-                &a.topic_name("target").unwrap(),
-                ros2::type_name::<msgs::wire::PointStamped>(),
-                &ros2::target(),
-            )
-            .unwrap();
-        let t_c = node
-            .create_topic(
-                &a.topic_name("effort_controller/commands").unwrap(),
-                ros2::type_name::<Float64MultiArray>(),
-                &ros2::commands(),
-            )
+        let t = ros2::LoopTopics::new(&mut node, &a, &ros2::TopicNames::new("effort_controller"))
             .unwrap();
         Ends {
-            states: node.create_publisher(&t_s, None).unwrap(),
-            targets: node.create_publisher(&t_t, None).unwrap(),
-            commands_in: node.create_subscription(&t_c, None).unwrap(),
+            states: node.create_publisher(&t.joint_states, None).unwrap(),
+            targets: node.create_publisher(&t.target, None).unwrap(),
+            commands_in: node.create_subscription(&t.commands, None).unwrap(),
             _node: node,
             _context: context,
         }
@@ -364,22 +345,12 @@ mod ros2_bench {
         let a = args(domain);
         let context = a.context().unwrap();
         let mut node = a.node(&context, "", "bench_echo").unwrap();
-        let t_s = node
-            .create_topic(
-                &a.topic_name("joint_states").unwrap(),
-                ros2::type_name::<JointState>(),
-                &ros2::sensor_data(),
-            )
+        let t = ros2::LoopTopics::new(&mut node, &a, &ros2::TopicNames::new("effort_controller"))
             .unwrap();
-        let t_c = node
-            .create_topic(
-                &a.topic_name("effort_controller/commands").unwrap(),
-                ros2::type_name::<Float64MultiArray>(),
-                &ros2::commands(),
-            )
-            .unwrap();
-        let sub: Subscription<JointState> = node.create_subscription(&t_s, None).unwrap();
-        let publisher: Publisher<Float64MultiArray> = node.create_publisher(&t_c, None).unwrap();
+        let sub: Subscription<JointState> =
+            node.create_subscription(&t.joint_states, None).unwrap();
+        let publisher: Publisher<Float64MultiArray> =
+            node.create_publisher(&t.commands, None).unwrap();
         let task = tokio::spawn(async move {
             let mut stream = std::pin::pin!(sub.async_stream());
             while let Some(item) = stream.next().await {
@@ -474,11 +445,7 @@ async fn bench_latency_ros2(seconds: f64) {
     let a = ros2_bench::args(62);
     let context = a.context().unwrap();
     let mut node = a.node(&context, "", "policy_node").unwrap();
-    let topics = policy_node::ros2_front::Topics {
-        joint_states: "joint_states".into(),
-        target: "target".into(),
-        commands: "effort_controller/commands".into(),
-    };
+    let topics = transport::ros2::TopicNames::new("effort_controller");
     let endpoints = policy_node::ros2_front::Endpoints::new(&mut node, &a, &topics).unwrap();
     let mut watcher = policy_node::reload::PolicyWatcher::new(&shipped_policy());
     let controller = policy_node::controller::Controller::new(
