@@ -153,8 +153,10 @@ pub struct Controller {
     v: Vec<f64>,
     state_at: Option<Instant>,
     state_seq: Option<u64>,
-    /// The last valid state as received, for re-reading after a policy swap.
-    last_msg: Option<JointState>,
+    /// The last valid state's positions and velocities in its own order (`names`), kept in
+    /// reused buffers so a policy swap can re-read it without a copy of every message.
+    raw_q: Vec<f64>,
+    raw_v: Vec<f64>,
     target: Option<[f64; 3]>,
     u: Vec<f64>,
     last: Vec<f64>,
@@ -208,7 +210,8 @@ impl Controller {
             v: vec![0.0; n],
             state_at: None,
             state_seq: None,
-            last_msg: None,
+            raw_q: Vec::new(),
+            raw_v: Vec::new(),
             target: None,
             u: vec![0.0; m],
             last: vec![0.0; m],
@@ -285,10 +288,10 @@ impl Controller {
                 self.counters.states += 1;
                 self.state_at = Some(now);
                 self.state_seq = seq;
-                match &mut self.last_msg {
-                    Some(m) => m.clone_from(msg),
-                    None => self.last_msg = Some(msg.clone()),
-                }
+                self.raw_q.clear();
+                self.raw_q.extend_from_slice(&msg.position);
+                self.raw_v.clear();
+                self.raw_v.extend_from_slice(&msg.velocity);
                 Ok(())
             }
             Err(e) => {
@@ -489,7 +492,7 @@ impl Controller {
         }
         self.eval = Evaluator::new(Arc::new(policy));
         self.out_index = out_index;
-        self.names.clear();
+        let names = std::mem::take(&mut self.names);
         self.index.clear();
         self.q = vec![0.0; n];
         self.v = vec![0.0; n];
@@ -497,11 +500,18 @@ impl Controller {
         self.last = last;
         // Re-read the last state through the new policy's joint mapping, so the very next
         // command runs the new policy; if it does not fit, wait for a state that does.
-        if let Some(msg) = self.last_msg.take() {
+        if self.state_at.is_some() {
+            let msg = JointState {
+                name: names,
+                position: std::mem::take(&mut self.raw_q),
+                velocity: std::mem::take(&mut self.raw_v),
+                ..JointState::default()
+            };
             if self.read_state(&msg).is_err() {
                 self.state_at = None;
             }
-            self.last_msg = Some(msg);
+            self.raw_q = msg.position;
+            self.raw_v = msg.velocity;
         }
         Ok(())
     }

@@ -39,6 +39,30 @@ pub fn target(p: [f64; 3]) -> msgs::wire::PointStamped {
     }
 }
 
+/// The arm simulator the closed-loop tests use: a slow drag (10 s a lap), a jump every 2.5 s.
+pub fn arm_sim(segments: Vec<(sim_node::targets::TargetKind, f64)>) -> Simulator {
+    Simulator::new(
+        sim_node::sim::SimTask::arm(),
+        sim_node::sim::SimConfig::default(),
+        segments,
+        sim_node::sim::DragOverrides {
+            period: 10.0,
+            interval: 2.5,
+            ..sim_node::sim::DragOverrides::default()
+        },
+    )
+    .expect("arm simulator")
+}
+
+/// The controller settings of the lockstep tests: the watchdog only matters when states stop;
+/// under a loaded test machine a slow simulator must not look like a dead robot.
+pub fn lockstep_config() -> ControllerConfig {
+    ControllerConfig {
+        timeout: Some(Duration::from_secs(2)),
+        ..ControllerConfig::default()
+    }
+}
+
 /// The policy the project ships (`policies/arm.safetensors`).
 pub fn shipped_policy() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../policies/arm.safetensors")

@@ -8,9 +8,11 @@ use msgs::wire::{Float64MultiArray, JointState, PointStamped};
 use policy_node::controller::{Controller, ControllerConfig, Counters};
 use policy_node::reload::PolicyWatcher;
 use sim_node::clock::RunOptions;
-use sim_node::sim::{DragOverrides, Report, SimConfig, SimTask, Simulator};
+use sim_node::sim::{Report, Simulator};
 use sim_node::targets::TargetKind;
-use tests::{joint_state, shipped_policy, target, with_limit, ARM_JOINTS};
+use tests::{
+    arm_sim, joint_state, lockstep_config, shipped_policy, target, with_limit, ARM_JOINTS,
+};
 use transport::ros2::{self, Ros2Args};
 use transport::ros2_client::{Context, Node};
 
@@ -69,27 +71,6 @@ impl PolicyNode {
             .unwrap()
             .unwrap()
     }
-}
-
-fn lockstep_config() -> ControllerConfig {
-    ControllerConfig {
-        timeout: Some(Duration::from_secs(2)),
-        ..ControllerConfig::default()
-    }
-}
-
-fn arm_sim(segments: Vec<(TargetKind, f64)>) -> Simulator {
-    Simulator::new(
-        SimTask::arm(),
-        SimConfig::default(),
-        segments,
-        DragOverrides {
-            period: 10.0,
-            interval: 2.5,
-            ..DragOverrides::default()
-        },
-    )
-    .unwrap()
 }
 
 async fn run_sim(domain: u16, sim: Simulator, seconds: f64) -> Report {

@@ -12,8 +12,8 @@ use policy_node::controller::{ControllerConfig, Counters};
 use sim_node::sim::{DragOverrides, Report, SimConfig, SimTask, Simulator};
 use sim_node::targets::TargetKind;
 use tests::{
-    free_port, joint_state, keys, run_sim_lockstep, session, shipped_policy, start_policy, target,
-    ARM_JOINTS,
+    arm_sim, free_port, joint_state, keys, lockstep_config, run_sim_lockstep, session,
+    shipped_policy, start_policy, target, ARM_JOINTS,
 };
 use transport::Seq;
 
@@ -22,29 +22,6 @@ use transport::Seq;
 const DRAG_MEAN: f64 = 0.04;
 const DRAG_WORST: f64 = 0.08;
 const REACH_TIME: f64 = 2.0;
-
-fn arm_sim(segments: Vec<(TargetKind, f64)>) -> Simulator {
-    Simulator::new(
-        SimTask::arm(),
-        SimConfig::default(),
-        segments,
-        DragOverrides {
-            period: 10.0,
-            interval: 2.5,
-            ..DragOverrides::default()
-        },
-    )
-    .unwrap()
-}
-
-/// The lockstep controller's watchdog only matters when states stop; under a loaded test
-/// machine a slow simulator must not look like a dead robot.
-fn lockstep_config() -> ControllerConfig {
-    ControllerConfig {
-        timeout: Some(Duration::from_secs(2)),
-        ..ControllerConfig::default()
-    }
-}
 
 /// The shipped policy and `sim` in lockstep for `seconds`, under namespace `ns`.
 async fn lockstep_loop(ns: &str, sim: Simulator, seconds: f64) -> (Report, Counters) {
