@@ -12,8 +12,9 @@ use std::net::Ipv4Addr;
 use std::time::Duration;
 
 use anyhow::{bail, Context as _};
+use msgs::topics::{NodeScope, RemapRule};
 use msgs::wire::{Float64MultiArray, JointState, PointStamped, RosMessage};
-use ros2_client::dds::rustdds::{DomainParticipantBuilder, Topic};
+use ros2_client::dds::rustdds::{DomainParticipantBuilder, Topic, TopicDescription as _};
 use ros2_client::qos::{Durability, History, QosProfile, Reliability, WhenFull};
 use ros2_client::{Context, MessageTypeName, Name, Node, NodeName, NodeOptions};
 
@@ -87,20 +88,36 @@ impl Ros2Args {
             .map_err(|e| anyhow::anyhow!("creating ROS 2 node {ns}/{name}: {e:?}"))
     }
 
-    /// The ROS 2 name of `topic` (relative names resolve in the node's namespace), after
-    /// remapping.
-    pub fn topic_name(&self, topic: &str) -> anyhow::Result<Name> {
-        let mut resolved = topic.to_string();
-        for rule in &self.remap {
-            let Some((from, to)) = rule.split_once(":=") else {
-                bail!("--remap {rule:?}: expected FROM:=TO");
-            };
-            if from.trim_matches('/') == topic.trim_matches('/') {
-                resolved = to.to_string();
-            }
-        }
-        parse_name(&resolved)
+    /// The remapping rules of `--remap`, parsed.
+    pub fn remap_rules(&self) -> anyhow::Result<Vec<RemapRule>> {
+        self.remap
+            .iter()
+            .map(|r| RemapRule::parse(r).with_context(|| format!("--remap {r:?}")))
+            .collect()
     }
+
+    /// The fully qualified ROS 2 name of `topic` for `node`, resolved as rcl resolves it
+    /// (expanded in the node's namespace, then the first matching `--remap` rule), and the
+    /// absolute ros2-client `Name` for it.
+    ///
+    /// ros2-client 0.12.1 expands a *relative* `Name` itself by writing `rt`, the node's
+    /// namespace, and then a `/`: in the root namespace that gives `rt//joint_states`, a topic
+    /// no other ROS 2 implementation uses. So the name is resolved here and handed over
+    /// absolute, which ros2-client maps to `rt` + the name (`rt/joint_states`).
+    pub fn topic_name(&self, node: &Node, topic: &str) -> anyhow::Result<(String, Name)> {
+        let scope = node_scope(node)?;
+        let full = scope
+            .resolve(topic, &self.remap_rules()?)
+            .with_context(|| format!("topic {topic:?} of node {}", node.fully_qualified_name()))?;
+        Ok((full.clone(), absolute_name(&full)?))
+    }
+}
+
+/// The name and namespace of a ros2-client node, for name resolution.
+pub fn node_scope(node: &Node) -> anyhow::Result<NodeScope> {
+    let fqn = node.fully_qualified_name();
+    let base = fqn.rsplit('/').next().unwrap_or_default();
+    NodeScope::new(node.namespace(), base).with_context(|| format!("node name {fqn:?}"))
 }
 
 /// The loop's three topic names (relative ones resolve in the node's namespace).
@@ -131,21 +148,24 @@ pub struct LoopTopics {
 
 impl LoopTopics {
     pub fn new(node: &mut Node, args: &Ros2Args, names: &TopicNames) -> anyhow::Result<LoopTopics> {
-        let topic = |node: &mut Node, name: &str, ty, qos| {
-            let name = args.topic_name(name)?;
-            node.create_topic(&name, ty, &qos)
-                .map_err(|e| anyhow::anyhow!("creating topic {name}: {e:?}"))
-        };
         Ok(LoopTopics {
-            joint_states: topic(
+            joint_states: create_topic(
                 node,
+                args,
                 &names.joint_states,
                 type_name::<JointState>(),
                 sensor_data(),
             )?,
-            target: topic(node, &names.target, type_name::<PointStamped>(), target())?,
-            commands: topic(
+            target: create_topic(
                 node,
+                args,
+                &names.target,
+                type_name::<PointStamped>(),
+                target(),
+            )?,
+            commands: create_topic(
+                node,
+                args,
                 &names.commands,
                 type_name::<Float64MultiArray>(),
                 commands(),
@@ -154,26 +174,39 @@ impl LoopTopics {
     }
 }
 
+/// The DDS topic for `name` (resolved with [`Ros2Args::topic_name`]) on `node`, checked to carry
+/// exactly the DDS name rcl gives it: `rt` + the fully qualified name.
+pub fn create_topic(
+    node: &mut Node,
+    args: &Ros2Args,
+    name: &str,
+    ty: MessageTypeName,
+    qos: QosProfile,
+) -> anyhow::Result<Topic> {
+    let (full, name) = args.topic_name(node, name)?;
+    let topic = node
+        .create_topic(&name, ty, &qos)
+        .map_err(|e| anyhow::anyhow!("creating topic {full}: {e:?}"))?;
+    let want = msgs::topics::dds_topic_name(&full)?;
+    let got = topic.name();
+    if got != want {
+        bail!("ros2-client named topic {full} {got:?} on DDS, not {want:?}");
+    }
+    tracing::debug!("ROS 2 topic {full} is DDS topic {got}");
+    Ok(topic)
+}
+
 /// An endpoint-creation error with what was being created.
 pub fn create_error(what: &str, e: impl std::fmt::Debug) -> anyhow::Error {
     anyhow::anyhow!("creating the {what}: {e:?}")
 }
 
-/// `a/b/c` (relative) or `/a/b/c` (absolute) as a ros2-client name.
-pub fn parse_name(name: &str) -> anyhow::Result<Name> {
-    msgs::topics::check_name(name).context("topic name")?;
-    let absolute = name.starts_with('/');
-    let trimmed = name.trim_matches('/');
-    let (ns, base) = match trimmed.rsplit_once('/') {
-        Some((ns, base)) => (ns, base),
-        None => ("", trimmed),
-    };
-    let ns = match (absolute, ns.is_empty()) {
-        (true, true) => "/".to_string(),
-        (true, false) => format!("/{ns}"),
-        (false, _) => ns.to_string(),
-    };
-    Name::new(&ns, base).map_err(|e| anyhow::anyhow!("topic name {name:?}: {e:?}"))
+/// A fully qualified name (`/a/b/c`) as an absolute ros2-client `Name`.
+pub fn absolute_name(full: &str) -> anyhow::Result<Name> {
+    msgs::topics::check_fully_qualified(full).context("topic name")?;
+    let (ns, base) = full.rsplit_once('/').unwrap_or(("", full));
+    let ns = if ns.is_empty() { "/" } else { ns };
+    Name::new(ns, base).map_err(|e| anyhow::anyhow!("topic name {full:?}: {e:?}"))
 }
 
 /// The ROS 2 type name of a message, as `MessageTypeName` (`sensor_msgs/msg/JointState` →
@@ -243,21 +276,69 @@ mod tests {
     }
 
     #[test]
-    fn names_resolve_and_remap() {
-        let a = args(&["joint_states:=/robot/joint_states"]);
-        assert_eq!(
-            a.topic_name("joint_states").unwrap().to_string(),
-            "/robot/joint_states"
-        );
-        assert!(!a.topic_name("target").unwrap().is_absolute());
-        let n = a.topic_name("effort_controller/commands").unwrap();
-        assert_eq!(n.to_string(), "effort_controller/commands");
-        assert!(args(&["nonsense"]).topic_name("target").is_err());
-        assert!(parse_name("a//b").is_err());
+    fn remap_rules_parse_and_bad_ones_are_refused() {
+        let a = args(&["joint_states:=/robot/joint_states", "policy_node:target:=t"]);
+        let rules = a.remap_rules().unwrap();
+        assert_eq!(rules[0].to, "/robot/joint_states");
+        assert_eq!(rules[1].node.as_deref(), Some("policy_node"));
+        let e = args(&["nonsense"]).remap_rules().unwrap_err();
+        assert!(format!("{e:#}").contains("--remap"), "{e:#}");
+        assert!(absolute_name("a//b").is_err());
+        assert!(absolute_name("relative").is_err());
+        assert_eq!(absolute_name("/a/b/c").unwrap().to_string(), "/a/b/c");
         assert_eq!(a.domain().unwrap(), 3);
         let mut bad = args(&[]);
         bad.domain_id = Some(250);
         assert!(bad.domain().is_err());
+    }
+
+    /// Every case of the naming table through a real ros2-client node: the DDS topic name
+    /// ros2-client creates is `rt` + the fully qualified name (before the fix, a relative name
+    /// in the root namespace became `rt//joint_states`). Opens a DDS participant: run inside a
+    /// private network namespace, as CI does.
+    #[test]
+    fn dds_topic_names_are_the_ones_rcl_produces() {
+        let context = args(&[]).context().unwrap();
+        for (name, ns, node_name, remap, want) in msgs::topics::RESOLUTION_CASES {
+            let mut a = args(remap);
+            a.node_name = Some(node_name.to_string());
+            let mut node = a.node(&context, ns, "unused").unwrap();
+            let topic = create_topic(
+                &mut node,
+                &a,
+                name,
+                type_name::<JointState>(),
+                sensor_data(),
+            )
+            .unwrap_or_else(|e| panic!("{name:?} in {ns:?} with {remap:?}: {e:#}"));
+            assert_eq!(
+                topic.name(),
+                format!("rt{want}"),
+                "{name:?} in {ns:?} ({node_name}) with {remap:?}"
+            );
+        }
+        // The loop's own topics in the root namespace, as both nodes create them.
+        let a = args(&[]);
+        let mut node = a.node(&context, "", "policy_node").unwrap();
+        let t = LoopTopics::new(&mut node, &a, &TopicNames::new("effort_controller")).unwrap();
+        assert_eq!(t.joint_states.name(), "rt/joint_states");
+        assert_eq!(t.target.name(), "rt/target");
+        assert_eq!(t.commands.name(), "rt/effort_controller/commands");
+        let mut node = a.node(&context, "robot1", "sim_node").unwrap();
+        let t = LoopTopics::new(&mut node, &a, &TopicNames::new("effort_controller")).unwrap();
+        assert_eq!(t.joint_states.name(), "rt/robot1/joint_states");
+        assert_eq!(t.commands.name(), "rt/robot1/effort_controller/commands");
+        // ros2-client's own mapping of a relative name in the root namespace, which the
+        // resolution above avoids: if this ever changes, the workaround can go.
+        let relative = Name::new("", "joint_states").unwrap();
+        let raw = node_in_root(&context)
+            .create_topic(&relative, type_name::<JointState>(), &sensor_data())
+            .unwrap();
+        assert_eq!(raw.name(), "rt//joint_states");
+    }
+
+    fn node_in_root(context: &Context) -> Node {
+        args(&[]).node(context, "/", "raw").unwrap()
     }
 
     #[test]

@@ -1,0 +1,498 @@
+//! Our ROS 2 front ends against an independent DDS implementation: a ROS 2 peer on Eclipse
+//! Cyclone DDS (`tests/python/ros2_peer.py`, the `cyclonedds` Python binding, message types
+//! declared there from the `.msg` files with rmw's DDS type names), on loopback, one ROS 2 domain
+//! per test. The nodes run in this process exactly as their `main` builds them from the command
+//! line (`--transport ros2` options parsed by the same clap arguments).
+//!
+//! 1. the peer is the robot: states and a target in, commands out, equal to 1e-12 to
+//!    `msgs::policy`'s evaluation of the same state; root and nested namespace, the peer's state
+//!    writer reliable and best effort;
+//! 2. the peer is the controller: `sim_node` in lockstep publishes states the peer decodes, and
+//!    applies the peer's commands (replayed here on a second simulator, bit for bit);
+//! 3. bad states from the peer are counted, nothing panics, the loop recovers;
+//! 4. the ROS 2 graph: the peer reads both nodes' names and namespaces from `ros_discovery_info`
+//!    and maps our DDS writers and readers to them, as `ros2 node list` and `ros2 topic info -v`
+//!    do.
+//!
+//! Without `python3` and `cyclonedds` (`pip install cyclonedds`) the suite says it was skipped
+//! and passes; under CI (`CI` set) that is a failure. `cargo test -p tests --test ros2_interop
+//! -- --nocapture` prints the figures.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use clap::Parser;
+use policy_node::controller::{Controller, ControllerConfig, Counters};
+use policy_node::reload::PolicyWatcher;
+use serde::Deserialize;
+use sim_node::clock::RunOptions;
+use sim_node::sim::Report;
+use sim_node::targets::TargetKind;
+use tests::{arm_sim, shipped_policy, with_limit, ARM_JOINTS};
+use transport::ros2::{self, Ros2Args};
+use transport::ros2_client::{Context, Node};
+use transport::ZenohArgs;
+
+/// The ROS 2 part of either node's command line.
+#[derive(Parser)]
+struct NodeCli {
+    #[command(flatten)]
+    zenoh: ZenohArgs,
+    #[command(flatten)]
+    ros2: Ros2Args,
+}
+
+fn cli(line: &[&str]) -> NodeCli {
+    NodeCli::parse_from(std::iter::once("node").chain(line.iter().copied()))
+}
+
+fn peer_script() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("python/ros2_peer.py")
+}
+
+/// Whether the peer can run; if not, says so (and fails under CI).
+fn peer_ready() -> bool {
+    let ok = Command::new("python3")
+        .args(["-c", "import cyclonedds.domain"])
+        .output()
+        .map(|o| o.status.success())
+        .unwrap_or(false);
+    if !ok {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "CI must install the Python package cyclonedds (the ROS 2 interop suite needs it)"
+        );
+        eprintln!(
+            "skipped: the ROS 2 interop suite needs python3 with cyclonedds \
+             (python3 -m pip install cyclonedds)"
+        );
+    }
+    ok
+}
+
+/// Runs the peer in `mode` with `args` (blocking, in a thread) and parses its JSON answer.
+async fn peer<T: for<'de> Deserialize<'de> + Send + 'static>(mode: &str, args: Vec<String>) -> T {
+    let mut cmd = Command::new("python3");
+    cmd.arg(peer_script())
+        .arg(mode)
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit());
+    let out = tokio::task::spawn_blocking(move || cmd.output())
+        .await
+        .unwrap()
+        .expect("python3 runs");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "ros2_peer.py {mode} failed ({}): {text}",
+        out.status
+    );
+    serde_json::from_str(text.trim()).unwrap_or_else(|e| panic!("ros2_peer.py {mode}: {e}: {text}"))
+}
+
+fn strings(v: &[&str]) -> Vec<String> {
+    v.iter().map(|s| s.to_string()).collect()
+}
+
+/// `policy_node --transport ros2` in this process: the same calls as its `main`.
+struct PolicyNode {
+    stop: tokio::sync::oneshot::Sender<()>,
+    handle: tokio::task::JoinHandle<anyhow::Result<Counters>>,
+    node: Node,
+    _context: Context,
+}
+
+impl PolicyNode {
+    fn start(line: &[&str]) -> PolicyNode {
+        let cli = cli(line);
+        let context = cli.ros2.context().unwrap();
+        let mut node = cli
+            .ros2
+            .node(&context, &cli.zenoh.namespace, "policy_node")
+            .unwrap();
+        let topics = ros2::TopicNames::new(msgs::topics::DEFAULT_CONTROLLER);
+        let endpoints =
+            policy_node::ros2_front::Endpoints::new(&mut node, &cli.ros2, &topics).unwrap();
+        let mut watcher = PolicyWatcher::new(&shipped_policy());
+        // The watchdog must not interleave safe commands with the answers being compared: the
+        // peer sends one state at a time and waits for its answer, possibly slowly under load.
+        let config = ControllerConfig {
+            timeout: Some(Duration::from_secs(600)),
+            ..ControllerConfig::default()
+        };
+        let controller = Controller::new(watcher.load().unwrap(), config).unwrap();
+        let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+        let handle = tokio::spawn(async move {
+            let stop = async move {
+                let _ = rx.await;
+            };
+            policy_node::ros2_front::run(controller, watcher, endpoints, None, stop).await
+        });
+        PolicyNode {
+            stop: tx,
+            handle,
+            node,
+            _context: context,
+        }
+    }
+
+    async fn stop(self) -> Counters {
+        let _ = self.stop.send(());
+        tokio::time::timeout(Duration::from_secs(10), self.handle)
+            .await
+            .expect("policy node stops")
+            .unwrap()
+            .expect("policy node ran without error")
+    }
+}
+
+#[derive(Deserialize)]
+struct Pair {
+    q: Vec<f64>,
+    v: Vec<f64>,
+    u: Option<Vec<f64>>,
+}
+
+#[derive(Deserialize)]
+struct RobotRun {
+    target: [f64; 3],
+    pairs: Vec<Pair>,
+    #[serde(default)]
+    answered_bad: std::collections::BTreeMap<String, u64>,
+}
+
+/// Answered pairs, and the largest difference from the Rust evaluator over them.
+fn agreement(run: &RobotRun) -> (usize, f64) {
+    let policy = msgs::policy::Policy::read(&shipped_policy()).unwrap();
+    let mut ev = policy.evaluator();
+    let (mut answered, mut worst) = (0, 0.0f64);
+    for p in &run.pairs {
+        let Some(u) = &p.u else { continue };
+        answered += 1;
+        let mut want = vec![0.0; 4];
+        ev.control(&p.q, &p.v, &run.target, &mut want).unwrap();
+        ev.clamp(&mut want);
+        assert_eq!(u.len(), want.len());
+        for (a, b) in u.iter().zip(&want) {
+            worst = worst.max((a - b).abs());
+        }
+    }
+    (answered, worst)
+}
+
+async fn robot_case(domain: u16, namespace: &str, reliability: &str) {
+    if !peer_ready() {
+        return;
+    }
+    let d = domain.to_string();
+    let node = PolicyNode::start(&["--ros-domain-id", &d, "--namespace", namespace]);
+    let run: RobotRun = peer(
+        "robot",
+        strings(&[
+            "--domain",
+            &d,
+            "--namespace",
+            namespace,
+            "--reliability",
+            reliability,
+            "--count",
+            "200",
+        ]),
+    )
+    .await;
+    let counters = node.stop().await;
+    let (answered, worst) = agreement(&run);
+    println!(
+        "robot peer on Cyclone DDS, namespace {namespace:?}, state writer {reliability}: {answered}/{} \
+         states answered, max |u - msgs::policy| = {worst:.1e}; policy_node counters {counters:?}",
+        run.pairs.len()
+    );
+    assert_eq!(run.pairs.len(), 200);
+    // Best effort may lose a sample on a loaded machine; the peer then times out on that one.
+    assert!(answered >= 190, "only {answered}/200 states answered");
+    assert!(
+        worst <= 1e-12,
+        "commands differ from the policy by {worst:e}"
+    );
+    assert_eq!(counters.bad_states, 0);
+    assert!(counters.targets >= 1);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cyclone_robot_root_namespace_best_effort() {
+    robot_case(61, "", "best_effort").await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cyclone_robot_root_namespace_reliable() {
+    robot_case(62, "", "reliable").await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cyclone_robot_nested_namespace_best_effort() {
+    robot_case(63, "robot1/left_arm", "best_effort").await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cyclone_robot_nested_namespace_reliable() {
+    robot_case(64, "/robot1", "reliable").await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cyclone_robot_remapped_topics() {
+    if !peer_ready() {
+        return;
+    }
+    // The peer publishes in /fleet; our node sits in the root namespace and is remapped there.
+    let node = PolicyNode::start(&[
+        "--ros-domain-id",
+        "65",
+        "--remap",
+        "joint_states:=/fleet/joint_states",
+        "--remap",
+        "/target:=fleet/target",
+        "--remap",
+        "policy_node:effort_controller/commands:=/fleet/effort_controller/commands",
+    ]);
+    let run: RobotRun = peer(
+        "robot",
+        strings(&["--domain", "65", "--namespace", "fleet", "--count", "50"]),
+    )
+    .await;
+    let counters = node.stop().await;
+    let (answered, worst) = agreement(&run);
+    println!(
+        "robot peer in /fleet, policy_node remapped from /: {answered}/{} answered, max diff \
+         {worst:.1e}",
+        run.pairs.len()
+    );
+    assert!(answered >= 45, "only {answered}/50 states answered");
+    assert!(worst <= 1e-12);
+    assert_eq!(counters.bad_states, 0);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cyclone_robot_bad_states_are_counted_and_the_loop_recovers() {
+    if !peer_ready() {
+        return;
+    }
+    let node = PolicyNode::start(&["--ros-domain-id", "66"]);
+    let run: RobotRun = peer("bad", strings(&["--domain", "66", "--count", "30"])).await;
+    let counters = node.stop().await;
+    let (answered, worst) = agreement(&run);
+    println!(
+        "bad input from the Cyclone peer: {counters:?}; bad states answered {:?}; afterwards \
+         {answered}/{} good states answered, max diff {worst:.1e}",
+        run.answered_bad,
+        run.pairs.len()
+    );
+    // Each kind of bad state was sent 30 times, 20 ms apart, best effort: each must be
+    // refused and counted (allowing for a rare lost sample).
+    assert!(counters.non_finite >= 54, "{counters:?}");
+    assert!(counters.unknown_joints >= 27, "{counters:?}");
+    assert!(counters.missing_joints >= 54, "{counters:?}");
+    assert!(counters.wrong_lengths >= 54, "{counters:?}");
+    assert!(counters.bad_targets >= 1, "the NaN target was not counted");
+    // A refused state is not answered (the watchdog is far away in this test).
+    assert!(
+        run.answered_bad.values().all(|&n| n == 0),
+        "{:?}",
+        run.answered_bad
+    );
+    assert!(answered >= 28, "the loop did not recover: {answered}/30");
+    assert!(worst <= 1e-12);
+}
+
+#[derive(Deserialize)]
+struct SeenState {
+    stamp: [i64; 2],
+    name: Vec<String>,
+    position: Vec<f64>,
+    velocity: Vec<f64>,
+    effort: Vec<f64>,
+    u: Vec<f64>,
+}
+
+#[derive(Deserialize)]
+struct ControllerRun {
+    states: Vec<SeenState>,
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cyclone_controller_drives_sim_node() {
+    if !peer_ready() {
+        return;
+    }
+    let seconds = 2.0;
+    let peer_run = tokio::spawn(peer::<ControllerRun>(
+        "controller",
+        strings(&["--domain", "67", "--seconds", "60"]),
+    ));
+    let cli = cli(&["--ros-domain-id", "67"]);
+    let context = cli.ros2.context().unwrap();
+    let mut node = cli
+        .ros2
+        .node(&context, &cli.zenoh.namespace, "sim_node")
+        .unwrap();
+    let sim = arm_sim(vec![(TargetKind::Fixed, seconds)]);
+    let topics = ros2::TopicNames::new(msgs::topics::DEFAULT_CONTROLLER);
+    let io = sim_node::ros2_front::Io::new(&mut node, &cli.ros2, &topics, &sim).unwrap();
+    let options = RunOptions {
+        lockstep: true,
+        duration: Some(seconds),
+        timeout: Duration::from_secs(30),
+        republish: Duration::from_millis(50),
+    };
+    let report: Report = with_limit(
+        Duration::from_secs(120),
+        sim_node::ros2_front::run(sim, io, &options),
+    )
+    .await
+    .expect("sim_node runs in lockstep with the Cyclone controller");
+    let run = peer_run.await.unwrap();
+    drop(node);
+
+    // Replay the peer's commands on a second simulator: every state the peer decoded must be
+    // the simulator's state at that step, and each state's efforts the previous command.
+    let mut replay = arm_sim(vec![(TargetKind::Fixed, seconds)]);
+    let mut still = arm_sim(vec![(TargetKind::Fixed, seconds)]);
+    let steps = report.steps as usize;
+    assert!(
+        run.states.len() >= steps,
+        "{} of {steps} states seen",
+        run.states.len()
+    );
+    let mut worst = 0.0f64;
+    let mut previous: Option<Vec<f64>> = None;
+    for (k, s) in run.states.iter().take(steps).enumerate() {
+        let want = replay.joint_state();
+        assert_eq!(
+            [
+                i64::from(want.header.stamp.sec),
+                i64::from(want.header.stamp.nanosec)
+            ],
+            s.stamp,
+            "state {k}: stamps"
+        );
+        assert_eq!(s.name, ARM_JOINTS, "state {k}: joint names");
+        for (a, b) in s
+            .position
+            .iter()
+            .chain(&s.velocity)
+            .zip(want.position.iter().chain(&want.velocity))
+        {
+            worst = worst.max((a - b).abs());
+        }
+        if let Some(u) = &previous {
+            assert_eq!(
+                &s.effort, u,
+                "state {k}: the effort is the last command applied"
+            );
+        }
+        replay.command_values(&s.u).unwrap();
+        previous = Some(replay.joint_state().effort);
+        replay.advance();
+        still.command_values(&[0.0; 4]).unwrap();
+        still.advance();
+    }
+    let moved = replay
+        .positions()
+        .iter()
+        .zip(still.positions())
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    println!(
+        "Cyclone controller drove sim_node: {steps} steps, {} states decoded, max |state - \
+         replay| = {worst:.1e}, arm {moved:.3} rad away from the uncommanded arm; commands \
+         {:?}",
+        run.states.len(),
+        report.commands
+    );
+    assert_eq!(report.steps, 100);
+    assert!(
+        worst <= 1e-12,
+        "decoded states differ from the simulator by {worst:e}"
+    );
+    assert!(
+        moved > 0.05,
+        "the arm did not move as commanded ({moved} rad)"
+    );
+    assert_eq!(report.commands.rejected(), 0);
+}
+
+#[derive(Deserialize, Debug)]
+struct GraphNode {
+    namespace: String,
+    name: String,
+    writers: Vec<String>,
+    readers: Vec<String>,
+}
+
+#[derive(Deserialize)]
+struct Graph {
+    nodes: Vec<GraphNode>,
+    gid_length: usize,
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cyclone_reads_our_nodes_from_ros_discovery_info() {
+    if !peer_ready() {
+        return;
+    }
+    let policy = PolicyNode::start(&["--ros-domain-id", "68", "--namespace", "robot1"]);
+    let cli = cli(&["--ros-domain-id", "68", "--node-name", "arm_sim"]);
+    let context = cli.ros2.context().unwrap();
+    let mut sim_node = cli.ros2.node(&context, "", "sim_node").unwrap();
+    let sim = arm_sim(vec![(TargetKind::Fixed, 1.0)]);
+    let topics = ros2::TopicNames::new(msgs::topics::DEFAULT_CONTROLLER);
+    let _io = sim_node::ros2_front::Io::new(&mut sim_node, &cli.ros2, &topics, &sim).unwrap();
+    let graph: Graph = peer(
+        "graph",
+        strings(&[
+            "--domain",
+            "68",
+            "--seconds",
+            "20",
+            "--expect",
+            "/robot1/policy_node",
+            "--expect",
+            "/arm_sim",
+        ]),
+    )
+    .await;
+    let ours = policy.node.fully_qualified_name();
+    let _ = policy.stop().await;
+    println!(
+        "ros_discovery_info as Cyclone reads it (Gid of {} bytes): {:#?}",
+        graph.gid_length, graph.nodes
+    );
+    assert_eq!(ours, "/robot1/policy_node");
+    let find = |ns: &str, name: &str| {
+        graph
+            .nodes
+            .iter()
+            .find(|n| n.namespace == ns && n.name == name)
+            .unwrap_or_else(|| panic!("node {ns} {name} not announced: {:?}", graph.nodes))
+    };
+    let p = find("/robot1", "policy_node");
+    assert!(
+        p.writers
+            .contains(&"rt/robot1/effort_controller/commands".to_string()),
+        "{p:?}"
+    );
+    assert!(
+        p.readers.contains(&"rt/robot1/joint_states".to_string()),
+        "{p:?}"
+    );
+    assert!(p.readers.contains(&"rt/robot1/target".to_string()), "{p:?}");
+    let s = find("/", "arm_sim");
+    assert!(s.writers.contains(&"rt/joint_states".to_string()), "{s:?}");
+    assert!(s.writers.contains(&"rt/target".to_string()), "{s:?}");
+    assert!(
+        s.readers
+            .contains(&"rt/effort_controller/commands".to_string()),
+        "{s:?}"
+    );
+}
