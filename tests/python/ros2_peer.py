@@ -47,7 +47,8 @@ LOOPBACK_CONFIG = """<CycloneDDS><Domain Id="any">
 os.environ.setdefault("CYCLONEDDS_URI", LOOPBACK_CONFIG)
 
 try:
-    from cyclonedds.core import Policy, Qos
+    from cyclonedds.core import (InstanceState, Policy, Qos, ReadCondition, SampleState,
+                                 ViewState, WaitSet)
     from cyclonedds.domain import DomainParticipant
     from cyclonedds.idl import IdlStruct
     import cyclonedds.idl.annotations as annotate
@@ -125,33 +126,34 @@ class Float64MultiArray(IdlStruct, typename="std_msgs::msg::dds_::Float64MultiAr
     data: sequence[float64] = field(default_factory=list)
 
 
-# ---- rmw_dds_common (Jazzy: Gid is char[16]; Humble: char[24]) ----
-
-GID_LENGTH = 16
+# ---- rmw_dds_common: Gid is char[16] since Iron (Jazzy), char[24] in Humble ----
 
 
-@dataclass
-@annotate.final
-class Gid(IdlStruct, typename="rmw_dds_common::msg::dds_::Gid_"):
-    data: array[uint8, GID_LENGTH] = field(default_factory=lambda: [0] * GID_LENGTH)
+def discovery_types(gid_length):
+    """ParticipantEntitiesInfo and its parts for a Gid of `gid_length` bytes."""
 
+    @dataclass
+    @annotate.final
+    class Gid(IdlStruct, typename="rmw_dds_common::msg::dds_::Gid_"):
+        data: array[uint8, gid_length] = field(default_factory=lambda: [0] * gid_length)
 
-@dataclass
-@annotate.final
-class NodeEntitiesInfo(IdlStruct, typename="rmw_dds_common::msg::dds_::NodeEntitiesInfo_"):
-    node_namespace: str = ""
-    node_name: str = ""
-    reader_gid_seq: sequence[Gid] = field(default_factory=list)
-    writer_gid_seq: sequence[Gid] = field(default_factory=list)
+    @dataclass
+    @annotate.final
+    class NodeEntitiesInfo(IdlStruct, typename="rmw_dds_common::msg::dds_::NodeEntitiesInfo_"):
+        node_namespace: str = ""
+        node_name: str = ""
+        reader_gid_seq: sequence[Gid] = field(default_factory=list)
+        writer_gid_seq: sequence[Gid] = field(default_factory=list)
 
+    @dataclass
+    @annotate.final
+    class ParticipantEntitiesInfo(
+        IdlStruct, typename="rmw_dds_common::msg::dds_::ParticipantEntitiesInfo_"
+    ):
+        gid: Gid = field(default_factory=Gid)
+        node_entities_info_seq: sequence[NodeEntitiesInfo] = field(default_factory=list)
 
-@dataclass
-@annotate.final
-class ParticipantEntitiesInfo(
-    IdlStruct, typename="rmw_dds_common::msg::dds_::ParticipantEntitiesInfo_"
-):
-    gid: Gid = field(default_factory=Gid)
-    node_entities_info_seq: sequence[NodeEntitiesInfo] = field(default_factory=list)
+    return ParticipantEntitiesInfo
 
 
 ARM_JOINTS = ["shoulder_flexion", "shoulder_abduction", "shoulder_rotation", "elbow_flexion"]
@@ -206,6 +208,9 @@ class Loop:
             # ros2 topic pub and ros2_control publish targets reliable; our reader asks for it.
             self.target = DataWriter(self.dp, self.t_target, qos_reliable(1))
             self.commands = DataReader(self.dp, self.t_commands, qos_reliable(10))
+            self.waitset = WaitSet(self.dp)
+            self.waitset.attach(ReadCondition(self.commands, SampleState.Any | ViewState.Any
+                                              | InstanceState.Any))
         if commands_out:
             self.states_in = DataReader(self.dp, self.t_states, qos_best_effort(5))
             self.commands_out = DataWriter(self.dp, self.t_commands, qos_reliable(10))
@@ -250,17 +255,20 @@ TARGET = [0.25, 0.0, -0.3]
 
 
 def answer(loop, msg, timeout):
-    """Publishes `msg` and returns the first command that arrives after it (None on timeout)."""
+    """Publishes `msg` and returns the first command that arrives after it, with the time it
+    took in ns (None, None on timeout)."""
     loop.take_commands()
     t0 = time.perf_counter_ns()
     loop.states.write(msg)
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
+    end = t0 + int(timeout * 1e9)
+    while True:
         got = loop.commands.take(N=1)
         if got:
             return list(got[0].data), time.perf_counter_ns() - t0
-        time.sleep(0.0002)
-    return None, None
+        left = end - time.perf_counter_ns()
+        if left <= 0:
+            return None, None
+        loop.waitset.wait(duration(microseconds=max(1, left // 1000)))
 
 
 def start_robot(args):
@@ -376,7 +384,8 @@ def mode_controller(args):
 
 
 def gid_hex(g):
-    return bytes(g.data).hex()
+    """A Gid as the hex of a DDS GUID (16 bytes; Humble pads it with 8 zero bytes)."""
+    return bytes(g.data[:16]).hex()
 
 
 def mode_graph(args):
@@ -384,7 +393,7 @@ def mode_graph(args):
         BuiltinTopicDcpsSubscription
 
     dp = DomainParticipant(args.domain)
-    topic = Topic(dp, "ros_discovery_info", ParticipantEntitiesInfo)
+    topic = Topic(dp, "ros_discovery_info", discovery_types(args.gid_length))
     # rmw's own reader: reliable, transient local, keep last (the writer keeps the latest).
     reader = DataReader(dp, topic, qos_reliable(100, Policy.Durability.TransientLocal))
     pubs = BuiltinDataReader(dp, BuiltinTopicDcpsPublication)
@@ -419,7 +428,7 @@ def mode_graph(args):
                 "writers": sorted(writers.get(gid_hex(g), "?" + gid_hex(g)) for g in n.writer_gid_seq),
                 "readers": sorted(readers.get(gid_hex(g), "?" + gid_hex(g)) for g in n.reader_gid_seq),
             })
-    print(json.dumps({"nodes": out, "gid_length": GID_LENGTH}))
+    print(json.dumps({"nodes": out, "gid_length": args.gid_length}))
 
 
 def mode_bench(args):
@@ -464,6 +473,8 @@ def main():
     p.add_argument("--discovery-timeout", type=float, default=20.0)
     p.add_argument("--answer-timeout", type=float, default=2.0)
     p.add_argument("--expect", action="append", help="graph: a node's fully qualified name")
+    p.add_argument("--gid-length", type=int, default=16,
+                   help="graph: bytes of rmw_dds_common/Gid (16 since Iron, 24 in Humble)")
     args = p.parse_args()
     {"robot": mode_robot, "controller": mode_controller, "bad": mode_bad, "graph": mode_graph,
      "bench": mode_bench}[args.mode](args)

@@ -459,6 +459,8 @@ async fn cyclone_reads_our_nodes_from_ros_discovery_info() {
             "/robot1/policy_node",
             "--expect",
             "/arm_sim",
+            "--gid-length",
+            &transport::ros2_client::gid::GID_LENGTH.to_string(),
         ]),
     )
     .await;

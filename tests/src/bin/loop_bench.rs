@@ -9,6 +9,10 @@
 //!   it arrives, through policy_node's real front end with the shipped arm policy; beside it,
 //!   in the same run, a raw zenoh ping-pong with the same payload sizes (the echo side answers
 //!   each state with a pre-encoded command). p50, p99, max, missed cycles.
+//! - `latency-ros2`: the same over ROS 2 (RustDDS) against a raw ros2-client ping-pong, and then
+//!   policy_node against an independent robot, a Cyclone DDS peer in Python
+//!   (`tests/python/ros2_peer.py bench`, needs `pip install cyclonedds`), which sends one state at
+//!   a time (at most 1 kHz) and times state → command itself.
 //! - `eval`: the network evaluation alone (features, normalization, layers, clamp).
 //!
 //! Run it inside a private network namespace like the tests (`unshare -n`, loopback up).
@@ -490,6 +494,71 @@ async fn bench_latency_ros2(seconds: f64) {
     println!(
         "  policy_node adds {:+.0}% to the raw p50 round trip ({} states, {} bad)",
         100.0 * (with_node / raw - 1.0),
+        counters.states,
+        counters.bad_states
+    );
+    cyclone_robot(63, seconds).await;
+}
+
+/// policy_node against the independent ROS 2 peer (Cyclone DDS from Python,
+/// `tests/python/ros2_peer.py bench`) as the robot: one state at a time, at most 1 kHz, the peer
+/// timing state → command itself.
+async fn cyclone_robot(domain: u16, seconds: f64) {
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("python/ros2_peer.py");
+    let ready = std::process::Command::new("python3")
+        .args(["-c", "import cyclonedds.domain"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !ready {
+        println!("  Cyclone DDS robot: skipped (python3 -m pip install cyclonedds)");
+        return;
+    }
+    let a = ros2_bench::args(domain);
+    let context = a.context().unwrap();
+    let mut node = a.node(&context, "", "policy_node").unwrap();
+    let topics = transport::ros2::TopicNames::new("effort_controller");
+    let endpoints = policy_node::ros2_front::Endpoints::new(&mut node, &a, &topics).unwrap();
+    let mut watcher = policy_node::reload::PolicyWatcher::new(&shipped_policy());
+    let controller = policy_node::controller::Controller::new(
+        watcher.load().unwrap(),
+        ControllerConfig::default(),
+    )
+    .unwrap();
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    let task = tokio::spawn(async move {
+        policy_node::ros2_front::run(controller, watcher, endpoints, None, async move {
+            let _ = rx.await;
+        })
+        .await
+    });
+    let count = ((seconds * 1000.0) as usize).to_string();
+    let out = tokio::task::spawn_blocking(move || {
+        std::process::Command::new("python3")
+            .arg(script)
+            .args(["bench", "--domain", &domain.to_string(), "--rate", "1000"])
+            .args(["--count", &count])
+            .stderr(std::process::Stdio::inherit())
+            .output()
+    })
+    .await
+    .unwrap()
+    .expect("python3 runs");
+    let _ = tx.send(());
+    let counters = task.await.unwrap().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    let Ok(r) = serde_json::from_str::<serde_json::Value>(text.trim()) else {
+        println!("  Cyclone DDS robot: the peer failed ({}): {text}", out.status);
+        return;
+    };
+    let f = |k: &str| r[k].as_f64().unwrap_or(f64::NAN);
+    println!(
+        "  Cyclone DDS robot (Python, ping-pong ≤ 1 kHz) through policy_node: p50 {:.0} µs, p99 \
+         {:.0} µs, max {:.0} µs; {} of {} answered ({} states, {} bad at the node)",
+        f("p50_us"),
+        f("p99_us"),
+        f("max_us"),
+        r["answered"],
+        r["sent"],
         counters.states,
         counters.bad_states
     );
