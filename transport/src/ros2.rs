@@ -1,5 +1,6 @@
 //! The ROS 2 side of the middleware layer: a DDS participant from command-line options
-//! (ros2-client over RustDDS, no ROS installation), topic names with remapping, and the QoS
+//! (ros2-client over RustDDS, no ROS installation), topic names resolved and remapped as rcl
+//! does it (and handed to ros2-client absolute: see [`Ros2Args::topic_name`]), and the QoS
 //! profiles the nodes use.
 //!
 //! **Loopback by default.** The participant advertises, joins multicast on and sends from
@@ -317,8 +318,10 @@ mod tests {
                 "{name:?} in {ns:?} ({node_name}) with {remap:?}"
             );
         }
-        // The loop's own topics in the root namespace, as both nodes create them.
+        // The loop's own topics in the root namespace, as both nodes create them (another
+        // participant: the table above used other types on some of these names).
         let a = args(&[]);
+        let context = a.context().unwrap();
         let mut node = a.node(&context, "", "policy_node").unwrap();
         let t = LoopTopics::new(&mut node, &a, &TopicNames::new("effort_controller")).unwrap();
         assert_eq!(t.joint_states.name(), "rt/joint_states");
@@ -331,14 +334,12 @@ mod tests {
         // ros2-client's own mapping of a relative name in the root namespace, which the
         // resolution above avoids: if this ever changes, the workaround can go.
         let relative = Name::new("", "joint_states").unwrap();
-        let raw = node_in_root(&context)
+        let raw = a
+            .node(&context, "/", "raw")
+            .unwrap()
             .create_topic(&relative, type_name::<JointState>(), &sensor_data())
             .unwrap();
         assert_eq!(raw.name(), "rt//joint_states");
-    }
-
-    fn node_in_root(context: &Context) -> Node {
-        args(&[]).node(context, "/", "raw").unwrap()
     }
 
     #[test]
