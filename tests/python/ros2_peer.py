@@ -54,7 +54,7 @@ try:
     import cyclonedds.idl.annotations as annotate
     from cyclonedds.idl.types import array, float64, int32, sequence, uint8, uint32
     from cyclonedds.pub import DataWriter
-    from cyclonedds.sub import DataReader
+    from cyclonedds.sub import DataReader, InvalidSample
     from cyclonedds.topic import Topic
     from cyclonedds.util import duration
 except ImportError as e:  # the Rust side checks for this first; be explicit anyway
@@ -160,6 +160,12 @@ ARM_JOINTS = ["shoulder_flexion", "shoulder_abduction", "shoulder_rotation", "el
 XCDR1 = Policy.DataRepresentation(use_cdrv0_representation=True)
 
 
+def take(reader, n):
+    """Up to n samples with data (an instance-state change, e.g. a writer going away, arrives as
+    an InvalidSample without data)."""
+    return [s for s in reader.take(N=n) if not isinstance(s, InvalidSample)]
+
+
 def log(*a):
     print("ros2_peer:", *a, file=sys.stderr, flush=True)
 
@@ -224,7 +230,7 @@ class Loop:
         return False
 
     def take_commands(self):
-        return [list(s.data) for s in self.commands.take(N=100)]
+        return [list(s.data) for s in take(self.commands, 100)]
 
 
 def state_msg(q, v, names=None, stamp=0.0):
@@ -262,7 +268,7 @@ def answer(loop, msg, timeout):
     loop.states.write(msg)
     end = t0 + int(timeout * 1e9)
     while True:
-        got = loop.commands.take(N=1)
+        got = take(loop.commands, 1)
         if got:
             return list(got[0].data), time.perf_counter_ns() - t0
         left = end - time.perf_counter_ns()
@@ -280,11 +286,13 @@ def start_robot(args):
         print(json.dumps({"error": "no match", "topics": loop.names}))
         sys.exit(2)
     log("matched on", loop.names)
-    loop.target.write(target_msg(TARGET))
-    # Warm-up: states until the node answers with a policy (non-zero) command.
+    # Warm-up: target and state until the node answers with a policy (non-zero) command. The
+    # target goes again each time: our side may match a writer a little after the writer saw the
+    # match, and a volatile writer does not resend to readers that match later.
     q, v = test_state(0)
     live = False
     for _ in range(200):
+        loop.target.write(target_msg(TARGET))
         u, _ = answer(loop, state_msg(q, v), 0.05)
         if u is not None and any(x != 0.0 for x in u):
             live = True
@@ -348,6 +356,11 @@ def controller_command(stamp_sec, stamp_nanosec):
     return [2.0 * math.sin(3.0 * t), 1.5 * math.cos(2.0 * t), 0.5, -1.0 + math.sin(t)]
 
 
+def command_msg(u):
+    return Float64MultiArray(
+        layout=MultiArrayLayout(dim=[MultiArrayDimension("joints", len(u), 1)]), data=list(u))
+
+
 def mode_controller(args):
     loop = Loop(args, states_out=False, commands_out=True)
     if not loop.wait_matched(
@@ -358,10 +371,11 @@ def mode_controller(args):
     log("matched on", loop.names)
     seen = {}
     order = []
+    bad_sent = 0
     end = time.monotonic() + args.seconds
     idle_since = time.monotonic()
     while time.monotonic() < end:
-        got = loop.states_in.take(N=10)
+        got = take(loop.states_in, 10)
         if not got:
             # The simulator has finished: no state for a while after some arrived.
             if order and time.monotonic() - idle_since > 2.0:
@@ -377,10 +391,15 @@ def mode_controller(args):
                              "position": list(s.position), "velocity": list(s.velocity),
                              "effort": list(s.effort), "u": u}
                 order.append(key)
-            loop.commands_out.write(Float64MultiArray(
-                layout=MultiArrayLayout(dim=[MultiArrayDimension("joints", len(u), len(u))]),
-                data=u))
-    print(json.dumps({"states": [seen[k] for k in order], "topics": loop.names}))
+                if args.bad_every and (len(order) - 1) % args.bad_every == 0:
+                    # Bad commands first (the simulator must refuse and count them), then the
+                    # good one; the writer is reliable, so they arrive in this order.
+                    loop.commands_out.write(command_msg([u[0], float("nan"), u[2], u[3]]))
+                    loop.commands_out.write(command_msg(u[:3]))
+                    bad_sent += 2
+            loop.commands_out.write(command_msg(u))
+    print(json.dumps({"states": [seen[k] for k in order], "bad_sent": bad_sent,
+                      "topics": loop.names}))
 
 
 def gid_hex(g):
@@ -404,11 +423,11 @@ def mode_graph(args):
     readers = {}
     end = time.monotonic() + args.seconds
     while time.monotonic() < end:
-        for s in reader.take(N=100):
+        for s in take(reader, 100):
             participants[gid_hex(s.gid)] = s
-        for e in pubs.take(N=100):
+        for e in take(pubs, 100):
             writers[e.key.bytes.hex()] = e.topic_name
-        for e in subs.take(N=100):
+        for e in take(subs, 100):
             readers[e.key.bytes.hex()] = e.topic_name
         nodes = {(n.node_namespace, n.node_name) for p in participants.values()
                  for n in p.node_entities_info_seq}
@@ -472,6 +491,8 @@ def main():
     p.add_argument("--seconds", type=float, default=30.0)
     p.add_argument("--discovery-timeout", type=float, default=20.0)
     p.add_argument("--answer-timeout", type=float, default=2.0)
+    p.add_argument("--bad-every", type=int, default=0,
+                   help="controller: before every N-th state's command, a NaN and a short one")
     p.add_argument("--expect", action="append", help="graph: a node's fully qualified name")
     p.add_argument("--gid-length", type=int, default=16,
                    help="graph: bytes of rmw_dds_common/Gid (16 since Iron, 24 in Humble)")

@@ -318,19 +318,51 @@ struct SeenState {
 #[derive(Deserialize)]
 struct ControllerRun {
     states: Vec<SeenState>,
+    bad_sent: u64,
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn cyclone_controller_drives_sim_node() {
-    if !peer_ready() {
+    let Some((report, run)) = controller_case(67, 0).await else {
         return;
+    };
+    assert_eq!(run.bad_sent, 0);
+    assert_eq!(report.commands.rejected(), 0);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cyclone_controller_bad_commands_are_counted_and_the_loop_goes_on() {
+    let Some((report, run)) = controller_case(69, 10).await else {
+        return;
+    };
+    // Every tenth state: a NaN command and a short one before the good one.
+    println!("bad commands sent by the Cyclone peer: {}", run.bad_sent);
+    assert_eq!(run.bad_sent, 20);
+    assert_eq!(report.commands.non_finite, 10);
+    assert_eq!(report.commands.wrong_length, 10);
+    assert_eq!(report.commands.rejected(), 20);
+}
+
+/// sim_node in lockstep with the Cyclone peer as its controller; checks what the peer decoded
+/// against a replay of the peer's commands, and returns the report (None: skipped).
+async fn controller_case(domain: u16, bad_every: u32) -> Option<(Report, ControllerRun)> {
+    if !peer_ready() {
+        return None;
     }
     let seconds = 2.0;
+    let d = domain.to_string();
     let peer_run = tokio::spawn(peer::<ControllerRun>(
         "controller",
-        strings(&["--domain", "67", "--seconds", "60"]),
+        strings(&[
+            "--domain",
+            &d,
+            "--seconds",
+            "60",
+            "--bad-every",
+            &bad_every.to_string(),
+        ]),
     ));
-    let cli = cli(&["--ros-domain-id", "67"]);
+    let cli = cli(&["--ros-domain-id", &d]);
     let context = cli.ros2.context().unwrap();
     let mut node = cli
         .ros2
@@ -419,7 +451,7 @@ async fn cyclone_controller_drives_sim_node() {
         moved > 0.05,
         "the arm did not move as commanded ({moved} rad)"
     );
-    assert_eq!(report.commands.rejected(), 0);
+    Some((report, run))
 }
 
 #[derive(Deserialize, Debug)]

@@ -547,7 +547,10 @@ async fn cyclone_robot(domain: u16, seconds: f64) {
     let counters = task.await.unwrap().unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
     let Ok(r) = serde_json::from_str::<serde_json::Value>(text.trim()) else {
-        println!("  Cyclone DDS robot: the peer failed ({}): {text}", out.status);
+        println!(
+            "  Cyclone DDS robot: the peer failed ({}): {text}",
+            out.status
+        );
         return;
     };
     let f = |k: &str| r[k].as_f64().unwrap_or(f64::NAN);
