@@ -408,8 +408,8 @@ def gid_hex(g):
 
 
 def mode_graph(args):
-    from cyclonedds.builtin import BuiltinDataReader, BuiltinTopicDcpsPublication, \
-        BuiltinTopicDcpsSubscription
+    from cyclonedds.builtin import BuiltinDataReader, BuiltinTopicDcpsParticipant, \
+        BuiltinTopicDcpsPublication, BuiltinTopicDcpsSubscription
 
     dp = DomainParticipant(args.domain)
     topic = Topic(dp, "ros_discovery_info", discovery_types(args.gid_length))
@@ -417,6 +417,8 @@ def mode_graph(args):
     reader = DataReader(dp, topic, qos_reliable(100, Policy.Durability.TransientLocal))
     pubs = BuiltinDataReader(dp, BuiltinTopicDcpsPublication)
     subs = BuiltinDataReader(dp, BuiltinTopicDcpsSubscription)
+    dcps_participants = BuiltinDataReader(dp, BuiltinTopicDcpsParticipant)
+    known_participants = set()
     want = set(args.expect or [])
     participants = {}
     writers = {}
@@ -429,12 +431,16 @@ def mode_graph(args):
             writers[e.key.bytes.hex()] = e.topic_name
         for e in take(subs, 100):
             readers[e.key.bytes.hex()] = e.topic_name
-        nodes = {(n.node_namespace, n.node_name) for p in participants.values()
-                 for n in p.node_entities_info_seq}
-        names = {f"{ns.rstrip('/')}/{n}" for ns, n in nodes}
-        if want and want <= names and all(
-                any(g in writers for n in p.node_entities_info_seq for g in map(gid_hex, n.writer_gid_seq))
-                for p in participants.values() if p.node_entities_info_seq):
+        for e in take(dcps_participants, 100):
+            known_participants.add(e.key.bytes.hex())
+        infos = [n for p in participants.values() for n in p.node_entities_info_seq]
+        names = {f"{n.node_namespace.rstrip('/')}/{n.node_name}" for n in infos}
+        # Done when every expected node is announced and every endpoint it lists is known
+        # from DDS discovery (so `ros2 topic info -v` could name its node).
+        resolved = all(gid_hex(g) in writers for n in infos for g in n.writer_gid_seq) and all(
+            gid_hex(g) in readers for n in infos for g in n.reader_gid_seq)
+        resolved = resolved and all(g in known_participants for g in participants)
+        if want and want <= names and resolved:
             break
         time.sleep(0.05)
     out = []
@@ -442,6 +448,8 @@ def mode_graph(args):
         for n in p.node_entities_info_seq:
             out.append({
                 "participant_gid": pgid,
+                # the Gid is the DDS participant's GUID, as rmw_dds_common's graph expects
+                "participant_is_dds_participant": pgid in known_participants,
                 "namespace": n.node_namespace,
                 "name": n.node_name,
                 "writers": sorted(writers.get(gid_hex(g), "?" + gid_hex(g)) for g in n.writer_gid_seq),

@@ -456,6 +456,7 @@ async fn controller_case(domain: u16, bad_every: u32) -> Option<(Report, Control
 
 #[derive(Deserialize, Debug)]
 struct GraphNode {
+    participant_is_dds_participant: bool,
     namespace: String,
     name: String,
     writers: Vec<String>,
@@ -511,6 +512,7 @@ async fn cyclone_reads_our_nodes_from_ros_discovery_info() {
             .unwrap_or_else(|| panic!("node {ns} {name} not announced: {:?}", graph.nodes))
     };
     let p = find("/robot1", "policy_node");
+    assert!(p.participant_is_dds_participant, "{p:?}");
     assert!(
         p.writers
             .contains(&"rt/robot1/effort_controller/commands".to_string()),
@@ -522,6 +524,7 @@ async fn cyclone_reads_our_nodes_from_ros_discovery_info() {
     );
     assert!(p.readers.contains(&"rt/robot1/target".to_string()), "{p:?}");
     let s = find("/", "arm_sim");
+    assert!(s.participant_is_dds_participant, "{s:?}");
     assert!(s.writers.contains(&"rt/joint_states".to_string()), "{s:?}");
     assert!(s.writers.contains(&"rt/target".to_string()), "{s:?}");
     assert!(
