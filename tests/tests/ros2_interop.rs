@@ -18,6 +18,7 @@
 //! and passes; under CI (`CI` set) that is a failure. `cargo test -p tests --test ros2_interop
 //! -- --nocapture` prints the figures.
 
+use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::Duration;
@@ -63,7 +64,9 @@ fn peer_ready() -> bool {
             std::env::var_os("CI").is_none(),
             "CI must install the Python package cyclonedds (the ROS 2 interop suite needs it)"
         );
-        eprintln!(
+        // Straight to stderr, past the test harness's capture: a skip must be seen.
+        let _ = writeln!(
+            std::io::stderr(),
             "skipped: the ROS 2 interop suite needs python3 with cyclonedds \
              (python3 -m pip install cyclonedds)"
         );
