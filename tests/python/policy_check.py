@@ -2,10 +2,11 @@
 
 Usage: policy_check.py POLICY.safetensors CASES.json
 
-CASES.json is a list of {"q": [...], "v": [...], "target": [x, y, z], "u": [...]} where "u" is
-what the Rust evaluator computed. Prints one JSON line {"cases": N, "max_abs_error": e,
-"max_rel_error": r} and exits 0 if every control matches to 1e-12 (relative to max(1, |u|)),
-1 otherwise. Written from docs/policy-file.md alone: it is the format's second implementation.
+CASES.json is a list of {"q": [...], "v": [...], "target": [x, y, z], "u": [...], "p": [...]}
+where "u" is what the Rust evaluator computed and "p" (optional) the task point the Rust
+kinematic chain computed. Prints one JSON line {"cases": N, "max_abs_error": e,
+"max_rel_error": r, "points": P, "max_point_error": d} and exits 0 if every control matches to
+1e-12 (relative to max(1, |u|)) and every task point to 1e-12 m, 1 otherwise. Written from docs/policy-file.md alone: it is the format's second implementation.
 """
 
 import json
@@ -65,10 +66,16 @@ def main():
     cases = json.load(open(cases_path))
     max_abs = 0.0
     max_rel = 0.0
+    points = 0
+    max_point = 0.0
     for case in cases:
         q = np.array(case["q"])
         v = np.array(case["v"])
         parts = []
+        if "p" in case and meta["chain"] is not None:
+            hand = task_point(meta["chain"], names, q)
+            max_point = max(max_point, float(np.abs(hand - np.array(case["p"])).max()))
+            points += 1
         for feat in meta["features"]:
             if feat == "joint_positions":
                 parts.append(q)
@@ -90,8 +97,18 @@ def main():
         err = np.abs(u - want)
         max_abs = max(max_abs, float(err.max()))
         max_rel = max(max_rel, float((err / np.maximum(1.0, np.abs(want))).max()))
-    print(json.dumps({"cases": len(cases), "max_abs_error": max_abs, "max_rel_error": max_rel}))
-    sys.exit(0 if max_rel <= 1e-12 else 1)
+    print(
+        json.dumps(
+            {
+                "cases": len(cases),
+                "max_abs_error": max_abs,
+                "max_rel_error": max_rel,
+                "points": points,
+                "max_point_error": max_point,
+            }
+        )
+    )
+    sys.exit(0 if max_rel <= 1e-12 and max_point <= 1e-12 else 1)
 
 
 if __name__ == "__main__":

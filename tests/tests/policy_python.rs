@@ -1,6 +1,9 @@
 //! The policy file is loadable outside Rust: Python (`safetensors` + `numpy`, installed by
 //! `.ci/run`) evaluates a trained arm policy from the file alone and must match the Rust
-//! evaluator to 1e-12 on random states and targets.
+//! evaluator to 1e-12 on random states and targets, and put the hand (the kinematic chain the file
+//! carries) where the Rust chain does, to 1e-12 m. Twice: for the shipped arm, whose chain is all
+//! identity rotations and principal axes, and for a policy trained on
+//! `tests/data/arm_rotated.urdf`, the same arm with rotated frames.
 //!
 //! Without those packages the test says so and passes locally; under CI (`CI` set) their absence
 //! is a failure.
@@ -21,6 +24,23 @@ fn python_ready() -> bool {
 
 #[test]
 fn python_evaluates_the_policy_file_like_rust() {
+    check(&Task::new(TaskKind::Arm).unwrap(), "arm");
+}
+
+#[test]
+fn python_evaluates_a_policy_for_the_rotated_arm_like_rust() {
+    let xml = include_str!("../data/arm_rotated.urdf");
+    let task = Task::with_urdf(TaskKind::Arm, xml).unwrap();
+    let chain = trainer::policy::kinematic_chain(&task.model);
+    let rotated = chain.joints.iter().all(|j| {
+        (0..3).any(|r| (0..3).any(|c| (j.rotation[r][c] - f64::from(u8::from(r == c))).abs() > 1e-3))
+    });
+    assert!(rotated, "the rotated arm's chain has an identity rotation");
+    check(&task, "arm-rotated");
+}
+
+/// Trains a small policy for `task`, writes it, and has Python evaluate it on 200 cases.
+fn check(task: &Task, tag: &str) {
     if !python_ready() {
         assert!(
             std::env::var_os("CI").is_none(),
@@ -31,7 +51,6 @@ fn python_evaluates_the_policy_file_like_rust() {
         );
         return;
     }
-    let task = Task::new(TaskKind::Arm).unwrap();
     let opts = TrainOptions {
         method: Method::RegressionGains,
         trials: 4,
@@ -40,13 +59,15 @@ fn python_evaluates_the_policy_file_like_rust() {
         alpha: 1.0,
         max_iterations: 30,
     };
-    let (policy, _) = train(&task, &opts).unwrap();
-    let dir = std::env::temp_dir().join(format!("policy-python-{}", std::process::id()));
+    let (policy, _) = train(task, &opts).unwrap();
+    let dir = std::env::temp_dir().join(format!("policy-python-{tag}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let file = dir.join("arm.safetensors");
     policy.write(&file).unwrap();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(42);
     let mut ev = policy.evaluator();
+    let chain = policy.meta().chain.clone().expect("an arm policy carries its chain");
+    let mut jac = vec![[0.0; 3]; 4];
     let mut cases = Vec::new();
     for _ in 0..200 {
         let q: Vec<f64> = (0..4).map(|_| rng.random_range(-1.5..1.5)).collect();
@@ -58,7 +79,11 @@ fn python_evaluates_the_policy_file_like_rust() {
         ];
         let mut u = vec![0.0; 4];
         ev.control(&q, &v, &target, &mut u).unwrap();
-        cases.push(serde_json::json!({"q": q, "v": v, "target": target, "u": u}));
+        // The hand as the Rust chain puts it (the chain's joints are the policy's, in order).
+        let p = chain.point_and_jacobian(&q, &mut jac);
+        let p_trainer = trainer::model::Model::task_point(&task.model, &q);
+        assert!((0..3).all(|k| (p[k] - p_trainer[k]).abs() < 1e-12));
+        cases.push(serde_json::json!({"q": q, "v": v, "target": target, "u": u, "p": p}));
     }
     let cases_file = dir.join("cases.json");
     std::fs::write(&cases_file, serde_json::to_string(&cases).unwrap()).unwrap();
@@ -79,5 +104,7 @@ fn python_evaluates_the_policy_file_like_rust() {
     let report: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
     assert_eq!(report["cases"], 200);
     assert!(report["max_rel_error"].as_f64().unwrap() <= 1e-12);
+    assert_eq!(report["points"], 200, "python compared the hand points");
+    assert!(report["max_point_error"].as_f64().unwrap() <= 1e-12);
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -9,9 +9,15 @@
 //! - *reality gap*: the trainer's model at its own h = 20 ms (what the optimizer and the policy
 //!   were trained with) against rapier at 1 ms, the figure the closing note reports.
 //!
+//! Both run on the shipped descriptions and on `tests/data/arm_rotated.urdf`, the arm re-described
+//! with rotated link frames (non-zero joint and inertial `rpy`, non-principal axes, inertia
+//! tensors with products of inertia): rapier's frames must handle rotations as the trainer does.
+//!
 //! `cargo test -p tests --test sim_fidelity -- --nocapture` prints the divergences.
 
 use msgs::robots;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use sim_node::robot::{Robot, RobotOptions};
 use trainer::model::Model;
 use trainer::rollout;
@@ -148,4 +154,76 @@ fn nlink_open_loop_matches_the_trainer_model() {
         let q0: Vec<f64> = (0..links).map(|i| 0.3 - 0.1 * i as f64).collect();
         check(&format!("nlink{links}"), &task, &xml, &q0, 0.3, (0.05, 0.1));
     }
+}
+
+/// The arm re-described with rotated frames (see `tests/data/arm_rotated.py`).
+const ROTATED: &str = include_str!("../data/arm_rotated.urdf");
+
+fn mid_pose() -> Vec<f64> {
+    robots::ARM_POSE_RANGES
+        .iter()
+        .map(|(lo, hi)| 0.5 * (lo + hi))
+        .collect()
+}
+
+#[test]
+fn rotated_arm_open_loop_matches_the_trainer_model() {
+    // The trainer's model of the rotated file against rapier's, with the arm's bounds.
+    let task = Task::with_urdf(TaskKind::Arm, ROTATED).unwrap();
+    check("arm_rotated", &task, ROTATED, &mid_pose(), 3.0, (0.03, 0.05));
+}
+
+#[test]
+fn rotated_arm_in_rapier_is_the_arm_in_rapier() {
+    // rapier on the two descriptions, under the same torques from the same state: the same
+    // joint trajectory, up to the round-off of the re-expressed numbers; and at random joint
+    // values rapier's hand point is the trainer's and the policy file chain's.
+    let arm = Task::new(TaskKind::Arm).unwrap();
+    let options = RobotOptions {
+        limits: false,
+        ..RobotOptions::default()
+    };
+    let mut a = Robot::from_urdf(robots::ARM_URDF, SIM_DT, &options).unwrap();
+    let mut r = Robot::from_urdf(ROTATED, SIM_DT, &options).unwrap();
+    assert_eq!(a.joint_names(), r.joint_names());
+    let chain = trainer::policy::kinematic_chain(
+        &Task::with_urdf(TaskKind::Arm, ROTATED).unwrap().model,
+    );
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let mut jac = vec![[0.0; 3]; 4];
+    for _ in 0..100 {
+        let q: Vec<f64> = arm
+            .model
+            .position_limits()
+            .iter()
+            .map(|&(lo, hi)| rng.random_range(lo..=hi))
+            .collect();
+        let v: Vec<f64> = (0..4).map(|_| rng.random_range(-3.0..3.0)).collect();
+        r.set_state(&q, &v).unwrap();
+        let p_sim = r.point(robots::ARM_TASK_LINK, [0.0; 3]).unwrap();
+        let p_trainer = arm.model.task_point(&q);
+        let p_chain = chain.point_and_jacobian(&q, &mut jac);
+        assert!(
+            max_abs_diff(&p_sim, &p_trainer) < 1e-12 && max_abs_diff(&p_chain, &p_trainer) < 1e-12,
+            "q {q:?}: rapier {p_sim:?}, chain {p_chain:?}, trainer {p_trainer:?}"
+        );
+    }
+    let q0 = mid_pose();
+    a.set_state(&q0, &[0.0; 4]).unwrap();
+    r.set_state(&q0, &[0.0; 4]).unwrap();
+    let mut worst: f64 = 0.0;
+    for k in 0..100 {
+        let u: Vec<f64> = (0..4).map(|j| torque(k, j, 3.0)).collect();
+        a.set_torques(&u).unwrap();
+        r.set_torques(&u).unwrap();
+        for _ in 0..20 {
+            a.step();
+            r.step();
+        }
+        worst = worst
+            .max(max_abs_diff(&a.positions(), &r.positions()))
+            .max(1e-3 * max_abs_diff(&a.velocities(), &r.velocities()));
+    }
+    println!("rapier, arm against rotated arm over 2 s: worst joint difference {worst:.2e} rad");
+    assert!(worst < 1e-8, "rapier on the rotated arm drifted {worst} rad from the arm");
 }

@@ -266,6 +266,56 @@ impl Reconstruction<'_> {
     }
 }
 
+/// The diagonal weights of the ADMM terms of (4): one over each state coordinate's standard
+/// deviation, and `control_scale` over each control's.
+pub fn admm_weights(sx: &[f64], su: &[f64], control_scale: f64) -> (Vec<f64>, Vec<f64>) {
+    (
+        sx.iter().map(|s| 1.0 / s).collect(),
+        su.iter().map(|s| control_scale / s).collect(),
+    )
+}
+
+/// Eq. (4) for one trial: its trajectory problem with the terms
+/// `ρ/2‖W_x(x_t − X^R_t + X^λ_t)‖² + ρ/2‖W_u(u_t − U^R_t + U^λ_t)‖²`.
+pub fn trajectory_problem<'a>(
+    task: &'a Task,
+    s: &TrialState,
+    rho: f64,
+    x_weight: &[f64],
+    u_weight: &[f64],
+) -> Problem<'a, crate::model::Chain> {
+    let minus = |a: &[Vec<f64>], b: &[Vec<f64>]| -> Rows {
+        a.iter()
+            .zip(b)
+            .map(|(a, b)| a.iter().zip(b).map(|(p, q)| p - q).collect())
+            .collect()
+    };
+    let mut p = Problem::for_trial(&task.model, &s.trial, task.weights, H, T);
+    p.admm = Some(AdmmTerms {
+        rho,
+        x_weight: x_weight.to_vec(),
+        u_weight: u_weight.to_vec(),
+        x_ref: minus(&s.xr, &s.lx),
+        u_ref: minus(&s.ur, &s.lu),
+    });
+    p
+}
+
+/// Eq. (6) for every sample of one trial: `(X^R_t, U^R_t)` from the centres `X^L_t + X^λ_t`,
+/// `U^L_t + U^λ_t`; the final state, which has no control, is its centre exactly.
+pub fn reconstruct_trial(rec: &Reconstruction, s: &mut TrialState) {
+    let plus = |a: &[f64], b: &[f64]| -> Vec<f64> { a.iter().zip(b).map(|(a, b)| a + b).collect() };
+    let last = s.xr.len() - 1;
+    for t in 0..s.ur.len() {
+        let cx = plus(&s.xl[t], &s.lx[t]);
+        let cu = plus(&s.ul[t], &s.lu[t]);
+        let (x, u) = rec.solve(&s.trial.target, &cx, &cu);
+        s.xr[t] = x;
+        s.ur[t] = u;
+    }
+    s.xr[last] = plus(&s.xl[last], &s.lx[last]);
+}
+
 /// Rows of states or controls.
 type Rows = Vec<Vec<f64>>;
 
@@ -401,32 +451,14 @@ pub fn train_admm(
     let first_regression_seconds = t0.elapsed().as_secs_f64();
     let mut records = Vec::new();
     let mut converged = false;
-    let x_weight: Vec<f64> = sx.iter().map(|s| 1.0 / s).collect();
-    let u_weight: Vec<f64> = su.iter().map(|s| opts.control_scale / s).collect();
+    let (x_weight, u_weight) = admm_weights(&sx, &su, opts.control_scale);
     for iteration in 1..=opts.iterations {
         // Line 4, eq. (4): the trajectory problems, warm-started.
         let t0 = Instant::now();
         let updated: Vec<anyhow::Result<Solved>> = states
             .par_iter()
             .map(|s| {
-                let x_ref =
-                    s.xr.iter()
-                        .zip(&s.lx)
-                        .map(|(a, b)| a.iter().zip(b).map(|(p, q)| p - q).collect())
-                        .collect();
-                let u_ref =
-                    s.ur.iter()
-                        .zip(&s.lu)
-                        .map(|(a, b)| a.iter().zip(b).map(|(p, q)| p - q).collect())
-                        .collect();
-                let mut p = Problem::for_trial(&task.model, &s.trial, task.weights, H, T);
-                p.admm = Some(AdmmTerms {
-                    rho: opts.rho,
-                    x_weight: x_weight.clone(),
-                    u_weight: u_weight.clone(),
-                    x_ref,
-                    u_ref,
-                });
+                let p = trajectory_problem(task, s, opts.rho, &x_weight, &u_weight);
                 let sol = solve(&p, Some(&s.q[1..]), &SolverOptions::default())?;
                 // The gains of problem (4) itself, ADMM terms included (`U_X^L` of the paper).
                 // Gains of the task cost alone at X^L were tried: the arm policy came out worse
@@ -482,17 +514,9 @@ pub fn train_admm(
             sx: &sx,
             su: &su,
         };
-        states.par_iter_mut().for_each(|s| {
-            for t in 0..T {
-                let cx: Vec<f64> = s.xl[t].iter().zip(&s.lx[t]).map(|(a, b)| a + b).collect();
-                let cu: Vec<f64> = s.ul[t].iter().zip(&s.lu[t]).map(|(a, b)| a + b).collect();
-                let (x, u) = rec.solve(&s.trial.target, &cx, &cu);
-                s.xr[t] = x;
-                s.ur[t] = u;
-            }
-            // The final state has no control: its reconstruction is X^L + X^λ exactly.
-            s.xr[T] = s.xl[T].iter().zip(&s.lx[T]).map(|(a, b)| a + b).collect();
-        });
+        states
+            .par_iter_mut()
+            .for_each(|s| reconstruct_trial(&rec, s));
         let reconstruction_seconds = t0.elapsed().as_secs_f64();
         let (mut rchange_num, mut rchange_den) = (0.0, 0.0);
         for (s, (xr, ur)) in states.iter().zip(&previous_r) {

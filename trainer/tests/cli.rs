@@ -135,3 +135,172 @@ fn bad_arguments_give_one_clear_line_and_fail() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// The trajectory file of `optimize --task arm --seed 3` with extra arguments.
+fn arm_trajectory(dir: &std::path::Path, tag: &str, extra: &[&str]) -> serde_json::Value {
+    let path = dir.join(format!("{tag}.json"));
+    run_ok(
+        trainer()
+            .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
+            .args(["optimize", "--task", "arm", "--seed", "3"])
+            .args(extra)
+            .arg("--out")
+            .arg(&path),
+    );
+    serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap()
+}
+
+fn rows(v: &serde_json::Value, key: &str) -> Vec<Vec<f64>> {
+    v[key]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect())
+        .collect()
+}
+
+/// `--urdf FILE` is read and used: the shipped file given by path is the built-in robot bit for
+/// bit; the arm re-described with rotated frames is the same robot, so the same optimum; a
+/// heavier forearm is another robot, so another optimum.
+#[test]
+fn urdf_by_path_is_read_and_used() {
+    let dir = tmp_dir("cli-urdf");
+    let builtin = arm_trajectory(&dir, "builtin", &[]);
+    let by_path = arm_trajectory(&dir, "by-path", &["--urdf", "robots/arm.urdf"]);
+    for key in ["states", "controls", "gains", "cost", "iterations"] {
+        assert_eq!(builtin[key], by_path[key], "{key} differs with --urdf robots/arm.urdf");
+    }
+    let rotated = arm_trajectory(&dir, "rotated", &["--urdf", "tests/data/arm_rotated.urdf"]);
+    assert_eq!(rotated["converged"], true);
+    let (c0, c1) = (builtin["cost"].as_f64().unwrap(), rotated["cost"].as_f64().unwrap());
+    assert!((c0 - c1).abs() < 1e-8 * c0, "cost {c0} vs {c1}");
+    for key in ["states", "controls"] {
+        let (a, b) = (rows(&builtin, key), rows(&rotated, key));
+        let worst = a
+            .iter()
+            .flatten()
+            .zip(b.iter().flatten())
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max);
+        assert!(worst < 1e-5, "{key} of the rotated arm differ by {worst}");
+    }
+    let arm = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../robots/arm.urdf"))
+        .unwrap();
+    let heavy = arm.replace("<mass value=\"1.2\"/>", "<mass value=\"2.4\"/>");
+    assert_ne!(heavy, arm);
+    let heavy_path = dir.join("heavy.urdf");
+    std::fs::write(&heavy_path, heavy).unwrap();
+    let heavy = arm_trajectory(&dir, "heavy", &["--urdf", heavy_path.to_str().unwrap()]);
+    let c2 = heavy["cost"].as_f64().unwrap();
+    assert!((c2 - c0).abs() > 1e-3 * c0, "a heavier forearm left the cost at {c2} ({c0})");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// `train --method admm --config FILE` takes every hyper-parameter from the file: the policy is
+/// bit for bit the one the library trains with those options (not with the flags' values, which
+/// are given too and differ), and its provenance records them.
+#[test]
+fn admm_config_file_fields_take_effect() {
+    use trainer::admm::{train_admm, AdmmOptions};
+    use trainer::task::{Task, TaskKind};
+    let dir = tmp_dir("cli-admm-config");
+    let config = dir.join("admm.toml");
+    std::fs::write(
+        &config,
+        "trials = 2\nseed = 7\nhidden = [5]\nalpha = 0.5\nrho = 0.05\nkappa = 0.01\n\
+         control_scale = 0.5\niterations = 2\ntolerance = 0.0\nfirst_fit_iterations = 20\n\
+         fit_iterations = 7\n",
+    )
+    .unwrap();
+    let out = dir.join("admm.safetensors");
+    let run = run_ok(
+        trainer()
+            .args(["train", "--task", "nlink", "--links", "2", "--method", "admm"])
+            .args(["--trials", "3", "--seed", "1", "--hidden", "4,4", "--rho", "0.2"])
+            .arg("--config")
+            .arg(&config)
+            .arg("--json")
+            .arg("--out")
+            .arg(&out),
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&run.stdout).trim()).unwrap();
+    assert_eq!(report["iterations"].as_array().unwrap().len(), 2);
+    let cli = msgs::policy::Policy::read(&out).unwrap();
+    let t = &cli.meta().training;
+    assert_eq!((t.trials, t.seed, t.samples), (2, 7, 200));
+    let hp = &t.hyperparameters;
+    for (key, want) in [
+        ("alpha", 0.5),
+        ("rho", 0.05),
+        ("kappa", 0.01),
+        ("control_scale", 0.5),
+        ("tolerance", 0.0),
+    ] {
+        assert_eq!(hp[key].as_f64(), Some(want), "{key}: {hp}");
+    }
+    assert_eq!(hp["hidden"], serde_json::json!([5]));
+    assert_eq!(hp["iterations"], 2);
+    let opts = AdmmOptions {
+        trials: 2,
+        seed: 7,
+        hidden: vec![5],
+        alpha: 0.5,
+        rho: 0.05,
+        kappa: 0.01,
+        control_scale: 0.5,
+        iterations: 2,
+        tolerance: 0.0,
+        first_fit_iterations: 20,
+        fit_iterations: 7,
+    };
+    let task = Task::new(TaskKind::Nlink { links: 2 }).unwrap();
+    let (lib, _) = train_admm(&task, &opts, |_| {}).unwrap();
+    assert_eq!(cli.layers(), lib.layers(), "the file's options were not all used");
+    // One L-BFGS iteration fewer in the warm-started fits is another network.
+    let (fewer, _) = train_admm(
+        &task,
+        &AdmmOptions {
+            fit_iterations: 6,
+            ..opts.clone()
+        },
+        |_| {},
+    )
+    .unwrap();
+    assert_ne!(fewer.layers(), lib.layers());
+    // An unknown or mistyped field is refused by name, on one line.
+    std::fs::write(&config, "trials = 2\nrhoo = 0.05\n").unwrap();
+    let bad = trainer()
+        .args(["train", "--task", "nlink", "--links", "2", "--method", "admm"])
+        .arg("--config")
+        .arg(&config)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(!bad.status.success());
+    assert!(err.contains("invalid config") && err.contains("rhoo"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// `--links` goes up to 50, as documented: a generated 50-link arm is optimized; 51 is refused
+/// with the limit named.
+#[test]
+fn fifty_links_work_and_fifty_one_are_refused() {
+    let out = run_ok(trainer().args(["optimize", "--task", "nlink", "--links", "50", "--json"]));
+    let v: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
+    assert_eq!(v["task"], "nlink50");
+    assert!(v["cost"].as_f64().unwrap().is_finite());
+    println!("nlink50: {v}");
+    let bad = trainer()
+        .args(["optimize", "--task", "nlink", "--links", "51"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(!bad.status.success());
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(err.contains("at most 50 links") && err.contains("51"), "{err}");
+}

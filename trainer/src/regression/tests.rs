@@ -160,3 +160,97 @@ fn fit_recovers_a_network_that_generated_the_data() {
         report.lbfgs
     );
 }
+
+#[test]
+fn gains_that_are_a_networks_own_jacobian_cost_nothing() {
+    // A known network π in robot units (normalization included) on the arm's features, whose
+    // hand-point feature goes through the kinematic chain. Samples whose controls are π(x) and
+    // whose gains are π's raw Jacobian ∂π/∂(q, v) (finite differences of the policy file's
+    // evaluator, in robot units): at π's own parameters both loss terms must vanish, whatever
+    // the state and output deviations the dataset normalizes the gains with.
+    use crate::task::{Task, TaskKind};
+    use rand::{Rng, SeedableRng};
+    let task = Task::new(TaskKind::Arm).unwrap();
+    let fmap = crate::policy::feature_map(&task);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(23);
+    let mut raw: Vec<RawSample> = (0..80)
+        .map(|_| RawSample {
+            q: task
+                .init_range
+                .iter()
+                .map(|&(lo, hi)| rng.random_range(lo..=hi))
+                .collect(),
+            v: (0..4).map(|_| rng.random_range(-2.0..2.0)).collect(),
+            target: [
+                rng.random_range(-0.5..0.5),
+                rng.random_range(-0.5..0.5),
+                rng.random_range(-0.6..0.0),
+            ],
+            u: vec![0.0; 4],
+            gain: vec![0.0; 32],
+        })
+        .collect();
+    // Inputs normalized by the samples' own statistics; outputs by chosen, unequal ones.
+    let mut norm = fit_normalization(&raw, &fmap);
+    norm.output_mean = vec![1.5, -2.0, 0.5, 3.0];
+    norm.output_std = vec![4.0, 0.5, 2.0, 7.0];
+    let arch = Architecture::new(fmap.width(), &[7, 5], 4);
+    let mut params = arch.initial_parameters(4);
+    for (i, p) in params.iter_mut().enumerate() {
+        *p += 0.1 * (0.7 * i as f64).cos();
+    }
+    let provenance = msgs::policy::Provenance {
+        method: "test".into(),
+        hyperparameters: serde_json::json!({}),
+        trials: 0,
+        samples: raw.len(),
+        seed: 0,
+        results: serde_json::json!({}),
+    };
+    let policy =
+        crate::policy::build_policy(&task, &arch, &params, norm.clone(), provenance).unwrap();
+    let mut ev = policy.evaluator();
+    let eps = 1e-6;
+    for r in raw.iter_mut() {
+        ev.control(&r.q, &r.v, &r.target, &mut r.u).unwrap();
+        for c in 0..8 {
+            let (mut q, mut v) = (r.q.clone(), r.v.clone());
+            let (mut up, mut um) = (vec![0.0; 4], vec![0.0; 4]);
+            let x = if c < 4 { &mut q[c] } else { &mut v[c - 4] };
+            *x += eps;
+            ev.control(&q, &v, &r.target, &mut up).unwrap();
+            let x = if c < 4 { &mut q[c] } else { &mut v[c - 4] };
+            *x -= 2.0 * eps;
+            ev.control(&q, &v, &r.target, &mut um).unwrap();
+            for o in 0..4 {
+                r.gain[o * 8 + c] = (up[o] - um[o]) / (2.0 * eps);
+            }
+        }
+    }
+    let data = Dataset::build(&raw, &fmap, &norm);
+    // The state deviations differ from one (and from each other), so they are really used.
+    assert!(data.state_std.iter().all(|s| (s - 1.0).abs() > 0.05));
+    let terms = loss_and_gradient(&arch, &params, &data, 1.0, None);
+    // Scale: the gain loss with every gain target zero, i.e. half the normalized Jacobian².
+    let mut zero = raw.clone();
+    zero.iter_mut().for_each(|r| r.gain.fill(0.0));
+    let scale = loss_and_gradient(&arch, &params, &Dataset::build(&zero, &fmap, &norm), 1.0, None)
+        .gains;
+    println!(
+        "control loss {:.2e}, gain loss {:.2e} (zero gains: {scale:.2e})",
+        terms.control, terms.gains
+    );
+    assert!(scale > 1e-2, "the network is nearly flat: {scale}");
+    assert!(terms.control < 1e-25, "control loss {}", terms.control);
+    assert!(
+        terms.gains < 1e-14 * scale,
+        "gain loss {} at the network's own Jacobian",
+        terms.gains
+    );
+    // One per cent off in the gains is plainly visible: the test can fail.
+    let mut off = raw.clone();
+    off.iter_mut()
+        .for_each(|r| r.gain.iter_mut().for_each(|g| *g *= 1.01));
+    let off = loss_and_gradient(&arch, &params, &Dataset::build(&off, &fmap, &norm), 1.0, None);
+    assert!(off.gains > 1e-5 * scale, "{} vs {scale}", off.gains);
+}
