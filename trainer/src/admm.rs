@@ -204,7 +204,11 @@ impl Reconstruction<'_> {
         let mut x = cx.to_vec();
         let mut f = psi(&mut ev, &x, &mut pi);
         let mut mu = 1e-6;
-        for _ in 0..30 {
+        // Gauss–Newton converges only linearly where π cannot reach the centre (a large
+        // residual at the minimum): samples far from what the network fits took several hundred
+        // iterations to become stationary (30, the first cap, left gradients of 0.1; see the
+        // eq. 6 test in tests/admm.rs). The loop ends as soon as the decrease stalls.
+        for _ in 0..1000 {
             if ev
                 .control_and_jacobian(&x[..n], &x[n..], target, &mut pi, &mut jac)
                 .is_err()

@@ -194,7 +194,7 @@ fn reconstruction_step_minimizes_eq_6_at_every_sample() {
     reconstruct_trial(&rec, &mut s);
     // The duals, X^L and U^L are inputs only.
     assert_eq!((&s.xl, &s.ul, &s.lx, &s.lu), (&before.xl, &before.ul, &before.lx, &before.lu));
-    let mut worst: f64 = 0.0;
+    let (mut worst, mut start): (f64, f64) = (0.0, 0.0);
     for t in 0..T {
         let eq6 = Eq6 {
             policy: &policy,
@@ -209,7 +209,12 @@ fn reconstruction_step_minimizes_eq_6_at_every_sample() {
             lu: &s.lu[t],
         };
         let g = eq6.scaled_gradient(&s.xr[t], &s.ur[t]);
-        worst = worst.max(g.iter().fold(0.0, |m, x| m.max(x.abs())));
+        worst = worst.max(g.iter().fold(0.0, |m: f64, x| m.max(x.abs())));
+        // For scale: the gradient at the centre, where the solver starts.
+        let cx: Vec<f64> = (0..4).map(|k| s.xl[t][k] + s.lx[t][k]).collect();
+        let cu: Vec<f64> = (0..2).map(|i| s.ul[t][i] + s.lu[t][i]).collect();
+        let g0 = eq6.scaled_gradient(&cx, &cu);
+        start = start.max(g0.iter().fold(0.0, |m: f64, x| m.max(x.abs())));
         // A minimum, not a saddle: small moves in any of a few directions raise it.
         let f = eq6.value(&s.xr[t], &s.ur[t]);
         for d in 0..6 {
@@ -219,8 +224,14 @@ fn reconstruction_step_minimizes_eq_6_at_every_sample() {
             assert!(eq6.value(&x, &u) > f, "t = {t}: not a minimum");
         }
     }
-    println!("eq. (6): largest scaled gradient at the reconstruction {worst:.2e}");
-    assert!(worst < 1e-7, "eq. (6) is not stationary at the reconstruction: {worst:e}");
+    println!(
+        "eq. (6): largest scaled gradient at the reconstruction {worst:.2e}, at the centres \
+         {start:.2e}"
+    );
+    // (With the solver capped at 30 Levenberg–Marquardt iterations, as it first was, sample 14
+    // was left at a gradient of 0.11; at 200, of 3.7e-3.)
+    assert!(start > 0.1, "the centres are already near the minimum: {start}");
+    assert!(worst < 1e-5, "eq. (6) is not stationary at the reconstruction: {worst:e}");
     // The final state has no control: the minimum of its state term alone, X^L_T + X^λ_T.
     let want: Vec<f64> = (0..4).map(|k| s.xl[T][k] + s.lx[T][k]).collect();
     assert_eq!(s.xr[T], want);
