@@ -180,7 +180,7 @@ fn gains_that_are_a_networks_own_jacobian_cost_nothing() {
                 .iter()
                 .map(|&(lo, hi)| rng.random_range(lo..=hi))
                 .collect(),
-            v: (0..4).map(|_| rng.random_range(-2.0..2.0)).collect(),
+            v: (0..4).map(|_| rng.random_range(-3.0..3.0)).collect(),
             target: [
                 rng.random_range(-0.5..0.5),
                 rng.random_range(-0.5..0.5),
