@@ -285,16 +285,36 @@ fn admm_config_file_fields_take_effect() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
-/// `--links` goes up to 50, as documented: a generated 50-link arm is optimized; 51 is refused
-/// with the limit named.
+/// `--links` goes up to 50, as documented: the command line's `--links 50` builds the generated
+/// 50-link arm, whose trajectory problem the optimizer solves (on a 10-step horizon: the full
+/// 100-step `trainer optimize --links 50` takes minutes in the test profile); 51 is refused by
+/// the binary with the limit named, on one line.
 #[test]
 fn fifty_links_work_and_fifty_one_are_refused() {
-    let out = run_ok(trainer().args(["optimize", "--task", "nlink", "--links", "50", "--json"]));
-    let v: serde_json::Value =
-        serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
-    assert_eq!(v["task"], "nlink50");
-    assert!(v["cost"].as_f64().unwrap().is_finite());
-    println!("nlink50: {v}");
+    use clap::Parser;
+    use trainer::cli::{Cli, Command};
+    use trainer::model::Model;
+    use trainer::task::H;
+    use trainer::trajopt::{solve, Problem, SolverOptions};
+    let cli = Cli::try_parse_from(["trainer", "optimize", "--task", "nlink", "--links", "50"])
+        .unwrap();
+    let Command::Optimize(args) = cli.command else {
+        panic!("not optimize")
+    };
+    let task = args.task.task().unwrap();
+    assert_eq!(task.kind.name(), "nlink50");
+    assert_eq!(task.model.dof(), 50);
+    let trial = task.sample_trials(0, 1).remove(0);
+    let p = Problem::for_trial(&task.model, &trial, task.weights, H, 10);
+    let sol = solve(&p, None, &SolverOptions::default()).unwrap();
+    println!(
+        "nlink50, 10 steps: cost {:.4e} in {} iterations, converged {}",
+        sol.cost, sol.iterations, sol.converged
+    );
+    assert!(sol.converged && sol.cost.is_finite());
+    assert_eq!(sol.states.len(), 11);
+    assert!(sol.states.iter().all(|x| x.len() == 100));
+
     let bad = trainer()
         .args(["optimize", "--task", "nlink", "--links", "51"])
         .output()
@@ -303,4 +323,5 @@ fn fifty_links_work_and_fifty_one_are_refused() {
     assert!(!bad.status.success());
     assert_eq!(err.trim_end().lines().count(), 1, "{err}");
     assert!(err.contains("at most 50 links") && err.contains("51"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
 }
