@@ -33,7 +33,8 @@ fn python_evaluates_a_policy_for_the_rotated_arm_like_rust() {
     let task = Task::with_urdf(TaskKind::Arm, xml).unwrap();
     let chain = trainer::policy::kinematic_chain(&task.model);
     let rotated = chain.joints.iter().all(|j| {
-        (0..3).any(|r| (0..3).any(|c| (j.rotation[r][c] - f64::from(u8::from(r == c))).abs() > 1e-3))
+        (0..3)
+            .any(|r| (0..3).any(|c| (j.rotation[r][c] - f64::from(u8::from(r == c))).abs() > 1e-3))
     });
     assert!(rotated, "the rotated arm's chain has an identity rotation");
     check(&task, "arm-rotated");
@@ -66,7 +67,11 @@ fn check(task: &Task, tag: &str) {
     policy.write(&file).unwrap();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(42);
     let mut ev = policy.evaluator();
-    let chain = policy.meta().chain.clone().expect("an arm policy carries its chain");
+    let chain = policy
+        .meta()
+        .chain
+        .clone()
+        .expect("an arm policy carries its chain");
     let mut jac = vec![[0.0; 3]; 4];
     let mut cases = Vec::new();
     for _ in 0..200 {

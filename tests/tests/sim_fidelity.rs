@@ -170,7 +170,14 @@ fn mid_pose() -> Vec<f64> {
 fn rotated_arm_open_loop_matches_the_trainer_model() {
     // The trainer's model of the rotated file against rapier's, with the arm's bounds.
     let task = Task::with_urdf(TaskKind::Arm, ROTATED).unwrap();
-    check("arm_rotated", &task, ROTATED, &mid_pose(), 3.0, (0.03, 0.05));
+    check(
+        "arm_rotated",
+        &task,
+        ROTATED,
+        &mid_pose(),
+        3.0,
+        (0.03, 0.05),
+    );
 }
 
 #[test]
@@ -186,9 +193,8 @@ fn rotated_arm_in_rapier_is_the_arm_in_rapier() {
     let mut a = Robot::from_urdf(robots::ARM_URDF, SIM_DT, &options).unwrap();
     let mut r = Robot::from_urdf(ROTATED, SIM_DT, &options).unwrap();
     assert_eq!(a.joint_names(), r.joint_names());
-    let chain = trainer::policy::kinematic_chain(
-        &Task::with_urdf(TaskKind::Arm, ROTATED).unwrap().model,
-    );
+    let chain =
+        trainer::policy::kinematic_chain(&Task::with_urdf(TaskKind::Arm, ROTATED).unwrap().model);
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     let mut jac = vec![[0.0; 3]; 4];
     for _ in 0..100 {
@@ -225,5 +231,8 @@ fn rotated_arm_in_rapier_is_the_arm_in_rapier() {
             .max(1e-3 * max_abs_diff(&a.velocities(), &r.velocities()));
     }
     println!("rapier, arm against rotated arm over 2 s: worst joint difference {worst:.2e} rad");
-    assert!(worst < 1e-8, "rapier on the rotated arm drifted {worst} rad from the arm");
+    assert!(
+        worst < 1e-8,
+        "rapier on the rotated arm drifted {worst} rad from the arm"
+    );
 }

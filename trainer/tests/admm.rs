@@ -193,7 +193,10 @@ fn reconstruction_step_minimizes_eq_6_at_every_sample() {
     };
     reconstruct_trial(&rec, &mut s);
     // The duals, X^L and U^L are inputs only.
-    assert_eq!((&s.xl, &s.ul, &s.lx, &s.lu), (&before.xl, &before.ul, &before.lx, &before.lu));
+    assert_eq!(
+        (&s.xl, &s.ul, &s.lx, &s.lu),
+        (&before.xl, &before.ul, &before.lx, &before.lu)
+    );
     let (mut worst, mut start): (f64, f64) = (0.0, 0.0);
     for t in 0..T {
         let eq6 = Eq6 {
@@ -230,8 +233,14 @@ fn reconstruction_step_minimizes_eq_6_at_every_sample() {
     );
     // (With the solver capped at 30 Levenberg–Marquardt iterations, as it first was, sample 14
     // was left at a gradient of 0.11; at 200, of 3.7e-3.)
-    assert!(start > 0.1, "the centres are already near the minimum: {start}");
-    assert!(worst < 1e-5, "eq. (6) is not stationary at the reconstruction: {worst:e}");
+    assert!(
+        start > 0.1,
+        "the centres are already near the minimum: {start}"
+    );
+    assert!(
+        worst < 1e-5,
+        "eq. (6) is not stationary at the reconstruction: {worst:e}"
+    );
     // The final state has no control: the minimum of its state term alone, X^L_T + X^λ_T.
     let want: Vec<f64> = (0..4).map(|k| s.xl[T][k] + s.lx[T][k]).collect();
     assert_eq!(s.xr[T], want);

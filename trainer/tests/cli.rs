@@ -155,7 +155,13 @@ fn rows(v: &serde_json::Value, key: &str) -> Vec<Vec<f64>> {
         .as_array()
         .unwrap()
         .iter()
-        .map(|r| r.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect())
+        .map(|r| {
+            r.as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap())
+                .collect()
+        })
         .collect()
 }
 
@@ -168,11 +174,17 @@ fn urdf_by_path_is_read_and_used() {
     let builtin = arm_trajectory(&dir, "builtin", &[]);
     let by_path = arm_trajectory(&dir, "by-path", &["--urdf", "robots/arm.urdf"]);
     for key in ["states", "controls", "gains", "cost", "iterations"] {
-        assert_eq!(builtin[key], by_path[key], "{key} differs with --urdf robots/arm.urdf");
+        assert_eq!(
+            builtin[key], by_path[key],
+            "{key} differs with --urdf robots/arm.urdf"
+        );
     }
     let rotated = arm_trajectory(&dir, "rotated", &["--urdf", "tests/data/arm_rotated.urdf"]);
     assert_eq!(rotated["converged"], true);
-    let (c0, c1) = (builtin["cost"].as_f64().unwrap(), rotated["cost"].as_f64().unwrap());
+    let (c0, c1) = (
+        builtin["cost"].as_f64().unwrap(),
+        rotated["cost"].as_f64().unwrap(),
+    );
     assert!((c0 - c1).abs() < 1e-8 * c0, "cost {c0} vs {c1}");
     for key in ["states", "controls"] {
         let (a, b) = (rows(&builtin, key), rows(&rotated, key));
@@ -192,7 +204,10 @@ fn urdf_by_path_is_read_and_used() {
     std::fs::write(&heavy_path, heavy).unwrap();
     let heavy = arm_trajectory(&dir, "heavy", &["--urdf", heavy_path.to_str().unwrap()]);
     let c2 = heavy["cost"].as_f64().unwrap();
-    assert!((c2 - c0).abs() > 1e-3 * c0, "a heavier forearm left the cost at {c2} ({c0})");
+    assert!(
+        (c2 - c0).abs() > 1e-3 * c0,
+        "a heavier forearm left the cost at {c2} ({c0})"
+    );
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -215,8 +230,12 @@ fn admm_config_file_fields_take_effect() {
     let out = dir.join("admm.safetensors");
     let run = run_ok(
         trainer()
-            .args(["train", "--task", "nlink", "--links", "2", "--method", "admm"])
-            .args(["--trials", "3", "--seed", "1", "--hidden", "4,4", "--rho", "0.2"])
+            .args([
+                "train", "--task", "nlink", "--links", "2", "--method", "admm",
+            ])
+            .args([
+                "--trials", "3", "--seed", "1", "--hidden", "4,4", "--rho", "0.2",
+            ])
             .arg("--config")
             .arg(&config)
             .arg("--json")
@@ -256,7 +275,11 @@ fn admm_config_file_fields_take_effect() {
     };
     let task = Task::new(TaskKind::Nlink { links: 2 }).unwrap();
     let (lib, _) = train_admm(&task, &opts, |_| {}).unwrap();
-    assert_eq!(cli.layers(), lib.layers(), "the file's options were not all used");
+    assert_eq!(
+        cli.layers(),
+        lib.layers(),
+        "the file's options were not all used"
+    );
     // One L-BFGS iteration fewer in the warm-started fits is another network.
     let (fewer, _) = train_admm(
         &task,
@@ -271,7 +294,9 @@ fn admm_config_file_fields_take_effect() {
     // An unknown or mistyped field is refused by name, on one line.
     std::fs::write(&config, "trials = 2\nrhoo = 0.05\n").unwrap();
     let bad = trainer()
-        .args(["train", "--task", "nlink", "--links", "2", "--method", "admm"])
+        .args([
+            "train", "--task", "nlink", "--links", "2", "--method", "admm",
+        ])
         .arg("--config")
         .arg(&config)
         .arg("--out")
@@ -280,7 +305,10 @@ fn admm_config_file_fields_take_effect() {
         .unwrap();
     let err = String::from_utf8_lossy(&bad.stderr);
     assert!(!bad.status.success());
-    assert!(err.contains("invalid config") && err.contains("rhoo"), "{err}");
+    assert!(
+        err.contains("invalid config") && err.contains("rhoo"),
+        "{err}"
+    );
     assert!(!err.contains("panicked"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
@@ -296,8 +324,8 @@ fn fifty_links_work_and_fifty_one_are_refused() {
     use trainer::model::Model;
     use trainer::task::H;
     use trainer::trajopt::{solve, Problem, SolverOptions};
-    let cli = Cli::try_parse_from(["trainer", "optimize", "--task", "nlink", "--links", "50"])
-        .unwrap();
+    let cli =
+        Cli::try_parse_from(["trainer", "optimize", "--task", "nlink", "--links", "50"]).unwrap();
     let Command::Optimize(args) = cli.command else {
         panic!("not optimize")
     };
@@ -322,6 +350,9 @@ fn fifty_links_work_and_fifty_one_are_refused() {
     let err = String::from_utf8_lossy(&bad.stderr);
     assert!(!bad.status.success());
     assert_eq!(err.trim_end().lines().count(), 1, "{err}");
-    assert!(err.contains("at most 50 links") && err.contains("51"), "{err}");
+    assert!(
+        err.contains("at most 50 links") && err.contains("51"),
+        "{err}"
+    );
     assert!(!err.contains("panicked"), "{err}");
 }

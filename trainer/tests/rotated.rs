@@ -37,7 +37,10 @@ fn random_q(rng: &mut impl Rng, chain: &Chain) -> Vec<f64> {
 }
 
 fn max_diff(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
 }
 
 fn is_identity(r: &[[f64; 3]; 3]) -> bool {
@@ -50,7 +53,11 @@ fn the_rotated_description_really_is_rotated() {
     let r = rotated();
     assert_eq!(r.bodies.len(), 4);
     for b in &r.bodies {
-        assert!(!is_identity(&b.rot_tree), "{}: identity joint frame", b.joint);
+        assert!(
+            !is_identity(&b.rot_tree),
+            "{}: identity joint frame",
+            b.joint
+        );
         let principal = b.axis.iter().filter(|x| x.abs() > 1e-9).count() == 1;
         assert!(!principal, "{}: principal axis {:?}", b.joint, b.axis);
     }
@@ -104,7 +111,10 @@ fn inverse_dynamics_and_mass_matrix_equal_the_arms_at_random_states() {
         worst_m = worst_m.max((ma - mr).abs().max());
     }
     println!("rotated arm: worst relative τ difference {worst_tau:.2e}, worst M difference {worst_m:.2e} kg·m²");
-    assert!(worst_tau < 1e-10, "inverse dynamics differ by {worst_tau:e}");
+    assert!(
+        worst_tau < 1e-10,
+        "inverse dynamics differ by {worst_tau:e}"
+    );
     assert!(worst_m < 1e-10, "mass matrices differ by {worst_m:e}");
 }
 
@@ -130,8 +140,10 @@ fn forward_dynamics_and_hand_point_equal_the_arms() {
 fn policy_file_chain_matches_the_trainers_hand_point() {
     let a = arm();
     let r = rotated();
-    let chains: [(&str, KinematicChain); 2] =
-        [("arm", kinematic_chain(&a)), ("rotated", kinematic_chain(&r))];
+    let chains: [(&str, KinematicChain); 2] = [
+        ("arm", kinematic_chain(&a)),
+        ("rotated", kinematic_chain(&r)),
+    ];
     assert!(chains[1].1.joints.iter().all(|j| !is_identity(&j.rotation)));
     let mut rng = rng();
     let mut jac = vec![[0.0; 3]; 4];
@@ -141,7 +153,10 @@ fn policy_file_chain_matches_the_trainers_hand_point() {
         let want = a.task_point(&q);
         for (name, chain) in &chains {
             let p = chain.point_and_jacobian(&q, &mut jac);
-            assert!(max_diff(&p, &want) < 1e-12, "{name}: chain {p:?} vs trainer {want:?}");
+            assert!(
+                max_diff(&p, &want) < 1e-12,
+                "{name}: chain {p:?} vs trainer {want:?}"
+            );
             let eps = 1e-6;
             for j in 0..4 {
                 let mut qp = q.clone();
@@ -185,7 +200,12 @@ fn trajectory_optimization_gives_the_arms_solution() {
     )
     .unwrap();
     assert!(sa.converged && sr.converged);
-    assert!((sa.cost - sr.cost).abs() < 1e-8 * sa.cost, "{} vs {}", sa.cost, sr.cost);
+    assert!(
+        (sa.cost - sr.cost).abs() < 1e-8 * sa.cost,
+        "{} vs {}",
+        sa.cost,
+        sr.cost
+    );
     for (xa, xr) in sa.states.iter().zip(&sr.states) {
         assert!(max_diff(xa, xr) < 1e-6, "{xa:?} vs {xr:?}");
     }

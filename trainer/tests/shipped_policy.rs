@@ -26,10 +26,7 @@ fn meta_without_timings(header: &serde_json::Value) -> serde_json::Value {
     let mut meta: serde_json::Value = serde_json::from_str(text).unwrap();
     let results = meta["training"]["results"].as_object_mut().unwrap();
     for key in ["trajectory_seconds", "regression_seconds"] {
-        assert!(
-            results.remove(key).is_some_and(|v| v.is_f64()),
-            "no {key}"
-        );
+        assert!(results.remove(key).is_some_and(|v| v.is_f64()), "no {key}");
     }
     meta
 }

@@ -234,8 +234,14 @@ fn gains_that_are_a_networks_own_jacobian_cost_nothing() {
     // Scale: the gain loss with every gain target zero, i.e. half the normalized Jacobian².
     let mut zero = raw.clone();
     zero.iter_mut().for_each(|r| r.gain.fill(0.0));
-    let scale = loss_and_gradient(&arch, &params, &Dataset::build(&zero, &fmap, &norm), 1.0, None)
-        .gains;
+    let scale = loss_and_gradient(
+        &arch,
+        &params,
+        &Dataset::build(&zero, &fmap, &norm),
+        1.0,
+        None,
+    )
+    .gains;
     println!(
         "control loss {:.2e}, gain loss {:.2e} (zero gains: {scale:.2e})",
         terms.control, terms.gains
@@ -251,6 +257,12 @@ fn gains_that_are_a_networks_own_jacobian_cost_nothing() {
     let mut off = raw.clone();
     off.iter_mut()
         .for_each(|r| r.gain.iter_mut().for_each(|g| *g *= 1.01));
-    let off = loss_and_gradient(&arch, &params, &Dataset::build(&off, &fmap, &norm), 1.0, None);
+    let off = loss_and_gradient(
+        &arch,
+        &params,
+        &Dataset::build(&off, &fmap, &norm),
+        1.0,
+        None,
+    );
     assert!(off.gains > 1e-5 * scale, "{} vs {scale}", off.gains);
 }
