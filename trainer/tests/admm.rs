@@ -8,6 +8,9 @@
 //! standard deviation σ) and the reconstruction cost is weighted by κ, the weight of R against L
 //! in the joint objective (3); the references carry both.
 
+// The references index X^L_t, X^R_t, X^λ_t side by side, as the formulas do.
+#![allow(clippy::needless_range_loop)]
+
 use msgs::policy::Policy;
 use trainer::admm::{
     admm_weights, dual_update, reconstruct_trial, train_admm, trajectory_problem, AdmmOptions,
