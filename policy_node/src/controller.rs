@@ -6,14 +6,21 @@
 //!   refused (kept out, counted, the error returned for the front end to log) when it does not
 //!   decode, when its arrays disagree in length, when a value the policy reads is not finite,
 //!   when a joint the policy needs is missing, when a name repeats, or, unless extra joints are
-//!   allowed, when it names a joint the policy does not know. A target must be finite.
+//!   allowed, when it names a joint the policy does not know. A state naming more than
+//!   [`MAX_STATE_JOINTS`] joints is refused before any matching. A state that does not supply
+//!   every joint the policy reads is refused, whatever the last state was (an empty state never
+//!   runs the policy on an invented pose). A state whose sequence number is older than the last
+//!   accepted one is refused while that one is fresh (two publishers cannot interleave; a
+//!   restarted source takes over once the old one has gone stale). A target must be finite.
 //! - **Watchdog.** Until a valid state and a target have arrived, and whenever the last valid
 //!   state is older than the timeout, the command is the safe output (zero torque, or the last
-//!   command held) and says why. Good input brings the policy back by itself.
+//!   command held for at most [`ControllerConfig::hold_for`], then zero) and says why. Good input
+//!   brings the policy back by itself.
 //! - **Hot reload.** [`Controller::swap_policy`] validates a new policy against the commanded
 //!   joints and replaces policy and evaluator together; the front end calls it between two
 //!   control updates, so no update ever sees half of each.
 
+use std::collections::HashSet;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -21,12 +28,26 @@ use msgs::policy::{Evaluator, Policy, PolicyError};
 use msgs::wire::{self, Float64MultiArray, JointState, PointStamped};
 use serde::Serialize;
 
+/// The most joint names a state may carry: a robot's joint state lists its joints, tens at most;
+/// anything longer is refused before any name is compared.
+pub const MAX_STATE_JOINTS: usize = 1024;
+
+/// How long [`SafeOutput::Hold`] holds the last command by default before it turns to zero.
+pub const DEFAULT_HOLD: Duration = Duration::from_millis(500);
+
+/// The stale-state timeout for a policy's control period: 1.5 periods.
+pub fn default_timeout(period: f64) -> Result<Duration, PolicyError> {
+    Duration::try_from_secs_f64(1.5 * period)
+        .map_err(|e| PolicyError::Invalid(format!("period {period} s: {e}")))
+}
+
 /// What the controller outputs when it cannot run the policy.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum SafeOutput {
     /// Zero torque on every joint.
     Zero,
-    /// The last command the policy produced (zero before the first).
+    /// The last command the policy produced (zero before the first), for at most
+    /// [`ControllerConfig::hold_for`] after the state went stale, then zero.
     Hold,
 }
 
@@ -41,6 +62,8 @@ pub struct ControllerConfig {
     /// The joint order of the published command (a forward command controller's `joints`
     /// parameter); `None`: the policy's command order.
     pub command_order: Option<Vec<String>>,
+    /// How long [`SafeOutput::Hold`] holds the last command before commanding zero.
+    pub hold_for: Duration,
 }
 
 impl Default for ControllerConfig {
@@ -50,6 +73,7 @@ impl Default for ControllerConfig {
             safe_output: SafeOutput::Zero,
             allow_extra_joints: false,
             command_order: None,
+            hold_for: DEFAULT_HOLD,
         }
     }
 }
@@ -74,6 +98,14 @@ pub enum InputError {
     UnknownJoint(String),
     #[error("joint state names joint {0:?} twice")]
     DuplicateJoint(String),
+    #[error("joint state names {0} joints (at most {MAX_STATE_JOINTS} are read)")]
+    TooManyJoints(usize),
+    #[error("joint state {seq} is older than the last accepted one, {last}, which is still fresh (a second publisher, or reordering)")]
+    OutOfOrder { seq: u64, last: u64 },
+    #[error("joint state from a second publisher while the first one's states are fresh")]
+    ForeignSource,
+    #[error("joint state payload of {0} bytes is larger than any joint state the node reads")]
+    TooLarge(usize),
     #[error("{what} of joint {joint:?} is {value} (not finite)")]
     NonFinite {
         what: &'static str,
@@ -122,11 +154,18 @@ pub struct Counters {
     pub missing_joints: u64,
     pub unknown_joints: u64,
     pub duplicate_joints: u64,
+    pub too_many_joints: u64,
+    pub out_of_order: u64,
+    pub too_large: u64,
+    pub foreign_states: u64,
     pub non_finite: u64,
     pub commands: u64,
     pub safe_commands: u64,
     pub reloads: u64,
     pub refused_reloads: u64,
+    /// Commands computed but not published because their state had gone stale by the time
+    /// they would have gone out (the front end counts these).
+    pub late_dropped: u64,
 }
 
 /// Why a new policy was refused by [`Controller::swap_policy`].
@@ -146,8 +185,11 @@ pub struct Controller {
     /// For each published command slot, the policy output it takes.
     out_index: Vec<usize>,
     command_names: Vec<String>,
-    /// The last state's name list and, for each policy joint, its index there.
+    /// The last state's name list and, for each policy joint, its index there; `mapped` says
+    /// whether `index` belongs to `names` and the running policy (false at start and after a
+    /// swap, so the first state is always matched and checked).
     names: Vec<String>,
+    mapped: bool,
     index: Vec<usize>,
     q: Vec<f64>,
     v: Vec<f64>,
@@ -161,6 +203,8 @@ pub struct Controller {
     u: Vec<f64>,
     last: Vec<f64>,
     safe: Option<SafeReason>,
+    /// When the current run of safe outputs began (bounds [`SafeOutput::Hold`]).
+    safe_since: Option<Instant>,
     counters: Counters,
 }
 
@@ -189,9 +233,10 @@ impl Controller {
     /// the policy's commanded joints.
     pub fn new(policy: Policy, config: ControllerConfig) -> Result<Controller, PolicyError> {
         let out_index = output_order(&policy, config.command_order.as_deref())?;
-        let timeout = config
-            .timeout
-            .unwrap_or_else(|| Duration::from_secs_f64(1.5 * policy.meta().period));
+        let timeout = match config.timeout {
+            Some(t) => t,
+            None => default_timeout(policy.meta().period)?,
+        };
         let n = policy.joints();
         let m = policy.outputs();
         let command_names = out_index
@@ -205,6 +250,7 @@ impl Controller {
             out_index,
             command_names,
             names: Vec::new(),
+            mapped: false,
             index: Vec::new(),
             q: vec![0.0; n],
             v: vec![0.0; n],
@@ -216,6 +262,7 @@ impl Controller {
             u: vec![0.0; m],
             last: vec![0.0; m],
             safe: Some(SafeReason::NoState),
+            safe_since: None,
             counters: Counters::default(),
         })
     }
@@ -276,6 +323,30 @@ impl Controller {
         self.counters.undecodable += 1;
     }
 
+    /// Counts a joint state payload refused by its size before decoding (the front ends check
+    /// the length before they copy or decode anything).
+    pub fn refuse_oversized_state(&mut self, bytes: usize) -> InputError {
+        self.counters.bad_states += 1;
+        self.counters.too_large += 1;
+        InputError::TooLarge(bytes)
+    }
+
+    /// Refuses a state from a second publisher while the first one's are fresh (a front end
+    /// that can tell publishers apart pins the states to one); a state that is bad anyway is
+    /// refused and counted for what is wrong with it.
+    pub fn on_foreign_state(&mut self, msg: &JointState) -> InputError {
+        let e = match self.validate(msg) {
+            Ok(()) => InputError::ForeignSource,
+            Err(e) => e,
+        };
+        self.count_refusal(e)
+    }
+
+    /// Counts a command the front end did not publish because its state went stale first.
+    pub fn count_late_drop(&mut self) {
+        self.counters.late_dropped += 1;
+    }
+
     /// Takes a joint state received at `now`.
     pub fn on_state(
         &mut self,
@@ -283,8 +354,13 @@ impl Controller {
         now: Instant,
         seq: Option<u64>,
     ) -> Result<(), InputError> {
-        match self.read_state(msg) {
+        let result = self.validate(msg).and_then(|()| self.check_order(seq, now));
+        match result {
             Ok(()) => {
+                for (j, &i) in self.index.iter().enumerate() {
+                    self.q[j] = msg.position[i];
+                    self.v[j] = msg.velocity[i];
+                }
                 self.counters.states += 1;
                 self.state_at = Some(now);
                 self.state_seq = seq;
@@ -294,25 +370,54 @@ impl Controller {
                 self.raw_v.extend_from_slice(&msg.velocity);
                 Ok(())
             }
-            Err(e) => {
-                self.counters.bad_states += 1;
-                let c = &mut self.counters;
-                match &e {
-                    InputError::Lengths { .. } => c.wrong_lengths += 1,
-                    InputError::MissingJoint(_) => c.missing_joints += 1,
-                    InputError::UnknownJoint(_) => c.unknown_joints += 1,
-                    InputError::DuplicateJoint(_) => c.duplicate_joints += 1,
-                    InputError::NonFinite { .. } => c.non_finite += 1,
-                    _ => {}
-                }
-                Err(e)
+            Err(e) => Err(self.count_refusal(e)),
+        }
+    }
+
+    fn count_refusal(&mut self, e: InputError) -> InputError {
+        self.counters.bad_states += 1;
+        let c = &mut self.counters;
+        match &e {
+            InputError::Lengths { .. } => c.wrong_lengths += 1,
+            InputError::MissingJoint(_) => c.missing_joints += 1,
+            InputError::UnknownJoint(_) => c.unknown_joints += 1,
+            InputError::DuplicateJoint(_) => c.duplicate_joints += 1,
+            InputError::TooManyJoints(_) => c.too_many_joints += 1,
+            InputError::OutOfOrder { .. } => c.out_of_order += 1,
+            InputError::ForeignSource => c.foreign_states += 1,
+            InputError::NonFinite { .. } => c.non_finite += 1,
+            _ => {}
+        }
+        e
+    }
+
+    /// Refuses a sequence number older than the last accepted state's while that state is fresh
+    /// (a repeat of the same number is a republished state and is taken).
+    fn check_order(&self, seq: Option<u64>, now: Instant) -> Result<(), InputError> {
+        if let (Some(seq), Some(last), Some(at)) = (seq, self.state_seq, self.state_at) {
+            if seq < last && now.saturating_duration_since(at) <= self.timeout {
+                return Err(InputError::OutOfOrder { seq, last });
             }
         }
+        Ok(())
     }
 
     /// Checks a state and copies it into `q`, `v`; on error nothing changes.
     fn read_state(&mut self, msg: &JointState) -> Result<(), InputError> {
+        self.validate(msg)?;
+        for (j, &i) in self.index.iter().enumerate() {
+            self.q[j] = msg.position[i];
+            self.v[j] = msg.velocity[i];
+        }
+        Ok(())
+    }
+
+    /// Checks a state against the running policy (matching its names if they changed).
+    fn validate(&mut self, msg: &JointState) -> Result<(), InputError> {
         let k = msg.name.len();
+        if k > MAX_STATE_JOINTS {
+            return Err(InputError::TooManyJoints(k));
+        }
         if msg.position.len() != k || msg.velocity.len() != k {
             return Err(InputError::Lengths {
                 names: k,
@@ -320,7 +425,7 @@ impl Controller {
                 velocities: msg.velocity.len(),
             });
         }
-        if msg.name != self.names {
+        if !self.mapped || msg.name != self.names {
             self.remap(&msg.name)?;
         }
         let joints = &self.policy().meta().joint_names;
@@ -335,18 +440,16 @@ impl Controller {
                 }
             }
         }
-        for (j, &i) in self.index.iter().enumerate() {
-            self.q[j] = msg.position[i];
-            self.v[j] = msg.velocity[i];
-        }
         Ok(())
     }
 
     /// Rebuilds the name → index map for a new name list (the list usually never changes, so
     /// this runs once).
     fn remap(&mut self, names: &[String]) -> Result<(), InputError> {
-        for (i, n) in names.iter().enumerate() {
-            if names[..i].contains(n) {
+        self.mapped = false;
+        let mut seen = HashSet::with_capacity(names.len());
+        for n in names {
+            if !seen.insert(n.as_str()) {
                 return Err(InputError::DuplicateJoint(n.clone()));
             }
         }
@@ -359,12 +462,15 @@ impl Controller {
             }
         }
         if !self.config.allow_extra_joints {
-            if let Some(extra) = names.iter().find(|n| !joints.contains(n)) {
+            let known: HashSet<&str> = joints.iter().map(String::as_str).collect();
+            if let Some(extra) = names.iter().find(|n| !known.contains(n.as_str())) {
                 return Err(InputError::UnknownJoint(extra.clone()));
             }
         }
         self.index = index;
-        self.names = names.to_vec();
+        self.names.clear();
+        self.names.extend_from_slice(names);
+        self.mapped = true;
         Ok(())
     }
 
@@ -428,10 +534,24 @@ impl Controller {
                 reason = Some(SafeReason::EvaluationFailed);
             }
         }
+        let since = match reason {
+            None => None,
+            Some(r) => {
+                // A stale state went unsafe when it passed the timeout, even if no command
+                // was asked for in between.
+                let began = match (r, self.state_at) {
+                    (SafeReason::StaleState, Some(t)) => t + self.timeout,
+                    _ => now,
+                };
+                Some(self.safe_since.map_or(began, |s| s.min(began)))
+            }
+        };
+        self.safe_since = since;
+        let hold = since.is_some_and(|s| now.saturating_duration_since(s) <= self.config.hold_for);
         let source: Vec<f64> = match (reason, self.config.safe_output) {
             (None, _) => self.u.clone(),
-            (Some(_), SafeOutput::Hold) => self.last.clone(),
-            (Some(_), SafeOutput::Zero) => vec![0.0; self.u.len()],
+            (Some(_), SafeOutput::Hold) if hold => self.last.clone(),
+            (Some(_), _) => vec![0.0; self.u.len()],
         };
         self.safe = reason;
         self.counters.commands += 1;
@@ -487,12 +607,15 @@ impl Controller {
                 self.last[i]
             })
             .collect();
-        if self.config.timeout.is_none() {
-            self.timeout = Duration::from_secs_f64(1.5 * policy.meta().period);
-        }
+        let timeout = match self.config.timeout {
+            Some(t) => t,
+            None => default_timeout(policy.meta().period)?,
+        };
+        self.timeout = timeout;
         self.eval = Evaluator::new(Arc::new(policy));
         self.out_index = out_index;
         let names = std::mem::take(&mut self.names);
+        self.mapped = false;
         self.index.clear();
         self.q = vec![0.0; n];
         self.v = vec![0.0; n];

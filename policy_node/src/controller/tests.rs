@@ -221,9 +221,171 @@ fn hold_keeps_the_last_policy_command() {
     )
     .unwrap();
     let live = c.command(t0);
-    let held = c.command(t0 + Duration::from_secs(1));
+    // Stale after 30 ms; held until 30 ms + `hold_for` (500 ms), then zero.
+    let held = c.command(t0 + Duration::from_millis(400));
     assert_eq!(held.safe, Some(SafeReason::StaleState));
     assert_eq!(held.data, live.data);
+    assert!(live.data.iter().any(|u| *u != 0.0));
+    let later = c.command(t0 + Duration::from_millis(600));
+    assert_eq!(later.safe, Some(SafeReason::StaleState));
+    assert_eq!(later.data, vec![0.0; 3], "hold is bounded");
+}
+
+/// Hold is bounded even when nothing asked for a command while the state went stale: the
+/// hold time runs from when the state passed its timeout, not from the first safe command.
+#[test]
+fn hold_counts_from_when_the_state_went_stale() {
+    let config = ControllerConfig {
+        safe_output: SafeOutput::Hold,
+        hold_for: Duration::from_millis(100),
+        ..ControllerConfig::default()
+    };
+    let mut c = Controller::new(small_policy(&["a", "b", "c"], 1), config).unwrap();
+    let t0 = Instant::now();
+    c.on_target([0.2, 0.0, 0.1]).unwrap();
+    c.on_state(
+        &state(&["a", "b", "c"], &[0.1, 0.2, 0.3], &[0.0; 3]),
+        t0,
+        None,
+    )
+    .unwrap();
+    assert_eq!(c.command(t0).safe, None);
+    let first_safe = c.command(t0 + Duration::from_secs(5));
+    assert_eq!(first_safe.data, vec![0.0; 3]);
+}
+
+/// Defect: an empty joint state (or one without every joint) ran the policy on an invented
+/// all-zero pose, because the name map was only rebuilt when the name list changed, and at
+/// start both lists are empty.
+#[test]
+fn a_state_without_every_policy_joint_is_refused_at_start() {
+    let mut c = controller();
+    let t0 = Instant::now();
+    c.on_target([0.2, 0.0, 0.1]).unwrap();
+    for _ in 0..3 {
+        let e = c.on_state(&state(&[], &[], &[]), t0, None).unwrap_err();
+        assert!(matches!(e, InputError::MissingJoint(_)), "{e}");
+        let cmd = c.command(t0);
+        assert_eq!(cmd.safe, Some(SafeReason::NoState));
+        assert_eq!(cmd.data, vec![0.0; 3]);
+    }
+    let e = c
+        .on_state(&state(&["a", "b"], &[0.1, 0.2], &[0.0; 2]), t0, None)
+        .unwrap_err();
+    assert_eq!(e, InputError::MissingJoint("c".into()));
+    assert_eq!(c.command(t0).safe, Some(SafeReason::NoState));
+    assert_eq!(c.counters().missing_joints, 4);
+    assert_eq!(c.counters().states, 0);
+}
+
+/// A policy reading joints `joints`, commanding `commands` (one linear layer).
+fn policy_reading(joints: &[&str], commands: &[&str]) -> Policy {
+    let base = small_policy(commands, 1);
+    let mut meta = base.meta().clone();
+    meta.joint_names = joints.iter().map(|s| s.to_string()).collect();
+    let (n, m) = (joints.len(), commands.len());
+    let n_in = 2 * n + 3;
+    let layer = msgs::policy::Layer {
+        inputs: n_in,
+        outputs: m,
+        weight: (0..n_in * m).map(|i| 0.1 + 0.01 * i as f64).collect(),
+        bias: vec![0.5; m],
+    };
+    let norm = msgs::policy::Normalization {
+        input_mean: vec![0.0; n_in],
+        input_std: vec![1.0; n_in],
+        output_mean: vec![0.0; m],
+        output_std: vec![1.0; m],
+    };
+    Policy::new(meta, vec![layer], norm).unwrap()
+}
+
+/// The same defect after a swap whose re-read of the last state failed: the name map was left
+/// empty and matched an empty state.
+#[test]
+fn a_state_without_every_policy_joint_is_refused_after_a_swap() {
+    let mut c = Controller::new(
+        policy_reading(&["a", "b", "c"], &["a", "b", "c"]),
+        ControllerConfig::default(),
+    )
+    .unwrap();
+    let t0 = Instant::now();
+    c.on_target([0.2, 0.0, 0.1]).unwrap();
+    c.on_state(
+        &state(&["a", "b", "c"], &[0.1, 0.2, 0.3], &[0.0; 3]),
+        t0,
+        None,
+    )
+    .unwrap();
+    assert_eq!(c.command(t0).safe, None);
+    // The new policy also reads joint d, which the last state lacks: it waits for a state.
+    c.swap_policy(policy_reading(&["a", "b", "c", "d"], &["a", "b", "c"]))
+        .unwrap();
+    assert_eq!(c.command(t0).safe, Some(SafeReason::NoState));
+    let e = c.on_state(&state(&[], &[], &[]), t0, None).unwrap_err();
+    assert!(matches!(e, InputError::MissingJoint(_)), "{e}");
+    let cmd = c.command(t0);
+    assert_eq!(cmd.safe, Some(SafeReason::NoState));
+    assert_eq!(cmd.data, vec![0.0; 3]);
+    // A state with every joint runs it.
+    c.on_state(
+        &state(&["d", "a", "b", "c"], &[0.4, 0.1, 0.2, 0.3], &[0.0; 4]),
+        t0,
+        None,
+    )
+    .unwrap();
+    assert_eq!(c.command(t0).safe, None);
+}
+
+/// Defect: 43k distinct names were checked pairwise for duplicates (seconds under the lock).
+/// A state longer than any robot's is refused before any name is compared.
+#[test]
+fn a_state_with_too_many_names_is_refused_before_matching() {
+    let config = ControllerConfig {
+        allow_extra_joints: true,
+        ..ControllerConfig::default()
+    };
+    let mut c = Controller::new(small_policy(&["a", "b", "c"], 1), config).unwrap();
+    let t0 = Instant::now();
+    let names: Vec<String> = (0..43_000).map(|i| format!("j{i}")).collect();
+    let refs: Vec<&str> = names.iter().map(String::as_str).collect();
+    let zeros = vec![0.0; names.len()];
+    let e = c
+        .on_state(&state(&refs, &zeros, &zeros), t0, None)
+        .unwrap_err();
+    assert_eq!(e, InputError::TooManyJoints(43_000));
+    assert_eq!(c.counters().too_many_joints, 1);
+    // Extra joints up to the bound are still matched (with a set, not pairwise).
+    let mut names: Vec<String> = (0..MAX_STATE_JOINTS - 3).map(|i| format!("j{i}")).collect();
+    names.extend(["c", "a", "b"].map(String::from));
+    let refs: Vec<&str> = names.iter().map(String::as_str).collect();
+    let mut q = vec![0.0; names.len()];
+    q[MAX_STATE_JOINTS - 2] = 0.5;
+    c.on_state(&state(&refs, &q, &vec![0.0; names.len()]), t0, None)
+        .unwrap();
+    c.on_target([0.2, 0.0, 0.1]).unwrap();
+    let want = reference(&c, &[0.5, 0.0, 0.0], &[0.0; 3], [0.2, 0.0, 0.1]);
+    assert_eq!(c.command(t0).data, want);
+}
+
+/// States from two publishers cannot interleave: an older sequence number is refused while the
+/// newer state is fresh; a repeat is taken (a republished state); once the source has gone
+/// stale a restarted one (sequence from 0) takes over.
+#[test]
+fn an_older_sequence_is_refused_while_the_newer_state_is_fresh() {
+    let mut c = controller();
+    let t0 = Instant::now();
+    let good = state(&["a", "b", "c"], &[0.1, 0.2, 0.3], &[0.0; 3]);
+    c.on_state(&good, t0, Some(10)).unwrap();
+    let e = c.on_state(&good, t0, Some(3)).unwrap_err();
+    assert_eq!(e, InputError::OutOfOrder { seq: 3, last: 10 });
+    assert_eq!(c.counters().out_of_order, 1);
+    c.on_state(&good, t0, Some(10)).unwrap();
+    c.on_state(&good, t0, Some(11)).unwrap();
+    let later = t0 + Duration::from_millis(31);
+    c.on_state(&good, later, Some(0)).unwrap();
+    c.on_target([0.2, 0.0, 0.1]).unwrap();
+    assert_eq!(c.command(later).answers, Some(0));
 }
 
 #[test]
