@@ -26,6 +26,14 @@ use serde::{Deserialize, Serialize};
 pub const FORMAT: &str = "lfc-policy";
 /// The file format version this code reads and writes.
 pub const FORMAT_VERSION: u32 = 1;
+/// The longest control period a policy may declare (s). The controller's watchdog derives its
+/// stale-state timeout from the period, so the period bounds how long a torque can outlive the
+/// robot's last state.
+pub const MAX_PERIOD: f64 = 1.0;
+/// The shortest control period a policy may declare (s): 10 kHz.
+pub const MIN_PERIOD: f64 = 1e-4;
+/// The largest control limit a policy may declare (the unit of its commands, N·m or N).
+pub const MAX_CONTROL_LIMIT: f64 = 1e5;
 
 /// One block of the network's input vector, in file order.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -149,6 +157,12 @@ impl Policy {
                 return bad(format!("joint `{name}` listed twice"));
             }
         }
+        let mut commanded = std::collections::HashSet::new();
+        for name in &meta.command_names {
+            if !commanded.insert(name) {
+                return bad(format!("commanded joint `{name}` listed twice"));
+            }
+        }
         if meta.features.is_empty() {
             return bad("no input features".into());
         }
@@ -163,11 +177,20 @@ impl Policy {
                 meta.control_limits.len()
             ));
         }
-        if meta.control_limits.iter().any(|l| l.is_nan() || *l <= 0.0) {
-            return bad("control limits must be positive".into());
+        if let Some(l) = meta
+            .control_limits
+            .iter()
+            .find(|l| !(**l > 0.0 && **l <= MAX_CONTROL_LIMIT))
+        {
+            return bad(format!(
+                "control limits must be positive and at most {MAX_CONTROL_LIMIT} (got {l})"
+            ));
         }
-        if !(meta.period.is_finite() && meta.period > 0.0) {
-            return bad(format!("period must be positive (got {})", meta.period));
+        if !(MIN_PERIOD..=MAX_PERIOD).contains(&meta.period) {
+            return bad(format!(
+                "period must be between {MIN_PERIOD} and {MAX_PERIOD} s (got {})",
+                meta.period
+            ));
         }
         let chain_index = chain_indices(&meta.joint_names, &meta.features, meta.chain.as_ref())
             .map_err(PolicyError::Invalid)?;

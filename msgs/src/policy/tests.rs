@@ -193,6 +193,52 @@ fn unknown_version_and_foreign_files_are_refused_by_name() {
     ));
 }
 
+/// The policy file's numbers bound how the controller behaves: a period of an hour makes the
+/// watchdog wait 1.5 h before it stops the torque, 1e20 s overflows a `Duration`, a limit of
+/// 1e300 clamps nothing, and a commanded joint listed twice maps one output twice.
+#[test]
+fn out_of_range_period_and_limits_and_repeated_commands_are_refused() {
+    let p = sample_policy();
+    let with = |edit: &dyn Fn(&mut PolicyMeta)| {
+        let mut meta = p.meta().clone();
+        edit(&mut meta);
+        Policy::new(meta, p.layers().to_vec(), p.normalization().clone())
+    };
+    for period in [3600.0, 1e20, f64::INFINITY, f64::NAN, 0.0, -0.01, 1e-9] {
+        let e = with(&|m| m.period = period).unwrap_err();
+        assert!(
+            matches!(&e, PolicyError::Invalid(s) if s.contains("period")),
+            "period {period}: {e}"
+        );
+    }
+    for ok in [MIN_PERIOD, 0.001, 0.02, MAX_PERIOD] {
+        assert!(with(&|m| m.period = ok).is_ok(), "period {ok}");
+    }
+    for limit in [1e300, f64::INFINITY, f64::NAN, 0.0, -1.0] {
+        let e = with(&|m| m.control_limits[1] = limit).unwrap_err();
+        assert!(
+            matches!(&e, PolicyError::Invalid(s) if s.contains("control limits")),
+            "limit {limit}: {e}"
+        );
+    }
+    let e = with(&|m| m.command_names[2] = m.command_names[0].clone()).unwrap_err();
+    assert!(
+        matches!(&e, PolicyError::Invalid(s) if s.contains("listed twice")),
+        "{e}"
+    );
+    // The same checks guard files on disk, not only policies built in code.
+    let hour = raw_file(&p, |info, _| {
+        let mut meta: serde_json::Value = serde_json::from_str(&info["meta"]).unwrap();
+        meta["period"] = serde_json::json!(1e20);
+        info.insert("meta".into(), meta.to_string());
+    });
+    assert!(
+        matches!(Policy::from_bytes(&hour), Err(PolicyError::Invalid(s)) if s.contains("period")),
+        "{:?}",
+        Policy::from_bytes(&hour)
+    );
+}
+
 #[test]
 fn inconsistent_shapes_and_non_finite_weights_are_refused() {
     let p = sample_policy();
