@@ -4,8 +4,11 @@
 //! **Defaults are embedded and loopback-only.** Each node runs zenoh in peer mode inside its own
 //! process (no router), multicast scouting off, and listens and connects on explicit
 //! `tcp/127.0.0.1` endpoints (`policy_node` listens on [`DEFAULT_POLICY_ENDPOINT`], `sim_node`
-//! connects to it). A zenoh configuration file (`--zenoh-config`) can instead name routers, TLS,
-//! access control or other endpoints; endpoints given on the command line are added to it.
+//! connects to it). A zenoh configuration file (`--zenoh-config`) can name routers, access
+//! control or other endpoints; what it does not set keeps these defaults, and endpoints given on
+//! the command line are added to its own. Reassembled messages are capped at
+//! [`MAX_MESSAGE_SIZE`]. The build has TCP links only and no zenoh authentication; a
+//! configuration that asks for either is refused at start rather than run without it.
 //!
 //! **Payloads** are the CDR bytes of [`msgs::wire`] on the key expressions of
 //! [`msgs::topics::key_expr`], as DESIGN.md fixes. **Lockstep pairing** rides in zenoh's
@@ -37,8 +40,10 @@ pub struct ZenohArgs {
     /// Endpoint of a peer or router to connect to (repeatable).
     #[arg(long = "connect", value_name = "ENDPOINT")]
     pub connect: Vec<String>,
-    /// zenoh configuration file (JSON5): routers, TLS, access control. Options given here are
-    /// applied on top of it, and scouting is left as the file sets it.
+    /// zenoh configuration file (JSON5): routers, access control, other endpoints. What it
+    /// does not set keeps the loopback defaults (peer mode, no multicast scouting, listening on
+    /// 127.0.0.1); endpoints given here are added to the file's. This build has TCP links only
+    /// and no zenoh authentication: a file asking for TLS or auth is refused.
     #[arg(long = "zenoh-config", value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// zenoh mode: peer (embedded, no router needed; the default) or client (through a router).
@@ -50,59 +55,215 @@ pub struct ZenohArgs {
     pub namespace: String,
 }
 
+/// The largest message zenoh reassembles from fragments (its own default is 1 GiB, which lets
+/// any peer make the node allocate that much); a configuration file may set its own.
+pub const MAX_MESSAGE_SIZE: usize = 2 * 1024 * 1024;
+
+/// How long a blocking publication may wait on a peer that does not read before zenoh closes
+/// the link to it, in microseconds (zenoh's default is 5 s).
+pub const WAIT_BEFORE_CLOSE_US: u64 = 500_000;
+
+/// The link protocols this build of zenoh has (Cargo feature `transport_tcp` only).
+pub const LINK_PROTOCOLS: &[&str] = &["tcp"];
+
+/// The parts of a zenoh configuration file that matter to the checks below, read as JSON.
+fn read_file(path: &std::path::Path) -> anyhow::Result<serde_json::Value> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| anyhow::anyhow!("zenoh config {}: {e}", path.display()))?;
+    json5::from_str(&text).map_err(|e| {
+        anyhow::anyhow!(
+            "zenoh config {}: not JSON5 (the only format read): {e}",
+            path.display()
+        )
+    })
+}
+
+/// The endpoints a file lists under `pointer` (`/listen/endpoints`): a list, or a map by mode.
+fn file_endpoints(file: &serde_json::Value, pointer: &str) -> anyhow::Result<Endpoints> {
+    match file.pointer(pointer) {
+        None | Some(serde_json::Value::Null) => Ok(Endpoints::List(Vec::new())),
+        Some(serde_json::Value::Array(v)) => v
+            .iter()
+            .map(|e| {
+                e.as_str()
+                    .map(String::from)
+                    .ok_or_else(|| anyhow::anyhow!("zenoh config {pointer}: {e} is not a string"))
+            })
+            .collect::<anyhow::Result<_>>()
+            .map(Endpoints::List),
+        Some(serde_json::Value::Object(m)) => {
+            let mut all = Vec::new();
+            for v in m.values() {
+                for e in v.as_array().into_iter().flatten() {
+                    all.push(e.as_str().unwrap_or_default().to_string());
+                }
+            }
+            Ok(Endpoints::ByMode(all))
+        }
+        Some(other) => bail!("zenoh config {pointer}: {other} is not a list of endpoints"),
+    }
+}
+
+enum Endpoints {
+    List(Vec<String>),
+    /// A mode-dependent value (`{ peer: [...], router: [...] }`): every endpoint, for checks.
+    ByMode(Vec<String>),
+}
+
+impl Endpoints {
+    fn all(&self) -> &[String] {
+        match self {
+            Endpoints::List(v) | Endpoints::ByMode(v) => v,
+        }
+    }
+}
+
+/// Refuses an endpoint whose protocol this build lacks, with a clear error (zenoh's own is
+/// "Unicast not supported for tls protocol", at the first connection attempt).
+fn check_protocol(e: &str) -> anyhow::Result<()> {
+    let protocol = e.split('/').next().unwrap_or_default();
+    if !LINK_PROTOCOLS.contains(&protocol) {
+        bail!(
+            "zenoh endpoint {e:?}: this build supports only {} links (no TLS, QUIC, UDP or \
+             others); use a network the robot alone is on, or a VPN/SSH tunnel",
+            LINK_PROTOCOLS.join(", ")
+        );
+    }
+    Ok(())
+}
+
+/// Refuses authentication settings this build would silently ignore.
+fn check_auth(file: &serde_json::Value) -> anyhow::Result<()> {
+    for section in ["usrpwd", "pubkey"] {
+        let set = file
+            .pointer(&format!("/transport/auth/{section}"))
+            .and_then(|v| v.as_object())
+            .is_some_and(|m| m.values().any(|v| !v.is_null()));
+        if set {
+            bail!(
+                "zenoh config sets transport.auth.{section}, but this build has no zenoh \
+                 authentication: it would run unauthenticated, so it is refused"
+            );
+        }
+    }
+    Ok(())
+}
+
 impl ZenohArgs {
     /// The zenoh configuration these options describe. `default_listen` and `default_connect`
     /// apply when neither the command line nor a configuration file names any endpoint.
+    ///
+    /// A configuration file keeps the safe defaults for whatever it does not set: peer mode,
+    /// multicast scouting off, listening on loopback only, messages of at most
+    /// [`MAX_MESSAGE_SIZE`]. Endpoints on the command line are added to the file's. Endpoints
+    /// of a protocol this build lacks, and authentication sections it would ignore, are
+    /// refused.
     pub fn config(
         &self,
         default_listen: &[&str],
         default_connect: &[&str],
     ) -> anyhow::Result<zenoh::Config> {
         msgs::topics::check_name(&self.namespace).context("--namespace")?;
-        let mut config = match &self.config {
-            Some(path) => zenoh::Config::from_file(path)
-                .map_err(|e| anyhow::anyhow!("zenoh config {}: {e}", path.display()))?,
-            None => zenoh::Config::default(),
+        let (mut config, file) = match &self.config {
+            Some(path) => (
+                zenoh::Config::from_file(path)
+                    .map_err(|e| anyhow::anyhow!("zenoh config {}: {e}", path.display()))?,
+                read_file(path)?,
+            ),
+            None => (zenoh::Config::default(), serde_json::json!({})),
         };
+        let has = |pointer: &str| file.pointer(pointer).is_some_and(|v| !v.is_null());
         let set = |config: &mut zenoh::Config, key: &str, value: String| {
             config
                 .insert_json5(key, &value)
                 .map_err(|e| anyhow::anyhow!("zenoh config {key} = {value}: {e}"))
         };
-        match (&self.mode, &self.config) {
-            (Some(mode), _) => set(&mut config, "mode", format!("{mode:?}"))?,
-            (None, None) => set(&mut config, "mode", "\"peer\"".into())?,
-            (None, Some(_)) => {}
+        check_auth(&file)?;
+        match &self.mode {
+            Some(mode) => set(&mut config, "mode", format!("{mode:?}"))?,
+            None if !has("/mode") => set(&mut config, "mode", "\"peer\"".into())?,
+            None => {}
         }
-        if self.config.is_none() {
+        if !has("/scouting/multicast/enabled") {
             // No discovery unless asked for: endpoints are explicit.
             set(&mut config, "scouting/multicast/enabled", "false".into())?;
+        }
+        if !has("/transport/link/rx/max_message_size") {
+            set(
+                &mut config,
+                "transport/link/rx/max_message_size",
+                MAX_MESSAGE_SIZE.to_string(),
+            )?;
+        }
+        let close = "/transport/link/tx/queue/congestion_control/block/wait_before_close";
+        if !has(close) {
+            set(&mut config, &close[1..], WAIT_BEFORE_CLOSE_US.to_string())?;
         }
         for e in self.listen.iter().chain(&self.connect) {
             if e.parse::<zenoh::config::EndPoint>().is_err() {
                 bail!("invalid zenoh endpoint {e:?} (expected e.g. tcp/127.0.0.1:7447)");
             }
         }
-        let (listen, connect) =
-            if self.listen.is_empty() && self.connect.is_empty() && self.config.is_none() {
-                (to_vec(default_listen), to_vec(default_connect))
-            } else {
-                (self.listen.clone(), self.connect.clone())
-            };
-        if !listen.is_empty() {
-            set(&mut config, "listen/endpoints", json_list(&listen))?;
-        } else if self.config.is_none() {
-            // zenoh's own default listens on every interface; keep to loopback.
-            set(
-                &mut config,
-                "listen/endpoints",
-                json_list(&["tcp/127.0.0.1:0".to_string()]),
-            )?;
+        let file_listen = file_endpoints(&file, "/listen/endpoints")?;
+        let file_connect = file_endpoints(&file, "/connect/endpoints")?;
+        for e in self
+            .listen
+            .iter()
+            .chain(&self.connect)
+            .chain(file_listen.all())
+            .chain(file_connect.all())
+        {
+            check_protocol(e)?;
         }
-        if !connect.is_empty() {
-            set(&mut config, "connect/endpoints", json_list(&connect))?;
+        let none_given = self.listen.is_empty()
+            && self.connect.is_empty()
+            && file_listen.all().is_empty()
+            && file_connect.all().is_empty();
+        let (cli_listen, cli_connect) = if none_given {
+            (to_vec(default_listen), to_vec(default_connect))
+        } else {
+            (self.listen.clone(), self.connect.clone())
+        };
+        for (key, from_file, cli) in [
+            ("listen/endpoints", &file_listen, &cli_listen),
+            ("connect/endpoints", &file_connect, &cli_connect),
+        ] {
+            let all = match from_file {
+                Endpoints::List(v) => v.iter().chain(cli.iter()).cloned().collect::<Vec<_>>(),
+                Endpoints::ByMode(_) if cli.is_empty() => continue,
+                Endpoints::ByMode(_) => bail!(
+                    "the zenoh config's {key} is given by mode: put every endpoint there \
+                     rather than also on the command line"
+                ),
+            };
+            if !all.is_empty() {
+                set(&mut config, key, json_list(&all))?;
+            } else if key == "listen/endpoints" {
+                // zenoh's own default listens on every interface; keep to loopback.
+                set(
+                    &mut config,
+                    key,
+                    json_list(&["tcp/127.0.0.1:0".to_string()]),
+                )?;
+            }
         }
         Ok(config)
+    }
+
+    /// One line on what a configuration will do: mode, endpoints, scouting.
+    pub fn describe(config: &zenoh::Config) -> String {
+        let get = |k: &str| config.get_json(k).unwrap_or_else(|_| "?".into());
+        format!(
+            "zenoh {} mode, listening on {}, connecting to {}, multicast scouting {}",
+            get("mode").trim_matches('"'),
+            get("listen/endpoints"),
+            get("connect/endpoints"),
+            if get("scouting/multicast/enabled") == "true" {
+                "on"
+            } else {
+                "off"
+            }
+        )
     }
 
     /// The key expression of a topic under this namespace.
@@ -118,6 +279,7 @@ impl ZenohArgs {
         default_connect: &[&str],
     ) -> anyhow::Result<zenoh::Session> {
         let config = self.config(default_listen, default_connect)?;
+        tracing::info!("{}", ZenohArgs::describe(&config));
         zenoh::open(config)
             .await
             .map_err(|e| anyhow::anyhow!("opening the zenoh session: {e}"))
@@ -300,6 +462,124 @@ mod tests {
             r#"["tcp/127.0.0.1:7000"]"#
         );
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    fn file(name: &str, text: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("transport-file-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join(name);
+        std::fs::write(&path, text).unwrap();
+        path
+    }
+
+    /// Defect: a file of just `{}` listened on every interface and scouted by multicast.
+    #[test]
+    fn a_config_file_keeps_the_loopback_defaults_it_does_not_set() {
+        let p = file("empty.json5", "{}");
+        let c = args(&["--zenoh-config", p.to_str().unwrap()])
+            .config(&["tcp/127.0.0.1:7447"], &[])
+            .unwrap();
+        assert_eq!(c.get_json("mode").unwrap(), "\"peer\"");
+        assert_eq!(c.get_json("scouting/multicast/enabled").unwrap(), "false");
+        assert_eq!(
+            c.get_json("listen/endpoints").unwrap(),
+            r#"["tcp/127.0.0.1:7447"]"#
+        );
+        assert_eq!(
+            c.get_json("transport/link/rx/max_message_size").unwrap(),
+            MAX_MESSAGE_SIZE.to_string()
+        );
+        // Scouting stays off with --listen too.
+        let c = args(&[
+            "--zenoh-config",
+            p.to_str().unwrap(),
+            "--listen",
+            "tcp/127.0.0.1:9100",
+        ])
+        .config(&[], &[])
+        .unwrap();
+        assert_eq!(c.get_json("scouting/multicast/enabled").unwrap(), "false");
+        // What the file sets, it keeps.
+        let p = file(
+            "scout.json5",
+            "{ scouting: { multicast: { enabled: true } }, transport: { link: { rx: { max_message_size: 4096 } } } }",
+        );
+        let c = args(&["--zenoh-config", p.to_str().unwrap()])
+            .config(&[], &[])
+            .unwrap();
+        assert_eq!(c.get_json("scouting/multicast/enabled").unwrap(), "true");
+        assert_eq!(
+            c.get_json("transport/link/rx/max_message_size").unwrap(),
+            "4096"
+        );
+        let line = ZenohArgs::describe(&c);
+        assert!(line.contains("multicast scouting on"), "{line}");
+    }
+
+    /// Defect: endpoints on the command line replaced the file's instead of adding to them.
+    #[test]
+    fn command_line_endpoints_are_added_to_the_files() {
+        let p = file(
+            "both.json5",
+            r#"{ listen: { endpoints: ["tcp/127.0.0.1:7001"] }, connect: { endpoints: ["tcp/127.0.0.1:7000"] } }"#,
+        );
+        let c = args(&[
+            "--zenoh-config",
+            p.to_str().unwrap(),
+            "--connect",
+            "tcp/127.0.0.1:9000",
+            "--listen",
+            "tcp/127.0.0.1:9001",
+        ])
+        .config(&["tcp/127.0.0.1:7447"], &[])
+        .unwrap();
+        assert_eq!(
+            c.get_json("connect/endpoints").unwrap(),
+            r#"["tcp/127.0.0.1:7000","tcp/127.0.0.1:9000"]"#
+        );
+        assert_eq!(
+            c.get_json("listen/endpoints").unwrap(),
+            r#"["tcp/127.0.0.1:7001","tcp/127.0.0.1:9001"]"#
+        );
+        let line = ZenohArgs::describe(&c);
+        assert!(
+            line.contains("tcp/127.0.0.1:9001") && line.contains("peer mode"),
+            "{line}"
+        );
+    }
+
+    /// Defect: a `tls/` endpoint failed only when zenoh tried it, and `transport.auth` was
+    /// ignored, so a node configured for authentication ran without it.
+    #[test]
+    fn what_the_build_lacks_is_refused_by_name() {
+        let e = args(&["--listen", "tls/127.0.0.1:7447"])
+            .config(&[], &[])
+            .unwrap_err();
+        assert!(e.to_string().contains("supports only tcp"), "{e}");
+        let p = file(
+            "quic.json5",
+            r#"{ connect: { endpoints: ["quic/127.0.0.1:7447"] } }"#,
+        );
+        let e = args(&["--zenoh-config", p.to_str().unwrap()])
+            .config(&[], &[])
+            .unwrap_err();
+        assert!(e.to_string().contains("quic/127.0.0.1:7447"), "{e}");
+        let p = file(
+            "auth.json5",
+            r#"{ transport: { auth: { usrpwd: { user: "robot", password: "secret" } } } }"#,
+        );
+        let e = args(&["--zenoh-config", p.to_str().unwrap()])
+            .config(&[], &[])
+            .unwrap_err();
+        assert!(e.to_string().contains("transport.auth.usrpwd"), "{e}");
+        let p = file(
+            "pubkey.json5",
+            r#"{ transport: { auth: { pubkey: { known_keys_file: "keys" } } } }"#,
+        );
+        let e = args(&["--zenoh-config", p.to_str().unwrap()])
+            .config(&[], &[])
+            .unwrap_err();
+        assert!(e.to_string().contains("transport.auth.pubkey"), "{e}");
     }
 
     #[test]
