@@ -37,9 +37,13 @@ struct Cli {
     /// (default: 1.5 control periods of the policy).
     #[arg(long, value_name = "SECONDS")]
     state_timeout: Option<f64>,
-    /// The output when the policy cannot run (no state, stale state, no target).
+    /// The output when the policy cannot run (no state, stale state, no target). `hold` holds
+    /// the last command for --hold-for seconds after the state went stale, then commands zero.
     #[arg(long, value_enum, default_value = "zero")]
     safe_output: SafeOutput,
+    /// With --safe-output hold: how long the last command is held before zero, in seconds.
+    #[arg(long, default_value_t = 0.5, value_name = "SECONDS")]
+    hold_for: f64,
     /// Accept joint states that also list joints the policy does not use.
     #[arg(long)]
     allow_extra_joints: bool,
@@ -47,10 +51,13 @@ struct Cli {
     /// controller's `joints`); default: the policy's order.
     #[arg(long, value_delimiter = ',', value_name = "JOINTS")]
     command_joints: Option<Vec<String>>,
-    /// How often to check the policy file for changes, in seconds (0: never; reload on request
-    /// with a query on policy_node/reload).
+    /// How often to check the policy file for changes, in seconds (0: never).
     #[arg(long, default_value_t = 0.5, value_name = "SECONDS")]
     watch: f64,
+    /// Serve reload requests: a zenoh query on exactly policy_node/reload re-reads the policy
+    /// file (at most once a second). Off by default: any peer that reaches the node could ask.
+    #[arg(long)]
+    reload_query: bool,
     /// Stop after this many seconds (default: run until Ctrl-C).
     #[arg(long, value_name = "SECONDS")]
     duration: Option<f64>,
@@ -81,6 +88,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         safe_output: cli.safe_output,
         allow_extra_joints: cli.allow_extra_joints,
         command_order: cli.command_joints.clone(),
+        hold_for: seconds("--hold-for", cli.hold_for)?,
     };
     let meta = policy.meta().clone();
     let controller = Controller::new(policy, config).context("--command-joints")?;
@@ -97,7 +105,11 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         watch: (cli.watch != 0.0)
             .then(|| seconds("--watch", cli.watch))
             .transpose()?,
+        reload_query: cli.reload_query,
     };
+    if cli.reload_query && cli.transport == "ros2" {
+        anyhow::bail!("--reload-query is served over zenoh only (ROS 2: the file watch reloads)");
+    }
     let duration = cli.duration.map(|d| seconds("--duration", d)).transpose()?;
     let stop = async move {
         match duration {

@@ -42,6 +42,12 @@ impl PolicyWatcher {
         Policy::read(&self.path)
     }
 
+    /// Takes the file's current version as the loaded one (before it is read elsewhere, e.g.
+    /// off the control path).
+    pub fn mark_loaded(&mut self) {
+        self.seen = stamp(&self.path);
+    }
+
     /// `Some` with the new file's policy (or why it was refused) when the file changed since
     /// the last look; `None` when it did not, or when it is missing (a rename in progress).
     pub fn poll(&mut self) -> Option<Result<Policy, PolicyError>> {

@@ -1,30 +1,50 @@
 //! The zenoh front end: `joint_states` and `target` in, `<controller>/commands` out, a watchdog
-//! timer, the policy file watched for changes, and a `policy_node/reload` queryable.
+//! task, the policy file watched for changes, and (opt-in) a `policy_node/reload` queryable.
 //!
-//! States and targets are handled in zenoh's sample callbacks, in arrival order; a task runs the
-//! watchdog, the file watch and reload requests. Both take the controller's lock for a whole
-//! update, so a policy swap always falls between two control updates. A command is computed and
-//! published as soon as a valid state arrives; its attachment carries the state's sequence number
-//! (see the `transport` crate). While the state is missing or stale, the
-//! watchdog publishes the safe output once per control period, marked with the last state's
-//! sequence (or [`NO_STATE`] before any), so a lockstep simulator never mistakes it for an answer.
+//! States and targets are handled in zenoh's sample callbacks, in arrival order: the payload's
+//! length is checked before it is copied, it is decoded outside the controller's lock, and the
+//! lock is held only to update the controller and compute the command. Commands are published
+//! after the lock is released, newest first: a command older than one already sent is dropped,
+//! and so is a policy command whose state went stale before it could go out (counted as
+//! `late_dropped`). The publisher drops rather than blocks under congestion, so a peer that
+//! subscribes and stops reading cannot stall the controller or its watchdog.
+//!
+//! The watchdog runs in a task of its own and reads the timeout and period from the controller
+//! at every tick (a hot swap changes them). While the state is missing or stale it publishes the
+//! safe output once per control period, marked with the last state's sequence (or [`NO_STATE`]
+//! before any), so a lockstep simulator never mistakes it for an answer. Its attachment
+//! otherwise carries the answered state's sequence number (see the `transport` crate).
+//!
+//! Policy files are read and validated off the control path (a blocking task, outside the
+//! lock); the lock is taken only for the swap itself.
 
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
+use transport::zenoh::handlers::RingChannel;
 use transport::zenoh::qos::CongestionControl;
 use transport::zenoh::sample::Sample;
 use transport::zenoh::{Session, Wait};
 use transport::{BurstLog, Seq};
 
-use msgs::wire;
+use msgs::policy::{Policy, PolicyError};
+use msgs::wire::{self, JointState, PointStamped};
 
-use crate::controller::{Command, Controller, Counters, SafeReason};
+use crate::controller::{Command, Controller, Counters, InputError, SafeReason};
 use crate::reload::PolicyWatcher;
 
 /// The sequence attached to commands sent before any state arrived.
 pub const NO_STATE: u64 = u64::MAX;
+
+/// The largest joint-state payload read (a state with [`crate::controller::MAX_STATE_JOINTS`]
+/// joints of long names fits); longer ones are refused by their length, before any copy.
+pub const MAX_STATE_BYTES: usize = 256 * 1024;
+/// The largest target payload read.
+pub const MAX_TARGET_BYTES: usize = 4 * 1024;
+/// Reload requests are served at most this often; others are answered "rate limited".
+pub const RELOAD_INTERVAL: Duration = Duration::from_secs(1);
 
 /// The key expressions the node uses.
 #[derive(Debug, Clone)]
@@ -36,10 +56,45 @@ pub struct Keys {
 }
 
 /// Front-end settings.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct RunOptions {
-    /// How often to look at the policy file; `None`: never (reload on request only).
+    /// How often to look at the policy file; `None`: never.
     pub watch: Option<Duration>,
+    /// Serve reload requests on the reload key (off by default: any peer that can reach the
+    /// node could otherwise trigger reloads). Only a query on exactly that key is served.
+    pub reload_query: bool,
+}
+
+/// The command publisher: newest command wins, stale policy commands are dropped.
+struct Output {
+    publisher: transport::zenoh::pubsub::Publisher<'static>,
+    /// The generation of the last command sent.
+    sent: Mutex<u64>,
+    late: AtomicU64,
+    error: Mutex<Option<String>>,
+}
+
+impl Output {
+    /// Publishes `command` (computed as generation `generation`) unless a newer one already
+    /// went out, or, for a policy command, unless `fresh_until` has passed.
+    fn send(&self, generation: u64, command: &Command, fresh_until: Option<Instant>) {
+        let mut sent = self.sent.lock().unwrap_or_else(|p| p.into_inner());
+        if generation <= *sent {
+            return;
+        }
+        if fresh_until.is_some_and(|t| Instant::now() > t) {
+            self.late.fetch_add(1, Ordering::Relaxed);
+            return;
+        }
+        *sent = generation;
+        if let Err(e) = publish(&self.publisher, command) {
+            *self.error.lock().unwrap_or_else(|p| p.into_inner()) = Some(e.to_string());
+        }
+    }
+
+    fn take_error(&self) -> Option<String> {
+        self.error.lock().unwrap_or_else(|p| p.into_inner()).take()
+    }
 }
 
 /// Publishes a command from any thread (zenoh's synchronous put: no executor needed).
@@ -56,30 +111,21 @@ fn publish(
         .map_err(|e| anyhow::anyhow!("publishing a command: {e}"))
 }
 
-fn reload(
-    controller: &mut Controller,
-    watcher: &mut PolicyWatcher,
-    why: &str,
-) -> Result<(), String> {
-    let result = swap(controller, watcher.load());
-    match &result {
-        Ok(()) => tracing::info!("policy reloaded from {} ({why})", watcher.path().display()),
-        Err(e) => tracing::error!(
-            "policy {} refused ({why}), the running policy continues: {e}",
-            watcher.path().display()
-        ),
-    }
-    result
-}
-
-/// What the sample callbacks and the task share.
+/// What the sample callbacks and the tasks share.
 struct Shared {
     controller: Controller,
     bad_states: BurstLog,
     bad_targets: BurstLog,
     was_safe: Option<SafeReason>,
-    /// A publication that failed inside a callback (reported by the task).
-    publish_error: Option<String>,
+    /// Counts computed commands, so the publisher can tell the newest.
+    generation: u64,
+}
+
+impl Shared {
+    fn next_generation(&mut self) -> u64 {
+        self.generation += 1;
+        self.generation
+    }
 }
 
 fn lock(shared: &Mutex<Shared>) -> std::sync::MutexGuard<'_, Shared> {
@@ -90,13 +136,141 @@ fn lock(shared: &Mutex<Shared>) -> std::sync::MutexGuard<'_, Shared> {
         .unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
+/// A state payload, checked by length and decoded, outside the lock.
+fn decode_state(sample: &Sample) -> Result<JointState, InputError> {
+    let payload = sample.payload();
+    if payload.len() > MAX_STATE_BYTES {
+        return Err(InputError::TooLarge(payload.len()));
+    }
+    wire::decode::<JointState>(&payload.to_bytes()).map_err(|error| InputError::Decode {
+        what: "joint state",
+        error,
+    })
+}
+
+/// Handles one state sample: update and command under the lock, publish after it.
+fn on_state_sample(shared: &Mutex<Shared>, output: &Output, sample: &Sample) {
+    let received = Instant::now();
+    let seq = Seq::from_attachment(sample.attachment()).map(|s| s.0);
+    let decoded = decode_state(sample);
+    let out = {
+        let mut sh = lock(shared);
+        let sh = &mut *sh;
+        let result = match decoded {
+            Ok(msg) => sh.controller.on_state(&msg, received, seq),
+            Err(InputError::TooLarge(len)) => Err(sh.controller.refuse_oversized_state(len)),
+            Err(e) => {
+                sh.controller.refuse_undecodable_state();
+                Err(e)
+            }
+        };
+        match result {
+            Ok(()) => {
+                // Judged now, after any wait for the lock, not when the sample came in.
+                let command = sh.controller.command(Instant::now());
+                note_mode(&mut sh.was_safe, command.safe);
+                let fresh_until = command
+                    .safe
+                    .is_none()
+                    .then(|| received + sh.controller.timeout());
+                Some((sh.next_generation(), command, fresh_until))
+            }
+            Err(e) => {
+                sh.bad_states.bad(&e);
+                None
+            }
+        }
+    };
+    if let Some((generation, command, fresh_until)) = out {
+        output.send(generation, &command, fresh_until);
+    }
+}
+
+fn on_target_sample(shared: &Mutex<Shared>, sample: &Sample) {
+    let payload = sample.payload();
+    let decoded = (payload.len() <= MAX_TARGET_BYTES)
+        .then(|| wire::decode::<PointStamped>(&payload.to_bytes()));
+    let mut sh = lock(shared);
+    let sh = &mut *sh;
+    let result = match decoded {
+        Some(Ok(msg)) => sh.controller.on_target(msg.point.to_array()),
+        Some(Err(error)) => {
+            sh.controller.refuse_undecodable_target();
+            Err(InputError::Decode {
+                what: "target",
+                error,
+            })
+        }
+        None => {
+            sh.controller.refuse_undecodable_target();
+            Err(InputError::TooLarge(payload.len()))
+        }
+    };
+    if let Err(e) = result {
+        sh.bad_targets.bad(&e);
+    }
+}
+
+/// The watchdog: while the state is missing or stale, the safe output once per control period.
+/// Timeout and period are read from the controller at every tick, so a swap updates them.
+async fn watchdog(shared: Arc<Mutex<Shared>>, output: Arc<Output>) -> anyhow::Result<()> {
+    let started = Instant::now();
+    let mut last_safe_publish: Option<Instant> = None;
+    let tick_for = |timeout: Duration| (timeout / 4).max(Duration::from_millis(1));
+    let mut tick = tick_for(lock(&shared).controller.timeout());
+    let mut interval = tokio::time::interval(tick);
+    interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    loop {
+        interval.tick().await;
+        if let Some(e) = output.take_error() {
+            anyhow::bail!("publishing a command: {e}");
+        }
+        let now = Instant::now();
+        let out = {
+            let mut sh = lock(&shared);
+            let sh = &mut *sh;
+            let timeout = sh.controller.timeout();
+            let period = Duration::try_from_secs_f64(sh.controller.policy().meta().period)
+                .unwrap_or(timeout);
+            if tick_for(timeout) != tick {
+                tick = tick_for(timeout);
+                interval = tokio::time::interval(tick);
+                interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+            }
+            if sh.controller.check(now).is_some() {
+                // Once per control period while unable to run; the first one at once.
+                let due = last_safe_publish.is_none_or(|t| now.duration_since(t) >= period);
+                // Give a starting system one timeout to deliver its first state.
+                let starting = now.duration_since(started) < timeout;
+                if due && !starting {
+                    let command = sh.controller.command(now);
+                    note_mode(&mut sh.was_safe, command.safe);
+                    last_safe_publish = Some(now);
+                    Some((sh.next_generation(), command))
+                } else {
+                    None
+                }
+            } else {
+                last_safe_publish = None;
+                None
+            }
+        };
+        if let Some((generation, command)) = out {
+            output.send(generation, &command, None);
+        }
+    }
+}
+
+/// A task that ends with its handle.
+struct AbortOnDrop<T>(tokio::task::JoinHandle<T>);
+
+impl<T> Drop for AbortOnDrop<T> {
+    fn drop(&mut self) {
+        self.0.abort();
+    }
+}
+
 /// Runs the controller until `stop` completes, and returns its counters.
-///
-/// States and targets are handled in zenoh's sample callbacks, in arrival order (so a target
-/// published before a state is always taken first) and without a hop through a channel to a
-/// task: the command goes out from the thread that received the state. The controller sits
-/// behind a mutex shared with the task that runs the watchdog, the file watch and reload
-/// requests, so a policy swap still falls between two control updates.
 pub async fn run(
     controller: Controller,
     mut watcher: PolicyWatcher,
@@ -105,102 +279,83 @@ pub async fn run(
     options: &RunOptions,
     stop: impl std::future::Future<Output = ()>,
 ) -> anyhow::Result<Counters> {
-    let commands = Arc::new(
-        session
-            .declare_publisher(keys.commands.clone())
-            .congestion_control(CongestionControl::Block)
-            .express(true)
-            .await
-            .map_err(|e| anyhow::anyhow!("declaring publisher on {}: {e}", keys.commands))?,
-    );
-    let period = Duration::from_secs_f64(controller.policy().meta().period);
-    let timeout = controller.timeout();
+    let publisher = session
+        .declare_publisher(keys.commands.clone())
+        .congestion_control(CongestionControl::Drop)
+        .express(true)
+        .await
+        .map_err(|e| anyhow::anyhow!("declaring publisher on {}: {e}", keys.commands))?;
+    let output = Arc::new(Output {
+        publisher,
+        sent: Mutex::new(0),
+        late: AtomicU64::new(0),
+        error: Mutex::new(None),
+    });
     let shared = Arc::new(Mutex::new(Shared {
         controller,
         bad_states: BurstLog::new("bad joint state", Duration::from_secs(2)),
         bad_targets: BurstLog::new("bad target", Duration::from_secs(2)),
         was_safe: Some(SafeReason::NoState),
-        publish_error: None,
+        generation: 0,
     }));
 
-    let (s, p) = (shared.clone(), commands.clone());
+    let (s, o) = (shared.clone(), output.clone());
     let _states = session
         .declare_subscriber(keys.joint_states.clone())
-        .callback(move |sample: Sample| {
-            let now = Instant::now();
-            let seq = Seq::from_attachment(sample.attachment()).map(|s| s.0);
-            let mut sh = lock(&s);
-            let sh = &mut *sh;
-            match sh
-                .controller
-                .on_state_bytes(&sample.payload().to_bytes(), now, seq)
-            {
-                Ok(()) => {
-                    let command = sh.controller.command(now);
-                    note_mode(&mut sh.was_safe, command.safe);
-                    if let Err(e) = publish(&p, &command) {
-                        sh.publish_error = Some(e.to_string());
-                    }
-                }
-                Err(e) => {
-                    sh.bad_states.bad(&e);
-                }
-            }
-        })
+        .callback(move |sample: Sample| on_state_sample(&s, &o, &sample))
         .await
         .map_err(|e| anyhow::anyhow!("subscribing to {}: {e}", keys.joint_states))?;
     let s = shared.clone();
     let _targets = session
         .declare_subscriber(keys.target.clone())
-        .callback(move |sample: Sample| {
-            let mut sh = lock(&s);
-            let sh = &mut *sh;
-            if let Err(e) = sh.controller.on_target_bytes(&sample.payload().to_bytes()) {
-                sh.bad_targets.bad(&e);
-            }
-        })
+        .callback(move |sample: Sample| on_target_sample(&s, &sample))
         .await
         .map_err(|e| anyhow::anyhow!("subscribing to {}: {e}", keys.target))?;
-    let reloads = session
-        .declare_queryable(keys.reload.clone())
-        .await
-        .map_err(|e| anyhow::anyhow!("declaring queryable {}: {e}", keys.reload))?;
+    let reloads = if options.reload_query {
+        Some(
+            session
+                .declare_queryable(keys.reload.clone())
+                .with(RingChannel::new(4))
+                .await
+                .map_err(|e| anyhow::anyhow!("declaring queryable {}: {e}", keys.reload))?,
+        )
+    } else {
+        None
+    };
 
-    let mut watchdog = tokio::time::interval((timeout / 4).max(Duration::from_millis(1)));
-    watchdog.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let mut dog = AbortOnDrop(tokio::spawn(watchdog(shared.clone(), output.clone())));
     let mut watch = tokio::time::interval(options.watch.unwrap_or(Duration::from_secs(3600)));
     watch.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     tokio::pin!(stop);
-    let mut last_safe_publish: Option<Instant> = None;
-    let started = Instant::now();
+    let mut last_reload: Option<Instant> = None;
+    let mut foreign_queries = BurstLog::new("reload query on another key", Duration::from_secs(10));
+    let mut reload_log = BurstLog::new("reload request", Duration::from_secs(10));
 
-    loop {
+    let result = loop {
+        let next_query = async {
+            match &reloads {
+                Some(q) => q.recv_async().await,
+                None => std::future::pending().await,
+            }
+        };
         tokio::select! {
-            _ = watchdog.tick() => {
-                let now = Instant::now();
-                let mut sh = lock(&shared);
-                let sh = &mut *sh;
-                if let Some(e) = sh.publish_error.take() {
-                    anyhow::bail!("publishing a command: {e}");
-                }
-                if sh.controller.check(now).is_some() {
-                    // Once per control period while unable to run; the first one at once.
-                    let due = last_safe_publish.is_none_or(|t| now.duration_since(t) >= period);
-                    // Give a starting system one timeout to deliver its first state.
-                    let starting = now.duration_since(started) < timeout;
-                    if due && !starting {
-                        let command = sh.controller.command(now);
-                        note_mode(&mut sh.was_safe, command.safe);
-                        publish(&commands, &command)?;
-                        last_safe_publish = Some(now);
-                    }
-                } else {
-                    last_safe_publish = None;
-                }
+            ended = &mut dog.0 => {
+                break match ended {
+                    Ok(Err(e)) => Err(e),
+                    Ok(Ok(())) => Err(anyhow::anyhow!("the watchdog stopped")),
+                    Err(e) => Err(anyhow::anyhow!("the watchdog failed: {e}")),
+                };
             }
             _ = watch.tick(), if options.watch.is_some() => {
-                if let Some(result) = watcher.poll() {
-                    match swap(&mut lock(&shared).controller, result) {
+                let (w, read) = tokio::task::spawn_blocking(move || {
+                    let read = watcher.poll();
+                    (watcher, read)
+                })
+                .await
+                .context("the policy file watch failed")?;
+                watcher = w;
+                if let Some(read) = read {
+                    match swap(&mut lock(&shared).controller, read) {
                         Ok(()) => tracing::info!("policy file changed: reloaded {}", watcher.path().display()),
                         Err(e) => tracing::error!(
                             "policy file changed but was refused, the running policy continues: {e}"
@@ -208,21 +363,60 @@ pub async fn run(
                     }
                 }
             }
-            query = reloads.recv_async() => {
-                let query = query.map_err(|e| anyhow::anyhow!("reload queryable closed: {e}"))?;
-                let outcome = reload(&mut lock(&shared).controller, &mut watcher, "requested");
-                let reply = match outcome {
-                    Ok(()) => serde_json::json!({"ok": true, "policy": watcher.path()}),
-                    Err(e) => serde_json::json!({"ok": false, "error": e}),
+            query = next_query => {
+                let query = match query {
+                    Ok(q) => q,
+                    Err(e) => break Err(anyhow::anyhow!("reload queryable closed: {e}")),
+                };
+                if query.key_expr().as_str() != keys.reload {
+                    // A wildcard (`**`, `policy_node/*`) is not a request to reload.
+                    foreign_queries.bad(&query.key_expr());
+                    continue;
+                }
+                let now = Instant::now();
+                let reply = if last_reload.is_some_and(|t| now.duration_since(t) < RELOAD_INTERVAL) {
+                    reload_log.bad(&"rate limited");
+                    serde_json::json!({"ok": false, "error": format!(
+                        "rate limited: at most one reload every {RELOAD_INTERVAL:?}")})
+                } else {
+                    last_reload = Some(now);
+                    watcher.mark_loaded();
+                    let path = watcher.path().to_path_buf();
+                    let read = tokio::task::spawn_blocking(move || Policy::read(&path))
+                        .await
+                        .unwrap_or_else(|e| Err(PolicyError::Invalid(format!("reading failed: {e}"))));
+                    // The reply names the file, not where it lives.
+                    let name = watcher
+                        .path()
+                        .file_name()
+                        .map(|n| n.to_string_lossy().into_owned())
+                        .unwrap_or_default();
+                    let full = watcher.path().display().to_string();
+                    match swap(&mut lock(&shared).controller, read) {
+                        Ok(()) => {
+                            tracing::info!("policy reloaded from {} (requested)", watcher.path().display());
+                            serde_json::json!({"ok": true, "policy": name})
+                        }
+                        Err(e) => {
+                            tracing::error!(
+                                "policy {} refused (requested), the running policy continues: {e}",
+                                watcher.path().display()
+                            );
+                            serde_json::json!({"ok": false, "error": e.replace(&full, &name)})
+                        }
+                    }
                 };
                 if let Err(e) = query.reply(query.key_expr().clone(), reply.to_string()).await {
                     tracing::warn!("could not answer a reload request: {e}");
                 }
             }
-            _ = &mut stop => break,
+            _ = &mut stop => break Ok(()),
         }
-    }
-    let counters = lock(&shared).controller.counters().clone();
+    };
+    drop(dog);
+    result?;
+    let mut counters = lock(&shared).controller.counters().clone();
+    counters.late_dropped += output.late.load(Ordering::Relaxed);
     Ok(counters)
 }
 

@@ -26,6 +26,8 @@ fn help_names_the_main_options() {
         "--state-timeout",
         "--listen",
         "--zenoh-config",
+        "--reload-query",
+        "--hold-for",
     ] {
         assert!(out.contains(flag), "help lacks {flag}");
     }
@@ -41,6 +43,13 @@ fn bad_files_and_arguments_fail_with_one_clear_line() {
     policy_node::testing::small_policy(&["a", "b"], 1)
         .write(&good)
         .unwrap();
+    let auth = dir.join("auth.json5");
+    std::fs::write(
+        &auth,
+        r#"{ transport: { auth: { usrpwd: { user: "robot", password: "secret" } } } }"#,
+    )
+    .unwrap();
+    let auth = auth.to_str().unwrap().to_string();
     let junk = junk.to_str().unwrap();
     let good = good.to_str().unwrap();
     let cases: Vec<(Vec<&str>, &str)> = vec![
@@ -61,6 +70,20 @@ fn bad_files_and_arguments_fail_with_one_clear_line() {
         (
             vec!["--policy", good, "--transport", "carrier-pigeon"],
             "carrier-pigeon",
+        ),
+        // What this build lacks is refused at start, before any session opens.
+        (
+            vec!["--policy", good, "--listen", "tls/127.0.0.1:7447"],
+            "supports only tcp",
+        ),
+        (
+            vec!["--policy", good, "--zenoh-config", &auth],
+            "transport.auth.usrpwd",
+        ),
+        (vec!["--policy", good, "--hold-for", "0"], "--hold-for"),
+        (
+            vec!["--policy", good, "--transport", "ros2", "--reload-query"],
+            "--reload-query",
         ),
     ];
     for (args, needle) in &cases {

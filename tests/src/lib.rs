@@ -152,7 +152,11 @@ pub async fn start_policy(
     let (tx, rx) = tokio::sync::oneshot::channel::<()>();
     let s = session.clone();
     let handle = tokio::spawn(async move {
-        let options = policy_node::zenoh_front::RunOptions { watch };
+        // The reload queryable is opt-in; the tests exercise it.
+        let options = policy_node::zenoh_front::RunOptions {
+            watch,
+            reload_query: true,
+        };
         let stop = async move {
             let _ = rx.await;
         };
