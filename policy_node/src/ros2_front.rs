@@ -3,23 +3,30 @@
 //! on `joint_states`, sensor-data QoS) and writing what a forward command controller takes
 //! (`std_msgs/msg/Float64MultiArray` on `<controller>/commands`, reliable).
 //!
-//! One task owns the controller; the select is biased so a target and a state that are both
-//! waiting are taken target first. DDS has no per-sample attachment, so commands carry no
-//! sequence: a lockstep simulator pairs them by time (see `sim_node::ros2_front`). The watchdog
-//! publishes the safe output once per control period while the state is missing or stale.
-//! Reload: the policy file is watched as over zenoh (no reload service: ROS 2 services would
-//! need a custom interface package).
+//! One task takes states and targets (the select is biased so a target and a state that are
+//! both waiting are taken target first); the controller sits behind a mutex held only for an
+//! update, and commands are published after it is released. The watchdog is a task of its own,
+//! reading the timeout and period from the controller at every tick (a swap changes them), so a
+//! stream of states or a slow message cannot starve it: while the state is missing or stale it
+//! publishes the safe output once per control period. A policy command whose state went stale
+//! before it could go out is dropped (counted as `late_dropped`), and an older command never
+//! follows a newer one. DDS has no per-sample attachment, so commands carry no sequence: a
+//! lockstep simulator pairs them by time (see `sim_node::ros2_front`). States are pinned to one
+//! publisher (its DDS GID): another publisher's states are refused while the pinned one is
+//! fresh. Reload: the policy file is watched as over zenoh, read off the control path (no
+//! reload service: ROS 2 services would need a custom interface package).
 
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use futures::StreamExt;
 use transport::ros2::{self, Ros2Args};
-use transport::ros2_client::{Node, Publisher, ReadError, Subscription};
+use transport::ros2_client::{Gid, Node, Publisher, ReadError, Subscription};
 use transport::BurstLog;
 
 use msgs::wire::{Float64MultiArray, JointState, PointStamped};
 
-use crate::controller::{Controller, Counters};
+use crate::controller::{Command, Controller, Counters};
 use crate::reload::PolicyWatcher;
 
 pub use transport::ros2::TopicNames as Topics;
@@ -50,96 +57,234 @@ impl Endpoints {
     }
 }
 
-async fn publish(
-    p: &Publisher<Float64MultiArray>,
-    c: &crate::controller::Command,
-) -> anyhow::Result<()> {
-    p.async_publish(Controller::message(c))
-        .await
-        .map_err(|e| anyhow::anyhow!("publishing a command: {e:?}"))
+/// The command publisher: commands go out in the order they were computed (a newer one
+/// already sent means an older one is dropped), a policy command only while its state is fresh.
+struct Output {
+    publisher: Publisher<Float64MultiArray>,
+    sent: tokio::sync::Mutex<u64>,
+    late: std::sync::atomic::AtomicU64,
+}
+
+impl Output {
+    async fn send(
+        &self,
+        generation: u64,
+        command: &Command,
+        fresh_until: Option<Instant>,
+    ) -> anyhow::Result<()> {
+        let mut sent = self.sent.lock().await;
+        if generation <= *sent {
+            return Ok(());
+        }
+        if fresh_until.is_some_and(|t| Instant::now() > t) {
+            self.late.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            return Ok(());
+        }
+        *sent = generation;
+        self.publisher
+            .async_publish(Controller::message(command))
+            .await
+            .map_err(|e| anyhow::anyhow!("publishing a command: {e:?}"))
+    }
+}
+
+struct Shared {
+    controller: Controller,
+    generation: u64,
+}
+
+impl Shared {
+    fn next_generation(&mut self) -> u64 {
+        self.generation += 1;
+        self.generation
+    }
+}
+
+fn lock(shared: &Mutex<Shared>) -> std::sync::MutexGuard<'_, Shared> {
+    shared.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// While the state is missing or stale, the safe output once per control period.
+async fn watchdog(shared: Arc<Mutex<Shared>>, output: Arc<Output>) -> anyhow::Result<()> {
+    let started = Instant::now();
+    let mut last_safe: Option<Instant> = None;
+    let tick_for = |timeout: Duration| (timeout / 4).max(Duration::from_millis(1));
+    let mut tick = tick_for(lock(&shared).controller.timeout());
+    let mut interval = tokio::time::interval(tick);
+    interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    loop {
+        interval.tick().await;
+        let now = Instant::now();
+        let out = {
+            let mut sh = lock(&shared);
+            let timeout = sh.controller.timeout();
+            let period = Duration::try_from_secs_f64(sh.controller.policy().meta().period)
+                .unwrap_or(timeout);
+            if tick_for(timeout) != tick {
+                tick = tick_for(timeout);
+                interval = tokio::time::interval(tick);
+                interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+            }
+            if sh.controller.check(now).is_some() {
+                let due = last_safe.is_none_or(|t| now.duration_since(t) >= period);
+                if due && now.duration_since(started) >= timeout {
+                    last_safe = Some(now);
+                    let command = sh.controller.command(now);
+                    Some((sh.next_generation(), command))
+                } else {
+                    None
+                }
+            } else {
+                last_safe = None;
+                None
+            }
+        };
+        if let Some((generation, command)) = out {
+            output.send(generation, &command, None).await?;
+        }
+    }
+}
+
+/// A task that ends with its handle.
+struct AbortOnDrop<T>(tokio::task::JoinHandle<T>);
+
+impl<T> Drop for AbortOnDrop<T> {
+    fn drop(&mut self) {
+        self.0.abort();
+    }
 }
 
 /// Runs the controller over ROS 2 until `stop` completes, and returns its counters.
 pub async fn run(
-    mut controller: Controller,
+    controller: Controller,
     mut watcher: PolicyWatcher,
     endpoints: Endpoints,
     watch: Option<Duration>,
     stop: impl std::future::Future<Output = ()>,
 ) -> anyhow::Result<Counters> {
-    let period = Duration::from_secs_f64(controller.policy().meta().period);
-    let timeout = controller.timeout();
-    let mut states = std::pin::pin!(endpoints.states.async_stream());
-    let mut targets = std::pin::pin!(endpoints.targets.async_stream());
-    let mut watchdog = tokio::time::interval((timeout / 4).max(Duration::from_millis(1)));
-    watchdog.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let Endpoints {
+        states,
+        targets,
+        commands,
+    } = endpoints;
+    let shared = Arc::new(Mutex::new(Shared {
+        controller,
+        generation: 0,
+    }));
+    let output = Arc::new(Output {
+        publisher: commands,
+        sent: tokio::sync::Mutex::new(0),
+        late: std::sync::atomic::AtomicU64::new(0),
+    });
+    let mut dog = AbortOnDrop(tokio::spawn(watchdog(shared.clone(), output.clone())));
+    let mut states = std::pin::pin!(states.async_stream());
+    let mut targets = std::pin::pin!(targets.async_stream());
     let mut file_watch = tokio::time::interval(watch.unwrap_or(Duration::from_secs(3600)));
     file_watch.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     tokio::pin!(stop);
     let mut bad_states = BurstLog::new("bad joint state", Duration::from_secs(2));
     let mut bad_targets = BurstLog::new("bad target", Duration::from_secs(2));
-    let mut last_safe: Option<Instant> = None;
-    let started = Instant::now();
-    loop {
+    // The publisher the states are pinned to, and when it last sent a valid one.
+    let mut source: Option<(Gid, Instant)> = None;
+    let result: anyhow::Result<()> = loop {
         tokio::select! {
             biased;
+            ended = &mut dog.0 => break match ended {
+                Ok(Err(e)) => Err(e),
+                Ok(Ok(())) => Err(anyhow::anyhow!("the watchdog stopped")),
+                Err(e) => Err(anyhow::anyhow!("the watchdog failed: {e}")),
+            },
             item = targets.next() => match item {
                 Some(Ok((msg, _))) => {
-                    if let Err(e) = controller.on_target(msg.point.to_array()) {
+                    let mut sh = lock(&shared);
+                    if let Err(e) = sh.controller.on_target(msg.point.to_array()) {
                         bad_targets.bad(&e);
                     }
                 }
                 Some(Err(e)) => {
-                    controller.refuse_undecodable_target();
+                    lock(&shared).controller.refuse_undecodable_target();
                     bad_targets.bad(&read_error(&e));
                 }
-                None => anyhow::bail!("target subscription closed"),
+                None => break Err(anyhow::anyhow!("target subscription closed")),
             },
             item = states.next() => match item {
-                Some(Ok((msg, _))) => {
-                    let now = Instant::now();
-                    match controller.on_state(&msg, now, None) {
-                        Ok(()) => publish(&endpoints.commands, &controller.command(now)).await?,
-                        Err(e) => { bad_states.bad(&e); }
+                Some(Ok((msg, info))) => {
+                    let received = Instant::now();
+                    let gid = info.publisher_gid();
+                    let out = {
+                        let mut sh = lock(&shared);
+                        let sh = &mut *sh;
+                        let timeout = sh.controller.timeout();
+                        let pinned = source.is_some_and(|(g, at)| {
+                            g != gid && received.saturating_duration_since(at) <= timeout
+                        });
+                        let result = if pinned {
+                            Err(sh.controller.on_foreign_state(&msg))
+                        } else {
+                            sh.controller.on_state(&msg, received, None)
+                        };
+                        match result {
+                            Ok(()) => {
+                                source = Some((gid, received));
+                                let command = sh.controller.command(Instant::now());
+                                let fresh = command.safe.is_none().then(|| received + timeout);
+                                Some((sh.next_generation(), command, fresh))
+                            }
+                            Err(e) => {
+                                bad_states.bad(&e);
+                                None
+                            }
+                        }
+                    };
+                    if let Some((generation, command, fresh)) = out {
+                        if let Err(e) = output.send(generation, &command, fresh).await {
+                            break Err(e);
+                        }
                     }
                 }
                 Some(Err(e)) => {
-                    controller.refuse_undecodable_state();
+                    lock(&shared).controller.refuse_undecodable_state();
                     bad_states.bad(&read_error(&e));
                 }
-                None => anyhow::bail!("joint state subscription closed"),
+                None => break Err(anyhow::anyhow!("joint state subscription closed")),
             },
-            _ = watchdog.tick() => {
-                let now = Instant::now();
-                if controller.check(now).is_some() {
-                    let due = last_safe.is_none_or(|t| now.duration_since(t) >= period);
-                    if due && now.duration_since(started) >= timeout {
-                        publish(&endpoints.commands, &controller.command(now)).await?;
-                        last_safe = Some(now);
-                    }
-                } else {
-                    last_safe = None;
-                }
-            }
             _ = file_watch.tick(), if watch.is_some() => {
-                if let Some(result) = watcher.poll() {
+                let polled = tokio::task::spawn_blocking(move || {
+                    let read = watcher.poll();
+                    (watcher, read)
+                })
+                .await;
+                let read = match polled {
+                    Ok((w, read)) => {
+                        watcher = w;
+                        read
+                    }
+                    Err(e) => break Err(anyhow::anyhow!("the policy file watch failed: {e}")),
+                };
+                if let Some(result) = read {
+                    let mut sh = lock(&shared);
                     let outcome = match result {
-                        Ok(p) => controller.swap_policy(p).map_err(|e| e.to_string()),
+                        Ok(p) => sh.controller.swap_policy(p).map_err(|e| e.to_string()),
                         Err(e) => {
-                            controller.refuse_reload();
+                            sh.controller.refuse_reload();
                             Err(e.to_string())
                         }
                     };
+                    drop(sh);
                     match outcome {
                         Ok(()) => tracing::info!("policy file changed: reloaded {}", watcher.path().display()),
                         Err(e) => tracing::error!("policy file changed but was refused, the running policy continues: {e}"),
                     }
                 }
             }
-            _ = &mut stop => break,
+            _ = &mut stop => break Ok(()),
         }
-    }
-    Ok(controller.counters().clone())
+    };
+    drop(dog);
+    result?;
+    let mut counters = lock(&shared).controller.counters().clone();
+    counters.late_dropped += output.late.load(std::sync::atomic::Ordering::Relaxed);
+    Ok(counters)
 }
 
 fn read_error(e: &ReadError) -> String {
