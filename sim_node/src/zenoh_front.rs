@@ -7,6 +7,7 @@
 use std::time::Duration;
 
 use anyhow::{bail, Context};
+use transport::zenoh::handlers::RingChannel;
 use transport::zenoh::qos::CongestionControl;
 use transport::zenoh::sample::{Locality, Sample};
 use transport::zenoh::{Session, Wait};
@@ -28,15 +29,19 @@ pub struct Keys {
 
 pub use crate::clock::RunOptions;
 
+/// Commands and dragged targets queued at most (the oldest is dropped beyond).
+const COMMAND_SLOTS: usize = 256;
+const TARGET_SLOTS: usize = 16;
+
 pub struct Io {
     state_pub: transport::zenoh::pubsub::Publisher<'static>,
     target_pub: transport::zenoh::pubsub::Publisher<'static>,
     commands: transport::zenoh::pubsub::Subscriber<
-        transport::zenoh::handlers::FifoChannelHandler<Sample>,
+        transport::zenoh::handlers::RingChannelHandler<Sample>,
     >,
     targets: Option<
         transport::zenoh::pubsub::Subscriber<
-            transport::zenoh::handlers::FifoChannelHandler<Sample>,
+            transport::zenoh::handlers::RingChannelHandler<Sample>,
         >,
     >,
     bad_commands: BurstLog,
@@ -57,8 +62,11 @@ impl Io {
         };
         let state_pub = publisher(keys.joint_states.clone()).await?;
         let target_pub = publisher(keys.target.clone()).await?;
+        // Bounded handlers that drop the oldest sample when full: a flood never blocks zenoh's
+        // receive thread (its default 256-slot channel blocks it).
         let commands = session
             .declare_subscriber(keys.commands.clone())
+            .with(RingChannel::new(COMMAND_SLOTS))
             .await
             .map_err(|e| anyhow::anyhow!("subscribing to {}: {e}", keys.commands))?;
         let targets = if sim.script().uses_topic() {
@@ -66,6 +74,7 @@ impl Io {
                 session
                     .declare_subscriber(keys.target.clone())
                     .allowed_origin(Locality::Remote)
+                    .with(RingChannel::new(TARGET_SLOTS))
                     .await
                     .map_err(|e| anyhow::anyhow!("subscribing to {}: {e}", keys.target))?,
             )
