@@ -1,0 +1,698 @@
+//! The policy node under broken and hostile peers (issue 18): each case replays one attack on
+//! loopback and checks the node's contract: no torque from invented or stale input, a safe
+//! output soon after the last valid fresh state (generous bounds: the machine is shared), memory
+//! bounded, no panic. The node runs in this process, on its own zenoh session (or DDS
+//! participant); the stalled peer of the congestion case is a second process (this test binary
+//! re-run as a helper) stopped with SIGSTOP, as in the issue's reproduction.
+//!
+//! `cargo test -p tests --test hostile_peer -- --nocapture` prints what each case measured.
+
+use std::io::BufRead;
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use msgs::policy::Policy;
+use msgs::wire::{self, Float64MultiArray, JointState};
+use policy_node::controller::{Controller, ControllerConfig, Counters};
+use policy_node::reload::PolicyWatcher;
+use policy_node::zenoh_front::{self, RunOptions};
+use tests::{free_port, joint_state, keys, session, shipped_policy, target, ARM_JOINTS};
+use transport::zenoh::{self, Session};
+use transport::Seq;
+
+/// One command as a peer heard it.
+#[derive(Debug, Clone)]
+struct Heard {
+    at: Instant,
+    data: Vec<f64>,
+}
+
+impl Heard {
+    fn is_zero(&self) -> bool {
+        self.data.iter().all(|x| *x == 0.0)
+    }
+}
+
+type Log = Arc<Mutex<Vec<Heard>>>;
+
+/// A zenoh peer on loopback with extra settings (`key`, JSON5 value).
+async fn session_with(
+    listen: Option<u16>,
+    connect: Option<u16>,
+    extra: &[(&str, &str)],
+) -> Session {
+    let mut c = zenoh::Config::default();
+    let mut set = |k: &str, v: &str| c.insert_json5(k, v).unwrap();
+    set("mode", "\"peer\"");
+    set("scouting/multicast/enabled", "false");
+    let listen = listen.map_or("tcp/127.0.0.1:0".into(), |p| format!("tcp/127.0.0.1:{p}"));
+    set("listen/endpoints", &format!("[\"{listen}\"]"));
+    if let Some(p) = connect {
+        set("connect/endpoints", &format!("[\"tcp/127.0.0.1:{p}\"]"));
+    }
+    for (k, v) in extra {
+        set(k, v);
+    }
+    zenoh::open(c).await.expect("zenoh session on loopback")
+}
+
+struct Node {
+    stop: tokio::sync::oneshot::Sender<()>,
+    handle: tokio::task::JoinHandle<anyhow::Result<Counters>>,
+    session: Session,
+}
+
+impl Node {
+    async fn start(
+        policy_file: &std::path::Path,
+        config: ControllerConfig,
+        session: Session,
+        keys: zenoh_front::Keys,
+        options: RunOptions,
+    ) -> Node {
+        let mut watcher = PolicyWatcher::new(policy_file);
+        let controller = Controller::new(watcher.load().unwrap(), config).unwrap();
+        let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+        let s = session.clone();
+        let handle = tokio::spawn(async move {
+            let stop = async move {
+                let _ = rx.await;
+            };
+            zenoh_front::run(controller, watcher, &s, &keys, &options, stop).await
+        });
+        Node {
+            stop: tx,
+            handle,
+            session,
+        }
+    }
+
+    async fn stop(self) -> Counters {
+        let _ = self.stop.send(());
+        let counters = tokio::time::timeout(Duration::from_secs(20), self.handle)
+            .await
+            .expect("the node stops")
+            .expect("the node did not panic")
+            .expect("the node ran without error");
+        self.session.close().await.ok();
+        counters
+    }
+}
+
+/// Every command on `key`, as `peer` hears it.
+async fn listen_commands(peer: &Session, key: &str) -> (zenoh::pubsub::Subscriber<()>, Log) {
+    let log: Log = Arc::default();
+    let l = log.clone();
+    let sub = peer
+        .declare_subscriber(key.to_string())
+        .callback(move |s| {
+            let data = wire::decode::<Float64MultiArray>(&s.payload().to_bytes())
+                .map(|m| m.data)
+                .unwrap_or_default();
+            l.lock().unwrap().push(Heard {
+                at: Instant::now(),
+                data,
+            });
+        })
+        .await
+        .unwrap();
+    (sub, log)
+}
+
+fn rss_kib() -> u64 {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        .expect("VmRSS in /proc/self/status")
+}
+
+fn config(timeout_ms: u64) -> ControllerConfig {
+    ControllerConfig {
+        timeout: Some(Duration::from_millis(timeout_ms)),
+        ..ControllerConfig::default()
+    }
+}
+
+const GOOD_Q: [f64; 4] = [0.6, 0.5, 0.0, 1.0];
+
+/// Publishes the target and a good state with sequence `seq`.
+async fn good(peer: &Session, k: &zenoh_front::Keys, seq: u64) {
+    peer.put(&k.target, wire::encode(&target([0.25, 0.0, -0.3])).unwrap())
+        .await
+        .unwrap();
+    peer.put(
+        &k.joint_states,
+        wire::encode(&joint_state(&ARM_JOINTS, &GOOD_Q, &[0.0; 4])).unwrap(),
+    )
+    .attachment(Seq(seq).to_attachment())
+    .await
+    .unwrap();
+}
+
+/// Publishes good states until the node answers one with a non-zero command.
+async fn until_live(peer: &Session, k: &zenoh_front::Keys, log: &Log, seq: &mut u64) {
+    for _ in 0..1000 {
+        good(peer, k, *seq).await;
+        *seq += 1;
+        tokio::time::sleep(Duration::from_millis(5)).await;
+        if log.lock().unwrap().iter().any(|h| !h.is_zero()) {
+            return;
+        }
+    }
+    panic!("the policy never ran on good states");
+}
+
+/// Defect 1: an empty `JointState` (and one lacking a joint) plus a target made the node run the
+/// policy on an invented all-zero pose, e.g. [28.0, 8.8, −1.8, 16.6] N·m, counted as valid.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn empty_and_partial_states_command_no_torque() {
+    let port = free_port();
+    let (_, k) = keys("empty");
+    let node = Node::start(
+        &shipped_policy(),
+        config(100),
+        session(Some(port), None).await,
+        k.clone(),
+        RunOptions::default(),
+    )
+    .await;
+    let peer = session(None, Some(port)).await;
+    let (_sub, log) = listen_commands(&peer, &k.commands).await;
+    let empty = wire::encode(&JointState::default()).unwrap();
+    let partial = wire::encode(&joint_state(&ARM_JOINTS[..3], &[0.0; 3], &[0.0; 3])).unwrap();
+    for i in 0..300u64 {
+        peer.put(&k.target, wire::encode(&target([0.25, 0.0, -0.3])).unwrap())
+            .await
+            .unwrap();
+        let payload = if i % 2 == 0 { &empty } else { &partial };
+        peer.put(&k.joint_states, payload.clone())
+            .attachment(Seq(i).to_attachment())
+            .await
+            .unwrap();
+        tokio::time::sleep(Duration::from_millis(3)).await;
+    }
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let heard_bad = log.lock().unwrap().clone();
+    // The same peer and listener do hear policy torque once a real state comes.
+    let mut seq = 1000;
+    until_live(&peer, &k, &log, &mut seq).await;
+    let counters = node.stop().await;
+    println!("counters {counters:?}; {} commands heard", heard_bad.len());
+    assert!(counters.missing_joints > 0, "the bad states arrived");
+    assert!(!heard_bad.is_empty(), "the node's safe outputs were heard");
+    assert!(
+        heard_bad.iter().all(Heard::is_zero),
+        "torque from an invented pose: {:?}",
+        heard_bad.iter().find(|h| !h.is_zero())
+    );
+    assert!(counters.states >= 1);
+}
+
+/// Defect 2 and the size cap: a 1 MiB state of 43k distinct names held the controller's lock
+/// for seconds (pairwise duplicate check), so no command and no safe output went out. Now the
+/// payload is refused by its length, outside the lock, and the watchdog keeps its period.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_huge_state_neither_stalls_the_watchdog_nor_grows_memory() {
+    let port = free_port();
+    let (_, k) = keys("huge");
+    let node = Node::start(
+        &shipped_policy(),
+        config(50),
+        session(Some(port), None).await,
+        k.clone(),
+        RunOptions::default(),
+    )
+    .await;
+    let peer = session(None, Some(port)).await;
+    let (_sub, log) = listen_commands(&peer, &k.commands).await;
+    let mut seq = 0;
+    until_live(&peer, &k, &log, &mut seq).await;
+    let names: Vec<String> = (0..43_000).map(|i| format!("j{i}")).collect();
+    let refs: Vec<&str> = names.iter().map(String::as_str).collect();
+    let zeros = vec![0.0; names.len()];
+    let huge = wire::encode(&joint_state(&refs, &zeros, &zeros)).unwrap();
+    assert!(huge.len() > 1_000_000);
+    // A smaller flood of names that still fits the payload cap: refused by count.
+    let names: Vec<String> = (0..5000).map(|i| format!("k{i}")).collect();
+    let refs: Vec<&str> = names.iter().map(String::as_str).collect();
+    let zeros = vec![0.0; names.len()];
+    let many = wire::encode(&joint_state(&refs, &zeros, &zeros)).unwrap();
+    let rss_before = rss_kib();
+    let last_good = Instant::now();
+    for i in 0..20 {
+        let payload = if i % 2 == 0 { &huge } else { &many };
+        peer.put(&k.joint_states, payload.clone()).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let rss_after = rss_kib();
+    let heard: Vec<Heard> = log
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|h| h.at > last_good)
+        .cloned()
+        .collect();
+    let counters = node.stop().await;
+    println!(
+        "counters {counters:?}; RSS {rss_before} → {rss_after} KiB; {} commands after the last good state",
+        heard.len()
+    );
+    assert!(counters.too_large >= 1 && counters.too_many_joints >= 1);
+    let first_safe = heard
+        .iter()
+        .find(|h| h.is_zero())
+        .expect("a safe output after the last good state");
+    let delay = first_safe.at - last_good;
+    println!("first safe output {delay:?} after the last good state");
+    assert!(
+        delay < Duration::from_secs(1),
+        "first safe output after {delay:?}"
+    );
+    let gaps: Vec<Duration> = heard.windows(2).map(|w| w[1].at - w[0].at).collect();
+    let worst = gaps.iter().max().copied().unwrap_or_default();
+    println!("{} safe outputs, worst gap {worst:?}", heard.len());
+    assert!(heard.len() >= 10, "the watchdog kept publishing");
+    assert!(
+        worst < Duration::from_secs(1),
+        "the watchdog stalled for {worst:?}"
+    );
+    assert!(
+        rss_after < rss_before + 200 * 1024,
+        "RSS grew from {rss_before} to {rss_after} KiB"
+    );
+}
+
+/// The helper process of the congestion case: a peer that subscribes to the commands on a
+/// tiny receive buffer and is then stopped with SIGSTOP by the test. Does nothing unless run
+/// by [`a_stopped_subscriber_does_not_stop_the_commands`].
+#[test]
+#[ignore = "run as a helper process by a_stopped_subscriber_does_not_stop_the_commands"]
+fn stalled_peer_helper() {
+    let (Ok(port), Ok(key)) = (
+        std::env::var("HOSTILE_PEER_PORT"),
+        std::env::var("HOSTILE_PEER_KEY"),
+    ) else {
+        return;
+    };
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async move {
+        let port: u16 = port.parse().unwrap();
+        let peer = session_with(
+            None,
+            Some(port),
+            &[("transport/link/tcp/so_rcvbuf", "4096")],
+        )
+        .await;
+        let _sub = peer.declare_subscriber(key).callback(|_| {}).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        println!("HOSTILE_PEER_READY");
+        tokio::time::sleep(Duration::from_secs(120)).await;
+    });
+}
+
+fn signal(pid: u32, sig: &str) {
+    let ok = std::process::Command::new("kill")
+        .args([sig, &pid.to_string()])
+        .status()
+        .unwrap()
+        .success();
+    assert!(ok, "kill {sig} {pid}");
+}
+
+/// Defect 3: publishing blocked while holding the controller's lock. A peer that subscribes
+/// to the commands and stops reading (SIGSTOP) stopped every command and safe output for 5 s.
+/// The node's send buffer is made small here so that the stopped peer's link fills in
+/// milliseconds instead of megabytes.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stopped_subscriber_does_not_stop_the_commands() {
+    let port = free_port();
+    let (_, k) = keys("stalled");
+    let node_session = session_with(
+        Some(port),
+        None,
+        &[("transport/link/tcp/so_sndbuf", "4096")],
+    )
+    .await;
+    let node = Node::start(
+        &shipped_policy(),
+        config(100),
+        node_session,
+        k.clone(),
+        RunOptions::default(),
+    )
+    .await;
+    let mut helper = std::process::Command::new(std::env::current_exe().unwrap())
+        .args(["--exact", "stalled_peer_helper", "--ignored", "--nocapture"])
+        .env("HOSTILE_PEER_PORT", port.to_string())
+        .env("HOSTILE_PEER_KEY", &k.commands)
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = helper.id();
+    let stdout = helper.stdout.take().unwrap();
+    let ready = tokio::task::spawn_blocking(move || {
+        std::io::BufReader::new(stdout)
+            .lines()
+            .map_while(Result::ok)
+            .any(|l| l.contains("HOSTILE_PEER_READY"))
+    })
+    .await
+    .unwrap();
+    assert!(ready, "the helper peer started");
+    let peer = session(None, Some(port)).await;
+    let (_sub, log) = listen_commands(&peer, &k.commands).await;
+    let mut seq = 0;
+    until_live(&peer, &k, &log, &mut seq).await;
+    signal(pid, "-STOP");
+    let flood_start = Instant::now();
+    while flood_start.elapsed() < Duration::from_secs(4) {
+        good(&peer, &k, seq).await;
+        seq += 1;
+        tokio::time::sleep(Duration::from_millis(2)).await;
+    }
+    let last_good = Instant::now();
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let heard: Vec<Heard> = log
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|h| h.at > flood_start)
+        .cloned()
+        .collect();
+    signal(pid, "-CONT");
+    let _ = helper.kill();
+    let _ = helper.wait();
+    let counters = node.stop().await;
+    let gaps: Vec<Duration> = heard.windows(2).map(|w| w[1].at - w[0].at).collect();
+    let worst = gaps.iter().max().copied().unwrap_or_default();
+    let answers = heard.iter().filter(|h| !h.is_zero()).count();
+    println!(
+        "{} states sent, {} commands heard ({answers} policy), worst gap {worst:?}; counters {counters:?}",
+        seq,
+        heard.len()
+    );
+    assert!(answers > 100, "policy commands kept flowing");
+    assert!(
+        worst < Duration::from_secs(1),
+        "commands stopped for {worst:?}"
+    );
+    let safe = heard
+        .iter()
+        .find(|h| h.at > last_good && h.is_zero())
+        .expect("a safe output after the flood");
+    assert!(safe.at - last_good < Duration::from_secs(1));
+}
+
+/// Defect 7: any peer could trigger a reload, wildcard queries did it, and the reply gave the
+/// file's absolute path. Now the queryable is opt-in, serves only its exact key, at most once a
+/// second, and names only the file. (Also the test-honesty item: a reload by query succeeds.)
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn reload_queries_are_opt_in_exact_and_rate_limited() {
+    let port = free_port();
+    let (_, k) = keys("reloadq");
+    let node = Node::start(
+        &shipped_policy(),
+        config(2000),
+        session(Some(port), None).await,
+        k.clone(),
+        RunOptions {
+            watch: None,
+            reload_query: true,
+        },
+    )
+    .await;
+    let peer = session(None, Some(port)).await;
+    // Let the peers connect: the exact key answers once they have.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    for wildcard in ["**", "reloadq/policy_node/*", "reloadq/**"] {
+        let replies = peer
+            .get(wildcard)
+            .timeout(Duration::from_millis(500))
+            .await
+            .unwrap();
+        let mut n = 0;
+        while let Ok(r) = replies.recv_async().await {
+            n += 1;
+            println!(
+                "{wildcard}: {:?}",
+                r.result().map(|s| s.payload().try_to_string().ok())
+            );
+        }
+        assert_eq!(n, 0, "a wildcard query {wildcard:?} was answered");
+    }
+    let mut answer = None;
+    for _ in 0..20 {
+        match zenoh_front::request_reload(&peer, &k.reload, Duration::from_millis(500)).await {
+            Ok(a) => {
+                answer = Some(a);
+                break;
+            }
+            Err(_) => tokio::time::sleep(Duration::from_millis(100)).await,
+        }
+    }
+    let answer: serde_json::Value = serde_json::from_str(&answer.expect("an answer")).unwrap();
+    println!("reload answer {answer}");
+    assert_eq!(answer["ok"], true, "{answer}");
+    assert_eq!(
+        answer["policy"], "arm.safetensors",
+        "no directory in the reply"
+    );
+    let again = zenoh_front::request_reload(&peer, &k.reload, Duration::from_secs(2))
+        .await
+        .unwrap();
+    assert!(again.contains("rate limited"), "{again}");
+    let counters = node.stop().await;
+    assert_eq!(counters.reloads, 1, "only the exact request reloaded");
+    assert_eq!(counters.refused_reloads, 0);
+
+    // Without the option there is no queryable at all.
+    let port = free_port();
+    let node = Node::start(
+        &shipped_policy(),
+        config(2000),
+        session(Some(port), None).await,
+        k.clone(),
+        RunOptions::default(),
+    )
+    .await;
+    let peer = session(None, Some(port)).await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let refused = zenoh_front::request_reload(&peer, &k.reload, Duration::from_millis(700)).await;
+    assert!(refused.is_err(), "{refused:?}");
+    assert_eq!(node.stop().await.reloads, 0);
+}
+
+/// A copy of the shipped policy with a different last-layer bias: same joints, other torques.
+fn variant_policy() -> Policy {
+    let p = Policy::read(&shipped_policy()).unwrap();
+    let mut layers = p.layers().to_vec();
+    for b in &mut layers.last_mut().unwrap().bias {
+        *b += 0.5;
+    }
+    Policy::new(p.meta().clone(), layers, p.normalization().clone()).unwrap()
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("hostile-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+mod ros2 {
+    use super::*;
+    use transport::ros2::{self, Ros2Args};
+    use transport::ros2_client::{Context, Node as RosNode, Publisher, Subscription};
+
+    fn args(domain: u16) -> Ros2Args {
+        Ros2Args {
+            domain_id: Some(domain),
+            node_name: None,
+            remap: vec![],
+            all_interfaces: false,
+        }
+    }
+
+    fn topics() -> ros2::TopicNames {
+        ros2::TopicNames::new(msgs::topics::DEFAULT_CONTROLLER)
+    }
+
+    struct PolicyNode {
+        stop: tokio::sync::oneshot::Sender<()>,
+        handle: tokio::task::JoinHandle<anyhow::Result<Counters>>,
+        _node: RosNode,
+        _context: Context,
+    }
+
+    impl PolicyNode {
+        fn start(domain: u16, file: &std::path::Path, watch: Option<Duration>) -> PolicyNode {
+            let a = args(domain);
+            let context = a.context().unwrap();
+            let mut node = a.node(&context, "", "policy_node").unwrap();
+            let endpoints =
+                policy_node::ros2_front::Endpoints::new(&mut node, &a, &topics()).unwrap();
+            let mut watcher = PolicyWatcher::new(file);
+            let controller = Controller::new(watcher.load().unwrap(), config(2000)).unwrap();
+            let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+            let handle = tokio::spawn(async move {
+                let stop = async move {
+                    let _ = rx.await;
+                };
+                policy_node::ros2_front::run(controller, watcher, endpoints, watch, stop).await
+            });
+            PolicyNode {
+                stop: tx,
+                handle,
+                _node: node,
+                _context: context,
+            }
+        }
+
+        async fn stop(self) -> Counters {
+            let _ = self.stop.send(());
+            tokio::time::timeout(Duration::from_secs(20), self.handle)
+                .await
+                .expect("the node stops")
+                .expect("the node did not panic")
+                .expect("the node ran without error")
+        }
+    }
+
+    /// A peer with two state publishers (two DDS writers), a target publisher and an ear on
+    /// the commands.
+    struct Peer {
+        _context: Context,
+        _node: RosNode,
+        states: Publisher<JointState>,
+        other_states: Publisher<JointState>,
+        targets: Publisher<msgs::wire::PointStamped>,
+        heard: Subscription<Float64MultiArray>,
+    }
+
+    impl Peer {
+        fn new(domain: u16) -> Peer {
+            let a = args(domain);
+            let context = a.context().unwrap();
+            let mut node = a.node(&context, "", "hostile_peer").unwrap();
+            let t = ros2::LoopTopics::new(&mut node, &a, &topics()).unwrap();
+            Peer {
+                states: node.create_publisher(&t.joint_states, None).unwrap(),
+                other_states: node.create_publisher(&t.joint_states, None).unwrap(),
+                targets: node.create_publisher(&t.target, None).unwrap(),
+                heard: node.create_subscription(&t.commands, None).unwrap(),
+                _node: node,
+                _context: context,
+            }
+        }
+
+        fn drain(&self) -> Vec<Vec<f64>> {
+            let mut out = Vec::new();
+            while let Ok(Some((m, _))) = self.heard.take() {
+                out.push(m.data);
+            }
+            out
+        }
+
+        /// Good states until a non-zero command comes back; returns it.
+        async fn until_live(&self) -> Vec<f64> {
+            for _ in 0..500 {
+                let _ = self.targets.publish(target([0.25, 0.0, -0.3]));
+                let _ = self
+                    .states
+                    .publish(joint_state(&ARM_JOINTS, &GOOD_Q, &[0.0; 4]));
+                tokio::time::sleep(Duration::from_millis(10)).await;
+                if let Some(u) = self
+                    .drain()
+                    .into_iter()
+                    .rev()
+                    .find(|u| u.iter().any(|x| *x != 0.0))
+                {
+                    return u;
+                }
+            }
+            panic!("the policy never ran over ROS 2");
+        }
+    }
+
+    /// Defect 1 over ROS 2, and states from a second publisher while the first is fresh.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn empty_states_and_a_second_publisher_over_ros2() {
+        let node = PolicyNode::start(61, &shipped_policy(), None);
+        let peer = Peer::new(61);
+        // Empty states and a target, long enough for discovery.
+        let start = Instant::now();
+        let mut bad = Vec::new();
+        while start.elapsed() < Duration::from_secs(3) {
+            let _ = peer.targets.publish(target([0.25, 0.0, -0.3]));
+            let _ = peer.states.publish(JointState::default());
+            tokio::time::sleep(Duration::from_millis(10)).await;
+            bad.extend(peer.drain());
+        }
+        peer.until_live().await;
+        // The second writer's states (another pose) while the first keeps publishing.
+        for _ in 0..100 {
+            let _ = peer.targets.publish(target([0.25, 0.0, -0.3]));
+            let _ = peer
+                .states
+                .publish(joint_state(&ARM_JOINTS, &GOOD_Q, &[0.0; 4]));
+            let _ = peer
+                .other_states
+                .publish(joint_state(&ARM_JOINTS, &[0.0; 4], &[0.0; 4]));
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        let counters = node.stop().await;
+        println!(
+            "counters {counters:?}; {} commands during empty states",
+            bad.len()
+        );
+        assert!(counters.missing_joints > 0, "the empty states arrived");
+        assert!(
+            bad.iter().all(|u| u.iter().all(|x| *x == 0.0)),
+            "torque from an empty state: {:?}",
+            bad.iter().find(|u| u.iter().any(|x| *x != 0.0))
+        );
+        assert!(counters.foreign_states > 0, "the second writer was refused");
+    }
+
+    /// The test-honesty item: a policy file changed under a running node is swapped in over
+    /// ROS 2 (the file watch; ROS 2 has no reload query), and the commands change.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_changed_policy_file_is_swapped_in_over_ros2() {
+        let dir = temp_dir("ros2-reload");
+        let file = dir.join("arm.safetensors");
+        Policy::read(&shipped_policy())
+            .unwrap()
+            .write(&file)
+            .unwrap();
+        let node = PolicyNode::start(62, &file, Some(Duration::from_millis(50)));
+        let peer = Peer::new(62);
+        let before = peer.until_live().await;
+        variant_policy().write(&file).unwrap();
+        let mut after = None;
+        for _ in 0..300 {
+            let _ = peer.targets.publish(target([0.25, 0.0, -0.3]));
+            let _ = peer
+                .states
+                .publish(joint_state(&ARM_JOINTS, &GOOD_Q, &[0.0; 4]));
+            tokio::time::sleep(Duration::from_millis(10)).await;
+            if let Some(u) = peer
+                .drain()
+                .into_iter()
+                .rev()
+                .find(|u| *u != before && u.iter().any(|x| *x != 0.0))
+            {
+                after = Some(u);
+                break;
+            }
+        }
+        let counters = node.stop().await;
+        std::fs::remove_dir_all(&dir).ok();
+        let after = after.expect("commands from the new policy");
+        println!("before {before:?}, after {after:?}; counters {counters:?}");
+        assert_eq!(counters.reloads, 1);
+        assert_ne!(after, before);
+    }
+}
