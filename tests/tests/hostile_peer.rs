@@ -241,7 +241,15 @@ async fn a_huge_state_neither_stalls_the_watchdog_nor_grows_memory() {
     let zeros = vec![0.0; names.len()];
     let many = wire::encode(&joint_state(&refs, &zeros, &zeros)).unwrap();
     let rss_before = rss_kib();
-    let last_good = Instant::now();
+    // The last policy command answers the last valid state: time it from there.
+    let last_good = log
+        .lock()
+        .unwrap()
+        .iter()
+        .rev()
+        .find(|h| !h.is_zero())
+        .map(|h| h.at)
+        .unwrap();
     for i in 0..20 {
         let payload = if i % 2 == 0 { &huge } else { &many };
         peer.put(&k.joint_states, payload.clone()).await.unwrap();
@@ -267,7 +275,7 @@ async fn a_huge_state_neither_stalls_the_watchdog_nor_grows_memory() {
         .find(|h| h.is_zero())
         .expect("a safe output after the last good state");
     let delay = first_safe.at - last_good;
-    println!("first safe output {delay:?} after the last good state");
+    println!("first safe output {delay:?} after the last policy command (timeout 50 ms)");
     assert!(
         delay < Duration::from_secs(1),
         "first safe output after {delay:?}"

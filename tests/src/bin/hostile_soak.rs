@@ -141,7 +141,7 @@ async fn main() {
                     .put(&k.joint_states, p.clone())
                     .attachment(Seq(i % 1000).to_attachment())
                     .wait();
-                if i % 200 == 0 {
+                if i.is_multiple_of(200) {
                     let _ = bad.put(&k.joint_states, huge.clone()).wait();
                     let _ = bad.get("soak/**").timeout(Duration::from_millis(10)).wait();
                 }
