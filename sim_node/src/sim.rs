@@ -164,6 +164,10 @@ pub struct Report {
     /// Where the hand and the target were at the end (m).
     pub final_hand: [f64; 3],
     pub final_target: [f64; 3],
+    /// The physics of the whole run in 16 hex digits: a hash chained over every control step's
+    /// positions, velocities, applied torques and target (their exact bits). Two runs with the
+    /// same hash took the same path; unlike the command counters it does not depend on timing.
+    pub state_hash: String,
 }
 
 impl Report {
@@ -244,6 +248,41 @@ pub struct Simulator {
     target: TargetSample,
     stats: CommandStats,
     segments: Vec<SegmentAcc>,
+    state_hash: StateHash,
+}
+
+/// FNV-1a (64 bit) chained over the bits of each control step's state: cheap, dependency-free
+/// and deterministic across runs and machines (unlike `std`'s randomly keyed hasher).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct StateHash(pub u64);
+
+impl Default for StateHash {
+    fn default() -> Self {
+        StateHash(0xcbf2_9ce4_8422_2325)
+    }
+}
+
+impl StateHash {
+    /// Folds the bytes of `x` into the hash.
+    pub fn add(&mut self, x: u64) {
+        self.add_bytes(&x.to_le_bytes());
+    }
+
+    pub fn add_bytes(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 ^= u64::from(b);
+            self.0 = self.0.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+
+    /// Folds the exact bits of each value in.
+    pub fn add_all(&mut self, xs: &[f64]) {
+        xs.iter().for_each(|x| self.add(x.to_bits()));
+    }
+
+    pub fn to_hex(self) -> String {
+        format!("{:016x}", self.0)
+    }
 }
 
 /// Why the simulator could not be built.
@@ -327,6 +366,7 @@ impl Simulator {
             target,
             stats: CommandStats::default(),
             segments,
+            state_hash: StateHash::default(),
         })
     }
 
@@ -522,7 +562,22 @@ impl Simulator {
         let t = self.time();
         self.target = self.script.at(t);
         self.record(t);
+        self.hash_step();
         true
+    }
+
+    fn hash_step(&mut self) {
+        let h = &mut self.state_hash;
+        h.add(self.steps);
+        h.add_all(&self.robot.positions());
+        h.add_all(&self.robot.velocities());
+        h.add_all(&self.command);
+        h.add_all(&self.target.point);
+    }
+
+    /// The hash of the physics so far (see [`Report::state_hash`]).
+    pub fn state_hash(&self) -> StateHash {
+        self.state_hash
     }
 
     fn record(&mut self, t: f64) {
@@ -599,6 +654,7 @@ impl Simulator {
             commands: self.stats.clone(),
             final_hand: self.hand(),
             final_target: self.target.point,
+            state_hash: self.state_hash.to_hex(),
         }
     }
 }

@@ -190,6 +190,22 @@ pub async fn run_sim_lockstep(
     result
 }
 
+/// What a lockstep run did physically, with nothing that depends on timing: the chained hash
+/// of every step's state, the segments' tracking statistics, where hand and target ended, the
+/// steps and accepted commands. Left out: `missing`, `late`, `stale` (a reply slower than the
+/// republish interval is answered twice; the spare answer is discarded as stale).
+pub fn physics(report: &Report) -> serde_json::Value {
+    serde_json::json!({
+        "state_hash": report.state_hash,
+        "steps": report.steps,
+        "segments": report.segments,
+        "final_hand": report.final_hand,
+        "final_target": report.final_target,
+        "accepted": report.commands.accepted,
+        "rejected": report.commands.rejected(),
+    })
+}
+
 /// `fut`, or an error after `limit`.
 pub async fn with_limit<T>(
     limit: Duration,

@@ -4,6 +4,7 @@
 //!
 //! `cargo test -p tests --test closed_loop_zenoh -- --nocapture` prints the tracking reports.
 
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use msgs::policy::{Layer, Policy};
@@ -62,7 +63,9 @@ async fn arm_follows_a_dragged_target_and_reaches_jumps_in_lockstep() {
         let t = t.unwrap_or_else(|| panic!("jump {k} never reached within 5 cm"));
         assert!(t <= REACH_TIME, "jump {k} took {t:.2} s");
     }
-    // Every state got exactly its own answer.
+    // Every state was answered by the policy, and each answer applied once (a spare answer to a
+    // republished state, on a slow machine, is counted stale and discarded, so `stale` is not
+    // asserted: it depends on timing).
     assert_eq!(report.commands.accepted, 1000);
     assert_eq!(report.commands.rejected(), 0);
     assert_eq!(counters.bad_states, 0);
@@ -291,76 +294,251 @@ fn nudged(policy: &Policy, by: f64) -> Policy {
     .unwrap()
 }
 
+/// The policy's command for one state and target, as the node computes it: the evaluator's
+/// output clamped to the policy's control limits.
+fn evaluate(policy: &Policy, q: &[f64], v: &[f64], target: &[f64; 3]) -> Vec<f64> {
+    let mut u = vec![0.0; policy.outputs()];
+    let mut eval = policy.evaluator();
+    eval.control(q, v, target, &mut u).expect("evaluates");
+    eval.clamp(&mut u);
+    u
+}
+
+/// Which policy a command came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Source {
+    Old,
+    New,
+    Neither,
+}
+
+/// Where the hot-reload test's relay is, set by simulated time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Phase {
+    /// The original file: every answer is forwarded.
+    Before,
+    /// The new file is in place; answers of the old policy are held back (the simulator
+    /// republishes the state) until the watcher has swapped.
+    AwaitNew,
+    New,
+    /// The corrupt file is in place: answers are held back for many watch periods, so the
+    /// watcher has certainly looked at it before the loop goes on.
+    Corrupt(Instant),
+    AfterCorrupt,
+}
+
+/// What the relay saw and did.
+#[derive(Default)]
+struct Relay {
+    /// Per state sequence: position, velocity, the target of that state, and simulated time.
+    states: std::collections::HashMap<u64, (Vec<f64>, Vec<f64>, [f64; 3], f64)>,
+    /// Per state: the torque the simulator reported applying while publishing it.
+    efforts: std::collections::HashMap<u64, Vec<f64>>,
+    target: [f64; 3],
+    /// Every command forwarded to the simulator: the state it answers, where it came from.
+    forwarded: Vec<(u64, Vec<f64>, Source)>,
+    held_back: u64,
+    switched_at: Option<f64>,
+    corrupt_written: bool,
+    errors: Vec<String>,
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn hot_reload_swaps_mid_run_and_refuses_a_corrupt_file() {
+    const SWAP_AT: f64 = 2.0;
+    const CORRUPT_AT: f64 = 4.0;
+    const SECONDS: f64 = 8.0;
+    const WATCH: Duration = Duration::from_millis(20);
     let dir = std::env::temp_dir().join(format!("hot-reload-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let file = dir.join("arm.safetensors");
-    let original = Policy::read(&shipped_policy()).unwrap();
-    original.write(&file).unwrap();
+    let old = Policy::read(&shipped_policy()).unwrap();
+    old.write(&file).unwrap();
+    let new = nudged(&old, 0.05);
 
+    // The test sits between the two nodes (simulator on namespace `reload-sim`, policy on
+    // `reload-pol`), relaying target, state and command; it replaces the policy file at
+    // simulated times, and checks every command against both policies.
     let port = free_port();
-    let (sim_keys, policy_keys) = keys("reload");
+    let (sim_keys, _) = keys("reload-sim");
+    let (_, policy_keys) = keys("reload-pol");
     let policy = start_policy(
         &file,
         lockstep_config(),
         port,
         policy_keys.clone(),
-        Some(Duration::from_millis(50)),
+        Some(WATCH),
     )
     .await;
+    let relay = Arc::new(Mutex::new((Relay::default(), Phase::Before)));
     let client = session(None, Some(port)).await;
-    let sim = arm_sim(vec![(TargetKind::Figure8, 12.0)]);
-    let loop_task = tokio::spawn(run_sim_lockstep(
-        sim,
-        port,
-        sim_keys,
-        12.0,
-        Duration::from_secs(120),
-    ));
+    use transport::zenoh::Wait;
 
-    // Mid-run: a new policy replaces the file atomically; the watcher swaps it in.
-    tokio::time::sleep(Duration::from_millis(300)).await;
-    let tmp = dir.join("arm.tmp");
-    nudged(&original, 0.05).write(&tmp).unwrap();
-    std::fs::rename(&tmp, &file).unwrap();
-    tokio::time::sleep(Duration::from_millis(300)).await;
-    // Then a corrupt file, and an explicit reload request: refused, the old policy runs on.
-    let mut bytes = std::fs::read(&file).unwrap();
-    let n = bytes.len();
-    bytes[n - 9] ^= 0x5a;
-    std::fs::write(&tmp, &bytes).unwrap();
-    std::fs::rename(&tmp, &file).unwrap();
-    let answer = policy_node::zenoh_front::request_reload(
-        &client,
-        &policy_keys.reload,
-        Duration::from_secs(10),
-    )
-    .await
-    .expect("the node answers reload requests");
-    let answer: serde_json::Value = serde_json::from_str(&answer).unwrap();
-    assert_eq!(answer["ok"], false, "{answer}");
-    assert!(
-        answer["error"].as_str().unwrap().contains("corrupt"),
-        "{answer}"
-    );
-
-    let report = loop_task
+    let (r, c, key) = (relay.clone(), client.clone(), policy_keys.target.clone());
+    let _targets = client
+        .declare_subscriber(&sim_keys.target)
+        .callback(move |sample| {
+            let bytes = sample.payload().to_bytes();
+            if let Ok(p) = wire::decode::<PointStamped>(&bytes) {
+                r.lock().unwrap().0.target = p.point.to_array();
+            }
+            let _ = c.put(&key, bytes.into_owned()).wait();
+        })
         .await
-        .unwrap()
+        .unwrap();
+
+    let (r, c, key) = (
+        relay.clone(),
+        client.clone(),
+        policy_keys.joint_states.clone(),
+    );
+    let (file_s, dir_s, new_s) = (file.clone(), dir.clone(), new.clone());
+    let _states = client
+        .declare_subscriber(&sim_keys.joint_states)
+        .callback(move |sample| {
+            let bytes = sample.payload().to_bytes();
+            let (Some(seq), Ok(js)) = (
+                Seq::from_attachment(sample.attachment()),
+                wire::decode::<JointState>(&bytes),
+            ) else {
+                return;
+            };
+            let t = js.header.stamp.as_secs();
+            {
+                let mut guard = r.lock().unwrap();
+                let (relay, phase) = &mut *guard;
+                let target = relay.target;
+                relay
+                    .states
+                    .insert(seq.0, (js.position, js.velocity, target, t));
+                relay.efforts.insert(seq.0, js.effort);
+                let tmp = dir_s.join("arm.tmp");
+                if *phase == Phase::Before && t >= SWAP_AT {
+                    // A new policy replaces the file atomically.
+                    new_s.write(&tmp).unwrap();
+                    std::fs::rename(&tmp, &file_s).unwrap();
+                    *phase = Phase::AwaitNew;
+                } else if *phase == Phase::New && t >= CORRUPT_AT {
+                    // Then a corrupt one (one flipped byte in the tensor data).
+                    let mut b = std::fs::read(&file_s).unwrap();
+                    let n = b.len();
+                    b[n - 9] ^= 0x5a;
+                    std::fs::write(&tmp, &b).unwrap();
+                    std::fs::rename(&tmp, &file_s).unwrap();
+                    relay.corrupt_written = true;
+                    *phase = Phase::Corrupt(Instant::now());
+                }
+            }
+            let _ = c
+                .put(&key, bytes.into_owned())
+                .attachment(seq.to_attachment())
+                .wait();
+        })
+        .await
+        .unwrap();
+
+    let (r, c, key) = (relay.clone(), client.clone(), sim_keys.commands.clone());
+    let (old_c, new_c) = (old.clone(), new.clone());
+    let _commands = client
+        .declare_subscriber(&policy_keys.commands)
+        .callback(move |sample| {
+            let Some(seq) = Seq::from_attachment(sample.attachment()) else {
+                return;
+            };
+            if seq.0 == policy_node::zenoh_front::NO_STATE {
+                return; // the watchdog's safe output before the first state
+            }
+            let mut guard = r.lock().unwrap();
+            let (relay, phase) = &mut *guard;
+            let Some((q, v, target, t)) = relay.states.get(&seq.0).cloned() else {
+                relay
+                    .errors
+                    .push(format!("a command for unknown state {}", seq.0));
+                return;
+            };
+            let u = match wire::decode::<Float64MultiArray>(&sample.payload().to_bytes()) {
+                Ok(m) => m.data,
+                Err(e) => {
+                    relay.errors.push(format!("state {}: {e}", seq.0));
+                    return;
+                }
+            };
+            let source = if u == evaluate(&old_c, &q, &v, &target) {
+                Source::Old
+            } else if u == evaluate(&new_c, &q, &v, &target) {
+                Source::New
+            } else {
+                Source::Neither
+            };
+            let forward = match *phase {
+                Phase::Before | Phase::New | Phase::AfterCorrupt => true,
+                Phase::AwaitNew if source == Source::New => {
+                    relay.switched_at = Some(t);
+                    *phase = Phase::New;
+                    true
+                }
+                Phase::AwaitNew => false,
+                Phase::Corrupt(at) if at.elapsed() >= 10 * WATCH => {
+                    *phase = Phase::AfterCorrupt;
+                    true
+                }
+                Phase::Corrupt(_) => false,
+            };
+            if !forward {
+                relay.held_back += 1;
+                return;
+            }
+            relay.forwarded.push((seq.0, u.clone(), source));
+            let payload = wire::encode(&Float64MultiArray::vector("joints", u)).unwrap();
+            let _ = c.put(&key, payload).attachment(seq.to_attachment()).wait();
+        })
+        .await
+        .unwrap();
+
+    let sim = arm_sim(vec![(TargetKind::Figure8, SECONDS)]);
+    let report = run_sim_lockstep(sim, port, sim_keys, SECONDS, Duration::from_secs(120))
+        .await
         .expect("the loop ran through the swaps");
     let counters = policy.stop().await;
     client.close().await.ok();
     print!("{}", report.to_text());
     println!("policy_node counters: {counters:?}");
-    assert!(counters.reloads >= 1, "the new file was swapped in");
-    assert!(
-        counters.refused_reloads >= 1,
-        "the corrupt file was refused"
+    let (relay, phase) = &*relay.lock().unwrap();
+    println!(
+        "swapped at t = {:?} s; {} answers held back",
+        relay.switched_at, relay.held_back
     );
-    // No command was missed: every state was answered by the policy.
-    assert_eq!(report.steps, 600);
-    assert_eq!(report.commands.accepted, 600);
+    assert!(relay.errors.is_empty(), "{:?}", relay.errors);
+    assert_eq!(
+        *phase,
+        Phase::AfterCorrupt,
+        "the run ended before the last phase"
+    );
+    let switched = relay.switched_at.expect("the new policy took over");
+    assert!(switched >= SWAP_AT);
+    assert!(relay.corrupt_written);
+
+    // One command per step, each from the old policy before the swap and from the new one
+    // after it, also after the corrupt file: computed from the very state and target it
+    // answers, bit for bit. And it is what the simulator applied.
+    assert_eq!(report.steps, 400);
+    assert_eq!(report.commands.accepted, 400);
+    assert_eq!(relay.forwarded.len(), 400);
+    for (k, (seq, u, source)) in relay.forwarded.iter().enumerate() {
+        assert_eq!(*seq, k as u64, "answers in order, one per state");
+        let t = relay.states[seq].3;
+        let want = if t < switched {
+            Source::Old
+        } else {
+            Source::New
+        };
+        assert_eq!(*source, want, "state {seq} at t = {t:.2} s");
+        if *seq + 1 < report.steps {
+            assert_eq!(&relay.efforts[&(seq + 1)], u, "applied in step {seq}");
+        }
+    }
+    assert_eq!(counters.reloads, 1, "the new file was swapped in once");
+    assert_eq!(counters.refused_reloads, 1, "the corrupt file was refused");
     let drag = &report.segments[0];
     assert!(drag.mean_distance < DRAG_MEAN && drag.max_distance < DRAG_WORST);
     std::fs::remove_dir_all(&dir).unwrap();
@@ -368,13 +546,17 @@ async fn hot_reload_swaps_mid_run_and_refuses_a_corrupt_file() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn lockstep_runs_are_identical() {
-    let mut reports = Vec::new();
+    // The physics only: timing counters (`stale`) may differ between runs on a loaded machine.
+    let mut runs = Vec::new();
     for run in 0..2 {
         let sim = arm_sim(vec![(TargetKind::Figure8, 3.0), (TargetKind::Jumps, 3.0)]);
         let (report, _) = lockstep_loop(&format!("same{run}"), sim, 6.0).await;
-        reports.push(serde_json::to_string(&report).unwrap());
+        println!("run {run}: {:?}", report.commands);
+        runs.push(tests::physics(&report));
     }
-    assert_eq!(reports[0], reports[1], "lockstep must not depend on timing");
+    assert_eq!(runs[0]["steps"], 300);
+    assert_eq!(runs[0]["accepted"], 300);
+    assert_eq!(runs[0], runs[1], "lockstep must not depend on timing");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -440,16 +622,34 @@ async fn a_client_drags_the_target_over_the_topic() {
         gap < 0.03,
         "the hand ended {gap:.3} m from the dragged target"
     );
+    // A hand that never moved would be 0.1 min(t/2, 1) from the target at time t: over the
+    // steps the statistics count (after the 1 s settle), the followed hand must be much closer
+    // on average and closer at worst.
+    let still: Vec<f64> = (50..=200)
+        .map(|n| 0.1 * (n as f64 * 0.02 / 2.0).min(1.0))
+        .collect();
+    let still_mean = still.iter().sum::<f64>() / still.len() as f64;
+    let still_max = still.iter().copied().fold(0.0, f64::max);
+    println!(
+        "still hand: mean {still_mean:.3} m, worst {still_max:.3} m; followed: mean {:.3} m, \
+         worst {:.3} m",
+        seg.mean_distance, seg.max_distance
+    );
     assert!(
-        seg.mean_distance < DRAG_MEAN && seg.max_distance < 0.15,
-        "following the client's target: mean {:.3}, worst {:.3}",
+        seg.mean_distance < 0.4 * still_mean && seg.max_distance < 0.7 * still_max,
+        "following the client's target: mean {:.3}, worst {:.3}; a still hand: mean {:.3}, \
+         worst {:.3}",
         seg.mean_distance,
-        seg.max_distance
+        seg.max_distance,
+        still_mean,
+        still_max
     );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_loop_runs_at_one_kilohertz() {
+async fn a_kilohertz_control_rate_tracks_in_lockstep() {
+    // A 1 kHz control period (one physics step per command) in simulated time; how fast the
+    // loop runs on this machine is measured by `loop_bench`, not here.
     let sim = Simulator::new(
         SimTask::arm(),
         SimConfig {
@@ -472,20 +672,44 @@ async fn the_loop_runs_at_one_kilohertz() {
     assert!(seg.mean_distance < DRAG_MEAN && seg.max_distance < DRAG_WORST);
 }
 
+/// The torque a fake controller answers state `seq` with: distinct for each answer, small
+/// enough never to be clamped.
+fn fake_torque(seq: u64) -> Vec<f64> {
+    vec![1e-3 * (seq + 1) as f64, 0.0, 0.0, 0.0]
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn real_time_mode_holds_commands_and_counts() {
-    // Real time depends on the machine, so only what must hold on any machine is checked: the
-    // run ends on time, the policy's commands arrive and are applied, the arm stays on target.
+    // The test is a controller that answers only the even states, each with its own torque.
+    // In real time the simulator must then find about every other period without a command
+    // (missing) and hold the last torque through it; and simulated time may not run ahead of
+    // the wall clock. Only what holds on any machine, however loaded, is asserted.
     let port = free_port();
-    let (sim_keys, policy_keys) = keys("rt");
-    let policy = start_policy(
-        &shipped_policy(),
-        lockstep_config(),
-        port,
-        policy_keys,
-        None,
-    )
-    .await;
+    let (sim_keys, _) = keys("rt");
+    let listener = session(Some(port), None).await;
+    let seen: Arc<Mutex<Vec<(u64, Vec<f64>)>>> = Arc::default();
+    let (log, s, key) = (seen.clone(), listener.clone(), sim_keys.commands.clone());
+    let _controller = listener
+        .declare_subscriber(&sim_keys.joint_states)
+        .callback(move |sample| {
+            let (Some(seq), Ok(js)) = (
+                Seq::from_attachment(sample.attachment()),
+                wire::decode::<JointState>(&sample.payload().to_bytes()),
+            ) else {
+                return;
+            };
+            log.lock().unwrap().push((seq.0, js.effort));
+            if seq.0 % 2 == 0 {
+                let u = Float64MultiArray::vector("joints", fake_torque(seq.0));
+                use transport::zenoh::Wait;
+                let _ = s
+                    .put(&key, wire::encode(&u).unwrap())
+                    .attachment(seq.to_attachment())
+                    .wait();
+            }
+        })
+        .await
+        .unwrap();
     let session = session(None, Some(port)).await;
     let options = sim_node::zenoh_front::RunOptions {
         lockstep: false,
@@ -493,17 +717,72 @@ async fn real_time_mode_holds_commands_and_counts() {
         timeout: Duration::from_secs(10),
         republish: Duration::from_millis(50),
     };
-    let sim = arm_sim(vec![(TargetKind::Figure8, 3.0)]);
+    let sim = arm_sim(vec![(TargetKind::Fixed, 3.0)]);
+    let period = sim.period();
+    let started = Instant::now();
     let report = tests::with_limit(
         Duration::from_secs(60),
         sim_node::zenoh_front::run(sim, &session, &sim_keys, &options),
     )
     .await
     .unwrap();
-    policy.stop().await;
+    let wall = started.elapsed().as_secs_f64();
     session.close().await.ok();
+    listener.close().await.ok();
     print!("{}", report.to_text());
     assert_eq!(report.steps, 150);
-    assert!(report.commands.accepted > 75, "{:?}", report.commands);
-    assert!(report.segments[0].mean_distance < 0.1);
+    assert!(
+        wall >= report.seconds - period,
+        "{:.3} s simulated in {wall:.3} s of wall time",
+        report.seconds
+    );
+
+    // The states as published (each carries the torque applied in the period before it).
+    let mut states = seen.lock().unwrap().clone();
+    states.sort_by_key(|(seq, _)| *seq);
+    states.dedup_by_key(|(seq, _)| *seq);
+    let answered = states.iter().filter(|(seq, _)| seq % 2 == 0).count() as u64;
+    let c = &report.commands;
+    assert!(
+        c.accepted <= answered && c.accepted + 1 >= answered,
+        "{answered} answers sent, {c:?}"
+    );
+    // The first state showing a torque ends the period in which the first answer arrived.
+    let first = states
+        .iter()
+        .position(|(_, e)| e.iter().any(|x| *x != 0.0))
+        .expect("a torque was applied") as u64;
+    let counted = report.steps - first;
+    // Each period after the first answer's either got a command or is missing; with one
+    // command per two states, at least about half are missing.
+    assert!(
+        c.missing + (c.accepted - 1) >= counted,
+        "{counted} periods counted, {c:?}"
+    );
+    assert!(
+        (c.missing as f64) < 0.75 * counted as f64,
+        "too many missing: {counted} periods counted, {c:?}"
+    );
+    // Every applied torque is one the controller sent, never an older one after a newer, and
+    // in the periods without a command the last torque was held.
+    let mut last = 0u64;
+    let mut held = 0u64;
+    for w in states[first as usize..].windows(2) {
+        let (seq, effort) = &w[1];
+        let k = (0..*seq)
+            .step_by(2)
+            .find(|k| fake_torque(*k) == *effort)
+            .unwrap_or_else(|| panic!("state {seq}: {effort:?} is no torque sent before it"));
+        assert!(
+            k >= last,
+            "state {seq} applies answer {k} after answer {last}"
+        );
+        last = k;
+        held += (w[0].1 == w[1].1) as u64;
+    }
+    assert!(
+        held as f64 >= 0.3 * counted as f64,
+        "held in only {held} of {counted} periods"
+    );
+    assert!(held <= c.missing + 1, "held {held}, {c:?}");
 }

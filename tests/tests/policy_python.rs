@@ -26,8 +26,10 @@ fn python_evaluates_the_policy_file_like_rust() {
             std::env::var_os("CI").is_none(),
             "CI must install the Python packages numpy and safetensors"
         );
-        eprintln!(
-            "skipped: python3 with numpy and safetensors not found (pip install numpy safetensors)"
+        // stdout, so `--nocapture` shows it; under CI (`CI` set) the assert above fails instead.
+        println!(
+            "SKIPPED python_evaluates_the_policy_file_like_rust: python3 with numpy and \
+             safetensors not found (pip install numpy safetensors)"
         );
         return;
     }

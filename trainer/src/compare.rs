@@ -546,7 +546,10 @@ mod tests {
                 std::env::var_os("CI").is_none(),
                 "CI must install fonts-dejavu-core"
             );
-            eprintln!("skipped: no DejaVu Sans (apt-get install fonts-dejavu-core)");
+            println!(
+                "SKIPPED png_plots_carry_their_text: no DejaVu Sans \
+                 (apt-get install fonts-dejavu-core)"
+            );
             return;
         }
         let svg = |text: &str| {

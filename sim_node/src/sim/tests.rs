@@ -197,3 +197,159 @@ fn the_arm_falls_under_gravity_without_torque() {
     }
     assert!(sim.hand()[2] < z0 - 0.01, "the hand should drop");
 }
+
+/// The planar arm without torque keeps its pose exactly (no gravity in its plane), so the hand
+/// is a fixed point: a circle centred on it is at exactly its radius all the time.
+#[test]
+fn a_circle_around_a_still_hand_is_at_its_radius() {
+    let mut sim = nlink2(vec![(TargetKind::Circle, 4.0)], SimConfig::default());
+    let start = sim.hand();
+    let radius = sim.script().params().radius;
+    assert_eq!(sim.script().params().center, start);
+    for _ in 0..200 {
+        sim.advance();
+    }
+    let moved = (0..3)
+        .map(|i| (sim.hand()[i] - start[i]).powi(2))
+        .sum::<f64>();
+    assert!(
+        moved.sqrt() < 1e-13,
+        "no torque, no motion: {}",
+        moved.sqrt()
+    );
+    let seg = &sim.report().segments[0];
+    assert!(
+        (seg.mean_distance - radius).abs() < 1e-12 && (seg.max_distance - radius).abs() < 1e-12,
+        "mean {}, max {}, radius {radius}",
+        seg.mean_distance,
+        seg.max_distance
+    );
+}
+
+/// A scripted approach: during jump k the hand is held at the pose of the previous target
+/// (the start for the first), out of reach, and put exactly on target k (the pose it was drawn
+/// from) `delay[k]` after the jump; the reported time to reach is that delay. A jump the hand
+/// never approaches is `None`, and the last one, too recent to judge, is left out.
+#[test]
+fn reach_times_of_a_scripted_approach() {
+    let segments = vec![(TargetKind::Fixed, 1.0), (TargetKind::Jumps, 7.5)];
+    let mut sim = nlink2(segments, SimConfig::default());
+    // The poses the jump targets were drawn from: the same seed draws the same poses.
+    let mut poses = Vec::new();
+    TargetScript::random_jumps(
+        DragOverrides::default().seed,
+        3,
+        &sim.task.pose_ranges,
+        |q| {
+            poses.push(q.to_vec());
+            [0.0; 3]
+        },
+    );
+    let away = [
+        sim.task.initial_pose.clone(),
+        poses[0].clone(),
+        poses[1].clone(),
+    ];
+    let zero = vec![0.0; 2];
+    let delays = [0.2, 0.5];
+    let (first_jump, interval) = (1.0, sim.script().params().interval);
+    let mut hand_away = [[0.0; 3]; 3];
+    for n in 1..=(8.5 / sim.period()).round() as u64 {
+        let t = n as f64 * sim.period();
+        let k = ((t - first_jump + 1e-9) / interval).floor().clamp(0.0, 2.0) as usize;
+        let since = t - first_jump - k as f64 * interval;
+        let pose = if k < 2 && since >= delays[k] - 1e-9 {
+            &poses[k]
+        } else {
+            &away[k]
+        };
+        sim.robot.set_state(pose, &zero).unwrap();
+        if pose == &away[k] {
+            hand_away[k] = sim.hand();
+        }
+        sim.advance();
+    }
+    for k in 0..3 {
+        let p = sim
+            .script()
+            .at(first_jump + k as f64 * interval + 0.01)
+            .point;
+        let d = (0..3)
+            .map(|i| (p[i] - hand_away[k][i]).powi(2))
+            .sum::<f64>();
+        assert!(d.sqrt() > 0.05, "jump {k}: the hand starts within reach");
+    }
+    let jumps = &sim.report().segments[1];
+    assert_eq!(jumps.reach_times.len(), 3, "{:?}", jumps.reach_times);
+    for (k, delay) in delays.iter().enumerate() {
+        let t = jumps.reach_times[k].expect("reached");
+        assert!(
+            (t - delay).abs() < 1e-9,
+            "jump {k}: {t} s, scripted {delay} s"
+        );
+    }
+    assert_eq!(jumps.reach_times[2], None);
+}
+
+#[test]
+fn the_state_hash_is_the_physics() {
+    let run = |u: f64| {
+        let mut sim = nlink2(fixed(), SimConfig::default());
+        sim.command_values(&[u, 0.0]).unwrap();
+        for _ in 0..20 {
+            sim.advance();
+        }
+        sim
+    };
+    let (a, b) = (run(0.5), run(0.5));
+    assert_eq!(a.state_hash(), b.state_hash());
+    assert_eq!(a.report().state_hash, a.state_hash().to_hex());
+    assert_eq!(a.report().state_hash.len(), 16);
+    // The smallest change of a torque changes the path, and the hash.
+    let c = run(f64::from_bits(0.5f64.to_bits() + 1));
+    assert_ne!(a.state_hash(), c.state_hash());
+    // Counters are not physics: a stale answer leaves the hash alone.
+    let mut d = run(0.5);
+    d.note_stale();
+    assert_eq!(d.state_hash(), a.state_hash());
+    // FNV-1a's published test vectors (Fowler, Noll, Vo: "a", "foobar").
+    for (text, want) in [
+        ("a", 0xaf63_dc4c_8601_ec8c_u64),
+        ("foobar", 0x8594_4171_f739_67e8),
+    ] {
+        let mut h = StateHash::default();
+        h.add_bytes(text.as_bytes());
+        assert_eq!(h.0, want, "{text}");
+    }
+}
+
+/// The URDF's position limits are hard stops in rapier: a joint driven hard against its
+/// upper limit (2.6 rad for the planar arm's second joint) comes to rest at it, and with the
+/// limits off the same torque takes it past.
+#[test]
+fn joints_stop_at_their_urdf_limits() {
+    let drive = |limits: bool| {
+        let config = SimConfig {
+            limits,
+            ..SimConfig::default()
+        };
+        let mut sim = nlink2(fixed(), config);
+        let mut highest = f64::NEG_INFINITY;
+        for _ in 0..150 {
+            sim.command_values(&[0.0, 5.0]).unwrap();
+            sim.advance();
+            highest = highest.max(sim.positions()[1]);
+        }
+        (highest, sim.positions()[1], sim.velocities()[1])
+    };
+    let (highest, end, v) = drive(true);
+    assert!(
+        highest <= 2.6 + 0.01 && (end - 2.6).abs() < 0.01 && v.abs() < 0.05,
+        "limited: highest {highest}, end {end}, velocity {v}"
+    );
+    let (free, _, _) = drive(false);
+    assert!(
+        free > 2.6 + 0.5,
+        "without limits the joint passes 2.6 rad: {free}"
+    );
+}
