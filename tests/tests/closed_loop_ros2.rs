@@ -274,3 +274,80 @@ async fn watchdog_over_ros2_commands_zero_and_recovers() {
     let counters = policy.stop().await;
     assert!(counters.safe_commands > 0);
 }
+
+/// The scenario both transports run: a drag, then jumps.
+fn scenario() -> Simulator {
+    arm_sim(vec![(TargetKind::Figure8, 3.0), (TargetKind::Jumps, 3.0)])
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn lockstep_gives_the_same_physics_over_ros2_and_zenoh() {
+    // Lockstep makes the loop a function of its inputs: twice over ROS 2 (each on a fresh
+    // domain) and once over zenoh, the same scenario takes the same path, bit for bit.
+    let mut runs = Vec::new();
+    for domain in [44, 45] {
+        let policy = PolicyNode::start(domain, lockstep_config()).await;
+        let report = run_sim(domain, scenario(), 6.0).await;
+        policy.stop().await;
+        println!("ROS 2, domain {domain}: {:?}", report.commands);
+        runs.push(("ROS 2", tests::physics(&report)));
+    }
+    let port = tests::free_port();
+    let (sim_keys, policy_keys) = tests::keys("compare");
+    let policy = tests::start_policy(
+        &shipped_policy(),
+        lockstep_config(),
+        port,
+        policy_keys,
+        None,
+    )
+    .await;
+    let report = tests::run_sim_lockstep(scenario(), port, sim_keys, 6.0, Duration::from_secs(120))
+        .await
+        .expect("the loop over zenoh runs to the end");
+    policy.stop().await;
+    println!("zenoh: {:?}", report.commands);
+    runs.push(("zenoh", tests::physics(&report)));
+    assert_eq!(runs[0].1["steps"], 300);
+    assert_eq!(runs[0].1["accepted"], 300);
+    for (name, physics) in &runs[1..] {
+        assert_eq!(&runs[0].1, physics, "ROS 2 and {name} differ");
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_reliable_state_writer_reaches_the_best_effort_reader() {
+    // policy_node reads joint states best effort (sensor data QoS); a robot whose broadcaster
+    // writes them reliable (ROS 2's default QoS) must still be heard: DDS matches a reliable
+    // writer with a best-effort reader, never the other way round.
+    let policy = PolicyNode::start(46, lockstep_config()).await;
+    let a = args(46);
+    let context = a.context().unwrap();
+    let mut node = a.node(&context, "", "reliable_robot").unwrap();
+    let t = ros2::LoopTopics::new(&mut node, &a, &topics()).unwrap();
+    let states: transport::ros2_client::Publisher<JointState> = node
+        .create_publisher(&t.joint_states, Some(ros2::commands()))
+        .unwrap();
+    let targets: transport::ros2_client::Publisher<PointStamped> =
+        node.create_publisher(&t.target, None).unwrap();
+    let heard: transport::ros2_client::Subscription<Float64MultiArray> =
+        node.create_subscription(&t.commands, None).unwrap();
+    let mut answered = false;
+    for _ in 0..300 {
+        let _ = targets.publish(target([0.25, 0.0, -0.3]));
+        let _ = states.publish(joint_state(&ARM_JOINTS, &[0.6, 0.5, 0.0, 1.0], &[0.0; 4]));
+        tokio::time::sleep(Duration::from_millis(20)).await;
+        while let Ok(Some((m, _))) = heard.take() {
+            answered |= m.data.iter().any(|x| *x != 0.0);
+        }
+        if answered {
+            break;
+        }
+    }
+    let counters = policy.stop().await;
+    assert!(answered, "no answer to reliably written states");
+    assert!(
+        counters.states > 0 && counters.bad_states == 0,
+        "{counters:?}"
+    );
+}

@@ -356,12 +356,12 @@ async fn hot_reload_swaps_mid_run_and_refuses_a_corrupt_file() {
     old.write(&file).unwrap();
     let new = nudged(&old, 0.05);
 
-    // The test sits between the two nodes (simulator on namespace `reload-sim`, policy on
-    // `reload-pol`), relaying target, state and command; it replaces the policy file at
+    // The test sits between the two nodes (simulator on namespace `reload_sim`, policy on
+    // `reload_pol`), relaying target, state and command; it replaces the policy file at
     // simulated times, and checks every command against both policies.
     let port = free_port();
-    let (sim_keys, _) = keys("reload-sim");
-    let (_, policy_keys) = keys("reload-pol");
+    let (sim_keys, _) = keys("reload_sim");
+    let (_, policy_keys) = keys("reload_pol");
     let policy = start_policy(
         &file,
         lockstep_config(),
@@ -636,7 +636,7 @@ async fn a_client_drags_the_target_over_the_topic() {
         seg.mean_distance, seg.max_distance
     );
     assert!(
-        seg.mean_distance < 0.4 * still_mean && seg.max_distance < 0.7 * still_max,
+        seg.mean_distance < 0.25 * still_mean && seg.max_distance < 0.3 * still_max,
         "following the client's target: mean {:.3}, worst {:.3}; a still hand: mean {:.3}, \
          worst {:.3}",
         seg.mean_distance,
