@@ -520,12 +520,18 @@ async fn hot_reload_swaps_mid_run_and_refuses_a_corrupt_file() {
 
     // One command per step, each from the old policy before the swap and from the new one
     // after it, also after the corrupt file: computed from the very state and target it
-    // answers, bit for bit. And it is what the simulator applied.
+    // answers, bit for bit. And it is what the simulator applied. (On a slow machine a state
+    // may be republished and answered twice: the spare answer is forwarded too, and the
+    // simulator discards it as stale.)
     assert_eq!(report.steps, 400);
     assert_eq!(report.commands.accepted, 400);
-    assert_eq!(relay.forwarded.len(), 400);
-    for (k, (seq, u, source)) in relay.forwarded.iter().enumerate() {
-        assert_eq!(*seq, k as u64, "answers in order, one per state");
+    let mut next = 0;
+    for (seq, u, source) in &relay.forwarded {
+        assert!(
+            *seq == next || *seq + 1 == next,
+            "state {seq} answered after {next}"
+        );
+        next = seq + 1;
         let t = relay.states[seq].3;
         let want = if t < switched {
             Source::Old
@@ -537,6 +543,7 @@ async fn hot_reload_swaps_mid_run_and_refuses_a_corrupt_file() {
             assert_eq!(&relay.efforts[&(seq + 1)], u, "applied in step {seq}");
         }
     }
+    assert_eq!(next, 400, "every state answered");
     assert_eq!(counters.reloads, 1, "the new file was swapped in once");
     assert_eq!(counters.refused_reloads, 1, "the corrupt file was refused");
     let drag = &report.segments[0];
