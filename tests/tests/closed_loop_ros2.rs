@@ -74,6 +74,16 @@ impl PolicyNode {
 }
 
 async fn run_sim(domain: u16, sim: Simulator, seconds: f64) -> Report {
+    run_sim_republishing(domain, sim, seconds, Duration::from_millis(50)).await
+}
+
+/// `run_sim`, republishing an unanswered state every `republish`.
+async fn run_sim_republishing(
+    domain: u16,
+    sim: Simulator,
+    seconds: f64,
+    republish: Duration,
+) -> Report {
     let a = args(domain);
     let context = a.context().unwrap();
     let mut node = a.node(&context, "", "sim_node").unwrap();
@@ -82,7 +92,7 @@ async fn run_sim(domain: u16, sim: Simulator, seconds: f64) -> Report {
         lockstep: true,
         duration: Some(seconds),
         timeout: Duration::from_secs(20),
-        republish: Duration::from_millis(50),
+        republish,
     };
     with_limit(
         Duration::from_secs(120),
@@ -273,4 +283,141 @@ async fn watchdog_over_ros2_commands_zero_and_recovers() {
     assert!(resumed, "the policy did not resume");
     let counters = policy.stop().await;
     assert!(counters.safe_commands > 0);
+}
+
+/// The scenario both transports run: a reach to a fixed point 9 cm from the starting hand,
+/// held for 6 s (see the next test for why the target does not move).
+fn scenario() -> Simulator {
+    let start = arm_sim(vec![(TargetKind::Fixed, 1.0)]).hand();
+    Simulator::new(
+        sim_node::sim::SimTask::arm(),
+        sim_node::sim::SimConfig::default(),
+        vec![(TargetKind::Fixed, 6.0)],
+        sim_node::sim::DragOverrides {
+            center: Some([start[0], start[1] + 0.08, start[2] + 0.04]),
+            ..sim_node::sim::DragOverrides::default()
+        },
+    )
+    .unwrap()
+}
+
+/// Gives the policy node on `domain` the scenario's target, and waits until it has used it.
+///
+/// Over DDS the simulator's first target can be lost: discovery may match its state writer
+/// with the policy's reader before its target writer, and the first state is then answered
+/// with the safe output (no target yet), which a lockstep simulator pairing by write time
+/// takes as the answer. Seen under load in about 1 run in 20 (`safe_commands: 1`,
+/// `targets: 299`); zenoh keeps the order of one session's samples and never showed it.
+async fn prime_target(domain: u16, point: [f64; 3]) {
+    let robot = Robot::new(domain);
+    for _ in 0..300 {
+        let _ = robot.targets.publish(target(point));
+        let _ = robot
+            .states
+            .publish(joint_state(&ARM_JOINTS, &[0.6, 0.5, 0.0, 1.0], &[0.0; 4]));
+        tokio::time::sleep(Duration::from_millis(20)).await;
+        if robot
+            .drain_heard()
+            .iter()
+            .any(|u| u.iter().any(|x| *x != 0.0))
+        {
+            return;
+        }
+    }
+    panic!("the policy node on domain {domain} never answered");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn lockstep_gives_the_same_physics_over_ros2_and_zenoh() {
+    // Lockstep makes the loop a function of its inputs: twice over ROS 2 (each on a fresh
+    // domain) and once over zenoh, the same scenario takes the same path, bit for bit.
+    //
+    // Over DDS a command is paired with its state by write time, which is not always right,
+    // so two known ways the ROS 2 loop departs from determinism are kept out of this test
+    // (seen under load with two CPU hogs; zenoh pairs by sequence number and never showed
+    // either):
+    // - The target is fixed: with a moving one, runs differed now and then (2 in 50) with
+    //   every counter equal, consistent with the policy taking a state before the same step's
+    //   target (two DDS readers, no order between them).
+    // - States are republished after 2 s, not 50 ms: when a slow answer makes the simulator
+    //   republish a state, the policy answers both copies; if the second answer is written
+    //   after the next state was published, it is taken as that state's answer (1 in 50,
+    //   `stale: 1`).
+    let target_point = scenario().target_point();
+    let mut runs = Vec::new();
+    for domain in [44, 45] {
+        let policy = PolicyNode::start(domain, lockstep_config()).await;
+        prime_target(domain, target_point).await;
+        let report = run_sim_republishing(domain, scenario(), 6.0, Duration::from_secs(2)).await;
+        let counters = policy.stop().await;
+        println!(
+            "ROS 2, domain {domain}: {:?}\n  {counters:?}",
+            report.commands
+        );
+        runs.push(("ROS 2", tests::physics(&report)));
+    }
+    let port = tests::free_port();
+    let (sim_keys, policy_keys) = tests::keys("compare");
+    let policy = tests::start_policy(
+        &shipped_policy(),
+        lockstep_config(),
+        port,
+        policy_keys,
+        None,
+    )
+    .await;
+    let report = tests::run_sim_lockstep(scenario(), port, sim_keys, 6.0, Duration::from_secs(120))
+        .await
+        .expect("the loop over zenoh runs to the end");
+    policy.stop().await;
+    print!("zenoh: {}", report.to_text());
+    runs.push(("zenoh", tests::physics(&report)));
+    assert_eq!(runs[0].1["steps"], 300);
+    assert_eq!(runs[0].1["accepted"], 300);
+    // The arm really moved: it reached the target 9 cm away.
+    let gap: f64 = (0..3)
+        .map(|i| (report.final_hand[i] - report.final_target[i]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(gap < 0.03, "the hand ended {gap:.3} m from the target");
+    for (name, physics) in &runs[1..] {
+        assert_eq!(&runs[0].1, physics, "ROS 2 and {name} differ");
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_reliable_state_writer_reaches_the_best_effort_reader() {
+    // policy_node reads joint states best effort (sensor data QoS); a robot whose broadcaster
+    // writes them reliable (ROS 2's default QoS) must still be heard: DDS matches a reliable
+    // writer with a best-effort reader, never the other way round.
+    let policy = PolicyNode::start(46, lockstep_config()).await;
+    let a = args(46);
+    let context = a.context().unwrap();
+    let mut node = a.node(&context, "", "reliable_robot").unwrap();
+    let t = ros2::LoopTopics::new(&mut node, &a, &topics()).unwrap();
+    let states: transport::ros2_client::Publisher<JointState> = node
+        .create_publisher(&t.joint_states, Some(ros2::commands()))
+        .unwrap();
+    let targets: transport::ros2_client::Publisher<PointStamped> =
+        node.create_publisher(&t.target, None).unwrap();
+    let heard: transport::ros2_client::Subscription<Float64MultiArray> =
+        node.create_subscription(&t.commands, None).unwrap();
+    let mut answered = false;
+    for _ in 0..300 {
+        let _ = targets.publish(target([0.25, 0.0, -0.3]));
+        let _ = states.publish(joint_state(&ARM_JOINTS, &[0.6, 0.5, 0.0, 1.0], &[0.0; 4]));
+        tokio::time::sleep(Duration::from_millis(20)).await;
+        while let Ok(Some((m, _))) = heard.take() {
+            answered |= m.data.iter().any(|x| *x != 0.0);
+        }
+        if answered {
+            break;
+        }
+    }
+    let counters = policy.stop().await;
+    assert!(answered, "no answer to reliably written states");
+    assert!(
+        counters.states > 0 && counters.bad_states == 0,
+        "{counters:?}"
+    );
 }
