@@ -327,11 +327,14 @@ enum Phase {
     AfterCorrupt,
 }
 
+/// A state as the relay saw it: position, velocity, the target of that state, simulated time.
+type Seen = (Vec<f64>, Vec<f64>, [f64; 3], f64);
+
 /// What the relay saw and did.
 #[derive(Default)]
 struct Relay {
     /// Per state sequence: position, velocity, the target of that state, and simulated time.
-    states: std::collections::HashMap<u64, (Vec<f64>, Vec<f64>, [f64; 3], f64)>,
+    states: std::collections::HashMap<u64, Seen>,
     /// Per state: the torque the simulator reported applying while publishing it.
     efforts: std::collections::HashMap<u64, Vec<f64>>,
     target: [f64; 3],
@@ -679,6 +682,9 @@ async fn a_kilohertz_control_rate_tracks_in_lockstep() {
     assert!(seg.mean_distance < DRAG_MEAN && seg.max_distance < DRAG_WORST);
 }
 
+/// A state's sequence number and the torque it says was applied.
+type Published = (u64, Vec<f64>);
+
 /// The torque a fake controller answers state `seq` with: distinct for each answer, small
 /// enough never to be clamped.
 fn fake_torque(seq: u64) -> Vec<f64> {
@@ -694,7 +700,7 @@ async fn real_time_mode_holds_commands_and_counts() {
     let port = free_port();
     let (sim_keys, _) = keys("rt");
     let listener = session(Some(port), None).await;
-    let seen: Arc<Mutex<Vec<(u64, Vec<f64>)>>> = Arc::default();
+    let seen: Arc<Mutex<Vec<Published>>> = Arc::default();
     let (log, s, key) = (seen.clone(), listener.clone(), sim_keys.commands.clone());
     let _controller = listener
         .declare_subscriber(&sim_keys.joint_states)

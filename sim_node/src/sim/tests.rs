@@ -269,14 +269,12 @@ fn reach_times_of_a_scripted_approach() {
         }
         sim.advance();
     }
-    for k in 0..3 {
+    for (k, hand) in hand_away.iter().enumerate() {
         let p = sim
             .script()
             .at(first_jump + k as f64 * interval + 0.01)
             .point;
-        let d = (0..3)
-            .map(|i| (p[i] - hand_away[k][i]).powi(2))
-            .sum::<f64>();
+        let d = (0..3).map(|i| (p[i] - hand[i]).powi(2)).sum::<f64>();
         assert!(d.sqrt() > 0.05, "jump {k}: the hand starts within reach");
     }
     let jumps = &sim.report().segments[1];
