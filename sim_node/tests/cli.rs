@@ -217,7 +217,7 @@ async fn zenoh_client_mode_connects_to_a_peer() {
     client[3] = &nobody;
     let (ok, err) = finish(spawn(&client, &[]), Duration::from_secs(60));
     assert!(
-        !ok && !err.contains("panicked"),
+        !ok && err.contains("opening the zenoh session") && !err.contains("panicked"),
         "a client without a peer: {err}"
     );
     let mut peer_mode = client;
