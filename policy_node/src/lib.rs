@@ -3,11 +3,13 @@
 //!
 //! - [`controller`]: the transport-free core (inputs checked by name, watchdog, hot swap);
 //! - [`reload`]: watching the policy file and validating replacements;
-//! - [`zenoh_front`]: the zenoh front end.
+//! - [`watchdog`]: when the safe output is due (both front ends' watchdog tasks);
+//! - [`zenoh_front`], [`ros2_front`]: the zenoh and ROS 2 front ends.
 
 pub mod controller;
 pub mod reload;
 pub mod ros2_front;
 #[doc(hidden)]
 pub mod testing;
+pub mod watchdog;
 pub mod zenoh_front;

@@ -28,6 +28,7 @@ use msgs::wire::{Float64MultiArray, JointState, PointStamped};
 
 use crate::controller::{Command, Controller, Counters};
 use crate::reload::PolicyWatcher;
+use crate::watchdog::{AbortOnDrop, SafeSchedule};
 
 pub use transport::ros2::TopicNames as Topics;
 
@@ -104,53 +105,24 @@ fn lock(shared: &Mutex<Shared>) -> std::sync::MutexGuard<'_, Shared> {
     shared.lock().unwrap_or_else(|p| p.into_inner())
 }
 
-/// While the state is missing or stale, the safe output once per control period.
+/// While the state is missing or stale, the safe output once per control period
+/// ([`SafeSchedule`]).
 async fn watchdog(shared: Arc<Mutex<Shared>>, output: Arc<Output>) -> anyhow::Result<()> {
-    let started = Instant::now();
-    let mut last_safe: Option<Instant> = None;
-    let tick_for = |timeout: Duration| (timeout / 4).max(Duration::from_millis(1));
-    let mut tick = tick_for(lock(&shared).controller.timeout());
-    let mut interval = tokio::time::interval(tick);
-    interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let mut schedule = SafeSchedule::new(&lock(&shared).controller, Instant::now());
+    let mut interval = schedule.interval();
     loop {
         interval.tick().await;
-        let now = Instant::now();
         let out = {
             let mut sh = lock(&shared);
-            let timeout = sh.controller.timeout();
-            let period = Duration::try_from_secs_f64(sh.controller.policy().meta().period)
-                .unwrap_or(timeout);
-            if tick_for(timeout) != tick {
-                tick = tick_for(timeout);
-                interval = tokio::time::interval(tick);
-                interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+            let (command, retick) = schedule.on_tick(&mut sh.controller, Instant::now());
+            if retick {
+                interval = schedule.interval();
             }
-            if sh.controller.check(now).is_some() {
-                let due = last_safe.is_none_or(|t| now.duration_since(t) >= period);
-                if due && now.duration_since(started) >= timeout {
-                    last_safe = Some(now);
-                    let command = sh.controller.command(now);
-                    Some((sh.next_generation(), command))
-                } else {
-                    None
-                }
-            } else {
-                last_safe = None;
-                None
-            }
+            command.map(|c| (sh.next_generation(), c))
         };
         if let Some((generation, command)) = out {
             output.send(generation, &command, None).await?;
         }
-    }
-}
-
-/// A task that ends with its handle.
-struct AbortOnDrop<T>(tokio::task::JoinHandle<T>);
-
-impl<T> Drop for AbortOnDrop<T> {
-    fn drop(&mut self) {
-        self.0.abort();
     }
 }
 

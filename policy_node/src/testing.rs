@@ -3,8 +3,14 @@
 use msgs::policy::{Activation, Feature, Layer, Normalization, Policy, PolicyMeta, Provenance};
 
 /// A policy over joints `names` (reads q, v and the target; commands the same joints), two
-/// hidden layers of 6, weights from a fixed pseudo-random stream offset by `seed`.
+/// hidden layers of 6, weights from a fixed pseudo-random stream offset by `seed`; a control
+/// period of 20 ms.
 pub fn small_policy(names: &[&str], seed: u64) -> Policy {
+    small_policy_with_period(names, seed, 0.02)
+}
+
+/// [`small_policy`] with a control period of `period` seconds.
+pub fn small_policy_with_period(names: &[&str], seed: u64, period: f64) -> Policy {
     let joints: Vec<String> = names.iter().map(|s| s.to_string()).collect();
     let n = joints.len();
     let n_in = 2 * n + 3;
@@ -43,7 +49,7 @@ pub fn small_policy(names: &[&str], seed: u64) -> Policy {
         ],
         activation: Activation::Softplus,
         control_limits: vec![1.5; n],
-        period: 0.02,
+        period,
         chain: None,
         training: Provenance {
             method: "test".into(),

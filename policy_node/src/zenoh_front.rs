@@ -34,6 +34,7 @@ use msgs::wire::{self, JointState, PointStamped};
 
 use crate::controller::{Command, Controller, Counters, InputError, SafeReason};
 use crate::reload::PolicyWatcher;
+use crate::watchdog::{AbortOnDrop, SafeSchedule};
 
 /// The sequence attached to commands sent before any state arrived.
 pub const NO_STATE: u64 = u64::MAX;
@@ -211,62 +212,31 @@ fn on_target_sample(shared: &Mutex<Shared>, sample: &Sample) {
     }
 }
 
-/// The watchdog: while the state is missing or stale, the safe output once per control period.
-/// Timeout and period are read from the controller at every tick, so a swap updates them.
+/// The watchdog: while the state is missing or stale, the safe output once per control period
+/// ([`SafeSchedule`]: timeout and period read at every tick, so a swap updates them).
 async fn watchdog(shared: Arc<Mutex<Shared>>, output: Arc<Output>) -> anyhow::Result<()> {
-    let started = Instant::now();
-    let mut last_safe_publish: Option<Instant> = None;
-    let tick_for = |timeout: Duration| (timeout / 4).max(Duration::from_millis(1));
-    let mut tick = tick_for(lock(&shared).controller.timeout());
-    let mut interval = tokio::time::interval(tick);
-    interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let mut schedule = SafeSchedule::new(&lock(&shared).controller, Instant::now());
+    let mut interval = schedule.interval();
     loop {
         interval.tick().await;
         if let Some(e) = output.take_error() {
             anyhow::bail!("publishing a command: {e}");
         }
-        let now = Instant::now();
         let out = {
             let mut sh = lock(&shared);
             let sh = &mut *sh;
-            let timeout = sh.controller.timeout();
-            let period = Duration::try_from_secs_f64(sh.controller.policy().meta().period)
-                .unwrap_or(timeout);
-            if tick_for(timeout) != tick {
-                tick = tick_for(timeout);
-                interval = tokio::time::interval(tick);
-                interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+            let (command, retick) = schedule.on_tick(&mut sh.controller, Instant::now());
+            if retick {
+                interval = schedule.interval();
             }
-            if sh.controller.check(now).is_some() {
-                // Once per control period while unable to run; the first one at once.
-                let due = last_safe_publish.is_none_or(|t| now.duration_since(t) >= period);
-                // Give a starting system one timeout to deliver its first state.
-                let starting = now.duration_since(started) < timeout;
-                if due && !starting {
-                    let command = sh.controller.command(now);
-                    note_mode(&mut sh.was_safe, command.safe);
-                    last_safe_publish = Some(now);
-                    Some((sh.next_generation(), command))
-                } else {
-                    None
-                }
-            } else {
-                last_safe_publish = None;
-                None
-            }
+            command.map(|c| {
+                note_mode(&mut sh.was_safe, c.safe);
+                (sh.next_generation(), c)
+            })
         };
         if let Some((generation, command)) = out {
             output.send(generation, &command, None);
         }
-    }
-}
-
-/// A task that ends with its handle.
-struct AbortOnDrop<T>(tokio::task::JoinHandle<T>);
-
-impl<T> Drop for AbortOnDrop<T> {
-    fn drop(&mut self) {
-        self.0.abort();
     }
 }
 

@@ -169,6 +169,75 @@ pub async fn start_policy(
     }
 }
 
+/// ROS 2 options for a test on its own `domain`: loopback only, default node name, no remaps.
+pub fn ros2_args(domain: u16) -> transport::ros2::Ros2Args {
+    transport::ros2::Ros2Args {
+        domain_id: Some(domain),
+        node_name: None,
+        remap: vec![],
+        all_interfaces: false,
+    }
+}
+
+/// The loop's ROS 2 topic names with the default controller.
+pub fn ros2_topics() -> transport::ros2::TopicNames {
+    transport::ros2::TopicNames::new(msgs::topics::DEFAULT_CONTROLLER)
+}
+
+/// A policy node over ROS 2 in this process, through the same calls as `policy_node
+/// --transport ros2`'s `main`: its own DDS participant and node, the default topics. Stop it to
+/// get its counters.
+pub struct Ros2PolicyTask {
+    stop: tokio::sync::oneshot::Sender<()>,
+    handle: tokio::task::JoinHandle<anyhow::Result<Counters>>,
+    pub node: transport::ros2_client::Node,
+    _context: transport::ros2_client::Context,
+}
+
+impl Ros2PolicyTask {
+    /// Starts `policy_node` (node name from `args`, else `policy_node`) in `namespace` on a
+    /// tokio runtime, watching `policy_file` every `watch` if given.
+    pub fn start(
+        args: &transport::ros2::Ros2Args,
+        namespace: &str,
+        policy_file: &Path,
+        config: ControllerConfig,
+        watch: Option<Duration>,
+    ) -> Ros2PolicyTask {
+        let context = args.context().expect("DDS participant");
+        let mut node = args
+            .node(&context, namespace, "policy_node")
+            .expect("ROS 2 node");
+        let endpoints = policy_node::ros2_front::Endpoints::new(&mut node, args, &ros2_topics())
+            .expect("policy node endpoints");
+        let mut watcher = PolicyWatcher::new(policy_file);
+        let policy = watcher.load().expect("policy loads");
+        let controller = Controller::new(policy, config).expect("controller");
+        let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+        let handle = tokio::spawn(async move {
+            let stop = async move {
+                let _ = rx.await;
+            };
+            policy_node::ros2_front::run(controller, watcher, endpoints, watch, stop).await
+        });
+        Ros2PolicyTask {
+            stop: tx,
+            handle,
+            node,
+            _context: context,
+        }
+    }
+
+    pub async fn stop(self) -> Counters {
+        let _ = self.stop.send(());
+        tokio::time::timeout(Duration::from_secs(20), self.handle)
+            .await
+            .expect("policy node stops")
+            .expect("policy node did not panic")
+            .expect("policy node ran without error")
+    }
+}
+
 /// Runs `sim` in lockstep over its own session connected to `port`, bounded by `limit` of wall
 /// time so a broken loop fails instead of hanging.
 pub async fn run_sim_lockstep(

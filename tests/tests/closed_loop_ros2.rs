@@ -5,13 +5,13 @@
 use std::time::{Duration, Instant};
 
 use msgs::wire::{Float64MultiArray, JointState, PointStamped};
-use policy_node::controller::{Controller, ControllerConfig, Counters};
-use policy_node::reload::PolicyWatcher;
+use policy_node::controller::ControllerConfig;
 use sim_node::clock::RunOptions;
 use sim_node::sim::{Report, Simulator};
 use sim_node::targets::TargetKind;
 use tests::{
-    arm_sim, joint_state, lockstep_config, shipped_policy, target, with_limit, ARM_JOINTS,
+    arm_sim, joint_state, lockstep_config, ros2_args, ros2_topics, shipped_policy, target,
+    with_limit, Ros2PolicyTask, ARM_JOINTS,
 };
 use transport::ros2::{self, Ros2Args};
 use transport::ros2_client::{Context, Node};
@@ -21,56 +21,16 @@ const DRAG_WORST: f64 = 0.08;
 const REACH_TIME: f64 = 2.0;
 
 fn args(domain: u16) -> Ros2Args {
-    Ros2Args {
-        domain_id: Some(domain),
-        node_name: None,
-        remap: vec![],
-        all_interfaces: false,
-    }
+    ros2_args(domain)
 }
 
 fn topics() -> ros2::TopicNames {
-    ros2::TopicNames::new(msgs::topics::DEFAULT_CONTROLLER)
+    ros2_topics()
 }
 
-struct PolicyNode {
-    stop: tokio::sync::oneshot::Sender<()>,
-    handle: tokio::task::JoinHandle<anyhow::Result<Counters>>,
-    _node: Node,
-    _context: Context,
-}
-
-impl PolicyNode {
-    async fn start(domain: u16, config: ControllerConfig) -> PolicyNode {
-        let a = args(domain);
-        let context = a.context().unwrap();
-        let mut node = a.node(&context, "", "policy_node").unwrap();
-        let endpoints = policy_node::ros2_front::Endpoints::new(&mut node, &a, &topics()).unwrap();
-        let mut watcher = PolicyWatcher::new(&shipped_policy());
-        let controller = Controller::new(watcher.load().unwrap(), config).unwrap();
-        let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-        let handle = tokio::spawn(async move {
-            let stop = async move {
-                let _ = rx.await;
-            };
-            policy_node::ros2_front::run(controller, watcher, endpoints, None, stop).await
-        });
-        PolicyNode {
-            stop: tx,
-            handle,
-            _node: node,
-            _context: context,
-        }
-    }
-
-    async fn stop(self) -> Counters {
-        let _ = self.stop.send(());
-        tokio::time::timeout(Duration::from_secs(10), self.handle)
-            .await
-            .expect("policy node stops")
-            .unwrap()
-            .unwrap()
-    }
+/// The shipped policy over ROS 2 on `domain`, root namespace.
+fn start_policy(domain: u16, config: ControllerConfig) -> Ros2PolicyTask {
+    Ros2PolicyTask::start(&args(domain), "", &shipped_policy(), config, None)
 }
 
 async fn run_sim(domain: u16, sim: Simulator, seconds: f64) -> Report {
@@ -104,7 +64,7 @@ async fn run_sim_republishing(
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn arm_follows_a_dragged_target_and_reaches_jumps_over_ros2() {
-    let policy = PolicyNode::start(41, lockstep_config()).await;
+    let policy = start_policy(41, lockstep_config());
     let sim = arm_sim(vec![(TargetKind::Figure8, 10.0), (TargetKind::Jumps, 10.0)]);
     let report = run_sim(41, sim, 20.0).await;
     let counters = policy.stop().await;
@@ -175,7 +135,7 @@ impl Robot {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bad_input_over_ros2_is_counted_and_the_loop_keeps_going() {
-    let policy = PolicyNode::start(42, lockstep_config()).await;
+    let policy = start_policy(42, lockstep_config());
     let vandal = Robot::new(42);
     let flood = tokio::spawn(async move {
         for _ in 0..60 {
@@ -222,7 +182,7 @@ async fn bad_input_over_ros2_is_counted_and_the_loop_keeps_going() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn watchdog_over_ros2_commands_zero_and_recovers() {
-    let policy = PolicyNode::start(43, ControllerConfig::default()).await;
+    let policy = start_policy(43, ControllerConfig::default());
     let robot = Robot::new(43);
     let state = joint_state(&ARM_JOINTS, &[0.6, 0.5, 0.0, 1.0], &[0.0; 4]);
     let period = Duration::from_millis(20);
@@ -346,7 +306,7 @@ async fn lockstep_gives_the_same_physics_over_ros2_and_zenoh() {
     let target_point = scenario().target_point();
     let mut runs = Vec::new();
     for domain in [44, 45] {
-        let policy = PolicyNode::start(domain, lockstep_config()).await;
+        let policy = start_policy(domain, lockstep_config());
         prime_target(domain, target_point).await;
         let report = run_sim_republishing(domain, scenario(), 6.0, Duration::from_secs(2)).await;
         let counters = policy.stop().await;
@@ -390,7 +350,7 @@ async fn a_reliable_state_writer_reaches_the_best_effort_reader() {
     // policy_node reads joint states best effort (sensor data QoS); a robot whose broadcaster
     // writes them reliable (ROS 2's default QoS) must still be heard: DDS matches a reliable
     // writer with a best-effort reader, never the other way round.
-    let policy = PolicyNode::start(46, lockstep_config()).await;
+    let policy = start_policy(46, lockstep_config());
     let a = args(46);
     let context = a.context().unwrap();
     let mut node = a.node(&context, "", "reliable_robot").unwrap();

@@ -512,61 +512,25 @@ fn temp_dir(name: &str) -> PathBuf {
 
 mod ros2 {
     use super::*;
+    use tests::Ros2PolicyTask;
     use transport::ros2::{self, Ros2Args};
     use transport::ros2_client::{Context, Node as RosNode, Publisher, Subscription};
 
     fn args(domain: u16) -> Ros2Args {
-        Ros2Args {
-            domain_id: Some(domain),
-            node_name: None,
-            remap: vec![],
-            all_interfaces: false,
-        }
+        tests::ros2_args(domain)
     }
 
     fn topics() -> ros2::TopicNames {
-        ros2::TopicNames::new(msgs::topics::DEFAULT_CONTROLLER)
+        tests::ros2_topics()
     }
 
-    struct PolicyNode {
-        stop: tokio::sync::oneshot::Sender<()>,
-        handle: tokio::task::JoinHandle<anyhow::Result<Counters>>,
-        _node: RosNode,
-        _context: Context,
-    }
-
-    impl PolicyNode {
-        fn start(domain: u16, file: &std::path::Path, watch: Option<Duration>) -> PolicyNode {
-            let a = args(domain);
-            let context = a.context().unwrap();
-            let mut node = a.node(&context, "", "policy_node").unwrap();
-            let endpoints =
-                policy_node::ros2_front::Endpoints::new(&mut node, &a, &topics()).unwrap();
-            let mut watcher = PolicyWatcher::new(file);
-            let controller = Controller::new(watcher.load().unwrap(), config(2000)).unwrap();
-            let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-            let handle = tokio::spawn(async move {
-                let stop = async move {
-                    let _ = rx.await;
-                };
-                policy_node::ros2_front::run(controller, watcher, endpoints, watch, stop).await
-            });
-            PolicyNode {
-                stop: tx,
-                handle,
-                _node: node,
-                _context: context,
-            }
-        }
-
-        async fn stop(self) -> Counters {
-            let _ = self.stop.send(());
-            tokio::time::timeout(Duration::from_secs(20), self.handle)
-                .await
-                .expect("the node stops")
-                .expect("the node did not panic")
-                .expect("the node ran without error")
-        }
+    /// `file` over ROS 2 on `domain`, root namespace, watched every `watch` if given.
+    fn start_policy(
+        domain: u16,
+        file: &std::path::Path,
+        watch: Option<Duration>,
+    ) -> Ros2PolicyTask {
+        Ros2PolicyTask::start(&args(domain), "", file, config(2000), watch)
     }
 
     /// A peer with two state publishers (two DDS writers), a target publisher and an ear on
@@ -628,7 +592,7 @@ mod ros2 {
     /// Defect 1 over ROS 2, and states from a second publisher while the first is fresh.
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn empty_states_and_a_second_publisher_over_ros2() {
-        let node = PolicyNode::start(61, &shipped_policy(), None);
+        let node = start_policy(61, &shipped_policy(), None);
         let peer = Peer::new(61);
         // Empty states and a target, long enough for discovery.
         let start = Instant::now();
@@ -675,7 +639,7 @@ mod ros2 {
             .unwrap()
             .write(&file)
             .unwrap();
-        let node = PolicyNode::start(62, &file, Some(Duration::from_millis(50)));
+        let node = start_policy(62, &file, Some(Duration::from_millis(50)));
         let peer = Peer::new(62);
         let before = peer.until_live().await;
         variant_policy().write(&file).unwrap();

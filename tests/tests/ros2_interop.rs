@@ -24,15 +24,13 @@ use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use clap::Parser;
-use policy_node::controller::{Controller, ControllerConfig, Counters};
-use policy_node::reload::PolicyWatcher;
+use policy_node::controller::ControllerConfig;
 use serde::Deserialize;
 use sim_node::clock::RunOptions;
 use sim_node::sim::Report;
 use sim_node::targets::TargetKind;
-use tests::{arm_sim, shipped_policy, with_limit, ARM_JOINTS};
+use tests::{arm_sim, shipped_policy, with_limit, Ros2PolicyTask, ARM_JOINTS};
 use transport::ros2::{self, Ros2Args};
-use transport::ros2_client::{Context, Node};
 use transport::ZenohArgs;
 
 /// The ROS 2 part of either node's command line.
@@ -99,56 +97,22 @@ fn strings(v: &[&str]) -> Vec<String> {
     v.iter().map(|s| s.to_string()).collect()
 }
 
-/// `policy_node --transport ros2` in this process: the same calls as its `main`.
-struct PolicyNode {
-    stop: tokio::sync::oneshot::Sender<()>,
-    handle: tokio::task::JoinHandle<anyhow::Result<Counters>>,
-    node: Node,
-    _context: Context,
-}
-
-impl PolicyNode {
-    fn start(line: &[&str]) -> PolicyNode {
-        let cli = cli(line);
-        let context = cli.ros2.context().unwrap();
-        let mut node = cli
-            .ros2
-            .node(&context, &cli.zenoh.namespace, "policy_node")
-            .unwrap();
-        let topics = ros2::TopicNames::new(msgs::topics::DEFAULT_CONTROLLER);
-        let endpoints =
-            policy_node::ros2_front::Endpoints::new(&mut node, &cli.ros2, &topics).unwrap();
-        let mut watcher = PolicyWatcher::new(&shipped_policy());
-        // The watchdog must not interleave safe commands with the answers being compared: the
-        // peer sends one state at a time and waits for its answer, possibly slowly under load.
-        let config = ControllerConfig {
-            timeout: Some(Duration::from_secs(600)),
-            ..ControllerConfig::default()
-        };
-        let controller = Controller::new(watcher.load().unwrap(), config).unwrap();
-        let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-        let handle = tokio::spawn(async move {
-            let stop = async move {
-                let _ = rx.await;
-            };
-            policy_node::ros2_front::run(controller, watcher, endpoints, None, stop).await
-        });
-        PolicyNode {
-            stop: tx,
-            handle,
-            node,
-            _context: context,
-        }
-    }
-
-    async fn stop(self) -> Counters {
-        let _ = self.stop.send(());
-        tokio::time::timeout(Duration::from_secs(10), self.handle)
-            .await
-            .expect("policy node stops")
-            .unwrap()
-            .expect("policy node ran without error")
-    }
+/// `policy_node --transport ros2` in this process, from its command line (the same calls as
+/// its `main`). The watchdog must not interleave safe commands with the answers being compared:
+/// the peer sends one state at a time and waits for its answer, possibly slowly under load.
+fn start_policy(line: &[&str]) -> Ros2PolicyTask {
+    let cli = cli(line);
+    let config = ControllerConfig {
+        timeout: Some(Duration::from_secs(600)),
+        ..ControllerConfig::default()
+    };
+    Ros2PolicyTask::start(
+        &cli.ros2,
+        &cli.zenoh.namespace,
+        &shipped_policy(),
+        config,
+        None,
+    )
 }
 
 #[derive(Deserialize)]
@@ -190,7 +154,7 @@ async fn robot_case(domain: u16, namespace: &str, reliability: &str) {
         return;
     }
     let d = domain.to_string();
-    let node = PolicyNode::start(&["--ros-domain-id", &d, "--namespace", namespace]);
+    let node = start_policy(&["--ros-domain-id", &d, "--namespace", namespace]);
     let run: RobotRun = peer(
         "robot",
         strings(&[
@@ -249,7 +213,7 @@ async fn cyclone_robot_remapped_topics() {
         return;
     }
     // The peer publishes in /fleet; our node sits in the root namespace and is remapped there.
-    let node = PolicyNode::start(&[
+    let node = start_policy(&[
         "--ros-domain-id",
         "65",
         "--remap",
@@ -281,7 +245,7 @@ async fn cyclone_robot_bad_states_are_counted_and_the_loop_recovers() {
     if !peer_ready() {
         return;
     }
-    let node = PolicyNode::start(&["--ros-domain-id", "66"]);
+    let node = start_policy(&["--ros-domain-id", "66"]);
     let run: RobotRun = peer("bad", strings(&["--domain", "66", "--count", "30"])).await;
     let counters = node.stop().await;
     let (answered, worst) = agreement(&run);
@@ -477,7 +441,7 @@ async fn cyclone_reads_our_nodes_from_ros_discovery_info() {
     if !peer_ready() {
         return;
     }
-    let policy = PolicyNode::start(&["--ros-domain-id", "68", "--namespace", "robot1"]);
+    let policy = start_policy(&["--ros-domain-id", "68", "--namespace", "robot1"]);
     let cli = cli(&["--ros-domain-id", "68", "--node-name", "arm_sim"]);
     let context = cli.ros2.context().unwrap();
     let mut sim_node = cli.ros2.node(&context, "", "sim_node").unwrap();
