@@ -140,6 +140,9 @@ pub struct Command {
     pub safe: Option<SafeReason>,
     /// Sequence number of the state it was computed from, when the front end supplied one.
     pub answers: Option<u64>,
+    /// The how-manieth command this controller computed (from 1): a front end publishing from
+    /// several tasks drops a command older than one already sent.
+    pub number: u64,
 }
 
 /// Counters of everything the controller has seen.
@@ -300,8 +303,7 @@ impl Controller {
         match wire::decode::<JointState>(payload) {
             Ok(msg) => self.on_state(&msg, now, seq),
             Err(error) => {
-                self.counters.bad_states += 1;
-                self.counters.undecodable += 1;
+                self.refuse_undecodable_state();
                 Err(InputError::Decode {
                     what: "joint state",
                     error,
@@ -342,11 +344,6 @@ impl Controller {
         self.count_refusal(e)
     }
 
-    /// Counts a command the front end did not publish because its state went stale first.
-    pub fn count_late_drop(&mut self) {
-        self.counters.late_dropped += 1;
-    }
-
     /// Takes a joint state received at `now`.
     pub fn on_state(
         &mut self,
@@ -357,10 +354,7 @@ impl Controller {
         let result = self.validate(msg).and_then(|()| self.check_order(seq, now));
         match result {
             Ok(()) => {
-                for (j, &i) in self.index.iter().enumerate() {
-                    self.q[j] = msg.position[i];
-                    self.v[j] = msg.velocity[i];
-                }
+                self.copy_state(msg);
                 self.counters.states += 1;
                 self.state_at = Some(now);
                 self.state_seq = seq;
@@ -405,11 +399,16 @@ impl Controller {
     /// Checks a state and copies it into `q`, `v`; on error nothing changes.
     fn read_state(&mut self, msg: &JointState) -> Result<(), InputError> {
         self.validate(msg)?;
+        self.copy_state(msg);
+        Ok(())
+    }
+
+    /// Copies a validated state's positions and velocities into `q`, `v` in policy order.
+    fn copy_state(&mut self, msg: &JointState) {
         for (j, &i) in self.index.iter().enumerate() {
             self.q[j] = msg.position[i];
             self.v[j] = msg.velocity[i];
         }
-        Ok(())
     }
 
     /// Checks a state against the running policy (matching its names if they changed).
@@ -479,8 +478,7 @@ impl Controller {
         match wire::decode::<PointStamped>(payload) {
             Ok(msg) => self.on_target(msg.point.to_array()),
             Err(error) => {
-                self.counters.bad_targets += 1;
-                self.counters.undecodable += 1;
+                self.refuse_undecodable_target();
                 Err(InputError::Decode {
                     what: "target",
                     error,
@@ -548,18 +546,23 @@ impl Controller {
         };
         self.safe_since = since;
         let hold = since.is_some_and(|s| now.saturating_duration_since(s) <= self.config.hold_for);
-        let source: Vec<f64> = match (reason, self.config.safe_output) {
-            (None, _) => self.u.clone(),
-            (Some(_), SafeOutput::Hold) if hold => self.last.clone(),
-            (Some(_), _) => vec![0.0; self.u.len()],
+        let source = match (reason, self.config.safe_output) {
+            (None, _) => Some(&self.u),
+            (Some(_), SafeOutput::Hold) if hold => Some(&self.last),
+            (Some(_), _) => None,
+        };
+        let data = match source {
+            Some(u) => self.out_index.iter().map(|&i| u[i]).collect(),
+            None => vec![0.0; self.out_index.len()],
         };
         self.safe = reason;
         self.counters.commands += 1;
         self.counters.safe_commands += reason.is_some() as u64;
         Command {
-            data: self.out_index.iter().map(|&i| source[i]).collect(),
+            data,
             safe: reason,
             answers: self.state_seq,
+            number: self.counters.commands,
         }
     }
 

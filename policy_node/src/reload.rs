@@ -8,6 +8,8 @@ use std::time::SystemTime;
 
 use msgs::policy::{Policy, PolicyError};
 
+use crate::controller::Controller;
+
 /// What identifies one version of the file on disk.
 type Stamp = (Option<SystemTime>, u64);
 
@@ -57,6 +59,30 @@ impl PolicyWatcher {
         }
         self.seen = Some(now);
         Some(Policy::read(&self.path))
+    }
+
+    /// [`PolicyWatcher::poll`] on a blocking thread, off the control path.
+    pub async fn poll_off_thread(
+        mut self,
+    ) -> anyhow::Result<(PolicyWatcher, Option<Result<Policy, PolicyError>>)> {
+        tokio::task::spawn_blocking(move || {
+            let read = self.poll();
+            (self, read)
+        })
+        .await
+        .map_err(|e| anyhow::anyhow!("the policy file watch failed: {e}"))
+    }
+}
+
+/// Swaps a freshly read policy into `controller`, counting a refusal whichever check failed
+/// (reading and validating the file, or [`Controller::swap_policy`]'s).
+pub fn swap(controller: &mut Controller, read: Result<Policy, PolicyError>) -> Result<(), String> {
+    match read {
+        Ok(policy) => controller.swap_policy(policy).map_err(|e| e.to_string()),
+        Err(e) => {
+            controller.refuse_reload();
+            Err(e.to_string())
+        }
     }
 }
 

@@ -27,7 +27,8 @@ use transport::BurstLog;
 use msgs::wire::{Float64MultiArray, JointState, PointStamped};
 
 use crate::controller::{Command, Controller, Counters};
-use crate::reload::PolicyWatcher;
+use crate::output::{lock, SendGate};
+use crate::reload::{swap, PolicyWatcher};
 use crate::watchdog::{AbortOnDrop, SafeSchedule};
 
 pub use transport::ros2::TopicNames as Topics;
@@ -62,26 +63,16 @@ impl Endpoints {
 /// already sent means an older one is dropped), a policy command only while its state is fresh.
 struct Output {
     publisher: Publisher<Float64MultiArray>,
-    sent: tokio::sync::Mutex<u64>,
-    late: std::sync::atomic::AtomicU64,
+    /// Held (an async lock) while publishing, so that the order is kept.
+    gate: tokio::sync::Mutex<SendGate>,
 }
 
 impl Output {
-    async fn send(
-        &self,
-        generation: u64,
-        command: &Command,
-        fresh_until: Option<Instant>,
-    ) -> anyhow::Result<()> {
-        let mut sent = self.sent.lock().await;
-        if generation <= *sent {
+    async fn send(&self, command: &Command, fresh_until: Option<Instant>) -> anyhow::Result<()> {
+        let mut gate = self.gate.lock().await;
+        if !gate.admit(command, fresh_until, Instant::now()) {
             return Ok(());
         }
-        if fresh_until.is_some_and(|t| Instant::now() > t) {
-            self.late.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-            return Ok(());
-        }
-        *sent = generation;
         self.publisher
             .async_publish(Controller::message(command))
             .await
@@ -89,39 +80,23 @@ impl Output {
     }
 }
 
-struct Shared {
-    controller: Controller,
-    generation: u64,
-}
-
-impl Shared {
-    fn next_generation(&mut self) -> u64 {
-        self.generation += 1;
-        self.generation
-    }
-}
-
-fn lock(shared: &Mutex<Shared>) -> std::sync::MutexGuard<'_, Shared> {
-    shared.lock().unwrap_or_else(|p| p.into_inner())
-}
-
 /// While the state is missing or stale, the safe output once per control period
 /// ([`SafeSchedule`]).
-async fn watchdog(shared: Arc<Mutex<Shared>>, output: Arc<Output>) -> anyhow::Result<()> {
-    let mut schedule = SafeSchedule::new(&lock(&shared).controller, Instant::now());
+async fn watchdog(shared: Arc<Mutex<Controller>>, output: Arc<Output>) -> anyhow::Result<()> {
+    let mut schedule = SafeSchedule::new(&lock(&shared), Instant::now());
     let mut interval = schedule.interval();
     loop {
         interval.tick().await;
         let out = {
             let mut sh = lock(&shared);
-            let (command, retick) = schedule.on_tick(&mut sh.controller, Instant::now());
+            let (command, retick) = schedule.on_tick(&mut sh, Instant::now());
             if retick {
                 interval = schedule.interval();
             }
-            command.map(|c| (sh.next_generation(), c))
+            command
         };
-        if let Some((generation, command)) = out {
-            output.send(generation, &command, None).await?;
+        if let Some(command) = out {
+            output.send(&command, None).await?;
         }
     }
 }
@@ -139,14 +114,10 @@ pub async fn run(
         targets,
         commands,
     } = endpoints;
-    let shared = Arc::new(Mutex::new(Shared {
-        controller,
-        generation: 0,
-    }));
+    let shared = Arc::new(Mutex::new(controller));
     let output = Arc::new(Output {
         publisher: commands,
-        sent: tokio::sync::Mutex::new(0),
-        late: std::sync::atomic::AtomicU64::new(0),
+        gate: tokio::sync::Mutex::new(SendGate::default()),
     });
     let mut dog = AbortOnDrop(tokio::spawn(watchdog(shared.clone(), output.clone())));
     let mut states = std::pin::pin!(states.async_stream());
@@ -169,12 +140,12 @@ pub async fn run(
             item = targets.next() => match item {
                 Some(Ok((msg, _))) => {
                     let mut sh = lock(&shared);
-                    if let Err(e) = sh.controller.on_target(msg.point.to_array()) {
+                    if let Err(e) = sh.on_target(msg.point.to_array()) {
                         bad_targets.bad(&e);
                     }
                 }
                 Some(Err(e)) => {
-                    lock(&shared).controller.refuse_undecodable_target();
+                    lock(&shared).refuse_undecodable_target();
                     bad_targets.bad(&read_error(&e));
                 }
                 None => break Err(anyhow::anyhow!("target subscription closed")),
@@ -185,22 +156,21 @@ pub async fn run(
                     let gid = info.publisher_gid();
                     let out = {
                         let mut sh = lock(&shared);
-                        let sh = &mut *sh;
-                        let timeout = sh.controller.timeout();
+                        let timeout = sh.timeout();
                         let pinned = source.is_some_and(|(g, at)| {
                             g != gid && received.saturating_duration_since(at) <= timeout
                         });
                         let result = if pinned {
-                            Err(sh.controller.on_foreign_state(&msg))
+                            Err(sh.on_foreign_state(&msg))
                         } else {
-                            sh.controller.on_state(&msg, received, None)
+                            sh.on_state(&msg, received, None)
                         };
                         match result {
                             Ok(()) => {
                                 source = Some((gid, received));
-                                let command = sh.controller.command(Instant::now());
+                                let command = sh.command(Instant::now());
                                 let fresh = command.safe.is_none().then(|| received + timeout);
-                                Some((sh.next_generation(), command, fresh))
+                                Some((command, fresh))
                             }
                             Err(e) => {
                                 bad_states.bad(&e);
@@ -208,41 +178,28 @@ pub async fn run(
                             }
                         }
                     };
-                    if let Some((generation, command, fresh)) = out {
-                        if let Err(e) = output.send(generation, &command, fresh).await {
+                    if let Some((command, fresh)) = out {
+                        if let Err(e) = output.send(&command, fresh).await {
                             break Err(e);
                         }
                     }
                 }
                 Some(Err(e)) => {
-                    lock(&shared).controller.refuse_undecodable_state();
+                    lock(&shared).refuse_undecodable_state();
                     bad_states.bad(&read_error(&e));
                 }
                 None => break Err(anyhow::anyhow!("joint state subscription closed")),
             },
             _ = file_watch.tick(), if watch.is_some() => {
-                let polled = tokio::task::spawn_blocking(move || {
-                    let read = watcher.poll();
-                    (watcher, read)
-                })
-                .await;
-                let read = match polled {
+                let read = match watcher.poll_off_thread().await {
                     Ok((w, read)) => {
                         watcher = w;
                         read
                     }
-                    Err(e) => break Err(anyhow::anyhow!("the policy file watch failed: {e}")),
+                    Err(e) => break Err(e),
                 };
                 if let Some(result) = read {
-                    let mut sh = lock(&shared);
-                    let outcome = match result {
-                        Ok(p) => sh.controller.swap_policy(p).map_err(|e| e.to_string()),
-                        Err(e) => {
-                            sh.controller.refuse_reload();
-                            Err(e.to_string())
-                        }
-                    };
-                    drop(sh);
+                    let outcome = swap(&mut lock(&shared), result);
                     match outcome {
                         Ok(()) => tracing::info!("policy file changed: reloaded {}", watcher.path().display()),
                         Err(e) => tracing::error!("policy file changed but was refused, the running policy continues: {e}"),
@@ -254,8 +211,8 @@ pub async fn run(
     };
     drop(dog);
     result?;
-    let mut counters = lock(&shared).controller.counters().clone();
-    counters.late_dropped += output.late.load(std::sync::atomic::Ordering::Relaxed);
+    let mut counters = lock(&shared).counters().clone();
+    counters.late_dropped += output.gate.lock().await.late();
     Ok(counters)
 }
 

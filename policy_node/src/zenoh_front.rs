@@ -18,7 +18,6 @@
 //! Policy files are read and validated off the control path (a blocking task, outside the
 //! lock); the lock is taken only for the swap itself.
 
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -33,7 +32,8 @@ use msgs::policy::{Policy, PolicyError};
 use msgs::wire::{self, JointState, PointStamped};
 
 use crate::controller::{Command, Controller, Counters, InputError, SafeReason};
-use crate::reload::PolicyWatcher;
+use crate::output::{lock, SendGate};
+use crate::reload::{swap, PolicyWatcher};
 use crate::watchdog::{AbortOnDrop, SafeSchedule};
 
 /// The sequence attached to commands sent before any state arrived.
@@ -66,35 +66,29 @@ pub struct RunOptions {
     pub reload_query: bool,
 }
 
-/// The command publisher: newest command wins, stale policy commands are dropped.
+/// The command publisher: newest command wins, stale policy commands are dropped
+/// ([`SendGate`], held while publishing so that the order is kept).
 struct Output {
     publisher: transport::zenoh::pubsub::Publisher<'static>,
-    /// The generation of the last command sent.
-    sent: Mutex<u64>,
-    late: AtomicU64,
+    gate: Mutex<SendGate>,
     error: Mutex<Option<String>>,
 }
 
 impl Output {
-    /// Publishes `command` (computed as generation `generation`) unless a newer one already
-    /// went out, or, for a policy command, unless `fresh_until` has passed.
-    fn send(&self, generation: u64, command: &Command, fresh_until: Option<Instant>) {
-        let mut sent = self.sent.lock().unwrap_or_else(|p| p.into_inner());
-        if generation <= *sent {
+    /// Publishes `command` unless a newer one already went out, or, for a policy command,
+    /// unless `fresh_until` has passed.
+    fn send(&self, command: &Command, fresh_until: Option<Instant>) {
+        let mut gate = lock(&self.gate);
+        if !gate.admit(command, fresh_until, Instant::now()) {
             return;
         }
-        if fresh_until.is_some_and(|t| Instant::now() > t) {
-            self.late.fetch_add(1, Ordering::Relaxed);
-            return;
-        }
-        *sent = generation;
         if let Err(e) = publish(&self.publisher, command) {
-            *self.error.lock().unwrap_or_else(|p| p.into_inner()) = Some(e.to_string());
+            *lock(&self.error) = Some(e.to_string());
         }
     }
 
     fn take_error(&self) -> Option<String> {
-        self.error.lock().unwrap_or_else(|p| p.into_inner()).take()
+        lock(&self.error).take()
     }
 }
 
@@ -118,23 +112,6 @@ struct Shared {
     bad_states: BurstLog,
     bad_targets: BurstLog,
     was_safe: Option<SafeReason>,
-    /// Counts computed commands, so the publisher can tell the newest.
-    generation: u64,
-}
-
-impl Shared {
-    fn next_generation(&mut self) -> u64 {
-        self.generation += 1;
-        self.generation
-    }
-}
-
-fn lock(shared: &Mutex<Shared>) -> std::sync::MutexGuard<'_, Shared> {
-    // A panic while holding the lock cannot leave the controller half-updated in a way that
-    // matters more than stopping the robot would: keep serving.
-    shared
-        .lock()
-        .unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
 /// A state payload, checked by length and decoded, outside the lock.
@@ -174,7 +151,7 @@ fn on_state_sample(shared: &Mutex<Shared>, output: &Output, sample: &Sample) {
                     .safe
                     .is_none()
                     .then(|| received + sh.controller.timeout());
-                Some((sh.next_generation(), command, fresh_until))
+                Some((command, fresh_until))
             }
             Err(e) => {
                 sh.bad_states.bad(&e);
@@ -182,8 +159,8 @@ fn on_state_sample(shared: &Mutex<Shared>, output: &Output, sample: &Sample) {
             }
         }
     };
-    if let Some((generation, command, fresh_until)) = out {
-        output.send(generation, &command, fresh_until);
+    if let Some((command, fresh_until)) = out {
+        output.send(&command, fresh_until);
     }
 }
 
@@ -229,13 +206,13 @@ async fn watchdog(shared: Arc<Mutex<Shared>>, output: Arc<Output>) -> anyhow::Re
             if retick {
                 interval = schedule.interval();
             }
-            command.map(|c| {
+            if let Some(c) = &command {
                 note_mode(&mut sh.was_safe, c.safe);
-                (sh.next_generation(), c)
-            })
+            }
+            command
         };
-        if let Some((generation, command)) = out {
-            output.send(generation, &command, None);
+        if let Some(command) = out {
+            output.send(&command, None);
         }
     }
 }
@@ -257,8 +234,7 @@ pub async fn run(
         .map_err(|e| anyhow::anyhow!("declaring publisher on {}: {e}", keys.commands))?;
     let output = Arc::new(Output {
         publisher,
-        sent: Mutex::new(0),
-        late: AtomicU64::new(0),
+        gate: Mutex::new(SendGate::default()),
         error: Mutex::new(None),
     });
     let shared = Arc::new(Mutex::new(Shared {
@@ -266,7 +242,6 @@ pub async fn run(
         bad_states: BurstLog::new("bad joint state", Duration::from_secs(2)),
         bad_targets: BurstLog::new("bad target", Duration::from_secs(2)),
         was_safe: Some(SafeReason::NoState),
-        generation: 0,
     }));
 
     let (s, o) = (shared.clone(), output.clone());
@@ -317,12 +292,7 @@ pub async fn run(
                 };
             }
             _ = watch.tick(), if options.watch.is_some() => {
-                let (w, read) = tokio::task::spawn_blocking(move || {
-                    let read = watcher.poll();
-                    (watcher, read)
-                })
-                .await
-                .context("the policy file watch failed")?;
+                let (w, read) = watcher.poll_off_thread().await?;
                 watcher = w;
                 if let Some(read) = read {
                     match swap(&mut lock(&shared).controller, read) {
@@ -386,22 +356,8 @@ pub async fn run(
     drop(dog);
     result?;
     let mut counters = lock(&shared).controller.counters().clone();
-    counters.late_dropped += output.late.load(Ordering::Relaxed);
+    counters.late_dropped += lock(&output.gate).late();
     Ok(counters)
-}
-
-/// Swaps in a freshly read policy, counting a refusal whichever check failed.
-fn swap(
-    controller: &mut Controller,
-    read: Result<msgs::policy::Policy, msgs::policy::PolicyError>,
-) -> Result<(), String> {
-    match read {
-        Ok(policy) => controller.swap_policy(policy).map_err(|e| e.to_string()),
-        Err(e) => {
-            controller.refuse_reload();
-            Err(e.to_string())
-        }
-    }
 }
 
 fn note_mode(was: &mut Option<SafeReason>, now: Option<SafeReason>) {

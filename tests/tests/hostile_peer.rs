@@ -398,8 +398,14 @@ async fn a_stopped_subscriber_does_not_stop_the_commands() {
     let gaps: Vec<Duration> = heard.windows(2).map(|w| w[1].at - w[0].at).collect();
     let worst = gaps.iter().max().copied().unwrap_or_default();
     let answers = heard.iter().filter(|h| !h.is_zero()).count();
+    let long: Vec<(f64, Duration)> = heard
+        .windows(2)
+        .filter(|w| w[1].at - w[0].at > Duration::from_millis(40))
+        .map(|w| ((w[0].at - flood_start).as_secs_f64(), w[1].at - w[0].at))
+        .collect();
     println!(
-        "{} states sent, {} commands heard ({answers} policy), worst gap {worst:?}; counters {counters:?}",
+        "{} states sent, {} commands heard ({answers} policy), worst gap {worst:?}, gaps over two \
+         control periods (s into the flood, length): {long:?}; counters {counters:?}",
         seq,
         heard.len()
     );
