@@ -175,6 +175,18 @@ impl Model for Chain {
         self.bodies[i].damping
     }
 
+    fn inverse_dynamics_vjp<S: Scalar>(
+        &self,
+        q: &[S],
+        v: &[S],
+        a: &[S],
+        w: &[S],
+        tau: &mut [S],
+        grad: &mut [S],
+    ) {
+        self.inverse_dynamics_adjoint(q, v, a, w, tau, grad);
+    }
+
     /// Recursive Newton–Euler: τ = M(q) q̈ + c(q, q̇) + g(q).
     fn inverse_dynamics<S: Scalar>(&self, q: &[S], v: &[S], a: &[S], tau: &mut [S]) {
         let n = self.bodies.len();
@@ -278,5 +290,403 @@ impl Chain {
         let lin = [vc[0] * b.mass, vc[1] * b.mass, vc[2] * b.mass];
         let ang = v_add(cm_mul_v(&b.inertia, w), c_cross_v(b.com, lin));
         (ang, lin)
+    }
+}
+
+/// Per-body state of the adjoint Newton–Euler pass: the forward quantities it needs, then the
+/// adjoints accumulated from the children.
+struct AdjBody<S> {
+    r: M3<S>,
+    p: V3<S>,
+    /// `X v_parent`, `X a_parent`, `X λ_parent`: the parent's motions in this body's frame.
+    xv: [V3<S>; 2],
+    xa: [V3<S>; 2],
+    xl: [V3<S>; 2],
+    /// Spatial velocity and the virtual velocity `λ` (joint rates `w`) of the body.
+    vel: [V3<S>; 2],
+    lam: [V3<S>; 2],
+    /// Adjoints of `λ` (= the accumulated body force), of the acceleration and of the velocity.
+    bl: [V3<S>; 2],
+    ba: [V3<S>; 2],
+    bv: [V3<S>; 2],
+}
+
+/// `(ω, v) ×m (ω', v') = (ω × ω', ω × v' + v × ω')`.
+#[inline(always)]
+fn cross_m<S: Scalar>(a: [V3<S>; 2], b: [V3<S>; 2]) -> [V3<S>; 2] {
+    [
+        v_cross(a[0], b[0]),
+        v_add(v_cross(a[0], b[1]), v_cross(a[1], b[0])),
+    ]
+}
+
+/// `(ω, v) ×* (n, f) = (ω × n + v × f, ω × f)`.
+#[inline(always)]
+fn cross_f<S: Scalar>(a: [V3<S>; 2], b: [V3<S>; 2]) -> [V3<S>; 2] {
+    [
+        v_add(v_cross(a[0], b[0]), v_cross(a[1], b[1])),
+        v_cross(a[0], b[1]),
+    ]
+}
+
+#[inline(always)]
+fn dot6<S: Scalar>(a: [V3<S>; 2], b: [V3<S>; 2]) -> S {
+    v_dot(a[0], b[0]) + v_dot(a[1], b[1])
+}
+
+#[inline(always)]
+fn add6<S: Scalar>(a: [V3<S>; 2], b: [V3<S>; 2]) -> [V3<S>; 2] {
+    [v_add(a[0], b[0]), v_add(a[1], b[1])]
+}
+
+impl Chain {
+    /// The joint's motion subspace `S` (a constant unit motion in the body frame) times `x`.
+    #[inline(always)]
+    fn joint_motion<S: Scalar>(&self, i: usize, x: S) -> [V3<S>; 2] {
+        let b = &self.bodies[i];
+        match b.kind {
+            JointKind::Revolute => [c_scale(b.axis, x), v_zero()],
+            JointKind::Prismatic => [v_zero(), c_scale(b.axis, x)],
+        }
+    }
+
+    /// `Sᵀ m` for the joint of body `i`.
+    #[inline(always)]
+    fn joint_project<S: Scalar>(&self, i: usize, m: [V3<S>; 2]) -> S {
+        let b = &self.bodies[i];
+        match b.kind {
+            JointKind::Revolute => c_dot_v(b.axis, m[0]),
+            JointKind::Prismatic => c_dot_v(b.axis, m[1]),
+        }
+    }
+
+    /// The motion transform into body `i`: `(Rᵀω, Rᵀ(v − p × ω))`.
+    #[inline(always)]
+    fn motion_in<S: Scalar>(r: &M3<S>, p: V3<S>, m: [V3<S>; 2]) -> [V3<S>; 2] {
+        [
+            m_tmul_v(r, m[0]),
+            m_tmul_v(r, v_sub(m[1], v_cross(p, m[0]))),
+        ]
+    }
+
+    /// Its transpose, the force transform to the parent: `(R n + p × R f, R f)`.
+    #[inline(always)]
+    fn force_out<S: Scalar>(r: &M3<S>, p: V3<S>, f: [V3<S>; 2]) -> [V3<S>; 2] {
+        let rf = m_mul_v(r, f[1]);
+        [v_add(m_mul_v(r, f[0]), v_cross(p, rf)), rf]
+    }
+
+    /// Reverse-mode Newton–Euler: `τ = ID(q, v, a)` and the gradient of `wᵀτ` with respect to
+    /// `(q, v, a)`, in one forward and one backward sweep.
+    ///
+    /// It rests on the virtual-power identity `wᵀτ = Σ_i λ_i · f_i`, where `f_i = I_i a_i +
+    /// v_i ×* I_i v_i` is the net force on body `i` and `λ_i` is the velocity body `i` would have
+    /// with joint rates `w`. Every body quantity is a transform of its parent's plus a joint term,
+    /// `m_i = X_i(q_i) m_p + …`, and `∂(X_i m)/∂q_i = (X_i m) ×m S_i`, so the adjoints run back
+    /// down the tree like forces (`Xᵀ`, the force transform) and the gradient entries are local:
+    /// `∂/∂q_i = Σ_m ((X_i m_p) ×m S_i) · m̄_i` over `m ∈ {v, a, λ}`,
+    /// `∂/∂q̇_i = Sᵀ v̄_i + (v_i ×m S_i) · ā_i`, `∂/∂q̈_i = Sᵀ ā_i`, with
+    /// `λ̄ = f + Σ_children Xᵀ λ̄` (so `τ_i = Sᵀ λ̄_i`), `ā = I λ + Σ Xᵀ ā`,
+    /// `v̄ = −λ ×* (I v) − I (v ×m λ) + (S q̇) ×* ā + Σ Xᵀ v̄`.
+    /// (Carpentier & Mansard, RSS 2018, differentiate the same recursion in forward form.)
+    ///
+    /// Generic over the scalar, so dual numbers through it give second derivatives.
+    #[allow(clippy::too_many_arguments)]
+    pub fn inverse_dynamics_adjoint<S: Scalar>(
+        &self,
+        q: &[S],
+        v: &[S],
+        a: &[S],
+        w: &[S],
+        tau: &mut [S],
+        grad: &mut [S],
+    ) {
+        let n = self.bodies.len();
+        debug_assert!(grad.len() == 3 * n && tau.len() == n && w.len() == n);
+        let base_acc: V3<S> = v_c([-self.gravity[0], -self.gravity[1], -self.gravity[2]]);
+        let z6 = [v_zero::<S>(), v_zero()];
+        let mut st: Vec<AdjBody<S>> = Vec::with_capacity(n);
+        for i in 0..n {
+            let (r, p) = self.joint_transform(i, q[i]);
+            let (vp, ap, lp) = match self.bodies[i].parent {
+                None => (z6, [v_zero(), base_acc], z6),
+                Some(pi) => {
+                    let s = &st[pi];
+                    // The parent's acceleration is stored in its `ba` slot until the sweep back.
+                    (s.vel, s.ba, s.lam)
+                }
+            };
+            let xv = Self::motion_in(&r, p, vp);
+            let xa = Self::motion_in(&r, p, ap);
+            let xl = Self::motion_in(&r, p, lp);
+            let sv = self.joint_motion(i, v[i]);
+            let vel = add6(xv, sv);
+            let acc = add6(add6(xa, self.joint_motion(i, a[i])), cross_m(vel, sv));
+            let lam = add6(xl, self.joint_motion(i, w[i]));
+            // f = I a + v ×* (I v): the body's own force, the seed of λ̄.
+            let (ha, hl) = self.spatial_inertia_mul(i, vel[0], vel[1]);
+            let (ia, il) = self.spatial_inertia_mul(i, acc[0], acc[1]);
+            let f = add6([ia, il], cross_f(vel, [ha, hl]));
+            // v̄ seed: −λ ×* (I v) − I (v ×m λ); (S q̇) ×* ā is added once ā is complete.
+            let vl = cross_m(vel, lam);
+            let (ma, ml) = self.spatial_inertia_mul(i, vl[0], vl[1]);
+            let c = cross_f(lam, [ha, hl]);
+            let bv = [
+                v_sub(v_sub(v_zero(), c[0]), ma),
+                v_sub(v_sub(v_zero(), c[1]), ml),
+            ];
+            st.push(AdjBody {
+                r,
+                p,
+                xv,
+                xa,
+                xl,
+                vel,
+                lam,
+                bl: f,
+                ba: acc,
+                bv,
+            });
+        }
+        // The acceleration slots now hold accelerations; replace them by the ā seeds I λ.
+        for i in 0..n {
+            let lam = st[i].lam;
+            let (la, ll) = self.spatial_inertia_mul(i, lam[0], lam[1]);
+            st[i].ba = [la, ll];
+        }
+        for i in (0..n).rev() {
+            let s = &st[i];
+            let sv = self.joint_motion(i, v[i]);
+            // The (S q̇) ×* ā term of v̄, now that ā is complete.
+            let bv = add6(s.bv, cross_f(sv, s.ba));
+            let (bl, ba) = (s.bl, s.ba);
+            tau[i] = self.joint_project(i, bl);
+            grad[2 * n + i] = self.joint_project(i, ba);
+            let unit = self.joint_motion(i, S::one());
+            grad[n + i] = self.joint_project(i, bv) + dot6(cross_m(s.vel, unit), ba);
+            grad[i] = dot6(cross_m(s.xv, unit), bv)
+                + dot6(cross_m(s.xa, unit), ba)
+                + dot6(cross_m(s.xl, unit), bl);
+            if let Some(pi) = self.bodies[i].parent {
+                let (r, p) = (s.r, s.p);
+                let (tl, ta, tv) = (
+                    Self::force_out(&r, p, bl),
+                    Self::force_out(&r, p, ba),
+                    Self::force_out(&r, p, bv),
+                );
+                let parent = &mut st[pi];
+                parent.bl = add6(parent.bl, tl);
+                parent.ba = add6(parent.ba, ta);
+                parent.bv = add6(parent.bv, tv);
+            }
+            st[i].bv = bv;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::forward_mode_vjp;
+    use num_dual::{Dual64, HyperDual64};
+
+    /// A branching tree with a prismatic joint, rotated joint frames and offset centres of mass:
+    /// every case of the reverse sweep.
+    fn tree() -> Chain {
+        let body = |parent, kind, axis: [f64; 3], rpy, pos, mass, com| Body {
+            joint: format!("j{mass}"),
+            parent,
+            kind,
+            axis,
+            rot_tree: rpy_matrix(rpy),
+            pos_tree: pos,
+            mass,
+            com,
+            inertia: [[0.3, 0.01, 0.02], [0.01, 0.2, -0.03], [0.02, -0.03, 0.25]],
+            damping: 0.0,
+            effort: 10.0,
+            limits: (-3.0, 3.0),
+            velocity: 5.0,
+        };
+        let s = 1.0 / 3f64.sqrt();
+        let bodies = vec![
+            body(
+                None,
+                JointKind::Revolute,
+                [0.0, 0.0, 1.0],
+                [0.1, -0.2, 0.3],
+                [0.0, 0.0, 0.1],
+                1.5,
+                [0.1, 0.0, 0.2],
+            ),
+            body(
+                Some(0),
+                JointKind::Prismatic,
+                [s, s, s],
+                [0.4, 0.0, -0.1],
+                [0.2, 0.1, 0.0],
+                0.7,
+                [0.0, 0.1, -0.1],
+            ),
+            body(
+                Some(1),
+                JointKind::Revolute,
+                [0.0, 1.0, 0.0],
+                [0.0, 0.0, 0.0],
+                [0.0, 0.0, 0.3],
+                0.9,
+                [0.05, 0.0, 0.15],
+            ),
+            body(
+                Some(0),
+                JointKind::Revolute,
+                [1.0, 0.0, 0.0],
+                [-0.3, 0.2, 0.0],
+                [0.0, 0.2, 0.0],
+                0.5,
+                [0.0, 0.1, 0.0],
+            ),
+            body(
+                Some(3),
+                JointKind::Prismatic,
+                [0.0, 0.0, 1.0],
+                [0.0, 0.0, 0.0],
+                [0.1, 0.0, 0.0],
+                0.3,
+                [0.0, 0.0, 0.05],
+            ),
+        ];
+        Chain::new(
+            "tree".into(),
+            bodies,
+            [0.0, -1.0, -9.81],
+            TaskPoint {
+                body: Some(2),
+                offset: [0.0, 0.0, 0.2],
+            },
+        )
+    }
+
+    fn state(n: usize) -> [Vec<f64>; 4] {
+        let f = |k: f64| {
+            (0..n)
+                .map(|i| (k * (i as f64 + 1.0)).sin())
+                .collect::<Vec<_>>()
+        };
+        [f(0.7), f(1.3), f(2.1), f(0.4)]
+    }
+
+    fn grad(c: &Chain, q: &[f64], v: &[f64], a: &[f64], w: &[f64]) -> Vec<f64> {
+        let n = c.dof();
+        let (mut tau, mut g) = (vec![0.0; n], vec![0.0; 3 * n]);
+        c.inverse_dynamics_vjp(q, v, a, w, &mut tau, &mut g);
+        g
+    }
+
+    fn chains() -> Vec<Chain> {
+        let arm = crate::task::Task::new(crate::task::TaskKind::Arm)
+            .unwrap()
+            .model;
+        vec![tree(), arm]
+    }
+
+    #[test]
+    fn reverse_sweep_matches_forward_mode_duals() {
+        for c in chains() {
+            let n = c.dof();
+            let [q, v, a, w] = state(n);
+            let (mut tau, mut want_tau, mut want) = (vec![0.0; n], vec![0.0; n], vec![0.0; 3 * n]);
+            let mut got = vec![0.0; 3 * n];
+            c.inverse_dynamics_adjoint(&q, &v, &a, &w, &mut tau, &mut got);
+            forward_mode_vjp(&c, &q, &v, &a, &w, &mut want_tau, &mut want);
+            let scale = want.iter().fold(1.0_f64, |m, x| m.max(x.abs()));
+            for k in 0..3 * n {
+                assert!(
+                    (got[k] - want[k]).abs() <= 1e-10 * scale,
+                    "{}: entry {k}: {} vs {}",
+                    c.name,
+                    got[k],
+                    want[k]
+                );
+            }
+            for i in 0..n {
+                assert!((tau[i] - want_tau[i]).abs() <= 1e-12 * (1.0 + want_tau[i].abs()));
+            }
+        }
+    }
+
+    #[test]
+    fn reverse_sweep_matches_finite_differences() {
+        for c in chains() {
+            let n = c.dof();
+            let [q, v, a, w] = state(n);
+            let got = grad(&c, &q, &v, &a, &w);
+            let f = |y: &[f64]| {
+                let mut tau = vec![0.0; n];
+                c.inverse_dynamics(&y[..n], &y[n..2 * n], &y[2 * n..], &mut tau);
+                tau.iter().zip(&w).map(|(t, w)| t * w).sum::<f64>()
+            };
+            let y: Vec<f64> = q.iter().chain(&v).chain(&a).copied().collect();
+            let eps = 1e-6;
+            for k in 0..3 * n {
+                let (mut p, mut m) = (y.clone(), y.clone());
+                p[k] += eps;
+                m[k] -= eps;
+                let fd = (f(&p) - f(&m)) / (2.0 * eps);
+                assert!(
+                    (got[k] - fd).abs() < 1e-6 * (1.0 + fd.abs()),
+                    "{}: entry {k}: {} vs fd {fd}",
+                    c.name,
+                    got[k]
+                );
+            }
+        }
+    }
+
+    /// Dual numbers through the reverse sweep (forward over reverse) give the Hessian of `wᵀID`
+    /// that hyper-dual numbers through the plain inverse dynamics give.
+    #[test]
+    fn forward_over_reverse_hessian_matches_hyper_duals() {
+        for c in chains() {
+            let n = c.dof();
+            let [q, v, a, w] = state(n);
+            let y: Vec<f64> = q.iter().chain(&v).chain(&a).copied().collect();
+            let wd: Vec<Dual64> = w.iter().map(|&x| Dual64::from_re(x)).collect();
+            let mut scale: f64 = 0.0;
+            let mut worst: f64 = 0.0;
+            for d in 0..3 * n {
+                let mut yd: Vec<Dual64> = y.iter().map(|&x| Dual64::from_re(x)).collect();
+                yd[d].eps = 1.0;
+                let (mut td, mut gd) = (
+                    vec![Dual64::from_re(0.0); n],
+                    vec![Dual64::from_re(0.0); 3 * n],
+                );
+                c.inverse_dynamics_adjoint(
+                    &yd[..n],
+                    &yd[n..2 * n],
+                    &yd[2 * n..],
+                    &wd,
+                    &mut td,
+                    &mut gd,
+                );
+                for k in 0..3 * n {
+                    let mut yh: Vec<HyperDual64> =
+                        y.iter().map(|&x| HyperDual64::from_re(x)).collect();
+                    yh[k].eps1 = 1.0;
+                    yh[d].eps2 = 1.0;
+                    let mut th = vec![HyperDual64::from_re(0.0); n];
+                    c.inverse_dynamics(&yh[..n], &yh[n..2 * n], &yh[2 * n..], &mut th);
+                    let want: f64 = th.iter().zip(&w).map(|(t, w)| t.eps1eps2 * w).sum();
+                    scale = scale.max(want.abs());
+                    worst = worst.max((gd[k].eps - want).abs());
+                }
+            }
+            assert!(scale > 1.0, "{}: Hessian too small to check", c.name);
+            assert!(
+                worst <= 1e-10 * scale,
+                "{}: worst {worst:e} of {scale:e}",
+                c.name
+            );
+        }
     }
 }

@@ -42,6 +42,44 @@ pub trait Model: Send + Sync {
     /// implicitly, see [`crate::rollout`]).
     fn inverse_dynamics<S: Scalar>(&self, q: &[S], v: &[S], a: &[S], tau: &mut [S]);
 
+    /// `τ = ID(q, v, a)` and the gradient of `wᵀτ` with respect to `(q, v, a)`, written into
+    /// `grad` (`3n`: positions, velocities, accelerations). The optimizer takes its Jacobians
+    /// (`w` a unit vector) and, with dual numbers for `S`, its second derivatives from here.
+    ///
+    /// The default is forward mode through the generic inverse dynamics (`2n` dual passes; the
+    /// acceleration part is `M(q) w` by linearity, one more). [`Chain`] overrides it with a
+    /// reverse Newton–Euler sweep that costs a few inverse dynamics for all `3n` entries.
+    fn inverse_dynamics_vjp<S: Scalar>(
+        &self,
+        q: &[S],
+        v: &[S],
+        a: &[S],
+        w: &[S],
+        tau: &mut [S],
+        grad: &mut [S],
+    ) {
+        forward_mode_vjp(self, q, v, a, w, tau, grad);
+    }
+
+    /// `τ = ID(q, v, a)` and its Jacobian `∂τ/∂(q, v, a)`, row-major `n × 3n`, from `n`
+    /// vector–Jacobian products ([`Model::inverse_dynamics_vjp`] with unit weights).
+    fn inverse_dynamics_jacobian(
+        &self,
+        q: &[f64],
+        v: &[f64],
+        a: &[f64],
+        tau: &mut [f64],
+        jac: &mut [f64],
+    ) {
+        let n = self.dof();
+        let mut w = vec![0.0; n];
+        for i in 0..n {
+            w[i] = 1.0;
+            self.inverse_dynamics_vjp(q, v, a, &w, tau, &mut jac[i * 3 * n..(i + 1) * 3 * n]);
+            w[i] = 0.0;
+        }
+    }
+
     /// Viscous damping of coordinate `i` (N·m·s/rad or N·s/m): a force `−d_i q̇_i`.
     fn joint_damping(&self, _i: usize) -> f64 {
         0.0
@@ -120,5 +158,48 @@ pub trait Model: Send + Sync {
         );
         let chol = m.cholesky()?;
         Some(chol.solve(&rhs).iter().copied().collect())
+    }
+}
+
+/// The default [`Model::inverse_dynamics_vjp`]: forward-mode dual numbers through the generic
+/// inverse dynamics. It is also the reference the reverse sweep of [`Chain`] is tested against.
+pub fn forward_mode_vjp<M: Model + ?Sized, S: Scalar>(
+    model: &M,
+    q: &[S],
+    v: &[S],
+    a: &[S],
+    w: &[S],
+    tau: &mut [S],
+    grad: &mut [S],
+) {
+    use num_dual::Dual;
+    let n = model.dof();
+    model.inverse_dynamics(q, v, a, tau);
+    let lift = |x: &[S]| -> Vec<Dual<S>> { x.iter().map(|&x| Dual::from_re(x)).collect() };
+    let (mut qd, mut vd, mut ad) = (lift(q), lift(v), lift(a));
+    let mut td = vec![Dual::from_re(S::zero()); n];
+    let wsum = |td: &[Dual<S>]| -> S {
+        td.iter()
+            .zip(w)
+            .fold(S::zero(), |acc, (t, &wi)| acc + t.eps * wi)
+    };
+    for d in 0..n {
+        qd[d].eps = S::one();
+        model.inverse_dynamics(&qd, &vd, &ad, &mut td);
+        qd[d].eps = S::zero();
+        grad[d] = wsum(&td);
+        vd[d].eps = S::one();
+        model.inverse_dynamics(&qd, &vd, &ad, &mut td);
+        vd[d].eps = S::zero();
+        grad[n + d] = wsum(&td);
+    }
+    // ∂(wᵀτ)/∂a = M(q) w: one pass with the accelerations moving along w.
+    for (x, &wi) in ad.iter_mut().zip(w) {
+        x.eps = wi;
+    }
+    model.inverse_dynamics(&qd, &vd, &ad, &mut td);
+    // The moving accelerations give M w in the dual parts.
+    for i in 0..n {
+        grad[2 * n + i] = td[i].eps;
     }
 }

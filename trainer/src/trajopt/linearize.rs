@@ -25,7 +25,9 @@ pub(crate) struct Linearization {
     pub admm_cost: f64,
 }
 
-/// Scratch buffers of one stage's control Jacobian, allocated once per linearization.
+/// Scratch buffers of one stage's control Jacobian, allocated once per linearization (the
+/// dual-number fields serve the test reference only).
+#[cfg_attr(not(test), allow(dead_code))]
 struct StageWork {
     v: Vec<f64>,
     a: Vec<f64>,
@@ -41,6 +43,9 @@ struct StageWork {
     unit: Vec<f64>,
     bias: Vec<f64>,
     col: Vec<f64>,
+    tau: Vec<f64>,
+    /// `∂ID/∂(q, v, a)`, row-major `n × 3n`.
+    jac: Vec<f64>,
 }
 
 impl StageWork {
@@ -60,6 +65,8 @@ impl StageWork {
             unit: vec![0.0; n],
             bias: vec![0.0; n],
             col: vec![0.0; n],
+            tau: vec![0.0; n],
+            jac: vec![0.0; 3 * n * n],
         }
     }
 }
@@ -174,10 +181,44 @@ impl<M: Model> Problem<'_, M> {
     }
 
     /// `∂u_t/∂(q_{t−1}, q_t, q_{t+1})` (row-major `n × 3n`) by the chain rule through
-    /// `v = (q_t − q_{t−1})/h`, `a = (q_{t+1} − 2q_t + q_{t−1})/h²`: `2n` dual passes give
+    /// `v = (q_t − q_{t−1})/h`, `a = (q_{t+1} − 2q_t + q_{t−1})/h²` from the model's
+    /// inverse-dynamics Jacobian ([`Model::inverse_dynamics_jacobian`]).
+    fn control_jacobian(&self, z: &[f64], w: &mut StageWork, du: &mut [f64]) {
+        let n = self.dof();
+        let nz = 3 * n;
+        let h = self.h;
+        let (qm, rest) = z.split_at(n);
+        let (q, qp) = rest.split_at(n);
+        for i in 0..n {
+            w.v[i] = (q[i] - qm[i]) / h;
+            w.a[i] = (qp[i] - 2.0 * q[i] + qm[i]) / (h * h);
+        }
+        self.model
+            .inverse_dynamics_jacobian(q, &w.v, &w.a, &mut w.tau, &mut w.jac);
+        let ih = 1.0 / h;
+        let ih2 = ih * ih;
+        for i in 0..n {
+            let row = &w.jac[i * nz..(i + 1) * nz];
+            for j in 0..n {
+                let (gq, gv, mij) = (row[j], row[n + j], row[2 * n + j]);
+                let damp = if i == j {
+                    self.model.joint_damping(i) * ih
+                } else {
+                    0.0
+                };
+                du[i * nz + j] = -gv * ih + mij * ih2;
+                du[i * nz + n + j] = gq + gv * ih - 2.0 * mij * ih2 - damp;
+                du[i * nz + 2 * n + j] = mij * ih2 + damp;
+            }
+        }
+    }
+
+    /// The reference for [`Self::control_jacobian`]: `2n` dual passes give
     /// `∂ID/∂q` and `∂ID/∂v`; the inverse dynamics are affine in `a` with slope `M(q)`, which
     /// `n + 1` real evaluations give.
-    fn control_jacobian(&self, z: &[f64], w: &mut StageWork, du: &mut [f64]) {
+    #[cfg(test)]
+    pub(crate) fn control_jacobian_dual(&self, z: &[f64], du: &mut [f64]) {
+        let w = &mut StageWork::new(self.dof());
         let n = self.dof();
         let nz = 3 * n;
         let h = self.h;
@@ -286,6 +327,86 @@ impl<M: Model> Problem<'_, M> {
     /// `(q, q̇)` block and the `q`–`q̈` cross block are nonzero; they are computed in `(q, q̇, q̈)` coordinates and mapped to the
     /// stage's `(q_{t−1}, q_t, q_{t+1})` by the finite-difference matrix.
     pub(crate) fn add_effort_newton_terms(&self, qe: &[f64], lin: &mut Linearization) {
+        let n = self.dof();
+        let m = self.residual_count();
+        let h = self.h;
+        let ny = 3 * n;
+        let mut y = vec![0.0; ny];
+        let mut hy = vec![0.0; ny * ny];
+        let mut yd = vec![Dual64::from_re(0.0); ny];
+        let mut wd = vec![Dual64::from_re(0.0); n];
+        let mut td = vec![Dual64::from_re(0.0); n];
+        let mut gd = vec![Dual64::from_re(0.0); ny];
+        // dq/dz = (0, 1, 0), dv/dz = (−1/h, 1/h, 0), da/dz = (1/h², −2/h², 1/h²).
+        let l = [
+            [0.0, 1.0, 0.0],
+            [-1.0 / h, 1.0 / h, 0.0],
+            [1.0 / (h * h), -2.0 / (h * h), 1.0 / (h * h)],
+        ];
+        for t in 0..self.horizon {
+            let z = &qe[t * n..t * n + ny];
+            let w = self.control_weights(&lin.res[t * m..(t + 1) * m]);
+            let (qm, q, qp) = (&z[..n], &z[n..2 * n], &z[2 * n..]);
+            for i in 0..n {
+                y[i] = q[i];
+                y[n + i] = (q[i] - qm[i]) / h;
+                y[2 * n + i] = (qp[i] - 2.0 * q[i] + qm[i]) / (h * h);
+            }
+            hy.iter_mut().for_each(|x| *x = 0.0);
+            // Column d of H_y (d a position or a velocity) is the derivative of the gradient
+            // ∇_y(wᵀID) along e_d: one dual pass through the reverse sweep. The acceleration
+            // block of H_y is zero (ID is affine in q̈), and the q̈–q̇ block too (M(q) only).
+            for (d, x) in yd.iter_mut().zip(&y) {
+                *d = Dual64::from_re(*x);
+            }
+            for (d, x) in wd.iter_mut().zip(&w) {
+                *d = Dual64::from_re(*x);
+            }
+            for d in 0..2 * n {
+                yd[d].eps = 1.0;
+                self.model.inverse_dynamics_vjp(
+                    &yd[..n],
+                    &yd[n..2 * n],
+                    &yd[2 * n..],
+                    &wd,
+                    &mut td,
+                    &mut gd,
+                );
+                yd[d].eps = 0.0;
+                // Lower triangle from column d, mirrored: H_y is exactly symmetric.
+                for k in d..ny {
+                    let s = if k < 2 * n || d < n { gd[k].eps } else { 0.0 };
+                    hy[k * ny + d] = s;
+                    hy[d * ny + k] = s;
+                }
+            }
+            // H_z = Lᵀ H_y L, with L acting blockwise on each coordinate.
+            let base = t * n;
+            for zi in 0..ny {
+                let (bi, ci) = (zi / n, zi % n);
+                for zj in 0..=zi {
+                    let (bj, cj) = (zj / n, zj % n);
+                    let mut s = 0.0;
+                    for (ya, la) in l.iter().map(|row| row[bi]).enumerate() {
+                        if la == 0.0 {
+                            continue;
+                        }
+                        for (yb, lb) in l.iter().map(|row| row[bj]).enumerate() {
+                            if lb != 0.0 {
+                                s += la * lb * hy[(ya * n + ci) * ny + yb * n + cj];
+                            }
+                        }
+                    }
+                    if s != 0.0 {
+                        lin.hess.add_lower(base + zi, base + zj, s);
+                    }
+                }
+            }
+        }
+    }
+
+    #[cfg(test)]
+    pub(crate) fn add_effort_newton_terms_hyperdual(&self, qe: &[f64], lin: &mut Linearization) {
         let n = self.dof();
         let m = self.residual_count();
         let h = self.h;

@@ -108,3 +108,63 @@ fn exact_hessian_matches_finite_differences_of_the_gradient() {
         "second-order term {diff:e} too small to be checked"
     );
 }
+
+/// The stage Jacobians from the reverse Newton–Euler sweep equal the dual-number reference.
+#[test]
+fn control_jacobian_matches_dual_reference() {
+    let task = Task::new(TaskKind::Arm).unwrap();
+    let horizon = 8;
+    let (p, qe) = setup(&task, horizon);
+    let n = p.dof();
+    let mut lin = Linearization::new(n, p.residual_count(), horizon);
+    p.linearize(&qe, true, &mut lin);
+    let nz = 3 * n;
+    let mut want = vec![0.0; n * nz];
+    for t in 0..horizon {
+        p.control_jacobian_dual(&qe[t * n..t * n + nz], &mut want);
+        let got = &lin.du[t * n * nz..(t + 1) * n * nz];
+        let scale = want.iter().fold(1.0_f64, |m, x| m.max(x.abs()));
+        for k in 0..n * nz {
+            assert!(
+                (got[k] - want[k]).abs() <= 1e-10 * scale,
+                "stage {t} entry {k}: {} vs {}",
+                got[k],
+                want[k]
+            );
+        }
+    }
+}
+
+/// The exact Hessian from dual numbers through the reverse sweep equals the hyper-dual
+/// reference (second derivatives of the plain inverse dynamics) to 1e-10.
+#[test]
+fn effort_newton_terms_match_hyper_dual_reference() {
+    let task = Task::new(TaskKind::Arm).unwrap();
+    let horizon = 8;
+    let (p, qe) = setup(&task, horizon);
+    let n = p.dof();
+    let m = p.residual_count();
+    let mut got = Linearization::new(n, m, horizon);
+    p.linearize(&qe, true, &mut got);
+    let mut want = Linearization::new(n, m, horizon);
+    p.linearize(&qe, true, &mut want);
+    let mut gn = Linearization::new(n, m, horizon);
+    p.linearize(&qe, true, &mut gn);
+    p.add_effort_newton_terms(&qe, &mut got);
+    p.add_effort_newton_terms_hyperdual(&qe, &mut want);
+    let size = qe.len();
+    let (mut worst, mut scale, mut term): (f64, f64, f64) = (0.0, 0.0, 0.0);
+    for i in 0..size {
+        for j in 0..size {
+            let w = want.hess.get(i, j);
+            scale = scale.max(w.abs());
+            term = term.max((w - gn.hess.get(i, j)).abs());
+            worst = worst.max((got.hess.get(i, j) - w).abs());
+        }
+    }
+    assert!(worst <= 1e-10 * scale, "worst {worst:e} of {scale:e}");
+    assert!(
+        term > 1e-6 * scale,
+        "second-order term {term:e} too small to check"
+    );
+}
