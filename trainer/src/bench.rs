@@ -26,6 +26,16 @@ pub struct BenchArgs {
     /// Which part to time.
     #[arg(long, value_enum, default_value_t = Part::All)]
     pub part: Part,
+    /// Print the trajectory figures as JSON lines (one object per task, then the peer baseline)
+    /// instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Skip the peer baseline (CasADi + IPOPT on the same arm problem, through `python3`).
+    #[arg(long)]
+    pub no_peer: bool,
+    /// The peer baseline's script.
+    #[arg(long, default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/python/casadi_trajopt.py"))]
+    pub peer_script: std::path::PathBuf,
 }
 
 /// The parts `trainer bench` can time.
@@ -138,14 +148,17 @@ fn regression(reps: usize) -> Result<()> {
 }
 
 fn trajopt(args: &BenchArgs) -> Result<()> {
-    println!(
-        "trajectory optimization, T = {T}, h = {H} s, one thread, median of {} runs (seed {})",
-        args.reps, args.seed
-    );
-    println!(
-        "{:<8} {:>16} {:>20} {:>10} {:>18}",
-        "task", "cold solve (its)", "warm +1 cm (its)", "gains", "cold solve + gains"
-    );
+    if !args.json {
+        println!(
+            "trajectory optimization, T = {T}, h = {H} s, one thread, median of {} runs (seed {})",
+            args.reps, args.seed
+        );
+        println!(
+            "{:<8} {:>16} {:>20} {:>10} {:>18}",
+            "task", "cold solve (its)", "warm +1 cm (its)", "gains", "cold solve + gains"
+        );
+    }
+    let mut arm_cost = None;
     for kind in TASKS {
         let task = Task::new(kind)?;
         let trial = task.sample_trials(args.seed, 1).pop().expect("one trial");
@@ -170,19 +183,168 @@ fn trajopt(args: &BenchArgs) -> Result<()> {
             feedback_gains(&problem, &s)?;
             Ok(s.iterations)
         })?;
-        println!(
-            "{:<8} {:>10.2} ms ({:>2}) {:>13.2} ms ({:>2}) {:>7.2} ms {:>15.2} ms",
-            kind.name(),
-            cold.median_ms,
-            cold.iterations,
-            warm.median_ms,
-            warm.iterations,
-            gains.median_ms,
-            both.median_ms
+        if kind == TaskKind::Arm {
+            arm_cost = Some((task.clone(), trial.clone(), solution.cost));
+        }
+        if args.json {
+            let line = serde_json::json!({
+                "task": kind.name(),
+                "seed": args.seed,
+                "reps": args.reps,
+                "cold_ms": cold.median_ms,
+                "cold_iterations": cold.iterations,
+                "warm_ms": warm.median_ms,
+                "warm_iterations": warm.iterations,
+                "gains_ms": gains.median_ms,
+                "cold_plus_gains_ms": both.median_ms,
+                "cost": solution.cost,
+            });
+            println!("{line}");
+        } else {
+            println!(
+                "{:<8} {:>10.2} ms ({:>2}) {:>13.2} ms ({:>2}) {:>7.2} ms {:>15.2} ms",
+                kind.name(),
+                cold.median_ms,
+                cold.iterations,
+                warm.median_ms,
+                warm.iterations,
+                gains.median_ms,
+                both.median_ms
+            );
+        }
+    }
+    if !args.no_peer {
+        if let Some((task, trial, cost)) = arm_cost {
+            peer(args, &task, &trial, cost)?;
+        }
+    }
+    if args.sweep > 0 && !args.json {
+        sweep(args.sweep)?;
+    }
+    Ok(())
+}
+
+/// The arm problem of `trial` as the peer script reads it: the model's parameters, the cost,
+/// the discretization and our cold-start guess.
+fn peer_problem(task: &Task, trial: &crate::task::Trial) -> serde_json::Value {
+    use crate::model::JointKind;
+    let problem = Problem::for_trial(&task.model, trial, task.weights, H, T);
+    let m = &task.model;
+    let bodies: Vec<serde_json::Value> = m
+        .bodies
+        .iter()
+        .map(|b| {
+            serde_json::json!({
+                "parent": b.parent,
+                "kind": match b.kind {
+                    JointKind::Revolute => "revolute",
+                    JointKind::Prismatic => "prismatic",
+                },
+                "axis": b.axis,
+                "rot_tree": b.rot_tree,
+                "pos_tree": b.pos_tree,
+                "mass": b.mass,
+                "com": b.com,
+                "inertia": b.inertia,
+                "damping": b.damping,
+                "effort": b.effort,
+            })
+        })
+        .collect();
+    serde_json::json!({
+        "h": H,
+        "horizon": T,
+        "q0": trial.q0,
+        "v0": trial.v0,
+        "target": trial.target,
+        "weights": {
+            "task": task.weights.task,
+            "effort": task.weights.effort,
+            "velocity": task.weights.velocity,
+            "limit": task.weights.limit,
+        },
+        "gravity": m.gravity,
+        "task_point": { "body": m.task_point.body, "offset": m.task_point.offset },
+        "bodies": bodies,
+        "guess": problem.initial_guess(),
+    })
+}
+
+/// Runs the peer baseline on the arm problem and prints its time and cost beside ours; says
+/// that it was skipped when `python3` or `casadi` is missing.
+fn peer(args: &BenchArgs, task: &Task, trial: &crate::task::Trial, our_cost: f64) -> Result<()> {
+    let skipped = |why: String| {
+        if args.json {
+            println!(
+                "{}",
+                serde_json::json!({ "peer": "casadi-ipopt", "skipped": why })
+            );
+        } else {
+            println!("\npeer baseline (CasADi + IPOPT, arm) skipped: {why}");
+        }
+    };
+    if !args.peer_script.is_file() {
+        skipped(format!("no script at {}", args.peer_script.display()));
+        return Ok(());
+    }
+    let path = std::env::temp_dir().join(format!("trainer-bench-peer-{}.json", std::process::id()));
+    std::fs::write(&path, peer_problem(task, trial).to_string())?;
+    let out = std::process::Command::new("python3")
+        .arg(&args.peer_script)
+        .arg(&path)
+        .arg("--reps")
+        .arg(args.reps.to_string())
+        .env("OMP_NUM_THREADS", "1")
+        .output();
+    let _ = std::fs::remove_file(&path);
+    let out = match out {
+        Ok(o) => o,
+        Err(e) => {
+            skipped(format!("cannot run python3: {e}"));
+            return Ok(());
+        }
+    };
+    if out.status.code() == Some(3) {
+        skipped(String::from_utf8_lossy(&out.stderr).trim().to_string());
+        return Ok(());
+    }
+    if !out.status.success() {
+        bail!(
+            "peer baseline failed ({}): {}",
+            out.status,
+            String::from_utf8_lossy(&out.stderr)
         );
     }
-    if args.sweep > 0 {
-        sweep(args.sweep)?;
+    let text = String::from_utf8_lossy(&out.stdout);
+    let line = text.lines().last().unwrap_or_default();
+    let v: serde_json::Value = serde_json::from_str(line)
+        .map_err(|e| anyhow::anyhow!("peer baseline printed {line:?}: {e}"))?;
+    let peer_cost = v["cost"].as_f64().unwrap_or(f64::NAN);
+    let rel = (peer_cost - our_cost).abs() / our_cost.abs().max(f64::MIN_POSITIVE);
+    if args.json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "peer": "casadi-ipopt",
+                "task": "arm",
+                "cold_ms": v["median_ms"],
+                "iterations": v["iterations"],
+                "status": v["status"],
+                "cost": peer_cost,
+                "our_cost": our_cost,
+                "relative_cost_difference": rel,
+            })
+        );
+    } else {
+        println!(
+            "\npeer baseline, arm (seed {}), CasADi + IPOPT exact Hessian, same cold start: \
+             {:.2} ms ({} its, {}), cost {peer_cost:.12e}; ours {our_cost:.12e} (relative \
+             difference {rel:.1e})",
+            args.seed,
+            v["median_ms"].as_f64().unwrap_or(f64::NAN),
+            v["iterations"],
+            v["status"].as_str().unwrap_or("?"),
+        );
     }
     Ok(())
 }

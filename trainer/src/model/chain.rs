@@ -129,6 +129,38 @@ impl Chain {
         poses
     }
 
+    /// The task point and the columns `jac[j] = ∂p/∂q_j` of its Jacobian in closed form:
+    /// `ω_j × (p − o_j)` for a revolute joint on the path from the base to the task body,
+    /// `a_j` for a prismatic one (`ω_j`, `a_j` the world joint axis, `o_j` the joint origin),
+    /// zero off the path. Also returns the world axis of each joint on the path.
+    pub fn task_point_columns(
+        &self,
+        q: &[f64],
+        jac: &mut [[f64; 3]],
+    ) -> ([f64; 3], Vec<Option<[f64; 3]>>) {
+        let n = self.bodies.len();
+        let mut axes = vec![None; n];
+        jac.iter_mut().for_each(|c| *c = [0.0; 3]);
+        let Some(body) = self.task_point.body else {
+            return (self.task_point.offset, axes);
+        };
+        let poses = self.body_poses(q);
+        let (rb, pb) = &poses[body];
+        let p = v_add(*pb, m_mul_v(rb, self.task_point.offset));
+        let mut i = Some(body);
+        while let Some(bi) = i {
+            let (r, o) = &poses[bi];
+            let axis = m_mul_v(r, self.bodies[bi].axis);
+            axes[bi] = Some(axis);
+            jac[bi] = match self.bodies[bi].kind {
+                JointKind::Revolute => v_cross(axis, v_sub(p, *o)),
+                JointKind::Prismatic => axis,
+            };
+            i = self.bodies[bi].parent;
+        }
+        (p, axes)
+    }
+
     /// World position of a point fixed to a body.
     pub fn point_position<S: Scalar>(&self, q: &[S], point: &TaskPoint) -> V3<S> {
         let Some(body) = point.body else {
@@ -185,6 +217,55 @@ impl Model for Chain {
         grad: &mut [S],
     ) {
         self.inverse_dynamics_adjoint(q, v, a, w, tau, grad);
+    }
+
+    fn inverse_dynamics_jacobian(
+        &self,
+        q: &[f64],
+        v: &[f64],
+        a: &[f64],
+        tau: &mut [f64],
+        jac: &mut [f64],
+    ) {
+        // The joint transforms (and their sines and cosines) once for all n sweeps.
+        let n = self.bodies.len();
+        let poses: Vec<(M3<f64>, V3<f64>)> =
+            (0..n).map(|i| self.joint_transform(i, q[i])).collect();
+        let mut w = vec![0.0; n];
+        for i in 0..n {
+            w[i] = 1.0;
+            self.adjoint_sweep(&poses, v, a, &w, tau, &mut jac[i * 3 * n..(i + 1) * 3 * n]);
+            w[i] = 0.0;
+        }
+    }
+
+    fn task_jacobian(&self, q: &[f64], jac: &mut [[f64; 3]]) -> [f64; 3] {
+        let (p, _) = self.task_point_columns(q, jac);
+        p
+    }
+
+    fn task_hessian_weighted(&self, q: &[f64], c: [f64; 3], hess: &mut [f64]) {
+        let n = self.bodies.len();
+        let mut jac = vec![[0.0; 3]; n];
+        let (_, axes) = self.task_point_columns(q, &mut jac);
+        hess.iter_mut().for_each(|x| *x = 0.0);
+        // ∂J_j/∂q_i for i an ancestor of j (or j itself) on the path: a revolute joint i turns
+        // everything after it, ω_i × J_j; a prismatic one changes no direction or lever arm.
+        // The path is in topological order, so "ancestor" is "smaller index".
+        for i in 0..n {
+            let Some(wi) = axes[i] else { continue };
+            if self.bodies[i].kind != JointKind::Revolute {
+                continue;
+            }
+            for j in i..n {
+                if axes[j].is_none() {
+                    continue;
+                }
+                let s = v_dot(v_cross(wi, jac[j]), c);
+                hess[i * n + j] = s;
+                hess[j * n + i] = s;
+            }
+        }
     }
 
     /// Recursive Newton–Euler: τ = M(q) q̈ + c(q, q̇) + g(q).
@@ -402,12 +483,27 @@ impl Chain {
         grad: &mut [S],
     ) {
         let n = self.bodies.len();
+        let poses: Vec<(M3<S>, V3<S>)> = (0..n).map(|i| self.joint_transform(i, q[i])).collect();
+        self.adjoint_sweep(&poses, v, a, w, tau, grad);
+    }
+
+    /// [`Chain::inverse_dynamics_adjoint`] from the joint transforms `poses[i] = (R_i, p_i)`.
+    fn adjoint_sweep<S: Scalar>(
+        &self,
+        poses: &[(M3<S>, V3<S>)],
+        v: &[S],
+        a: &[S],
+        w: &[S],
+        tau: &mut [S],
+        grad: &mut [S],
+    ) {
+        let n = self.bodies.len();
         debug_assert!(grad.len() == 3 * n && tau.len() == n && w.len() == n);
         let base_acc: V3<S> = v_c([-self.gravity[0], -self.gravity[1], -self.gravity[2]]);
         let z6 = [v_zero::<S>(), v_zero()];
         let mut st: Vec<AdjBody<S>> = Vec::with_capacity(n);
         for i in 0..n {
-            let (r, p) = self.joint_transform(i, q[i]);
+            let (r, p) = poses[i];
             let (vp, ap, lp) = match self.bodies[i].parent {
                 None => (z6, [v_zero(), base_acc], z6),
                 Some(pi) => {
@@ -492,7 +588,7 @@ mod tests {
 
     /// A branching tree with a prismatic joint, rotated joint frames and offset centres of mass:
     /// every case of the reverse sweep.
-    fn tree() -> Chain {
+    pub(super) fn tree() -> Chain {
         let body = |parent, kind, axis: [f64; 3], rpy, pos, mass, com| Body {
             joint: format!("j{mass}"),
             parent,
@@ -687,6 +783,92 @@ mod tests {
                 "{}: worst {worst:e} of {scale:e}",
                 c.name
             );
+        }
+    }
+}
+
+#[cfg(test)]
+mod task_point_tests {
+    use super::*;
+    use num_dual::{Dual64, HyperDual64};
+
+    fn chains() -> Vec<Chain> {
+        let arm = crate::task::Task::new(crate::task::TaskKind::Arm)
+            .unwrap()
+            .model;
+        let nlink = crate::task::Task::new(crate::task::TaskKind::Nlink { links: 5 })
+            .unwrap()
+            .model;
+        vec![super::tests::tree(), arm, nlink]
+    }
+
+    /// The closed-form task-point Jacobian and weighted Hessian equal dual and hyper-dual
+    /// passes through the generic forward kinematics, and finite differences.
+    #[test]
+    fn closed_form_task_derivatives_match_duals_and_finite_differences() {
+        for c in chains() {
+            let n = c.dof();
+            let q: Vec<f64> = (0..n).map(|i| (0.9 * i as f64 + 0.3).sin()).collect();
+            let w = [0.7, -1.3, 0.4];
+            let mut jac = vec![[0.0; 3]; n];
+            let p = c.task_jacobian(&q, &mut jac);
+            let mut hess = vec![0.0; n * n];
+            c.task_hessian_weighted(&q, w, &mut hess);
+            let p0 = c.task_point(&q);
+            for k in 0..3 {
+                assert!((p[k] - p0[k]).abs() < 1e-14);
+            }
+            let eps = 1e-6;
+            for j in 0..n {
+                let mut qd: Vec<Dual64> = q.iter().map(|&x| Dual64::from_re(x)).collect();
+                qd[j].eps = 1.0;
+                let pd = c.task_point(&qd);
+                let (mut qp, mut qm) = (q.clone(), q.clone());
+                qp[j] += eps;
+                qm[j] -= eps;
+                let (pp, pm) = (c.task_point(&qp), c.task_point(&qm));
+                for k in 0..3 {
+                    assert!(
+                        (jac[j][k] - pd[k].eps).abs() < 1e-12,
+                        "{} J[{j}][{k}]",
+                        c.name
+                    );
+                    let fd = (pp[k] - pm[k]) / (2.0 * eps);
+                    assert!(
+                        (jac[j][k] - fd).abs() < 1e-7,
+                        "{} J[{j}][{k}] vs fd",
+                        c.name
+                    );
+                }
+                for i in 0..n {
+                    let mut qh: Vec<HyperDual64> =
+                        q.iter().map(|&x| HyperDual64::from_re(x)).collect();
+                    qh[i].eps1 = 1.0;
+                    qh[j].eps2 = 1.0;
+                    let ph = c.task_point(&qh);
+                    let want: f64 = (0..3).map(|k| w[k] * ph[k].eps1eps2).sum();
+                    assert!(
+                        (hess[i * n + j] - want).abs() < 1e-12,
+                        "{} H[{i}][{j}]: {} vs {want}",
+                        c.name,
+                        hess[i * n + j]
+                    );
+                }
+                // Finite differences of the weighted Jacobian column j.
+                let (mut jp, mut jm) = (vec![[0.0; 3]; n], vec![[0.0; 3]; n]);
+                c.task_jacobian(&qp, &mut jp);
+                c.task_jacobian(&qm, &mut jm);
+                for i in 0..n {
+                    let fd: f64 = (0..3)
+                        .map(|k| w[k] * (jp[i][k] - jm[i][k]) / (2.0 * eps))
+                        .sum();
+                    assert!(
+                        (hess[i * n + j] - fd).abs() < 1e-7,
+                        "{} H[{i}][{j}] vs fd",
+                        c.name
+                    );
+                }
+            }
         }
     }
 }

@@ -88,6 +88,42 @@ pub trait Model: Send + Sync {
     /// World position of the task point (hand, tip) at configuration `q`.
     fn task_point<S: Scalar>(&self, q: &[S]) -> [S; 3];
 
+    /// The task point and its Jacobian, `jac[j][k] = ∂p_k/∂q_j`. Default: `n` dual passes
+    /// through [`Model::task_point`]; [`Chain`] overrides it with the closed form.
+    fn task_jacobian(&self, q: &[f64], jac: &mut [[f64; 3]]) -> [f64; 3] {
+        use num_dual::Dual64;
+        let mut qd: Vec<Dual64> = q.iter().map(|&x| Dual64::from_re(x)).collect();
+        let mut p = [0.0; 3];
+        for j in 0..q.len() {
+            qd[j].eps = 1.0;
+            let pd = self.task_point(&qd);
+            qd[j].eps = 0.0;
+            jac[j] = [pd[0].eps, pd[1].eps, pd[2].eps];
+            p = [pd[0].re, pd[1].re, pd[2].re];
+        }
+        p
+    }
+
+    /// `Σ_k c_k ∇²p_k(q)` of the task point, row-major `n × n`. Default: hyper-dual passes
+    /// through [`Model::task_point`]; [`Chain`] overrides it with the closed form.
+    fn task_hessian_weighted(&self, q: &[f64], c: [f64; 3], hess: &mut [f64]) {
+        use num_dual::HyperDual64;
+        let n = q.len();
+        let mut qh: Vec<HyperDual64> = q.iter().map(|&x| HyperDual64::from_re(x)).collect();
+        for a in 0..n {
+            for b in 0..=a {
+                qh[a].eps1 = 1.0;
+                qh[b].eps2 = 1.0;
+                let p = self.task_point(&qh);
+                qh[a].eps1 = 0.0;
+                qh[b].eps2 = 0.0;
+                let s: f64 = (0..3).map(|k| c[k] * p[k].eps1eps2).sum();
+                hess[a * n + b] = s;
+                hess[b * n + a] = s;
+            }
+        }
+    }
+
     /// Symmetric bound on each generalized force; `f64::INFINITY` where there is none.
     fn effort_limits(&self) -> &[f64];
 

@@ -7,7 +7,7 @@
 use num_dual::{Dual64, HyperDual};
 
 use super::band::Band;
-use super::{Problem, Solution, MAX_DOF, UNACTUATED_WEIGHT};
+use super::{Problem, Solution, UNACTUATED_WEIGHT};
 use crate::model::Model;
 
 /// Residuals, Gauss–Newton matrix and gradient at one point, over the extended unknowns
@@ -101,7 +101,8 @@ impl<M: Model> Problem<'_, M> {
         lin.task_cost = 0.0;
         lin.admm_cost = 0.0;
         let mut u = vec![0.0; n];
-        let mut jr = vec![0.0; m * nz];
+        let mut blk = vec![0.0; nz * nz];
+        let mut hp = vec![0.0; n * n];
         let mut dp = vec![[0.0; 3]; n];
         let mut work = StageWork::new(n);
         let lay = self.layout();
@@ -120,8 +121,12 @@ impl<M: Model> Problem<'_, M> {
                 let du = &mut lin.du[t * n * nz..(t + 1) * n * nz];
                 self.control_jacobian(z, &mut work, du);
                 self.task_jacobian(&z[2 * n..], &mut dp);
-                // Rows of the stage Jacobian, from the structure of each residual block.
-                jr.iter_mut().for_each(|x| *x = 0.0);
+                // JᵀJ and Jᵀr from the structure of each residual block: the effort, limit and
+                // ADMM-control rows of coordinate i are multiples of the row du_i, the task rows
+                // touch q_{t+1} only, the velocity and ADMM-state rows one or two entries.
+                blk.iter_mut().for_each(|x| *x = 0.0);
+                let base = t * n;
+                let admm = self.admm.as_ref().map(|ad| (ad, (0.5 * ad.rho).sqrt()));
                 for i in 0..n {
                     let slope = if actuated[i] {
                         se
@@ -129,50 +134,61 @@ impl<M: Model> Problem<'_, M> {
                         UNACTUATED_WEIGHT.sqrt()
                     };
                     let lim = if u[i].abs() > limits[i] { sl } else { 0.0 };
-                    for d in 0..nz {
-                        jr[i * nz + d] = slope * du[i * nz + d];
-                        jr[(lay.limit + i) * nz + d] = lim * du[i * nz + d];
-                    }
-                    // v_{t+1} = (q_{t+1} − q_t)/h
-                    jr[(lay.velocity + i) * nz + 2 * n + i] = sv;
-                    jr[(lay.velocity + i) * nz + n + i] = -sv;
-                }
-                for k in 0..3 {
-                    for j in 0..n {
-                        jr[(lay.task + k) * nz + 2 * n + j] = st * dp[j][k];
-                    }
-                }
-                if let Some(ad) = &self.admm {
-                    let sa = (0.5 * ad.rho).sqrt();
-                    for i in 0..n {
-                        let su = sa * ad.u_weight[i];
-                        for d in 0..nz {
-                            jr[(lay.admm_u + i) * nz + d] = su * du[i * nz + d];
+                    let su = admm.map_or(0.0, |(ad, sa)| sa * ad.u_weight[i]);
+                    let c = slope * slope + lim * lim + su * su;
+                    let wi = slope * r[i]
+                        + lim * r[lay.limit + i]
+                        + su * admm.map_or(0.0, |_| r[lay.admm_u + i]);
+                    let row = &du[i * nz..(i + 1) * nz];
+                    for a in 0..nz {
+                        lin.grad[base + a] += row[a] * wi;
+                        let ca = c * row[a];
+                        if ca != 0.0 {
+                            for b in 0..=a {
+                                blk[a * nz + b] += ca * row[b];
+                            }
                         }
-                        let (sq, sv) = (sa * ad.x_weight[i], sa * ad.x_weight[n + i]);
-                        jr[(lay.admm_x + i) * nz + 2 * n + i] = sq;
-                        jr[(lay.admm_x + n + i) * nz + 2 * n + i] = sv / h;
-                        jr[(lay.admm_x + n + i) * nz + n + i] = -sv / h;
                     }
                 }
-                let base = t * n;
+                // Task rows: st ∂p/∂q_{t+1}.
+                for j in 0..n {
+                    let a = 2 * n + j;
+                    lin.grad[base + a] +=
+                        st * (0..3).map(|k| dp[j][k] * r[lay.task + k]).sum::<f64>();
+                    for l in 0..=j {
+                        let s: f64 = (0..3).map(|k| dp[j][k] * dp[l][k]).sum();
+                        blk[a * nz + 2 * n + l] += st * st * s;
+                    }
+                }
+                // Rows c (q_{t+1,i} − q_{t,i}) with weight c: velocity, ADMM velocity; and the
+                // ADMM position rows c q_{t+1,i}.
+                for i in 0..n {
+                    let (hi, lo) = (2 * n + i, n + i);
+                    let (cv, rv) = admm.map_or((0.0, 0.0), |(ad, sa)| {
+                        (sa * ad.x_weight[n + i] / h, r[lay.admm_x + n + i])
+                    });
+                    let pos = admm.map(|(ad, sa)| (sa * ad.x_weight[i], r[lay.admm_x + i]));
+                    for (c, ri) in [(sv, r[lay.velocity + i]), (cv, rv)] {
+                        lin.grad[base + hi] += c * ri;
+                        lin.grad[base + lo] -= c * ri;
+                        blk[hi * nz + hi] += c * c;
+                        blk[lo * nz + lo] += c * c;
+                        blk[hi * nz + lo] -= c * c;
+                    }
+                    if let Some((c, ri)) = pos {
+                        lin.grad[base + hi] += c * ri;
+                        blk[hi * nz + hi] += c * c;
+                    }
+                }
                 for a in 0..nz {
-                    let mut g = 0.0;
-                    for i in 0..m {
-                        g += jr[i * nz + a] * r[i];
-                    }
-                    lin.grad[base + a] += g;
                     for b in 0..=a {
-                        let mut s = 0.0;
-                        for i in 0..m {
-                            s += jr[i * nz + a] * jr[i * nz + b];
-                        }
+                        let s = blk[a * nz + b];
                         if s != 0.0 {
                             lin.hess.add_lower(base + a, base + b, s);
                         }
                     }
                 }
-                self.add_task_newton_term(z, r, base, &mut lin.hess);
+                self.add_task_newton_term(z, r, base, &mut hp, &mut lin.hess);
             }
             let (tc, ac) = self.split_cost(r);
             lin.task_cost += tc;
@@ -277,41 +293,31 @@ impl<M: Model> Problem<'_, M> {
         }
     }
 
-    /// `∂p/∂q` of the task point at `q` (`n` dual passes); `dp[j][k] = ∂p_k/∂q_j`.
+    /// `∂p/∂q` of the task point at `q`; `dp[j][k] = ∂p_k/∂q_j`.
     fn task_jacobian(&self, q: &[f64], dp: &mut [[f64; 3]]) {
-        let n = self.dof();
-        let mut qd = [Dual64::from_re(0.0); MAX_DOF];
-        for (a, x) in qd.iter_mut().zip(q) {
-            *a = Dual64::from_re(*x);
-        }
-        for j in 0..n {
-            qd[j].eps = 1.0;
-            let p = self.model.task_point(&qd[..n]);
-            qd[j].eps = 0.0;
-            dp[j] = [p[0].eps, p[1].eps, p[2].eps];
-        }
+        self.model.task_jacobian(q, dp);
     }
 
     /// Adds `Σ_k r_k ∇²r_k` of the task residual (which depends on `q_{t+1}` only) to the
     /// stage block at `base`. It is exact and cheap: second derivatives of forward kinematics.
     /// The hand is far from the target early in a reach, so this residual is large and leaving
     /// its curvature out would slow Gauss–Newton down.
-    fn add_task_newton_term(&self, z: &[f64], r: &[f64], base: usize, hess: &mut Band) {
+    fn add_task_newton_term(
+        &self,
+        z: &[f64],
+        r: &[f64],
+        base: usize,
+        hp: &mut [f64],
+        hess: &mut Band,
+    ) {
         let n = self.dof();
         let st = (self.h * self.weights.task).sqrt();
         let task = self.layout().task;
-        let mut qh = [HyperDual::from_re(0.0); MAX_DOF];
-        for (a, x) in qh.iter_mut().zip(&z[2 * n..]) {
-            *a = HyperDual::from_re(*x);
-        }
+        let c = [r[task] * st, r[task + 1] * st, r[task + 2] * st];
+        self.model.task_hessian_weighted(&z[2 * n..], c, hp);
         for a in 0..n {
             for b in 0..=a {
-                qh[a].eps1 = 1.0;
-                qh[b].eps2 = 1.0;
-                let p = self.model.task_point(&qh[..n]);
-                qh[a].eps1 = 0.0;
-                qh[b].eps2 = 0.0;
-                let s: f64 = (0..3).map(|k| r[task + k] * st * p[k].eps1eps2).sum();
+                let s = hp[a * n + b];
                 if s != 0.0 {
                     hess.add_lower(base + 2 * n + a, base + 2 * n + b, s);
                 }
