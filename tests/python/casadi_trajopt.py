@@ -11,8 +11,9 @@ and the cost of trainer/src/trajopt/mod.rs (stage_residuals) without ADMM terms:
 + h·w_v‖(q_{t+1} − q_t)/h‖². The recursive Newton–Euler pass is written from Featherstone's
 equations (every body in its own frame), independently of the Rust code.
 
-Prints one JSON line {"solver": "casadi-ipopt", "median_ms", "iterations", "cost", "status",
-"reps"}. Exits 3 if casadi is not installed (the bench then says the part was skipped).
+Prints one JSON line {"solver": "casadi-ipopt", "median_ms" (CPU time of the process per
+solve, which waiting for a core on a loaded machine does not inflate), "wall_ms", "iterations",
+"cost", "status", "reps"}. Exits 3 if casadi is not installed (the bench then says the part was skipped).
 
 Problem schema: {"h", "horizon", "q0", "v0", "target", "weights": {"task", "effort",
 "velocity", "limit"}, "gravity", "task_point": {"body", "offset"}, "bodies": [{"parent",
@@ -147,6 +148,12 @@ def build(model):
     return x, cost
 
 
+def median(v):
+    v = sorted(v)
+    k = len(v)
+    return v[k // 2] if k % 2 else 0.5 * (v[k // 2 - 1] + v[k // 2])
+
+
 def main():
     args = sys.argv[1:]
     if not args:
@@ -167,20 +174,19 @@ def main():
         {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes"},
     )
     guess = [v for row in model["guess"] for v in row]
-    times, result, stats = [], None, None
+    cpu, wall, result, stats = [], [], None, None
     for _ in range(max(reps, 1)):
-        start = time.perf_counter()
+        start, c0 = time.perf_counter(), time.process_time()
         result = solver(x0=guess)
-        times.append((time.perf_counter() - start) * 1e3)
+        cpu.append((time.process_time() - c0) * 1e3)
+        wall.append((time.perf_counter() - start) * 1e3)
         stats = solver.stats()
-    times.sort()
-    k = len(times)
-    median = times[k // 2] if k % 2 else 0.5 * (times[k // 2 - 1] + times[k // 2])
     print(
         json.dumps(
             {
                 "solver": "casadi-ipopt",
-                "median_ms": median,
+                "median_ms": median(cpu),
+                "wall_ms": median(wall),
                 "iterations": stats["iter_count"],
                 "cost": float(result["f"]),
                 "status": stats["return_status"],

@@ -58,8 +58,37 @@ const TASKS: [TaskKind; 4] = [
 
 /// Median and iteration count of one measured operation.
 struct Timing {
+    /// Wall-clock median.
     median_ms: f64,
+    /// Median of the CPU time this thread ran (`CLOCK_THREAD_CPUTIME_ID`), which time
+    /// spent waiting for a core on a loaded machine does not inflate; the wall-clock figure where
+    /// that file is missing.
+    cpu_ms: f64,
     iterations: usize,
+}
+
+/// CPU time this thread has run, in nanoseconds (`CLOCK_THREAD_CPUTIME_ID`, Linux); `None`
+/// elsewhere.
+#[cfg(target_os = "linux")]
+fn thread_cpu_ns() -> Option<u64> {
+    #[repr(C)]
+    struct Timespec {
+        sec: i64,
+        nsec: i64,
+    }
+    extern "C" {
+        fn clock_gettime(clock: i32, ts: *mut Timespec) -> i32;
+    }
+    const CLOCK_THREAD_CPUTIME_ID: i32 = 3;
+    let mut ts = Timespec { sec: 0, nsec: 0 };
+    // SAFETY: clock_gettime writes one timespec (two 64-bit fields on 64-bit Linux) into `ts`.
+    let rc = unsafe { clock_gettime(CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    (rc == 0).then(|| ts.sec as u64 * 1_000_000_000 + ts.nsec as u64)
+}
+
+#[cfg(not(target_os = "linux"))]
+fn thread_cpu_ns() -> Option<u64> {
+    None
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -74,14 +103,22 @@ fn median(mut v: Vec<f64>) -> f64 {
 
 fn time<F: FnMut() -> Result<usize>>(reps: usize, mut f: F) -> Result<Timing> {
     let mut samples = Vec::with_capacity(reps);
+    let mut cpu = Vec::with_capacity(reps);
     let mut iterations = 0;
     for _ in 0..reps {
         let start = Instant::now();
+        let c0 = thread_cpu_ns();
         iterations = f()?;
-        samples.push(start.elapsed().as_secs_f64() * 1e3);
+        let wall = start.elapsed().as_secs_f64() * 1e3;
+        samples.push(wall);
+        cpu.push(match (c0, thread_cpu_ns()) {
+            (Some(a), Some(b)) => (b - a) as f64 * 1e-6,
+            _ => wall,
+        });
     }
     Ok(Timing {
         median_ms: median(samples),
+        cpu_ms: median(cpu),
         iterations,
     })
 }
@@ -154,6 +191,9 @@ fn trajopt(args: &BenchArgs) -> Result<()> {
             args.reps, args.seed
         );
         println!(
+            "CPU time of the timing thread (wall clock in brackets where it differs by > 20 %)"
+        );
+        println!(
             "{:<8} {:>16} {:>20} {:>10} {:>18}",
             "task", "cold solve (its)", "warm +1 cm (its)", "gains", "cold solve + gains"
         );
@@ -191,25 +231,41 @@ fn trajopt(args: &BenchArgs) -> Result<()> {
                 "task": kind.name(),
                 "seed": args.seed,
                 "reps": args.reps,
-                "cold_ms": cold.median_ms,
+                "cold_ms": cold.cpu_ms,
                 "cold_iterations": cold.iterations,
-                "warm_ms": warm.median_ms,
+                "warm_ms": warm.cpu_ms,
                 "warm_iterations": warm.iterations,
-                "gains_ms": gains.median_ms,
-                "cold_plus_gains_ms": both.median_ms,
+                "gains_ms": gains.cpu_ms,
+                "cold_plus_gains_ms": both.cpu_ms,
+                "wall_ms": {
+                    "cold": cold.median_ms,
+                    "warm": warm.median_ms,
+                    "gains": gains.median_ms,
+                    "cold_plus_gains": both.median_ms,
+                },
                 "cost": solution.cost,
             });
             println!("{line}");
         } else {
+            let wall = [&cold, &warm, &gains, &both]
+                .iter()
+                .filter(|t| (t.median_ms - t.cpu_ms).abs() > 0.2 * t.cpu_ms)
+                .map(|t| format!("{:.2}", t.median_ms))
+                .collect::<Vec<_>>();
             println!(
-                "{:<8} {:>10.2} ms ({:>2}) {:>13.2} ms ({:>2}) {:>7.2} ms {:>15.2} ms",
+                "{:<8} {:>10.2} ms ({:>2}) {:>13.2} ms ({:>2}) {:>7.2} ms {:>15.2} ms{}",
                 kind.name(),
-                cold.median_ms,
+                cold.cpu_ms,
                 cold.iterations,
-                warm.median_ms,
+                warm.cpu_ms,
                 warm.iterations,
-                gains.median_ms,
-                both.median_ms
+                gains.cpu_ms,
+                both.cpu_ms,
+                if wall.is_empty() {
+                    String::new()
+                } else {
+                    format!("  [wall {}]", wall.join(", "))
+                }
             );
         }
     }
@@ -328,6 +384,7 @@ fn peer(args: &BenchArgs, task: &Task, trial: &crate::task::Trial, our_cost: f64
                 "peer": "casadi-ipopt",
                 "task": "arm",
                 "cold_ms": v["median_ms"],
+                "wall_ms": v["wall_ms"],
                 "iterations": v["iterations"],
                 "status": v["status"],
                 "cost": peer_cost,
@@ -338,7 +395,7 @@ fn peer(args: &BenchArgs, task: &Task, trial: &crate::task::Trial, our_cost: f64
     } else {
         println!(
             "\npeer baseline, arm (seed {}), CasADi + IPOPT exact Hessian, same cold start: \
-             {:.2} ms ({} its, {}), cost {peer_cost:.12e}; ours {our_cost:.12e} (relative \
+             {:.2} ms CPU ({} its, {}), cost {peer_cost:.12e}; ours {our_cost:.12e} (relative \
              difference {rel:.1e})",
             args.seed,
             v["median_ms"].as_f64().unwrap_or(f64::NAN),

@@ -4,7 +4,9 @@
 //! Jacobian comes from `3n` forward-mode passes with `Dual64` through the same generic inverse
 //! dynamics the model uses everywhere; second-order terms come from hyper-dual passes.
 
-use num_dual::{Dual64, HyperDual};
+use num_dual::Dual64;
+#[cfg(test)]
+use num_dual::HyperDual;
 
 use super::band::Band;
 use super::{Problem, Solution, UNACTUATED_WEIGHT};

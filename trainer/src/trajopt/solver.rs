@@ -26,10 +26,19 @@ pub enum SecondOrder {
     /// Leave it out: Gauss–Newton. Cheap per iteration; with the task's velocity regularizer it
     /// converges in about ten iterations on the arm.
     GaussNewton,
-    /// Exact, by hyper-dual numbers: Newton's method. Several times the cost per iteration,
-    /// fewer iterations near the optimum.
+    /// Exact (dual numbers through the reverse Newton–Euler sweep): Newton's method. About
+    /// three times the cost per iteration, quadratic convergence near the optimum.
     Exact,
+    /// Gauss–Newton while far from the optimum (its model is positive semi-definite, so the
+    /// damping stays small), then exact Newton from the first step that the Gauss–Newton model
+    /// predicted well (gain > 0.75) at a damping at or below [`NEWTON_SWITCH_DAMPING`]. Gauss–
+    /// Newton alone converges only linearly here (the effort residuals are not small at the
+    /// optimum): on the arm, 21 iterations against 11.
+    Adaptive,
 }
+
+/// The damping at or below which [`SecondOrder::Adaptive`] switches to exact Newton.
+pub const NEWTON_SWITCH_DAMPING: f64 = 1e-5;
 
 impl Default for SolverOptions {
     fn default() -> Self {
@@ -38,7 +47,7 @@ impl Default for SolverOptions {
             relative_decrease: 1e-10,
             gradient_tolerance: 1e-10,
             initial_damping: 1e-4,
-            second_order: SecondOrder::GaussNewton,
+            second_order: SecondOrder::Adaptive,
         }
     }
 }
@@ -176,16 +185,17 @@ pub fn solve<M: Model>(
         None => problem.initial_guess(),
     };
     let m = problem.residual_count();
-    let linearize = |qe: &[f64], lin: &mut Linearization| {
+    let mut exact = options.second_order == SecondOrder::Exact;
+    let linearize = |qe: &[f64], lin: &mut Linearization, exact: bool| {
         problem.linearize(qe, true, lin);
-        if options.second_order == SecondOrder::Exact {
+        if exact {
             problem.add_effort_newton_terms(qe, lin);
         }
     };
     let mut qe = problem.extend(&init);
     let mut lin = Linearization::new(n, m, horizon);
     let mut trial = Linearization::new(n, m, horizon);
-    linearize(&qe, &mut lin);
+    linearize(&qe, &mut lin, exact);
     if !lin.objective().is_finite() {
         return Err(SolveError::NotFinite);
     }
@@ -226,7 +236,7 @@ pub fn solve<M: Model>(
         for (i, s) in step.iter().enumerate() {
             qn[off + i] = qe[off + i] + s;
         }
-        linearize(&qn, &mut trial);
+        linearize(&qn, &mut trial, exact);
         let fnew = trial.objective();
         if fnew.is_finite() && fnew < f {
             let gain = (f - fnew) / predicted.max(f64::MIN_POSITIVE);
@@ -235,6 +245,14 @@ pub fn solve<M: Model>(
             // Trust the model more when it predicted well. The damping is relative to the
             // diagonal, which the stiff effort terms make large, so it must be able to fall by
             // orders of magnitude within a few steps.
+            if options.second_order == SecondOrder::Adaptive
+                && !exact
+                && gain > 0.75
+                && mu <= NEWTON_SWITCH_DAMPING
+            {
+                exact = true;
+                problem.add_effort_newton_terms(&qe, &mut lin);
+            }
             if gain > 0.75 {
                 mu /= 10.0;
             } else if gain < 0.25 {
