@@ -239,6 +239,39 @@ impl Model for Chain {
         }
     }
 
+    fn inverse_dynamics_hessian(
+        &self,
+        q: &[f64],
+        v: &[f64],
+        a: &[f64],
+        w: &[f64],
+        hess: &mut [f64],
+    ) {
+        use num_dual::Dual64;
+        let n = self.bodies.len();
+        let lift = |x: &[f64]| -> Vec<Dual64> { x.iter().map(|&x| Dual64::from_re(x)).collect() };
+        let (qd, mut vd, ad, wd) = (lift(q), lift(v), lift(a), lift(w));
+        // The transforms at q once; a position direction changes only its own joint's.
+        let mut poses: Vec<(M3<Dual64>, V3<Dual64>)> =
+            (0..n).map(|i| self.joint_transform(i, qd[i])).collect();
+        let mut td = vec![Dual64::from_re(0.0); n];
+        let mut gd = vec![Dual64::from_re(0.0); 3 * n];
+        hess.iter_mut().for_each(|x| *x = 0.0);
+        for d in 0..n {
+            let keep = poses[d];
+            poses[d] = self.joint_transform(d, Dual64::new(q[d], 1.0));
+            self.adjoint_sweep(&poses, &vd, &ad, &wd, &mut td, &mut gd);
+            poses[d] = keep;
+            super::hessian_column(n, d, &gd, hess);
+        }
+        for d in 0..n {
+            vd[d].eps = 1.0;
+            self.adjoint_sweep(&poses, &vd, &ad, &wd, &mut td, &mut gd);
+            vd[d].eps = 0.0;
+            super::hessian_column(n, n + d, &gd, hess);
+        }
+    }
+
     fn task_jacobian(&self, q: &[f64], jac: &mut [[f64; 3]]) -> [f64; 3] {
         let (p, _) = self.task_point_columns(q, jac);
         p
@@ -736,6 +769,40 @@ mod tests {
                     got[k]
                 );
             }
+        }
+    }
+
+    /// The Hessian with the transforms shared across directions equals hyper-dual numbers
+    /// through the plain inverse dynamics, entry by entry.
+    #[test]
+    fn inverse_dynamics_hessian_matches_hyper_duals() {
+        for c in chains() {
+            let n = c.dof();
+            let [q, v, a, w] = state(n);
+            let mut got = vec![f64::NAN; 9 * n * n];
+            c.inverse_dynamics_hessian(&q, &v, &a, &w, &mut got);
+            let y: Vec<f64> = q.iter().chain(&v).chain(&a).copied().collect();
+            let mut scale: f64 = 0.0;
+            let mut worst: f64 = 0.0;
+            for d in 0..3 * n {
+                for k in 0..3 * n {
+                    let mut yh: Vec<HyperDual64> =
+                        y.iter().map(|&x| HyperDual64::from_re(x)).collect();
+                    yh[k].eps1 = 1.0;
+                    yh[d].eps2 = 1.0;
+                    let mut th = vec![HyperDual64::from_re(0.0); n];
+                    c.inverse_dynamics(&yh[..n], &yh[n..2 * n], &yh[2 * n..], &mut th);
+                    let want: f64 = th.iter().zip(&w).map(|(t, w)| t.eps1eps2 * w).sum();
+                    scale = scale.max(want.abs());
+                    worst = worst.max((got[k * 3 * n + d] - want).abs());
+                }
+            }
+            assert!(scale > 1.0, "{}: Hessian too small to check", c.name);
+            assert!(
+                worst <= 1e-10 * scale,
+                "{}: worst {worst:e} of {scale:e}",
+                c.name
+            );
         }
     }
 

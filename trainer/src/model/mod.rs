@@ -61,6 +61,40 @@ pub trait Model: Send + Sync {
         forward_mode_vjp(self, q, v, a, w, tau, grad);
     }
 
+    /// The Hessian of `wᵀ ID(q, v, a)` over `(q, v, a)`, row-major `3n × 3n`, exactly
+    /// symmetric, with its acceleration–acceleration and acceleration–velocity blocks zero (the
+    /// inverse dynamics are affine in `a` with slope `M(q)`). Column `d` (a position or a
+    /// velocity) is the derivative of [`Model::inverse_dynamics_vjp`] along `e_d`: `2n` dual
+    /// passes through it.
+    fn inverse_dynamics_hessian(
+        &self,
+        q: &[f64],
+        v: &[f64],
+        a: &[f64],
+        w: &[f64],
+        hess: &mut [f64],
+    ) {
+        use num_dual::Dual64;
+        let n = self.dof();
+        let ny = 3 * n;
+        let mut yd: Vec<Dual64> = q
+            .iter()
+            .chain(v)
+            .chain(a)
+            .map(|&x| Dual64::from_re(x))
+            .collect();
+        let wd: Vec<Dual64> = w.iter().map(|&x| Dual64::from_re(x)).collect();
+        let mut td = vec![Dual64::from_re(0.0); n];
+        let mut gd = vec![Dual64::from_re(0.0); ny];
+        hess.iter_mut().for_each(|x| *x = 0.0);
+        for d in 0..2 * n {
+            yd[d].eps = 1.0;
+            self.inverse_dynamics_vjp(&yd[..n], &yd[n..2 * n], &yd[2 * n..], &wd, &mut td, &mut gd);
+            yd[d].eps = 0.0;
+            hessian_column(n, d, &gd, hess);
+        }
+    }
+
     /// `τ = ID(q, v, a)` and its Jacobian `∂τ/∂(q, v, a)`, row-major `n × 3n`, from `n`
     /// vector–Jacobian products ([`Model::inverse_dynamics_vjp`] with unit weights).
     fn inverse_dynamics_jacobian(
@@ -237,5 +271,16 @@ pub fn forward_mode_vjp<M: Model + ?Sized, S: Scalar>(
     // The moving accelerations give M w in the dual parts.
     for i in 0..n {
         grad[2 * n + i] = td[i].eps;
+    }
+}
+
+/// Writes column `d` of a [`Model::inverse_dynamics_hessian`] (the dual parts of the gradient
+/// `gd`) into its lower triangle and the mirror image; the a–q̇ block is left zero.
+pub(crate) fn hessian_column(n: usize, d: usize, gd: &[num_dual::Dual64], hess: &mut [f64]) {
+    let ny = 3 * n;
+    for k in d..ny {
+        let s = if k < 2 * n || d < n { gd[k].eps } else { 0.0 };
+        hess[k * ny + d] = s;
+        hess[d * ny + k] = s;
     }
 }

@@ -341,10 +341,6 @@ impl<M: Model> Problem<'_, M> {
         let ny = 3 * n;
         let mut y = vec![0.0; ny];
         let mut hy = vec![0.0; ny * ny];
-        let mut yd = vec![Dual64::from_re(0.0); ny];
-        let mut wd = vec![Dual64::from_re(0.0); n];
-        let mut td = vec![Dual64::from_re(0.0); n];
-        let mut gd = vec![Dual64::from_re(0.0); ny];
         // dq/dz = (0, 1, 0), dv/dz = (−1/h, 1/h, 0), da/dz = (1/h², −2/h², 1/h²).
         let l = [
             [0.0, 1.0, 0.0],
@@ -360,34 +356,8 @@ impl<M: Model> Problem<'_, M> {
                 y[n + i] = (q[i] - qm[i]) / h;
                 y[2 * n + i] = (qp[i] - 2.0 * q[i] + qm[i]) / (h * h);
             }
-            hy.iter_mut().for_each(|x| *x = 0.0);
-            // Column d of H_y (d a position or a velocity) is the derivative of the gradient
-            // ∇_y(wᵀID) along e_d: one dual pass through the reverse sweep. The acceleration
-            // block of H_y is zero (ID is affine in q̈), and the q̈–q̇ block too (M(q) only).
-            for (d, x) in yd.iter_mut().zip(&y) {
-                *d = Dual64::from_re(*x);
-            }
-            for (d, x) in wd.iter_mut().zip(&w) {
-                *d = Dual64::from_re(*x);
-            }
-            for d in 0..2 * n {
-                yd[d].eps = 1.0;
-                self.model.inverse_dynamics_vjp(
-                    &yd[..n],
-                    &yd[n..2 * n],
-                    &yd[2 * n..],
-                    &wd,
-                    &mut td,
-                    &mut gd,
-                );
-                yd[d].eps = 0.0;
-                // Lower triangle from column d, mirrored: H_y is exactly symmetric.
-                for k in d..ny {
-                    let s = if k < 2 * n || d < n { gd[k].eps } else { 0.0 };
-                    hy[k * ny + d] = s;
-                    hy[d * ny + k] = s;
-                }
-            }
+            self.model
+                .inverse_dynamics_hessian(&y[..n], &y[n..2 * n], &y[2 * n..], &w, &mut hy);
             // H_z = Lᵀ H_y L, with L acting blockwise on each coordinate.
             let base = t * n;
             for zi in 0..ny {
