@@ -231,10 +231,14 @@ impl Model for Chain {
         let n = self.bodies.len();
         let poses: Vec<(M3<f64>, V3<f64>)> =
             (0..n).map(|i| self.joint_transform(i, q[i])).collect();
+        // The forward sweep (velocities, accelerations, forces) once too: only λ depends on w.
+        let fwd = self.adjoint_forward(&poses, v, a);
+        let mut st = Vec::with_capacity(n);
         let mut w = vec![0.0; n];
         for i in 0..n {
             w[i] = 1.0;
-            self.adjoint_sweep(&poses, v, a, &w, tau, &mut jac[i * 3 * n..(i + 1) * 3 * n]);
+            let row = &mut jac[i * 3 * n..(i + 1) * 3 * n];
+            self.adjoint_reverse(&fwd, &mut st, v, &w, tau, row);
             w[i] = 0.0;
         }
     }
@@ -409,6 +413,7 @@ impl Chain {
 
 /// Per-body state of the adjoint Newton–Euler pass: the forward quantities it needs, then the
 /// adjoints accumulated from the children.
+#[derive(Clone, Copy)]
 struct AdjBody<S> {
     r: M3<S>,
     p: V3<S>,
@@ -418,6 +423,8 @@ struct AdjBody<S> {
     xl: [V3<S>; 2],
     /// Spatial velocity and the virtual velocity `λ` (joint rates `w`) of the body.
     vel: [V3<S>; 2],
+    /// `I v`.
+    hv: [V3<S>; 2],
     lam: [V3<S>; 2],
     /// Adjoints of `λ` (= the accumulated body force), of the acceleration and of the velocity.
     bl: [V3<S>; 2],
@@ -530,58 +537,97 @@ impl Chain {
         tau: &mut [S],
         grad: &mut [S],
     ) {
+        let fwd = self.adjoint_forward(poses, v, a);
+        let mut st = Vec::with_capacity(fwd.len());
+        self.adjoint_reverse(&fwd, &mut st, v, w, tau, grad);
+    }
+
+    /// The part of the sweep that does not depend on `w`: velocities, accelerations and body
+    /// forces (in the `bl` slots), and `I v`.
+    fn adjoint_forward<S: Scalar>(
+        &self,
+        poses: &[(M3<S>, V3<S>)],
+        v: &[S],
+        a: &[S],
+    ) -> Vec<AdjBody<S>> {
         let n = self.bodies.len();
-        debug_assert!(grad.len() == 3 * n && tau.len() == n && w.len() == n);
         let base_acc: V3<S> = v_c([-self.gravity[0], -self.gravity[1], -self.gravity[2]]);
         let z6 = [v_zero::<S>(), v_zero()];
         let mut st: Vec<AdjBody<S>> = Vec::with_capacity(n);
         for i in 0..n {
             let (r, p) = poses[i];
-            let (vp, ap, lp) = match self.bodies[i].parent {
-                None => (z6, [v_zero(), base_acc], z6),
+            let (vp, ap) = match self.bodies[i].parent {
+                None => (z6, [v_zero(), base_acc]),
                 Some(pi) => {
                     let s = &st[pi];
-                    // The parent's acceleration is stored in its `ba` slot until the sweep back.
-                    (s.vel, s.ba, s.lam)
+                    // The parent's acceleration sits in its `ba` slot until the sweep back.
+                    (s.vel, s.ba)
                 }
             };
             let xv = Self::motion_in(&r, p, vp);
             let xa = Self::motion_in(&r, p, ap);
-            let xl = Self::motion_in(&r, p, lp);
             let sv = self.joint_motion(i, v[i]);
             let vel = add6(xv, sv);
             let acc = add6(add6(xa, self.joint_motion(i, a[i])), cross_m(vel, sv));
-            let lam = add6(xl, self.joint_motion(i, w[i]));
             // f = I a + v ×* (I v): the body's own force, the seed of λ̄.
             let (ha, hl) = self.spatial_inertia_mul(i, vel[0], vel[1]);
             let (ia, il) = self.spatial_inertia_mul(i, acc[0], acc[1]);
             let f = add6([ia, il], cross_f(vel, [ha, hl]));
-            // v̄ seed: −λ ×* (I v) − I (v ×m λ); (S q̇) ×* ā is added once ā is complete.
-            let vl = cross_m(vel, lam);
-            let (ma, ml) = self.spatial_inertia_mul(i, vl[0], vl[1]);
-            let c = cross_f(lam, [ha, hl]);
-            let bv = [
-                v_sub(v_sub(v_zero(), c[0]), ma),
-                v_sub(v_sub(v_zero(), c[1]), ml),
-            ];
             st.push(AdjBody {
                 r,
                 p,
                 xv,
                 xa,
-                xl,
+                xl: z6,
                 vel,
-                lam,
+                hv: [ha, hl],
+                lam: z6,
                 bl: f,
                 ba: acc,
-                bv,
+                bv: z6,
             });
         }
-        // The acceleration slots now hold accelerations; replace them by the ā seeds I λ.
+        st
+    }
+
+    /// The part that depends on `w`, from a copy of the forward state `fwd`: `λ` root to
+    /// leaves, then the adjoints leaves to root.
+    #[allow(clippy::too_many_arguments)]
+    fn adjoint_reverse<S: Scalar>(
+        &self,
+        fwd: &[AdjBody<S>],
+        st: &mut Vec<AdjBody<S>>,
+        v: &[S],
+        w: &[S],
+        tau: &mut [S],
+        grad: &mut [S],
+    ) {
+        let n = self.bodies.len();
+        debug_assert!(grad.len() == 3 * n && tau.len() == n && w.len() == n);
+        st.clear();
+        st.extend_from_slice(fwd);
+        let z6 = [v_zero::<S>(), v_zero()];
         for i in 0..n {
-            let lam = st[i].lam;
+            let lp = match self.bodies[i].parent {
+                None => z6,
+                Some(pi) => st[pi].lam,
+            };
+            let s = &mut st[i];
+            let xl = Self::motion_in(&s.r, s.p, lp);
+            let lam = add6(xl, self.joint_motion(i, w[i]));
+            // ā seed: I λ. v̄ seed: −λ ×* (I v) − I (v ×m λ); (S q̇) ×* ā is added once ā is
+            // complete.
             let (la, ll) = self.spatial_inertia_mul(i, lam[0], lam[1]);
-            st[i].ba = [la, ll];
+            let vl = cross_m(s.vel, lam);
+            let (ma, ml) = self.spatial_inertia_mul(i, vl[0], vl[1]);
+            let c = cross_f(lam, s.hv);
+            s.xl = xl;
+            s.lam = lam;
+            s.ba = [la, ll];
+            s.bv = [
+                v_sub(v_sub(v_zero(), c[0]), ma),
+                v_sub(v_sub(v_zero(), c[1]), ml),
+            ];
         }
         for i in (0..n).rev() {
             let s = &st[i];
