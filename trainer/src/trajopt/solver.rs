@@ -16,6 +16,12 @@ pub struct SolverOptions {
     pub gradient_tolerance: f64,
     /// Initial Marquardt damping, relative to the diagonal of the Gauss–Newton matrix.
     pub initial_damping: f64,
+    /// Initial damping of a warm-started solve with [`SecondOrder::Adaptive`]. A warm start is
+    /// near its optimum, so it switches to exact Newton after its first (Gauss–Newton) step and
+    /// starts with this much smaller damping: from the seed-3 optimum after a 1 cm target move,
+    /// 5 iterations against 6 on the arm, 3 against 6 on the N-link arms (exact from the first
+    /// step instead: 10 on the arm).
+    pub warm_damping: f64,
     /// How the second-order term of the inverse-dynamics residuals is modelled.
     pub second_order: SecondOrder,
 }
@@ -31,7 +37,9 @@ pub enum SecondOrder {
     Exact,
     /// Gauss–Newton while far from the optimum (its model is positive semi-definite, so the
     /// damping stays small), then exact Newton from the first step that the Gauss–Newton model
-    /// predicted well (gain > 0.75) at a damping at or below [`NEWTON_SWITCH_DAMPING`]. Gauss–
+    /// predicted well (gain > 0.75) at a damping at or below [`NEWTON_SWITCH_DAMPING`]; a
+    /// warm-started solve takes its first step by Gauss–Newton and every later one by exact
+    /// Newton, from [`SolverOptions::warm_damping`]. Gauss–
     /// Newton alone converges only linearly here (the effort residuals are not small at the
     /// optimum): on the arm, 21 iterations against 11.
     Adaptive,
@@ -47,6 +55,7 @@ impl Default for SolverOptions {
             relative_decrease: 1e-10,
             gradient_tolerance: 1e-10,
             initial_damping: 1e-4,
+            warm_damping: 1e-8,
             second_order: SecondOrder::Adaptive,
         }
     }
@@ -199,8 +208,16 @@ pub fn solve<M: Model>(
     if !lin.objective().is_finite() {
         return Err(SolveError::NotFinite);
     }
+    if warm.is_some() && options.second_order == SecondOrder::Adaptive {
+        // The first step from a warm start is Gauss–Newton, every trial point after it exact.
+        exact = true;
+    }
     let off = 2 * n; // the first unknown, q_1, in the extended vector
-    let mut mu = options.initial_damping;
+    let mut mu = if warm.is_some() && options.second_order == SecondOrder::Adaptive {
+        options.warm_damping
+    } else {
+        options.initial_damping
+    };
     let mut nu = 2.0;
     let mut converged = false;
     let mut iterations = 0;
