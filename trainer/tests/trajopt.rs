@@ -172,3 +172,56 @@ fn arm_gains_predict_the_reoptimized_control() {
     println!("arm gains vs re-optimized controls: worst relative error {worst:e}");
     assert!(worst < 1e-3, "worst relative gain error {worst:e}");
 }
+
+/// The default solve stops at the optimum a tightly converged exact-Newton solve finds, to the
+/// accuracy the gains need: same cost to 1e-12, gains to 1e-7 of their largest entry. (Gauss–
+/// Newton alone, the default before the adaptive switch, stopped in the arm's flat valley with
+/// states 2.5e-5 rad off and gains 1e-5 off on this trial.)
+#[test]
+fn default_solve_reaches_the_tight_optimum_and_its_gains() {
+    let task = Task::new(TaskKind::Arm).unwrap();
+    let trial = task.sample_trials(3, 1).pop().unwrap();
+    let p = Problem::for_trial(&task.model, &trial, task.weights, H, T);
+    let tight = solve(&p, None, &tight()).unwrap();
+    for (label, options) in [
+        ("adaptive", SolverOptions::default()),
+        (
+            "gauss-newton",
+            SolverOptions {
+                second_order: SecondOrder::GaussNewton,
+                ..SolverOptions::default()
+            },
+        ),
+    ] {
+        let s = solve(&p, None, &options).unwrap();
+        let (ka, kb) = (
+            feedback_gains(&p, &tight).unwrap(),
+            feedback_gains(&p, &s).unwrap(),
+        );
+        let flat =
+            |k: &Vec<Vec<Vec<f64>>>| k.iter().flatten().flatten().copied().collect::<Vec<_>>();
+        let (fa, fb) = (flat(&ka), flat(&kb));
+        let scale = fa.iter().fold(0.0_f64, |m, x| m.max(x.abs()));
+        let diff = fa
+            .iter()
+            .zip(&fb)
+            .fold(0.0_f64, |m, (a, b)| m.max((a - b).abs()));
+        let dcost = (s.cost - tight.cost).abs() / tight.cost;
+        println!(
+            "{label}: {} iterations, cost {dcost:.1e} off, gains {:.1e} off",
+            s.iterations,
+            diff / scale
+        );
+        if label == "adaptive" {
+            assert!(dcost < 1e-12, "cost {dcost:e} off the tight optimum");
+            assert!(diff < 1e-7 * scale, "gains {:e} off", diff / scale);
+        } else {
+            // The check can fail: Gauss–Newton's stopping point is measurably worse.
+            assert!(
+                diff > 1e-6 * scale,
+                "Gauss–Newton gains only {:e} off",
+                diff / scale
+            );
+        }
+    }
+}
