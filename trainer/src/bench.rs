@@ -408,7 +408,9 @@ fn peer(args: &BenchArgs, task: &Task, trial: &crate::task::Trial, our_cost: f64
 
 /// Cold solve plus gains on `count` different trials per task: the spread over problems.
 fn sweep(count: usize) -> Result<()> {
-    println!("\ncold solve + gains over {count} trials (the first {count} of seed 0), one thread");
+    println!(
+        "\ncold solve + gains over {count} trials (the first {count} of seed 0), one thread, CPU time"
+    );
     println!(
         "{:<8} {:>10} {:>10} {:>10} {:>10} {:>14} {:>14}",
         "task", "median ms", "max ms", "mean its", "max its", "mean dist mm", "max dist mm"
@@ -420,9 +422,14 @@ fn sweep(count: usize) -> Result<()> {
         for trial in task.sample_trials(0, count) {
             let problem = Problem::for_trial(&task.model, &trial, task.weights, H, T);
             let start = Instant::now();
+            let c0 = thread_cpu_ns();
             let s = solve(&problem, None, &options)?;
             feedback_gains(&problem, &s)?;
-            ms.push(start.elapsed().as_secs_f64() * 1e3);
+            let wall = start.elapsed().as_secs_f64() * 1e3;
+            ms.push(match (c0, thread_cpu_ns()) {
+                (Some(a), Some(b)) => (b - a) as f64 * 1e-6,
+                _ => wall,
+            });
             its.push(s.iterations as f64);
             dist.push(s.task_error * 1e3);
         }
