@@ -207,8 +207,9 @@ impl Reconstruction<'_> {
         // Gauss–Newton converges only linearly where π cannot reach the centre (a large
         // residual at the minimum): samples far from what the network fits took several hundred
         // iterations to become stationary (30, the first cap, left gradients of 0.1; see the
-        // eq. 6 test in tests/admm.rs). The loop ends as soon as the decrease stalls.
-        for _ in 0..1000 {
+        // eq. 6 test in tests/admm.rs; 1000 left one sample at 3.9e-4 once the trajectory
+        // optima moved by 1e-11). The loop ends as soon as the decrease stalls.
+        for _ in 0..20000 {
             if ev
                 .control_and_jacobian(&x[..n], &x[n..], target, &mut pi, &mut jac)
                 .is_err()
