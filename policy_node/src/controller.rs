@@ -11,7 +11,10 @@
 //!   every joint the policy reads is refused, whatever the last state was (an empty state never
 //!   runs the policy on an invented pose). A state whose sequence number is older than the last
 //!   accepted one is refused while that one is fresh (two publishers cannot interleave; a
-//!   restarted source takes over once the old one has gone stale). A target must be finite.
+//!   restarted source takes over once the old one has gone stale). With
+//!   [`ControllerConfig::max_stamp_skew`], a state whose header stamp is further than that from
+//!   this node's clock is refused too (a state queued or replayed from long ago). A target must
+//!   be finite.
 //! - **Watchdog.** Until a valid state and a target have arrived, and whenever the last valid
 //!   state is older than the timeout, the command is the safe output (zero torque, or the last
 //!   command held for at most [`ControllerConfig::hold_for`], then zero) and says why. Good input
@@ -22,10 +25,10 @@
 
 use std::collections::HashSet;
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::{Duration, Instant, SystemTime};
 
 use msgs::policy::{Evaluator, Policy, PolicyError};
-use msgs::wire::{self, Float64MultiArray, JointState, PointStamped};
+use msgs::wire::{self, Float64MultiArray, JointState, PointStamped, Time};
 use serde::Serialize;
 
 /// The most joint names a state may carry: a robot's joint state lists its joints, tens at most;
@@ -64,6 +67,11 @@ pub struct ControllerConfig {
     pub command_order: Option<Vec<String>>,
     /// How long [`SafeOutput::Hold`] holds the last command before commanding zero.
     pub hold_for: Duration,
+    /// Refuse a state whose header stamp differs from this node's clock (`SystemTime`) by more
+    /// than this. `None` (the default): stamps are not read (sim_node stamps simulated time, and
+    /// many publishers leave them zero); set it only when the publisher stamps with a clock
+    /// synchronized to this one.
+    pub max_stamp_skew: Option<Duration>,
 }
 
 impl Default for ControllerConfig {
@@ -74,6 +82,7 @@ impl Default for ControllerConfig {
             allow_extra_joints: false,
             command_order: None,
             hold_for: DEFAULT_HOLD,
+            max_stamp_skew: None,
         }
     }
 }
@@ -111,6 +120,12 @@ pub enum InputError {
         what: &'static str,
         joint: String,
         value: f64,
+    },
+    #[error("joint state stamped {skew:?} {} this node's clock (at most {max:?} allowed)", if *.ahead { "ahead of" } else { "behind" })]
+    Stamp {
+        skew: Duration,
+        ahead: bool,
+        max: Duration,
     },
     #[error("target coordinate {axis} is {value} (not finite)")]
     NonFiniteTarget { axis: char, value: f64 },
@@ -162,6 +177,8 @@ pub struct Counters {
     pub too_large: u64,
     pub foreign_states: u64,
     pub non_finite: u64,
+    /// States refused by [`ControllerConfig::max_stamp_skew`].
+    pub bad_stamps: u64,
     pub commands: u64,
     pub safe_commands: u64,
     pub reloads: u64,
@@ -351,7 +368,10 @@ impl Controller {
         now: Instant,
         seq: Option<u64>,
     ) -> Result<(), InputError> {
-        let result = self.validate(msg).and_then(|()| self.check_order(seq, now));
+        let result = self
+            .validate(msg)
+            .and_then(|()| self.check_order(seq, now))
+            .and_then(|()| self.check_stamp(&msg.header.stamp, SystemTime::now()));
         match result {
             Ok(()) => {
                 self.copy_state(msg);
@@ -380,6 +400,7 @@ impl Controller {
             InputError::OutOfOrder { .. } => c.out_of_order += 1,
             InputError::ForeignSource => c.foreign_states += 1,
             InputError::NonFinite { .. } => c.non_finite += 1,
+            InputError::Stamp { .. } => c.bad_stamps += 1,
             _ => {}
         }
         e
@@ -392,6 +413,28 @@ impl Controller {
             if seq < last && now.saturating_duration_since(at) <= self.timeout {
                 return Err(InputError::OutOfOrder { seq, last });
             }
+        }
+        Ok(())
+    }
+
+    /// With [`ControllerConfig::max_stamp_skew`], refuses a stamp further than that from
+    /// `wall` (this node's clock when the state arrived), either way.
+    pub fn check_stamp(&self, stamp: &Time, wall: SystemTime) -> Result<(), InputError> {
+        let Some(max) = self.config.max_stamp_skew else {
+            return Ok(());
+        };
+        // A negative stamp (before 1970) is as far behind as the epoch, at least.
+        let stamped = SystemTime::UNIX_EPOCH
+            + Duration::new(
+                u64::try_from(stamp.sec).unwrap_or(0),
+                stamp.nanosec.min(999_999_999),
+            );
+        let (skew, ahead) = match stamped.duration_since(wall) {
+            Ok(d) => (d, true),
+            Err(e) => (e.duration(), false),
+        };
+        if skew > max {
+            return Err(InputError::Stamp { skew, ahead, max });
         }
         Ok(())
     }
@@ -500,6 +543,11 @@ impl Controller {
         self.counters.targets += 1;
         self.target = Some(p);
         Ok(())
+    }
+
+    /// When the last valid state goes stale (it is fresh up to and including this instant).
+    pub fn stale_at(&self) -> Option<Instant> {
+        self.state_at.map(|t| t + self.timeout)
     }
 
     /// Whether the policy can run at `now`, and if not why.

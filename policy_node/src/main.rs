@@ -44,6 +44,12 @@ struct Cli {
     /// With --safe-output hold: how long the last command is held before zero, in seconds.
     #[arg(long, default_value_t = 0.5, value_name = "SECONDS")]
     hold_for: f64,
+    /// Refuse a joint state whose header stamp is further than this many seconds from this
+    /// machine's clock (a state queued or replayed from long ago). Off by default; use it only
+    /// when the robot stamps its states with a clock synchronized to this one (sim_node stamps
+    /// simulated time).
+    #[arg(long, value_name = "SECONDS")]
+    max_stamp_skew: Option<f64>,
     /// Accept joint states that also list joints the policy does not use.
     #[arg(long)]
     allow_extra_joints: bool,
@@ -89,6 +95,10 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         allow_extra_joints: cli.allow_extra_joints,
         command_order: cli.command_joints.clone(),
         hold_for: seconds("--hold-for", cli.hold_for)?,
+        max_stamp_skew: cli
+            .max_stamp_skew
+            .map(|t| seconds("--max-stamp-skew", t))
+            .transpose()?,
     };
     let meta = policy.meta().clone();
     let controller = Controller::new(policy, config).context("--command-joints")?;

@@ -9,8 +9,14 @@
 //! `late_dropped`). The publisher drops rather than blocks under congestion, so a peer that
 //! subscribes and stops reading cannot stall the controller or its watchdog.
 //!
+//! States are pinned to one publisher, the [`Origin`] their attachment carries after the
+//! sequence (states without one count as one anonymous publisher): while the pinned publisher's
+//! last valid state is fresh, another publisher's states are refused (counted as
+//! `foreign_states`), whatever sequence numbers they carry; once it has gone stale, the next
+//! valid state's publisher is pinned (a restarted simulator takes over).
+//!
 //! The watchdog runs in a task of its own and reads the timeout and period from the controller
-//! at every tick (a hot swap changes them). While the state is missing or stale it publishes the
+//! at every wake (a hot swap changes them). While the state is missing or stale it publishes the
 //! safe output once per control period, marked with the last state's sequence (or [`NO_STATE`]
 //! before any), so a lockstep simulator never mistakes it for an answer. Its attachment
 //! otherwise carries the answered state's sequence number (see the `transport` crate).
@@ -26,7 +32,7 @@ use transport::zenoh::handlers::RingChannel;
 use transport::zenoh::qos::CongestionControl;
 use transport::zenoh::sample::Sample;
 use transport::zenoh::{Session, Wait};
-use transport::{BurstLog, Seq};
+use transport::{BurstLog, Origin, Seq};
 
 use msgs::policy::{Policy, PolicyError};
 use msgs::wire::{self, JointState, PointStamped};
@@ -112,6 +118,9 @@ struct Shared {
     bad_states: BurstLog,
     bad_targets: BurstLog,
     was_safe: Option<SafeReason>,
+    /// The publisher the states are pinned to (`None`: states without an origin), and when its
+    /// last valid state arrived.
+    source: Option<(Option<Origin>, Instant)>,
 }
 
 /// A state payload, checked by length and decoded, outside the lock.
@@ -129,13 +138,24 @@ fn decode_state(sample: &Sample) -> Result<JointState, InputError> {
 /// Handles one state sample: update and command under the lock, publish after it.
 fn on_state_sample(shared: &Mutex<Shared>, output: &Output, sample: &Sample) {
     let received = Instant::now();
-    let seq = Seq::from_attachment(sample.attachment()).map(|s| s.0);
+    let (seq, origin) = match Seq::read_attachment(sample.attachment()) {
+        Some((seq, origin)) => (Some(seq.0), origin),
+        None => (None, None),
+    };
     let decoded = decode_state(sample);
     let out = {
         let mut sh = lock(shared);
         let sh = &mut *sh;
+        let timeout = sh.controller.timeout();
+        let foreign = sh.source.is_some_and(|(pinned, at)| {
+            pinned != origin && received.saturating_duration_since(at) <= timeout
+        });
         let result = match decoded {
-            Ok(msg) => sh.controller.on_state(&msg, received, seq),
+            Ok(msg) if foreign => Err(sh.controller.on_foreign_state(&msg)),
+            Ok(msg) => sh
+                .controller
+                .on_state(&msg, received, seq)
+                .inspect(|()| sh.source = Some((origin, received))),
             Err(InputError::TooLarge(len)) => Err(sh.controller.refuse_oversized_state(len)),
             Err(e) => {
                 sh.controller.refuse_undecodable_state();
@@ -147,10 +167,7 @@ fn on_state_sample(shared: &Mutex<Shared>, output: &Output, sample: &Sample) {
                 // Judged now, after any wait for the lock, not when the sample came in.
                 let command = sh.controller.command(Instant::now());
                 note_mode(&mut sh.was_safe, command.safe);
-                let fresh_until = command
-                    .safe
-                    .is_none()
-                    .then(|| received + sh.controller.timeout());
+                let fresh_until = command.safe.is_none().then(|| received + timeout);
                 Some((command, fresh_until))
             }
             Err(e) => {
@@ -190,22 +207,20 @@ fn on_target_sample(shared: &Mutex<Shared>, sample: &Sample) {
 }
 
 /// The watchdog: while the state is missing or stale, the safe output once per control period
-/// ([`SafeSchedule`]: timeout and period read at every tick, so a swap updates them).
+/// ([`SafeSchedule`]: timeout and period read at every wake, so a swap updates them).
 async fn watchdog(shared: Arc<Mutex<Shared>>, output: Arc<Output>) -> anyhow::Result<()> {
     let mut schedule = SafeSchedule::new(&lock(&shared).controller, Instant::now());
-    let mut interval = schedule.interval();
+    let mut wake = Instant::now();
     loop {
-        interval.tick().await;
+        tokio::time::sleep_until(wake.into()).await;
         if let Some(e) = output.take_error() {
             anyhow::bail!("publishing a command: {e}");
         }
         let out = {
             let mut sh = lock(&shared);
             let sh = &mut *sh;
-            let (command, retick) = schedule.on_tick(&mut sh.controller, Instant::now());
-            if retick {
-                interval = schedule.interval();
-            }
+            let (command, next) = schedule.on_tick(&mut sh.controller, Instant::now());
+            wake = next;
             if let Some(c) = &command {
                 note_mode(&mut sh.was_safe, c.safe);
             }
@@ -242,6 +257,7 @@ pub async fn run(
         bad_states: BurstLog::new("bad joint state", Duration::from_secs(2)),
         bad_targets: BurstLog::new("bad target", Duration::from_secs(2)),
         was_safe: Some(SafeReason::NoState),
+        source: None,
     }));
 
     let (s, o) = (shared.clone(), output.clone());

@@ -11,7 +11,7 @@ use transport::zenoh::handlers::RingChannel;
 use transport::zenoh::qos::CongestionControl;
 use transport::zenoh::sample::{Locality, Sample};
 use transport::zenoh::{Session, Wait};
-use transport::{BurstLog, Seq};
+use transport::{BurstLog, Origin, Seq};
 
 use msgs::wire::{self, PointStamped};
 
@@ -46,6 +46,8 @@ pub struct Io {
     >,
     bad_commands: BurstLog,
     bad_targets: BurstLog,
+    /// Rides with each state's sequence, so policy_node pins the states to this publisher.
+    origin: Origin,
 }
 
 impl Io {
@@ -88,6 +90,7 @@ impl Io {
             targets,
             bad_commands: BurstLog::new("bad command", Duration::from_secs(2)),
             bad_targets: BurstLog::new("bad target", Duration::from_secs(2)),
+            origin: Origin::of(session),
         })
     }
 }
@@ -106,7 +109,7 @@ impl SimIo for Io {
         let at = now_nanos();
         self.state_pub
             .put(state)
-            .attachment(Seq(sim.steps()).to_attachment())
+            .attachment(Seq(sim.steps()).to_attachment_from(self.origin))
             .wait()
             .map_err(|e| anyhow::anyhow!("publishing the joint state: {e}"))?;
         Ok(at)

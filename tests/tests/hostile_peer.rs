@@ -19,13 +19,15 @@ use policy_node::reload::PolicyWatcher;
 use policy_node::zenoh_front::{self, RunOptions};
 use tests::{free_port, joint_state, keys, session, shipped_policy, target, ARM_JOINTS};
 use transport::zenoh::{self, Session};
-use transport::Seq;
+use transport::{Origin, Seq};
 
 /// One command as a peer heard it.
 #[derive(Debug, Clone)]
 struct Heard {
     at: Instant,
     data: Vec<f64>,
+    /// The sequence of the state the command answers (its attachment).
+    answers: Option<u64>,
 }
 
 impl Heard {
@@ -113,6 +115,7 @@ async fn listen_commands(peer: &Session, key: &str) -> (zenoh::pubsub::Subscribe
             l.lock().unwrap().push(Heard {
                 at: Instant::now(),
                 data,
+                answers: Seq::from_attachment(s.attachment()).map(|s| s.0),
             });
         })
         .await
@@ -138,7 +141,8 @@ fn config(timeout_ms: u64) -> ControllerConfig {
 
 const GOOD_Q: [f64; 4] = [0.6, 0.5, 0.0, 1.0];
 
-/// Publishes the target and a good state with sequence `seq`.
+/// Publishes the target and a good state with sequence `seq` (and the peer's origin, as
+/// sim_node does).
 async fn good(peer: &Session, k: &zenoh_front::Keys, seq: u64) {
     peer.put(&k.target, wire::encode(&target([0.25, 0.0, -0.3])).unwrap())
         .await
@@ -147,7 +151,7 @@ async fn good(peer: &Session, k: &zenoh_front::Keys, seq: u64) {
         &k.joint_states,
         wire::encode(&joint_state(&ARM_JOINTS, &GOOD_Q, &[0.0; 4])).unwrap(),
     )
-    .attachment(Seq(seq).to_attachment())
+    .attachment(Seq(seq).to_attachment_from(Origin::of(peer)))
     .await
     .unwrap();
 }
@@ -291,6 +295,113 @@ async fn a_huge_state_neither_stalls_the_watchdog_nor_grows_memory() {
     assert!(
         rss_after < rss_before + 200 * 1024,
         "RSS grew from {rss_before} to {rss_after} KiB"
+    );
+}
+
+/// States from several publishers over zenoh: the soak showed a second publisher's
+/// valid-looking states answered, and a sequence number far ahead let a second publisher lock
+/// the first one out (its states were then "older"). States are pinned to the first
+/// publisher's origin while its states are fresh; once it stops, another one takes over.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_second_publisher_cannot_interleave_its_states() {
+    let port = free_port();
+    let (_, k) = keys("twopub");
+    let node = Node::start(
+        &shipped_policy(),
+        config(100),
+        session(Some(port), None).await,
+        k.clone(),
+        RunOptions::default(),
+    )
+    .await;
+    let first = session(None, Some(port)).await;
+    let second = session(None, Some(port)).await;
+    let (_sub, log) = listen_commands(&first, &k.commands).await;
+    let mut seq = 0;
+    until_live(&first, &k, &log, &mut seq).await;
+    // The second publisher: a valid state of another pose, numbered far ahead, with its own
+    // origin, without an origin, and without any attachment.
+    const AHEAD: u64 = 1 << 62;
+    let other = wire::encode(&joint_state(&ARM_JOINTS, &[0.0, -0.4, 0.3, 0.2], &[0.0; 4])).unwrap();
+    let both_start = Instant::now();
+    let mut i = 0u64;
+    while both_start.elapsed() < Duration::from_secs(2) {
+        good(&first, &k, seq).await;
+        seq += 1;
+        let put = second.put(&k.joint_states, other.clone());
+        let put = match i % 3 {
+            0 => put.attachment(Seq(AHEAD + i).to_attachment_from(Origin::of(&second))),
+            1 => put.attachment(Seq(AHEAD + i).to_attachment()),
+            _ => put,
+        };
+        put.await.unwrap();
+        i += 1;
+        tokio::time::sleep(Duration::from_millis(3)).await;
+    }
+    let both_end = Instant::now();
+    let second_sent = i;
+    // The first publisher stops; the second one's states are taken once the first is stale.
+    let mut took_over = false;
+    for _ in 0..500 {
+        second
+            .put(&k.joint_states, other.clone())
+            .attachment(Seq(AHEAD + i).to_attachment_from(Origin::of(&second)))
+            .await
+            .unwrap();
+        i += 1;
+        tokio::time::sleep(Duration::from_millis(5)).await;
+        took_over = log
+            .lock()
+            .unwrap()
+            .iter()
+            .any(|h| h.at > both_end && h.answers >= Some(AHEAD) && !h.is_zero());
+        if took_over {
+            break;
+        }
+    }
+    let heard: Vec<Heard> = log
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|h| h.at > both_start && h.at <= both_end)
+        .cloned()
+        .collect();
+    let counters = node.stop().await;
+    let answered_first = heard
+        .iter()
+        .filter(|h| !h.is_zero() && h.answers < Some(AHEAD))
+        .count();
+    let answered_second: Vec<&Heard> = heard
+        .iter()
+        .filter(|h| h.answers >= Some(AHEAD) && h.answers != Some(u64::MAX))
+        .collect();
+    let unnumbered = heard.iter().filter(|h| h.answers == Some(u64::MAX)).count();
+    println!(
+        "{seq} states from the first publisher, {second_sent} from the second; while both published: \
+         {answered_first} answers to the first, {} to the second, {unnumbered} unnumbered; \
+         counters {counters:?}",
+        answered_second.len()
+    );
+    assert!(
+        answered_second.is_empty() && unnumbered == 0,
+        "the second publisher's states were answered: {:?}",
+        answered_second.first()
+    );
+    assert!(
+        answered_first > 100,
+        "the first publisher's states kept being answered"
+    );
+    assert!(
+        counters.foreign_states >= second_sent / 2,
+        "the second publisher's states were refused"
+    );
+    assert_eq!(
+        counters.out_of_order, 0,
+        "nothing locked the first publisher out"
+    );
+    assert!(
+        took_over,
+        "a second publisher takes over once the first one is stale"
     );
 }
 
@@ -635,6 +746,138 @@ mod ros2 {
         assert!(counters.foreign_states > 0, "the second writer was refused");
     }
 
+    /// One RTPS message: a DATA_FRAG from the SPDP writer of participant `prefix` to the SPDP
+    /// reader, first fragment of a sample announced as `sample_size` bytes (1,080 bytes in all,
+    /// as in the issue's reproduction). Written from the RTPS 2.5 specification (8.3.3, 9.4.5.16).
+    fn data_frag(prefix: [u8; 12], sample_size: u32) -> Vec<u8> {
+        let mut m = b"RTPS".to_vec();
+        m.extend_from_slice(&[2, 4, 0x01, 0x99]); // protocol 2.4, a vendor id
+        m.extend_from_slice(&prefix);
+        let fragment = vec![0u8; 1024];
+        let body_len = 4 + 28 + fragment.len();
+        m.push(0x16); // DATA_FRAG
+        m.push(0x01); // little endian
+        m.extend_from_slice(&(body_len as u16).to_le_bytes());
+        m.extend_from_slice(&0u16.to_le_bytes()); // extra flags
+        m.extend_from_slice(&28u16.to_le_bytes()); // octets to inline QoS
+        m.extend_from_slice(&[0x00, 0x01, 0x00, 0xc7]); // reader: SPDP builtin participant reader
+        m.extend_from_slice(&[0x00, 0x01, 0x00, 0xc2]); // writer: SPDP builtin participant writer
+        m.extend_from_slice(&0i32.to_le_bytes()); // writer sequence number, high
+        m.extend_from_slice(&1u32.to_le_bytes()); // low
+        m.extend_from_slice(&1u32.to_le_bytes()); // fragment starting number
+        m.extend_from_slice(&1u16.to_le_bytes()); // fragments in this submessage
+        m.extend_from_slice(&(fragment.len() as u16).to_le_bytes()); // fragment size
+        m.extend_from_slice(&sample_size.to_le_bytes());
+        m.extend_from_slice(&fragment);
+        m
+    }
+
+    /// A raw IPv4/UDP datagram from `src` to 127.0.0.1:`port` (needs CAP_NET_RAW, as root in
+    /// the test's network namespace): "another host" on a machine with only loopback.
+    fn send_from(src: std::net::Ipv4Addr, port: u16, payload: &[u8]) {
+        use std::net::Ipv4Addr;
+        // SAFETY: plain socket calls on a descriptor created and closed here; the buffers
+        // outlive the calls.
+        let fd = unsafe { libc::socket(libc::AF_INET, libc::SOCK_RAW, libc::IPPROTO_RAW) };
+        assert!(fd >= 0, "raw socket: {}", std::io::Error::last_os_error());
+        let total = 20 + 8 + payload.len();
+        let mut p = vec![
+            0x45,
+            0,
+            (total >> 8) as u8,
+            total as u8,
+            0,
+            0,
+            0x40,
+            0,
+            64,
+            17,
+            0,
+            0,
+        ];
+        p.extend_from_slice(&src.octets());
+        p.extend_from_slice(&Ipv4Addr::LOCALHOST.octets());
+        p.extend_from_slice(&40000u16.to_be_bytes());
+        p.extend_from_slice(&port.to_be_bytes());
+        p.extend_from_slice(&((8 + payload.len()) as u16).to_be_bytes());
+        p.extend_from_slice(&[0, 0]);
+        p.extend_from_slice(payload);
+        let to = libc::sockaddr_in {
+            sin_family: libc::AF_INET as libc::sa_family_t,
+            sin_port: 0,
+            sin_addr: libc::in_addr {
+                s_addr: u32::from_ne_bytes(Ipv4Addr::LOCALHOST.octets()),
+            },
+            sin_zero: [0; 8],
+        };
+        let rc = unsafe {
+            libc::sendto(
+                fd,
+                p.as_ptr().cast(),
+                p.len(),
+                0,
+                (&to as *const libc::sockaddr_in).cast(),
+                std::mem::size_of::<libc::sockaddr_in>() as libc::socklen_t,
+            )
+        };
+        let err = std::io::Error::last_os_error();
+        unsafe { libc::close(fd) };
+        assert!(rc >= 0, "sendto: {err}");
+    }
+
+    /// Defect 4: RustDDS binds 0.0.0.0 and its fragment assembler allocates and zero-fills
+    /// whatever size the first fragment announces, from any sender, before discovery. The
+    /// sockets stay bound to 0.0.0.0 (checked in /proc/net/udp), but a kernel filter now drops
+    /// every datagram from outside 127.0.0.0/8: announcements of 4 × 64 MiB "from another host"
+    /// leave memory flat. The same datagrams from 127.0.0.1 still allocate (a process on this
+    /// host can still do it, documented in 006-dds-binding.md): that control shows the attack
+    /// is live, so the flat figure means something.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn dds_sockets_drop_datagrams_from_other_hosts() {
+        const DOMAIN: u16 = 63;
+        const SIZE: u32 = 64 << 20;
+        let node = start_policy(DOMAIN, &shipped_policy(), None);
+        let spdp = 7400 + 250 * DOMAIN;
+        let ours = transport::loopback_filter::udp_sockets().unwrap();
+        let bound: Vec<String> = ours.iter().map(|s| s.local.to_string()).collect();
+        println!("this process's UDP sockets: {bound:?}");
+        assert!(
+            ours.iter()
+                .any(|s| s.local.port() == spdp && s.local.ip().is_unspecified()),
+            "RustDDS's SPDP socket on 0.0.0.0:{spdp}"
+        );
+        let attack = |src: std::net::Ipv4Addr, first: u8| {
+            for i in 0..4u8 {
+                let mut prefix = [0x5a; 12];
+                prefix[0] = first;
+                prefix[1] = i;
+                send_from(src, spdp, &data_frag(prefix, SIZE));
+            }
+        };
+        let settle = || std::thread::sleep(Duration::from_millis(500));
+        settle();
+        let before = rss_kib();
+        attack(std::net::Ipv4Addr::new(192, 0, 2, 7), 1);
+        settle();
+        let from_elsewhere = rss_kib();
+        attack(std::net::Ipv4Addr::LOCALHOST, 2);
+        settle();
+        let from_loopback = rss_kib();
+        let counters = node.stop().await;
+        println!(
+            "RSS {before} KiB; after 4 × 64 MiB announcements from 192.0.2.7: {from_elsewhere} \
+             KiB; after the same from 127.0.0.1: {from_loopback} KiB; counters {counters:?}"
+        );
+        assert!(
+            from_elsewhere < before + 32 * 1024,
+            "datagrams from another host grew RSS from {before} to {from_elsewhere} KiB"
+        );
+        assert!(
+            from_loopback > from_elsewhere + 128 * 1024,
+            "the control did not allocate: the attack packets are not what RustDDS takes"
+        );
+    }
+
     /// The test-honesty item: a policy file changed under a running node is swapped in over
     /// ROS 2 (the file watch; ROS 2 has no reload query), and the commands change.
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -672,5 +915,374 @@ mod ros2 {
         println!("before {before:?}, after {after:?}; counters {counters:?}");
         assert_eq!(counters.reloads, 1);
         assert_ne!(after, before);
+    }
+}
+
+/// Defect 8: TLS links and authentication were compiled out (a `tls/` endpoint failed at start,
+/// `transport.auth.usrpwd` was silently ignored and a client without credentials reloaded the
+/// policy). The node is configured here exactly as `--zenoh-config FILE` configures it
+/// ([`transport::ZenohArgs`]); certificates are made for each run by
+/// `tests/certs/make-test-certs.sh` (openssl), nothing secret is committed.
+mod secure {
+    use super::*;
+    use std::path::Path;
+    use transport::ZenohArgs;
+
+    /// A fresh set of test certificates (see the script for what each file is).
+    fn certs(name: &str) -> PathBuf {
+        let dir = temp_dir(name);
+        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("certs/make-test-certs.sh");
+        let out = std::process::Command::new("bash")
+            .arg(&script)
+            .arg(&dir)
+            .output()
+            .expect("bash runs the certificate script");
+        assert!(
+            out.status.success(),
+            "{} failed (needs openssl): {}",
+            script.display(),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        dir
+    }
+
+    fn path(dir: &Path, file: &str) -> String {
+        dir.join(file).to_str().unwrap().to_string()
+    }
+
+    /// The node's session from a zenoh config file, through the node's own option handling.
+    async fn node_session(file: &Path) -> (Session, String) {
+        let args = ZenohArgs {
+            listen: vec![],
+            connect: vec![],
+            config: Some(file.to_path_buf()),
+            mode: None,
+            namespace: String::new(),
+        };
+        let config = args.config(&[], &[]).expect("the node takes the config");
+        let line = ZenohArgs::describe(&config);
+        (zenoh::open(config).await.expect("the node's session"), line)
+    }
+
+    /// A zenoh client of the node at `endpoint` with extra settings; an error when it cannot
+    /// open a session with the node (a client gives up after its connect timeout).
+    async fn client(endpoint: &str, extra: &[(&str, String)]) -> zenoh::Result<Session> {
+        let mut c = zenoh::Config::default();
+        let mut set = |k: &str, v: &str| c.insert_json5(k, v).unwrap();
+        set("mode", "\"client\"");
+        set("scouting/multicast/enabled", "false");
+        set("connect/endpoints", &format!("[\"{endpoint}\"]"));
+        set("connect/timeout_ms", "2000");
+        set("connect/exit_on_failure", "true");
+        for (k, v) in extra {
+            set(k, v);
+        }
+        zenoh::open(c).await
+    }
+
+    fn json(v: &str) -> String {
+        serde_json::to_string(v).unwrap()
+    }
+
+    /// A TLS link between the node and a client carries the loop; a client that does not trust
+    /// the node's certificate authority, and a plain TCP client, get no session.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_tls_link_carries_the_loop_and_plain_or_untrusting_clients_get_nothing() {
+        let dir = certs("tls");
+        let port = free_port();
+        let (_, k) = keys("tls");
+        let file = dir.join("node.json5");
+        std::fs::write(
+            &file,
+            serde_json::json!({
+                "listen": { "endpoints": [format!("tls/127.0.0.1:{port}")] },
+                "transport": { "link": { "tls": {
+                    "listen_certificate": path(&dir, "server.pem"),
+                    "listen_private_key": path(&dir, "server.key"),
+                } } }
+            })
+            .to_string(),
+        )
+        .unwrap();
+        let (session, line) = node_session(&file).await;
+        println!("node: {line}");
+        assert!(line.contains("encrypted (TLS)"), "{line}");
+        let node = Node::start(
+            &shipped_policy(),
+            config(200),
+            session,
+            k.clone(),
+            RunOptions::default(),
+        )
+        .await;
+        let tls = format!("tls/127.0.0.1:{port}");
+        let untrusting = client(
+            &tls,
+            &[(
+                "transport/link/tls/root_ca_certificate",
+                json(&path(&dir, "rogue-ca.pem")),
+            )],
+        )
+        .await;
+        println!(
+            "client trusting another CA: {:?}",
+            untrusting.as_ref().err()
+        );
+        assert!(
+            untrusting.is_err(),
+            "a session over an untrusted certificate"
+        );
+        let plain = client(&format!("tcp/127.0.0.1:{port}"), &[]).await;
+        println!("plain TCP client: {:?}", plain.as_ref().err());
+        assert!(plain.is_err(), "a plain TCP session to the TLS port");
+        let good = client(
+            &tls,
+            &[(
+                "transport/link/tls/root_ca_certificate",
+                json(&path(&dir, "ca.pem")),
+            )],
+        )
+        .await
+        .expect("a TLS session for a client trusting the node's CA");
+        let (_sub, log) = listen_commands(&good, &k.commands).await;
+        let mut seq = 0;
+        until_live(&good, &k, &log, &mut seq).await;
+        let counters = node.stop().await;
+        good.close().await.ok();
+        println!("counters {counters:?}");
+        assert!(counters.states >= 1 && counters.commands > counters.safe_commands);
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// User/password authentication: a client without credentials, or with a wrong password,
+    /// gets no session (so it cannot subscribe, publish states or ask for a reload); the right
+    /// credentials run the loop and reload the policy.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn without_the_right_password_a_client_can_neither_listen_nor_command_nor_reload() {
+        let dir = temp_dir("usrpwd");
+        std::fs::write(dir.join("users.txt"), "sim_node:correct-horse\n").unwrap();
+        let port = free_port();
+        let (_, k) = keys("usrpwd");
+        let file = dir.join("node.json5");
+        std::fs::write(
+            &file,
+            serde_json::json!({
+                "listen": { "endpoints": [format!("tcp/127.0.0.1:{port}")] },
+                "transport": { "auth": { "usrpwd": {
+                    "dictionary_file": path(&dir, "users.txt"),
+                } } }
+            })
+            .to_string(),
+        )
+        .unwrap();
+        let (session, line) = node_session(&file).await;
+        println!("node: {line}");
+        assert!(line.contains("authenticated by user/password"), "{line}");
+        let node = Node::start(
+            &shipped_policy(),
+            config(200),
+            session,
+            k.clone(),
+            RunOptions {
+                watch: None,
+                reload_query: true,
+            },
+        )
+        .await;
+        let tcp = format!("tcp/127.0.0.1:{port}");
+        let creds = |user: &str, password: &str| {
+            vec![
+                ("transport/auth/usrpwd/user", json(user)),
+                ("transport/auth/usrpwd/password", json(password)),
+            ]
+        };
+        let anonymous = client(&tcp, &[]).await;
+        println!("no credentials: {:?}", anonymous.as_ref().err());
+        assert!(anonymous.is_err(), "a session without credentials");
+        let wrong = client(&tcp, &creds("sim_node", "wrong")).await;
+        println!("wrong password: {:?}", wrong.as_ref().err());
+        assert!(wrong.is_err(), "a session with a wrong password");
+        let stranger = client(&tcp, &creds("someone", "correct-horse")).await;
+        assert!(stranger.is_err(), "a session for an unknown user");
+        let good = client(&tcp, &creds("sim_node", "correct-horse"))
+            .await
+            .expect("a session with the right credentials");
+        let (_sub, log) = listen_commands(&good, &k.commands).await;
+        let mut seq = 0;
+        until_live(&good, &k, &log, &mut seq).await;
+        let answer = zenoh_front::request_reload(&good, &k.reload, Duration::from_secs(5))
+            .await
+            .expect("an authenticated reload request is answered");
+        assert!(answer.contains("\"ok\":true"), "{answer}");
+        let counters = node.stop().await;
+        good.close().await.ok();
+        println!("counters {counters:?}");
+        assert_eq!(counters.reloads, 1);
+        assert!(counters.commands > counters.safe_commands);
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// States from a peer that is let in but must not drive the robot: with user/password
+    /// authentication, zenoh's access control on the node keeps an authenticated `monitor`
+    /// from putting states and targets (it still hears the commands), while `sim_node`'s
+    /// states run the policy. The defence the README names against a peer that could copy the
+    /// first publisher's origin.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn access_control_keeps_an_authenticated_monitor_off_the_states() {
+        let dir = temp_dir("acl");
+        std::fs::write(
+            dir.join("users.txt"),
+            "sim_node:correct-horse\nmonitor:battery-staple\n",
+        )
+        .unwrap();
+        let port = free_port();
+        let (_, k) = keys("acl");
+        let file = dir.join("node.json5");
+        std::fs::write(
+            &file,
+            serde_json::json!({
+                "listen": { "endpoints": [format!("tcp/127.0.0.1:{port}")] },
+                "transport": { "auth": { "usrpwd": {
+                    "dictionary_file": path(&dir, "users.txt"),
+                } } },
+                "access_control": {
+                    "enabled": true,
+                    "default_permission": "allow",
+                    "rules": [{
+                        "id": "no-driving",
+                        "messages": ["put"],
+                        "flows": ["ingress"],
+                        "permission": "deny",
+                        "key_exprs": [k.joint_states.clone(), k.target.clone()],
+                    }],
+                    "subjects": [{ "id": "monitors", "usernames": ["monitor"] }],
+                    "policies": [{ "rules": ["no-driving"], "subjects": ["monitors"] }],
+                },
+            })
+            .to_string(),
+        )
+        .unwrap();
+        let (session, _) = node_session(&file).await;
+        let node = Node::start(
+            &shipped_policy(),
+            config(200),
+            session,
+            k.clone(),
+            RunOptions::default(),
+        )
+        .await;
+        let tcp = format!("tcp/127.0.0.1:{port}");
+        let login = |user: &str, password: &str| {
+            vec![
+                ("transport/auth/usrpwd/user", json(user)),
+                ("transport/auth/usrpwd/password", json(password)),
+            ]
+        };
+        let monitor = client(&tcp, &login("monitor", "battery-staple"))
+            .await
+            .expect("the monitor is let in");
+        let (_msub, monitor_heard) = listen_commands(&monitor, &k.commands).await;
+        // The monitor's valid states and targets, for a second: none reaches the controller.
+        let start = Instant::now();
+        let mut seq = 0;
+        while start.elapsed() < Duration::from_secs(1) {
+            good(&monitor, &k, seq).await;
+            seq += 1;
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let heard_then = monitor_heard.lock().unwrap().clone();
+        let sim = client(&tcp, &login("sim_node", "correct-horse"))
+            .await
+            .expect("sim_node is let in");
+        let (_sub, log) = listen_commands(&sim, &k.commands).await;
+        until_live(&sim, &k, &log, &mut seq).await;
+        let counters = node.stop().await;
+        monitor.close().await.ok();
+        sim.close().await.ok();
+        println!(
+            "{seq} states sent; the monitor heard {} commands while it published, counters \
+             {counters:?}",
+            heard_then.len()
+        );
+        assert!(!heard_then.is_empty(), "the monitor hears the commands");
+        assert!(
+            heard_then.iter().all(Heard::is_zero),
+            "the monitor's states drove the policy"
+        );
+        assert!(
+            monitor_heard.lock().unwrap().iter().any(|h| !h.is_zero()),
+            "and it hears the policy once sim_node drives it"
+        );
+        assert!(counters.commands > counters.safe_commands);
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// Mutual TLS: the node takes only clients whose certificate its CA signed.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn mutual_tls_refuses_clients_without_a_certificate_from_the_nodes_ca() {
+        let dir = certs("mtls");
+        let port = free_port();
+        let (_, k) = keys("mtls");
+        let file = dir.join("node.json5");
+        std::fs::write(
+            &file,
+            serde_json::json!({
+                "listen": { "endpoints": [format!("tls/127.0.0.1:{port}")] },
+                "transport": { "link": { "tls": {
+                    "listen_certificate": path(&dir, "server.pem"),
+                    "listen_private_key": path(&dir, "server.key"),
+                    "root_ca_certificate": path(&dir, "ca.pem"),
+                    "enable_mtls": true,
+                } } }
+            })
+            .to_string(),
+        )
+        .unwrap();
+        let (session, line) = node_session(&file).await;
+        println!("node: {line}");
+        assert!(line.contains("client certificate (mutual TLS)"), "{line}");
+        let node = Node::start(
+            &shipped_policy(),
+            config(200),
+            session,
+            k.clone(),
+            RunOptions::default(),
+        )
+        .await;
+        let tls = format!("tls/127.0.0.1:{port}");
+        let ca = (
+            "transport/link/tls/root_ca_certificate",
+            json(&path(&dir, "ca.pem")),
+        );
+        let with_cert = |name: &str| {
+            vec![
+                ca.clone(),
+                (
+                    "transport/link/tls/connect_certificate",
+                    json(&path(&dir, &format!("{name}.pem"))),
+                ),
+                (
+                    "transport/link/tls/connect_private_key",
+                    json(&path(&dir, &format!("{name}.key"))),
+                ),
+            ]
+        };
+        let none = client(&tls, std::slice::from_ref(&ca)).await;
+        println!("no client certificate: {:?}", none.as_ref().err());
+        assert!(none.is_err(), "a session without a client certificate");
+        let rogue = client(&tls, &with_cert("rogue")).await;
+        println!("certificate from another CA: {:?}", rogue.as_ref().err());
+        assert!(rogue.is_err(), "a session with a rogue certificate");
+        let good = client(&tls, &with_cert("client"))
+            .await
+            .expect("a session with a certificate from the node's CA");
+        let (_sub, log) = listen_commands(&good, &k.commands).await;
+        let mut seq = 0;
+        until_live(&good, &k, &log, &mut seq).await;
+        let counters = node.stop().await;
+        good.close().await.ok();
+        assert!(counters.commands > counters.safe_commands);
+        std::fs::remove_dir_all(&dir).ok();
     }
 }

@@ -7,15 +7,22 @@
 //! connects to it). A zenoh configuration file (`--zenoh-config`) can name routers, access
 //! control or other endpoints; what it does not set keeps these defaults, and endpoints given on
 //! the command line are added to its own. Reassembled messages are capped at
-//! [`MAX_MESSAGE_SIZE`]. The build has TCP links only and no zenoh authentication; a
-//! configuration that asks for either is refused at start rather than run without it.
+//! [`MAX_MESSAGE_SIZE`].
+//!
+//! **Security.** The build has zenoh's TCP and TLS links ([`LINK_PROTOCOLS`]) and its
+//! user/password authentication; a TLS listener with `enable_mtls` also authenticates peers by
+//! their certificates. An endpoint of another protocol (QUIC, UDP, ...) and zenoh's public-key
+//! authentication (`transport.auth.pubkey`, which zenoh 1.10 cannot be given a list of known
+//! keys for) are refused at start rather than run without them. [`ZenohArgs::describe`] says, at
+//! start, whether incoming peers are authenticated.
 //!
 //! **Payloads** are the CDR bytes of [`msgs::wire`] on the key expressions of
 //! [`msgs::topics::key_expr`], as DESIGN.md fixes. **Lockstep pairing** rides in zenoh's
 //! per-sample attachment, which stock subscribers ignore: `sim_node` attaches the sequence number
-//! of each joint state ([`Seq`]); `policy_node` attaches, to each command, the sequence of the
-//! state it was computed from. A command with no attachment (any other client) is taken as an
-//! answer to the current state.
+//! of each joint state ([`Seq`]), followed by its session's zenoh id ([`Origin`]), so that
+//! `policy_node` can pin the states to one publisher; `policy_node` attaches, to each command,
+//! the sequence of the state it was computed from. A command with no attachment (any other
+//! client) is taken as an answer to the current state.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -26,6 +33,7 @@ use zenoh::bytes::ZBytes;
 pub use ros2_client;
 pub use zenoh;
 
+pub mod loopback_filter;
 pub mod ros2;
 
 /// Where `policy_node` listens by default, and `sim_node` connects.
@@ -42,8 +50,9 @@ pub struct ZenohArgs {
     pub connect: Vec<String>,
     /// zenoh configuration file (JSON5): routers, access control, other endpoints. What it
     /// does not set keeps the loopback defaults (peer mode, no multicast scouting, listening on
-    /// 127.0.0.1); endpoints given here are added to the file's. This build has TCP links only
-    /// and no zenoh authentication: a file asking for TLS or auth is refused.
+    /// 127.0.0.1); endpoints given here are added to the file's. This build has TCP and TLS
+    /// links and user/password authentication (README, "Security"); other link protocols and
+    /// public-key authentication are refused.
     #[arg(long = "zenoh-config", value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// zenoh mode: peer (embedded, no router needed; the default) or client (through a router).
@@ -63,8 +72,8 @@ pub const MAX_MESSAGE_SIZE: usize = 2 * 1024 * 1024;
 /// the link to it, in microseconds (zenoh's default is 5 s).
 pub const WAIT_BEFORE_CLOSE_US: u64 = 500_000;
 
-/// The link protocols this build of zenoh has (Cargo feature `transport_tcp` only).
-pub const LINK_PROTOCOLS: &[&str] = &["tcp"];
+/// The link protocols this build of zenoh has (Cargo features `transport_tcp`, `transport_tls`).
+pub const LINK_PROTOCOLS: &[&str] = &["tcp", "tls"];
 
 /// The parts of a zenoh configuration file that matter to the checks below, read as JSON.
 fn read_file(path: &std::path::Path) -> anyhow::Result<serde_json::Value> {
@@ -124,29 +133,76 @@ fn check_protocol(e: &str) -> anyhow::Result<()> {
     let protocol = e.split('/').next().unwrap_or_default();
     if !LINK_PROTOCOLS.contains(&protocol) {
         bail!(
-            "zenoh endpoint {e:?}: this build supports only {} links (no TLS, QUIC, UDP or \
-             others); use a network the robot alone is on, or a VPN/SSH tunnel",
+            "zenoh endpoint {e:?}: this build supports only {} links (no QUIC, UDP, WebSocket \
+             or others)",
             LINK_PROTOCOLS.join(", ")
         );
     }
     Ok(())
 }
 
-/// Refuses authentication settings this build would silently ignore.
+/// Refuses authentication settings that would not authenticate: zenoh's public-key
+/// authentication cannot be given the keys to accept (zenoh 1.10 does not read
+/// `known_keys_file`: a listener then refuses every peer, a connecting node accepts any key), so
+/// it is not built; mutual TLS authenticates peers by key instead.
 fn check_auth(file: &serde_json::Value) -> anyhow::Result<()> {
-    for section in ["usrpwd", "pubkey"] {
-        let set = file
-            .pointer(&format!("/transport/auth/{section}"))
-            .and_then(|v| v.as_object())
-            .is_some_and(|m| m.values().any(|v| !v.is_null()));
-        if set {
-            bail!(
-                "zenoh config sets transport.auth.{section}, but this build has no zenoh \
-                 authentication: it would run unauthenticated, so it is refused"
-            );
-        }
+    let set = file
+        .pointer("/transport/auth/pubkey")
+        .and_then(|v| v.as_object())
+        .is_some_and(|m| m.values().any(|v| !v.is_null()));
+    if set {
+        bail!(
+            "zenoh config sets transport.auth.pubkey: zenoh's public-key authentication is not \
+             built (zenoh 1.10 cannot be given the keys to accept); authenticate peers by \
+             certificate with a TLS link and transport.link.tls.enable_mtls, or by \
+             transport.auth.usrpwd"
+        );
     }
     Ok(())
+}
+
+/// How the session authenticates the peers that connect to it, in words.
+fn incoming_authentication(config: &zenoh::Config) -> String {
+    let get = |k: &str| {
+        config
+            .get_json(k)
+            .ok()
+            .and_then(|v| serde_json::from_str::<serde_json::Value>(&v).ok())
+            .unwrap_or(serde_json::Value::Null)
+    };
+    let listen = get("listen/endpoints");
+    let endpoints: Vec<&str> = match &listen {
+        serde_json::Value::Array(v) => v.iter().filter_map(|e| e.as_str()).collect(),
+        serde_json::Value::Object(m) => m
+            .values()
+            .filter_map(|v| v.as_array())
+            .flatten()
+            .filter_map(|e| e.as_str())
+            .collect(),
+        _ => Vec::new(),
+    };
+    let mut how = Vec::new();
+    if get("transport/auth/usrpwd/dictionary_file").is_string() {
+        how.push("user/password");
+    }
+    let tls = endpoints.iter().any(|e| e.starts_with("tls/"));
+    let mtls = get("transport/link/tls/enable_mtls") == serde_json::Value::Bool(true)
+        || endpoints.iter().any(|e| e.contains("enable_mtls=true"));
+    if tls && mtls {
+        how.push("client certificate (mutual TLS)");
+    }
+    let links = if endpoints.is_empty() {
+        "no listener".to_string()
+    } else if endpoints.iter().all(|e| e.starts_with("tls/")) {
+        "incoming links encrypted (TLS)".to_string()
+    } else {
+        "incoming links unencrypted (TCP)".to_string()
+    };
+    if how.is_empty() {
+        format!("{links}, peers not authenticated")
+    } else {
+        format!("{links}, peers authenticated by {}", how.join(" and "))
+    }
 }
 
 impl ZenohArgs {
@@ -156,8 +212,7 @@ impl ZenohArgs {
     /// A configuration file keeps the safe defaults for whatever it does not set: peer mode,
     /// multicast scouting off, listening on loopback only, messages of at most
     /// [`MAX_MESSAGE_SIZE`]. Endpoints on the command line are added to the file's. Endpoints
-    /// of a protocol this build lacks, and authentication sections it would ignore, are
-    /// refused.
+    /// of a protocol this build lacks, and public-key authentication, are refused.
     pub fn config(
         &self,
         default_listen: &[&str],
@@ -250,11 +305,11 @@ impl ZenohArgs {
         Ok(config)
     }
 
-    /// One line on what a configuration will do: mode, endpoints, scouting.
+    /// One line on what a configuration will do: mode, endpoints, scouting, authentication.
     pub fn describe(config: &zenoh::Config) -> String {
         let get = |k: &str| config.get_json(k).unwrap_or_else(|_| "?".into());
         format!(
-            "zenoh {} mode, listening on {}, connecting to {}, multicast scouting {}",
+            "zenoh {} mode, listening on {}, connecting to {}, multicast scouting {}; {}",
             get("mode").trim_matches('"'),
             get("listen/endpoints"),
             get("connect/endpoints"),
@@ -262,7 +317,8 @@ impl ZenohArgs {
                 "on"
             } else {
                 "off"
-            }
+            },
+            incoming_authentication(config)
         )
     }
 
@@ -294,20 +350,55 @@ fn json_list(v: &[String]) -> String {
     serde_json::to_string(v).expect("strings serialize")
 }
 
-/// The lockstep sequence number carried in a sample's attachment (8 bytes, little endian).
+/// The lockstep sequence number carried in a sample's attachment: 8 bytes, little endian, and,
+/// on joint states, the publisher's [`Origin`] after it (24 bytes in all).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 pub struct Seq(pub u64);
+
+/// Who published a joint state: the publishing session's zenoh id, which the state's attachment
+/// carries after its [`Seq`]. It names a publisher so that a second one (another simulator, a
+/// replay, a faulty tool) cannot interleave its states with the first one's; it proves nothing:
+/// a peer that can read the states can copy it (authentication and access control keep such
+/// peers off the states; README, "Security").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct Origin(pub [u8; 16]);
+
+impl Origin {
+    /// The origin of the states `session` publishes.
+    pub fn of(session: &zenoh::Session) -> Origin {
+        Origin(session.zid().to_le_bytes())
+    }
+}
 
 impl Seq {
     pub fn to_attachment(self) -> ZBytes {
         ZBytes::from(self.0.to_le_bytes().to_vec())
     }
 
-    /// The sequence in an attachment; `None` when there is none or it is not 8 bytes.
+    /// The attachment of a joint state: the sequence, then the publisher's origin.
+    pub fn to_attachment_from(self, origin: Origin) -> ZBytes {
+        let mut bytes = self.0.to_le_bytes().to_vec();
+        bytes.extend_from_slice(&origin.0);
+        ZBytes::from(bytes)
+    }
+
+    /// The sequence in an attachment; `None` when there is none or it is neither 8 nor 24 bytes.
     pub fn from_attachment(attachment: Option<&ZBytes>) -> Option<Seq> {
+        Seq::read_attachment(attachment).map(|(seq, _)| seq)
+    }
+
+    /// The sequence in an attachment and the origin after it, if any.
+    pub fn read_attachment(attachment: Option<&ZBytes>) -> Option<(Seq, Option<Origin>)> {
         let bytes = attachment?.to_bytes();
-        let arr: [u8; 8] = bytes.as_ref().try_into().ok()?;
-        Some(Seq(u64::from_le_bytes(arr)))
+        let seq = |b: &[u8]| Seq(u64::from_le_bytes(b.try_into().expect("8 bytes")));
+        match bytes.len() {
+            8 => Some((seq(&bytes), None)),
+            24 => Some((
+                seq(&bytes[..8]),
+                Some(Origin(bytes[8..].try_into().expect("16 bytes"))),
+            )),
+            _ => None,
+        }
     }
 }
 
@@ -548,14 +639,24 @@ mod tests {
         );
     }
 
-    /// Defect: a `tls/` endpoint failed only when zenoh tried it, and `transport.auth` was
-    /// ignored, so a node configured for authentication ran without it.
+    /// Defect 8: a `tls/` endpoint failed only when zenoh tried it ("Unicast not supported for
+    /// tls protocol"), and `transport.auth` was ignored, so a node configured for
+    /// authentication ran without it. TLS and user/password are built now (tested end to end
+    /// in tests/tests/hostile_peer.rs, `secure`); what is still not built is refused by name.
     #[test]
-    fn what_the_build_lacks_is_refused_by_name() {
-        let e = args(&["--listen", "tls/127.0.0.1:7447"])
+    fn tls_and_user_password_are_taken_and_what_the_build_lacks_is_refused() {
+        let c = args(&["--listen", "tls/127.0.0.1:7447"])
             .config(&[], &[])
-            .unwrap_err();
-        assert!(e.to_string().contains("supports only tcp"), "{e}");
+            .unwrap();
+        assert_eq!(
+            c.get_json("listen/endpoints").unwrap(),
+            r#"["tls/127.0.0.1:7447"]"#
+        );
+        let line = ZenohArgs::describe(&c);
+        assert!(
+            line.contains("encrypted (TLS), peers not authenticated"),
+            "{line}"
+        );
         let p = file(
             "quic.json5",
             r#"{ connect: { endpoints: ["quic/127.0.0.1:7447"] } }"#,
@@ -563,15 +664,36 @@ mod tests {
         let e = args(&["--zenoh-config", p.to_str().unwrap()])
             .config(&[], &[])
             .unwrap_err();
-        assert!(e.to_string().contains("quic/127.0.0.1:7447"), "{e}");
+        assert!(
+            e.to_string().contains("quic/127.0.0.1:7447")
+                && e.to_string().contains("supports only tcp, tls"),
+            "{e}"
+        );
         let p = file(
             "auth.json5",
-            r#"{ transport: { auth: { usrpwd: { user: "robot", password: "secret" } } } }"#,
+            r#"{ transport: { auth: { usrpwd: { user: "robot", password: "secret", dictionary_file: "users.txt" } } } }"#,
         );
-        let e = args(&["--zenoh-config", p.to_str().unwrap()])
+        let c = args(&["--zenoh-config", p.to_str().unwrap()])
+            .config(&["tcp/127.0.0.1:7447"], &[])
+            .unwrap();
+        assert_eq!(
+            c.get_json("transport/auth/usrpwd/user").unwrap(),
+            r#""robot""#
+        );
+        let line = ZenohArgs::describe(&c);
+        assert!(
+            line.contains("unencrypted (TCP), peers authenticated by user/password"),
+            "{line}"
+        );
+        let p = file(
+            "mtls.json5",
+            r#"{ listen: { endpoints: ["tls/127.0.0.1:7447"] }, transport: { link: { tls: { enable_mtls: true } } } }"#,
+        );
+        let c = args(&["--zenoh-config", p.to_str().unwrap()])
             .config(&[], &[])
-            .unwrap_err();
-        assert!(e.to_string().contains("transport.auth.usrpwd"), "{e}");
+            .unwrap();
+        let line = ZenohArgs::describe(&c);
+        assert!(line.contains("client certificate (mutual TLS)"), "{line}");
         let p = file(
             "pubkey.json5",
             r#"{ transport: { auth: { pubkey: { known_keys_file: "keys" } } } }"#,
@@ -586,9 +708,17 @@ mod tests {
     fn sequence_attachments_round_trip_and_reject_other_sizes() {
         let z = Seq(42).to_attachment();
         assert_eq!(Seq::from_attachment(Some(&z)), Some(Seq(42)));
+        assert_eq!(Seq::read_attachment(Some(&z)), Some((Seq(42), None)));
         assert_eq!(Seq::from_attachment(None), None);
         let short = ZBytes::from(vec![1u8, 2, 3]);
         assert_eq!(Seq::from_attachment(Some(&short)), None);
+        let origin = Origin(*b"0123456789abcdef");
+        let z = Seq(7).to_attachment_from(origin);
+        assert_eq!(z.len(), 24);
+        assert_eq!(Seq::read_attachment(Some(&z)), Some((Seq(7), Some(origin))));
+        assert_eq!(Seq::from_attachment(Some(&z)), Some(Seq(7)));
+        let odd = ZBytes::from(vec![0u8; 16]);
+        assert_eq!(Seq::read_attachment(Some(&odd)), None);
     }
 
     #[test]

@@ -5,7 +5,10 @@
 //!
 //! **Loopback by default.** The participant advertises, joins multicast on and sends from
 //! 127.0.0.1 only (RustDDS `with_only_networks`), and finds same-host peers by its unicast
-//! loopback announcements. `--ros-all-interfaces` lifts that for a real robot on a network.
+//! loopback announcements. RustDDS binds its sockets to `0.0.0.0` whatever it advertises, so
+//! each of them also gets a kernel filter that drops datagrams from any source outside
+//! 127.0.0.0/8 ([`crate::loopback_filter`]); the node refuses to start if that fails.
+//! `--ros-all-interfaces` lifts all of this for a real robot on a network.
 //!
 //! **QoS** (the choices ROS 2 users expect, see [`sensor_data`], [`commands`], [`target`]).
 
@@ -56,17 +59,31 @@ impl Ros2Args {
         Ok(id)
     }
 
-    /// A DDS participant as a ros2-client context.
+    /// A DDS participant as a ros2-client context. Unless `--ros-all-interfaces`, its sockets
+    /// take datagrams from loopback senders only.
     pub fn context(&self) -> anyhow::Result<Context> {
         let mut builder = DomainParticipantBuilder::new(self.domain()?);
         if !self.all_interfaces {
             builder = builder.with_only_networks([Ipv4Addr::LOCALHOST]);
         }
+        let before = (!self.all_interfaces).then(crate::loopback_filter::udp_inodes);
         let participant = builder
             .build()
             .map_err(|e| anyhow::anyhow!("creating the DDS participant: {e:?}"))?;
-        Context::from_domain_participant(participant)
-            .map_err(|e| anyhow::anyhow!("creating the ROS 2 context: {e:?}"))
+        let context = Context::from_domain_participant(participant)
+            .map_err(|e| anyhow::anyhow!("creating the ROS 2 context: {e:?}"))?;
+        if let Some(before) = before {
+            let confined = crate::loopback_filter::confine_new_sockets(&before).context(
+                "DDS would accept datagrams from any host (use --ros-all-interfaces to run \
+                 unconfined)",
+            )?;
+            let ports: Vec<u16> = confined.iter().map(|s| s.local.port()).collect();
+            tracing::info!(
+                "DDS: UDP sockets on ports {ports:?} (bound to 0.0.0.0 by RustDDS) take \
+                 loopback senders only"
+            );
+        }
+        Ok(context)
     }
 
     /// A node named by the option (or `default_name`) in `namespace` (`/` when empty), without

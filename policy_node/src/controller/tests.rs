@@ -418,3 +418,82 @@ fn hot_swap_runs_the_new_policy_on_the_next_command() {
     assert_eq!(c.command(t0).data, new.data);
     assert_eq!((c.counters().reloads, c.counters().refused_reloads), (1, 1));
 }
+
+/// Defect 6, the rest: with `max_stamp_skew` a state stamped too far from this node's clock
+/// (queued or replayed long ago, or from a clock that is off) is refused and counted; within
+/// the bound, either way, it is taken. Off by default: stamps are not read at all.
+#[test]
+fn states_stamped_too_far_from_this_clock_are_refused_when_asked() {
+    let wall = std::time::UNIX_EPOCH + Duration::from_secs(1_800_000_000);
+    let at = |offset_ms: i64| {
+        let t = if offset_ms >= 0 {
+            wall + Duration::from_millis(offset_ms as u64)
+        } else {
+            wall - Duration::from_millis((-offset_ms) as u64)
+        };
+        let d = t.duration_since(std::time::UNIX_EPOCH).unwrap();
+        Time {
+            sec: d.as_secs() as i32,
+            nanosec: d.subsec_nanos(),
+        }
+    };
+    let off = controller();
+    assert!(
+        off.check_stamp(&Time::default(), wall).is_ok(),
+        "off by default"
+    );
+    let c = Controller::new(
+        small_policy(&["a", "b", "c"], 1),
+        ControllerConfig {
+            max_stamp_skew: Some(Duration::from_millis(100)),
+            ..ControllerConfig::default()
+        },
+    )
+    .unwrap();
+    for ms in [-100, -99, 0, 50, 100] {
+        assert!(c.check_stamp(&at(ms), wall).is_ok(), "{ms} ms");
+    }
+    for (ms, ahead) in [(-101, false), (-4200, false), (101, true), (60_000, true)] {
+        match c.check_stamp(&at(ms), wall) {
+            Err(InputError::Stamp {
+                skew,
+                ahead: a,
+                max,
+            }) => {
+                assert_eq!(skew, Duration::from_millis(ms.unsigned_abs()), "{ms} ms");
+                assert_eq!((a, max), (ahead, Duration::from_millis(100)));
+            }
+            other => panic!("{ms} ms: {other:?}"),
+        }
+    }
+    // Before the epoch and the zero stamp many publishers leave: far behind.
+    let negative = Time {
+        sec: -5,
+        nanosec: 0,
+    };
+    assert!(matches!(
+        c.check_stamp(&negative, wall),
+        Err(InputError::Stamp { ahead: false, .. })
+    ));
+
+    // Through on_state, against the real clock: a zero stamp is refused and counted, a state
+    // stamped now runs the policy.
+    let mut c = c;
+    let t0 = Instant::now();
+    c.on_target([0.1, 0.2, 0.3]).unwrap();
+    let mut msg = state(&["a", "b", "c"], &[0.1, 0.2, 0.3], &[0.0; 3]);
+    let e = c.on_state(&msg, t0, Some(1)).unwrap_err();
+    assert!(e.to_string().contains("behind this node's clock"), "{e}");
+    assert_eq!(c.counters().bad_stamps, 1);
+    assert_eq!(c.command(t0).safe, Some(SafeReason::NoState));
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap();
+    msg.header.stamp = Time {
+        sec: now.as_secs() as i32,
+        nanosec: now.subsec_nanos(),
+    };
+    c.on_state(&msg, t0, Some(2)).unwrap();
+    assert_eq!(c.command(t0).safe, None);
+    assert_eq!(c.counters().bad_stamps, 1);
+}

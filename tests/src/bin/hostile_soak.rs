@@ -6,10 +6,13 @@
 //!
 //! - The good peer publishes the target and a state with sequence k every millisecond, on a
 //!   thread sleeping to absolute deadlines, and records when the command answering k arrives.
+//! - The good peer's states carry its origin (its session's zenoh id) after the sequence, as
+//!   sim_node's do.
 //! - The bad peer, on its own session, sends at 200 Hz a rotation of empty states, states
-//!   lacking a joint, NaN states, undecodable bytes, valid-looking states with an old sequence
-//!   (a second publisher trying to interleave), a 1 MiB state of 43k names once a second, and
-//!   wildcard queries on the reload key.
+//!   lacking a joint, NaN states, undecodable bytes, valid-looking states with an old sequence,
+//!   with a sequence far ahead of the good peer's and with its own origin (a second publisher
+//!   trying to interleave or to lock the first out), a 1 MiB state of 43k names once a second,
+//!   and wildcard queries on the reload key.
 //! - `--no-bad-peer`: the same without the bad peer, the baseline on the same machine.
 //! - Printed: states sent, commands answered on time (< 1 ms, the next state), late, missing;
 //!   answer latency p50/p99/max; any policy command answering a bad state (must be 0); RSS of
@@ -23,7 +26,7 @@ use clap::Parser;
 use msgs::wire::{self, JointState};
 use tests::{free_port, joint_state, keys, session, shipped_policy, start_policy, target};
 use transport::zenoh::Wait;
-use transport::Seq;
+use transport::{Origin, Seq};
 
 #[derive(Parser)]
 struct Cli {
@@ -58,8 +61,10 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 }
 
 const Q: [f64; 4] = [0.6, 0.5, 0.0, 1.0];
-/// Sequence numbers the bad peer uses (far below the good peer's, which start at this).
+/// The good peer's sequence numbers start here; the bad peer's are below it or at [`AHEAD`] and
+/// beyond.
 const GOOD_START: u64 = 1_000_000;
+const AHEAD: u64 = 1 << 62;
 
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
 async fn main() {
@@ -89,7 +94,7 @@ async fn main() {
             if seq.0 == u64::MAX {
                 return; // a safe output before any state
             }
-            if seq.0 < GOOD_START {
+            if seq.0 < GOOD_START || seq.0 >= AHEAD {
                 if l.load(Ordering::Relaxed) {
                     b.fetch_add(1, Ordering::Relaxed);
                 }
@@ -132,14 +137,23 @@ async fn main() {
                 .unwrap(),
                 vec![0xff; 37],
                 wire::encode(&joint_state(&tests::ARM_JOINTS, &[0.0; 4], &[0.0; 4])).unwrap(),
+                wire::encode(&joint_state(&tests::ARM_JOINTS, &[0.0; 4], &[0.0; 4])).unwrap(),
             ];
+            let bad_origin = Origin::of(&bad);
             let mut i = 0u64;
             let mut sent = 0u64;
             while !stop.load(Ordering::Relaxed) {
                 let p = &payloads[(i % payloads.len() as u64) as usize];
+                // The last payload, valid, goes out numbered far ahead with the bad peer's own
+                // origin; the others with an old sequence and no origin.
+                let attachment = if (i % payloads.len() as u64) as usize == payloads.len() - 1 {
+                    Seq(AHEAD + i).to_attachment_from(bad_origin)
+                } else {
+                    Seq(i % 1000).to_attachment()
+                };
                 let _ = bad
                     .put(&k.joint_states, p.clone())
-                    .attachment(Seq(i % 1000).to_attachment())
+                    .attachment(attachment)
                     .wait();
                 if i.is_multiple_of(200) {
                     let _ = bad.put(&k.joint_states, huge.clone()).wait();
@@ -155,6 +169,7 @@ async fn main() {
     let good_thread = {
         let (good, k, sent, live) = (good.clone(), k.clone(), sent.clone(), live.clone());
         std::thread::spawn(move || {
+            let origin = Origin::of(&good);
             let target = wire::encode(&target([0.25, 0.0, -0.3])).unwrap();
             let state = wire::encode(&joint_state(&tests::ARM_JOINTS, &Q, &[0.0; 4])).unwrap();
             let start = Instant::now();
@@ -167,7 +182,7 @@ async fn main() {
                 sent[i].store(epoch.elapsed().as_nanos() as u64, Ordering::Relaxed);
                 let _ = good
                     .put(&k.joint_states, state.clone())
-                    .attachment(Seq(GOOD_START + i as u64).to_attachment())
+                    .attachment(Seq(GOOD_START + i as u64).to_attachment_from(origin))
                     .wait();
                 if i == 100 {
                     live.store(true, Ordering::Relaxed);
