@@ -1255,9 +1255,11 @@ mod secure {
             "transport/link/tls/root_ca_certificate",
             json(&path(&dir, "ca.pem")),
         );
+        // A client presents its certificate only with enable_mtls set too.
         let with_cert = |name: &str| {
             vec![
                 ca.clone(),
+                ("transport/link/tls/enable_mtls", "true".to_string()),
                 (
                     "transport/link/tls/connect_certificate",
                     json(&path(&dir, &format!("{name}.pem"))),
