@@ -13,8 +13,9 @@
 //! follows a newer one. DDS has no per-sample attachment, so commands carry no sequence: a
 //! lockstep simulator pairs them by time (see `sim_node::ros2_front`). States are pinned to one
 //! publisher (its DDS GID): another publisher's states are refused while the pinned one is
-//! fresh. Reload: the policy file is watched as over zenoh, read off the control path (no
-//! reload service: ROS 2 services would need a custom interface package).
+//! fresh and for `SOURCE_HANDOVER` (1 s) after. Reload: the policy file is watched as over
+//! zenoh, read off the control path (no reload service: ROS 2 services would need a custom
+//! interface package).
 
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -156,7 +157,9 @@ pub async fn run(
                         let mut sh = lock(&shared);
                         let timeout = sh.timeout();
                         let pinned = source.is_some_and(|(g, at)| {
-                            g != gid && received.saturating_duration_since(at) <= timeout
+                            g != gid
+                                && received.saturating_duration_since(at)
+                                    <= timeout.max(crate::zenoh_front::SOURCE_HANDOVER)
                         });
                         let result = if pinned {
                             Err(sh.on_foreign_state(&msg))

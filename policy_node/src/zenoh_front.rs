@@ -12,8 +12,10 @@
 //! States are pinned to one publisher, the [`Origin`] their attachment carries after the
 //! sequence (states without one count as one anonymous publisher): while the pinned publisher's
 //! last valid state is fresh, another publisher's states are refused (counted as
-//! `foreign_states`), whatever sequence numbers they carry; once it has gone stale, the next
-//! valid state's publisher is pinned (a restarted simulator takes over).
+//! `foreign_states`), whatever sequence numbers they carry, and for [`SOURCE_HANDOVER`] after
+//! that (a stall of the pinned publisher brings the safe output, not another publisher's
+//! states); after that the next valid state's publisher is pinned (a restarted simulator takes
+//! over).
 //!
 //! The watchdog runs in a task of its own and reads the timeout and period from the controller
 //! at every wake (a hot swap changes them). While the state is missing or stale it publishes the
@@ -50,6 +52,9 @@ pub const NO_STATE: u64 = u64::MAX;
 pub const MAX_STATE_BYTES: usize = 256 * 1024;
 /// The largest target payload read.
 pub const MAX_TARGET_BYTES: usize = 4 * 1024;
+/// How long the pinned publisher must have been silent (or its states invalid) before another
+/// publisher's states are taken: at least this, at least the state timeout.
+pub const SOURCE_HANDOVER: Duration = Duration::from_secs(1);
 /// Reload requests are served at most this often; others are answered "rate limited".
 pub const RELOAD_INTERVAL: Duration = Duration::from_secs(1);
 
@@ -148,7 +153,8 @@ fn on_state_sample(shared: &Mutex<Shared>, output: &Output, sample: &Sample) {
         let sh = &mut *sh;
         let timeout = sh.controller.timeout();
         let foreign = sh.source.is_some_and(|(pinned, at)| {
-            pinned != origin && received.saturating_duration_since(at) <= timeout
+            pinned != origin
+                && received.saturating_duration_since(at) <= timeout.max(SOURCE_HANDOVER)
         });
         let result = match decoded {
             Ok(msg) if foreign => Err(sh.controller.on_foreign_state(&msg)),

@@ -301,7 +301,8 @@ async fn a_huge_state_neither_stalls_the_watchdog_nor_grows_memory() {
 /// States from several publishers over zenoh: the soak showed a second publisher's
 /// valid-looking states answered, and a sequence number far ahead let a second publisher lock
 /// the first one out (its states were then "older"). States are pinned to the first
-/// publisher's origin while its states are fresh; once it stops, another one takes over.
+/// publisher's origin while its states are fresh; once it has been silent for
+/// `SOURCE_HANDOVER` (1 s), another one takes over.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_second_publisher_cannot_interleave_its_states() {
     let port = free_port();
