@@ -6,7 +6,7 @@
 //! One task takes states and targets (the select is biased so a target and a state that are
 //! both waiting are taken target first); the controller sits behind a mutex held only for an
 //! update, and commands are published after it is released. The watchdog is a task of its own,
-//! reading the timeout and period from the controller at every wake (a swap changes them), so a
+//! reading the timeout and period from the controller at every tick (a swap changes them), so a
 //! stream of states or a slow message cannot starve it: while the state is missing or stale it
 //! publishes the safe output once per control period. A policy command whose state went stale
 //! before it could go out is dropped (counted as `late_dropped`), and an older command never
@@ -85,13 +85,15 @@ impl Output {
 /// ([`SafeSchedule`]).
 async fn watchdog(shared: Arc<Mutex<Controller>>, output: Arc<Output>) -> anyhow::Result<()> {
     let mut schedule = SafeSchedule::new(&lock(&shared), Instant::now());
-    let mut wake = Instant::now();
+    let mut interval = schedule.interval();
     loop {
-        tokio::time::sleep_until(wake.into()).await;
+        interval.tick().await;
         let out = {
             let mut sh = lock(&shared);
-            let (command, next) = schedule.on_tick(&mut sh, Instant::now());
-            wake = next;
+            let (command, retick) = schedule.on_tick(&mut sh, Instant::now());
+            if retick {
+                interval = schedule.interval();
+            }
             command
         };
         if let Some(command) = out {

@@ -1,12 +1,8 @@
 //! The watchdog's schedule, once for both front ends: while the controller cannot run the
 //! policy (no state or target yet, or the last state is stale), the safe output goes out once per
 //! control period, the first one at once; a starting system gets one timeout to deliver its
-//! first state. The watchdog sleeps until the next moment something can be due (the last state
-//! going stale, the next period of safe output, the end of the start-up grace), so the first
-//! safe output follows the last valid state by the timeout (1.5 periods by default) plus the
-//! timer's granularity (1 ms), not by the timeout plus a polling tick; it never sleeps longer
-//! than a quarter of the timeout. Timeout and period are read from the controller at every
-//! wake, so a hot swap changes them.
+//! first state. Timeout and period are read from the controller at every tick, so a hot swap
+//! changes them (and the tick length, a quarter of the timeout).
 //!
 //! The front ends own the task, the lock and the publishing; [`SafeSchedule::on_tick`] is the
 //! decision, with the clock passed in so that it is tested without waiting.
@@ -33,42 +29,44 @@ impl SafeSchedule {
         }
     }
 
-    /// The longest the watchdog sleeps: a quarter of the timeout, at least 1 ms.
+    /// How often the watchdog looks: a quarter of the timeout, at least 1 ms.
     pub fn tick(&self) -> Duration {
         self.tick
     }
 
-    /// At a wake at `now`: the safe command to publish, if one is due, and when to wake next
-    /// (the front end sleeps until then, [`tokio::time::sleep_until`]).
+    /// A tokio interval at [`SafeSchedule::tick`] that delays rather than bursts after a stall.
+    pub fn interval(&self) -> tokio::time::Interval {
+        let mut interval = tokio::time::interval(self.tick);
+        interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        interval
+    }
+
+    /// At a tick at `now`: the safe command to publish, if one is due, and whether the tick
+    /// length changed (a swap changed the timeout; the caller makes a new
+    /// [`SafeSchedule::interval`]).
     pub fn on_tick(
         &mut self,
         controller: &mut Controller,
         now: Instant,
-    ) -> (Option<Command>, Instant) {
+    ) -> (Option<Command>, bool) {
         let timeout = controller.timeout();
         let period =
             Duration::try_from_secs_f64(controller.policy().meta().period).unwrap_or(timeout);
+        let retick = tick_for(timeout) != self.tick;
         self.tick = tick_for(timeout);
-        let poll = now + self.tick;
         if controller.check(now).is_none() {
             self.last_safe = None;
-            // Fresh until the timeout has passed (`check` is strict): wake just after that.
-            let stale = controller
-                .stale_at()
-                .map_or(poll, |t| t + Duration::from_micros(1));
-            return (None, stale.min(poll));
+            return (None, retick);
         }
-        let grace_end = self.started + timeout;
-        if now < grace_end {
-            return (None, grace_end.min(poll));
-        }
-        if let Some(t) = self.last_safe {
-            if now.saturating_duration_since(t) < period {
-                return (None, (t + period).min(poll));
-            }
+        let due = self
+            .last_safe
+            .is_none_or(|t| now.saturating_duration_since(t) >= period);
+        let starting = now.saturating_duration_since(self.started) < timeout;
+        if !due || starting {
+            return (None, retick);
         }
         self.last_safe = Some(now);
-        (Some(controller.command(now)), (now + period).min(poll))
+        (Some(controller.command(now)), retick)
     }
 }
 
@@ -162,11 +160,11 @@ mod tests {
         let mut s = SafeSchedule::new(&c, t0);
         c.swap_policy(small_policy_with_period(&["a", "b"], 4, 0.1))
             .unwrap();
-        // The timeout follows the new period (150 ms), the longest sleep a quarter of it.
-        let (cmd, wake) = s.on_tick(&mut c, t0 + 10 * MS);
+        // The timeout follows the new period (150 ms), the tick a quarter of it.
+        let (cmd, retick) = s.on_tick(&mut c, t0 + 10 * MS);
         assert!(cmd.is_none());
+        assert!(retick);
         assert_eq!(s.tick(), Duration::from_micros(37500));
-        assert_eq!(wake, t0 + 10 * MS + s.tick());
         let mut sent = vec![];
         for ms in (150..=500).step_by(10) {
             if s.on_tick(&mut c, t0 + ms * MS).0.is_some() {
@@ -174,38 +172,5 @@ mod tests {
             }
         }
         assert_eq!(sent, vec![150, 250, 350, 450]);
-    }
-
-    /// The margin of the first safe output: it used to wait for the next quarter-timeout tick
-    /// after the state went stale (over ROS 2, 39.6 ms after the last state against a bound of
-    /// two 20 ms periods). Now the watchdog wakes just after the deadline itself, wherever the
-    /// last state fell between two wakes.
-    #[test]
-    fn the_watchdog_wakes_at_the_stale_deadline_not_a_tick_later() {
-        let t0 = Instant::now();
-        for offset_us in [0u64, 1_000, 3_700, 7_499, 12_345] {
-            let mut c = controller();
-            let mut s = SafeSchedule::new(&c, t0);
-            c.on_target([0.2, 0.0, 0.1]).unwrap();
-            let at = t0 + 40 * MS + Duration::from_micros(offset_us);
-            c.on_state(&state(), at, Some(1)).unwrap();
-            assert_eq!(c.stale_at(), Some(at + 30 * MS));
-            // Follow the wakes the schedule asks for, as the front ends do.
-            let mut now = at;
-            let first_safe = loop {
-                let (cmd, wake) = s.on_tick(&mut c, now);
-                if let Some(cmd) = cmd {
-                    assert_eq!(cmd.safe, Some(SafeReason::StaleState));
-                    break now;
-                }
-                assert!(wake > now && wake <= now + s.tick(), "{offset_us} µs");
-                now = wake;
-            };
-            let delay = first_safe - at;
-            assert!(
-                delay > 30 * MS && delay <= 30 * MS + Duration::from_micros(1),
-                "{offset_us} µs: first safe output {delay:?} after the last state"
-            );
-        }
     }
 }
