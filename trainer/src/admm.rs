@@ -8,11 +8,18 @@
 //! 2. (5) the regression of `W` on `(X^R, U^R)` with the gains of `X^L` (`U_X^R ≈ U_X^L`),
 //!    warm-started from the previous `W`;
 //! 3. (6) per sample, `min_{x,u} ½‖π(x) − u‖² + ρ/2‖X^L − x + X^λ‖² + ρ/2‖U^L − u + U^λ‖²`;
-//! 4. (7) `X^λ += X^L − X^R`, `U^λ += U^L − U^R`.
+//! 4. (7) `X^λ += X^L − X^R`, `U^λ += U^L − U^R`; then ρ may change ([`RhoSchedule`]), the
+//!    scaled duals rescaled so that the unscaled multipliers `ρX^λ`, `ρU^λ` stay.
 //!
 //! All norms are in normalized units, each state coordinate and control divided by its standard
 //! deviation over the initial trajectories: the same units the regression loss uses, so that ρ is
-//! dimensionless and one ρ serves (4) and (6).
+//! dimensionless and one ρ serves (4) and (6). The control terms of (4) and (6) carry the same
+//! extra weight `control_scale`, as do the residuals.
+//!
+//! The gains taught in (5) are by default the task cost's at `X^L` ([`GainTargets`]): the
+//! feedback that is optimal for the task the policy is judged on. Those of problem (4) include
+//! the ADMM terms, which outweigh the task's effort term many times, and are far weaker (see
+//! `docs/decisions/admm-gains-and-rho.md`).
 
 use std::time::Instant;
 
@@ -24,7 +31,7 @@ use msgs::policy::Policy;
 use crate::model::Model;
 use crate::policy::{build_policy, feature_map};
 use crate::regression::{
-    fit, fit_normalization, Architecture, Dataset, FitOptions, LbfgsOptions, RawSample,
+    fit, fit_normalization, state_std, Architecture, Dataset, FitOptions, LbfgsOptions, RawSample,
 };
 use crate::task::{Task, Trial, H, T};
 use crate::train::solve_trials;
@@ -56,6 +63,55 @@ pub struct AdmmOptions {
     /// L-BFGS iterations of the first regression, and of each warm-started one.
     pub first_fit_iterations: usize,
     pub fit_iterations: usize,
+    /// Which gains the regression (5) is taught.
+    pub gains: GainTargets,
+    /// What replaces the task-cost gains of a trajectory whose task Hessian at `X^L` is not
+    /// positive definite.
+    pub gain_fallback: GainFallback,
+    /// How ρ changes between iterations.
+    pub rho_schedule: RhoSchedule,
+    /// The factor τ by which ρ changes (increasing schedule, residual balancing).
+    pub rho_factor: f64,
+    /// The largest ρ a schedule may reach.
+    pub rho_max: f64,
+    /// Residual balancing's μ: ρ changes when one residual exceeds μ times the other.
+    pub balance_mu: f64,
+}
+
+/// The gains `U_X` the regression (5) is taught.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum GainTargets {
+    /// The gains of the task cost alone at `X^L` (its exact Hessian there).
+    Task,
+    /// The gains of problem (4), ADMM terms included.
+    AdmmProblem,
+}
+
+/// The stand-in where the task cost's Hessian at `X^L` is not positive definite.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum GainFallback {
+    /// The trajectory's gains of the previous iteration.
+    Previous,
+    /// The gains of problem (4) at the same solution.
+    AdmmProblem,
+    /// The task Hessian plus the smallest multiple `τ·W²` of the ADMM terms' curvature (τ from
+    /// 1e-8 up by factors of 10) that makes it positive definite: a modified Cholesky
+    /// (Nocedal & Wright, algorithm 3.3) in the ADMM weights.
+    Shifted,
+}
+
+/// ρ between iterations.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RhoSchedule {
+    Fixed,
+    /// `ρ ← min(τρ, ρ_max)` after every iteration.
+    Increasing,
+    /// Residual balancing (Boyd et al. 2011, §3.4.1): `ρ ← τρ` when the primal residual exceeds
+    /// μ times the dual one, `ρ ← ρ/τ` in the opposite case.
+    Balanced,
 }
 
 impl Default for AdmmOptions {
@@ -72,6 +128,12 @@ impl Default for AdmmOptions {
             tolerance: 1e-3,
             first_fit_iterations: 1000,
             fit_iterations: 100,
+            gains: GainTargets::Task,
+            gain_fallback: GainFallback::Previous,
+            rho_schedule: RhoSchedule::Fixed,
+            rho_factor: 2.0,
+            rho_max: 1.0,
+            balance_mu: 10.0,
         }
     }
 }
@@ -84,8 +146,22 @@ pub struct IterationRecord {
     pub task_cost: f64,
     /// Mean reconstruction cost per trial, `Σ_t ½‖π(x^L_t) − u^L_t‖²` (normalized units).
     pub reconstruction_cost: f64,
-    /// `‖X^L − X^R‖ + ‖U^L − U^R‖` (normalized units, over all samples).
+    /// `√(‖X^L − X^R‖² + ‖U^L − U^R‖²)` in the weights of (4) (normalized units, the
+    /// controls times `control_scale`), over all samples: Boyd's `‖r‖₂`.
     pub primal_residual: f64,
+    /// `ρ·√(‖ΔX^R‖² + ‖ΔU^R‖²)`, the change of `(X^R, U^R)` in this iteration in the same
+    /// weights: Boyd's `‖s‖₂`.
+    pub dual_residual: f64,
+    /// ρ of this iteration's steps (4) and (6).
+    pub rho: f64,
+    /// Trajectories whose task Hessian at `X^L` was not positive definite (their gains came
+    /// from the fallback); 0 with `gains = admm-problem`.
+    pub gain_fallbacks: usize,
+    /// Mean over all samples of the first control's row `∂u₀/∂q` of the gains taught, of the
+    /// gains of problem (4), and of the task-cost gains (over the trajectories where they exist).
+    pub taught_gain_q0: Vec<f64>,
+    pub admm_problem_gain_q0: Vec<f64>,
+    pub task_gain_q0: Vec<f64>,
     /// Trajectory solves of this iteration that hit the iteration cap.
     pub unconverged: usize,
     /// The largest increase of one trial's task cost in this iteration.
@@ -135,19 +211,61 @@ pub fn dual_update(lambda: &mut [Vec<f64>], l: &[Vec<f64>], r: &[Vec<f64>]) {
 }
 
 /// Eq. (6) for one sample, in normalized units: minimizes
-/// `κ/2‖(π(x) − u)/σ_u‖² + ρ/2‖(c_x − x)/σ_x‖² + ρ/2‖(c_u − u)/σ_u‖²` over `(x, u)`, where
-/// `c_x = X^L + X^λ`, `c_u = U^L + U^λ`. For a fixed `x` the best `u` is
-/// `(κ π(x) + ρ c_u)/(κ + ρ)`; the remaining problem in `x` is solved by Levenberg–Marquardt
-/// with the network's Jacobian. Returns `(x, u)`.
+/// `κ/2‖(π̄(x) − u)/σ_u‖² + ρ/2‖(c_x − x)/σ_x‖² + ρ_u/2‖(c_u − u)/σ_u‖²`, `ρ_u = ρ·s²`
+/// (`s` the control scale, as in (4)), over `(x, u)`, where `c_x = X^L + X^λ`,
+/// `c_u = U^L + U^λ` and `π̄` is the policy clamped to its control limits, as it acts in a
+/// rollout. For a fixed `x` the best `u` is `(κ π̄(x) + ρ_u c_u)/(κ + ρ_u)`; the remaining
+/// problem in `x` is solved by Levenberg–Marquardt with the network's Jacobian (zero in the rows
+/// of a saturated control). Returns `(x, u)`.
 pub struct Reconstruction<'a> {
     pub policy: &'a Policy,
     pub rho: f64,
     pub kappa: f64,
+    pub control_scale: f64,
     pub sx: &'a [f64],
     pub su: &'a [f64],
 }
 
+/// `π̄(x)`, the policy's control clamped to its limits; with `jac`, its Jacobian, the rows of
+/// saturated controls zero.
+fn clamped_control(
+    ev: &mut msgs::policy::Evaluator<&Policy>,
+    n: usize,
+    x: &[f64],
+    target: &[f64; 3],
+    pi: &mut [f64],
+    jac: Option<&mut [f64]>,
+    clamp: bool,
+) -> bool {
+    let ok = match jac {
+        Some(jac) => {
+            if ev
+                .control_and_jacobian(&x[..n], &x[n..], target, pi, jac)
+                .is_err()
+            {
+                return false;
+            }
+            let limits = &ev.policy().meta().control_limits;
+            for i in 0..n {
+                if clamp && pi[i].abs() > limits[i] {
+                    jac[i * 2 * n..(i + 1) * 2 * n].fill(0.0);
+                }
+            }
+            true
+        }
+        None => ev.control(&x[..n], &x[n..], target, pi).is_ok(),
+    };
+    if clamp {
+        ev.clamp(pi);
+    }
+    ok
+}
+
 impl Reconstruction<'_> {
+    fn rho_u(&self) -> f64 {
+        self.rho * self.control_scale * self.control_scale
+    }
+
     /// The objective of eq. (6) at `(x, u)`.
     pub fn objective(
         &self,
@@ -160,13 +278,13 @@ impl Reconstruction<'_> {
         let n = self.su.len();
         let mut ev = self.policy.evaluator();
         let mut pi = vec![0.0; n];
-        if ev.control(&x[..n], &x[n..], target, &mut pi).is_err() {
+        if !clamped_control(&mut ev, n, x, target, &mut pi, None, true) {
             return f64::INFINITY;
         }
         let mut f = 0.0;
         for i in 0..n {
             f += 0.5 * self.kappa * ((pi[i] - u[i]) / self.su[i]).powi(2)
-                + 0.5 * self.rho * ((cu[i] - u[i]) / self.su[i]).powi(2);
+                + 0.5 * self.rho_u() * ((cu[i] - u[i]) / self.su[i]).powi(2);
         }
         for k in 0..2 * n {
             f += 0.5 * self.rho * ((cx[k] - x[k]) / self.sx[k]).powi(2);
@@ -174,23 +292,58 @@ impl Reconstruction<'_> {
         f
     }
 
-    /// Minimizes eq. (6) from `x = c_x`.
+    /// Minimizes eq. (6). The clamp makes the objective flat wherever the policy saturates, so
+    /// a descent from the centre `c_x` can stop on such a plateau; the descent is also run on
+    /// the smooth, unclamped objective and continued on the clamped one from there, and the
+    /// better of the two ends is returned.
     pub fn solve(&self, target: &[f64; 3], cx: &[f64], cu: &[f64]) -> (Vec<f64>, Vec<f64>) {
         let n = self.su.len();
+        let direct = self.descend(target, cx, cu, cx, true);
+        let smooth = self.descend(target, cx, cu, cx, false);
+        let polished = self.descend(target, cx, cu, &smooth.0, true);
+        let (x, _) = if polished.1 < direct.1 {
+            polished
+        } else {
+            direct
+        };
+        let mut ev = self.policy.evaluator();
+        let mut pi = vec![0.0; n];
+        if !clamped_control(&mut ev, n, &x, target, &mut pi, None, true) {
+            return (cx.to_vec(), cu.to_vec());
+        }
+        let (kappa, rho_u) = (self.kappa, self.rho_u());
+        let u = (0..n)
+            .map(|i| (kappa * pi[i] + rho_u * cu[i]) / (kappa + rho_u))
+            .collect();
+        (x, u)
+    }
+
+    /// Levenberg–Marquardt on the reduced objective of (6) in `x` from `x0`, with the policy
+    /// clamped or not. Returns the end point and its reduced objective.
+    fn descend(
+        &self,
+        target: &[f64; 3],
+        cx: &[f64],
+        cu: &[f64],
+        x0: &[f64],
+        clamp: bool,
+    ) -> (Vec<f64>, f64) {
+        let n = self.su.len();
         let d = 2 * n;
-        let rho = self.rho;
+        let rho_u = self.rho_u();
         let kappa = self.kappa;
-        let k = (kappa * rho / (kappa + rho)).sqrt();
-        let sr = rho.sqrt();
+        let k = (kappa * rho_u / (kappa + rho_u)).sqrt();
+        let sr = self.rho.sqrt();
         let mut ev = self.policy.evaluator();
         let mut pi = vec![0.0; n];
         let mut jac = vec![0.0; n * d];
-        // Reduced objective ψ(x) = ½‖k(π(x) − c_u)/σ_u‖² + ½‖√ρ (x − c_x)/σ_x‖², k² = κρ/(κ+ρ).
+        // Reduced objective ψ(x) = ½‖k(π̄(x) − c_u)/σ_u‖² + ½‖√ρ (x − c_x)/σ_x‖²,
+        // k² = κρ_u/(κ+ρ_u).
         let psi = |ev: &mut msgs::policy::Evaluator<&msgs::policy::Policy>,
                    x: &[f64],
                    pi: &mut [f64]|
          -> f64 {
-            if ev.control(&x[..n], &x[n..], target, pi).is_err() {
+            if !clamped_control(ev, n, x, target, pi, None, clamp) {
                 return f64::INFINITY;
             }
             let a: f64 = (0..n)
@@ -201,7 +354,7 @@ impl Reconstruction<'_> {
                 .sum();
             0.5 * (a + b)
         };
-        let mut x = cx.to_vec();
+        let mut x = x0.to_vec();
         let mut f = psi(&mut ev, &x, &mut pi);
         let mut mu = 1e-6;
         // Gauss–Newton converges only linearly where π cannot reach the centre (a large
@@ -209,10 +362,7 @@ impl Reconstruction<'_> {
         // iterations to become stationary (30, the first cap, left gradients of 0.1; see the
         // eq. 6 test in tests/admm.rs). The loop ends as soon as the decrease stalls.
         for _ in 0..1000 {
-            if ev
-                .control_and_jacobian(&x[..n], &x[n..], target, &mut pi, &mut jac)
-                .is_err()
-            {
+            if !clamped_control(&mut ev, n, &x, target, &mut pi, Some(&mut jac), clamp) {
                 break;
             }
             // Normal equations of the two residual blocks, in x's own units.
@@ -260,13 +410,27 @@ impl Reconstruction<'_> {
                 break;
             }
         }
-        if ev.control(&x[..n], &x[n..], target, &mut pi).is_err() {
-            return (cx.to_vec(), cu.to_vec());
+        if clamp {
+            (x, f)
+        } else {
+            // The unclamped end's value, measured clamped.
+            let mut ev = self.policy.evaluator();
+            let fc = {
+                let mut pi = vec![0.0; n];
+                if clamped_control(&mut ev, n, &x, target, &mut pi, None, true) {
+                    let a: f64 = (0..n)
+                        .map(|i| (k * (pi[i] - cu[i]) / self.su[i]).powi(2))
+                        .sum();
+                    let b: f64 = (0..d)
+                        .map(|j| (sr * (x[j] - cx[j]) / self.sx[j]).powi(2))
+                        .sum();
+                    0.5 * (a + b)
+                } else {
+                    f64::INFINITY
+                }
+            };
+            (x, fc)
         }
-        let u = (0..n)
-            .map(|i| (kappa * pi[i] + rho * cu[i]) / (kappa + rho))
-            .collect();
-        (x, u)
     }
 }
 
@@ -331,6 +495,123 @@ struct Solved {
     gains: Gains,
     cost: f64,
     converged: bool,
+    /// The task Hessian at `X^L` was not positive definite.
+    fell_back: bool,
+    /// Row `∂u₀/∂q` summed over the steps: of problem (4)'s gains, and of the task's (if any).
+    admm_q0: Vec<f64>,
+    task_q0: Option<Vec<f64>>,
+}
+
+/// `Σ_t K_t[0][..n]`.
+fn sum_q0(g: &Gains, n: usize) -> Vec<f64> {
+    let mut out = vec![0.0; n];
+    for k in g {
+        for (o, v) in out.iter_mut().zip(&k[0][..n]) {
+            *o += v;
+        }
+    }
+    out
+}
+
+/// The gains the regression (5) is taught for one solved trajectory problem `p` (eq. 4) of
+/// state `s`, with the figures of [`IterationRecord`]: `(gains, fell back, Σ∂u₀/∂q of (4)'s
+/// gains, of the task's)`.
+pub fn gain_targets(
+    task: &Task,
+    s: &TrialState,
+    p: &Problem<'_, crate::model::Chain>,
+    sol: &crate::trajopt::Solution,
+    opts: &AdmmOptions,
+) -> anyhow::Result<(Gains, bool, Vec<f64>, Option<Vec<f64>>)> {
+    let n = task.model.dof();
+    let admm = feedback_gains(p, sol)?;
+    let plain = Problem::for_trial(&task.model, &s.trial, task.weights, H, T);
+    let task_gains = feedback_gains(&plain, sol).ok();
+    let (admm_q0, task_q0) = (sum_q0(&admm, n), task_gains.as_ref().map(|g| sum_q0(g, n)));
+    let (gains, fell_back) = match (opts.gains, task_gains) {
+        (GainTargets::AdmmProblem, _) => (admm, false),
+        (GainTargets::Task, Some(g)) => (g, false),
+        (GainTargets::Task, None) => {
+            let g = match opts.gain_fallback {
+                GainFallback::Previous => s.gains.clone(),
+                GainFallback::AdmmProblem => admm,
+                GainFallback::Shifted => shifted_gains(task, s, sol, p).unwrap_or(admm),
+            };
+            (g, true)
+        }
+    };
+    Ok((gains, fell_back, admm_q0, task_q0))
+}
+
+/// The task-cost gains at `sol` with the Hessian shifted by the smallest `τ·(ADMM terms'
+/// curvature)` in 1e-8, 1e-7, … up to the ρ of `p` that makes it positive definite. The ADMM
+/// terms are centred on the solution itself, so they add curvature and nothing else.
+fn shifted_gains(
+    task: &Task,
+    s: &TrialState,
+    sol: &crate::trajopt::Solution,
+    p: &Problem<'_, crate::model::Chain>,
+) -> Option<Gains> {
+    let ad = p.admm.as_ref()?;
+    let mut tau = 1e-8;
+    while tau < ad.rho {
+        let mut shifted = Problem::for_trial(&task.model, &s.trial, task.weights, H, T);
+        shifted.admm = Some(AdmmTerms {
+            rho: tau,
+            x_weight: ad.x_weight.clone(),
+            u_weight: ad.u_weight.clone(),
+            x_ref: sol.states.clone(),
+            u_ref: sol.controls.clone(),
+        });
+        if let Ok(g) = feedback_gains(&shifted, sol) {
+            return Some(g);
+        }
+        tau *= 10.0;
+    }
+    None
+}
+
+/// The dataset of the regression (5): inputs `X^R`, targets `U^R`, the gains of `X^L`, in
+/// units of `norm` and of the state deviations `state_std`, both fixed over the run (the
+/// initial trajectories'), so that the loss's weighting does not drift as `X^R` moves.
+pub fn regression_dataset(
+    states: &[TrialState],
+    fmap: &msgs::policy::FeatureMap,
+    norm: &msgs::policy::Normalization,
+    state_std: &[f64],
+) -> Dataset {
+    Dataset::build_with_state_std(&reconstruction_samples(states), fmap, norm, state_std)
+}
+
+/// `√(Σ ‖W_x(X^L − X^R)‖² + ‖W_u(U^L − U^R)‖²)` over the trials: the primal residual in the
+/// weights of (4) ([`admm_weights`]).
+pub fn primal_residual(states: &[TrialState], x_weight: &[f64], u_weight: &[f64]) -> f64 {
+    states
+        .iter()
+        .map(|s| weighted_sq(&s.xl, &s.xr, x_weight) + weighted_sq(&s.ul, &s.ur, u_weight))
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// `ρ` after an iteration with primal and dual residuals `r`, `s`.
+pub fn next_rho(opts: &AdmmOptions, rho: f64, r: f64, s: f64) -> f64 {
+    let tau = opts.rho_factor;
+    match opts.rho_schedule {
+        RhoSchedule::Fixed => rho,
+        RhoSchedule::Increasing => (rho * tau).min(opts.rho_max),
+        RhoSchedule::Balanced if r > opts.balance_mu * s => (rho * tau).min(opts.rho_max),
+        RhoSchedule::Balanced if s > opts.balance_mu * r => rho / tau,
+        RhoSchedule::Balanced => rho,
+    }
+}
+
+/// Rescales the scaled duals for a change of ρ from `old` to `new`: the multipliers
+/// `y = ρλ` stay, so `λ ← λ·old/new` (Boyd et al. 2011, §3.4.1).
+pub fn rescale_duals(s: &mut TrialState, old: f64, new: f64) {
+    let f = old / new;
+    for row in s.lx.iter_mut().chain(s.lu.iter_mut()) {
+        row.iter_mut().for_each(|x| *x *= f);
+    }
 }
 
 /// Samples from the trials' states: inputs `X^R`, targets `U^R`, gains of `X^L`.
@@ -377,11 +658,46 @@ fn sq_norm(a: &[Vec<f64>], scale: &[f64]) -> f64 {
         .sum()
 }
 
+/// `Σ ‖(a − b)·w‖²` over rows.
+fn weighted_sq(a: &[Vec<f64>], b: &[Vec<f64>], w: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| {
+            x.iter()
+                .zip(y)
+                .zip(w)
+                .map(|((p, q), w)| ((p - q) * w).powi(2))
+                .sum::<f64>()
+        })
+        .sum()
+}
+
+/// What [`train_admm_observed`] shows its observer.
+pub enum Progress<'a> {
+    /// The first regression, on the plain optima: the Regression+Gains policy.
+    FirstFit(&'a Policy),
+    /// An iteration, and the network after its regression (5).
+    Iteration(&'a IterationRecord, &'a Policy),
+}
+
 /// Trains a policy by ADMM. `progress` is called after every iteration.
 pub fn train_admm(
     task: &Task,
     opts: &AdmmOptions,
     mut progress: impl FnMut(&IterationRecord),
+) -> anyhow::Result<(Policy, AdmmReport)> {
+    train_admm_observed(task, opts, |p| {
+        if let Progress::Iteration(r, _) = p {
+            progress(r)
+        }
+    })
+}
+
+/// [`train_admm`], showing `observe` every network on the way.
+pub fn train_admm_observed(
+    task: &Task,
+    opts: &AdmmOptions,
+    mut observe: impl FnMut(Progress<'_>),
 ) -> anyhow::Result<(Policy, AdmmReport)> {
     crate::train::check_network_options(opts.trials, &opts.hidden, opts.alpha)?;
     anyhow::ensure!(
@@ -395,6 +711,18 @@ pub fn train_admm(
     anyhow::ensure!(
         opts.rho.is_finite() && opts.rho > 0.0,
         "ρ must be positive and finite"
+    );
+    anyhow::ensure!(
+        opts.rho_factor.is_finite() && opts.rho_factor >= 1.0,
+        "the ρ factor must be finite and ≥ 1"
+    );
+    anyhow::ensure!(
+        opts.rho_max.is_finite() && opts.rho_max >= opts.rho,
+        "ρ_max must be finite and ≥ ρ"
+    );
+    anyhow::ensure!(
+        opts.balance_mu.is_finite() && opts.balance_mu >= 1.0,
+        "μ of residual balancing must be finite and ≥ 1"
     );
     let start = Instant::now();
     let n = task.model.dof();
@@ -421,13 +749,14 @@ pub fn train_admm(
         .collect();
     let fmap = feature_map(task);
     let raw = reconstruction_samples(&states);
+    // Every scale of the run comes from the initial trajectories and stays.
     let norm = fit_normalization(&raw, &fmap);
-    let sx = Dataset::build(&raw, &fmap, &norm).state_std;
+    let sx = state_std(&raw);
     let su = norm.output_std.clone();
     let arch = Architecture::new(fmap.width(), &opts.hidden, n);
     let mut params = arch.initial_parameters(opts.seed);
     let fit_with = |params: &mut Vec<f64>, states: &[TrialState], iterations: usize| {
-        let data = Dataset::build(&reconstruction_samples(states), &fmap, &norm);
+        let data = regression_dataset(states, &fmap, &norm, &sx);
         let fo = FitOptions {
             alpha: opts.alpha,
             lbfgs: LbfgsOptions {
@@ -443,6 +772,10 @@ pub fn train_admm(
             "alpha": opts.alpha, "rho": opts.rho, "kappa": opts.kappa, "control_scale": opts.control_scale,
             "hidden": opts.hidden, "iterations": opts.iterations,
             "tolerance": opts.tolerance, "h": H, "horizon": T, "weights": task.weights,
+            "first_fit_iterations": opts.first_fit_iterations, "fit_iterations": opts.fit_iterations,
+            "gains": opts.gains, "gain_fallback": opts.gain_fallback,
+            "rho_schedule": opts.rho_schedule, "rho_factor": opts.rho_factor,
+            "rho_max": opts.rho_max, "balance_mu": opts.balance_mu,
         }),
         trials: opts.trials,
         samples: opts.trials * T,
@@ -453,52 +786,79 @@ pub fn train_admm(
     let t0 = Instant::now();
     fit_with(&mut params, &states, opts.first_fit_iterations);
     let first_regression_seconds = t0.elapsed().as_secs_f64();
+    observe(Progress::FirstFit(&build_policy(
+        task,
+        &arch,
+        &params,
+        norm.clone(),
+        provenance(&[]),
+    )?));
     let mut records = Vec::new();
     let mut converged = false;
     let (x_weight, u_weight) = admm_weights(&sx, &su, opts.control_scale);
+    let mut rho = opts.rho;
     for iteration in 1..=opts.iterations {
         // Line 4, eq. (4): the trajectory problems, warm-started.
         let t0 = Instant::now();
         let updated: Vec<anyhow::Result<Solved>> = states
             .par_iter()
             .map(|s| {
-                let p = trajectory_problem(task, s, opts.rho, &x_weight, &u_weight);
+                let p = trajectory_problem(task, s, rho, &x_weight, &u_weight);
                 let sol = solve(&p, Some(&s.q[1..]), &SolverOptions::default())?;
-                // The gains of problem (4) itself, ADMM terms included (`U_X^L` of the paper).
-                // Gains of the task cost alone at X^L were tried: the arm policy came out worse
-                // (expected cost 0.073 against 0.062).
-                let g = feedback_gains(&p, &sol)?;
+                let (gains, fell_back, admm_q0, task_q0) = gain_targets(task, s, &p, &sol, opts)?;
                 Ok(Solved {
                     xl: sol.states,
                     ul: sol.controls,
                     q: sol.q,
-                    gains: g,
+                    gains,
                     cost: sol.cost,
                     converged: sol.converged,
+                    fell_back,
+                    admm_q0,
+                    task_q0,
                 })
             })
             .collect();
         let (mut change_num, mut change_den) = (0.0, 0.0);
         let (mut unconverged, mut worst_cost_increase) = (0, f64::NEG_INFINITY);
+        let mut gain_fallbacks = 0;
+        let (mut admm_q0, mut task_q0, mut task_count) = (vec![0.0; n], vec![0.0; n], 0);
         for (s, r) in states.iter_mut().zip(updated) {
-            let Solved {
-                xl,
-                ul,
-                q,
-                gains: g,
-                cost,
-                converged,
-            } = r?;
-            unconverged += usize::from(!converged);
-            worst_cost_increase = worst_cost_increase.max(cost - s.cost);
-            change_num += norm2(&xl, &s.xl, &sx) + norm2(&ul, &s.ul, &su);
-            change_den += sq_norm(&xl, &sx) + sq_norm(&ul, &su);
-            s.xl = xl;
-            s.ul = ul;
-            s.q = q;
-            s.gains = g;
-            s.cost = cost;
+            let r = r?;
+            unconverged += usize::from(!r.converged);
+            gain_fallbacks += usize::from(r.fell_back && opts.gains == GainTargets::Task);
+            worst_cost_increase = worst_cost_increase.max(r.cost - s.cost);
+            change_num += norm2(&r.xl, &s.xl, &sx) + norm2(&r.ul, &s.ul, &su);
+            change_den += sq_norm(&r.xl, &sx) + sq_norm(&r.ul, &su);
+            for i in 0..n {
+                admm_q0[i] += r.admm_q0[i];
+            }
+            if let Some(t) = &r.task_q0 {
+                task_count += 1;
+                for i in 0..n {
+                    task_q0[i] += t[i];
+                }
+            }
+            s.xl = r.xl;
+            s.ul = r.ul;
+            s.q = r.q;
+            s.gains = r.gains;
+            s.cost = r.cost;
         }
+        let samples = (states.len() * T) as f64;
+        let taught_gain_q0: Vec<f64> = states
+            .iter()
+            .map(|s| sum_q0(&s.gains, n))
+            .fold(vec![0.0; n], |a, b| {
+                a.iter().zip(&b).map(|(x, y)| x + y).collect()
+            })
+            .iter()
+            .map(|x| x / samples)
+            .collect();
+        admm_q0.iter_mut().for_each(|x| *x /= samples);
+        task_q0
+            .iter_mut()
+            .for_each(|x| *x /= (task_count.max(1) * T) as f64);
         let trajectory_seconds = t0.elapsed().as_secs_f64();
         // Line 5, eq. (5): the regression on X^R, U^R, warm-started.
         let t0 = Instant::now();
@@ -513,8 +873,9 @@ pub fn train_admm(
             .collect();
         let rec = Reconstruction {
             policy: &policy,
-            rho: opts.rho,
+            rho,
             kappa: opts.kappa,
+            control_scale: opts.control_scale,
             sx: &sx,
             su: &su,
         };
@@ -522,20 +883,22 @@ pub fn train_admm(
             .par_iter_mut()
             .for_each(|s| reconstruct_trial(&rec, s));
         let reconstruction_seconds = t0.elapsed().as_secs_f64();
-        let (mut rchange_num, mut rchange_den) = (0.0, 0.0);
+        let (mut rchange_num, mut rchange_den, mut dual) = (0.0, 0.0, 0.0);
         for (s, (xr, ur)) in states.iter().zip(&previous_r) {
             rchange_num += norm2(&s.xr, xr, &sx) + norm2(&s.ur, ur, &su);
             rchange_den += sq_norm(xr, &sx) + sq_norm(ur, &su);
+            dual += weighted_sq(&s.xr, xr, &x_weight) + weighted_sq(&s.ur, ur, &u_weight);
         }
+        let dual_residual = rho * dual.sqrt();
+        let primal_residual = primal_residual(&states, &x_weight, &u_weight);
         // Line 7, eq. (7): the dual update, and the figures of this iteration.
-        let mut primal = 0.0;
         let mut reconstruction_cost = 0.0;
         let mut ev = policy.evaluator();
         let mut pi = vec![0.0; n];
         for s in states.iter_mut() {
-            primal += norm2(&s.xl, &s.xr, &sx) + norm2(&s.ul, &s.ur, &su);
             for t in 0..T {
                 ev.control(&s.xl[t][..n], &s.xl[t][n..], &s.trial.target, &mut pi)?;
+                ev.clamp(&mut pi);
                 reconstruction_cost += (0..n)
                     .map(|i| 0.5 * ((pi[i] - s.ul[t][i]) / su[i]).powi(2))
                     .sum::<f64>();
@@ -552,7 +915,13 @@ pub fn train_admm(
             iteration,
             task_cost: states.iter().map(|s| s.cost).sum::<f64>() / k,
             reconstruction_cost: reconstruction_cost / k,
-            primal_residual: primal.sqrt(),
+            primal_residual,
+            dual_residual,
+            rho,
+            gain_fallbacks,
+            taught_gain_q0,
+            admm_problem_gain_q0: admm_q0,
+            task_gain_q0: task_q0,
             unconverged,
             worst_cost_increase,
             change,
@@ -565,15 +934,26 @@ pub fn train_admm(
             task_cost = record.task_cost,
             reconstruction_cost = record.reconstruction_cost,
             primal_residual = record.primal_residual,
+            dual_residual = record.dual_residual,
+            rho = record.rho,
             change = record.change,
             unconverged = record.unconverged,
+            gain_fallbacks = record.gain_fallbacks,
             "ADMM iteration"
         );
-        progress(&record);
+        observe(Progress::Iteration(&record, &policy));
         records.push(record);
         if change < opts.tolerance {
             converged = true;
             break;
+        }
+        // ρ for the next iteration; the scaled duals follow it.
+        let new_rho = next_rho(opts, rho, primal_residual, dual_residual);
+        if new_rho != rho {
+            for s in states.iter_mut() {
+                rescale_duals(s, rho, new_rho);
+            }
+            rho = new_rho;
         }
     }
     let policy = build_policy(task, &arch, &params, norm, provenance(&records))?;

@@ -5,27 +5,32 @@
 //! taken from `admm.rs`: eq. (6) as `eq6` below, the terms of eq. (4) as `eq4_terms`, each with
 //! `X^L`, `X^R` and `X^λ` kept apart so that a sign or an index slip in the wiring shows. In
 //! this implementation every norm is in normalized units (each coordinate divided by its
-//! standard deviation σ) and the reconstruction cost is weighted by κ, the weight of R against L
-//! in the joint objective (3); the references carry both.
+//! standard deviation σ), the control terms of (4) and (6) both carry the control scale `s`,
+//! the policy in (6) is clamped to its limits as in a rollout, and the reconstruction cost is
+//! weighted by κ, the weight of R against L in the joint objective (3); the references carry
+//! all of these.
 
 // The references index X^L_t, X^R_t, X^λ_t side by side, as the formulas do.
 #![allow(clippy::needless_range_loop)]
 
 use msgs::policy::Policy;
 use trainer::admm::{
-    admm_weights, dual_update, reconstruct_trial, train_admm, trajectory_problem, AdmmOptions,
-    Reconstruction, TrialState,
+    admm_weights, dual_update, gain_targets, next_rho, primal_residual, reconstruct_trial,
+    regression_dataset, rescale_duals, train_admm, trajectory_problem, AdmmOptions, GainTargets,
+    Reconstruction, RhoSchedule, TrialState,
 };
 use trainer::task::{Task, TaskKind, H, T};
 use trainer::train::{train, Method, TrainOptions};
 use trainer::trajopt::{feedback_gains, solve, Problem, SolverOptions};
 
 /// Eq. (6) for one sample, from the paper:
-/// `κ/2‖(π(x) − u)/σ_u‖² + ρ/2‖(X^L_t − x + X^λ_t)/σ_x‖² + ρ/2‖(U^L_t − u + U^λ_t)/σ_u‖²`.
+/// `κ/2‖(π̄(x) − u)/σ_u‖² + ρ/2‖(X^L_t − x + X^λ_t)/σ_x‖² + ρ/2‖s(U^L_t − u + U^λ_t)/σ_u‖²`,
+/// `π̄` the policy clamped to its limits, `s` the control scale of (4).
 struct Eq6<'a> {
     policy: &'a Policy,
     rho: f64,
     kappa: f64,
+    control_scale: f64,
     sx: &'a [f64],
     su: &'a [f64],
     target: [f64; 3],
@@ -43,10 +48,13 @@ impl Eq6<'_> {
             .evaluator()
             .control(&x[..n], &x[n..], &self.target, &mut pi)
             .unwrap();
+        let limits = &self.policy.meta().control_limits;
         let mut f = 0.0;
         for i in 0..n {
-            f += 0.5 * self.kappa * ((pi[i] - u[i]) / self.su[i]).powi(2);
-            f += 0.5 * self.rho * ((self.ul[i] - u[i] + self.lu[i]) / self.su[i]).powi(2);
+            let pi = pi[i].clamp(-limits[i], limits[i]);
+            let s = self.control_scale;
+            f += 0.5 * self.kappa * ((pi - u[i]) / self.su[i]).powi(2);
+            f += 0.5 * self.rho * (s * (self.ul[i] - u[i] + self.lu[i]) / self.su[i]).powi(2);
         }
         for k in 0..2 * n {
             f += 0.5 * self.rho * ((self.xl[k] - x[k] + self.lx[k]) / self.sx[k]).powi(2);
@@ -181,6 +189,19 @@ fn trajectory_step_adds_the_terms_of_eq_4() {
 
 #[test]
 fn reconstruction_step_minimizes_eq_6_at_every_sample() {
+    // Control scale 1, as the defaults.
+    reconstruction_minimizes_eq_6(1.0);
+}
+
+#[test]
+fn reconstruction_step_weighs_controls_by_the_control_scale_of_eq_4() {
+    // The control term of (6) carries the same scale as that of (4): one scaled dual, one
+    // penalty. (Before, (6) ignored the scale: with s = 0.4 its u was the s = 1 answer, and this
+    // reference's gradient at it was far from zero.)
+    reconstruction_minimizes_eq_6(0.4);
+}
+
+fn reconstruction_minimizes_eq_6(control_scale: f64) {
     let task = Task::new(TaskKind::Nlink { links: 2 }).unwrap();
     let policy = small_policy(&task);
     let mut s = made_up_state(&task);
@@ -191,6 +212,7 @@ fn reconstruction_step_minimizes_eq_6_at_every_sample() {
         policy: &policy,
         rho,
         kappa,
+        control_scale,
         sx: &sx,
         su: &su,
     };
@@ -201,11 +223,13 @@ fn reconstruction_step_minimizes_eq_6_at_every_sample() {
         (&before.xl, &before.ul, &before.lx, &before.lu)
     );
     let (mut worst, mut start): (f64, f64) = (0.0, 0.0);
+    let mut saturated = 0;
     for t in 0..T {
         let eq6 = Eq6 {
             policy: &policy,
             rho,
             kappa,
+            control_scale,
             sx: &sx,
             su: &su,
             target: s.trial.target,
@@ -214,8 +238,20 @@ fn reconstruction_step_minimizes_eq_6_at_every_sample() {
             ul: &s.ul[t],
             lu: &s.lu[t],
         };
-        let g = eq6.scaled_gradient(&s.xr[t], &s.ur[t]);
-        worst = worst.max(g.iter().fold(0.0, |m: f64, x| m.max(x.abs())));
+        // Where the clamp is active the objective has a kink (the minimum may sit on it), and
+        // a difference quotient is no gradient: those samples get the minimum check only.
+        let mut raw = [0.0; 2];
+        policy
+            .evaluator()
+            .control(&s.xr[t][..2], &s.xr[t][2..], &s.trial.target, &mut raw)
+            .unwrap();
+        let limits = &policy.meta().control_limits;
+        let near_kink = (0..2).any(|i| raw[i].abs() > limits[i] * (1.0 - 1e-3));
+        saturated += usize::from(near_kink);
+        if !near_kink {
+            let g = eq6.scaled_gradient(&s.xr[t], &s.ur[t]);
+            worst = worst.max(g.iter().fold(0.0, |m: f64, x| m.max(x.abs())));
+        }
         // For scale: the gradient at the centre, where the solver starts.
         let cx: Vec<f64> = (0..4).map(|k| s.xl[t][k] + s.lx[t][k]).collect();
         let cu: Vec<f64> = (0..2).map(|i| s.ul[t][i] + s.lu[t][i]).collect();
@@ -232,8 +268,9 @@ fn reconstruction_step_minimizes_eq_6_at_every_sample() {
     }
     println!(
         "eq. (6): largest scaled gradient at the reconstruction {worst:.2e}, at the centres \
-         {start:.2e}"
+         {start:.2e}; {saturated} of {T} samples at a saturated control"
     );
+    assert!(saturated < T / 2, "too few smooth samples: {saturated}");
     // (With the solver capped at 30 Levenberg–Marquardt iterations, as it first was, sample 14
     // was left at a gradient of 0.11; at 200, of 3.7e-3.)
     assert!(
@@ -275,11 +312,12 @@ fn reconstruction_step_matches_brute_force_minimization() {
     let (sx, su) = ([0.8, 1.7], [8.0]);
     // X^L, X^λ, U^L, U^λ of one sample; the solver is given the centres X^L + X^λ, U^L + U^λ.
     let (xl, lx, ul, lu) = ([0.5, -0.6], [-0.1, -0.3], [0.35], [-0.15]);
-    for (rho, kappa) in [(0.2, 1.0), (1.0, 1.0), (0.01, 1e-3)] {
+    for (rho, kappa, control_scale) in [(0.2, 1.0, 1.0), (1.0, 1.0, 0.5), (0.01, 1e-3, 1.0)] {
         let rec = Reconstruction {
             policy: &policy,
             rho,
             kappa,
+            control_scale,
             sx: &sx,
             su: &su,
         };
@@ -291,6 +329,7 @@ fn reconstruction_step_matches_brute_force_minimization() {
             policy: &policy,
             rho,
             kappa,
+            control_scale,
             sx: &sx,
             su: &su,
             target,
@@ -367,6 +406,12 @@ fn primal_residual_shrinks_over_the_iterations() {
         tolerance: 0.0,
         first_fit_iterations: 150,
         fit_iterations: 60,
+        // The mechanics of ADMM with the gains of (4): with the task-cost gains (the default)
+        // this 8-unit network cannot follow the stiffer targets and the residual does not
+        // shrink within six iterations (measured 0.86, 0.76, 0.78, 0.85, 1.25, 0.86; on the arm
+        // it falls 10.0 → 1.8 in ten, docs/decisions/admm-gains-and-rho.md).
+        gains: GainTargets::AdmmProblem,
+        ..AdmmOptions::default()
     };
     let (policy, report) = train_admm(&task, &opts, |_| {}).unwrap();
     let r: Vec<f64> = report
@@ -387,4 +432,261 @@ fn primal_residual_shrinks_over_the_iterations() {
         .collect();
     assert_eq!(r, r2);
     assert_eq!(policy.layers(), again.layers());
+}
+
+#[test]
+fn reconstruction_uses_the_clamped_policy_as_rollouts_do() {
+    // A policy whose first output is far beyond its control limit everywhere near the sample:
+    // clamped, it is the limit, flat, so (6) puts x at its centre and u at
+    // (κ·limit + ρ_u c_u)/(κ + ρ_u) exactly. (Before, (6) used the unclamped π: u came out
+    // (κ·π + ρ_u c_u)/(κ + ρ_u), beyond what the policy can ever command.)
+    let task = Task::new(TaskKind::Nlink { links: 1 }).unwrap();
+    let trained = small_policy(&task);
+    let limit = trained.meta().control_limits[0];
+    let mut layers = trained.layers().to_vec();
+    let last = layers.last_mut().unwrap();
+    last.bias[0] += 1e3 * limit / trained.normalization().output_std[0];
+    let policy = Policy::new(
+        trained.meta().clone(),
+        layers,
+        trained.normalization().clone(),
+    )
+    .unwrap();
+    let (sx, su) = ([0.8, 1.7], [8.0]);
+    let (rho, kappa, control_scale) = (0.2, 1.0, 0.7);
+    let rec = Reconstruction {
+        policy: &policy,
+        rho,
+        kappa,
+        control_scale,
+        sx: &sx,
+        su: &su,
+    };
+    let target = [0.3, 0.6, 0.0];
+    let (cx, cu) = ([0.4, -0.9], [0.2]);
+    let mut raw = [0.0];
+    policy
+        .evaluator()
+        .control(&cx[..1], &cx[1..], &target, &mut raw)
+        .unwrap();
+    assert!(
+        raw[0] > 10.0 * limit,
+        "the policy does not saturate: {raw:?}"
+    );
+    let (x, u) = rec.solve(&target, &cx, &cu);
+    let rho_u = rho * control_scale * control_scale;
+    let want = (kappa * limit + rho_u * cu[0]) / (kappa + rho_u);
+    println!("clamped eq. (6): u {} (want {want}), x {x:?}", u[0]);
+    assert_eq!(x, cx.to_vec());
+    assert!(
+        (u[0] - want).abs() < 1e-12 * want.abs(),
+        "{} vs {want}",
+        u[0]
+    );
+}
+
+#[test]
+fn gain_targets_are_the_task_cost_gains_at_x_l() {
+    // The gains taught in (5) are those of the task cost alone at the solution of (4), not of
+    // problem (4) itself: with ρ = 0.01 (the default) in normalized units, the ADMM terms add
+    // curvature that weakens the re-optimized feedback. (Before, (5) was taught problem (4)'s.)
+    let task = Task::new(TaskKind::Nlink { links: 2 }).unwrap();
+    let s = made_up_state(&task);
+    let (sx, su) = ([0.7, 1.1, 2.3, 1.9], [0.9, 0.4]);
+    let (xw, uw) = admm_weights(&sx, &su, 1.0);
+    let p = trajectory_problem(&task, &s, 0.01, &xw, &uw);
+    let sol = solve(&p, Some(&s.q[1..]), &SolverOptions::default()).unwrap();
+    let opts = AdmmOptions::default();
+    assert_eq!(opts.gains, GainTargets::Task);
+    let (taught, fell_back, admm_q0, task_q0) = gain_targets(&task, &s, &p, &sol, &opts).unwrap();
+    let plain = Problem::for_trial(&task.model, &s.trial, task.weights, H, T);
+    let want = feedback_gains(&plain, &sol).expect("the task Hessian is positive definite here");
+    assert!(!fell_back);
+    assert_eq!(taught, want);
+    let of_4 = feedback_gains(&p, &sol).unwrap();
+    let mean = |v: &[f64]| v.iter().map(|x| x / T as f64).collect::<Vec<_>>();
+    println!(
+        "mean ∂u₀/∂q: task cost {:?}, problem (4) {:?}",
+        mean(task_q0.as_ref().unwrap()),
+        mean(&admm_q0)
+    );
+    // The two differ, and the ADMM terms weaken the shoulder's position feedback.
+    assert!(task_q0.unwrap()[0].abs() > 1.5 * admm_q0[0].abs());
+    assert_ne!(taught, of_4);
+    let with_admm_gains = AdmmOptions {
+        gains: GainTargets::AdmmProblem,
+        ..opts
+    };
+    assert_eq!(
+        gain_targets(&task, &s, &p, &sol, &with_admm_gains)
+            .unwrap()
+            .0,
+        of_4
+    );
+}
+
+#[test]
+fn regression_dataset_keeps_the_initial_state_scaling() {
+    // The gain targets are in units of the state deviations σ_x: K̂ = K·diag(σ_x)/σ_u. ADMM fixes
+    // σ_x at the initial trajectories'; refitting on moved X^R must not change it. (Before,
+    // every fit measured σ_x anew on the current X^R, and the gain loss's weighting drifted.)
+    let task = Task::new(TaskKind::Nlink { links: 2 }).unwrap();
+    let mut s = made_up_state(&task);
+    let fmap = trainer::policy::feature_map(&task);
+    let raw0: Vec<_> = trainer::train::samples(
+        std::slice::from_ref(&s.trial),
+        &[(
+            solve(
+                &Problem::for_trial(&task.model, &s.trial, task.weights, H, T),
+                None,
+                &SolverOptions::default(),
+            )
+            .unwrap(),
+            s.gains.clone(),
+        )],
+    );
+    let norm = trainer::regression::fit_normalization(&raw0, &fmap);
+    let sx0 = trainer::regression::state_std(&raw0);
+    // X^R moves: velocities doubled.
+    for x in s.xr.iter_mut() {
+        for v in &mut x[2..] {
+            *v *= 2.0;
+        }
+    }
+    let data = regression_dataset(std::slice::from_ref(&s), &fmap, &norm, &sx0);
+    let d = 4;
+    let mut measured_anew = false;
+    for i in 0..T {
+        for o in 0..2 {
+            for c in 0..d {
+                let want = s.gains[i][o][c] * sx0[c] / norm.output_std[o];
+                let got = data.gain_target(i)[o * d + c];
+                assert!((got - want).abs() <= 1e-12 * want.abs().max(1e-12));
+            }
+        }
+    }
+    let moved: Vec<_> = (0..T)
+        .map(|t| trainer::regression::RawSample {
+            q: s.xr[t][..2].to_vec(),
+            v: s.xr[t][2..].to_vec(),
+            target: s.trial.target,
+            u: s.ur[t].clone(),
+            gain: s.gains[t].iter().flatten().copied().collect(),
+        })
+        .collect();
+    let anew = trainer::regression::state_std(&moved);
+    for c in 2..d {
+        measured_anew |= (anew[c] - sx0[c]).abs() > 0.1 * sx0[c];
+    }
+    assert!(measured_anew, "moving X^R did not change its deviations");
+}
+
+#[test]
+fn primal_residual_is_the_two_norm_in_the_weights_of_eq_4() {
+    // Boyd's ‖r‖₂ = √(Σ‖(X^L − X^R)/σ_x‖² + ‖s(U^L − U^R)/σ_u‖²), the weights of (4). (Before,
+    // it ignored the control scale, and the documentation said ‖ΔX‖ + ‖ΔU‖.)
+    let task = Task::new(TaskKind::Nlink { links: 2 }).unwrap();
+    let s = made_up_state(&task);
+    let (sx, su) = ([0.7, 1.1, 2.3, 1.9], [0.9, 0.4]);
+    let control_scale = 0.6;
+    let (xw, uw) = admm_weights(&sx, &su, control_scale);
+    let (mut dx, mut du) = (0.0, 0.0);
+    for t in 0..=T {
+        for k in 0..4 {
+            dx += ((s.xl[t][k] - s.xr[t][k]) / sx[k]).powi(2);
+        }
+    }
+    for t in 0..T {
+        for i in 0..2 {
+            du += (control_scale * (s.ul[t][i] - s.ur[t][i]) / su[i]).powi(2);
+        }
+    }
+    let got = primal_residual(std::slice::from_ref(&s), &xw, &uw);
+    let want = (dx + du).sqrt();
+    println!(
+        "primal residual {got}, reference {want}, ‖ΔX‖ + ‖ΔU‖ {}",
+        dx.sqrt() + du.sqrt()
+    );
+    assert!((got - want).abs() < 1e-12 * want);
+    assert!((got - (dx.sqrt() + du.sqrt())).abs() > 1e-3 * want);
+}
+
+#[test]
+fn rho_schedules_and_dual_rescaling() {
+    let balanced = AdmmOptions {
+        rho_schedule: RhoSchedule::Balanced,
+        rho_factor: 2.0,
+        balance_mu: 10.0,
+        rho_max: 1.0,
+        ..AdmmOptions::default()
+    };
+    // Boyd et al. 2011, eq. (3.13): ρτ if ‖r‖ > μ‖s‖, ρ/τ if ‖s‖ > μ‖r‖, else ρ.
+    assert_eq!(next_rho(&balanced, 0.01, 11.0, 1.0), 0.02);
+    assert_eq!(next_rho(&balanced, 0.01, 1.0, 11.0), 0.005);
+    assert_eq!(next_rho(&balanced, 0.01, 9.0, 1.0), 0.01);
+    assert_eq!(next_rho(&balanced, 0.8, 11.0, 1.0), 1.0);
+    let increasing = AdmmOptions {
+        rho_schedule: RhoSchedule::Increasing,
+        rho_factor: 1.5,
+        rho_max: 0.1,
+        ..AdmmOptions::default()
+    };
+    assert_eq!(next_rho(&increasing, 0.01, 0.0, 1.0), 0.015);
+    assert_eq!(next_rho(&increasing, 0.09, 1.0, 0.0), 0.1);
+    assert_eq!(next_rho(&AdmmOptions::default(), 0.01, 1e9, 0.0), 0.01);
+    // Rescaling keeps the unscaled multipliers ρ·λ.
+    let task = Task::new(TaskKind::Nlink { links: 2 }).unwrap();
+    let mut s = made_up_state(&task);
+    let before = (s.lx.clone(), s.lu.clone());
+    rescale_duals(&mut s, 0.01, 0.04);
+    for (a, b) in s.lx.iter().flatten().zip(before.0.iter().flatten()) {
+        assert!((0.04 * a - 0.01 * b).abs() <= 1e-15 * b.abs().max(1e-300));
+    }
+    for (a, b) in s.lu.iter().flatten().zip(before.1.iter().flatten()) {
+        assert!((0.04 * a - 0.01 * b).abs() <= 1e-15 * b.abs().max(1e-300));
+    }
+}
+
+#[test]
+fn residual_balancing_changes_rho_in_a_run() {
+    // On a small problem with a large ρ the dual residual dominates and balancing lowers ρ; the
+    // records carry each iteration's ρ and both residuals.
+    let task = Task::new(TaskKind::Nlink { links: 2 }).unwrap();
+    let opts = AdmmOptions {
+        trials: 3,
+        seed: 3,
+        hidden: vec![6],
+        rho: 0.1,
+        iterations: 4,
+        tolerance: 0.0,
+        first_fit_iterations: 100,
+        fit_iterations: 40,
+        rho_schedule: RhoSchedule::Balanced,
+        rho_factor: 2.0,
+        balance_mu: 2.0,
+        ..AdmmOptions::default()
+    };
+    let (_, report) = train_admm(&task, &opts, |_| {}).unwrap();
+    let its = &report.iterations;
+    println!(
+        "ρ, primal, dual: {:?}",
+        its.iter()
+            .map(|r| (r.rho, r.primal_residual, r.dual_residual))
+            .collect::<Vec<_>>()
+    );
+    for w in its.windows(2) {
+        let (a, b) = (&w[0], &w[1]);
+        let want = if a.primal_residual > 2.0 * a.dual_residual {
+            (a.rho * 2.0).min(opts.rho_max)
+        } else if a.dual_residual > 2.0 * a.primal_residual {
+            a.rho / 2.0
+        } else {
+            a.rho
+        };
+        assert_eq!(b.rho, want);
+    }
+    assert!(
+        its.iter().any(|r| r.rho != opts.rho),
+        "ρ never changed: the test shows nothing"
+    );
 }

@@ -73,23 +73,42 @@ pub fn fit_normalization(raw: &[RawSample], fmap: &FeatureMap) -> Normalization 
     }
 }
 
+/// Standard deviation of each state coordinate (q then v) over the samples.
+pub fn state_std(raw: &[RawSample]) -> Vec<f64> {
+    let nx = raw.first().map_or(0, |r| r.q.len());
+    (0..2 * nx)
+        .map(|c| {
+            mean_std(
+                raw.iter()
+                    .map(|r| if c < nx { r.q[c] } else { r.v[c - nx] }),
+            )
+            .1
+        })
+        .collect()
+}
+
 impl Dataset {
     /// Normalizes the samples with `norm` (from [`fit_normalization`] on the same or other
-    /// samples).
+    /// samples), the gains in units of the state deviations of these samples
+    /// ([`state_std`]).
     pub fn build(raw: &[RawSample], fmap: &FeatureMap, norm: &Normalization) -> Dataset {
+        Self::build_with_state_std(raw, fmap, norm, &state_std(raw))
+    }
+
+    /// [`Dataset::build`] with the state deviations given, not measured on `raw`: a caller that
+    /// refits on moving samples (ADMM's `X^R`) keeps the gain loss's weighting fixed this way.
+    pub fn build_with_state_std(
+        raw: &[RawSample],
+        fmap: &FeatureMap,
+        norm: &Normalization,
+        state_std: &[f64],
+    ) -> Dataset {
         let n_in = fmap.width();
         let n_out = norm.output_mean.len();
         let nx = raw.first().map_or(0, |r| r.q.len());
         let d = 2 * nx;
-        let state_std: Vec<f64> = (0..d)
-            .map(|c| {
-                mean_std(
-                    raw.iter()
-                        .map(|r| if c < nx { r.q[c] } else { r.v[c - nx] }),
-                )
-                .1
-            })
-            .collect();
+        assert_eq!(state_std.len(), d, "one deviation per state coordinate");
+        let state_std = state_std.to_vec();
         let mut ds = Dataset {
             n_in,
             n_out,

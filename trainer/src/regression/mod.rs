@@ -7,7 +7,7 @@ pub mod network;
 
 use std::time::Instant;
 
-pub use dataset::{fit_normalization, Dataset, RawSample};
+pub use dataset::{fit_normalization, state_std, Dataset, RawSample};
 pub use lbfgs::{LbfgsOptions, LbfgsReport, Stop};
 pub use network::{loss_and_gradient, Architecture, LossTerms};
 
