@@ -54,9 +54,14 @@ pub struct CompareReport {
     pub small_dataset: Vec<MethodResult>,
     pub timing: Timing,
     pub admm_iterations: Vec<IterationRecord>,
-    /// Regression+Gains with ADMM's regression budget: `(L, R)` after each ADMM-iteration's
-    /// worth of L-BFGS iterations (Fig. 5's dashed curves).
-    pub regression_gains_same_budget: Vec<(f64, f64)>,
+    /// Regression+Gains given ADMM's computation time: `(L, R)` after each ADMM iteration's
+    /// worth of time spent on more L-BFGS iterations (Fig. 5's dashed curves).
+    pub regression_gains_same_time: Vec<(f64, f64)>,
+    /// That Regression+Gains policy's result, beside ADMM's in the same time.
+    pub regression_gains_same_time_result: MethodResult,
+    /// Fig. 7's figure: the mean `∂u₀/∂q₀` along the test trajectory, optimal, then of the
+    /// Regression, Regression+Gains and ADMM networks.
+    pub fig7_mean_gain: [f64; 4],
     pub claims: Vec<String>,
 }
 
@@ -149,12 +154,18 @@ fn run_methods(task: &Task, opts: &CompareOptions, trials: usize) -> Result<Meth
     Ok((results, policies, timing, report.iterations))
 }
 
-/// Regression+Gains given the same regression budget as ADMM (Fig. 5's dashed curves): the
-/// first fit, then one warm-started fit of `fit_iterations` per ADMM iteration on the unchanged
-/// trajectories. Returns `(task cost L, reconstruction cost R)` per iteration, `R` per trial in
-/// the normalized units ADMM reports (`T` × the mean control loss).
-fn regression_gains_same_budget(task: &Task, opts: &CompareOptions) -> Result<Vec<(f64, f64)>> {
-    use crate::policy::feature_map;
+/// Regression+Gains given the same computation time as ADMM (Fig. 5's dashed curves, as in the
+/// paper): the first fit, then for each ADMM iteration warm-started fits of `fit_iterations`
+/// L-BFGS iterations on the unchanged trajectories until as much time has passed as that ADMM
+/// iteration took (trajectories, regression and reconstruction; at least one fit). Returns
+/// `(task cost L, reconstruction cost R)` per iteration, `R` per trial in the normalized units
+/// ADMM reports (`T` × the mean control loss), and the final policy.
+fn regression_gains_same_time(
+    task: &Task,
+    opts: &CompareOptions,
+    admm: &[IterationRecord],
+) -> Result<(Vec<(f64, f64)>, Policy)> {
+    use crate::policy::{build_policy, feature_map};
     use crate::regression::{
         fit, fit_normalization, Architecture, Dataset, FitOptions, LbfgsOptions,
     };
@@ -178,9 +189,27 @@ fn regression_gains_same_budget(task: &Task, opts: &CompareOptions) -> Result<Ve
         fit(&arch, params, &data, &fo).terms.control * T as f64
     };
     run(&mut params, opts.max_iterations);
-    Ok((0..opts.admm.iterations)
-        .map(|_| (l, run(&mut params, opts.admm.fit_iterations)))
-        .collect())
+    let mut curve = Vec::new();
+    for it in admm {
+        let slot = it.trajectory_seconds + it.regression_seconds + it.reconstruction_seconds;
+        let start = Instant::now();
+        let mut r = run(&mut params, opts.admm.fit_iterations);
+        while start.elapsed().as_secs_f64() < slot {
+            r = run(&mut params, opts.admm.fit_iterations);
+        }
+        curve.push((l, r));
+    }
+    let provenance = msgs::policy::Provenance {
+        method: "regression-gains".into(),
+        hyperparameters: serde_json::json!({ "alpha": opts.admm.alpha, "hidden": opts.admm.hidden,
+            "same_time_as_admm_iterations": admm.len() }),
+        trials: opts.trials,
+        samples: data.len(),
+        seed: opts.seed,
+        results: serde_json::Value::Null,
+    };
+    let policy = build_policy(task, &arch, &params, norm, provenance)?;
+    Ok((curve, policy))
 }
 
 /// Runs the comparison and writes `report.md`, `report.json`, and `fig5`, `fig7` as `.svg` and
@@ -201,10 +230,19 @@ pub fn compare(kind: TaskKind, opts: &CompareOptions, dir: &Path) -> Result<Comp
     );
     let (small_dataset, _, _, _) = run_methods(&task, opts, opts.small_trials)?;
     eprintln!(
-        "[3/4] {}: Regression+Gains with ADMM's regression budget (Fig. 5)",
+        "[3/4] {}: Regression+Gains with ADMM's computation time (Fig. 5)",
         kind.name()
     );
-    let rg_curve = regression_gains_same_budget(&task, opts)?;
+    let (rg_curve, rg_policy) = regression_gains_same_time(&task, opts, &admm_iterations)?;
+    let e = evaluate(&task, &rg_policy, opts.seed + 1, opts.test_trials)?;
+    let regression_gains_same_time = MethodResult {
+        method: "regression-gains, ADMM's time".into(),
+        trials: opts.trials,
+        expected_cost: e.expected_cost,
+        task_error: e.task_error,
+        worst_task_error: e.worst_task_error,
+        train_seconds: performance[2].train_seconds,
+    };
     let mut claims = Vec::new();
     for (name, rs) in [
         ("normal dataset", &performance),
@@ -221,30 +259,33 @@ pub fn compare(kind: TaskKind, opts: &CompareOptions, dir: &Path) -> Result<Comp
             if a <= g { "holds" } else { "FAILS" }
         ));
     }
-    let report = CompareReport {
+    let mut report = CompareReport {
         task: kind.name(),
         test_trials: opts.test_trials,
         performance,
         small_dataset,
         timing,
         admm_iterations,
-        regression_gains_same_budget: rg_curve,
+        regression_gains_same_time: rg_curve,
+        regression_gains_same_time_result: regression_gains_same_time,
+        fig7_mean_gain: [0.0; 4],
         claims,
     };
+    eprintln!("[4/4] {}: plots", kind.name());
+    fig5(&report, &dir.join("fig5.svg"))?;
+    report.fig7_mean_gain = fig7(
+        &task,
+        &policies[0],
+        &policies[1],
+        &policies[2],
+        opts.seed + 1,
+        &dir.join("fig7.svg"),
+    )?;
     std::fs::write(
         dir.join("report.json"),
         serde_json::to_string_pretty(&report)?,
     )?;
     std::fs::write(dir.join("report.md"), markdown(&report))?;
-    eprintln!("[4/4] {}: plots", kind.name());
-    fig5(&report, &dir.join("fig5.svg"))?;
-    fig7(
-        &task,
-        &policies[0],
-        &policies[2],
-        opts.seed + 1,
-        &dir.join("fig7.svg"),
-    )?;
     Ok(report)
 }
 
@@ -294,11 +335,11 @@ fn markdown(r: &CompareReport) -> String {
         let _ = writeln!(s, "| {name} | {v:.2} |");
     }
     let _ = writeln!(s, "\n## ADMM iterations (Fig. 5)\n\n![Fig. 5](fig5.png)\n");
-    let _ = writeln!(s, "Regression+Gains is given the same regression budget: one warm-started fit of as many L-BFGS iterations per ADMM iteration, on its unchanged trajectories.\n");
+    let _ = writeln!(s, "Regression+Gains is given the same computation time: per ADMM iteration, warm-started fits on its unchanged trajectories for as long as that iteration took. Its policy after ADMM's whole time: expected cost {:.3e}, mean final distance {:.1} mm (ADMM: {:.3e}).\n", r.regression_gains_same_time_result.expected_cost, r.regression_gains_same_time_result.task_error * 1e3, r.performance[2].expected_cost);
     let _ = writeln!(s, "| iteration | ADMM L | ADMM R | ADMM primal residual | Regression+Gains L | Regression+Gains R |\n|---|---|---|---|---|---|");
     for (k, it) in r.admm_iterations.iter().enumerate() {
         let (gl, gr) = r
-            .regression_gains_same_budget
+            .regression_gains_same_time
             .get(k)
             .copied()
             .unwrap_or((f64::NAN, f64::NAN));
@@ -313,7 +354,8 @@ fn markdown(r: &CompareReport) -> String {
     for c in &r.claims {
         let _ = writeln!(s, "- {c}");
     }
-    let _ = writeln!(s, "\n## Gains (Fig. 7)\n\nOptimal gains of one test trajectory beside the network's ∂π/∂x for Regression and ADMM.\n\n![Fig. 7](fig7.png)");
+    let g = r.fig7_mean_gain;
+    let _ = writeln!(s, "\n## Gains (Fig. 7)\n\nOptimal gains of one test trajectory beside the network's ∂π/∂x for Regression and ADMM. Mean ∂u₀/∂q₀ along it: optimal {:.2}, Regression {:.2}, Regression+Gains {:.2}, ADMM {:.2} (ADMM / optimal {:.3}).\n\n![Fig. 7](fig7.png)", g[0], g[1], g[2], g[3], g[3] / g[0]);
     s
 }
 
@@ -427,7 +469,7 @@ fn fig5(r: &CompareReport, path: &Path) -> Result<()> {
         .iter()
         .map(|i| (i.iteration as f64, i.reconstruction_cost / r0))
         .collect();
-    let g = &r.regression_gains_same_budget;
+    let g = &r.regression_gains_same_time;
     let gl: Vec<(f64, f64)> = g
         .iter()
         .enumerate()
@@ -455,8 +497,16 @@ fn fig5(r: &CompareReport, path: &Path) -> Result<()> {
     )
 }
 
-/// Fig. 7: one test trajectory's optimal gain ∂u₀/∂q₀ over time beside the networks'.
-fn fig7(task: &Task, regression: &Policy, admm: &Policy, seed: u64, path: &Path) -> Result<()> {
+/// Fig. 7: one test trajectory's optimal gain ∂u₀/∂q₀ over time beside the networks'. Returns
+/// the mean gain along it: optimal, Regression, Regression+Gains, ADMM.
+fn fig7(
+    task: &Task,
+    regression: &Policy,
+    regression_gains: &Policy,
+    admm: &Policy,
+    seed: u64,
+    path: &Path,
+) -> Result<[f64; 4]> {
     use plotters::style::RGBColor;
     let trial = task.sample_trials(seed, 1).pop().context("one trial")?;
     let p = Problem::for_trial(&task.model, &trial, task.weights, H, T);
@@ -477,6 +527,9 @@ fn fig7(task: &Task, regression: &Policy, admm: &Policy, seed: u64, path: &Path)
             .collect()
     };
     let name = &task.model.joint_names()[0];
+    let (reg, rg, ad) = (net(regression)?, net(regression_gains)?, net(admm)?);
+    let mean = |v: &[(f64, f64)]| v.iter().map(|p| p.1).sum::<f64>() / v.len() as f64;
+    let means = [mean(&optimal), mean(&reg), mean(&rg), mean(&ad)];
     line_chart(
         path,
         &format!(
@@ -487,10 +540,11 @@ fn fig7(task: &Task, regression: &Policy, admm: &Policy, seed: u64, path: &Path)
         "gain (N·m/rad)",
         &[
             ("optimal (KKT)", optimal, RGBColor(0, 150, 0)),
-            ("Regression ∂π/∂x", net(regression)?, RGBColor(200, 0, 0)),
-            ("ADMM ∂π/∂x", net(admm)?, RGBColor(0, 0, 200)),
+            ("Regression ∂π/∂x", reg, RGBColor(200, 0, 0)),
+            ("ADMM ∂π/∂x", ad, RGBColor(0, 0, 200)),
         ],
-    )
+    )?;
+    Ok(means)
 }
 
 /// The N-link scaling table (paper section V-D): the three methods on N = 2, 5, 10, with the
