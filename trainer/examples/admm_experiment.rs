@@ -37,9 +37,8 @@ fn shoulder_gains(task: &Task, policies: &[&Policy], seed: u64, count: usize) ->
         let p = Problem::for_trial(&task.model, &trial, task.weights, H, T);
         let s = solve(&p, None, &SolverOptions::default())?;
         let g = feedback_gains(&p, &s)?;
-        for t in 0..T {
-            sums[0] += g[t][0][0];
-            let x = &s.states[t];
+        for (k_t, x) in g.iter().zip(&s.states) {
+            sums[0] += k_t[0][0];
             for (k, pol) in policies.iter().enumerate() {
                 pol.evaluator().control_and_jacobian(
                     &x[..n],

@@ -513,16 +513,19 @@ fn sum_q0(g: &Gains, n: usize) -> Vec<f64> {
     out
 }
 
+/// What [`gain_targets`] returns: the gains, whether they came from the fallback, and
+/// `Σ_t ∂u₀/∂q` of problem (4)'s gains and of the task's (if its Hessian is positive definite).
+pub type GainChoice = (Gains, bool, Vec<f64>, Option<Vec<f64>>);
+
 /// The gains the regression (5) is taught for one solved trajectory problem `p` (eq. 4) of
-/// state `s`, with the figures of [`IterationRecord`]: `(gains, fell back, Σ∂u₀/∂q of (4)'s
-/// gains, of the task's)`.
+/// state `s`, with the figures of [`IterationRecord`].
 pub fn gain_targets(
     task: &Task,
     s: &TrialState,
     p: &Problem<'_, crate::model::Chain>,
     sol: &crate::trajopt::Solution,
     opts: &AdmmOptions,
-) -> anyhow::Result<(Gains, bool, Vec<f64>, Option<Vec<f64>>)> {
+) -> anyhow::Result<GainChoice> {
     let n = task.model.dof();
     let admm = feedback_gains(p, sol)?;
     let plain = Problem::for_trial(&task.model, &s.trial, task.weights, H, T);

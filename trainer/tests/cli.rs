@@ -224,7 +224,8 @@ fn admm_config_file_fields_take_effect() {
         &config,
         "trials = 2\nseed = 7\nhidden = [5]\nalpha = 0.5\nrho = 0.05\nkappa = 0.01\n\
          control_scale = 0.5\niterations = 2\ntolerance = 0.0\nfirst_fit_iterations = 20\n\
-         fit_iterations = 7\n",
+         fit_iterations = 7\ngains = \"admm-problem\"\ngain_fallback = \"shifted\"\n\
+         rho_schedule = \"balanced\"\nrho_factor = 3.0\nrho_max = 0.5\nbalance_mu = 2.0\n",
     )
     .unwrap();
     let out = dir.join("admm.safetensors");
@@ -255,11 +256,22 @@ fn admm_config_file_fields_take_effect() {
         ("kappa", 0.01),
         ("control_scale", 0.5),
         ("tolerance", 0.0),
+        ("rho_factor", 3.0),
+        ("rho_max", 0.5),
+        ("balance_mu", 2.0),
     ] {
         assert_eq!(hp[key].as_f64(), Some(want), "{key}: {hp}");
     }
     assert_eq!(hp["hidden"], serde_json::json!([5]));
     assert_eq!(hp["iterations"], 2);
+    assert_eq!(
+        (&hp["gains"], &hp["gain_fallback"], &hp["rho_schedule"]),
+        (
+            &serde_json::json!("admm-problem"),
+            &serde_json::json!("shifted"),
+            &serde_json::json!("balanced")
+        )
+    );
     let opts = AdmmOptions {
         trials: 2,
         seed: 7,
@@ -272,6 +284,12 @@ fn admm_config_file_fields_take_effect() {
         tolerance: 0.0,
         first_fit_iterations: 20,
         fit_iterations: 7,
+        gains: trainer::admm::GainTargets::AdmmProblem,
+        gain_fallback: trainer::admm::GainFallback::Shifted,
+        rho_schedule: trainer::admm::RhoSchedule::Balanced,
+        rho_factor: 3.0,
+        rho_max: 0.5,
+        balance_mu: 2.0,
     };
     let task = Task::new(TaskKind::Nlink { links: 2 }).unwrap();
     let (lib, _) = train_admm(&task, &opts, |_| {}).unwrap();
