@@ -147,6 +147,8 @@ fn main() -> Result<()> {
             "shoulder_gain": { "optimal": gains[0], "regression_gains": gains[1], "admm": gains[2] },
             "seconds": { "initial_trajectories": report.initial_trajectory_seconds,
                          "first_regression": report.first_regression_seconds, "admm_total": report.total_seconds },
+            "chosen_iteration": report.chosen_iteration,
+            "first_fit_validation_cost": report.first_fit_validation_cost,
             "iterations": records,
         });
         eprintln!(

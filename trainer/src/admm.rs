@@ -76,6 +76,11 @@ pub struct AdmmOptions {
     pub rho_max: f64,
     /// Residual balancing's μ: ρ changes when one residual exceeds μ times the other.
     pub balance_mu: f64,
+    /// With K > 0, the network after every regression (the first one included) is rolled out
+    /// on K validation trials (drawn with seed `u64::MAX − seed`, apart from training and test
+    /// trials) and the best one is returned: a stopping rule that can fall back to
+    /// Regression+Gains.
+    pub validation_trials: usize,
 }
 
 /// The gains `U_X` the regression (5) is taught.
@@ -134,6 +139,7 @@ impl Default for AdmmOptions {
             rho_factor: 2.0,
             rho_max: 1.0,
             balance_mu: 10.0,
+            validation_trials: 0,
         }
     }
 }
@@ -162,6 +168,8 @@ pub struct IterationRecord {
     pub taught_gain_q0: Vec<f64>,
     pub admm_problem_gain_q0: Vec<f64>,
     pub task_gain_q0: Vec<f64>,
+    /// Expected cost on the validation trials (`validation_trials > 0`).
+    pub validation_cost: Option<f64>,
     /// Trajectory solves of this iteration that hit the iteration cap.
     pub unconverged: usize,
     /// The largest increase of one trial's task cost in this iteration.
@@ -180,6 +188,10 @@ pub struct AdmmReport {
     pub first_regression_seconds: f64,
     pub iterations: Vec<IterationRecord>,
     pub converged: bool,
+    /// With validation: the iteration whose network is returned (0: the first regression) and
+    /// its validation cost.
+    pub chosen_iteration: Option<usize>,
+    pub first_fit_validation_cost: Option<f64>,
     pub total_seconds: f64,
 }
 
@@ -779,6 +791,7 @@ pub fn train_admm_observed(
             "gains": opts.gains, "gain_fallback": opts.gain_fallback,
             "rho_schedule": opts.rho_schedule, "rho_factor": opts.rho_factor,
             "rho_max": opts.rho_max, "balance_mu": opts.balance_mu,
+            "validation_trials": opts.validation_trials,
         }),
         trials: opts.trials,
         samples: opts.trials * T,
@@ -789,13 +802,22 @@ pub fn train_admm_observed(
     let t0 = Instant::now();
     fit_with(&mut params, &states, opts.first_fit_iterations);
     let first_regression_seconds = t0.elapsed().as_secs_f64();
-    observe(Progress::FirstFit(&build_policy(
-        task,
-        &arch,
-        &params,
-        norm.clone(),
-        provenance(&[]),
-    )?));
+    let first = build_policy(task, &arch, &params, norm.clone(), provenance(&[]))?;
+    let validation = task.sample_trials(u64::MAX - opts.seed, opts.validation_trials);
+    let validate = |policy: &Policy| -> anyhow::Result<Option<f64>> {
+        if validation.is_empty() {
+            return Ok(None);
+        }
+        let mut sum = 0.0;
+        for t in &validation {
+            sum += crate::eval::rollout_cost(task, policy, t)?.0;
+        }
+        Ok(Some(sum / validation.len() as f64))
+    };
+    let first_fit_validation_cost = validate(&first)?;
+    // The best network so far by validation cost: (cost, iteration, parameters).
+    let mut best = first_fit_validation_cost.map(|c| (c, 0, params.clone()));
+    observe(Progress::FirstFit(&first));
     let mut records = Vec::new();
     let mut converged = false;
     let (x_weight, u_weight) = admm_weights(&sx, &su, opts.control_scale);
@@ -868,6 +890,12 @@ pub fn train_admm_observed(
         fit_with(&mut params, &states, opts.fit_iterations);
         let regression_seconds = t0.elapsed().as_secs_f64();
         let policy = build_policy(task, &arch, &params, norm.clone(), provenance(&records))?;
+        let validation_cost = validate(&policy)?;
+        if let (Some(c), Some(b)) = (validation_cost, best.as_mut()) {
+            if c < b.0 {
+                *b = (c, iteration, params.clone());
+            }
+        }
         // Line 6, eq. (6): per-sample reconstruction.
         let t0 = Instant::now();
         let previous_r: Vec<(Rows, Rows)> = states
@@ -925,6 +953,7 @@ pub fn train_admm_observed(
             taught_gain_q0,
             admm_problem_gain_q0: admm_q0,
             task_gain_q0: task_q0,
+            validation_cost,
             unconverged,
             worst_cost_increase,
             change,
@@ -959,6 +988,10 @@ pub fn train_admm_observed(
             rho = new_rho;
         }
     }
+    let chosen_iteration = best.as_ref().map(|b| b.1);
+    if let Some((_, _, p)) = best {
+        params = p;
+    }
     let policy = build_policy(task, &arch, &params, norm, provenance(&records))?;
     Ok((
         policy,
@@ -967,6 +1000,8 @@ pub fn train_admm_observed(
             first_regression_seconds,
             iterations: records,
             converged,
+            chosen_iteration,
+            first_fit_validation_cost,
             total_seconds: start.elapsed().as_secs_f64(),
         },
     ))

@@ -690,3 +690,50 @@ fn residual_balancing_changes_rho_in_a_run() {
         "ρ never changed: the test shows nothing"
     );
 }
+
+#[test]
+fn validation_returns_the_best_network_seen() {
+    // The stopping rule: with validation trials, the returned network is the one (first
+    // regression included) with the lowest expected cost on them, and its cost there is the
+    // recorded minimum.
+    let task = Task::new(TaskKind::Nlink { links: 2 }).unwrap();
+    let opts = AdmmOptions {
+        trials: 3,
+        seed: 5,
+        hidden: vec![6],
+        iterations: 3,
+        tolerance: 0.0,
+        first_fit_iterations: 60,
+        fit_iterations: 20,
+        validation_trials: 6,
+        ..AdmmOptions::default()
+    };
+    let (policy, report) = train_admm(&task, &opts, |_| {}).unwrap();
+    let mut costs = vec![report.first_fit_validation_cost.unwrap()];
+    costs.extend(report.iterations.iter().map(|r| r.validation_cost.unwrap()));
+    let best = (0..costs.len())
+        .min_by(|&a, &b| costs[a].total_cmp(&costs[b]))
+        .unwrap();
+    println!(
+        "validation costs {costs:?}, chosen {:?}",
+        report.chosen_iteration
+    );
+    assert_eq!(report.chosen_iteration, Some(best));
+    let trials = task.sample_trials(u64::MAX - opts.seed, opts.validation_trials);
+    let mean = trials
+        .iter()
+        .map(|t| trainer::eval::rollout_cost(&task, &policy, t).unwrap().0)
+        .sum::<f64>()
+        / trials.len() as f64;
+    assert_eq!(mean, costs[best]);
+    // Without validation nothing is chosen and the last network is returned.
+    let plain = AdmmOptions {
+        validation_trials: 0,
+        ..opts
+    };
+    let (_, r) = train_admm(&task, &plain, |_| {}).unwrap();
+    assert_eq!(
+        (r.chosen_iteration, r.first_fit_validation_cost),
+        (None, None)
+    );
+}

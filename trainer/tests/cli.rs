@@ -290,6 +290,7 @@ fn admm_config_file_fields_take_effect() {
         rho_factor: 3.0,
         rho_max: 0.5,
         balance_mu: 2.0,
+        validation_trials: 0,
     };
     let task = Task::new(TaskKind::Nlink { links: 2 }).unwrap();
     let (lib, _) = train_admm(&task, &opts, |_| {}).unwrap();
