@@ -139,7 +139,7 @@ impl Default for AdmmOptions {
             rho_factor: 2.0,
             rho_max: 1.0,
             balance_mu: 10.0,
-            validation_trials: 0,
+            validation_trials: 200,
         }
     }
 }

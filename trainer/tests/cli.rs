@@ -225,7 +225,7 @@ fn admm_config_file_fields_take_effect() {
         "trials = 2\nseed = 7\nhidden = [5]\nalpha = 0.5\nrho = 0.05\nkappa = 0.01\n\
          control_scale = 0.5\niterations = 2\ntolerance = 0.0\nfirst_fit_iterations = 20\n\
          fit_iterations = 7\ngains = \"admm-problem\"\ngain_fallback = \"shifted\"\n\
-         rho_schedule = \"balanced\"\nrho_factor = 3.0\nrho_max = 0.5\nbalance_mu = 2.0\n",
+         rho_schedule = \"balanced\"\nrho_factor = 3.0\nrho_max = 0.5\nbalance_mu = 2.0\nvalidation_trials = 3\n",
     )
     .unwrap();
     let out = dir.join("admm.safetensors");
@@ -290,7 +290,7 @@ fn admm_config_file_fields_take_effect() {
         rho_factor: 3.0,
         rho_max: 0.5,
         balance_mu: 2.0,
-        validation_trials: 0,
+        validation_trials: 3,
     };
     let task = Task::new(TaskKind::Nlink { links: 2 }).unwrap();
     let (lib, _) = train_admm(&task, &opts, |_| {}).unwrap();
