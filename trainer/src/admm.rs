@@ -374,9 +374,18 @@ impl Reconstruction<'_> {
         // iterations to become stationary (30, the first cap, left gradients of 0.1; see the
         // eq. 6 test in tests/admm.rs; 1000 left one sample at 3.9e-4 once the trajectory
         // optima moved by 1e-11). The loop ends as soon as the decrease stalls.
+        // Where an output sits on its limit, the clamped Jacobian (zero rows) models only the
+        // saturated side of the kink, and a descent direction along the kink can be missed:
+        // when no step is accepted there, one more try uses the unclamped Jacobian.
+        let mut one_sided = clamp;
         for _ in 0..20000 {
-            if !clamped_control(&mut ev, n, &x, target, &mut pi, Some(&mut jac), clamp) {
+            if !clamped_control(&mut ev, n, &x, target, &mut pi, Some(&mut jac), one_sided) {
                 break;
+            }
+            let saturated =
+                clamp && (0..n).any(|i| pi[i].abs() >= ev.policy().meta().control_limits[i]);
+            if clamp && !one_sided {
+                ev.clamp(&mut pi);
             }
             // Normal equations of the two residual blocks, in x's own units.
             let mut a = nalgebra::DMatrix::<f64>::zeros(d, d);
@@ -410,7 +419,7 @@ impl Reconstruction<'_> {
                 let xn: Vec<f64> = (0..d).map(|j| x[j] + step[j]).collect();
                 let fnew = psi(&mut ev, &xn, &mut pi);
                 if fnew < f {
-                    let small = f - fnew <= 1e-14 * f.max(1e-300);
+                    let small = f - fnew <= 1e-16 * f.max(1e-300);
                     x = xn;
                     f = fnew;
                     mu = (mu / 10.0).max(1e-12);
@@ -419,7 +428,12 @@ impl Reconstruction<'_> {
                 }
                 mu *= 10.0;
             }
-            if !accepted {
+            if accepted {
+                one_sided = clamp;
+            } else if one_sided && saturated {
+                one_sided = false;
+                mu = 1e-6;
+            } else {
                 break;
             }
         }
