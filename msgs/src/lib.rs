@@ -11,6 +11,8 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod policy;
+pub mod robot;
 pub mod robots;
+pub mod task_file;
 pub mod topics;
 pub mod wire;

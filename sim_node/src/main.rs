@@ -7,6 +7,7 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::Parser;
 
+use msgs::task_file::TaskSpec;
 use sim_node::sim::{DragOverrides, OnBadCommand, SimConfig, SimTask, Simulator};
 use sim_node::targets::parse_segments;
 use sim_node::zenoh_front::{self, Keys, RunOptions};
@@ -21,8 +22,10 @@ use transport::{ZenohArgs, DEFAULT_POLICY_ENDPOINT};
 #[derive(Parser, Debug)]
 #[command(version, about, long_about)]
 struct Cli {
-    /// The robot and task: arm (3D arm, 4 joints) or nlink (planar arm of --links joints).
-    #[arg(long, default_value = "arm", value_parser = ["arm", "nlink"])]
+    /// The robot and task: arm (3D arm, 4 joints), nlink (planar arm of --links joints), another
+    /// shipped task (nlink5, …: tasks/*.toml, compiled in) or a task file FILE.toml
+    /// (docs/task-file.md).
+    #[arg(long, default_value = "arm", value_name = "NAME|FILE.toml")]
     task: String,
     /// Number of links for --task nlink.
     #[arg(long, default_value_t = 2)]
@@ -96,14 +99,25 @@ struct Cli {
 }
 
 fn task(cli: &Cli) -> anyhow::Result<SimTask> {
-    let mut task = match cli.task.as_str() {
+    let name = cli.task.as_str();
+    let mut task = match name {
         "arm" => SimTask::arm(),
-        _ => {
+        "nlink" => {
             if !(1..=50).contains(&cli.links) {
                 anyhow::bail!("--links must be between 1 and 50, got {}", cli.links);
             }
             SimTask::nlink(cli.links)
         }
+        _ if name.ends_with(".toml") || name.contains('/') => {
+            SimTask::from_spec(&TaskSpec::from_path(std::path::Path::new(name))?)
+        }
+        _ => match TaskSpec::shipped(name) {
+            Some(spec) => SimTask::from_spec(&spec?),
+            None => anyhow::bail!(
+                "unknown task `{name}`: give arm, nlink (with --links), a shipped task ({}) or a task file FILE.toml",
+                msgs::task_file::SHIPPED.map(|(n, _)| n).join(", ")
+            ),
+        },
     };
     if let Some(q) = &cli.initial_pose {
         if q.len() != task.initial_pose.len() || q.iter().any(|x| !x.is_finite()) {

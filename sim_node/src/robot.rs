@@ -5,7 +5,9 @@
 //! revolute, continuous or prismatic joint becomes a one-degree-of-freedom multibody joint whose
 //! frames are the URDF joint origin and axis; a fixed joint to a link with mass becomes a fixed
 //! multibody joint; a massless link on a fixed joint (a tool point such as `hand_tip`) is a frame
-//! on its parent body, no body at all. The root link is fixed to the world.
+//! on its parent body, no body at all. The root link is fixed to the world. The URDF is read by
+//! `msgs::robot` (the reading the trainer's model is built from too); a joint the task locks is a
+//! fixed joint at its locked position.
 //!
 //! **Actuation is exact.** A joint torque τ is a pair of equal and opposite torques about the
 //! joint axis, +τ·a on the child body and −τ·a on the parent. rapier maps body forces to
@@ -22,6 +24,7 @@
 
 use std::collections::HashMap;
 
+use msgs::robot::{Inertial, Joint as DescJoint, JointType, Origin, RobotDescription};
 use rapier3d_f64::glamx::{DQuat, DVec3, EulerRot};
 use rapier3d_f64::prelude::*;
 
@@ -29,17 +32,7 @@ use rapier3d_f64::prelude::*;
 #[derive(Debug, thiserror::Error)]
 pub enum RobotError {
     #[error("URDF: {0}")]
-    Parse(String),
-    #[error("URDF has no root link (every link is some joint's child)")]
-    NoRoot,
-    #[error("URDF has {0} root links; a fixed-base robot has one")]
-    ManyRoots(usize),
-    #[error("joint {joint:?} of type {kind} is not supported (revolute, continuous, prismatic and fixed are)")]
-    Unsupported { joint: String, kind: String },
-    #[error("joint {0:?} has a zero axis")]
-    ZeroAxis(String),
-    #[error("joint {joint:?} refers to link {link:?}, which the URDF does not define")]
-    MissingLink { joint: String, link: String },
+    Description(#[from] msgs::robot::RobotError),
     #[error("link {0:?} is not a URDF link or fixed frame of this robot")]
     UnknownFrame(String),
     #[error("rapier refused joint {0:?} (a loop in the kinematic tree?)")]
@@ -95,9 +88,9 @@ pub struct Robot {
     torques: Vec<f64>,
 }
 
-fn pose_of(origin: &urdf_rs::Pose) -> Pose {
-    let [x, y, z] = origin.xyz.0;
-    let [r, p, yaw] = origin.rpy.0;
+fn pose_of(origin: &Origin) -> Pose {
+    let [x, y, z] = origin.xyz;
+    let [r, p, yaw] = origin.rpy;
     // URDF rpy: fixed-axis roll about x, then pitch about y, then yaw about z: R = Rz·Ry·Rx.
     Pose::from_parts(
         DVec3::new(x, y, z),
@@ -105,49 +98,51 @@ fn pose_of(origin: &urdf_rs::Pose) -> Pose {
     )
 }
 
-fn mass_properties(inertial: &urdf_rs::Inertial) -> MassProperties {
+/// A locked joint's motion at its locked position (identity for any other joint).
+fn lock_pose(joint: &DescJoint) -> Pose {
+    match joint.locked {
+        None => Pose::IDENTITY,
+        Some(q) => {
+            let [ax, ay, az] = joint.unit_axis();
+            let axis = DVec3::new(ax, ay, az);
+            if joint.kind == JointType::Prismatic {
+                Pose::from_translation(axis * q)
+            } else {
+                Pose::from_rotation(DQuat::from_axis_angle(axis, q))
+            }
+        }
+    }
+}
+
+fn mass_properties(inertial: &Inertial) -> MassProperties {
     let frame = pose_of(&inertial.origin);
-    let i = &inertial.inertia;
+    let [ixx, ixy, ixz, iyy, iyz, izz] = inertial.inertia;
     let local = Matrix::from_cols(
-        DVec3::new(i.ixx, i.ixy, i.ixz),
-        DVec3::new(i.ixy, i.iyy, i.iyz),
-        DVec3::new(i.ixz, i.iyz, i.izz),
+        DVec3::new(ixx, ixy, ixz),
+        DVec3::new(ixy, iyy, iyz),
+        DVec3::new(ixz, iyz, izz),
     );
     // The URDF tensor is about the COM in the inertial frame; rapier wants it in the body frame.
     let r = Matrix::from_quat(frame.rotation);
     let inertia = r * local * r.transpose();
-    MassProperties::with_inertia_matrix(frame.translation, inertial.mass.value, inertia)
+    MassProperties::with_inertia_matrix(frame.translation, inertial.mass, inertia)
 }
 
 impl Robot {
     /// Builds the robot from URDF text, every joint at zero, at rest, with `dt` as the physics
     /// step.
     pub fn from_urdf(xml: &str, dt: f64, options: &RobotOptions) -> Result<Robot, RobotError> {
-        let urdf = urdf_rs::read_from_string(xml).map_err(|e| RobotError::Parse(e.to_string()))?;
-        let links: HashMap<&str, &urdf_rs::Link> =
-            urdf.links.iter().map(|l| (l.name.as_str(), l)).collect();
-        for j in &urdf.joints {
-            for link in [&j.parent.link, &j.child.link] {
-                if !links.contains_key(link.as_str()) {
-                    return Err(RobotError::MissingLink {
-                        joint: j.name.clone(),
-                        link: link.clone(),
-                    });
-                }
-            }
-        }
-        let roots: Vec<&str> = urdf
-            .links
-            .iter()
-            .map(|l| l.name.as_str())
-            .filter(|l| !urdf.joints.iter().any(|j| j.child.link == *l))
-            .collect();
-        let root_name = match roots.as_slice() {
-            [] => return Err(RobotError::NoRoot),
-            [one] => *one,
-            many => return Err(RobotError::ManyRoots(many.len())),
-        };
+        Robot::from_description(&RobotDescription::from_urdf(xml)?, dt, options)
+    }
 
+    /// Builds the robot from a checked description (`msgs::robot`, the reading the trainer's
+    /// model is built from too); locked joints become fixed joints at their locked positions.
+    pub fn from_description(
+        urdf: &RobotDescription,
+        dt: f64,
+        options: &RobotOptions,
+    ) -> Result<Robot, RobotError> {
+        let root_name = urdf.root.as_str();
         let mut world = PhysicsWorld::new();
         let [gx, gy, gz] = options.gravity;
         world.gravity = DVec3::new(gx, gy, gz);
@@ -164,24 +159,23 @@ impl Robot {
         let mut joints = Vec::new();
         let mut stack = vec![root_name.to_string()];
         while let Some(parent_name) = stack.pop() {
-            for j in urdf.joints.iter().filter(|j| j.parent.link == parent_name) {
-                let child_name = j.child.link.clone();
-                let origin = pose_of(&j.origin);
+            for j in urdf.children_of(&parent_name) {
+                let child_name = j.child.clone();
+                // A locked joint's child hangs at the locked position.
+                let origin = pose_of(&j.origin) * lock_pose(j);
                 let (parent_body, parent_offset) = frames[&parent_name];
                 let child_world = world_pose[&parent_name] * origin;
                 world_pose.insert(child_name.clone(), child_world);
-                let child_link = links[child_name.as_str()];
-                let massless = child_link.inertial.mass.value <= 0.0;
+                let child_link = urdf.link(&child_name).expect("checked by the description");
+                let massless = child_link.inertial.mass <= 0.0;
                 // The joint frame in the parent *body*: the body may be an ancestor link the
                 // parent is a fixed frame on.
                 let frame1 = parent_offset * origin;
-                let kind = &j.joint_type;
-                use urdf_rs::JointType as JT;
-                match kind {
-                    JT::Fixed if massless => {
+                let fixed = !j.is_actuated();
+                {
+                    if fixed && massless {
                         frames.insert(child_name.clone(), (parent_body, frame1));
-                    }
-                    JT::Fixed | JT::Revolute | JT::Continuous | JT::Prismatic => {
+                    } else {
                         let mut builder = RigidBodyBuilder::dynamic()
                             .pose(child_world)
                             .can_sleep(false);
@@ -190,22 +184,18 @@ impl Robot {
                                 .additional_mass_properties(mass_properties(&child_link.inertial));
                         }
                         let child = world.bodies.insert(builder);
-                        let joint: GenericJoint = if matches!(kind, JT::Fixed) {
+                        let joint: GenericJoint = if fixed {
                             GenericJointBuilder::new(JointAxesMask::LOCKED_FIXED_AXES)
                                 .local_frame1(frame1)
                                 .local_frame2(Pose::IDENTITY)
                                 .contacts_enabled(false)
                                 .build()
                         } else {
-                            let [ax, ay, az] = j.axis.xyz.0;
-                            let axis = DVec3::new(ax, ay, az);
-                            if axis.length() < 1e-12 {
-                                return Err(RobotError::ZeroAxis(j.name.clone()));
-                            }
-                            let axis = axis.normalize();
+                            let [ax, ay, az] = j.axis;
+                            let axis = DVec3::new(ax, ay, az).normalize();
                             // The free axis of a rapier joint is the local x of its frames.
                             let to_axis = DQuat::from_rotation_arc(DVec3::X, axis);
-                            let prismatic = matches!(kind, JT::Prismatic);
+                            let prismatic = j.kind == JointType::Prismatic;
                             let (mask, free) = if prismatic {
                                 (JointAxesMask::LOCKED_PRISMATIC_AXES, JointAxis::LinX)
                             } else {
@@ -215,24 +205,20 @@ impl Robot {
                                 .local_frame1(frame1 * Pose::from_rotation(to_axis))
                                 .local_frame2(Pose::from_rotation(to_axis))
                                 .contacts_enabled(false);
-                            let (lower, upper) = (j.limit.lower, j.limit.upper);
-                            let limited = !matches!(kind, JT::Continuous) && upper > lower;
+                            let (lower, upper) = j.limits();
+                            let limited = lower.is_finite() && upper.is_finite();
                             if options.limits && limited {
                                 b = b.limits(free, [lower, upper]);
                             }
-                            let effort = if j.limit.effort > 0.0 {
-                                j.limit.effort
-                            } else {
-                                f64::INFINITY
-                            };
+                            let effort = j.effort_limit();
                             joints.push(Joint {
                                 name: j.name.clone(),
                                 prismatic,
                                 axis,
-                                damping: j.dynamics.as_ref().map_or(0.0, |d| d.damping),
+                                damping: j.damping,
                                 effort,
-                                lower: if limited { lower } else { f64::NEG_INFINITY },
-                                upper: if limited { upper } else { f64::INFINITY },
+                                lower,
+                                upper,
                                 child,
                                 parent: (parent_body != root).then_some(parent_body),
                                 dof: 0,
@@ -245,12 +231,6 @@ impl Robot {
                             .insert(parent_body, child, joint, true)
                             .ok_or_else(|| RobotError::Rapier(j.name.clone()))?;
                         frames.insert(child_name.clone(), (child, Pose::IDENTITY));
-                    }
-                    other => {
-                        return Err(RobotError::Unsupported {
-                            joint: j.name.clone(),
-                            kind: format!("{other:?}").to_lowercase(),
-                        })
                     }
                 }
                 stack.push(child_name);

@@ -17,8 +17,12 @@ pub struct SimTask {
     /// `arm` or `nlinkN`.
     pub name: String,
     pub urdf: String,
-    /// The link whose origin is the task point (the hand).
+    /// Joints held fixed at these positions (rad or m): fixed joints of the rapier model.
+    pub locked: std::collections::BTreeMap<String, f64>,
+    /// The link the task point is fixed to (the hand).
     pub task_link: String,
+    /// The task point in `task_link`'s frame (m).
+    pub task_offset: [f64; 3],
     /// Poses jump targets (and the initial pose) are drawn from.
     pub pose_ranges: Vec<(f64, f64)>,
     /// The pose the robot starts in, at rest.
@@ -37,7 +41,9 @@ impl SimTask {
         SimTask {
             name: "arm".into(),
             urdf: robots::ARM_URDF.into(),
+            locked: Default::default(),
             task_link: robots::ARM_TASK_LINK.into(),
+            task_offset: [0.0; 3],
             initial_pose: ranges.iter().map(|(lo, hi)| 0.5 * (lo + hi)).collect(),
             pose_ranges: ranges,
             drag_plane: [[0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
@@ -56,12 +62,37 @@ impl SimTask {
         SimTask {
             name: format!("nlink{links}"),
             urdf: robots::nlink_urdf_text(links),
+            locked: Default::default(),
             task_link: robots::NLINK_TASK_LINK.into(),
+            task_offset: [0.0; 3],
             pose_ranges: ranges,
             initial_pose: initial,
             drag_plane: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
             drag_radius: 0.1,
         }
+    }
+
+    /// The task a task file describes (`msgs::task_file`): robot, locked joints, task point,
+    /// pose ranges, start pose and drag plane.
+    pub fn from_spec(spec: &msgs::task_file::TaskSpec) -> SimTask {
+        SimTask {
+            name: spec.name.clone(),
+            urdf: spec.urdf.clone(),
+            locked: spec.robot.locked(),
+            task_link: spec.task_link.clone(),
+            task_offset: spec.task_offset,
+            pose_ranges: spec.ranges.clone(),
+            initial_pose: spec.initial_pose.clone(),
+            drag_plane: spec.drag_plane,
+            drag_radius: spec.drag_radius,
+        }
+    }
+
+    /// The rapier robot of this task: its URDF read by `msgs::robot`, locked joints applied.
+    pub fn robot(&self, dt: f64, options: &RobotOptions) -> Result<Robot, RobotError> {
+        let mut desc = msgs::robot::RobotDescription::from_urdf(&self.urdf)?;
+        desc.lock(&self.locked)?;
+        Robot::from_description(&desc, dt, options)
     }
 }
 
@@ -323,19 +354,19 @@ impl Simulator {
             ..RobotOptions::default()
         };
         // The physics step is adjusted so that a whole number of them make one period.
-        let mut robot = Robot::from_urdf(&task.urdf, period / substeps as f64, &options)?;
+        let mut robot = task.robot(period / substeps as f64, &options)?;
         let n = robot.joints().len();
         robot.set_state(&task.initial_pose, &vec![0.0; n])?;
-        let start = robot.point(&task.task_link, [0.0; 3])?;
+        let start = robot.point(&task.task_link, task.task_offset)?;
 
         // Jump targets: the hand at random poses, through a scratch copy of the robot.
-        let mut fk_robot = Robot::from_urdf(&task.urdf, config.physics_dt, &options)?;
-        let link = task.task_link.clone();
+        let mut fk_robot = task.robot(config.physics_dt, &options)?;
+        let (link, offset) = (task.task_link.clone(), task.task_offset);
         let zeros = vec![0.0; n];
         let jumps = TargetScript::random_jumps(drag.seed, 64, &task.pose_ranges, |q| {
             fk_robot
                 .set_state(q, &zeros)
-                .and_then(|_| fk_robot.point(&link, [0.0; 3]))
+                .and_then(|_| fk_robot.point(&link, offset))
                 .unwrap_or(start)
         });
         let params = DragParams {
@@ -445,7 +476,7 @@ impl Simulator {
     /// World position of the task point (the hand).
     pub fn hand(&self) -> [f64; 3] {
         self.robot
-            .point(&self.task.task_link, [0.0; 3])
+            .point(&self.task.task_link, self.task.task_offset)
             .expect("the task link was checked at construction")
     }
 

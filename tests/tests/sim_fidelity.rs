@@ -15,7 +15,9 @@
 //!
 //! `cargo test -p tests --test sim_fidelity -- --nocapture` prints the divergences.
 
+use msgs::robot::RobotDescription;
 use msgs::robots;
+use msgs::task_file::TaskSpec;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sim_node::robot::{Robot, RobotOptions};
@@ -50,7 +52,7 @@ struct Divergence {
 
 fn compare(
     task: &Task,
-    xml: &str,
+    desc: &RobotDescription,
     q0: &[f64],
     amplitude: f64,
     seconds: f64,
@@ -62,7 +64,8 @@ fn compare(
         limits: false,
         ..RobotOptions::default()
     };
-    let mut robot = Robot::from_urdf(xml, sim_dt, &options).expect("URDF loads into rapier");
+    let mut robot =
+        Robot::from_description(desc, sim_dt, &options).expect("URDF loads into rapier");
     assert_eq!(robot.joint_names(), model.joint_names());
     robot.set_state(q0, &vec![0.0; n]).unwrap();
     let diff = max_abs_diff(&robot.positions(), q0);
@@ -110,8 +113,21 @@ fn at(series: &[(f64, f64)], t: f64) -> f64 {
 
 /// Runs both comparisons, prints them, checks first-order convergence and bounds the gap.
 fn check(name: &str, task: &Task, xml: &str, q0: &[f64], amplitude: f64, gap: (f64, f64)) {
-    let d = compare(task, xml, q0, amplitude, 2.0, SIM_DT);
-    let fine = compare(task, xml, q0, amplitude, 2.0, FINE_DT);
+    let desc = RobotDescription::from_urdf(xml).unwrap();
+    check_desc(name, task, &desc, q0, amplitude, gap);
+}
+
+/// [`check`] on a description (a task file's, locked joints applied).
+fn check_desc(
+    name: &str,
+    task: &Task,
+    desc: &RobotDescription,
+    q0: &[f64],
+    amplitude: f64,
+    gap: (f64, f64),
+) {
+    let d = compare(task, desc, q0, amplitude, 2.0, SIM_DT);
+    let fine = compare(task, desc, q0, amplitude, 2.0, FINE_DT);
     let (f05, f2) = (at(&d.fine, 0.5), at(&d.fine, 2.0));
     let (g05, g2) = (at(&fine.fine, 0.5), at(&fine.fine, 2.0));
     let (c05, c2) = (at(&d.coarse, 0.5), at(&d.coarse, 2.0));
@@ -154,6 +170,34 @@ fn nlink_open_loop_matches_the_trainer_model() {
         let q0: Vec<f64> = (0..links).map(|i| 0.3 - 0.1 * i as f64).collect();
         check(&format!("nlink{links}"), &task, &xml, &q0, 0.3, (0.05, 0.1));
     }
+}
+
+/// A task file's robot with a locked joint: the arm with its elbow locked at 1.0 rad, the
+/// trainer's chain (elbow a fixed joint) against rapier's (a fixed multibody joint).
+#[test]
+fn locked_joint_open_loop_matches_the_trainer_model() {
+    let tasks = concat!(env!("CARGO_MANIFEST_DIR"), "/../tasks");
+    let text = std::fs::read_to_string(format!("{tasks}/arm.toml"))
+        .unwrap()
+        .replace(
+            "actuated = [\"shoulder_flexion\", \"shoulder_abduction\", \"shoulder_rotation\", \"elbow_flexion\"]",
+            "locked.elbow_flexion = 1.0",
+        )
+        .replace("ranges.elbow_flexion = [0.2, 1.8]\n", "");
+    let spec = TaskSpec::parse(&text, "arm_locked.toml", "arm_locked", |_| {
+        Ok(robots::ARM_URDF.to_string())
+    })
+    .unwrap();
+    let task = Task::from_spec(&spec).unwrap();
+    assert_eq!(task.model.dof(), 3);
+    check_desc(
+        "arm, elbow locked",
+        &task,
+        &spec.robot,
+        &spec.initial_pose,
+        3.0,
+        (0.03, 0.05),
+    );
 }
 
 /// The arm re-described with rotated frames (see `tests/data/arm_rotated.py`).

@@ -26,6 +26,22 @@ pub struct BenchArgs {
     /// Which part to time.
     #[arg(long, value_enum, default_value_t = Part::All)]
     pub part: Part,
+    /// Time these tasks (shipped names or task files, comma separated) instead of arm, nlink2,
+    /// nlink5 and nlink10.
+    #[arg(long, value_delimiter = ',', value_name = "NAME|FILE.toml")]
+    pub task: Vec<String>,
+}
+
+/// The tasks `--task` names, or the default four.
+fn tasks(args: &BenchArgs) -> Result<Vec<Task>> {
+    if args.task.is_empty() {
+        TASKS.iter().map(|&k| Ok(Task::new(k)?)).collect()
+    } else {
+        args.task
+            .iter()
+            .map(|n| crate::cli::task_named(n))
+            .collect()
+    }
 }
 
 /// The parts `trainer bench` can time.
@@ -146,8 +162,7 @@ fn trajopt(args: &BenchArgs) -> Result<()> {
         "{:<8} {:>16} {:>20} {:>10} {:>18}",
         "task", "cold solve (its)", "warm +1 cm (its)", "gains", "cold solve + gains"
     );
-    for kind in TASKS {
-        let task = Task::new(kind)?;
+    for task in tasks(args)? {
         let trial = task.sample_trials(args.seed, 1).pop().expect("one trial");
         let problem = Problem::for_trial(&task.model, &trial, task.weights, H, T);
         let options = SolverOptions::default();
@@ -172,7 +187,7 @@ fn trajopt(args: &BenchArgs) -> Result<()> {
         })?;
         println!(
             "{:<8} {:>10.2} ms ({:>2}) {:>13.2} ms ({:>2}) {:>7.2} ms {:>15.2} ms",
-            kind.name(),
+            task.name,
             cold.median_ms,
             cold.iterations,
             warm.median_ms,
@@ -182,20 +197,19 @@ fn trajopt(args: &BenchArgs) -> Result<()> {
         );
     }
     if args.sweep > 0 {
-        sweep(args.sweep)?;
+        sweep(args, args.sweep)?;
     }
     Ok(())
 }
 
 /// Cold solve plus gains on `count` different trials per task: the spread over problems.
-fn sweep(count: usize) -> Result<()> {
+fn sweep(args: &BenchArgs, count: usize) -> Result<()> {
     println!("\ncold solve + gains over {count} trials (the first {count} of seed 0), one thread");
     println!(
         "{:<8} {:>10} {:>10} {:>10} {:>10} {:>14} {:>14}",
         "task", "median ms", "max ms", "mean its", "max its", "mean dist mm", "max dist mm"
     );
-    for kind in TASKS {
-        let task = Task::new(kind)?;
+    for task in tasks(args)? {
         let options = SolverOptions::default();
         let (mut ms, mut its, mut dist) = (Vec::new(), Vec::new(), Vec::new());
         for trial in task.sample_trials(0, count) {
@@ -211,7 +225,7 @@ fn sweep(count: usize) -> Result<()> {
         let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
         println!(
             "{:<8} {:>10.2} {:>10.2} {:>10.1} {:>10.0} {:>14.2} {:>14.2}",
-            kind.name(),
+            task.name,
             median(ms.clone()),
             max(&ms),
             mean(&its),

@@ -10,6 +10,7 @@ use serde::Serialize;
 use crate::model::Model;
 use crate::task::{Task, TaskKind, H, T};
 use crate::trajopt::{feedback_gains, solve, Problem, SolverOptions};
+use msgs::task_file::TaskSpec;
 
 /// Learns neural-network feedback controllers from trajectory optimization
 /// (Mordatch & Todorov, RSS 2014).
@@ -53,36 +54,39 @@ pub struct TrainArgs {
     /// Training method.
     #[arg(long, value_enum, default_value_t = MethodName::RegressionGains)]
     pub method: MethodName,
-    /// Number of training trials (each gives T = 100 samples).
-    #[arg(long, default_value_t = 100)]
-    pub trials: usize,
-    /// Seed of the training trials and of the network's initial weights.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// Hidden layer widths, comma separated.
-    #[arg(long, value_delimiter = ',', default_value = "10,10")]
-    pub hidden: Vec<usize>,
-    /// Weight α of the gain term of eq. (8) (regression-gains only).
-    #[arg(long, default_value_t = 1.0)]
-    pub alpha: f64,
-    /// Cap on L-BFGS iterations (for ADMM: of the first regression).
-    #[arg(long, default_value_t = 1000)]
-    pub max_iterations: usize,
-    /// ADMM: ρ of eqs. (4)–(6), in units of the standard deviations of states and controls.
-    #[arg(long, default_value_t = 0.01)]
-    pub rho: f64,
-    /// ADMM: κ, the weight of the reconstruction cost against the task cost in eq. (3).
-    #[arg(long, default_value_t = 1e-3)]
-    pub kappa: f64,
-    /// ADMM: scale of the control terms of (4) against the state terms (ρ_u = ρ·s²).
-    #[arg(long, default_value_t = 1.0)]
-    pub control_scale: f64,
-    /// ADMM: cap on iterations.
-    #[arg(long, default_value_t = 15)]
-    pub admm_iterations: usize,
-    /// ADMM: L-BFGS iterations of each warm-started regression.
-    #[arg(long, default_value_t = 100)]
-    pub fit_iterations: usize,
+    /// Number of training trials (each gives T = 100 samples) [default: the task's, 100].
+    #[arg(long)]
+    pub trials: Option<usize>,
+    /// Seed of the training trials and of the network's initial weights [default: the task's, 0].
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Hidden layer widths, comma separated [default: the task's, 10,10].
+    #[arg(long, value_delimiter = ',')]
+    pub hidden: Option<Vec<usize>>,
+    /// Weight α of the gain term of eq. (8) (regression-gains only) [default: the task's, 1].
+    #[arg(long)]
+    pub alpha: Option<f64>,
+    /// Cap on L-BFGS iterations (for ADMM: of the first regression) [default: the task's, 1000].
+    #[arg(long)]
+    pub max_iterations: Option<usize>,
+    /// ADMM: ρ of eqs. (4)–(6), in units of the standard deviations of states and controls
+    /// [default: the task's, 0.01].
+    #[arg(long)]
+    pub rho: Option<f64>,
+    /// ADMM: κ, the weight of the reconstruction cost against the task cost in eq. (3)
+    /// [default: the task's, 1e-3].
+    #[arg(long)]
+    pub kappa: Option<f64>,
+    /// ADMM: scale of the control terms of (4) against the state terms (ρ_u = ρ·s²)
+    /// [default: the task's, 1].
+    #[arg(long)]
+    pub control_scale: Option<f64>,
+    /// ADMM: cap on iterations [default: the task's, 15].
+    #[arg(long)]
+    pub admm_iterations: Option<usize>,
+    /// ADMM: L-BFGS iterations of each warm-started regression [default: the task's, 100].
+    #[arg(long)]
+    pub fit_iterations: Option<usize>,
     /// ADMM: read the hyper-parameters (trials, seed, hidden, alpha, rho, kappa, control_scale, iterations,
     /// tolerance, first_fit_iterations, fit_iterations) from this TOML file instead of the flags.
     #[arg(long, value_name = "FILE")]
@@ -101,10 +105,11 @@ pub struct TrainArgs {
 
 #[derive(Debug, clap::Args)]
 pub struct CompareArgs {
-    /// `arm`: performance, small dataset, timing, Fig. 5 and 7. `nlink`: the same for
-    /// `--links N`, or without it the scaling table over N = 2, 5, 10.
-    #[arg(long, value_enum, default_value_t = TaskName::Arm)]
-    pub task: TaskName,
+    /// `arm` (or any shipped task name or task file): performance, small dataset, timing,
+    /// Fig. 5 and 7. `nlink`: the same for `--links N`, or without it the scaling table over
+    /// N = 2, 5, 10.
+    #[arg(long, default_value = "arm")]
+    pub task: String,
     /// Number of links of the nlink arm (without it, `--task nlink` runs N = 2, 5, 10).
     #[arg(long, value_name = "N")]
     pub links: Option<usize>,
@@ -130,6 +135,10 @@ pub struct EvalArgs {
     /// The policy file to evaluate.
     #[arg(long, value_name = "FILE")]
     pub policy: PathBuf,
+    /// The task to evaluate on (a shipped name or a task file); default: the task the policy
+    /// file names, which must then be a shipped one.
+    #[arg(long, value_name = "TASK")]
+    pub task: Option<String>,
     /// Number of test trials.
     #[arg(long, default_value_t = 1000)]
     pub trials: usize,
@@ -141,21 +150,14 @@ pub struct EvalArgs {
     pub json: bool,
 }
 
-/// Which task to solve.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum TaskName {
-    /// 3D humanoid arm (shoulder 3 DOF + elbow), reaching a point in space.
-    Arm,
-    /// Planar N-link arm (see --links), reaching a point in the plane.
-    Nlink,
-}
-
 /// The task flags shared by every subcommand.
 #[derive(Debug, Clone, clap::Args)]
 pub struct TaskArgs {
-    /// The task.
-    #[arg(long, value_enum, default_value_t = TaskName::Arm)]
-    pub task: TaskName,
+    /// The task: `arm` (3D humanoid arm, 4 DOF), `nlink` (planar arm of --links links), another
+    /// shipped task (`nlink2`, `nlink5`, `nlink10`, …: `tasks/*.toml`, compiled in), or a task
+    /// file `FILE.toml` (docs/task-file.md).
+    #[arg(long, default_value = "arm", value_name = "NAME|FILE.toml")]
+    pub task: String,
     /// Number of links of the nlink arm (1 to 50; files for 2, 5 and 10 are shipped).
     #[arg(long, value_name = "N")]
     pub links: Option<usize>,
@@ -167,12 +169,23 @@ pub struct TaskArgs {
 impl TaskArgs {
     /// Builds the task these flags describe.
     pub fn task(&self) -> Result<Task> {
-        let kind = match (self.task, self.links) {
-            (TaskName::Arm, None) => TaskKind::Arm,
-            (TaskName::Arm, Some(_)) => bail!("--links applies to --task nlink only"),
-            (TaskName::Nlink, links) => TaskKind::Nlink {
+        let kind = match (self.task.as_str(), self.links) {
+            ("arm", None) => TaskKind::Arm,
+            ("arm", Some(_)) => bail!("--links applies to --task nlink only"),
+            ("nlink", links) => TaskKind::Nlink {
                 links: links.unwrap_or(5),
             },
+            (name, links) => {
+                if links.is_some() {
+                    bail!("--links applies to --task nlink only");
+                }
+                if self.urdf.is_some() {
+                    bail!(
+                        "--urdf applies to --task arm and nlink only (a task file names its robot)"
+                    );
+                }
+                return task_named(name);
+            }
         };
         let task = match &self.urdf {
             None => Task::new(kind)?,
@@ -183,6 +196,25 @@ impl TaskArgs {
             }
         };
         Ok(task)
+    }
+}
+
+/// A task by shipped name (`nlink5`, `panda`, …) or task-file path (anything ending in `.toml`
+/// or containing a path separator). `arm` and `nlink` are the built-in tasks.
+pub fn task_named(name: &str) -> Result<Task> {
+    if name == "arm" {
+        return Ok(Task::new(TaskKind::Arm)?);
+    }
+    if name.ends_with(".toml") || name.contains(std::path::MAIN_SEPARATOR) || name.contains('/') {
+        let spec = TaskSpec::from_path(std::path::Path::new(name))?;
+        return Ok(Task::from_spec(&spec)?);
+    }
+    match TaskSpec::shipped(name) {
+        Some(spec) => Ok(Task::from_spec(&spec?)?),
+        None => bail!(
+            "unknown task `{name}`: give arm, nlink (with --links), a shipped task ({}) or a task file FILE.toml",
+            msgs::task_file::SHIPPED.map(|(n, _)| n).join(", ")
+        ),
     }
 }
 
@@ -221,6 +253,9 @@ pub struct TrajectoryFile {
     pub seed: u64,
     pub h: f64,
     pub joint_names: Vec<String>,
+    /// Joints held fixed during the optimization (joint name → position, rad or m): with the
+    /// robot file, what an outside tool needs to rebuild the exact robot that was optimized.
+    pub locked: std::collections::BTreeMap<String, f64>,
     pub target: [f64; 3],
     /// `T+1` rows: joint positions then joint velocities.
     pub states: Vec<Vec<f64>>,
@@ -253,16 +288,17 @@ fn train(args: TrainArgs) -> Result<()> {
         bail!("--config applies to --method admm only");
     }
     let task = args.task.task()?;
+    let d = task.training;
     let opts = crate::train::TrainOptions {
         method: match args.method {
             MethodName::Regression => crate::train::Method::Regression,
             MethodName::RegressionGains | MethodName::Admm => crate::train::Method::RegressionGains,
         },
-        trials: args.trials,
-        seed: args.seed,
-        hidden: args.hidden.clone(),
-        alpha: args.alpha,
-        max_iterations: args.max_iterations,
+        trials: args.trials.unwrap_or(d.trials),
+        seed: args.seed.unwrap_or(d.seed),
+        hidden: args.hidden.clone().unwrap_or_else(|| task.hidden.clone()),
+        alpha: args.alpha.unwrap_or(d.alpha),
+        max_iterations: args.max_iterations.unwrap_or(d.max_iterations),
     };
     let (policy, report) = crate::train::train(&task, &opts)?;
     policy
@@ -273,7 +309,7 @@ fn train(args: TrainArgs) -> Result<()> {
     } else {
         println!(
             "{} {}: {} trials ({} samples) optimized in {:.1} s, network fitted in {:.1} s ({} L-BFGS iterations); control loss {:.3e}, gain loss {:.3e}; wrote {}",
-            task.kind.name(),
+            task.name,
             opts.method.name(),
             report.trials,
             report.samples,
@@ -301,19 +337,22 @@ fn train_admm(args: TrainArgs) -> Result<()> {
             toml::from_str::<crate::admm::AdmmOptions>(&text)
                 .with_context(|| format!("invalid config {}", path.display()))?
         }
-        None => crate::admm::AdmmOptions {
-            trials: args.trials,
-            seed: args.seed,
-            hidden: args.hidden.clone(),
-            alpha: args.alpha,
-            rho: args.rho,
-            kappa: args.kappa,
-            control_scale: args.control_scale,
-            iterations: args.admm_iterations,
-            first_fit_iterations: args.max_iterations,
-            fit_iterations: args.fit_iterations,
-            ..Default::default()
-        },
+        None => {
+            let d = task.training;
+            crate::admm::AdmmOptions {
+                trials: args.trials.unwrap_or(d.trials),
+                seed: args.seed.unwrap_or(d.seed),
+                hidden: args.hidden.clone().unwrap_or_else(|| task.hidden.clone()),
+                alpha: args.alpha.unwrap_or(d.alpha),
+                rho: args.rho.unwrap_or(d.rho),
+                kappa: args.kappa.unwrap_or(d.kappa),
+                control_scale: args.control_scale.unwrap_or(d.control_scale),
+                iterations: args.admm_iterations.unwrap_or(d.admm_iterations),
+                first_fit_iterations: args.max_iterations.unwrap_or(d.max_iterations),
+                fit_iterations: args.fit_iterations.unwrap_or(d.fit_iterations),
+                ..Default::default()
+            }
+        }
     };
     let json = args.json;
     // A progress bar on a terminal; a plain line per iteration otherwise (logs, CI).
@@ -356,7 +395,7 @@ fn train_admm(args: TrainArgs) -> Result<()> {
     } else {
         println!(
             "{} admm: {} iterations{} in {:.1} s; wrote {}",
-            task.kind.name(),
+            task.name,
             report.iterations.len(),
             if report.converged { " (converged)" } else { "" },
             report.total_seconds,
@@ -379,8 +418,8 @@ fn compare(args: CompareArgs) -> Result<()> {
         admm: crate::admm::AdmmOptions::default(),
         max_iterations: 1000,
     };
-    match (args.task, args.links) {
-        (TaskName::Nlink, None) => {
+    match (args.task.as_str(), args.links) {
+        ("nlink", None) => {
             let rows = crate::compare::scaling(&[2, 5, 10], &opts, &args.report)?;
             for (n, r) in rows {
                 println!(
@@ -390,14 +429,13 @@ fn compare(args: CompareArgs) -> Result<()> {
             }
         }
         (task, links) => {
-            let kind = TaskArgs {
-                task,
+            let task = TaskArgs {
+                task: task.to_string(),
                 links,
                 urdf: None,
             }
-            .task()?
-            .kind;
-            let report = crate::compare::compare(kind, &opts, &args.report)?;
+            .task()?;
+            let report = crate::compare::compare_task(&task, &opts, &args.report)?;
             for m in &report.performance {
                 println!(
                     "{}: expected cost {:.4e} ({} trials)",
@@ -436,8 +474,19 @@ fn print_eval(
 
 fn eval(args: EvalArgs) -> Result<()> {
     let policy = msgs::policy::Policy::read(&args.policy)?;
-    let kind = task_kind_of(&policy.meta().task)?;
-    let task = Task::new(kind)?;
+    let task = match &args.task {
+        Some(name) => task_named(name)?,
+        None => {
+            let name = &policy.meta().task;
+            match task_kind_of(name) {
+                Ok(kind) => Task::new(kind)?,
+                Err(e) => match TaskSpec::shipped(name) {
+                    Some(spec) => Task::from_spec(&spec?)?,
+                    None => return Err(e),
+                },
+            }
+        }
+    };
     let report = crate::eval::evaluate(&task, &policy, args.seed, args.trials)?;
     print_eval(&policy, &report, args.json)
 }
@@ -452,7 +501,7 @@ fn task_kind_of(name: &str) -> Result<TaskKind> {
             return Ok(TaskKind::Nlink { links });
         }
     }
-    bail!("the policy is for task `{name}`, which this trainer does not know")
+    bail!("the policy is for task `{name}`, which is not shipped with this trainer: give its task file with --task FILE.toml")
 }
 
 fn optimize(args: OptimizeArgs) -> Result<()> {
@@ -467,7 +516,7 @@ fn optimize(args: OptimizeArgs) -> Result<()> {
     let gains = feedback_gains(&problem, &sol)?;
     let seconds = start.elapsed().as_secs_f64();
     let summary = OptimizeSummary {
-        task: task.kind.name(),
+        task: task.name,
         seed: args.seed,
         cost: sol.cost,
         task_error: sol.task_error,
@@ -481,6 +530,7 @@ fn optimize(args: OptimizeArgs) -> Result<()> {
             seed: args.seed,
             h: H,
             joint_names: task.model.joint_names().to_vec(),
+            locked: task.locked.clone(),
             target: trial.target,
             states: sol.states.clone(),
             controls: sol.controls.clone(),

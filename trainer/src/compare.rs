@@ -186,25 +186,27 @@ fn regression_gains_same_budget(task: &Task, opts: &CompareOptions) -> Result<Ve
 /// Runs the comparison and writes `report.md`, `report.json`, and `fig5`, `fig7` as `.svg` and
 /// `.png`.
 pub fn compare(kind: TaskKind, opts: &CompareOptions, dir: &Path) -> Result<CompareReport> {
+    compare_task(&Task::new(kind)?, opts, dir)
+}
+
+/// [`compare`] on any task (a task file's).
+pub fn compare_task(task: &Task, opts: &CompareOptions, dir: &Path) -> Result<CompareReport> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let task = Task::new(kind)?;
     eprintln!(
         "[1/4] {}: the three methods on {} trials",
-        kind.name(),
-        opts.trials
+        task.name, opts.trials
     );
-    let (performance, policies, timing, admm_iterations) = run_methods(&task, opts, opts.trials)?;
+    let (performance, policies, timing, admm_iterations) = run_methods(task, opts, opts.trials)?;
     eprintln!(
         "[2/4] {}: the three methods on {} trials (small dataset)",
-        kind.name(),
-        opts.small_trials
+        task.name, opts.small_trials
     );
-    let (small_dataset, _, _, _) = run_methods(&task, opts, opts.small_trials)?;
+    let (small_dataset, _, _, _) = run_methods(task, opts, opts.small_trials)?;
     eprintln!(
         "[3/4] {}: Regression+Gains with ADMM's regression budget (Fig. 5)",
-        kind.name()
+        task.name
     );
-    let rg_curve = regression_gains_same_budget(&task, opts)?;
+    let rg_curve = regression_gains_same_budget(task, opts)?;
     let mut claims = Vec::new();
     for (name, rs) in [
         ("normal dataset", &performance),
@@ -222,7 +224,7 @@ pub fn compare(kind: TaskKind, opts: &CompareOptions, dir: &Path) -> Result<Comp
         ));
     }
     let report = CompareReport {
-        task: kind.name(),
+        task: task.name.clone(),
         test_trials: opts.test_trials,
         performance,
         small_dataset,
@@ -236,10 +238,10 @@ pub fn compare(kind: TaskKind, opts: &CompareOptions, dir: &Path) -> Result<Comp
         serde_json::to_string_pretty(&report)?,
     )?;
     std::fs::write(dir.join("report.md"), markdown(&report))?;
-    eprintln!("[4/4] {}: plots", kind.name());
+    eprintln!("[4/4] {}: plots", task.name);
     fig5(&report, &dir.join("fig5.svg"))?;
     fig7(
-        &task,
+        task,
         &policies[0],
         &policies[2],
         opts.seed + 1,
@@ -479,10 +481,7 @@ fn fig7(task: &Task, regression: &Policy, admm: &Policy, seed: u64, path: &Path)
     let name = &task.model.joint_names()[0];
     line_chart(
         path,
-        &format!(
-            "{}: ∂u/∂q of `{name}` along a test trajectory",
-            task.kind.name()
-        ),
+        &format!("{}: ∂u/∂q of `{name}` along a test trajectory", task.name),
         "time (s)",
         "gain (N·m/rad)",
         &[

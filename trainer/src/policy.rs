@@ -80,7 +80,7 @@ pub fn build_policy(
         })
         .collect();
     let meta = PolicyMeta {
-        task: task.kind.name(),
+        task: task.name.clone(),
         robot: task.model.name.clone(),
         joint_names: names.clone(),
         command_names: names,

@@ -24,12 +24,22 @@
 //! The **task error** is the final distance `‖p(q_T) − target‖` (m).
 //!
 //! **Trials**: initial poses are at rest, each joint uniform in the task's `init_range`; targets are
-//! the task point of a second pose drawn from the same ranges, so every target is reachable.
+//! the task point of a second pose drawn from the same ranges, so every target is reachable (or,
+//! for a task file that asks for it, uniform in a box).
+//!
+//! **Task files** (`docs/task-file.md`, read by `msgs::task_file`) describe any URDF arm:
+//! [`Task::from_spec`] builds the task from one. `tasks/arm.toml` and `tasks/nlink{2,5,10}.toml`
+//! describe the built-in tasks above, and `trainer/tests/task_files.rs` shows they give the same
+//! trials, optimal costs and policies.
 
+use std::collections::BTreeMap;
+
+use msgs::task_file::{TargetSpec, TaskFileError, TaskSpec, TrainingSection};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::model::urdf::chain_from_description;
 use crate::model::{load_urdf_str, Chain, Model};
 use crate::robots;
 
@@ -79,6 +89,10 @@ pub enum TaskError {
     TooManyLinks(usize),
     #[error(transparent)]
     Urdf(#[from] crate::model::urdf::UrdfError),
+    #[error(transparent)]
+    File(#[from] TaskFileError),
+    #[error("{file}: horizon: this trainer's discretization is h = {H} s, T = {T} steps (got h = {h} s, T = {steps})")]
+    Horizon { file: String, h: f64, steps: usize },
     #[error("robot has {got} joints but task `{task}` expects {want}")]
     WrongDof {
         task: String,
@@ -93,11 +107,23 @@ pub const MAX_LINKS: usize = 50;
 /// A reaching task: robot, cost weights and trial distributions.
 #[derive(Debug, Clone)]
 pub struct Task {
-    pub kind: TaskKind,
+    /// `arm`, `nlink5`, or the task file's name.
+    pub name: String,
     pub model: Chain,
     pub weights: CostWeights,
     /// Per-joint range of the initial (and target-generating) poses.
     pub init_range: Vec<(f64, f64)>,
+    /// The link the task point is fixed to.
+    pub task_link: String,
+    /// Where trial targets come from.
+    pub targets: TargetSpec,
+    /// Joints held fixed at these positions (rad or m), not in the model's coordinates.
+    pub locked: BTreeMap<String, f64>,
+    /// The task file's hash (`msgs::task_file::TaskSpec::hash`); `None` for a built-in task.
+    pub file_hash: Option<String>,
+    /// Network and training defaults (`trainer train` flags override them).
+    pub hidden: Vec<usize>,
+    pub training: TrainingSection,
 }
 
 impl Task {
@@ -153,19 +179,53 @@ impl Task {
             ),
         };
         Ok(Task {
-            kind,
+            name: kind.name(),
             model,
             weights,
             init_range,
+            task_link: link.to_string(),
+            targets: TargetSpec::Reachable,
+            locked: BTreeMap::new(),
+            file_hash: None,
+            hidden: vec![10, 10],
+            training: TrainingSection::default(),
+        })
+    }
+
+    /// The task a checked task file describes (locked joints become fixed joints of the chain).
+    pub fn from_spec(spec: &TaskSpec) -> Result<Task, TaskError> {
+        if spec.horizon.h != H || spec.horizon.steps != T {
+            return Err(TaskError::Horizon {
+                file: spec.source.clone(),
+                h: spec.horizon.h,
+                steps: spec.horizon.steps,
+            });
+        }
+        let model = chain_from_description(&spec.robot, &spec.task_link, spec.task_offset)?;
+        debug_assert_eq!(model.joint_names(), spec.joints.as_slice());
+        let c = spec.cost;
+        Ok(Task {
+            name: spec.name.clone(),
+            model,
+            weights: CostWeights {
+                task: c.task,
+                effort: c.effort,
+                velocity: c.velocity,
+                limit: c.limit,
+            },
+            init_range: spec.ranges.clone(),
+            task_link: spec.task_link.clone(),
+            targets: spec.targets.clone(),
+            locked: spec.robot.locked(),
+            file_hash: Some(spec.hash.clone()),
+            hidden: spec.network.hidden.clone(),
+            training: spec.training,
         })
     }
 
     /// The link the task point is attached to.
-    pub fn task_link(&self) -> &'static str {
-        match self.kind {
-            TaskKind::Arm => robots::ARM_TASK_LINK,
-            TaskKind::Nlink { .. } => robots::NLINK_TASK_LINK,
-        }
+    pub fn task_link(&self) -> &str {
+        &self.task_link
     }
 
     /// `count` trials drawn from the task's distributions; the same seed gives the same trials.
@@ -174,8 +234,21 @@ impl Task {
         (0..count)
             .map(|_| {
                 let q0 = self.sample_pose(&mut rng);
-                let qt = self.sample_pose(&mut rng);
-                let target = self.model.task_point(&qt);
+                let target = match &self.targets {
+                    TargetSpec::Reachable => {
+                        let qt = self.sample_pose(&mut rng);
+                        self.model.task_point(&qt)
+                    }
+                    TargetSpec::Box {
+                        rot, pos, min, max, ..
+                    } => {
+                        let local: [f64; 3] =
+                            std::array::from_fn(|k| rng.random_range(min[k]..=max[k]));
+                        std::array::from_fn(|r| {
+                            pos[r] + (0..3).map(|k| rot[r][k] * local[k]).sum::<f64>()
+                        })
+                    }
+                };
                 Trial {
                     v0: vec![0.0; q0.len()],
                     q0,

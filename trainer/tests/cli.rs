@@ -330,7 +330,7 @@ fn fifty_links_work_and_fifty_one_are_refused() {
         panic!("not optimize")
     };
     let task = args.task.task().unwrap();
-    assert_eq!(task.kind.name(), "nlink50");
+    assert_eq!(task.name, "nlink50");
     assert_eq!(task.model.dof(), 50);
     let trial = task.sample_trials(0, 1).remove(0);
     let p = Problem::for_trial(&task.model, &trial, task.weights, H, 10);

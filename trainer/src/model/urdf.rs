@@ -1,14 +1,18 @@
-//! Builds a [`Chain`] from a URDF description.
+//! Builds a [`Chain`] from a robot description (`msgs::robot`, read once for trainer and
+//! simulator).
 //!
 //! Supported: `revolute`, `continuous` and `prismatic` joints (one coordinate each) and `fixed`
 //! joints, whose child links are merged into the moving body they hang from (masses, centres of
 //! mass and inertias combined by the parallel-axis theorem). `floating`, `planar` and `spherical`
 //! joints are refused with an error. Gravity is `(0, 0, −9.81)` in the root link's frame. Joint
 //! `<dynamics damping>` becomes viscous damping; `friction` is not modelled. A missing or
-//! non-positive `<limit effort>` (or `velocity`) means no such limit.
+//! non-positive `<limit effort>` (or `velocity`) means no such limit. A locked joint
+//! (`msgs::robot::RobotDescription::lock`) is a fixed joint at its locked position.
 
 use std::collections::HashMap;
 use std::path::Path;
+
+use msgs::robot::{JointType, RobotDescription, RobotError};
 
 use super::chain::{Body, Chain, JointKind, TaskPoint};
 use super::scalar::{m_mul_m, m_mul_v, rpy_matrix, v_add, IDENTITY3};
@@ -21,20 +25,10 @@ pub enum UrdfError {
         path: String,
         source: std::io::Error,
     },
-    #[error("invalid URDF: {0}")]
-    Parse(String),
-    #[error("URDF has {0} root links (links that are no joint's child); expected exactly one")]
-    Roots(usize),
-    #[error("joint `{joint}` is of type {kind}, which is not supported (revolute, continuous, prismatic and fixed are)")]
-    UnsupportedJoint { joint: String, kind: String },
-    #[error("joint `{joint}` has a zero axis")]
-    ZeroAxis { joint: String },
-    #[error("link `{0}` named by a joint does not exist")]
-    MissingLink(String),
+    #[error(transparent)]
+    Robot(#[from] RobotError),
     #[error("task link `{0}` is not a link of this robot")]
     MissingTaskLink(String),
-    #[error("link `{0}` has a negative mass or a non-finite inertial value")]
-    BadInertial(String),
 }
 
 /// Reads a URDF file; `task_link` is the link whose origin is the task point (hand or tip).
@@ -56,29 +50,21 @@ struct Frame {
 
 /// Parses URDF text; see [`load_urdf`].
 pub fn load_urdf_str(xml: &str, task_link: &str) -> Result<Chain, UrdfError> {
-    let robot = urdf_rs::read_from_string(xml).map_err(|e| UrdfError::Parse(e.to_string()))?;
-    let links: HashMap<&str, &urdf_rs::Link> =
-        robot.links.iter().map(|l| (l.name.as_str(), l)).collect();
-    for j in &robot.joints {
-        for l in [&j.parent.link, &j.child.link] {
-            if !links.contains_key(l.as_str()) {
-                return Err(UrdfError::MissingLink(l.clone()));
-            }
-        }
-    }
-    let roots: Vec<&str> = robot
-        .links
-        .iter()
-        .map(|l| l.name.as_str())
-        .filter(|n| !robot.joints.iter().any(|j| j.child.link == *n))
-        .collect();
-    if roots.len() != 1 {
-        return Err(UrdfError::Roots(roots.len()));
-    }
+    let robot = RobotDescription::from_urdf(xml)?;
+    chain_from_description(&robot, task_link, [0.0; 3])
+}
 
+/// Builds the chain of a checked description (`msgs::robot`, the one reading of a robot that
+/// the simulator shares); locked joints become fixed joints. The task point is `offset` (m) in
+/// `task_link`'s frame.
+pub fn chain_from_description(
+    robot: &RobotDescription,
+    task_link: &str,
+    offset: [f64; 3],
+) -> Result<Chain, UrdfError> {
     let mut frames: HashMap<String, Frame> = HashMap::new();
     frames.insert(
-        roots[0].to_string(),
+        robot.root.clone(),
         Frame {
             body: None,
             rot: IDENTITY3,
@@ -87,70 +73,52 @@ pub fn load_urdf_str(xml: &str, task_link: &str) -> Result<Chain, UrdfError> {
     );
     let mut bodies: Vec<Body> = Vec::new();
     // Breadth-first from the root, so that parents come before children.
-    let mut queue = vec![roots[0].to_string()];
+    let mut queue = vec![robot.root.clone()];
     let mut head = 0;
     while head < queue.len() {
         let parent_link = queue[head].clone();
         head += 1;
         let pf = frames[&parent_link].clone();
-        for j in robot.joints.iter().filter(|j| j.parent.link == parent_link) {
-            let o_rot = rpy_matrix(j.origin.rpy.0);
-            let o_pos = j.origin.xyz.0;
+        for j in robot.children_of(&parent_link) {
+            let o_rot = rpy_matrix(j.origin.rpy);
+            let o_pos = j.origin.xyz;
             // The joint frame expressed in the parent's body frame.
             let rot = m_mul_m(&pf.rot, &o_rot);
             let pos = v_add(pf.pos, m_mul_v(&pf.rot, o_pos));
-            let kind = match j.joint_type {
-                urdf_rs::JointType::Fixed => None,
-                urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => {
-                    Some(JointKind::Revolute)
-                }
-                urdf_rs::JointType::Prismatic => Some(JointKind::Prismatic),
-                ref other => {
-                    return Err(UrdfError::UnsupportedJoint {
-                        joint: j.name.clone(),
-                        kind: format!("{other:?}").to_lowercase(),
-                    })
-                }
+            let kind = match (j.kind, j.locked) {
+                (JointType::Fixed, _) | (_, Some(_)) => None,
+                (JointType::Revolute | JointType::Continuous, None) => Some(JointKind::Revolute),
+                (JointType::Prismatic, None) => Some(JointKind::Prismatic),
             };
             let child_frame = match kind {
-                None => Frame {
-                    body: pf.body,
-                    rot,
-                    pos,
+                None => match j.lock_transform() {
+                    None => Frame {
+                        body: pf.body,
+                        rot,
+                        pos,
+                    },
+                    Some((lr, lt)) => Frame {
+                        body: pf.body,
+                        rot: m_mul_m(&rot, &lr),
+                        pos: v_add(pos, m_mul_v(&rot, lt)),
+                    },
                 },
                 Some(kind) => {
-                    let a = j.axis.xyz.0;
-                    let norm = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
-                    if norm.is_nan() || norm <= 1e-12 || !norm.is_finite() {
-                        return Err(UrdfError::ZeroAxis {
-                            joint: j.name.clone(),
-                        });
-                    }
-                    let limits = if j.joint_type == urdf_rs::JointType::Continuous {
-                        (f64::NEG_INFINITY, f64::INFINITY)
-                    } else {
-                        (j.limit.lower, j.limit.upper)
-                    };
-                    let effort = if j.limit.effort > 0.0 {
-                        j.limit.effort
-                    } else {
-                        f64::INFINITY
-                    };
                     bodies.push(Body {
                         joint: j.name.clone(),
                         parent: pf.body,
                         kind,
-                        axis: [a[0] / norm, a[1] / norm, a[2] / norm],
+                        axis: j.unit_axis(),
                         rot_tree: rot,
                         pos_tree: pos,
                         mass: 0.0,
                         com: [0.0; 3],
                         inertia: [[0.0; 3]; 3],
-                        damping: j.dynamics.as_ref().map_or(0.0, |d| d.damping),
-                        effort,
-                        limits,
-                        velocity: if j.limit.velocity > 0.0 {
-                            j.limit.velocity
+                        damping: j.damping,
+                        effort: j.effort_limit(),
+                        limits: j.limits(),
+                        velocity: if j.velocity > 0.0 {
+                            j.velocity
                         } else {
                             f64::INFINITY
                         },
@@ -162,8 +130,8 @@ pub fn load_urdf_str(xml: &str, task_link: &str) -> Result<Chain, UrdfError> {
                     }
                 }
             };
-            frames.insert(j.child.link.clone(), child_frame);
-            queue.push(j.child.link.clone());
+            frames.insert(j.child.clone(), child_frame);
+            queue.push(j.child.clone());
         }
     }
 
@@ -176,22 +144,14 @@ pub fn load_urdf_str(xml: &str, task_link: &str) -> Result<Chain, UrdfError> {
             continue; // part of the fixed base
         };
         let ine = &link.inertial;
-        let m = ine.mass.value;
-        let i = &ine.inertia;
-        let vals = [m, i.ixx, i.ixy, i.ixz, i.iyy, i.iyz, i.izz];
-        if m < 0.0 || vals.iter().any(|v| !v.is_finite()) {
-            return Err(UrdfError::BadInertial(link.name.clone()));
-        }
+        let m = ine.mass;
+        let [ixx, ixy, ixz, iyy, iyz, izz] = ine.inertia;
         if m == 0.0 {
             continue;
         }
-        let r_in = m_mul_m(&frame.rot, &rpy_matrix(ine.origin.rpy.0));
-        let c = v_add(frame.pos, m_mul_v(&frame.rot, ine.origin.xyz.0));
-        let i_local = [
-            [i.ixx, i.ixy, i.ixz],
-            [i.ixy, i.iyy, i.iyz],
-            [i.ixz, i.iyz, i.izz],
-        ];
+        let r_in = m_mul_m(&frame.rot, &rpy_matrix(ine.origin.rpy));
+        let c = v_add(frame.pos, m_mul_v(&frame.rot, ine.origin.xyz));
+        let i_local = [[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]];
         // R I Rᵀ: the link's inertia about its own COM, in body axes.
         let mut i_body = [[0.0; 3]; 3];
         for (a, row) in i_body.iter_mut().enumerate() {
@@ -211,7 +171,11 @@ pub fn load_urdf_str(xml: &str, task_link: &str) -> Result<Chain, UrdfError> {
         .ok_or_else(|| UrdfError::MissingTaskLink(task_link.to_string()))?;
     let task_point = TaskPoint {
         body: tf.body,
-        offset: tf.pos,
+        offset: if offset == [0.0; 3] {
+            tf.pos
+        } else {
+            v_add(tf.pos, m_mul_v(&tf.rot, offset))
+        },
     };
     Ok(Chain::new(
         robot.name.clone(),

@@ -1,0 +1,753 @@
+//! Task files: a reaching task described in TOML (`docs/task-file.md` is the specification).
+//!
+//! [`TaskSpec::from_path`] reads a task file and the robot it names (a URDF path relative to the
+//! task file), checks every field against the robot, and returns the resolved task: the robot
+//! description with its locked joints applied ([`crate::robot`]), the task point, per-joint pose
+//! ranges, the target distribution, cost weights, horizon, network and training defaults, and
+//! the simulator's start pose and drag plane. Every refusal is one line naming the file and the
+//! field: `tasks/x.toml: robot.urdf: cannot read …`.
+//!
+//! The shipped tasks (`tasks/*.toml` with their robots) are compiled in ([`SHIPPED`]), so the
+//! programs run from anywhere: [`TaskSpec::shipped`] reads one by name.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::robot::{JointType, RobotDescription};
+
+/// A task file, field for field (see `docs/task-file.md`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskFile {
+    /// Task name (policy files and reports carry it); default: the file's stem.
+    #[serde(default)]
+    pub name: Option<String>,
+    pub robot: RobotSection,
+    #[serde(default)]
+    pub trials: TrialsSection,
+    #[serde(default)]
+    pub targets: Targets,
+    #[serde(default)]
+    pub cost: CostSection,
+    #[serde(default)]
+    pub horizon: HorizonSection,
+    #[serde(default)]
+    pub network: NetworkSection,
+    #[serde(default)]
+    pub training: TrainingSection,
+    #[serde(default)]
+    pub sim: SimSection,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotSection {
+    /// URDF file, relative to the task file.
+    pub urdf: String,
+    /// The link the task point is fixed to.
+    pub task_link: String,
+    /// The task point in `task_link`'s frame (m).
+    #[serde(default)]
+    pub task_offset: [f64; 3],
+    /// Moving joints held at these positions (rad or m).
+    #[serde(default)]
+    pub locked: BTreeMap<String, f64>,
+    /// The actuated joints; if given, exactly the moving joints that are not locked.
+    #[serde(default)]
+    pub actuated: Option<Vec<String>>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrialsSection {
+    /// Fraction of each joint's URDF range left out at each end for the default pose range.
+    #[serde(default = "default_margin")]
+    pub range_margin: f64,
+    /// Per-joint pose ranges `[low, high]` (rad or m), overriding the default.
+    #[serde(default)]
+    pub ranges: BTreeMap<String, [f64; 2]>,
+}
+
+fn default_margin() -> f64 {
+    0.1
+}
+
+impl Default for TrialsSection {
+    fn default() -> Self {
+        TrialsSection {
+            range_margin: default_margin(),
+            ranges: BTreeMap::new(),
+        }
+    }
+}
+
+/// Where trial targets come from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+pub enum Targets {
+    /// The task point of a second pose drawn from the pose ranges (always reachable).
+    #[default]
+    Reachable,
+    /// Uniform in an axis-aligned box given in `frame` (a link fixed to the root).
+    Box {
+        #[serde(default)]
+        frame: Option<String>,
+        min: [f64; 3],
+        max: [f64; 3],
+    },
+}
+
+/// The cost weights (`trainer::task` has the formula).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CostSection {
+    /// Squared task-point–target distance, per second (1/(m²·s)).
+    #[serde(default = "one")]
+    pub task: f64,
+    /// Squared joint torques, per second.
+    #[serde(default = "effort")]
+    pub effort: f64,
+    /// Squared joint velocities, per second.
+    #[serde(default = "velocity")]
+    pub velocity: f64,
+    /// Squared torque-limit violation, per step.
+    #[serde(default = "one")]
+    pub limit: f64,
+}
+
+fn one() -> f64 {
+    1.0
+}
+fn effort() -> f64 {
+    1e-4
+}
+fn velocity() -> f64 {
+    3e-3
+}
+
+impl Default for CostSection {
+    fn default() -> Self {
+        CostSection {
+            task: 1.0,
+            effort: effort(),
+            velocity: velocity(),
+            limit: 1.0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HorizonSection {
+    /// Time step (s).
+    #[serde(default = "default_h")]
+    pub h: f64,
+    /// Number of steps T.
+    #[serde(default = "default_steps")]
+    pub steps: usize,
+}
+
+fn default_h() -> f64 {
+    0.02
+}
+fn default_steps() -> usize {
+    100
+}
+
+impl Default for HorizonSection {
+    fn default() -> Self {
+        HorizonSection {
+            h: default_h(),
+            steps: default_steps(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NetworkSection {
+    /// Hidden layer widths.
+    #[serde(default = "default_hidden")]
+    pub hidden: Vec<usize>,
+}
+
+fn default_hidden() -> Vec<usize> {
+    vec![10, 10]
+}
+
+impl Default for NetworkSection {
+    fn default() -> Self {
+        NetworkSection {
+            hidden: default_hidden(),
+        }
+    }
+}
+
+/// Training defaults; `trainer train` flags override them.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainingSection {
+    #[serde(default = "default_trials")]
+    pub trials: usize,
+    #[serde(default)]
+    pub seed: u64,
+    /// α of eq. (8).
+    #[serde(default = "one")]
+    pub alpha: f64,
+    /// L-BFGS iterations (ADMM: of the first regression).
+    #[serde(default = "default_max_iterations")]
+    pub max_iterations: usize,
+    /// ADMM ρ.
+    #[serde(default = "default_rho")]
+    pub rho: f64,
+    /// ADMM κ.
+    #[serde(default = "default_kappa")]
+    pub kappa: f64,
+    /// ADMM scale of the control terms.
+    #[serde(default = "one")]
+    pub control_scale: f64,
+    #[serde(default = "default_admm_iterations")]
+    pub admm_iterations: usize,
+    #[serde(default = "default_fit_iterations")]
+    pub fit_iterations: usize,
+}
+
+fn default_trials() -> usize {
+    100
+}
+fn default_max_iterations() -> usize {
+    1000
+}
+fn default_rho() -> f64 {
+    0.01
+}
+fn default_kappa() -> f64 {
+    1e-3
+}
+fn default_admm_iterations() -> usize {
+    15
+}
+fn default_fit_iterations() -> usize {
+    100
+}
+
+impl Default for TrainingSection {
+    fn default() -> Self {
+        TrainingSection {
+            trials: default_trials(),
+            seed: 0,
+            alpha: 1.0,
+            max_iterations: default_max_iterations(),
+            rho: default_rho(),
+            kappa: default_kappa(),
+            control_scale: 1.0,
+            admm_iterations: default_admm_iterations(),
+            fit_iterations: default_fit_iterations(),
+        }
+    }
+}
+
+/// What `sim_node` needs beyond the robot.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimSection {
+    /// Start pose per actuated joint; default: the middle of its pose range.
+    #[serde(default)]
+    pub initial_pose: BTreeMap<String, f64>,
+    /// The plane circles and figure-eights are drawn in (two directions, world frame).
+    #[serde(default = "default_plane")]
+    pub drag_plane: [[f64; 3]; 2],
+    /// Default drag radius (m).
+    #[serde(default = "default_radius")]
+    pub drag_radius: f64,
+}
+
+fn default_plane() -> [[f64; 3]; 2] {
+    [[0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+}
+fn default_radius() -> f64 {
+    0.1
+}
+
+impl Default for SimSection {
+    fn default() -> Self {
+        SimSection {
+            initial_pose: BTreeMap::new(),
+            drag_plane: default_plane(),
+            drag_radius: default_radius(),
+        }
+    }
+}
+
+/// A refusal: the file, the field and what is wrong, on one line.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{file}: {field}: {message}")]
+pub struct TaskFileError {
+    pub file: String,
+    /// Dotted path of the field (`robot.locked.finger`), or `line N` for a TOML syntax error.
+    pub field: String,
+    pub message: String,
+}
+
+/// The target distribution, resolved.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TargetSpec {
+    Reachable,
+    /// A box in the root frame: `frame` is a link fixed to the root; its pose is `rot`, `pos`.
+    Box {
+        frame: String,
+        rot: [[f64; 3]; 3],
+        pos: [f64; 3],
+        min: [f64; 3],
+        max: [f64; 3],
+    },
+}
+
+/// A checked task (see the module docs).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TaskSpec {
+    pub name: String,
+    /// Where it came from (a path, or `shipped:NAME`).
+    pub source: String,
+    /// FNV-1a 64 (hex) of the task file's bytes followed by the URDF's bytes.
+    pub hash: String,
+    /// The URDF text, as read.
+    pub urdf: String,
+    /// The robot, locked joints applied.
+    pub robot: RobotDescription,
+    pub task_link: String,
+    pub task_offset: [f64; 3],
+    /// The actuated joints in model order (breadth-first from the root).
+    pub joints: Vec<String>,
+    /// Pose range per actuated joint, in `joints` order.
+    pub ranges: Vec<(f64, f64)>,
+    pub targets: TargetSpec,
+    pub cost: CostSection,
+    pub horizon: HorizonSection,
+    pub network: NetworkSection,
+    pub training: TrainingSection,
+    /// Start pose per actuated joint, in `joints` order.
+    pub initial_pose: Vec<f64>,
+    pub drag_plane: [[f64; 3]; 2],
+    pub drag_radius: f64,
+}
+
+/// The shipped tasks: name, task file text, and the robot files it may name (path as written
+/// in the file, text).
+pub const SHIPPED: [(&str, &str); 4] = [
+    ("arm", include_str!("../../tasks/arm.toml")),
+    ("nlink2", include_str!("../../tasks/nlink2.toml")),
+    ("nlink5", include_str!("../../tasks/nlink5.toml")),
+    ("nlink10", include_str!("../../tasks/nlink10.toml")),
+];
+
+/// The robot files the shipped tasks name, by the path they are named with.
+pub const SHIPPED_ROBOTS: [(&str, &str); 4] = [
+    ("../robots/arm.urdf", crate::robots::ARM_URDF),
+    ("../robots/nlink_2.urdf", crate::robots::NLINK_SHIPPED[0].1),
+    ("../robots/nlink_5.urdf", crate::robots::NLINK_SHIPPED[1].1),
+    ("../robots/nlink_10.urdf", crate::robots::NLINK_SHIPPED[2].1),
+];
+
+/// FNV-1a 64 over `chunks`, as hex.
+pub fn fnv1a_hex(chunks: &[&[u8]]) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for c in chunks {
+        for &b in *c {
+            h ^= u64::from(b);
+            h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+    format!("{h:016x}")
+}
+
+impl TaskSpec {
+    /// Reads a task file and the robot it names.
+    pub fn from_path(path: &Path) -> Result<TaskSpec, TaskFileError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| TaskFileError {
+            file: file.clone(),
+            field: "(file)".into(),
+            message: format!("cannot read: {e}"),
+        })?;
+        let dir = path.parent().unwrap_or(Path::new("."));
+        let stem = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        TaskSpec::parse(&text, &file, &stem, |p| {
+            std::fs::read_to_string(dir.join(p))
+                .map_err(|e| format!("cannot read {}: {e}", dir.join(p).display()))
+        })
+    }
+
+    /// A shipped task by name (`arm`, `nlink2`, …).
+    pub fn shipped(name: &str) -> Option<Result<TaskSpec, TaskFileError>> {
+        let (_, text) = SHIPPED.iter().find(|(n, _)| *n == name)?;
+        Some(TaskSpec::parse(
+            text,
+            &format!("tasks/{name}.toml"),
+            name,
+            |p| {
+                SHIPPED_ROBOTS
+                    .iter()
+                    .find(|(q, _)| *q == p)
+                    .map(|(_, t)| t.to_string())
+                    .ok_or_else(|| format!("{p} is not a shipped robot file"))
+            },
+        ))
+        .map(|r| {
+            r.map(|mut s| {
+                s.source = format!("shipped:{name}");
+                s
+            })
+        })
+    }
+
+    /// Parses task-file text; `file` names it in errors, `stem` is the default name, and
+    /// `read_robot` returns the text of the URDF path the file gives.
+    pub fn parse(
+        text: &str,
+        file: &str,
+        stem: &str,
+        read_robot: impl Fn(&str) -> Result<String, String>,
+    ) -> Result<TaskSpec, TaskFileError> {
+        let err = |field: &str, message: String| TaskFileError {
+            file: file.to_string(),
+            field: field.to_string(),
+            message,
+        };
+        let tf: TaskFile = toml::from_str(text).map_err(|e| {
+            let line = e
+                .span()
+                .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1)
+                .map_or_else(|| "(file)".to_string(), |l| format!("line {l}"));
+            err(&line, e.message().replace('\n', " "))
+        })?;
+        let name = tf.name.clone().unwrap_or_else(|| stem.to_string());
+        if name.is_empty()
+            || !name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || "_-".contains(c))
+        {
+            return Err(err(
+                "name",
+                format!("`{name}` is not a name (letters, digits, `_`, `-`)"),
+            ));
+        }
+        let urdf = read_robot(&tf.robot.urdf).map_err(|m| err("robot.urdf", m))?;
+        let mut robot =
+            RobotDescription::from_urdf(&urdf).map_err(|e| err("robot.urdf", e.to_string()))?;
+        for (j, &v) in &tf.robot.locked {
+            let f = format!("robot.locked.{j}");
+            robot.lock(&BTreeMap::from([(j.clone(), v)])).map_err(|e| {
+                let known = moving_names(&robot);
+                err(&f, format!("{e} (moving joints: {known})"))
+            })?;
+        }
+        if robot.link(&tf.robot.task_link).is_none() {
+            return Err(err(
+                "robot.task_link",
+                format!(
+                    "`{}` is not a link of robot `{}` (links: {})",
+                    tf.robot.task_link,
+                    robot.name,
+                    robot
+                        .links
+                        .iter()
+                        .map(|l| l.name.as_str())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+            ));
+        }
+        if tf.robot.task_offset.iter().any(|v| !v.is_finite()) {
+            return Err(err("robot.task_offset", "must be finite".into()));
+        }
+        let actuated: Vec<String> = robot
+            .actuated_joints()
+            .iter()
+            .map(|j| j.name.clone())
+            .collect();
+        if actuated.is_empty() {
+            return Err(err(
+                "robot.locked",
+                "no actuated joint is left (every moving joint is locked or fixed)".into(),
+            ));
+        }
+        if let Some(list) = &tf.robot.actuated {
+            for j in list {
+                if !actuated.contains(j) {
+                    return Err(err(
+                        "robot.actuated",
+                        format!(
+                            "`{j}` is not a moving, unlocked joint of robot `{}` (those are: {})",
+                            robot.name,
+                            actuated.join(", ")
+                        ),
+                    ));
+                }
+            }
+            if let Some(missing) = actuated.iter().find(|j| !list.contains(j)) {
+                return Err(err(
+                    "robot.actuated",
+                    format!("moving joint `{missing}` is neither actuated nor locked"),
+                ));
+            }
+        }
+        let m = tf.trials.range_margin;
+        if !(m.is_finite() && (0.0..0.5).contains(&m)) {
+            return Err(err(
+                "trials.range_margin",
+                format!("{m} is not in [0, 0.5)"),
+            ));
+        }
+        for j in tf.trials.ranges.keys() {
+            if !actuated.contains(j) {
+                return Err(err(
+                    &format!("trials.ranges.{j}"),
+                    format!(
+                        "`{j}` is not an actuated joint of robot `{}` (actuated: {})",
+                        robot.name,
+                        actuated.join(", ")
+                    ),
+                ));
+            }
+        }
+        let mut ranges = Vec::new();
+        for jn in &actuated {
+            let j = robot.joint(jn).expect("actuated joints exist");
+            let (lo, hi) = j.limits();
+            let f = format!("trials.ranges.{jn}");
+            let r = match tf.trials.ranges.get(jn) {
+                Some(&[a, b]) => {
+                    if !(a.is_finite() && b.is_finite()) || a > b {
+                        return Err(err(&f, format!("empty or non-finite range [{a}, {b}]")));
+                    }
+                    if a < lo || b > hi {
+                        return Err(err(
+                            &f,
+                            format!("[{a}, {b}] leaves the joint's URDF limits [{lo}, {hi}]"),
+                        ));
+                    }
+                    (a, b)
+                }
+                None if j.kind == JointType::Continuous || !lo.is_finite() => {
+                    (-std::f64::consts::PI, std::f64::consts::PI)
+                }
+                None => (lo + m * (hi - lo), hi - m * (hi - lo)),
+            };
+            ranges.push(r);
+        }
+        let reach = robot
+            .reach_bound(&tf.robot.task_link, tf.robot.task_offset)
+            .unwrap_or(f64::INFINITY);
+        let targets = match &tf.targets {
+            Targets::Reachable => TargetSpec::Reachable,
+            Targets::Box { frame, min, max } => {
+                let frame = frame.clone().unwrap_or_else(|| robot.root.clone());
+                if !robot.fixed_to_root(&frame) {
+                    return Err(err(
+                        "targets.frame",
+                        format!("`{frame}` is not a link fixed to the root `{}`", robot.root),
+                    ));
+                }
+                for k in 0..3 {
+                    if !(min[k].is_finite() && max[k].is_finite()) || min[k] > max[k] {
+                        return Err(err(
+                            "targets.min",
+                            format!("empty box: min {min:?}, max {max:?}"),
+                        ));
+                    }
+                }
+                let (rot, pos) = frame_in_root(&robot, &frame);
+                for c in 0..8 {
+                    let local: [f64; 3] =
+                        std::array::from_fn(|k| if c >> k & 1 == 1 { max[k] } else { min[k] });
+                    let p: [f64; 3] = std::array::from_fn(|r| {
+                        pos[r] + (0..3).map(|k| rot[r][k] * local[k]).sum::<f64>()
+                    });
+                    let d = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+                    if d > reach {
+                        return Err(err(
+                            "targets.max",
+                            format!(
+                                "box corner {p:?} is {d:.3} m from the base, outside the workspace (the arm reaches at most {reach:.3} m)"
+                            ),
+                        ));
+                    }
+                }
+                TargetSpec::Box {
+                    frame,
+                    rot,
+                    pos,
+                    min: *min,
+                    max: *max,
+                }
+            }
+        };
+        let c = &tf.cost;
+        for (f, v) in [
+            ("cost.task", c.task),
+            ("cost.effort", c.effort),
+            ("cost.velocity", c.velocity),
+            ("cost.limit", c.limit),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(err(f, format!("{v} is not a finite weight ≥ 0")));
+            }
+        }
+        if !(c.task > 0.0) {
+            return Err(err("cost.task", "must be positive".into()));
+        }
+        let h = tf.horizon;
+        if !(h.h.is_finite() && h.h > 0.0) {
+            return Err(err(
+                "horizon.h",
+                format!("{} is not a positive step (s)", h.h),
+            ));
+        }
+        if !(1..=10_000).contains(&h.steps) {
+            return Err(err(
+                "horizon.steps",
+                format!("{} is not in 1..=10000", h.steps),
+            ));
+        }
+        if tf.network.hidden.iter().any(|&w| w == 0) {
+            return Err(err(
+                "network.hidden",
+                "layer widths must be positive".into(),
+            ));
+        }
+        let t = &tf.training;
+        if t.trials == 0 {
+            return Err(err("training.trials", "at least one trial".into()));
+        }
+        for (f, v) in [
+            ("training.alpha", t.alpha),
+            ("training.rho", t.rho),
+            ("training.kappa", t.kappa),
+            ("training.control_scale", t.control_scale),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(err(f, format!("{v} is not finite and ≥ 0")));
+            }
+        }
+        for j in tf.sim.initial_pose.keys() {
+            if !actuated.contains(j) {
+                return Err(err(
+                    &format!("sim.initial_pose.{j}"),
+                    format!("`{j}` is not an actuated joint"),
+                ));
+            }
+        }
+        let mut initial_pose = Vec::new();
+        for (jn, &(a, b)) in actuated.iter().zip(&ranges) {
+            let q = match tf.sim.initial_pose.get(jn) {
+                Some(&q) => {
+                    let (lo, hi) = robot.joint(jn).expect("exists").limits();
+                    if !(q.is_finite() && q >= lo && q <= hi) {
+                        return Err(err(
+                            &format!("sim.initial_pose.{jn}"),
+                            format!("{q} is outside the joint's limits [{lo}, {hi}]"),
+                        ));
+                    }
+                    q
+                }
+                None => 0.5 * (a + b),
+            };
+            initial_pose.push(q);
+        }
+        let [u, v] = tf.sim.drag_plane;
+        let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+        if (dot(u, u) - 1.0).abs() > 1e-9
+            || (dot(v, v) - 1.0).abs() > 1e-9
+            || dot(u, v).abs() > 1e-9
+        {
+            return Err(err(
+                "sim.drag_plane",
+                "needs two orthonormal directions".into(),
+            ));
+        }
+        if !(tf.sim.drag_radius.is_finite() && tf.sim.drag_radius > 0.0) {
+            return Err(err("sim.drag_radius", "must be positive (m)".into()));
+        }
+        Ok(TaskSpec {
+            name,
+            source: file.to_string(),
+            hash: fnv1a_hex(&[text.as_bytes(), urdf.as_bytes()]),
+            urdf,
+            robot,
+            task_link: tf.robot.task_link.clone(),
+            task_offset: tf.robot.task_offset,
+            joints: actuated,
+            ranges,
+            targets,
+            cost: tf.cost,
+            horizon: tf.horizon,
+            network: tf.network.clone(),
+            training: tf.training,
+            initial_pose,
+            drag_plane: tf.sim.drag_plane,
+            drag_radius: tf.sim.drag_radius,
+        })
+    }
+}
+
+fn moving_names(robot: &RobotDescription) -> String {
+    robot
+        .joints
+        .iter()
+        .filter(|j| j.kind != JointType::Fixed)
+        .map(|j| j.name.as_str())
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// The pose of a link fixed to the root (through fixed and locked joints), in the root frame.
+fn frame_in_root(robot: &RobotDescription, link: &str) -> ([[f64; 3]; 3], [f64; 3]) {
+    let mut path = Vec::new();
+    let mut at = link;
+    while at != robot.root {
+        let j = robot
+            .joints
+            .iter()
+            .find(|j| j.child == at)
+            .expect("checked");
+        path.push(j);
+        at = j.parent.as_str();
+    }
+    let mut rot = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    let mut pos = [0.0; 3];
+    let mul = |a: &[[f64; 3]; 3], b: &[[f64; 3]; 3]| -> [[f64; 3]; 3] {
+        std::array::from_fn(|r| std::array::from_fn(|c| (0..3).map(|k| a[r][k] * b[k][c]).sum()))
+    };
+    let apply = |a: &[[f64; 3]; 3], v: [f64; 3]| -> [f64; 3] {
+        std::array::from_fn(|r| (0..3).map(|k| a[r][k] * v[k]).sum())
+    };
+    for j in path.iter().rev() {
+        let t = apply(&rot, j.origin.xyz);
+        pos = std::array::from_fn(|k| pos[k] + t[k]);
+        rot = mul(&rot, &rpy(j.origin.rpy));
+        if let Some((lr, lt)) = j.lock_transform() {
+            let t = apply(&rot, lt);
+            pos = std::array::from_fn(|k| pos[k] + t[k]);
+            rot = mul(&rot, &lr);
+        }
+    }
+    (rot, pos)
+}
+
+/// URDF roll–pitch–yaw: `Rz(y)·Ry(p)·Rx(r)`.
+pub fn rpy(rpy: [f64; 3]) -> [[f64; 3]; 3] {
+    let (sr, cr) = rpy[0].sin_cos();
+    let (sp, cp) = rpy[1].sin_cos();
+    let (sy, cy) = rpy[2].sin_cos();
+    [
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ]
+}
