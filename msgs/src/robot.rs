@@ -433,14 +433,15 @@ mod tests {
         let (r, t) = d.joint("b").unwrap().lock_transform().unwrap();
         assert_eq!(r[0][0], 1.0);
         assert!((t[0] - 0.1).abs() < 1e-15);
-        // Revolute lock: a quarter turn about z maps x to y.
+        // Revolute lock: half a radian about z.
         let mut e = RobotDescription::from_urdf(TWO).unwrap();
         e.lock(&BTreeMap::from([("a".to_string(), 0.5)])).unwrap();
         let (r, _) = e.joint("a").unwrap().lock_transform().unwrap();
         assert!((r[1][0] - 0.5f64.sin()).abs() < 1e-15 && (r[0][0] - 0.5f64.cos()).abs() < 1e-15);
         assert!(e.fixed_to_root("l1") && !e.fixed_to_root("l2"));
-        // 0.5 + 0.3 + 0.2 of travel.
-        assert!((d.reach_bound("l2", [0.0; 3]).unwrap() - 1.0).abs() < 1e-12);
+        // 0.5 + 0.3 + 0.2 of travel; locked at 0.1, 0.1 of it.
+        assert!((e.reach_bound("l2", [0.0; 3]).unwrap() - 1.0).abs() < 1e-12);
+        assert!((d.reach_bound("l2", [0.0; 3]).unwrap() - 0.9).abs() < 1e-12);
     }
 
     #[test]

@@ -334,21 +334,27 @@ pub struct TaskSpec {
     pub drag_radius: f64,
 }
 
-/// The shipped tasks: name, task file text, and the robot files it may name (path as written
-/// in the file, text).
-pub const SHIPPED: [(&str, &str); 4] = [
+/// The shipped tasks: name and task file text.
+pub const SHIPPED: [(&str, &str); 6] = [
     ("arm", include_str!("../../tasks/arm.toml")),
     ("nlink2", include_str!("../../tasks/nlink2.toml")),
     ("nlink5", include_str!("../../tasks/nlink5.toml")),
     ("nlink10", include_str!("../../tasks/nlink10.toml")),
+    ("panda", include_str!("../../tasks/panda.toml")),
+    ("ur5", include_str!("../../tasks/ur5.toml")),
 ];
 
 /// The robot files the shipped tasks name, by the path they are named with.
-pub const SHIPPED_ROBOTS: [(&str, &str); 4] = [
+pub const SHIPPED_ROBOTS: [(&str, &str); 6] = [
     ("../robots/arm.urdf", crate::robots::ARM_URDF),
     ("../robots/nlink_2.urdf", crate::robots::NLINK_SHIPPED[0].1),
     ("../robots/nlink_5.urdf", crate::robots::NLINK_SHIPPED[1].1),
     ("../robots/nlink_10.urdf", crate::robots::NLINK_SHIPPED[2].1),
+    (
+        "../robots/panda.urdf",
+        include_str!("../../robots/panda.urdf"),
+    ),
+    ("../robots/ur5.urdf", include_str!("../../robots/ur5.urdf")),
 ];
 
 /// FNV-1a 64 over `chunks`, as hex.

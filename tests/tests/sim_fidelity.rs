@@ -57,6 +57,7 @@ fn compare(
     amplitude: f64,
     seconds: f64,
     sim_dt: f64,
+    hold: bool,
 ) -> Divergence {
     let model = &task.model;
     let n = model.dof();
@@ -80,13 +81,27 @@ fn compare(
     };
     let steps = (seconds / CONTROL_H).round() as usize;
     for k in 0..steps {
-        let u: Vec<f64> = (0..n).map(|j| torque(k, j, amplitude)).collect();
+        let mut u: Vec<f64> = (0..n).map(|j| torque(k, j, amplitude)).collect();
+        if hold {
+            // Plus the gravity torques at the (fine) trainer's pose, the same numbers for both
+            // models: a heavy arm would otherwise fall away in the first half second.
+            let mut g = vec![0.0; n];
+            model.inverse_dynamics(&qf, &vec![0.0; n], &vec![0.0; n], &mut g);
+            for (x, gj) in u.iter_mut().zip(&g) {
+                *x += gj;
+            }
+        }
         robot.set_torques(&u).unwrap();
         for _ in 0..substeps {
             robot.step();
             (qf, vf) = rollout::step(model, sim_dt, &qf, &vf, &u).expect("regular mass matrix");
         }
-        (qc, vc) = rollout::step(model, CONTROL_H, &qc, &vc, &u).expect("regular mass matrix");
+        // The trainer's model at 20 ms may blow up where the robot is stiff (the Panda's light
+        // wrist): from then on the reality gap is infinite.
+        match rollout::step(model, CONTROL_H, &qc, &vc, &u) {
+            Some(x) if x.0.iter().all(|v| v.is_finite()) => (qc, vc) = x,
+            _ => qc = vec![f64::INFINITY; n],
+        }
         let t = (k + 1) as f64 * CONTROL_H;
         let q = robot.positions();
         out.fine.push((t, max_abs_diff(&q, &qf)));
@@ -126,8 +141,9 @@ fn check_desc(
     amplitude: f64,
     gap: (f64, f64),
 ) {
-    let d = compare(task, desc, q0, amplitude, 2.0, SIM_DT);
-    let fine = compare(task, desc, q0, amplitude, 2.0, FINE_DT);
+    let hold = task.model.dof() > 5;
+    let d = compare(task, desc, q0, amplitude, 2.0, SIM_DT, hold);
+    let fine = compare(task, desc, q0, amplitude, 2.0, FINE_DT, hold);
     let (f05, f2) = (at(&d.fine, 0.5), at(&d.fine, 2.0));
     let (g05, g2) = (at(&fine.fine, 0.5), at(&fine.fine, 2.0));
     let (c05, c2) = (at(&d.coarse, 0.5), at(&d.coarse, 2.0));
@@ -150,6 +166,40 @@ fn check_desc(
         c05 < gap.0 && c2 < gap.1,
         "{name}: reality gap {c05}, {c2} above {gap:?}"
     );
+}
+
+/// The physics check of [`check`] only (the same step, first-order convergence), over 0.5 s:
+/// for robots whose coarse 20 ms model is not a usable reference (it blows up on the Panda) and
+/// whose motion becomes chaotic later (the Panda diverges by 0.7 rad by 2 s at either step).
+fn check_physics(
+    name: &str,
+    task: &Task,
+    desc: &RobotDescription,
+    q0: &[f64],
+    amplitude: f64,
+    ratio: f64,
+) {
+    let hold = task.model.dof() > 5;
+    let d = compare(task, desc, q0, amplitude, 0.5, SIM_DT, hold);
+    let fine = compare(task, desc, q0, amplitude, 0.5, FINE_DT, hold);
+    let (f05, f2) = (at(&d.fine, 0.3), at(&d.fine, 0.5));
+    let (g05, g2) = (at(&fine.fine, 0.3), at(&fine.fine, 0.5));
+    let (c05, c2) = (at(&d.coarse, 0.3), at(&d.coarse, 0.5));
+    println!(
+        "{name}: max joint-angle divergence after 0.3 s / 0.5 s. Same step, 1 ms: {f05:.2e} / \
+         {f2:.2e} rad; 0.25 ms: {g05:.2e} / {g2:.2e} rad. Reality gap, rapier at 1 ms vs the \
+         trainer at h = 20 ms: {c05:.2e} / {c2:.2e} rad"
+    );
+    assert!(
+        f05 < 5e-3 && f2 < 5e-3,
+        "{name}: same-step divergence {f05}, {f2}"
+    );
+    for (coarse, finer) in [(f05, g05), (f2, g2)] {
+        assert!(
+            finer < ratio * coarse,
+            "{name}: divergence {coarse} at 1 ms only fell to {finer} at 0.25 ms: not the same physics"
+        );
+    }
 }
 
 #[test]
@@ -198,6 +248,21 @@ fn locked_joint_open_loop_matches_the_trainer_model() {
         3.0,
         (0.03, 0.05),
     );
+}
+
+/// The shipped real robots: rapier against the trainer under the same torques, from the
+/// task's start pose (the Panda with its fingers locked), with the trainer's gravity torques
+/// added to the test torques (the same numbers for both models).
+#[test]
+fn panda_and_ur5_open_loop_match_the_trainer_model() {
+    // The divergence must shrink with the step: fourfold (0.35) on the UR5; on the Panda it
+    // fell 2.1× by 0.3 s and 3.0× by 0.5 s (measured; its light, barely damped wrist), so 0.6
+    // there. A wrong frame, inertia or actuation leaves a gap that does not shrink at all.
+    for (name, ratio) in [("ur5", 0.35), ("panda", 0.6)] {
+        let spec = TaskSpec::shipped(name).unwrap().unwrap();
+        let task = Task::from_spec(&spec).unwrap();
+        check_physics(name, &task, &spec.robot, &spec.initial_pose, 0.2, ratio);
+    }
 }
 
 /// The arm re-described with rotated frames (see `tests/data/arm_rotated.py`).

@@ -1,0 +1,125 @@
+//! The shipped real robots (`tasks/panda.toml`: Franka Panda, 7 actuated joints, fingers locked;
+//! `tasks/ur5.toml`: UR5, 6): the optimizer converges on 20 trials with gains, and the gains
+//! predict the controls of re-optimization from perturbed states (as for the arm in
+//! `trajopt.rs`).
+//!
+//! `cargo test -p trainer --release --test real_robots -- --nocapture` prints the figures.
+
+use msgs::task_file::TaskSpec;
+use trainer::model::Model;
+use trainer::task::{Task, H, T};
+use trainer::trajopt::{feedback_gains, solve, Problem, SecondOrder, SolverOptions};
+
+fn shipped(name: &str) -> Task {
+    Task::from_spec(&TaskSpec::shipped(name).unwrap().unwrap()).unwrap()
+}
+
+#[test]
+fn panda_and_ur5_load_with_their_actuated_joints() {
+    let panda = shipped("panda");
+    assert_eq!(panda.model.dof(), 7);
+    assert_eq!(panda.model.joint_names()[6], "panda_joint7");
+    assert_eq!(panda.locked.len(), 2);
+    let ur5 = shipped("ur5");
+    assert_eq!(ur5.model.dof(), 6);
+    assert_eq!(
+        ur5.model.effort_limits(),
+        [150.0, 150.0, 150.0, 28.0, 28.0, 28.0]
+    );
+}
+
+#[test]
+fn optimizer_converges_on_20_trials_with_gains() {
+    for name in ["panda", "ur5"] {
+        let task = shipped(name);
+        let mut dist = Vec::new();
+        let mut its = 0;
+        for (k, trial) in task.sample_trials(0, 20).iter().enumerate() {
+            let p = Problem::for_trial(&task.model, trial, task.weights, H, T);
+            let s = solve(&p, None, &SolverOptions::default()).unwrap();
+            assert!(
+                s.converged,
+                "{name} trial {k}: not converged in {} iterations",
+                s.iterations
+            );
+            feedback_gains(&p, &s).unwrap_or_else(|e| panic!("{name} trial {k}: gains: {e}"));
+            // Within the effort limits up to the soft penalty's slack.
+            for u in &s.controls {
+                for (x, lim) in u.iter().zip(task.model.effort_limits()) {
+                    assert!(
+                        x.abs() <= 1.05 * lim,
+                        "{name} trial {k}: torque {x} over {lim}"
+                    );
+                }
+            }
+            dist.push(s.task_error);
+            its += s.iterations;
+        }
+        let mean = dist.iter().sum::<f64>() / dist.len() as f64;
+        let max = dist.iter().copied().fold(0.0, f64::max);
+        println!(
+            "{name}: 20 trials converged, {:.1} iterations on average, final distance mean {:.1} mm, worst {:.1} mm",
+            its as f64 / 20.0,
+            mean * 1e3,
+            max * 1e3
+        );
+    }
+}
+
+fn tight() -> SolverOptions {
+    SolverOptions {
+        max_iterations: 500,
+        relative_decrease: 1e-14,
+        gradient_tolerance: 1e-13,
+        second_order: SecondOrder::Exact,
+        ..SolverOptions::default()
+    }
+}
+
+/// The gain K_t against central differences of the re-optimized first control, ±δ along each
+/// state direction, at four times along one trajectory.
+#[test]
+fn gains_predict_the_reoptimized_control() {
+    for name in ["panda", "ur5"] {
+        let task = shipped(name);
+        let n = task.model.dof();
+        let trial = task.sample_trials(2, 1).pop().unwrap();
+        let p = Problem::for_trial(&task.model, &trial, task.weights, H, T);
+        let s = solve(&p, None, &tight()).unwrap();
+        assert!(s.converged, "{name}");
+        let gains = feedback_gains(&p, &s).unwrap();
+        let mut worst: f64 = 0.0;
+        for t in [0, 50, 95] {
+            let x = &s.states[t];
+            let reopt = |dx: &[f64]| {
+                let mut tail = p.clone();
+                tail.horizon = T - t;
+                tail.q0 = (0..n).map(|i| x[i] + dx[i]).collect();
+                tail.v0 = (0..n).map(|i| x[n + i] + dx[n + i]).collect();
+                let warm: Vec<Vec<f64>> = s.q[t + 1..].to_vec();
+                let r = solve(&tail, Some(&warm), &tight()).unwrap();
+                assert!(r.converged, "{name}");
+                r.controls[0].clone()
+            };
+            for j in 0..2 * n {
+                let delta = if j < n { 1e-4 } else { 1e-3 };
+                let mut dp = vec![0.0; 2 * n];
+                dp[j] = delta;
+                let mut dm = vec![0.0; 2 * n];
+                dm[j] = -delta;
+                let (up, um) = (reopt(&dp), reopt(&dm));
+                let fd: Vec<f64> = (0..n).map(|i| (up[i] - um[i]) / (2.0 * delta)).collect();
+                let norm = fd.iter().map(|x| x * x).sum::<f64>().sqrt();
+                let err = (0..n)
+                    .map(|i| (gains[t][i][j] - fd[i]).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
+                worst = worst.max(err / norm.max(1e-3));
+            }
+        }
+        println!("{name} gains vs re-optimized controls: worst relative error {worst:e}");
+        // Measured: panda 4.8e-3 (the arm gives under 1e-3 in trajopt.rs; the Panda's light
+        // wrist makes the central differences of the re-optimized controls less accurate).
+        assert!(worst < 1e-2, "{name}: worst relative gain error {worst:e}");
+    }
+}
