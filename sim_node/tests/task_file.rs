@@ -1,0 +1,61 @@
+//! `sim_node --task FILE.toml`: a task file sets up the simulator exactly as the built-in task
+//! does (robot text, locked joints, task point, pose ranges, start pose, drag plane and radius),
+//! and the Panda's locked fingers are not joints of the simulated robot.
+
+use msgs::task_file::TaskSpec;
+use sim_node::robot::RobotOptions;
+use sim_node::sim::SimTask;
+
+fn from_file(name: &str) -> SimTask {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../tasks/{name}.toml"));
+    SimTask::from_spec(&TaskSpec::from_path(&path).unwrap())
+}
+
+#[test]
+fn task_files_set_up_the_built_in_sim_tasks() {
+    assert_eq!(
+        format!("{:?}", from_file("arm")),
+        format!("{:?}", SimTask::arm())
+    );
+    for n in [2, 5, 10] {
+        assert_eq!(
+            format!("{:?}", from_file(&format!("nlink{n}"))),
+            format!("{:?}", SimTask::nlink(n))
+        );
+    }
+}
+
+#[test]
+fn locked_fingers_are_fixed_in_rapier() {
+    let panda = from_file("panda");
+    let robot = panda.robot(0.001, &RobotOptions::default()).unwrap();
+    let names = robot.joint_names();
+    assert_eq!(names.len(), 7, "{names:?}");
+    assert!(
+        names.iter().all(|n| n.starts_with("panda_joint")),
+        "{names:?}"
+    );
+    // A finger link sits 0.02 m off the hand's axis: the lock is applied, not dropped.
+    let hand = robot.point("panda_hand", [0.0; 3]).unwrap();
+    let finger = robot.point("panda_leftfinger", [0.0; 3]).unwrap();
+    let d = (0..3)
+        .map(|k| (finger[k] - hand[k]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    let unlocked = {
+        let mut t = panda.clone();
+        t.locked.insert("panda_finger_joint1".into(), 0.0);
+        let r = t.robot(0.001, &RobotOptions::default()).unwrap();
+        let (h, f) = (
+            r.point("panda_hand", [0.0; 3]).unwrap(),
+            r.point("panda_leftfinger", [0.0; 3]).unwrap(),
+        );
+        (0..3).map(|k| (f[k] - h[k]).powi(2)).sum::<f64>().sqrt()
+    };
+    // Closed: the finger frame is 0.0584 m along the hand's z; half open adds 0.02 m sideways.
+    assert!(
+        (d * d - unlocked * unlocked - 0.02 * 0.02).abs() < 1e-9,
+        "{d} vs {unlocked}"
+    );
+}
