@@ -38,6 +38,8 @@ pub fn small_policy_with_period(names: &[&str], seed: u64, period: f64) -> Polic
         output_std: vec![2.0; n],
     };
     let meta = PolicyMeta {
+        locked: Default::default(),
+        task_hash: None,
         task: "test".into(),
         robot: "testbot".into(),
         joint_names: joints.clone(),

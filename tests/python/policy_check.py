@@ -12,6 +12,8 @@ kinematic chain computed. Prints one JSON line {"cases": N, "max_abs_error": e,
 import json
 import sys
 
+import math
+
 import numpy as np
 from safetensors import safe_open
 
@@ -59,6 +61,14 @@ def main():
     assert info["format_version"] == "1", info["format_version"]
     meta = json.loads(info["meta"])
     names = meta["joint_names"]
+    # Optional fields (docs/policy-file.md): locked joints are not policy joints, at finite
+    # positions; the task hash is 16 hex digits.
+    for name, q in meta.get("locked", {}).items():
+        assert name not in names and name not in meta["command_names"], name
+        assert math.isfinite(q), (name, q)
+    if "task_hash" in meta:
+        h = meta["task_hash"]
+        assert len(h) == 16 and all(c in "0123456789abcdef" for c in h), h
     count = sum(1 for k in tensors if k.endswith(".weight"))
     layers = [(tensors[f"layer{i}.weight"], tensors[f"layer{i}.bias"]) for i in range(count)]
     for w, b in layers:

@@ -90,6 +90,8 @@ pub fn build_policy(
         period: H,
         chain: Some(kinematic_chain(&task.model)),
         training,
+        locked: task.locked.clone(),
+        task_hash: task.file_hash.clone(),
     };
     Policy::new(meta, layers, norm)
 }

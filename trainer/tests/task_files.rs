@@ -321,3 +321,64 @@ fn every_command_takes_a_task_file() {
     assert!(!out.status.success() && err.contains("nlink5"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// The policy file carries the task's locked joints and file hash; files without them (the
+/// shipped arm policy, written before the fields existed) still load; inconsistent values are
+/// refused.
+#[test]
+fn policy_files_carry_locked_joints_and_the_task_hash() {
+    let shipped = msgs::policy::Policy::read(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("../policies/arm.safetensors"),
+    )
+    .unwrap();
+    assert!(shipped.meta().locked.is_empty());
+    assert_eq!(shipped.meta().task_hash, None);
+
+    let dir = common::tmp_dir("task-policy-meta");
+    let urdf = tasks_dir().join("../robots/arm.urdf").display().to_string();
+    let text = std::fs::read_to_string(tasks_dir().join("arm.toml"))
+        .unwrap()
+        .replace("../robots/arm.urdf", &urdf)
+        .replace(
+            "actuated = [\"shoulder_flexion\", \"shoulder_abduction\", \"shoulder_rotation\", \"elbow_flexion\"]",
+            "locked.elbow_flexion = 1.0",
+        )
+        .replace("ranges.elbow_flexion = [0.2, 1.8]\n", "");
+    let path = dir.join("arm_locked.toml");
+    std::fs::write(&path, text).unwrap();
+    let spec = TaskSpec::from_path(&path).unwrap();
+    let task = Task::from_spec(&spec).unwrap();
+    let opts = TrainOptions {
+        method: Method::RegressionGains,
+        trials: 3,
+        seed: 0,
+        hidden: vec![4],
+        alpha: 1.0,
+        max_iterations: 20,
+    };
+    let (policy, _) = train(&task, &opts).unwrap();
+    let file = dir.join("p.safetensors");
+    policy.write(&file).unwrap();
+    let back = msgs::policy::Policy::read(&file).unwrap();
+    assert_eq!(back.meta().locked.get("elbow_flexion"), Some(&1.0));
+    assert_eq!(back.meta().task_hash.as_deref(), Some(spec.hash.as_str()));
+    assert_eq!(back.meta().joint_names.len(), 3);
+    // A locked joint that is also a policy joint, a NaN position, a malformed hash: refused.
+    for (what, edit) in [("overlap", 0), ("nan", 1), ("hash", 2)] {
+        let mut meta = back.meta().clone();
+        match edit {
+            0 => {
+                meta.locked.insert("shoulder_flexion".into(), 0.0);
+            }
+            1 => {
+                meta.locked.insert("elbow_flexion".into(), f64::NAN);
+            }
+            _ => meta.task_hash = Some("xyz".into()),
+        }
+        let err =
+            msgs::policy::Policy::new(meta, back.layers().to_vec(), back.normalization().clone())
+                .expect_err(what);
+        println!("{what}: {err}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -104,6 +104,14 @@ pub struct PolicyMeta {
     /// Kinematics of the task point; required if `features` has `task_point`.
     pub chain: Option<KinematicChain>,
     pub training: Provenance,
+    /// Joints the policy assumes held fixed (joint name → position, rad or m): a task file's
+    /// locked joints. Absent (empty) in files of tasks without any, and in older files.
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub locked: std::collections::BTreeMap<String, f64>,
+    /// FNV-1a 64 (hex) of the task file and its robot file (`msgs::task_file::TaskSpec::hash`);
+    /// absent for the built-in tasks and in older files.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub task_hash: Option<String>,
 }
 
 /// One fully connected layer: `y = W x + b`.
@@ -161,6 +169,24 @@ impl Policy {
         for name in &meta.command_names {
             if !commanded.insert(name) {
                 return bad(format!("commanded joint `{name}` listed twice"));
+            }
+        }
+        for (name, q) in &meta.locked {
+            if name.is_empty() || seen.contains(name) || commanded.contains(name) {
+                return bad(format!(
+                    "locked joint `{name}` is empty or also a policy joint"
+                ));
+            }
+            if !q.is_finite() {
+                return bad(format!("locked joint `{name}` at a non-finite position"));
+            }
+        }
+        if meta.locked.len() > 1024 {
+            return bad("more than 1024 locked joints".into());
+        }
+        if let Some(h) = &meta.task_hash {
+            if h.len() != 16 || !h.chars().all(|c| c.is_ascii_hexdigit()) {
+                return bad(format!("task_hash `{h}` is not 16 hex digits"));
             }
         }
         if meta.features.is_empty() {

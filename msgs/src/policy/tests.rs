@@ -67,6 +67,8 @@ pub(crate) fn sample_policy() -> Policy {
         output_std: vec![2.0, 1.5, 0.7],
     };
     let meta = PolicyMeta {
+        locked: Default::default(),
+        task_hash: None,
         task: "test".into(),
         robot: "testbot".into(),
         joint_names: joints.clone(),
