@@ -605,7 +605,7 @@ impl TaskSpec {
                 return Err(err(f, format!("{v} is not a finite weight ≥ 0")));
             }
         }
-        if !(c.task > 0.0) {
+        if c.task <= 0.0 {
             return Err(err("cost.task", "must be positive".into()));
         }
         let h = tf.horizon;
@@ -621,7 +621,7 @@ impl TaskSpec {
                 format!("{} is not in 1..=10000", h.steps),
             ));
         }
-        if tf.network.hidden.iter().any(|&w| w == 0) {
+        if tf.network.hidden.contains(&0) {
             return Err(err(
                 "network.hidden",
                 "layer widths must be positive".into(),

@@ -78,6 +78,10 @@ impl Default for ControllerConfig {
     }
 }
 
+/// How far (rad or m) a published position of a joint the policy assumes locked may be from
+/// the locked position.
+pub const LOCKED_TOLERANCE: f64 = 1e-3;
+
 /// Why an input was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum InputError {
@@ -98,6 +102,12 @@ pub enum InputError {
     UnknownJoint(String),
     #[error("joint state names joint {0:?} twice")]
     DuplicateJoint(String),
+    #[error("joint state puts locked joint {joint:?} at {published}, but the policy was trained with it locked at {assumed} (tolerance {LOCKED_TOLERANCE}): a different robot set-up")]
+    LockedJoint {
+        joint: String,
+        published: f64,
+        assumed: f64,
+    },
     #[error("joint state names {0} joints (at most {MAX_STATE_JOINTS} are read)")]
     TooManyJoints(usize),
     #[error("joint state {seq} is older than the last accepted one, {last}, which is still fresh (a second publisher, or reordering)")]
@@ -439,6 +449,19 @@ impl Controller {
                 }
             }
         }
+        // A robot that publishes a joint the policy assumes locked must have it there.
+        for (joint, &assumed) in &self.policy().meta().locked {
+            if let Some(i) = msg.name.iter().position(|n| n == joint) {
+                let published = msg.position[i];
+                if !((published - assumed).abs() <= LOCKED_TOLERANCE) {
+                    return Err(InputError::LockedJoint {
+                        joint: joint.clone(),
+                        published,
+                        assumed,
+                    });
+                }
+            }
+        }
         Ok(())
     }
 
@@ -461,7 +484,8 @@ impl Controller {
             }
         }
         if !self.config.allow_extra_joints {
-            let known: HashSet<&str> = joints.iter().map(String::as_str).collect();
+            let locked = self.eval.policy().meta().locked.keys();
+            let known: HashSet<&str> = joints.iter().chain(locked).map(String::as_str).collect();
             if let Some(extra) = names.iter().find(|n| !known.contains(n.as_str())) {
                 return Err(InputError::UnknownJoint(extra.clone()));
             }

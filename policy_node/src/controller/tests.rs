@@ -418,3 +418,35 @@ fn hot_swap_runs_the_new_policy_on_the_next_command() {
     assert_eq!(c.command(t0).data, new.data);
     assert_eq!((c.counters().reloads, c.counters().refused_reloads), (1, 1));
 }
+
+/// A robot that publishes a joint the policy assumes locked: taken at the locked position (and
+/// not an unknown joint), refused with a message naming both positions beyond the tolerance.
+#[test]
+fn a_locked_joint_at_another_position_is_refused() {
+    let p = small_policy(&["a", "b", "c"], 1);
+    let mut meta = p.meta().clone();
+    meta.locked.insert("finger".into(), 0.02);
+    let p = Policy::new(meta, p.layers().to_vec(), p.normalization().clone()).unwrap();
+    let mut c = Controller::new(p, ControllerConfig::default()).unwrap();
+    let now = Instant::now();
+    let names = ["a", "b", "c", "finger"];
+    let ok = state(&names, &[0.1, 0.2, 0.3, 0.0205], &[0.0; 4]);
+    c.on_state(&ok, now, Some(1)).unwrap();
+    let bad = state(&names, &[0.1, 0.2, 0.3, 0.04], &[0.0; 4]);
+    let e = c.on_state(&bad, now, Some(2)).unwrap_err();
+    let msg = e.to_string();
+    println!("{msg}");
+    assert!(matches!(e, InputError::LockedJoint { .. }), "{e:?}");
+    assert!(
+        msg.contains("\"finger\"") && msg.contains("0.04") && msg.contains("0.02"),
+        "{msg}"
+    );
+    // Without the locked joint in the message, the state is taken (the simulator publishes only
+    // the actuated joints).
+    c.on_state(
+        &state(&["a", "b", "c"], &[0.1, 0.2, 0.3], &[0.0; 3]),
+        now,
+        Some(3),
+    )
+    .unwrap();
+}
