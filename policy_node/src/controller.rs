@@ -453,7 +453,8 @@ impl Controller {
         for (joint, &assumed) in &self.policy().meta().locked {
             if let Some(i) = msg.name.iter().position(|n| n == joint) {
                 let published = msg.position[i];
-                if !((published - assumed).abs() <= LOCKED_TOLERANCE) {
+                let off = (published - assumed).abs();
+                if off.is_nan() || off > LOCKED_TOLERANCE {
                     return Err(InputError::LockedJoint {
                         joint: joint.clone(),
                         published,
