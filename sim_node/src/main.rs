@@ -25,8 +25,12 @@ struct Cli {
     /// The robot and task: arm (3D arm, 4 joints), nlink (planar arm of --links joints), another
     /// shipped task (nlink5, …: tasks/*.toml, compiled in) or a task file FILE.toml
     /// (docs/task-file.md).
-    #[arg(long, default_value = "arm", value_name = "NAME|FILE.toml")]
-    task: String,
+    #[arg(long, value_name = "NAME|FILE.toml")]
+    task: Option<String>,
+    /// Set up the robot the policy file was trained for (a built-in task or a shipped task
+    /// file, recognized by its name and hash), instead of --task.
+    #[arg(long, value_name = "FILE", conflicts_with = "task")]
+    policy: Option<PathBuf>,
     /// Number of links for --task nlink.
     #[arg(long, default_value_t = 2)]
     links: usize,
@@ -99,8 +103,15 @@ struct Cli {
 }
 
 fn task(cli: &Cli) -> anyhow::Result<SimTask> {
-    let name = cli.task.as_str();
+    let name = cli.task.as_deref().unwrap_or("arm");
     let mut task = match name {
+        _ if cli.policy.is_some() => {
+            let path = cli.policy.as_ref().expect("checked");
+            let policy = msgs::policy::Policy::read(path)
+                .with_context(|| format!("--policy {}", path.display()))?;
+            SimTask::for_policy(policy.meta())
+                .map_err(|e| anyhow::anyhow!("--policy {}: {e}", path.display()))?
+        }
         "arm" => SimTask::arm(),
         "nlink" => {
             if !(1..=50).contains(&cli.links) {

@@ -88,6 +88,31 @@ impl SimTask {
         }
     }
 
+    /// The task a policy file was trained on, from its metadata alone: a built-in task (`arm`,
+    /// `nlinkN`, no task hash) or a shipped task file whose hash matches. A policy from any other
+    /// task file needs that file (`--task FILE.toml`).
+    pub fn for_policy(meta: &msgs::policy::PolicyMeta) -> Result<SimTask, String> {
+        let name = meta.task.as_str();
+        let task = match &meta.task_hash {
+            None if name == "arm" => SimTask::arm(),
+            None => match name.strip_prefix("nlink").and_then(|n| n.parse::<usize>().ok()) {
+                Some(n) if (1..=50).contains(&n) => SimTask::nlink(n),
+                _ => return Err(format!("the policy names task `{name}`, which is not built in: pass its task file with --task FILE.toml")),
+            },
+            Some(hash) => match msgs::task_file::TaskSpec::shipped(name) {
+                Some(Ok(spec)) if &spec.hash == hash => SimTask::from_spec(&spec),
+                _ => return Err(format!("the policy was trained on task file `{name}` (hash {hash}), which is not a shipped task file with that hash: pass it with --task FILE.toml")),
+            },
+        };
+        if !task.locked.iter().eq(meta.locked.iter()) {
+            return Err(format!(
+                "the policy assumes locked joints {:?}, task `{name}` locks {:?}",
+                meta.locked, task.locked
+            ));
+        }
+        Ok(task)
+    }
+
     /// The rapier robot of this task: its URDF read by `msgs::robot`, locked joints applied.
     pub fn robot(&self, dt: f64, options: &RobotOptions) -> Result<Robot, RobotError> {
         let mut desc = msgs::robot::RobotDescription::from_urdf(&self.urdf)?;

@@ -59,3 +59,37 @@ fn locked_fingers_are_fixed_in_rapier() {
         "{d} vs {unlocked}"
     );
 }
+
+/// `sim_node --policy FILE`: the policy's metadata names the task (and, for a task file, its
+/// hash); the simulator sets up that robot, or refuses with a pointer to `--task FILE.toml`.
+#[test]
+fn a_policy_file_names_its_robot() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../policies/arm.safetensors");
+    let arm = msgs::policy::Policy::read(&path).unwrap();
+    let task = SimTask::for_policy(arm.meta()).unwrap();
+    assert_eq!(format!("{task:?}"), format!("{:?}", SimTask::arm()));
+    let spec = TaskSpec::shipped("panda").unwrap().unwrap();
+    let mut meta = arm.meta().clone();
+    meta.task = "panda".into();
+    meta.task_hash = Some(spec.hash.clone());
+    meta.locked = spec.robot.locked();
+    assert_eq!(
+        format!("{:?}", SimTask::for_policy(&meta).unwrap()),
+        format!("{:?}", from_file("panda"))
+    );
+    let mut wrong = meta.clone();
+    wrong.task_hash = Some("0123456789abcdef".into());
+    assert!(SimTask::for_policy(&wrong)
+        .unwrap_err()
+        .contains("--task FILE.toml"));
+    let mut unlocked = meta.clone();
+    unlocked.locked.clear();
+    assert!(SimTask::for_policy(&unlocked)
+        .unwrap_err()
+        .contains("locked"));
+    let mut unknown = arm.meta().clone();
+    unknown.task = "walker".into();
+    assert!(SimTask::for_policy(&unknown)
+        .unwrap_err()
+        .contains("--task FILE.toml"));
+}
