@@ -15,7 +15,9 @@
 //!
 //! `cargo test -p tests --test sim_fidelity -- --nocapture` prints the divergences.
 
+use msgs::robot::RobotDescription;
 use msgs::robots;
+use msgs::task_file::TaskSpec;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sim_node::robot::{Robot, RobotOptions};
@@ -50,11 +52,12 @@ struct Divergence {
 
 fn compare(
     task: &Task,
-    xml: &str,
+    desc: &RobotDescription,
     q0: &[f64],
     amplitude: f64,
     seconds: f64,
     sim_dt: f64,
+    hold: bool,
 ) -> Divergence {
     let model = &task.model;
     let n = model.dof();
@@ -62,7 +65,8 @@ fn compare(
         limits: false,
         ..RobotOptions::default()
     };
-    let mut robot = Robot::from_urdf(xml, sim_dt, &options).expect("URDF loads into rapier");
+    let mut robot =
+        Robot::from_description(desc, sim_dt, &options).expect("URDF loads into rapier");
     assert_eq!(robot.joint_names(), model.joint_names());
     robot.set_state(q0, &vec![0.0; n]).unwrap();
     let diff = max_abs_diff(&robot.positions(), q0);
@@ -77,13 +81,27 @@ fn compare(
     };
     let steps = (seconds / CONTROL_H).round() as usize;
     for k in 0..steps {
-        let u: Vec<f64> = (0..n).map(|j| torque(k, j, amplitude)).collect();
+        let mut u: Vec<f64> = (0..n).map(|j| torque(k, j, amplitude)).collect();
+        if hold {
+            // Plus the gravity torques at the (fine) trainer's pose, the same numbers for both
+            // models: a heavy arm would otherwise fall away in the first half second.
+            let mut g = vec![0.0; n];
+            model.inverse_dynamics(&qf, &vec![0.0; n], &vec![0.0; n], &mut g);
+            for (x, gj) in u.iter_mut().zip(&g) {
+                *x += gj;
+            }
+        }
         robot.set_torques(&u).unwrap();
         for _ in 0..substeps {
             robot.step();
             (qf, vf) = rollout::step(model, sim_dt, &qf, &vf, &u).expect("regular mass matrix");
         }
-        (qc, vc) = rollout::step(model, CONTROL_H, &qc, &vc, &u).expect("regular mass matrix");
+        // The trainer's model at 20 ms may blow up where the robot is stiff (the Panda's light
+        // wrist): from then on the reality gap is infinite.
+        match rollout::step(model, CONTROL_H, &qc, &vc, &u) {
+            Some(x) if x.0.iter().all(|v| v.is_finite()) => (qc, vc) = x,
+            _ => qc = vec![f64::INFINITY; n],
+        }
         let t = (k + 1) as f64 * CONTROL_H;
         let q = robot.positions();
         out.fine.push((t, max_abs_diff(&q, &qf)));
@@ -110,8 +128,22 @@ fn at(series: &[(f64, f64)], t: f64) -> f64 {
 
 /// Runs both comparisons, prints them, checks first-order convergence and bounds the gap.
 fn check(name: &str, task: &Task, xml: &str, q0: &[f64], amplitude: f64, gap: (f64, f64)) {
-    let d = compare(task, xml, q0, amplitude, 2.0, SIM_DT);
-    let fine = compare(task, xml, q0, amplitude, 2.0, FINE_DT);
+    let desc = RobotDescription::from_urdf(xml).unwrap();
+    check_desc(name, task, &desc, q0, amplitude, gap);
+}
+
+/// [`check`] on a description (a task file's, locked joints applied).
+fn check_desc(
+    name: &str,
+    task: &Task,
+    desc: &RobotDescription,
+    q0: &[f64],
+    amplitude: f64,
+    gap: (f64, f64),
+) {
+    let hold = task.model.dof() > 5;
+    let d = compare(task, desc, q0, amplitude, 2.0, SIM_DT, hold);
+    let fine = compare(task, desc, q0, amplitude, 2.0, FINE_DT, hold);
     let (f05, f2) = (at(&d.fine, 0.5), at(&d.fine, 2.0));
     let (g05, g2) = (at(&fine.fine, 0.5), at(&fine.fine, 2.0));
     let (c05, c2) = (at(&d.coarse, 0.5), at(&d.coarse, 2.0));
@@ -136,6 +168,40 @@ fn check(name: &str, task: &Task, xml: &str, q0: &[f64], amplitude: f64, gap: (f
     );
 }
 
+/// The physics check of [`check`] only (the same step, first-order convergence), over 0.5 s:
+/// for robots whose coarse 20 ms model is not a usable reference (it blows up on the Panda) and
+/// whose motion becomes chaotic later (the Panda diverges by 0.7 rad by 2 s at either step).
+fn check_physics(
+    name: &str,
+    task: &Task,
+    desc: &RobotDescription,
+    q0: &[f64],
+    amplitude: f64,
+    ratio: f64,
+) {
+    let hold = task.model.dof() > 5;
+    let d = compare(task, desc, q0, amplitude, 0.5, SIM_DT, hold);
+    let fine = compare(task, desc, q0, amplitude, 0.5, FINE_DT, hold);
+    let (f05, f2) = (at(&d.fine, 0.3), at(&d.fine, 0.5));
+    let (g05, g2) = (at(&fine.fine, 0.3), at(&fine.fine, 0.5));
+    let (c05, c2) = (at(&d.coarse, 0.3), at(&d.coarse, 0.5));
+    println!(
+        "{name}: max joint-angle divergence after 0.3 s / 0.5 s. Same step, 1 ms: {f05:.2e} / \
+         {f2:.2e} rad; 0.25 ms: {g05:.2e} / {g2:.2e} rad. Reality gap, rapier at 1 ms vs the \
+         trainer at h = 20 ms: {c05:.2e} / {c2:.2e} rad"
+    );
+    assert!(
+        f05 < 5e-3 && f2 < 5e-3,
+        "{name}: same-step divergence {f05}, {f2}"
+    );
+    for (coarse, finer) in [(f05, g05), (f2, g2)] {
+        assert!(
+            finer < ratio * coarse,
+            "{name}: divergence {coarse} at 1 ms only fell to {finer} at 0.25 ms: not the same physics"
+        );
+    }
+}
+
 #[test]
 fn arm_open_loop_matches_the_trainer_model() {
     let task = Task::new(TaskKind::Arm).unwrap();
@@ -153,6 +219,49 @@ fn nlink_open_loop_matches_the_trainer_model() {
         let xml = robots::nlink_urdf_text(links);
         let q0: Vec<f64> = (0..links).map(|i| 0.3 - 0.1 * i as f64).collect();
         check(&format!("nlink{links}"), &task, &xml, &q0, 0.3, (0.05, 0.1));
+    }
+}
+
+/// A task file's robot with a locked joint: the arm with its elbow locked at 1.0 rad, the
+/// trainer's chain (elbow a fixed joint) against rapier's (a fixed multibody joint).
+#[test]
+fn locked_joint_open_loop_matches_the_trainer_model() {
+    let tasks = concat!(env!("CARGO_MANIFEST_DIR"), "/../tasks");
+    let text = std::fs::read_to_string(format!("{tasks}/arm.toml"))
+        .unwrap()
+        .replace(
+            "actuated = [\"shoulder_flexion\", \"shoulder_abduction\", \"shoulder_rotation\", \"elbow_flexion\"]",
+            "locked.elbow_flexion = 1.0",
+        )
+        .replace("ranges.elbow_flexion = [0.2, 1.8]\n", "");
+    let spec = TaskSpec::parse(&text, "arm_locked.toml", "arm_locked", |_| {
+        Ok(robots::ARM_URDF.to_string())
+    })
+    .unwrap();
+    let task = Task::from_spec(&spec).unwrap();
+    assert_eq!(task.model.dof(), 3);
+    check_desc(
+        "arm, elbow locked",
+        &task,
+        &spec.robot,
+        &spec.initial_pose,
+        3.0,
+        (0.03, 0.05),
+    );
+}
+
+/// The shipped real robots: rapier against the trainer under the same torques, from the
+/// task's start pose (the Panda with its fingers locked), with the trainer's gravity torques
+/// added to the test torques (the same numbers for both models).
+#[test]
+fn panda_and_ur5_open_loop_match_the_trainer_model() {
+    // The divergence must shrink with the step: fourfold (0.35) on the UR5; on the Panda it
+    // fell 2.1× by 0.3 s and 3.0× by 0.5 s (measured; its light, barely damped wrist), so 0.6
+    // there. A wrong frame, inertia or actuation leaves a gap that does not shrink at all.
+    for (name, ratio) in [("ur5", 0.35), ("panda", 0.6)] {
+        let spec = TaskSpec::shipped(name).unwrap().unwrap();
+        let task = Task::from_spec(&spec).unwrap();
+        check_physics(name, &task, &spec.robot, &spec.initial_pose, 0.2, ratio);
     }
 }
 

@@ -36,6 +36,22 @@ pub struct BenchArgs {
     /// The peer baseline's script.
     #[arg(long, default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/python/casadi_trajopt.py"))]
     pub peer_script: std::path::PathBuf,
+    /// Time these tasks (shipped names or task files, comma separated) instead of arm, nlink2,
+    /// nlink5 and nlink10.
+    #[arg(long, value_delimiter = ',', value_name = "NAME|FILE.toml")]
+    pub task: Vec<String>,
+}
+
+/// The tasks `--task` names, or the default four.
+fn tasks(args: &BenchArgs) -> Result<Vec<Task>> {
+    if args.task.is_empty() {
+        TASKS.iter().map(|&k| Ok(Task::new(k)?)).collect()
+    } else {
+        args.task
+            .iter()
+            .map(|n| crate::cli::task_named(n))
+            .collect()
+    }
 }
 
 /// The parts `trainer bench` can time.
@@ -199,8 +215,7 @@ fn trajopt(args: &BenchArgs) -> Result<()> {
         );
     }
     let mut arm_cost = None;
-    for kind in TASKS {
-        let task = Task::new(kind)?;
+    for task in tasks(args)? {
         let trial = task.sample_trials(args.seed, 1).pop().expect("one trial");
         let problem = Problem::for_trial(&task.model, &trial, task.weights, H, T);
         let options = SolverOptions::default();
@@ -223,12 +238,12 @@ fn trajopt(args: &BenchArgs) -> Result<()> {
             feedback_gains(&problem, &s)?;
             Ok(s.iterations)
         })?;
-        if kind == TaskKind::Arm {
+        if task.name == "arm" {
             arm_cost = Some((task.clone(), trial.clone(), solution.cost));
         }
         if args.json {
             let line = serde_json::json!({
-                "task": kind.name(),
+                "task": task.name,
                 "seed": args.seed,
                 "reps": args.reps,
                 "cold_ms": cold.cpu_ms,
@@ -254,7 +269,7 @@ fn trajopt(args: &BenchArgs) -> Result<()> {
                 .collect::<Vec<_>>();
             println!(
                 "{:<8} {:>10.2} ms ({:>2}) {:>13.2} ms ({:>2}) {:>7.2} ms {:>15.2} ms{}",
-                kind.name(),
+                task.name,
                 cold.cpu_ms,
                 cold.iterations,
                 warm.cpu_ms,
@@ -275,7 +290,7 @@ fn trajopt(args: &BenchArgs) -> Result<()> {
         }
     }
     if args.sweep > 0 && !args.json {
-        sweep(args.sweep)?;
+        sweep(args, args.sweep)?;
     }
     Ok(())
 }
@@ -407,16 +422,13 @@ fn peer(args: &BenchArgs, task: &Task, trial: &crate::task::Trial, our_cost: f64
 }
 
 /// Cold solve plus gains on `count` different trials per task: the spread over problems.
-fn sweep(count: usize) -> Result<()> {
-    println!(
-        "\ncold solve + gains over {count} trials (the first {count} of seed 0), one thread, CPU time"
-    );
+fn sweep(args: &BenchArgs, count: usize) -> Result<()> {
+    println!("\ncold solve + gains over {count} trials (the first {count} of seed 0), one thread");
     println!(
         "{:<8} {:>10} {:>10} {:>10} {:>10} {:>14} {:>14}",
         "task", "median ms", "max ms", "mean its", "max its", "mean dist mm", "max dist mm"
     );
-    for kind in TASKS {
-        let task = Task::new(kind)?;
+    for task in tasks(args)? {
         let options = SolverOptions::default();
         let (mut ms, mut its, mut dist) = (Vec::new(), Vec::new(), Vec::new());
         for trial in task.sample_trials(0, count) {
@@ -437,7 +449,7 @@ fn sweep(count: usize) -> Result<()> {
         let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
         println!(
             "{:<8} {:>10.2} {:>10.2} {:>10.1} {:>10.0} {:>14.2} {:>14.2}",
-            kind.name(),
+            task.name,
             median(ms.clone()),
             max(&ms),
             mean(&its),

@@ -215,26 +215,28 @@ fn regression_gains_same_time(
 /// Runs the comparison and writes `report.md`, `report.json`, and `fig5`, `fig7` as `.svg` and
 /// `.png`.
 pub fn compare(kind: TaskKind, opts: &CompareOptions, dir: &Path) -> Result<CompareReport> {
+    compare_task(&Task::new(kind)?, opts, dir)
+}
+
+/// [`compare`] on any task (a task file's).
+pub fn compare_task(task: &Task, opts: &CompareOptions, dir: &Path) -> Result<CompareReport> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let task = Task::new(kind)?;
     eprintln!(
         "[1/4] {}: the three methods on {} trials",
-        kind.name(),
-        opts.trials
+        task.name, opts.trials
     );
-    let (performance, policies, timing, admm_iterations) = run_methods(&task, opts, opts.trials)?;
+    let (performance, policies, timing, admm_iterations) = run_methods(task, opts, opts.trials)?;
     eprintln!(
         "[2/4] {}: the three methods on {} trials (small dataset)",
-        kind.name(),
-        opts.small_trials
+        task.name, opts.small_trials
     );
-    let (small_dataset, _, _, _) = run_methods(&task, opts, opts.small_trials)?;
+    let (small_dataset, _, _, _) = run_methods(task, opts, opts.small_trials)?;
     eprintln!(
         "[3/4] {}: Regression+Gains with ADMM's computation time (Fig. 5)",
-        kind.name()
+        task.name
     );
-    let (rg_curve, rg_policy) = regression_gains_same_time(&task, opts, &admm_iterations)?;
-    let e = evaluate(&task, &rg_policy, opts.seed + 1, opts.test_trials)?;
+    let (rg_curve, rg_policy) = regression_gains_same_time(task, opts, &admm_iterations)?;
+    let e = evaluate(task, &rg_policy, opts.seed + 1, opts.test_trials)?;
     let regression_gains_same_time = MethodResult {
         method: "regression-gains, ADMM's time".into(),
         trials: opts.trials,
@@ -260,7 +262,7 @@ pub fn compare(kind: TaskKind, opts: &CompareOptions, dir: &Path) -> Result<Comp
         ));
     }
     let mut report = CompareReport {
-        task: kind.name(),
+        task: task.name.clone(),
         test_trials: opts.test_trials,
         performance,
         small_dataset,
@@ -271,10 +273,10 @@ pub fn compare(kind: TaskKind, opts: &CompareOptions, dir: &Path) -> Result<Comp
         fig7_mean_gain: [0.0; 4],
         claims,
     };
-    eprintln!("[4/4] {}: plots", kind.name());
+    eprintln!("[4/4] {}: plots", task.name);
     fig5(&report, &dir.join("fig5.svg"))?;
     report.fig7_mean_gain = fig7(
-        &task,
+        task,
         &policies[0],
         &policies[1],
         &policies[2],
@@ -532,10 +534,7 @@ fn fig7(
     let means = [mean(&optimal), mean(&reg), mean(&rg), mean(&ad)];
     line_chart(
         path,
-        &format!(
-            "{}: ∂u/∂q of `{name}` along a test trajectory",
-            task.kind.name()
-        ),
+        &format!("{}: ∂u/∂q of `{name}` along a test trajectory", task.name),
         "time (s)",
         "gain (N·m/rad)",
         &[

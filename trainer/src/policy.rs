@@ -80,7 +80,7 @@ pub fn build_policy(
         })
         .collect();
     let meta = PolicyMeta {
-        task: task.kind.name(),
+        task: task.name.clone(),
         robot: task.model.name.clone(),
         joint_names: names.clone(),
         command_names: names,
@@ -90,6 +90,8 @@ pub fn build_policy(
         period: H,
         chain: Some(kinematic_chain(&task.model)),
         training,
+        locked: task.locked.clone(),
+        task_hash: task.file_hash.clone(),
     };
     Policy::new(meta, layers, norm)
 }
