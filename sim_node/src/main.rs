@@ -7,7 +7,7 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::Parser;
 
-use sim_node::sim::{DragOverrides, OnBadCommand, SimConfig, SimTask, Simulator};
+use sim_node::sim::{DragOverrides, ModelError, OnBadCommand, SimConfig, SimTask, Simulator};
 use sim_node::targets::parse_segments;
 use sim_node::zenoh_front::{self, Keys, RunOptions};
 use transport::ros2::Ros2Args;
@@ -82,6 +82,16 @@ struct Cli {
     /// Lockstep: fail after this many seconds without a command for the current state.
     #[arg(long, default_value_t = 10.0)]
     lockstep_timeout: f64,
+    /// Model error: a spring toward each named joint's initial position, NAME=K[,NAME=K…]
+    /// (N·m/rad). Applied in the simulation only: the policy does not know.
+    #[arg(long, value_name = "NAME=K")]
+    joint_stiffness: Option<String>,
+    /// Model error: every link's mass and inertia multiplied by S.
+    #[arg(long, default_value_t = 1.0, value_name = "S")]
+    mass_scale: f64,
+    /// Model error: every joint's damping multiplied by S.
+    #[arg(long, default_value_t = 1.0, value_name = "S")]
+    damping_scale: f64,
     /// Write the tracking report as JSON here.
     #[arg(long, value_name = "FILE")]
     report: Option<PathBuf>,
@@ -141,6 +151,15 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         on_bad_command: cli.on_bad_command,
         limits: !cli.no_limits,
         reach_radius: cli.reach_radius,
+        model_error: ModelError {
+            stiffness: match &cli.joint_stiffness {
+                Some(s) => ModelError::parse_stiffness(s)
+                    .map_err(|e| anyhow::anyhow!("--joint-stiffness: {e}"))?,
+                None => Vec::new(),
+            },
+            mass_scale: cli.mass_scale,
+            damping_scale: cli.damping_scale,
+        },
         ..SimConfig::default()
     };
     let drag = DragOverrides {

@@ -455,3 +455,41 @@ impl Robot {
         Ok(p.to_array())
     }
 }
+
+/// Model error (paper IV-C): the simulated robot made heavier or lighter, more or less damped
+/// than its URDF, without the policy knowing. Applied to the built multibody, relative to what it
+/// has now, so a caller can change it while the simulation runs.
+impl Robot {
+    /// Multiplies every link's mass and inertia tensor by `factor` (centres of mass unchanged).
+    pub fn scale_mass(&mut self, factor: f64) {
+        for (handle, rb) in self.world.bodies.iter_mut() {
+            if handle == self.root {
+                continue;
+            }
+            let scaled = match rb.mass_properties().additional_local_mprops.as_deref() {
+                Some(RigidBodyAdditionalMassProps::MassProps(p)) => {
+                    let mut p = *p;
+                    p.inv_mass /= factor;
+                    p.inv_principal_inertia /= factor;
+                    p
+                }
+                _ => continue,
+            };
+            rb.set_additional_mass_properties(scaled, true);
+        }
+    }
+
+    /// Multiplies every actuated joint's damping by `factor`.
+    pub fn scale_damping(&mut self, factor: f64) {
+        let Some(index) = self.multibody_index() else {
+            return;
+        };
+        let Some(mb) = self.world.multibody_joints.get_multibody_mut(index) else {
+            return;
+        };
+        for joint in &mut self.joints {
+            joint.damping *= factor;
+            mb.damping_mut()[joint.dof] = joint.damping;
+        }
+    }
+}

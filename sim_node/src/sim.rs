@@ -88,6 +88,64 @@ pub struct SimConfig {
     pub reach_radius: f64,
     /// Drag statistics leave out this many seconds at the start of each drag segment.
     pub settle: f64,
+    /// Model error the policy does not know about.
+    pub model_error: ModelError,
+}
+
+/// The simulated robot made different from its URDF (paper IV-C): applied in rapier only.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ModelError {
+    /// Per joint: a torsional spring of this stiffness (N·m/rad, or N/m for a prismatic joint)
+    /// toward the joint's initial position.
+    pub stiffness: Vec<(String, f64)>,
+    /// Every link's mass and inertia multiplied by this.
+    pub mass_scale: f64,
+    /// Every joint's damping multiplied by this.
+    pub damping_scale: f64,
+}
+
+impl Default for ModelError {
+    fn default() -> Self {
+        ModelError {
+            stiffness: Vec::new(),
+            mass_scale: 1.0,
+            damping_scale: 1.0,
+        }
+    }
+}
+
+impl ModelError {
+    /// Parses `NAME=K[,NAME=K…]` (`--joint-stiffness`).
+    pub fn parse_stiffness(s: &str) -> Result<Vec<(String, f64)>, String> {
+        s.split(',')
+            .filter(|p| !p.trim().is_empty())
+            .map(|p| {
+                let (name, k) = p
+                    .split_once('=')
+                    .ok_or_else(|| format!("expected NAME=K, got {p:?}"))?;
+                let k: f64 = k
+                    .trim()
+                    .parse()
+                    .map_err(|_| format!("stiffness of {name:?} is not a number: {k:?}"))?;
+                if !(k.is_finite() && k >= 0.0) {
+                    return Err(format!(
+                        "stiffness of {name:?} must be finite and >= 0, got {k}"
+                    ));
+                }
+                Ok((name.trim().to_string(), k))
+            })
+            .collect()
+    }
+
+    fn check_scale(what: &str, s: f64) -> Result<(), SimError> {
+        if s.is_finite() && s > 0.0 {
+            Ok(())
+        } else {
+            Err(SimError::ModelError(format!(
+                "{what} must be positive and finite, got {s}"
+            )))
+        }
+    }
 }
 
 impl Default for SimConfig {
@@ -99,6 +157,7 @@ impl Default for SimConfig {
             limits: true,
             reach_radius: 0.05,
             settle: 1.0,
+            model_error: ModelError::default(),
         }
     }
 }
@@ -168,6 +227,8 @@ pub struct Report {
     /// positions, velocities, applied torques and target (their exact bits). Two runs with the
     /// same hash took the same path; unlike the command counters it does not depend on timing.
     pub state_hash: String,
+    /// The model error the run had (none: stiffness empty, scales 1).
+    pub model_error: ModelError,
 }
 
 impl Report {
@@ -249,6 +310,12 @@ pub struct Simulator {
     stats: CommandStats,
     segments: Vec<SegmentAcc>,
     state_hash: StateHash,
+    /// Model error: per-joint spring stiffness toward `rest`, and the scales in force.
+    stiffness: Vec<f64>,
+    rest: Vec<f64>,
+    model_error: ModelError,
+    /// Torques handed to the physics: the command plus the springs.
+    applied: Vec<f64>,
 }
 
 /// FNV-1a (64 bit) chained over the bits of each control step's state: cheap, dependency-free
@@ -296,6 +363,8 @@ pub enum SimError {
     PhysicsDt(f64),
     #[error("target: {0}")]
     Target(String),
+    #[error("model error: {0}")]
+    ModelError(String),
 }
 
 impl Simulator {
@@ -351,6 +420,27 @@ impl Simulator {
         let names = robot.joint_names();
         let efforts = robot.joints().iter().map(|j| j.effort).collect();
         let segments = vec![SegmentAcc::default(); script.segments().len()];
+        let model_error = config.model_error.clone();
+        ModelError::check_scale("mass scale", model_error.mass_scale)?;
+        ModelError::check_scale("damping scale", model_error.damping_scale)?;
+        let mut stiffness = vec![0.0; n];
+        for (name, k) in &model_error.stiffness {
+            let Some(i) = names.iter().position(|j| j == name) else {
+                return Err(SimError::ModelError(format!(
+                    "--joint-stiffness: {name:?} is not an actuated joint of this robot ({})",
+                    names.join(", ")
+                )));
+            };
+            if !(k.is_finite() && *k >= 0.0) {
+                return Err(SimError::ModelError(format!(
+                    "stiffness of {name:?} must be finite and >= 0, got {k}"
+                )));
+            }
+            stiffness[i] = *k;
+        }
+        robot.scale_mass(model_error.mass_scale);
+        robot.scale_damping(model_error.damping_scale);
+        let rest = task.initial_pose.clone();
         Ok(Simulator {
             task,
             config,
@@ -367,7 +457,44 @@ impl Simulator {
             stats: CommandStats::default(),
             segments,
             state_hash: StateHash::default(),
+            stiffness,
+            rest,
+            model_error,
+            applied: vec![0.0; n],
         })
+    }
+
+    /// The model error in force.
+    pub fn model_error(&self) -> &ModelError {
+        &self.model_error
+    }
+
+    /// Changes the model error while running (the browser's controls): scales are absolute
+    /// (relative to the URDF), stiffness per joint name.
+    pub fn set_model_error(&mut self, error: ModelError) -> Result<(), SimError> {
+        ModelError::check_scale("mass scale", error.mass_scale)?;
+        ModelError::check_scale("damping scale", error.damping_scale)?;
+        let mut stiffness = vec![0.0; self.names.len()];
+        for (name, k) in &error.stiffness {
+            let i = self
+                .names
+                .iter()
+                .position(|j| j == name)
+                .ok_or_else(|| SimError::ModelError(format!("{name:?} is not a joint")))?;
+            if !(k.is_finite() && *k >= 0.0) {
+                return Err(SimError::ModelError(format!(
+                    "stiffness of {name:?} must be finite and >= 0, got {k}"
+                )));
+            }
+            stiffness[i] = *k;
+        }
+        self.robot
+            .scale_mass(error.mass_scale / self.model_error.mass_scale);
+        self.robot
+            .scale_damping(error.damping_scale / self.model_error.damping_scale);
+        self.stiffness = stiffness;
+        self.model_error = error;
+        Ok(())
     }
 
     pub fn joint_names(&self) -> &[String] {
@@ -549,8 +676,15 @@ impl Simulator {
     /// command at the first step after it arrives). Returns true when this step completed a
     /// control period: the target has moved and the tracking is recorded, so the state is due.
     pub fn substep(&mut self) -> bool {
+        self.applied.copy_from_slice(&self.command);
+        if self.stiffness.iter().any(|&k| k != 0.0) {
+            let q = self.robot.positions();
+            for (i, tau) in self.applied.iter_mut().enumerate() {
+                *tau -= self.stiffness[i] * (q[i] - self.rest[i]);
+            }
+        }
         self.robot
-            .set_torques(&self.command)
+            .set_torques(&self.applied)
             .expect("command length is checked on arrival");
         self.robot.step();
         self.substep_in_period += 1;
@@ -655,6 +789,7 @@ impl Simulator {
             final_hand: self.hand(),
             final_target: self.target.point,
             state_hash: self.state_hash.to_hex(),
+            model_error: self.model_error.clone(),
         }
     }
 }

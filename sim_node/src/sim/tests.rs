@@ -351,3 +351,160 @@ fn joints_stop_at_their_urdf_limits() {
         "without limits the joint passes 2.6 rad: {free}"
     );
 }
+
+/// The one-link planar arm: its joint is vertical, so gravity exerts no torque on it; its
+/// moment of inertia about the joint from the URDF's numbers (rod of radius 2 cm about its
+/// centre, plus the parallel-axis term).
+fn one_link(error: ModelError, q0: f64) -> (Simulator, f64, f64) {
+    let (m, l, r) = (robots::NLINK_MASS, robots::NLINK_LENGTH, 0.02);
+    let inertia = m * (3.0 * r * r + l * l) / 12.0 + m * (l / 2.0).powi(2);
+    let mut task = SimTask::nlink(1);
+    task.initial_pose = vec![q0];
+    let config = SimConfig {
+        rate: 100.0,
+        physics_dt: 0.001,
+        model_error: error,
+        ..SimConfig::default()
+    };
+    let sim = Simulator::new(task, config, fixed(), DragOverrides::default()).unwrap();
+    (sim, inertia, 0.05)
+}
+
+/// Times of the upward crossings of `level` (linear interpolation between control steps) over
+/// `seconds` under the held command.
+fn crossings(sim: &mut Simulator, level: f64, seconds: f64) -> Vec<(f64, f64)> {
+    let mut out = Vec::new();
+    let mut prev = (sim.time(), sim.positions()[0]);
+    let mut peak: f64 = 0.0;
+    while sim.time() < seconds {
+        sim.advance();
+        let now = (sim.time(), sim.positions()[0]);
+        peak = peak.max((now.1 - level).abs());
+        if prev.1 < level && now.1 >= level {
+            let t = prev.0 + (level - prev.1) / (now.1 - prev.1) * (now.0 - prev.0);
+            // (time of the crossing, largest excursion since the previous one)
+            out.push((t, peak));
+            peak = 0.0;
+        }
+        prev = now;
+    }
+    out
+}
+
+#[test]
+fn joint_stiffness_holds_the_static_deflection_tau_over_k() {
+    for (k, tau) in [(4.0, 0.2), (40.0, -1.0)] {
+        let error = ModelError {
+            stiffness: vec![("joint0".into(), k)],
+            damping_scale: 20.0,
+            ..ModelError::default()
+        };
+        let (mut sim, _, _) = one_link(error, 0.3);
+        sim.command_values(&[tau]).unwrap();
+        while sim.time() < 20.0 {
+            sim.advance();
+        }
+        let q = sim.positions()[0];
+        assert!(
+            (q - (0.3 + tau / k)).abs() < 1e-5,
+            "K = {k}, tau = {tau}: q = {q}, want {}",
+            0.3 + tau / k
+        );
+    }
+}
+
+#[test]
+fn spring_period_follows_the_mass_scale_and_decay_the_damping_scale() {
+    let k = 2.0;
+    let tau = 0.2;
+    for mass_scale in [0.8, 1.0, 1.2] {
+        // Undamped: the period is 2π √(I s / K).
+        let error = ModelError {
+            stiffness: vec![("joint0".into(), k)],
+            mass_scale,
+            damping_scale: 1e-9,
+        };
+        let (mut sim, inertia, _) = one_link(error, 0.0);
+        sim.command_values(&[tau]).unwrap();
+        let c = crossings(&mut sim, tau / k, 12.0);
+        assert!(c.len() >= 4, "{} crossings", c.len());
+        let period = (c[c.len() - 1].0 - c[0].0) / (c.len() - 1) as f64;
+        let want = std::f64::consts::TAU * (inertia * mass_scale / k).sqrt();
+        assert!(
+            (period / want - 1.0).abs() < 2e-3,
+            "mass scale {mass_scale}: period {period:.4} s, want {want:.4} s"
+        );
+    }
+    // Damped: the amplitude decays as exp(-d s t / (2 I s_m)).
+    for damping_scale in [1.0, 3.0] {
+        let error = ModelError {
+            stiffness: vec![("joint0".into(), k)],
+            damping_scale,
+            ..ModelError::default()
+        };
+        let (mut sim, inertia, d) = one_link(error, 0.0);
+        sim.command_values(&[tau]).unwrap();
+        let c = crossings(&mut sim, tau / k, 12.0);
+        let (first, last) = (c[1], c[c.len() - 1]);
+        let rate = (first.1 / last.1).ln() / (last.0 - first.0);
+        let want = d * damping_scale / (2.0 * inertia);
+        assert!(
+            (rate / want - 1.0).abs() < 0.05,
+            "damping scale {damping_scale}: decay rate {rate:.4}/s, want {want:.4}/s"
+        );
+    }
+}
+
+#[test]
+fn model_error_refusals_and_live_changes() {
+    assert_eq!(
+        ModelError::parse_stiffness("elbow_flexion=30, wrist=1.5").unwrap(),
+        vec![("elbow_flexion".into(), 30.0), ("wrist".into(), 1.5)]
+    );
+    for bad in ["elbow", "elbow=x", "elbow=-1", "elbow=inf", "elbow=NaN"] {
+        assert!(ModelError::parse_stiffness(bad).is_err(), "{bad}");
+    }
+    let unknown = ModelError {
+        stiffness: vec![("knee".into(), 1.0)],
+        ..ModelError::default()
+    };
+    let config = SimConfig {
+        model_error: unknown,
+        ..SimConfig::default()
+    };
+    let err = Simulator::new(SimTask::nlink(2), config, fixed(), DragOverrides::default())
+        .err()
+        .expect("unknown joint refused")
+        .to_string();
+    assert!(err.contains("knee") && err.contains("joint0"), "{err}");
+    for scale in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+        let config = SimConfig {
+            model_error: ModelError {
+                mass_scale: scale,
+                ..ModelError::default()
+            },
+            ..SimConfig::default()
+        };
+        assert!(
+            Simulator::new(SimTask::nlink(2), config, fixed(), DragOverrides::default()).is_err()
+        );
+    }
+    // A live change is the same as starting with it: the same oscillation bit for bit.
+    let error = ModelError {
+        stiffness: vec![("joint0".into(), 2.0)],
+        mass_scale: 1.2,
+        damping_scale: 0.5,
+    };
+    let (mut a, _, _) = one_link(error.clone(), 0.0);
+    let (mut b, _, _) = one_link(ModelError::default(), 0.0);
+    b.set_model_error(error.clone()).unwrap();
+    for sim in [&mut a, &mut b] {
+        sim.command_values(&[0.2]).unwrap();
+        for _ in 0..200 {
+            sim.advance();
+        }
+    }
+    assert_eq!(a.positions(), b.positions());
+    assert_eq!(a.report().state_hash, b.report().state_hash);
+    assert_eq!(b.report().model_error, error);
+}
