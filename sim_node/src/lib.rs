@@ -6,11 +6,15 @@
 //! - [`sim`]: the simulator core, a plain struct with no network: commands in (validated,
 //!   counted, held between control updates), state and target out, tracking statistics;
 //! - [`clock`]: the lockstep and real-time clocks, over any front end;
-//! - [`zenoh_front`], [`ros2_front`]: the zenoh and ROS 2 front ends.
+//! - [`zenoh_front`], [`ros2_front`]: the zenoh and ROS 2 front ends;
+//! - [`web`]: the browser view (`--web`), added to either front end;
+//! - [`rviz`]: `/tf`, `robot_description` and the target marker the ROS 2 front end publishes.
 
 pub mod clock;
 pub mod robot;
+pub mod rviz;
 pub mod ros2_front;
 pub mod sim;
 pub mod targets;
+pub mod web;
 pub mod zenoh_front;

@@ -8,7 +8,10 @@ use anyhow::Context;
 use clap::Parser;
 
 use sim_node::sim::{DragOverrides, ModelError, OnBadCommand, SimConfig, SimTask, Simulator};
+use sim_node::clock::{self, SimIo};
+use sim_node::sim::Report;
 use sim_node::targets::parse_segments;
+use sim_node::web::{WebIo, WebServer};
 use sim_node::zenoh_front::{self, Keys, RunOptions};
 use transport::ros2::Ros2Args;
 use transport::{ZenohArgs, DEFAULT_POLICY_ENDPOINT};
@@ -99,6 +102,10 @@ struct Cli {
     /// installation needed).
     #[arg(long, default_value = "zenoh", value_parser = ["zenoh", "ros2"])]
     transport: String,
+    /// Serve the live browser view (robot, draggable target, controls) at this address, e.g.
+    /// 127.0.0.1:8080. Keep it on loopback: anyone who reaches it can move the target.
+    #[arg(long, value_name = "ADDR")]
+    web: Option<std::net::SocketAddr>,
     #[command(flatten)]
     zenoh: ZenohArgs,
     #[command(flatten)]
@@ -200,17 +207,27 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         },
         cli.transport
     );
+    let mut web = match cli.web {
+        Some(addr) => {
+            let scene = sim_node::web::Scene::of(&sim)?;
+            let server = sim_node::web::WebServer::start(addr, &scene).await?;
+            // Printed, not logged: scripts/demo and people read it.
+            println!("sim_node: live view at {}", server.url());
+            Some(server)
+        }
+        None => None,
+    };
     let result = if cli.transport == "ros2" {
         let context = cli.ros2.context()?;
         let mut node = cli.ros2.node(&context, &cli.zenoh.namespace, "sim_node")?;
         let topics = transport::ros2::TopicNames::new(&cli.controller);
-        let io = sim_node::ros2_front::Io::new(&mut node, &cli.ros2, &topics, &sim)?;
+        let mut io = sim_node::ros2_front::Io::new(&mut node, &cli.ros2, &topics, &sim)?;
         tracing::info!(
             "ROS 2 domain {}, node {}",
             cli.ros2.domain()?,
             node.fully_qualified_name()
         );
-        sim_node::ros2_front::run(sim, io, &options).await
+        run_clock(sim, &mut io, web.as_mut(), &options).await
     } else {
         let session = cli.zenoh.open(&[], &[DEFAULT_POLICY_ENDPOINT]).await?;
         tracing::info!(
@@ -219,7 +236,11 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
             keys.target,
             keys.commands
         );
-        let result = zenoh_front::run(sim, &session, &keys, &options).await;
+        let result = async {
+            let mut io = zenoh_front::Io::new(&session, &keys, &sim).await?;
+            run_clock(sim, &mut io, web.as_mut(), &options).await
+        }
+        .await;
         let _ = session.close().await;
         result
     };
@@ -229,6 +250,22 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         zenoh_front::write_report(path, &report)?;
     }
     Ok(())
+}
+
+/// Either clock over `io`, with the browser view added when there is one.
+async fn run_clock(
+    sim: Simulator,
+    io: &mut impl SimIo,
+    web: Option<&mut WebServer>,
+    options: &RunOptions,
+) -> anyhow::Result<Report> {
+    match web {
+        Some(server) => {
+            let mut io = WebIo::new(io, server, &sim)?;
+            clock::run(sim, &mut io, options).await
+        }
+        None => clock::run(sim, io, options).await,
+    }
 }
 
 #[tokio::main]

@@ -493,3 +493,22 @@ impl Robot {
         }
     }
 }
+
+/// Link frames for viewers (the browser view, ROS 2 `/tf`).
+impl Robot {
+    /// World pose of a link's frame: translation (m) and rotation as a unit quaternion
+    /// (x, y, z, w).
+    pub fn frame_pose(&self, link: &str) -> Result<([f64; 3], [f64; 4]), RobotError> {
+        let (body, offset) = self
+            .frames
+            .get(link)
+            .ok_or_else(|| RobotError::UnknownFrame(link.to_string()))?;
+        let pose = if *body == self.root {
+            Pose::IDENTITY
+        } else {
+            *self.world.bodies[*body].position()
+        } * *offset;
+        let q = pose.rotation;
+        Ok((pose.translation.to_array(), [q.x, q.y, q.z, q.w]))
+    }
+}

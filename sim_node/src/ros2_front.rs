@@ -3,6 +3,11 @@
 //! takes `<controller>/commands` (`std_msgs/msg/Float64MultiArray`, reliable) and, in `topic`
 //! segments, the target a client drags. The clocks are in [`crate::clock`].
 //!
+//! For RViz it also publishes `/tf` (every link, from the simulator's forward kinematics, with
+//! each state), `robot_description` (the URDF, transient local: a late subscriber still gets
+//! it) and `target_marker` (the target as a `visualization_msgs/msg/Marker`); see
+//! [`crate::rviz`].
+//!
 //! DDS carries no per-sample attachment, so a lockstep command is matched to its state by the
 //! time it was written (the DDS source timestamp): one written before the state was published
 //! cannot answer it. Undecodable samples (wrong type on the topic) arrive as the reader's
@@ -14,7 +19,10 @@ use transport::ros2::{self, Ros2Args};
 use transport::ros2_client::{Node, Publisher, Subscription};
 use transport::BurstLog;
 
-use msgs::wire::{Float64MultiArray, JointState, PointStamped};
+use msgs::wire::{Float64MultiArray, JointState, Marker, PointStamped, StringMsg, TFMessage};
+use transport::ros2_client::qos::{Durability, History, QosProfile, WhenFull};
+
+use crate::rviz::{self, TfTree};
 
 use crate::clock::{now_nanos, Answer, Incoming, Payload, RunOptions, SimIo};
 use crate::sim::{CommandError, Report, Simulator};
@@ -28,6 +36,11 @@ pub struct Io {
     targets_out: Publisher<PointStamped>,
     targets_in: Option<Subscription<PointStamped>>,
     commands: Subscription<Float64MultiArray>,
+    tf: Publisher<TFMessage>,
+    tree: TfTree,
+    marker: Publisher<Marker>,
+    /// Kept alive: its transient-local history answers late subscribers.
+    _description: Publisher<StringMsg>,
     bad_commands: BurstLog,
     bad_targets: BurstLog,
 }
@@ -50,7 +63,49 @@ impl Io {
         } else {
             None
         };
+        let reliable = |depth, durability| {
+            QosProfile::default()
+                .reliability_reliable(WhenFull::Wait(Duration::from_millis(10)))
+                .durability(durability)
+                .history(History::KeepLast { depth })
+        };
+        let tf_topic = ros2::create_topic(
+            node,
+            args,
+            "/tf",
+            ros2::type_name::<TFMessage>(),
+            reliable(100, Durability::Volatile),
+        )?;
+        let description_topic = ros2::create_topic(
+            node,
+            args,
+            "robot_description",
+            ros2::type_name::<StringMsg>(),
+            reliable(1, Durability::TransientLocal),
+        )?;
+        let marker_topic = ros2::create_topic(
+            node,
+            args,
+            "target_marker",
+            ros2::type_name::<Marker>(),
+            reliable(1, Durability::Volatile),
+        )?;
+        let tree = TfTree::of(sim)?;
+        let description: Publisher<StringMsg> = node
+            .create_publisher(&description_topic, None)
+            .map_err(|e| err("robot_description publisher", e))?;
+        description
+            .publish(tree.description())
+            .map_err(|e| anyhow::anyhow!("publishing robot_description: {e:?}"))?;
         Ok(Io {
+            tf: node
+                .create_publisher(&tf_topic, None)
+                .map_err(|e| err("tf publisher", e))?,
+            marker: node
+                .create_publisher(&marker_topic, None)
+                .map_err(|e| err("marker publisher", e))?,
+            tree,
+            _description: description,
             states: node
                 .create_publisher(&t.joint_states, None)
                 .map_err(|e| err("state publisher", e))?,
@@ -107,6 +162,13 @@ impl SimIo for Io {
         self.states
             .publish(sim.joint_state())
             .map_err(|e| anyhow::anyhow!("publishing the joint state: {e:?}"))?;
+        // For viewers, after the state: a slow RViz never delays the loop's own messages.
+        self.tf
+            .publish(self.tree.transforms(sim))
+            .map_err(|e| anyhow::anyhow!("publishing /tf: {e:?}"))?;
+        self.marker
+            .publish(rviz::target_marker(sim))
+            .map_err(|e| anyhow::anyhow!("publishing the target marker: {e:?}"))?;
         Ok(at)
     }
 

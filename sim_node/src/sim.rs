@@ -209,6 +209,9 @@ pub struct SegmentReport {
     /// Jumps: seconds from the first state published with each new target until the hand was
     /// within the reach radius (`None`: not before the next jump).
     pub reach_times: Vec<Option<f64>>,
+    /// Jumps: the hand–target distance at the last step before the next jump (m), for the same
+    /// jumps as `reach_times`.
+    pub final_distances: Vec<f64>,
 }
 
 /// The whole run.
@@ -288,8 +291,9 @@ struct SegmentAcc {
     sum: f64,
     count: u64,
     max: f64,
-    /// Per jump: when it happened and how long the hand took to get there.
-    reach_times: Vec<(f64, Option<f64>)>,
+    /// Per jump: when it happened, how long the hand took to get there, and the latest
+    /// hand–target distance.
+    reach_times: Vec<(f64, Option<f64>, f64)>,
     current_jump: Option<(usize, f64)>,
 }
 
@@ -316,6 +320,10 @@ pub struct Simulator {
     model_error: ModelError,
     /// Torques handed to the physics: the command plus the springs.
     applied: Vec<f64>,
+    /// Where a dragged target may go: the box around the hand's reach over the pose ranges.
+    workspace: ([f64; 3], [f64; 3]),
+    /// Paused (the browser's button): the robot is frozen, time and the target go on.
+    paused: bool,
 }
 
 /// FNV-1a (64 bit) chained over the bits of each control step's state: cheap, dependency-free
@@ -407,6 +415,12 @@ impl Simulator {
                 .and_then(|_| fk_robot.point(&link, [0.0; 3]))
                 .unwrap_or(start)
         });
+        let workspace = workspace_box(&task.pose_ranges, |q| {
+            fk_robot
+                .set_state(q, &zeros)
+                .and_then(|_| fk_robot.point(&link, [0.0; 3]))
+                .unwrap_or(start)
+        });
         let params = DragParams {
             center: drag.center.unwrap_or(start),
             plane: task.drag_plane,
@@ -461,7 +475,67 @@ impl Simulator {
             rest,
             model_error,
             applied: vec![0.0; n],
+            workspace,
+            paused: false,
         })
+    }
+
+    /// The box a dragged target is clamped to (min, max corners, m): the hand's positions over
+    /// 1024 poses drawn from the task's pose ranges, widened by 5 cm in every direction the hand
+    /// moves in (a planar arm's box stays flat).
+    pub fn workspace(&self) -> ([f64; 3], [f64; 3]) {
+        self.workspace
+    }
+
+    /// A target dragged in the browser: refused if not finite, else clamped to the workspace and
+    /// followed from now on (the target switches to `drag`). Returns whether it was clamped.
+    pub fn drag_target(&mut self, p: [f64; 3]) -> Result<bool, CommandError> {
+        if let Some(index) = p.iter().position(|x| !x.is_finite()) {
+            return Err(CommandError::NonFinite {
+                index,
+                value: p[index],
+            });
+        }
+        let (lo, hi) = self.workspace;
+        let q: [f64; 3] = std::array::from_fn(|i| p[i].clamp(lo[i], hi[i]));
+        self.script.set_dragged(q);
+        if self.script.at(self.time()).kind != TargetKind::Drag {
+            self.script.switch(Some(TargetKind::Drag), self.time());
+        }
+        self.target = self.script.at(self.time());
+        Ok(q != p)
+    }
+
+    /// Switches the target motion live (`None`: back to the script).
+    pub fn switch_target(&mut self, kind: Option<TargetKind>) {
+        self.script.switch(kind, self.time());
+        self.target = self.script.at(self.time());
+    }
+
+    /// Pauses (the robot frozen where it is) or resumes.
+    pub fn set_paused(&mut self, paused: bool) {
+        self.paused = paused;
+    }
+
+    pub fn paused(&self) -> bool {
+        self.paused
+    }
+
+    /// Puts the robot back in its initial pose, at rest.
+    pub fn reset_pose(&mut self) {
+        let zeros = vec![0.0; self.names.len()];
+        self.robot
+            .set_state(&self.task.initial_pose, &zeros)
+            .expect("the initial pose was checked at construction");
+    }
+
+    /// World pose of a URDF link frame (translation, quaternion x, y, z, w).
+    pub fn frame_pose(&self, link: &str) -> Result<([f64; 3], [f64; 4]), RobotError> {
+        self.robot.frame_pose(link)
+    }
+
+    pub fn task(&self) -> &SimTask {
+        &self.task
     }
 
     /// The model error in force.
@@ -686,7 +760,9 @@ impl Simulator {
         self.robot
             .set_torques(&self.applied)
             .expect("command length is checked on arrival");
-        self.robot.step();
+        if !self.paused {
+            self.robot.step();
+        }
         self.substep_in_period += 1;
         if self.substep_in_period < self.substeps {
             return false;
@@ -695,7 +771,9 @@ impl Simulator {
         self.steps += 1;
         let t = self.time();
         self.target = self.script.at(t);
-        self.record(t);
+        if !self.paused {
+            self.record(t);
+        }
         self.hash_step();
         true
     }
@@ -737,13 +815,14 @@ impl Simulator {
                 Some((j, _)) if j == k => {}
                 _ => {
                     // A new jump: the previous one, if still unreached, stays `None`.
-                    acc.reach_times.push((t, None));
+                    acc.reach_times.push((t, None, d));
                     acc.current_jump = Some((k, t));
                 }
             }
             let (_, since) = acc.current_jump.expect("set above");
-            if d <= self.config.reach_radius {
-                if let Some((_, slot @ None)) = acc.reach_times.last_mut() {
+            if let Some((_, slot, last)) = acc.reach_times.last_mut() {
+                *last = d;
+                if d <= self.config.reach_radius && slot.is_none() {
                     *slot = Some(t - since);
                 }
             }
@@ -768,15 +847,16 @@ impl Simulator {
                 max_distance: acc.max,
                 // A jump the run ended too soon to judge (unreached, less than one interval
                 // before the end) is left out.
-                reach_times: acc
-                    .reach_times
-                    .iter()
-                    .filter(|(start, reached)| {
-                        reached.is_some()
-                            || self.time() - start >= self.script.params().interval - 1e-9
-                    })
-                    .map(|(_, reached)| *reached)
+                reach_times: judged(&acc.reach_times, self.time(), self.script.params().interval)
+                    .map(|(_, reached, _)| *reached)
                     .collect(),
+                final_distances: judged(
+                    &acc.reach_times,
+                    self.time(),
+                    self.script.params().interval,
+                )
+                .map(|(_, _, d)| *d)
+                .collect(),
             })
             .collect();
         Report {
@@ -792,6 +872,41 @@ impl Simulator {
             model_error: self.model_error.clone(),
         }
     }
+}
+
+/// The jumps a report judges: reached, or given at least one interval.
+fn judged(
+    jumps: &[(f64, Option<f64>, f64)],
+    now: f64,
+    interval: f64,
+) -> impl Iterator<Item = &(f64, Option<f64>, f64)> {
+    jumps
+        .iter()
+        .filter(move |(start, reached, _)| reached.is_some() || now - start >= interval - 1e-9)
+}
+
+/// The hand's bounding box over `samples` poses drawn from `ranges`, widened by 5 cm where it
+/// has extent.
+fn workspace_box(
+    ranges: &[(f64, f64)],
+    fk: impl FnMut(&[f64]) -> [f64; 3],
+) -> ([f64; 3], [f64; 3]) {
+    let points = TargetScript::random_jumps(0x5eed, 1024, ranges, fk);
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for p in &points {
+        for i in 0..3 {
+            lo[i] = lo[i].min(p[i]);
+            hi[i] = hi[i].max(p[i]);
+        }
+    }
+    for i in 0..3 {
+        if hi[i] - lo[i] > 1e-9 {
+            lo[i] -= 0.05;
+            hi[i] += 0.05;
+        }
+    }
+    (lo, hi)
 }
 
 /// Command-line overrides of the drag geometry.

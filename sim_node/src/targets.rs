@@ -22,6 +22,9 @@ pub enum TargetKind {
     Jumps,
     /// Taken from the `target` topic.
     Topic,
+    /// Dragged in the browser (`sim_node --web`): stays where it was last put, and the
+    /// simulator publishes it on `target` like a scripted one.
+    Drag,
 }
 
 impl FromStr for TargetKind {
@@ -33,9 +36,10 @@ impl FromStr for TargetKind {
             "figure8" => TargetKind::Figure8,
             "jumps" => TargetKind::Jumps,
             "topic" => TargetKind::Topic,
+            "drag" => TargetKind::Drag,
             other => {
                 return Err(format!(
-                    "unknown target {other:?} (fixed, circle, figure8, jumps or topic)"
+                    "unknown target {other:?} (fixed, circle, figure8, jumps, topic or drag)"
                 ))
             }
         })
@@ -50,6 +54,7 @@ impl fmt::Display for TargetKind {
             TargetKind::Figure8 => "figure8",
             TargetKind::Jumps => "jumps",
             TargetKind::Topic => "topic",
+            TargetKind::Drag => "drag",
         })
     }
 }
@@ -78,6 +83,9 @@ pub struct TargetScript {
     params: DragParams,
     jumps: Vec<[f64; 3]>,
     external: Option<[f64; 3]>,
+    dragged: Option<[f64; 3]>,
+    /// Switched live (the browser's buttons): this kind from this time on, whatever the script.
+    live: Option<(TargetKind, f64)>,
 }
 
 /// Where the target is at some time, and what produced it.
@@ -126,6 +134,8 @@ impl TargetScript {
             params,
             jumps: jump_targets,
             external: None,
+            dragged: None,
+            live: None,
         })
     }
 
@@ -171,8 +181,35 @@ impl TargetScript {
         self.external = Some(p);
     }
 
+    /// Sets the target dragged in the browser.
+    pub fn set_dragged(&mut self, p: [f64; 3]) {
+        self.dragged = Some(p);
+    }
+
+    /// From time `t` on, the target moves as `kind` (restarted at `t`), whatever the script says;
+    /// `None` goes back to the script. The tracking statistics still go to the script's segment.
+    pub fn switch(&mut self, kind: Option<TargetKind>, t: f64) {
+        self.live = kind.map(|k| (k, t));
+    }
+
+    /// The kind switched to live, if any.
+    pub fn live(&self) -> Option<TargetKind> {
+        self.live.map(|(k, _)| k)
+    }
+
     /// The target at time `t` (s) since the start of the run.
     pub fn at(&self, t: f64) -> TargetSample {
+        let mut sample = self.scripted(t);
+        if let Some((kind, since)) = self.live {
+            let live = self.sample(kind, sample.segment, (t - since).max(0.0), 1 << 32);
+            sample.point = live.point;
+            sample.kind = live.kind;
+            sample.jump = live.jump;
+        }
+        sample
+    }
+
+    fn scripted(&self, t: f64) -> TargetSample {
         let mut start = 0.0;
         let last = self.segments.len() - 1;
         let mut jumps_before = 0;
@@ -202,6 +239,7 @@ impl TargetScript {
         let (point, jump) = match kind {
             TargetKind::Fixed => (p.center, None),
             TargetKind::Topic => (self.external.unwrap_or(p.center), None),
+            TargetKind::Drag => (self.dragged.unwrap_or(p.center), None),
             TargetKind::Circle => {
                 // Starts at the centre's side point and goes round; the hand starts at the centre,
                 // so the first lap begins with a short reach of `radius`.

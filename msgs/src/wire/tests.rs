@@ -171,3 +171,39 @@ fn time_conversions() {
     assert_eq!(Time::from_secs(f64::NAN), Time::default());
     assert_eq!(Time::from_secs(-3.0), Time::default());
 }
+
+#[test]
+fn transform_stamped_and_string_match_hand_derived_bytes() {
+    let msg = TransformStamped {
+        header: Header {
+            stamp: Time { sec: 3, nanosec: 0 },
+            frame_id: "w".into(),
+        },
+        child_frame_id: "ab".into(),
+        transform: Transform {
+            translation: Vector3 {
+                x: 1.0,
+                y: 2.0,
+                z: 3.0,
+            },
+            rotation: Quaternion::default(),
+        },
+    };
+    let mut want = CDR_LE.to_vec();
+    want.extend([3, 0, 0, 0, 0, 0, 0, 0]); // 0: stamp
+    want.extend([2, 0, 0, 0, b'w', 0]); // 8: "w"
+    want.extend([0, 0]); // 14: pad to 16
+    want.extend([3, 0, 0, 0, b'a', b'b', 0]); // 16: child_frame_id "ab"
+    want.extend([0]); // 23: pad to 24, the first f64's alignment
+    for x in [1.0, 2.0, 3.0, 0.0, 0.0, 0.0, 1.0] {
+        want.extend(le_f64(x)); // 24..80: translation, rotation (x, y, z, w)
+    }
+    assert_eq!(encode(&msg).unwrap(), want);
+    assert_eq!(decode::<TransformStamped>(&want).unwrap(), msg);
+
+    let s = StringMsg { data: "hi".into() };
+    let mut want = CDR_LE.to_vec();
+    want.extend([3, 0, 0, 0, b'h', b'i', 0]);
+    assert_eq!(encode(&s).unwrap(), want);
+    assert_eq!(StringMsg::TYPE_NAME, "std_msgs/msg/String");
+}
