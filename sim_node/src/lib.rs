@@ -12,8 +12,8 @@
 
 pub mod clock;
 pub mod robot;
-pub mod rviz;
 pub mod ros2_front;
+pub mod rviz;
 pub mod sim;
 pub mod targets;
 pub mod web;

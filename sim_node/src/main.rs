@@ -7,9 +7,9 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::Parser;
 
-use sim_node::sim::{DragOverrides, ModelError, OnBadCommand, SimConfig, SimTask, Simulator};
 use sim_node::clock::{self, SimIo};
 use sim_node::sim::Report;
+use sim_node::sim::{DragOverrides, ModelError, OnBadCommand, SimConfig, SimTask, Simulator};
 use sim_node::targets::parse_segments;
 use sim_node::web::{WebIo, WebServer};
 use sim_node::zenoh_front::{self, Keys, RunOptions};

@@ -64,7 +64,10 @@ impl TfTree {
         let poses: Vec<([f64; 3], [f64; 4])> = self
             .links
             .iter()
-            .map(|l| sim.frame_pose(l).unwrap_or(([0.0; 3], [0.0, 0.0, 0.0, 1.0])))
+            .map(|l| {
+                sim.frame_pose(l)
+                    .unwrap_or(([0.0; 3], [0.0, 0.0, 0.0, 1.0]))
+            })
             .collect();
         let mut transforms = Vec::with_capacity(self.links.len());
         for (i, link) in self.links.iter().enumerate() {

@@ -46,15 +46,24 @@ const MAX_FRAME_RATE: f64 = 60.0;
 #[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Input {
     /// Drag the target here (world frame, m).
-    Target { p: [f64; 3] },
-    Pause { on: bool },
+    Target {
+        p: [f64; 3],
+    },
+    Pause {
+        on: bool,
+    },
     /// The robot back to its initial pose, at rest.
     Reset,
     /// Switch the target motion: fixed, circle, figure8, jumps, drag, or script (back to the
     /// command line's script).
-    Script { kind: String },
+    Script {
+        kind: String,
+    },
     /// Live model error: the elbow's (`stiffness_joint`'s) spring and the mass scale.
-    Model { stiffness: f64, mass_scale: f64 },
+    Model {
+        stiffness: f64,
+        mass_scale: f64,
+    },
 }
 
 /// Counters of what the browsers did (shared by the server's tasks and the simulator).
@@ -120,8 +129,8 @@ impl Scene {
     /// The scene of `sim`'s robot (links from its URDF, in tree order).
     pub fn of(sim: &Simulator) -> anyhow::Result<Scene> {
         let task = sim.task();
-        let urdf = urdf_rs::read_from_string(&task.urdf)
-            .map_err(|e| anyhow::anyhow!("URDF: {e}"))?;
+        let urdf =
+            urdf_rs::read_from_string(&task.urdf).map_err(|e| anyhow::anyhow!("URDF: {e}"))?;
         let (links, parents) = link_tree(&urdf);
         let joints = sim.joint_names().to_vec();
         let stiffness_joint = joints
@@ -154,8 +163,7 @@ pub fn link_tree(urdf: &urdf_rs::Robot) -> (Vec<String>, Vec<Option<usize>>) {
         .links
         .iter()
         .filter(|l| !urdf.joints.iter().any(|j| j.child.link == l.name));
-    let mut stack: Vec<(String, Option<usize>)> =
-        roots.map(|l| (l.name.clone(), None)).collect();
+    let mut stack: Vec<(String, Option<usize>)> = roots.map(|l| (l.name.clone(), None)).collect();
     while let Some((name, parent)) = stack.pop() {
         if links.contains(&name) || links.len() > 10_000 {
             continue;
@@ -223,7 +231,10 @@ impl WebServer {
             counters: counters.clone(),
         };
         let app = Router::new()
-            .route("/", get(|| async { page(INDEX_HTML, "text/html; charset=utf-8") }))
+            .route(
+                "/",
+                get(|| async { page(INDEX_HTML, "text/html; charset=utf-8") }),
+            )
             .route(
                 "/app.js",
                 get(|| async { page(APP_JS, "text/javascript; charset=utf-8") }),
@@ -292,7 +303,11 @@ async fn client(socket: WebSocket, state: AppState) {
         }
         while frames.changed().await.is_ok() {
             let frame = frames.borrow_and_update().clone();
-            if tx.send(Message::Text(frame.to_string().into())).await.is_err() {
+            if tx
+                .send(Message::Text(frame.to_string().into()))
+                .await
+                .is_err()
+            {
                 return;
             }
             counters.frames_sent.fetch_add(1, Ordering::Relaxed);
@@ -423,7 +438,9 @@ impl<'a, I: SimIo> WebIo<'a, I> {
                 let kind = match kind.as_str() {
                     "script" => None,
                     k => match k.parse::<TargetKind>()? {
-                        TargetKind::Topic => return Err("the browser cannot switch to topic".into()),
+                        TargetKind::Topic => {
+                            return Err("the browser cannot switch to topic".into())
+                        }
                         k => Some(k),
                     },
                 };

@@ -27,7 +27,8 @@ fn reliable(depth: i32, durability: Durability) -> QosProfile {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn tf_robot_description_and_marker_for_rviz() {
     let args = ros2_args(DOMAIN);
-    let policy = tests::Ros2PolicyTask::start(&args, "", &shipped_policy(), lockstep_config(), None);
+    let policy =
+        tests::Ros2PolicyTask::start(&args, "", &shipped_policy(), lockstep_config(), None);
 
     // The viewer: /tf, joint_states and the marker from the start.
     let vctx = args.context().unwrap();
@@ -59,10 +60,18 @@ async fn tf_robot_description_and_marker_for_rviz() {
         ros2::type_name::<PointStamped>(),
         ros2::target(),
     );
-    let tf_sub = viewer.create_subscription::<TFMessage>(&tf_t, None).unwrap();
-    let js_sub = viewer.create_subscription::<JointState>(&js_t, None).unwrap();
-    let marker_sub = viewer.create_subscription::<Marker>(&marker_t, None).unwrap();
-    let target_sub = viewer.create_subscription::<PointStamped>(&target_t, None).unwrap();
+    let tf_sub = viewer
+        .create_subscription::<TFMessage>(&tf_t, None)
+        .unwrap();
+    let js_sub = viewer
+        .create_subscription::<JointState>(&js_t, None)
+        .unwrap();
+    let marker_sub = viewer
+        .create_subscription::<Marker>(&marker_t, None)
+        .unwrap();
+    let target_sub = viewer
+        .create_subscription::<PointStamped>(&target_t, None)
+        .unwrap();
 
     let sim = arm_sim(vec![(TargetKind::Figure8, 6.0)]);
     let urdf = sim.task().urdf.clone();
@@ -96,7 +105,11 @@ async fn tf_robot_description_and_marker_for_rviz() {
     let start = std::time::Instant::now();
     while !sim_task.is_finished() {
         while let Ok(Some((m, _))) = tf_sub.take() {
-            let s = m.transforms.first().map(|t| t.header.stamp).unwrap_or_default();
+            let s = m
+                .transforms
+                .first()
+                .map(|t| t.header.stamp)
+                .unwrap_or_default();
             tfs.insert((s.sec, s.nanosec), m);
         }
         while let Ok(Some((m, _))) = js_sub.take() {
@@ -146,14 +159,20 @@ async fn tf_robot_description_and_marker_for_rviz() {
         states.len(),
         markers.len()
     );
-    assert_eq!(description.as_deref(), Some(urdf.as_str()), "robot_description");
+    assert_eq!(
+        description.as_deref(),
+        Some(urdf.as_str()),
+        "robot_description"
+    );
 
     // The simulator's forward kinematics, on a fresh robot put in each published state.
     let mut fk = Robot::from_urdf(&urdf, 0.001, &RobotOptions::default()).unwrap();
     let mut checked = 0;
     let mut worst: f64 = 0.0;
     for (stamp, tf) in &tfs {
-        let Some(js) = states.get(stamp) else { continue };
+        let Some(js) = states.get(stamp) else {
+            continue;
+        };
         fk.set_state(&js.position, &js.velocity).unwrap();
         // Compose world → link along the tree.
         let mut world: HashMap<String, ([f64; 3], [f64; 4])> = HashMap::new();
@@ -180,17 +199,26 @@ async fn tf_robot_description_and_marker_for_rviz() {
             let dot: f64 = (0..4).map(|i| q[i] * want_q[i]).sum();
             let dq = 1.0 - dot.abs();
             worst = worst.max(dp);
-            assert!(dp < 1e-9 && dq < 1e-9, "{link}: {p:?} {q:?} vs {want_p:?} {want_q:?}");
+            assert!(
+                dp < 1e-9 && dq < 1e-9,
+                "{link}: {p:?} {q:?} vs {want_p:?} {want_q:?}"
+            );
         }
         checked += 1;
     }
     println!("tf checked against the forward kinematics at {checked} states, worst {worst:.1e} m");
-    assert!(checked >= 50, "only {checked} tf messages matched a joint state");
+    assert!(
+        checked >= 50,
+        "only {checked} tf messages matched a joint state"
+    );
 
     // Markers: a sphere in world, where the target with the same stamp was.
     let mut on_target = 0;
     for m in &markers {
-        assert_eq!((m.kind, m.header.frame_id.as_str()), (Marker::SPHERE, "world"));
+        assert_eq!(
+            (m.kind, m.header.frame_id.as_str()),
+            (Marker::SPHERE, "world")
+        );
         let s = m.header.stamp;
         if let Some(t) = targets.get(&(s.sec, s.nanosec)) {
             assert_eq!(m.pose.position, t.point);

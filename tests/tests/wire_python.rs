@@ -35,7 +35,11 @@ fn round_trip<T: RosMessage + PartialEq + std::fmt::Debug>(msg: &T, want: &serde
     assert_eq!(&decode::<T>(&bytes).unwrap(), msg);
     // Every truncation is an error, never a panic.
     for n in 0..bytes.len() {
-        assert!(decode::<T>(&bytes[..n]).is_err(), "{} truncated to {n}", T::TYPE_NAME);
+        assert!(
+            decode::<T>(&bytes[..n]).is_err(),
+            "{} truncated to {n}",
+            T::TYPE_NAME
+        );
     }
 }
 
@@ -46,7 +50,9 @@ fn rviz_messages_match_cyclone_dds_bytes() {
             std::env::var_os("CI").is_none(),
             "CI must install the Python package cyclonedds"
         );
-        println!("SKIPPED rviz_messages_match_cyclone_dds_bytes: python3 with cyclonedds not found");
+        println!(
+            "SKIPPED rviz_messages_match_cyclone_dds_bytes: python3 with cyclonedds not found"
+        );
         return;
     };
     let stamp = Time {
@@ -162,5 +168,8 @@ fn rviz_messages_match_cyclone_dds_bytes() {
         Marker::dds_type_name(),
         "visualization_msgs::msg::dds_::Marker_"
     );
-    assert_eq!(TFMessage::dds_type_name(), "tf2_msgs::msg::dds_::TFMessage_");
+    assert_eq!(
+        TFMessage::dds_type_name(),
+        "tf2_msgs::msg::dds_::TFMessage_"
+    );
 }

@@ -47,8 +47,14 @@ async fn main() -> anyhow::Result<()> {
     for (i, (label, error)) in rows.into_iter().enumerate() {
         let port = free_port();
         let (sim_keys, policy_keys) = keys(&format!("robust{i}"));
-        let policy = start_policy(&shipped_policy(), lockstep_config(), port, policy_keys, None)
-            .await;
+        let policy = start_policy(
+            &shipped_policy(),
+            lockstep_config(),
+            port,
+            policy_keys,
+            None,
+        )
+        .await;
         let config = SimConfig {
             model_error: error,
             ..SimConfig::default()
