@@ -17,7 +17,7 @@ use transport::ros2_client::qos::{Durability, History, QosProfile, WhenFull};
 
 const DOMAIN: u16 = 88;
 
-fn reliable(depth: i32, durability: Durability) -> QosProfile {
+fn reliable(depth: usize, durability: Durability) -> QosProfile {
     QosProfile::default()
         .reliability_reliable(WhenFull::Wait(Duration::from_millis(10)))
         .durability(durability)
@@ -121,8 +121,9 @@ async fn tf_robot_description_and_marker_for_rviz() {
         while let Ok(Some((m, _))) = target_sub.take() {
             targets.insert((m.header.stamp.sec, m.header.stamp.nanosec), m);
         }
-        // robot_description: subscribed only 2 s after the simulator published it once.
-        if late_sub.is_none() && start.elapsed() > Duration::from_secs(2) {
+        // robot_description: subscribed only after the simulator published it once (and the
+        // loop is running).
+        if late_sub.is_none() && !tfs.is_empty() && start.elapsed() > Duration::from_millis(300) {
             let t = topic(
                 &mut viewer,
                 "robot_description",
@@ -226,4 +227,9 @@ async fn tf_robot_description_and_marker_for_rviz() {
         }
     }
     assert!(on_target >= 10, "{on_target} markers matched a target");
+    assert_eq!(
+        description.as_deref(),
+        Some(urdf.as_str()),
+        "robot_description"
+    );
 }
