@@ -33,7 +33,8 @@ struct Cli {
     /// Simulate this URDF instead of the shipped one (same joints, other numbers).
     #[arg(long, value_name = "FILE")]
     urdf: Option<PathBuf>,
-    /// Target motion: fixed, circle, figure8, jumps or topic (follow the `target` topic), or a
+    /// Target motion: fixed, circle, figure8, jumps, topic (follow the `target` topic) or drag
+    /// (held until dragged in the browser, --web), or a
     /// comma-separated sequence such as figure8,jumps or figure8:20,jumps:30 (seconds each;
     /// without seconds the segments share --duration, or run 30 s each).
     #[arg(long, default_value = "figure8")]
