@@ -8,8 +8,11 @@ use anyhow::Context;
 use clap::Parser;
 
 use msgs::task_file::TaskSpec;
-use sim_node::sim::{DragOverrides, OnBadCommand, SimConfig, SimTask, Simulator};
+use sim_node::clock::{self, SimIo};
+use sim_node::sim::Report;
+use sim_node::sim::{DragOverrides, ModelError, OnBadCommand, SimConfig, SimTask, Simulator};
 use sim_node::targets::parse_segments;
+use sim_node::web::{WebIo, WebServer};
 use sim_node::zenoh_front::{self, Keys, RunOptions};
 use transport::ros2::Ros2Args;
 use transport::{ZenohArgs, DEFAULT_POLICY_ENDPOINT};
@@ -37,7 +40,8 @@ struct Cli {
     /// Simulate this URDF instead of the shipped one (same joints, other numbers).
     #[arg(long, value_name = "FILE")]
     urdf: Option<PathBuf>,
-    /// Target motion: fixed, circle, figure8, jumps or topic (follow the `target` topic), or a
+    /// Target motion: fixed, circle, figure8, jumps, topic (follow the `target` topic) or drag
+    /// (held until dragged in the browser, --web), or a
     /// comma-separated sequence such as figure8,jumps or figure8:20,jumps:30 (seconds each;
     /// without seconds the segments share --duration, or run 30 s each).
     #[arg(long, default_value = "figure8")]
@@ -89,6 +93,16 @@ struct Cli {
     /// Lockstep: fail after this many seconds without a command for the current state.
     #[arg(long, default_value_t = 10.0)]
     lockstep_timeout: f64,
+    /// Model error: a spring toward each named joint's initial position, NAME=K[,NAME=K…]
+    /// (N·m/rad). Applied in the simulation only: the policy does not know.
+    #[arg(long, value_name = "NAME=K")]
+    joint_stiffness: Option<String>,
+    /// Model error: every link's mass and inertia multiplied by S.
+    #[arg(long, default_value_t = 1.0, value_name = "S")]
+    mass_scale: f64,
+    /// Model error: every joint's damping multiplied by S.
+    #[arg(long, default_value_t = 1.0, value_name = "S")]
+    damping_scale: f64,
     /// Write the tracking report as JSON here.
     #[arg(long, value_name = "FILE")]
     report: Option<PathBuf>,
@@ -96,6 +110,10 @@ struct Cli {
     /// installation needed).
     #[arg(long, default_value = "zenoh", value_parser = ["zenoh", "ros2"])]
     transport: String,
+    /// Serve the live browser view (robot, draggable target, controls) at this address, e.g.
+    /// 127.0.0.1:8080. Keep it on loopback: anyone who reaches it can move the target.
+    #[arg(long, value_name = "ADDR")]
+    web: Option<std::net::SocketAddr>,
     #[command(flatten)]
     zenoh: ZenohArgs,
     #[command(flatten)]
@@ -166,6 +184,15 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         on_bad_command: cli.on_bad_command,
         limits: !cli.no_limits,
         reach_radius: cli.reach_radius,
+        model_error: ModelError {
+            stiffness: match &cli.joint_stiffness {
+                Some(s) => ModelError::parse_stiffness(s)
+                    .map_err(|e| anyhow::anyhow!("--joint-stiffness: {e}"))?,
+                None => Vec::new(),
+            },
+            mass_scale: cli.mass_scale,
+            damping_scale: cli.damping_scale,
+        },
         ..SimConfig::default()
     };
     let drag = DragOverrides {
@@ -206,17 +233,27 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         },
         cli.transport
     );
+    let mut web = match cli.web {
+        Some(addr) => {
+            let scene = sim_node::web::Scene::of(&sim)?;
+            let server = sim_node::web::WebServer::start(addr, &scene).await?;
+            // Printed, not logged: scripts/demo and people read it.
+            println!("sim_node: live view at {}", server.url());
+            Some(server)
+        }
+        None => None,
+    };
     let result = if cli.transport == "ros2" {
         let context = cli.ros2.context()?;
         let mut node = cli.ros2.node(&context, &cli.zenoh.namespace, "sim_node")?;
         let topics = transport::ros2::TopicNames::new(&cli.controller);
-        let io = sim_node::ros2_front::Io::new(&mut node, &cli.ros2, &topics, &sim)?;
+        let mut io = sim_node::ros2_front::Io::new(&mut node, &cli.ros2, &topics, &sim)?;
         tracing::info!(
             "ROS 2 domain {}, node {}",
             cli.ros2.domain()?,
             node.fully_qualified_name()
         );
-        sim_node::ros2_front::run(sim, io, &options).await
+        run_clock(sim, &mut io, web.as_mut(), &options).await
     } else {
         let session = cli.zenoh.open(&[], &[DEFAULT_POLICY_ENDPOINT]).await?;
         tracing::info!(
@@ -225,7 +262,11 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
             keys.target,
             keys.commands
         );
-        let result = zenoh_front::run(sim, &session, &keys, &options).await;
+        let result = async {
+            let mut io = zenoh_front::Io::new(&session, &keys, &sim).await?;
+            run_clock(sim, &mut io, web.as_mut(), &options).await
+        }
+        .await;
         let _ = session.close().await;
         result
     };
@@ -235,6 +276,22 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         zenoh_front::write_report(path, &report)?;
     }
     Ok(())
+}
+
+/// Either clock over `io`, with the browser view added when there is one.
+async fn run_clock(
+    sim: Simulator,
+    io: &mut impl SimIo,
+    web: Option<&mut WebServer>,
+    options: &RunOptions,
+) -> anyhow::Result<Report> {
+    match web {
+        Some(server) => {
+            let mut io = WebIo::new(io, server, &sim)?;
+            clock::run(sim, &mut io, options).await
+        }
+        None => clock::run(sim, io, options).await,
+    }
 }
 
 #[tokio::main]

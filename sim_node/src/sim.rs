@@ -144,6 +144,64 @@ pub struct SimConfig {
     pub reach_radius: f64,
     /// Drag statistics leave out this many seconds at the start of each drag segment.
     pub settle: f64,
+    /// Model error the policy does not know about.
+    pub model_error: ModelError,
+}
+
+/// The simulated robot made different from its URDF (paper IV-C): applied in rapier only.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ModelError {
+    /// Per joint: a torsional spring of this stiffness (N·m/rad, or N/m for a prismatic joint)
+    /// toward the joint's initial position.
+    pub stiffness: Vec<(String, f64)>,
+    /// Every link's mass and inertia multiplied by this.
+    pub mass_scale: f64,
+    /// Every joint's damping multiplied by this.
+    pub damping_scale: f64,
+}
+
+impl Default for ModelError {
+    fn default() -> Self {
+        ModelError {
+            stiffness: Vec::new(),
+            mass_scale: 1.0,
+            damping_scale: 1.0,
+        }
+    }
+}
+
+impl ModelError {
+    /// Parses `NAME=K[,NAME=K…]` (`--joint-stiffness`).
+    pub fn parse_stiffness(s: &str) -> Result<Vec<(String, f64)>, String> {
+        s.split(',')
+            .filter(|p| !p.trim().is_empty())
+            .map(|p| {
+                let (name, k) = p
+                    .split_once('=')
+                    .ok_or_else(|| format!("expected NAME=K, got {p:?}"))?;
+                let k: f64 = k
+                    .trim()
+                    .parse()
+                    .map_err(|_| format!("stiffness of {name:?} is not a number: {k:?}"))?;
+                if !(k.is_finite() && k >= 0.0) {
+                    return Err(format!(
+                        "stiffness of {name:?} must be finite and >= 0, got {k}"
+                    ));
+                }
+                Ok((name.trim().to_string(), k))
+            })
+            .collect()
+    }
+
+    fn check_scale(what: &str, s: f64) -> Result<(), SimError> {
+        if s.is_finite() && s > 0.0 {
+            Ok(())
+        } else {
+            Err(SimError::ModelError(format!(
+                "{what} must be positive and finite, got {s}"
+            )))
+        }
+    }
 }
 
 impl Default for SimConfig {
@@ -155,6 +213,7 @@ impl Default for SimConfig {
             limits: true,
             reach_radius: 0.05,
             settle: 1.0,
+            model_error: ModelError::default(),
         }
     }
 }
@@ -206,6 +265,9 @@ pub struct SegmentReport {
     /// Jumps: seconds from the first state published with each new target until the hand was
     /// within the reach radius (`None`: not before the next jump).
     pub reach_times: Vec<Option<f64>>,
+    /// Jumps: the hand–target distance at the last step before the next jump (m), for the same
+    /// jumps as `reach_times`.
+    pub final_distances: Vec<f64>,
 }
 
 /// The whole run.
@@ -224,6 +286,8 @@ pub struct Report {
     /// positions, velocities, applied torques and target (their exact bits). Two runs with the
     /// same hash took the same path; unlike the command counters it does not depend on timing.
     pub state_hash: String,
+    /// The model error the run had (none: stiffness empty, scales 1).
+    pub model_error: ModelError,
 }
 
 impl Report {
@@ -283,8 +347,9 @@ struct SegmentAcc {
     sum: f64,
     count: u64,
     max: f64,
-    /// Per jump: when it happened and how long the hand took to get there.
-    reach_times: Vec<(f64, Option<f64>)>,
+    /// Per jump: when it happened, how long the hand took to get there, and the latest
+    /// hand–target distance.
+    reach_times: Vec<(f64, Option<f64>, f64)>,
     current_jump: Option<(usize, f64)>,
 }
 
@@ -305,6 +370,16 @@ pub struct Simulator {
     stats: CommandStats,
     segments: Vec<SegmentAcc>,
     state_hash: StateHash,
+    /// Model error: per-joint spring stiffness toward `rest`, and the scales in force.
+    stiffness: Vec<f64>,
+    rest: Vec<f64>,
+    model_error: ModelError,
+    /// Torques handed to the physics: the command plus the springs.
+    applied: Vec<f64>,
+    /// Where a dragged target may go: the box around the hand's reach over the pose ranges.
+    workspace: ([f64; 3], [f64; 3]),
+    /// Paused (the browser's button): the robot is frozen, time and the target go on.
+    paused: bool,
 }
 
 /// FNV-1a (64 bit) chained over the bits of each control step's state: cheap, dependency-free
@@ -352,6 +427,8 @@ pub enum SimError {
     PhysicsDt(f64),
     #[error("target: {0}")]
     Target(String),
+    #[error("model error: {0}")]
+    ModelError(String),
 }
 
 impl Simulator {
@@ -394,6 +471,12 @@ impl Simulator {
                 .and_then(|_| fk_robot.point(&link, offset))
                 .unwrap_or(start)
         });
+        let workspace = workspace_box(&task.pose_ranges, |q| {
+            fk_robot
+                .set_state(q, &zeros)
+                .and_then(|_| fk_robot.point(&link, [0.0; 3]))
+                .unwrap_or(start)
+        });
         let params = DragParams {
             center: drag.center.unwrap_or(start),
             plane: task.drag_plane,
@@ -407,6 +490,27 @@ impl Simulator {
         let names = robot.joint_names();
         let efforts = robot.joints().iter().map(|j| j.effort).collect();
         let segments = vec![SegmentAcc::default(); script.segments().len()];
+        let model_error = config.model_error.clone();
+        ModelError::check_scale("mass scale", model_error.mass_scale)?;
+        ModelError::check_scale("damping scale", model_error.damping_scale)?;
+        let mut stiffness = vec![0.0; n];
+        for (name, k) in &model_error.stiffness {
+            let Some(i) = names.iter().position(|j| j == name) else {
+                return Err(SimError::ModelError(format!(
+                    "--joint-stiffness: {name:?} is not an actuated joint of this robot ({})",
+                    names.join(", ")
+                )));
+            };
+            if !(k.is_finite() && *k >= 0.0) {
+                return Err(SimError::ModelError(format!(
+                    "stiffness of {name:?} must be finite and >= 0, got {k}"
+                )));
+            }
+            stiffness[i] = *k;
+        }
+        robot.scale_mass(model_error.mass_scale);
+        robot.scale_damping(model_error.damping_scale);
+        let rest = task.initial_pose.clone();
         Ok(Simulator {
             task,
             config,
@@ -423,7 +527,104 @@ impl Simulator {
             stats: CommandStats::default(),
             segments,
             state_hash: StateHash::default(),
+            stiffness,
+            rest,
+            model_error,
+            applied: vec![0.0; n],
+            workspace,
+            paused: false,
         })
+    }
+
+    /// The box a dragged target is clamped to (min, max corners, m): the hand's positions over
+    /// 1024 poses drawn from the task's pose ranges, widened by 5 cm in every direction the hand
+    /// moves in (a planar arm's box stays flat).
+    pub fn workspace(&self) -> ([f64; 3], [f64; 3]) {
+        self.workspace
+    }
+
+    /// A target dragged in the browser: refused if not finite, else clamped to the workspace and
+    /// followed from now on (the target switches to `drag`). Returns whether it was clamped.
+    pub fn drag_target(&mut self, p: [f64; 3]) -> Result<bool, CommandError> {
+        if let Some(index) = p.iter().position(|x| !x.is_finite()) {
+            return Err(CommandError::NonFinite {
+                index,
+                value: p[index],
+            });
+        }
+        let (lo, hi) = self.workspace;
+        let q: [f64; 3] = std::array::from_fn(|i| p[i].clamp(lo[i], hi[i]));
+        self.script.set_dragged(q);
+        if self.script.at(self.time()).kind != TargetKind::Drag {
+            self.script.switch(Some(TargetKind::Drag), self.time());
+        }
+        self.target = self.script.at(self.time());
+        Ok(q != p)
+    }
+
+    /// Switches the target motion live (`None`: back to the script).
+    pub fn switch_target(&mut self, kind: Option<TargetKind>) {
+        self.script.switch(kind, self.time());
+        self.target = self.script.at(self.time());
+    }
+
+    /// Pauses (the robot frozen where it is) or resumes.
+    pub fn set_paused(&mut self, paused: bool) {
+        self.paused = paused;
+    }
+
+    pub fn paused(&self) -> bool {
+        self.paused
+    }
+
+    /// Puts the robot back in its initial pose, at rest.
+    pub fn reset_pose(&mut self) {
+        let zeros = vec![0.0; self.names.len()];
+        self.robot
+            .set_state(&self.task.initial_pose, &zeros)
+            .expect("the initial pose was checked at construction");
+    }
+
+    /// World pose of a URDF link frame (translation, quaternion x, y, z, w).
+    pub fn frame_pose(&self, link: &str) -> Result<([f64; 3], [f64; 4]), RobotError> {
+        self.robot.frame_pose(link)
+    }
+
+    pub fn task(&self) -> &SimTask {
+        &self.task
+    }
+
+    /// The model error in force.
+    pub fn model_error(&self) -> &ModelError {
+        &self.model_error
+    }
+
+    /// Changes the model error while running (the browser's controls): scales are absolute
+    /// (relative to the URDF), stiffness per joint name.
+    pub fn set_model_error(&mut self, error: ModelError) -> Result<(), SimError> {
+        ModelError::check_scale("mass scale", error.mass_scale)?;
+        ModelError::check_scale("damping scale", error.damping_scale)?;
+        let mut stiffness = vec![0.0; self.names.len()];
+        for (name, k) in &error.stiffness {
+            let i = self
+                .names
+                .iter()
+                .position(|j| j == name)
+                .ok_or_else(|| SimError::ModelError(format!("{name:?} is not a joint")))?;
+            if !(k.is_finite() && *k >= 0.0) {
+                return Err(SimError::ModelError(format!(
+                    "stiffness of {name:?} must be finite and >= 0, got {k}"
+                )));
+            }
+            stiffness[i] = *k;
+        }
+        self.robot
+            .scale_mass(error.mass_scale / self.model_error.mass_scale);
+        self.robot
+            .scale_damping(error.damping_scale / self.model_error.damping_scale);
+        self.stiffness = stiffness;
+        self.model_error = error;
+        Ok(())
     }
 
     pub fn joint_names(&self) -> &[String] {
@@ -605,10 +806,19 @@ impl Simulator {
     /// command at the first step after it arrives). Returns true when this step completed a
     /// control period: the target has moved and the tracking is recorded, so the state is due.
     pub fn substep(&mut self) -> bool {
+        self.applied.copy_from_slice(&self.command);
+        if self.stiffness.iter().any(|&k| k != 0.0) {
+            let q = self.robot.positions();
+            for (i, tau) in self.applied.iter_mut().enumerate() {
+                *tau -= self.stiffness[i] * (q[i] - self.rest[i]);
+            }
+        }
         self.robot
-            .set_torques(&self.command)
+            .set_torques(&self.applied)
             .expect("command length is checked on arrival");
-        self.robot.step();
+        if !self.paused {
+            self.robot.step();
+        }
         self.substep_in_period += 1;
         if self.substep_in_period < self.substeps {
             return false;
@@ -617,7 +827,9 @@ impl Simulator {
         self.steps += 1;
         let t = self.time();
         self.target = self.script.at(t);
-        self.record(t);
+        if !self.paused {
+            self.record(t);
+        }
         self.hash_step();
         true
     }
@@ -659,13 +871,14 @@ impl Simulator {
                 Some((j, _)) if j == k => {}
                 _ => {
                     // A new jump: the previous one, if still unreached, stays `None`.
-                    acc.reach_times.push((t, None));
+                    acc.reach_times.push((t, None, d));
                     acc.current_jump = Some((k, t));
                 }
             }
             let (_, since) = acc.current_jump.expect("set above");
-            if d <= self.config.reach_radius {
-                if let Some((_, slot @ None)) = acc.reach_times.last_mut() {
+            if let Some((_, slot, last)) = acc.reach_times.last_mut() {
+                *last = d;
+                if d <= self.config.reach_radius && slot.is_none() {
                     *slot = Some(t - since);
                 }
             }
@@ -690,15 +903,16 @@ impl Simulator {
                 max_distance: acc.max,
                 // A jump the run ended too soon to judge (unreached, less than one interval
                 // before the end) is left out.
-                reach_times: acc
-                    .reach_times
-                    .iter()
-                    .filter(|(start, reached)| {
-                        reached.is_some()
-                            || self.time() - start >= self.script.params().interval - 1e-9
-                    })
-                    .map(|(_, reached)| *reached)
+                reach_times: judged(&acc.reach_times, self.time(), self.script.params().interval)
+                    .map(|(_, reached, _)| *reached)
                     .collect(),
+                final_distances: judged(
+                    &acc.reach_times,
+                    self.time(),
+                    self.script.params().interval,
+                )
+                .map(|(_, _, d)| *d)
+                .collect(),
             })
             .collect();
         Report {
@@ -711,8 +925,44 @@ impl Simulator {
             final_hand: self.hand(),
             final_target: self.target.point,
             state_hash: self.state_hash.to_hex(),
+            model_error: self.model_error.clone(),
         }
     }
+}
+
+/// The jumps a report judges: reached, or given at least one interval.
+fn judged(
+    jumps: &[(f64, Option<f64>, f64)],
+    now: f64,
+    interval: f64,
+) -> impl Iterator<Item = &(f64, Option<f64>, f64)> {
+    jumps
+        .iter()
+        .filter(move |(start, reached, _)| reached.is_some() || now - start >= interval - 1e-9)
+}
+
+/// The hand's bounding box over `samples` poses drawn from `ranges`, widened by 5 cm where it
+/// has extent.
+fn workspace_box(
+    ranges: &[(f64, f64)],
+    fk: impl FnMut(&[f64]) -> [f64; 3],
+) -> ([f64; 3], [f64; 3]) {
+    let points = TargetScript::random_jumps(0x5eed, 1024, ranges, fk);
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for p in &points {
+        for i in 0..3 {
+            lo[i] = lo[i].min(p[i]);
+            hi[i] = hi[i].max(p[i]);
+        }
+    }
+    for i in 0..3 {
+        if hi[i] - lo[i] > 1e-9 {
+            lo[i] -= 0.05;
+            hi[i] += 0.05;
+        }
+    }
+    (lo, hi)
 }
 
 /// Command-line overrides of the drag geometry.
