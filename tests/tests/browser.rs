@@ -532,3 +532,124 @@ async fn chromium_drags_the_target_and_the_arm_follows() {
         seg.mean_distance
     );
 }
+
+/// The page's controls, sent as the page sends them over the WebSocket: pause freezes the
+/// robot (time goes on), reset while paused puts it back in its initial pose, a script switch
+/// changes what the frames say the target does, and the model-error sliders reach the
+/// simulator.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_controls_pause_reset_switch_the_script_and_set_model_error() {
+    let duration = 12.0;
+    let (report, stats, initial) =
+        with_web(
+            vec![(TargetKind::Figure8, duration)],
+            false,
+            duration,
+            |url, _scene| async move {
+                let (ws, _) = tokio_tungstenite::connect_async(ws_url(&url))
+                    .await
+                    .unwrap();
+                let (mut tx, mut rx) = ws.split();
+                // The next frame for which `want` holds (within 5 s of wall clock).
+                async fn until(
+                    rx: &mut (impl StreamExt<
+                        Item = Result<Message, tokio_tungstenite::tungstenite::Error>,
+                    > + Unpin),
+                    what: &str,
+                    want: impl Fn(&Value) -> bool,
+                ) -> Value {
+                    let end = tokio::time::Instant::now() + Duration::from_secs(5);
+                    loop {
+                        match tokio::time::timeout_at(end, rx.next()).await {
+                            Ok(Some(Ok(Message::Text(t)))) => {
+                                let v: Value = serde_json::from_str(&t).unwrap();
+                                if want(&v) {
+                                    return v;
+                                }
+                            }
+                            Ok(Some(Ok(_))) => {}
+                            other => panic!("no frame with {what}: {other:?}"),
+                        }
+                    }
+                }
+                // (The first message describes the scene; frames carry the links.)
+                let first = until(&mut rx, "a first frame", |v| v["links"].is_array()).await;
+                let initial = first["links"].clone();
+                until(&mut rx, "t > 1 s", |v| v["t"].as_f64() > Some(1.0)).await;
+                let send = |v: Value| Message::text(v.to_string());
+                // Pause: the robot stays where it is over several frames while time advances.
+                tx.send(send(json!({"type": "pause", "on": true})))
+                    .await
+                    .unwrap();
+                let a = until(&mut rx, "paused", |v| v["paused"] == true).await;
+                let t0 = a["t"].as_f64().unwrap();
+                let b = until(&mut rx, "0.3 s later", |v| v["t"].as_f64() > Some(t0 + 0.3)).await;
+                assert!(b["paused"] == true, "{b}");
+                assert_eq!(a["links"], b["links"], "the robot moved while paused");
+                assert!(
+                    !near(&a["links"], &initial, 1e-3),
+                    "the arm had moved before the pause"
+                );
+                // Reset while paused: the initial pose.
+                tx.send(send(json!({"type": "reset"}))).await.unwrap();
+                // (Within rounding: rapier applies a pose as a displacement from the current one.)
+                until(&mut rx, "the initial pose", |v| {
+                    near(&v["links"], &initial, 1e-9)
+                })
+                .await;
+                // Resume: it moves again.
+                tx.send(send(json!({"type": "pause", "on": false})))
+                    .await
+                    .unwrap();
+                until(&mut rx, "moving again", |v| {
+                    v["paused"] == false && !near(&v["links"], &initial, 1e-3)
+                })
+                .await;
+                // The target script, switched and back.
+                tx.send(send(json!({"type": "script", "kind": "circle"})))
+                    .await
+                    .unwrap();
+                until(&mut rx, "kind circle", |v| v["kind"] == "circle").await;
+                tx.send(send(json!({"type": "script", "kind": "script"})))
+                    .await
+                    .unwrap();
+                until(&mut rx, "kind figure8", |v| v["kind"] == "figure8").await;
+                // Model error from the sliders.
+                tx.send(send(
+                    json!({"type": "model", "stiffness": 30.0, "mass_scale": 1.1}),
+                ))
+                .await
+                .unwrap();
+                let m = until(&mut rx, "the model error", |v| {
+                    v["model"]["mass_scale"].as_f64() == Some(1.1)
+                })
+                .await;
+                let springs = m["model"]["stiffness"].as_array().unwrap();
+                assert!(springs.iter().any(|s| s[1].as_f64() == Some(30.0)), "{m}");
+                tx.close().await.ok();
+                initial
+            },
+        )
+        .await;
+    println!("web counters: {stats:?}; report {}", report.to_text());
+    assert!(initial.is_array());
+    assert_eq!(stats.refused, 0, "{stats:?}");
+    assert_eq!(stats.applied, 6, "every control applied once: {stats:?}");
+    assert_eq!(
+        report.model_error.mass_scale, 1.1,
+        "the report has the last model error"
+    );
+}
+
+/// Two frames' link positions agree within `tol` (m).
+fn near(a: &Value, b: &Value, tol: f64) -> bool {
+    let flat = |v: &Value| -> Vec<f64> {
+        v.as_array()
+            .into_iter()
+            .flatten()
+            .flat_map(|p| p.as_array().into_iter().flatten().filter_map(Value::as_f64))
+            .collect()
+    };
+    let (a, b) = (flat(a), flat(b));
+    !a.is_empty() && a.len() == b.len() && a.iter().zip(&b).all(|(x, y)| (x - y).abs() <= tol)
+}

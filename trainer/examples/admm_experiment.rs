@@ -1,4 +1,4 @@
-//! The measurements of `docs/decisions/admm-gains-and-rho.md`: ADMM against Regression+Gains on
+//! The measurements of `docs/decisions/011-admm-gains-and-rho.md`: ADMM against Regression+Gains on
 //! one task, for several training seeds, from one ADMM configuration.
 //!
 //! ```sh

@@ -19,7 +19,7 @@
 //! The gains taught in (5) are by default the task cost's at `X^L` ([`GainTargets`]): the
 //! feedback that is optimal for the task the policy is judged on. Those of problem (4) include
 //! the ADMM terms, which outweigh the task's effort term many times, and are far weaker (see
-//! `docs/decisions/admm-gains-and-rho.md`).
+//! `docs/decisions/011-admm-gains-and-rho.md`).
 
 use std::time::Instant;
 

@@ -414,7 +414,7 @@ fn primal_residual_shrinks_over_the_iterations() {
         // The mechanics of ADMM with the gains of (4): with the task-cost gains (the default)
         // this 8-unit network cannot follow the stiffer targets and the residual does not
         // shrink within six iterations (measured 0.86, 0.76, 0.78, 0.85, 1.25, 0.86; on the arm
-        // it falls 10.0 → 1.8 in ten, docs/decisions/admm-gains-and-rho.md).
+        // it falls 10.0 → 1.8 in ten, docs/decisions/011-admm-gains-and-rho.md).
         gains: GainTargets::AdmmProblem,
         ..AdmmOptions::default()
     };

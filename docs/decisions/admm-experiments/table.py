@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Rows of the table in ../admm-gains-and-rho.md from admm_experiment's JSON lines.
+"""Rows of the table in ../011-admm-gains-and-rho.md from admm_experiment's JSON lines.
 
 usage: table.py NAME=FILE.json ...
 """

@@ -37,7 +37,7 @@ pub enum SecondOrder {
     Exact,
     /// Gauss–Newton while far from the optimum (its model is positive semi-definite, so the
     /// damping stays small), then exact Newton from the first step that the Gauss–Newton model
-    /// predicted well (gain > 0.75) at a damping at or below [`NEWTON_SWITCH_DAMPING`]; a
+    /// predicted well (gain > 0.75) at a damping at or below `NEWTON_SWITCH_DAMPING` (1e-5); a
     /// warm-started solve takes its first step by Gauss–Newton and every later one by exact
     /// Newton, from [`SolverOptions::warm_damping`]. Gauss–
     /// Newton alone converges only linearly here (the effort residuals are not small at the
