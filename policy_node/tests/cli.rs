@@ -46,7 +46,7 @@ fn bad_files_and_arguments_fail_with_one_clear_line() {
     let auth = dir.join("auth.json5");
     std::fs::write(
         &auth,
-        r#"{ transport: { auth: { usrpwd: { user: "robot", password: "secret" } } } }"#,
+        r#"{ transport: { auth: { pubkey: { key_size: 2048 } } } }"#,
     )
     .unwrap();
     let auth = auth.to_str().unwrap().to_string();
@@ -73,12 +73,17 @@ fn bad_files_and_arguments_fail_with_one_clear_line() {
         ),
         // What this build lacks is refused at start, before any session opens.
         (
+            vec!["--policy", good, "--listen", "quic/127.0.0.1:7447"],
+            "supports only tcp, tls",
+        ),
+        // TLS is built, but a listener needs its certificate and key.
+        (
             vec!["--policy", good, "--listen", "tls/127.0.0.1:7447"],
-            "supports only tcp",
+            "transport.link.tls.listen_certificate",
         ),
         (
             vec!["--policy", good, "--zenoh-config", &auth],
-            "transport.auth.usrpwd",
+            "transport.auth.pubkey",
         ),
         (vec!["--policy", good, "--hold-for", "0"], "--hold-for"),
         (

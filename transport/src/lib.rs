@@ -270,6 +270,20 @@ impl ZenohArgs {
         {
             check_protocol(e)?;
         }
+        // A TLS listener without its certificate and key fails only when the session opens,
+        // with zenoh's own multi-line error: say what is missing, up front.
+        for e in self.listen.iter().chain(file_listen.all()) {
+            if e.starts_with("tls/") {
+                for key in ["listen_certificate", "listen_private_key"] {
+                    if !has(&format!("/transport/link/tls/{key}")) && !e.contains(key) {
+                        bail!(
+                            "zenoh endpoint {e:?}: a TLS listener needs transport.link.tls.{key} \
+                             (a PEM file) in the --zenoh-config file"
+                        );
+                    }
+                }
+            }
+        }
         let none_given = self.listen.is_empty()
             && self.connect.is_empty()
             && file_listen.all().is_empty()
@@ -645,9 +659,31 @@ mod tests {
     /// in tests/tests/hostile_peer.rs, `secure`); what is still not built is refused by name.
     #[test]
     fn tls_and_user_password_are_taken_and_what_the_build_lacks_is_refused() {
-        let c = args(&["--listen", "tls/127.0.0.1:7447"])
+        // A TLS listener needs its certificate and key, named up front.
+        let e = args(&["--listen", "tls/127.0.0.1:7447"])
             .config(&[], &[])
-            .unwrap();
+            .unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("needs transport.link.tls.listen_certificate"),
+            "{e}"
+        );
+        let p = file(
+            "tls.json5",
+            r#"{ transport: { link: { tls: { listen_certificate: "node.pem", listen_private_key: "node.key" } } } }"#,
+        );
+        let e = args(&["--zenoh-config", p.to_str().unwrap()])
+            .config(&[], &[])
+            .map(|_| ());
+        assert!(e.is_ok(), "{e:?}");
+        let c = args(&[
+            "--zenoh-config",
+            p.to_str().unwrap(),
+            "--listen",
+            "tls/127.0.0.1:7447",
+        ])
+        .config(&[], &[])
+        .unwrap();
         assert_eq!(
             c.get_json("listen/endpoints").unwrap(),
             r#"["tls/127.0.0.1:7447"]"#
@@ -687,7 +723,7 @@ mod tests {
         );
         let p = file(
             "mtls.json5",
-            r#"{ listen: { endpoints: ["tls/127.0.0.1:7447"] }, transport: { link: { tls: { enable_mtls: true } } } }"#,
+            r#"{ listen: { endpoints: ["tls/127.0.0.1:7447"] }, transport: { link: { tls: { enable_mtls: true, listen_certificate: "node.pem", listen_private_key: "node.key" } } } }"#,
         );
         let c = args(&["--zenoh-config", p.to_str().unwrap()])
             .config(&[], &[])
