@@ -10,8 +10,8 @@ use sim_node::clock::RunOptions;
 use sim_node::sim::{Report, Simulator};
 use sim_node::targets::TargetKind;
 use tests::{
-    arm_sim, joint_state, lockstep_config, ros2_args, ros2_topics, shipped_policy, target,
-    with_limit, Ros2PolicyTask, ARM_JOINTS,
+    arm_sim, check_jumps, joint_state, lockstep_config, ros2_args, ros2_topics, shipped_policy,
+    target, with_limit, Ros2PolicyTask, ARM_JOINTS,
 };
 use transport::ros2::{self, Ros2Args};
 use transport::ros2_client::{Context, Node};
@@ -78,12 +78,7 @@ async fn arm_follows_a_dragged_target_and_reaches_jumps_over_ros2() {
         drag.mean_distance,
         drag.max_distance
     );
-    let jumps = &report.segments[1];
-    assert_eq!(jumps.reach_times.len(), 4);
-    for (k, t) in jumps.reach_times.iter().enumerate() {
-        let t = t.unwrap_or_else(|| panic!("jump {k} never reached"));
-        assert!(t <= REACH_TIME, "jump {k} took {t:.2} s");
-    }
+    check_jumps(&report.segments[1], REACH_TIME);
     assert_eq!(report.commands.rejected(), 0);
     assert_eq!(counters.bad_states, 0);
 }

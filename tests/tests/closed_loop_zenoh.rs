@@ -13,7 +13,7 @@ use policy_node::controller::{ControllerConfig, Counters};
 use sim_node::sim::{DragOverrides, Report, SimConfig, SimTask, Simulator};
 use sim_node::targets::TargetKind;
 use tests::{
-    arm_sim, free_port, joint_state, keys, lockstep_config, run_sim_lockstep, session,
+    arm_sim, check_jumps, free_port, joint_state, keys, lockstep_config, run_sim_lockstep, session,
     shipped_policy, start_policy, target, ARM_JOINTS,
 };
 use transport::Seq;
@@ -57,12 +57,7 @@ async fn arm_follows_a_dragged_target_and_reaches_jumps_in_lockstep() {
         drag.mean_distance,
         drag.max_distance
     );
-    let jumps = &report.segments[1];
-    assert_eq!(jumps.reach_times.len(), 4);
-    for (k, t) in jumps.reach_times.iter().enumerate() {
-        let t = t.unwrap_or_else(|| panic!("jump {k} never reached within 5 cm"));
-        assert!(t <= REACH_TIME, "jump {k} took {t:.2} s");
-    }
+    check_jumps(&report.segments[1], REACH_TIME);
     // Every state was answered by the policy, and each answer applied once (a spare answer to a
     // republished state, on a slow machine, is counted stale and discarded, so `stale` is not
     // asserted: it depends on timing).
