@@ -1,19 +1,39 @@
 //! Every robot description under `robots/` is one the trainer (and later the simulator) loads.
 
-use trainer::model::{load_urdf, Model};
+use trainer::model::Model;
 
+/// Every shipped robot is the robot of a shipped task file (`tasks/*.toml`), and loads through
+/// it (locked joints fixed, the task link found) with positive masses and finite effort limits.
 #[test]
 fn every_shipped_urdf_loads_with_positive_masses_and_a_task_link() {
-    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../robots");
-    let mut count = 0;
-    for entry in std::fs::read_dir(dir).unwrap() {
-        let path = entry.unwrap().path();
-        if path.extension().and_then(|e| e.to_str()) != Some("urdf") {
-            continue;
-        }
-        let name = path.file_stem().unwrap().to_string_lossy().to_string();
-        let link = if name == "arm" { "hand_tip" } else { "tip" };
-        let chain = load_urdf(&path, link).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+    let files = |dir: &str, ext: &str| -> Vec<std::path::PathBuf> {
+        let mut v: Vec<_> = std::fs::read_dir(format!("{root}/{dir}"))
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().and_then(|e| e.to_str()) == Some(ext))
+            .collect();
+        v.sort();
+        v
+    };
+    let specs: Vec<msgs::task_file::TaskSpec> = files("tasks", "toml")
+        .iter()
+        .map(|p| {
+            msgs::task_file::TaskSpec::from_path(p)
+                .unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+        })
+        .collect();
+    let robots = files("robots", "urdf");
+    for path in &robots {
+        let text = std::fs::read_to_string(path).unwrap();
+        let spec = specs
+            .iter()
+            .find(|s| s.urdf == text)
+            .unwrap_or_else(|| panic!("{}: no shipped task file uses it", path.display()));
+        let task = trainer::task::Task::from_spec(spec)
+            .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let chain = &task.model;
+        let name = &spec.name;
         assert!(chain.dof() >= 1, "{name}: no joints");
         assert!(
             chain.bodies.iter().all(|b| b.mass > 0.0),
@@ -26,9 +46,12 @@ fn every_shipped_urdf_loads_with_positive_masses_and_a_task_link() {
                 .all(|e| e.is_finite() && *e > 0.0),
             "{name}: effort limits"
         );
-        count += 1;
     }
-    assert_eq!(count, 4, "arm + three N-link arms expected");
+    assert_eq!(
+        robots.len(),
+        6,
+        "arm, three N-link arms, the Panda and the UR5 expected"
+    );
 }
 
 /// `tests/data/arm_rotated.urdf` (the arm with rotated frames, for the rotation tests) is what
