@@ -5,10 +5,12 @@
 //!
 //! `cargo test -p trainer --release --test real_robots -- --nocapture` prints the figures.
 
+mod common;
+
 use msgs::task_file::TaskSpec;
 use trainer::model::Model;
 use trainer::task::{Task, H, T};
-use trainer::trajopt::{feedback_gains, solve, Problem, SecondOrder, SolverOptions};
+use trainer::trajopt::{feedback_gains, solve, Problem, SolverOptions};
 
 fn shipped(name: &str) -> Task {
     Task::from_spec(&TaskSpec::shipped(name).unwrap().unwrap()).unwrap()
@@ -66,15 +68,7 @@ fn optimizer_converges_on_20_trials_with_gains() {
     }
 }
 
-fn tight() -> SolverOptions {
-    SolverOptions {
-        max_iterations: 500,
-        relative_decrease: 1e-14,
-        gradient_tolerance: 1e-13,
-        second_order: SecondOrder::Exact,
-        ..SolverOptions::default()
-    }
-}
+use common::tight;
 
 /// The gain K_t against central differences of the re-optimized first control, ±δ along each
 /// state direction, at four times along one trajectory.
@@ -82,41 +76,12 @@ fn tight() -> SolverOptions {
 fn gains_predict_the_reoptimized_control() {
     for name in ["panda", "ur5"] {
         let task = shipped(name);
-        let n = task.model.dof();
         let trial = task.sample_trials(2, 1).pop().unwrap();
         let p = Problem::for_trial(&task.model, &trial, task.weights, H, T);
         let s = solve(&p, None, &tight()).unwrap();
         assert!(s.converged, "{name}");
         let gains = feedback_gains(&p, &s).unwrap();
-        let mut worst: f64 = 0.0;
-        for t in [0, 50, 95] {
-            let x = &s.states[t];
-            let reopt = |dx: &[f64]| {
-                let mut tail = p.clone();
-                tail.horizon = T - t;
-                tail.q0 = (0..n).map(|i| x[i] + dx[i]).collect();
-                tail.v0 = (0..n).map(|i| x[n + i] + dx[n + i]).collect();
-                let warm: Vec<Vec<f64>> = s.q[t + 1..].to_vec();
-                let r = solve(&tail, Some(&warm), &tight()).unwrap();
-                assert!(r.converged, "{name}");
-                r.controls[0].clone()
-            };
-            for j in 0..2 * n {
-                let delta = if j < n { 1e-4 } else { 1e-3 };
-                let mut dp = vec![0.0; 2 * n];
-                dp[j] = delta;
-                let mut dm = vec![0.0; 2 * n];
-                dm[j] = -delta;
-                let (up, um) = (reopt(&dp), reopt(&dm));
-                let fd: Vec<f64> = (0..n).map(|i| (up[i] - um[i]) / (2.0 * delta)).collect();
-                let norm = fd.iter().map(|x| x * x).sum::<f64>().sqrt();
-                let err = (0..n)
-                    .map(|i| (gains[t][i][j] - fd[i]).powi(2))
-                    .sum::<f64>()
-                    .sqrt();
-                worst = worst.max(err / norm.max(1e-3));
-            }
-        }
+        let worst = common::worst_gain_error(&p, &s, &gains, &[0, 50, 95]);
         println!("{name} gains vs re-optimized controls: worst relative error {worst:e}");
         // Measured: panda 4.8e-3 (the arm gives under 1e-3 in trajopt.rs; the Panda's light
         // wrist makes the central differences of the re-optimized controls less accurate).

@@ -2,20 +2,13 @@
 //! optimized, warm starts work, bad problems are refused, and the feedback gains predict how the
 //! re-optimized controls change when the state is perturbed.
 
-use trainer::model::Model;
+mod common;
+
 use trainer::rollout::open_loop;
 use trainer::task::{Task, TaskKind, H, T};
 use trainer::trajopt::{feedback_gains, solve, Problem, SecondOrder, SolveError, SolverOptions};
 
-fn tight() -> SolverOptions {
-    SolverOptions {
-        max_iterations: 500,
-        relative_decrease: 1e-14,
-        gradient_tolerance: 1e-13,
-        second_order: SecondOrder::Exact,
-        ..SolverOptions::default()
-    }
-}
+use common::tight;
 
 #[test]
 fn arm_and_nlink_solves_converge_and_reach() {
@@ -133,42 +126,12 @@ fn invalid_problems_are_refused_with_a_reason() {
 #[test]
 fn arm_gains_predict_the_reoptimized_control() {
     let task = Task::new(TaskKind::Arm).unwrap();
-    let n = task.model.dof();
     let trial = task.sample_trials(2, 1).pop().unwrap();
     let p = Problem::for_trial(&task.model, &trial, task.weights, H, T);
     let s = solve(&p, None, &tight()).unwrap();
     assert!(s.converged);
     let gains = feedback_gains(&p, &s).unwrap();
-    let mut worst: f64 = 0.0;
-    for t in [0, 25, 60, 95] {
-        let x = &s.states[t];
-        // The tail problem from step t with the state perturbed: horizon T − t.
-        let reopt = |dx: &[f64]| {
-            let mut tail = p.clone();
-            tail.horizon = T - t;
-            tail.q0 = (0..n).map(|i| x[i] + dx[i]).collect();
-            tail.v0 = (0..n).map(|i| x[n + i] + dx[n + i]).collect();
-            let warm: Vec<Vec<f64>> = s.q[t + 1..].to_vec();
-            let r = solve(&tail, Some(&warm), &tight()).unwrap();
-            assert!(r.converged);
-            r.controls[0].clone()
-        };
-        for j in 0..2 * n {
-            let delta = if j < n { 1e-4 } else { 1e-3 };
-            let mut dp = vec![0.0; 2 * n];
-            dp[j] = delta;
-            let mut dm = vec![0.0; 2 * n];
-            dm[j] = -delta;
-            let (up, um) = (reopt(&dp), reopt(&dm));
-            let fd: Vec<f64> = (0..n).map(|i| (up[i] - um[i]) / (2.0 * delta)).collect();
-            let norm = fd.iter().map(|x| x * x).sum::<f64>().sqrt();
-            let err = (0..n)
-                .map(|i| (gains[t][i][j] - fd[i]).powi(2))
-                .sum::<f64>()
-                .sqrt();
-            worst = worst.max(err / norm.max(1e-3));
-        }
-    }
+    let worst = common::worst_gain_error(&p, &s, &gains, &[0, 25, 60, 95]);
     println!("arm gains vs re-optimized controls: worst relative error {worst:e}");
     assert!(worst < 1e-3, "worst relative gain error {worst:e}");
 }
