@@ -115,6 +115,29 @@ pub struct CostSection {
     /// Squared torque-limit violation, per step.
     #[serde(default = "one")]
     pub limit: f64,
+    /// What the effort term measures the torques from: `gravity` (the default) charges
+    /// `‖u_t − g(q_t)‖²`, so that holding a pose against gravity (and any static load the model
+    /// carries) costs nothing; `zero` charges `‖u_t‖²`.
+    #[serde(default)]
+    pub effort_reference: EffortReference,
+    /// Squared final task-point–target distance, once per trajectory (1/m²).
+    #[serde(default)]
+    pub terminal: f64,
+    /// Squared final joint velocities, once per trajectory (s²/rad²).
+    #[serde(default)]
+    pub terminal_velocity: f64,
+}
+
+/// The torque the effort term is measured from (`cost.effort_reference`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EffortReference {
+    /// `‖u‖²`: every newton-metre costs, the torque that holds the robot up included.
+    Zero,
+    /// `‖u − g(q)‖²` with `g(q) = ID(q, 0, 0)`: the torque that holds the robot still at `q`
+    /// (gravity and whatever static load the model includes) is free.
+    #[default]
+    Gravity,
 }
 
 fn one() -> f64 {
@@ -134,6 +157,9 @@ impl Default for CostSection {
             effort: effort(),
             velocity: velocity(),
             limit: 1.0,
+            effort_reference: EffortReference::Gravity,
+            terminal: 0.0,
+            terminal_velocity: 0.0,
         }
     }
 }
@@ -171,6 +197,21 @@ pub struct NetworkSection {
     /// Hidden layer widths.
     #[serde(default = "default_hidden")]
     pub hidden: Vec<usize>,
+    /// The network's input blocks, in order (`docs/policy-file.md`).
+    #[serde(default = "default_features")]
+    pub features: Vec<crate::policy::Feature>,
+}
+
+/// The inputs of a reaching policy unless a task file says otherwise: joint angles,
+/// velocities, hand position, target position (paper section IV-C).
+pub fn default_features() -> Vec<crate::policy::Feature> {
+    use crate::policy::Feature;
+    vec![
+        Feature::JointPositions,
+        Feature::JointVelocities,
+        Feature::TaskPoint,
+        Feature::Target,
+    ]
 }
 
 fn default_hidden() -> Vec<usize> {
@@ -181,6 +222,7 @@ impl Default for NetworkSection {
     fn default() -> Self {
         NetworkSection {
             hidden: default_hidden(),
+            features: default_features(),
         }
     }
 }
@@ -600,6 +642,8 @@ impl TaskSpec {
             ("cost.effort", c.effort),
             ("cost.velocity", c.velocity),
             ("cost.limit", c.limit),
+            ("cost.terminal", c.terminal),
+            ("cost.terminal_velocity", c.terminal_velocity),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(err(f, format!("{v} is not a finite weight ≥ 0")));
@@ -626,6 +670,23 @@ impl TaskSpec {
                 "network.hidden",
                 "layer widths must be positive".into(),
             ));
+        }
+        {
+            use crate::policy::Feature;
+            let f = &tf.network.features;
+            let dup = f.iter().enumerate().any(|(i, x)| f[..i].contains(x));
+            if f.is_empty() || dup {
+                return Err(err(
+                    "network.features",
+                    "a non-empty list without repeats".into(),
+                ));
+            }
+            if !f.contains(&Feature::Target) && !f.contains(&Feature::TaskError) {
+                return Err(err(
+                    "network.features",
+                    "the policy must see the target: list `target` or `task_error`".into(),
+                ));
+            }
         }
         let t = &tf.training;
         if t.trials == 0 {

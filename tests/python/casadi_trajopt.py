@@ -7,8 +7,9 @@ PROBLEM.json is written by `trainer bench` (schema below). The problem is rebuil
 model's parameters alone: positions q_1 … q_T as unknowns, v_t = (q_t − q_{t−1})/h,
 a_t = (q_{t+1} − 2q_t + q_{t−1})/h², controls u_t = RNEA(q_t, v_t, a_t) + D (q_{t+1} − q_t)/h,
 and the cost of trainer/src/trajopt/mod.rs (stage_residuals) without ADMM terms:
-Σ_t h·w_e‖u_t‖² + w_l‖hinge(|u_t| − limit)‖² + h·w_task‖p(q_{t+1}) − target‖²
-+ h·w_v‖(q_{t+1} − q_t)/h‖². The recursive Newton–Euler pass is written from Featherstone's
+Σ_t h·w_e‖u_t − g_t‖² + w_l‖hinge(|u_t| − limit)‖² + h·w_task‖p(q_{t+1}) − target‖²
++ h·w_v‖(q_{t+1} − q_t)/h‖², with g_t = RNEA(q_t, 0, 0) when "effort_reference" is "gravity"
+(zero when it is "zero"), plus w_T‖p(q_T) − target‖² + w_Tv‖(q_T − q_{T−1})/h‖² at the end. The recursive Newton–Euler pass is written from Featherstone's
 equations (every body in its own frame), independently of the Rust code.
 
 Prints one JSON line {"solver": "casadi-ipopt", "median_ms" (CPU time of the process per
@@ -16,7 +17,7 @@ solve, which waiting for a core on a loaded machine does not inflate), "wall_ms"
 "cost", "status", "reps"}. Exits 3 if casadi is not installed (the bench then says the part was skipped).
 
 Problem schema: {"h", "horizon", "q0", "v0", "target", "weights": {"task", "effort",
-"velocity", "limit"}, "gravity", "task_point": {"body", "offset"}, "bodies": [{"parent",
+"velocity", "limit", "effort_reference", "terminal", "terminal_velocity"}, "gravity", "task_point": {"body", "offset"}, "bodies": [{"parent",
 "kind": "revolute"|"prismatic", "axis", "rot_tree", "pos_tree", "mass", "com", "inertia",
 "damping", "effort"}], "guess": [[q_1], …, [q_T]]}.
 """
@@ -128,6 +129,8 @@ def build(model):
     target = ca.DM(model["target"])
     damping = ca.DM([b["damping"] for b in model["bodies"]])
     limit = ca.DM([b["effort"] for b in model["bodies"]])
+    gravity_referenced = wt.get("effort_reference", "zero") == "gravity"
+    zero = ca.DM.zeros(n)
     x = ca.SX.sym("q", n * horizon)
     qs = [qm1, q0] + [x[t * n : (t + 1) * n] for t in range(horizon)]
     cost = 0
@@ -139,12 +142,16 @@ def build(model):
         over = ca.fmax(u - limit, 0) + ca.fmin(u + limit, 0)
         e = task_point(model, qp) - target
         vel = (qp - q) / h
+        hold = rnea(model, q, zero, zero) if gravity_referenced else zero
         cost += (
-            h * wt["effort"] * ca.sumsqr(u)
+            h * wt["effort"] * ca.sumsqr(u - hold)
             + wt["limit"] * ca.sumsqr(over)
             + h * wt["task"] * ca.sumsqr(e)
             + h * wt["velocity"] * ca.sumsqr(vel)
         )
+        if t + 1 == horizon:
+            cost += wt.get("terminal", 0.0) * ca.sumsqr(e)
+            cost += wt.get("terminal_velocity", 0.0) * ca.sumsqr(vel)
     return x, cost
 
 

@@ -460,13 +460,16 @@ fn print_eval(
         println!("{}", serde_json::to_string(report)?);
     } else {
         println!(
-            "{} ({}): expected cost {:.4e} over {} test trials, mean final distance {:.2} mm (worst {:.2} mm)",
+            "{} ({}): expected cost {:.4e} over {} test trials, mean final distance {:.2} mm (median {:.2}, 99th percentile {:.2}, worst {:.2} mm; {} over 5 cm)",
             policy.meta().task,
             policy.meta().training.method,
             report.expected_cost,
             report.trials,
             report.task_error * 1e3,
-            report.worst_task_error * 1e3
+            report.median_task_error * 1e3,
+            report.p99_task_error * 1e3,
+            report.worst_task_error * 1e3,
+            report.over_5cm
         );
     }
     Ok(())

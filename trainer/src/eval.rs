@@ -26,31 +26,59 @@ pub struct EvalReport {
     pub task_error: f64,
     /// Worst final distance (m).
     pub worst_task_error: f64,
+    /// Median final distance (m).
+    pub median_task_error: f64,
+    /// 99th percentile of the final distance (m).
+    pub p99_task_error: f64,
+    /// Trials that end more than 5 cm from the target.
+    pub over_5cm: usize,
 }
 
 /// Total cost and final distance of one rollout under the (clamped) policy.
 pub fn rollout_cost(task: &Task, policy: &Policy, trial: &Trial) -> anyhow::Result<(f64, f64)> {
+    let mut ev = policy.evaluator();
+    rollout_cost_with(task, trial, |_, q, v, u| {
+        ev.control(q, v, &trial.target, u)?;
+        ev.clamp(u);
+        Ok(())
+    })
+}
+
+/// Total cost and final distance of one rollout of `T` steps whose control at step `t` and
+/// state `(q, v)` is `control(t, q, v, u)`: the task cost of [`crate::task`] (the same terms the
+/// optimizer minimizes, so the optimal controls played open loop cost the optimum).
+pub fn rollout_cost_with(
+    task: &Task,
+    trial: &Trial,
+    mut control: impl FnMut(usize, &[f64], &[f64], &mut [f64]) -> anyhow::Result<()>,
+) -> anyhow::Result<(f64, f64)> {
     let model = &task.model;
     let w = task.weights;
     let n = model.dof();
-    let mut ev = policy.evaluator();
     let mut q = trial.q0.clone();
     let mut v = trial.v0.clone();
     let mut u = vec![0.0; n];
+    let mut hold = vec![0.0; n];
+    let zero = vec![0.0; n];
     let mut cost = 0.0;
     let vmax = model.velocity_limits();
-    for _ in 0..T {
-        ev.control(&q, &v, &trial.target, &mut u)?;
-        ev.clamp(&mut u);
+    for t in 0..T {
+        control(t, &q, &v, &mut u)?;
+        if w.gravity_referenced() {
+            model.inverse_dynamics(&q, &zero, &zero, &mut hold);
+        }
         let (q1, v1) = step_saturated(model, H, &q, &v, &u, &vmax)
             .ok_or_else(|| anyhow::anyhow!("singular mass matrix"))?;
         q = q1;
         v = v1;
         let p: [f64; 3] = model.task_point(&q);
         let d2: f64 = (0..3).map(|k| (p[k] - trial.target[k]).powi(2)).sum();
-        let u2: f64 = u.iter().map(|x| x * x).sum();
+        let u2: f64 = u.iter().zip(&hold).map(|(x, g)| (x - g).powi(2)).sum();
         let v2: f64 = v.iter().map(|x| x * x).sum();
         cost += H * (w.task * d2 + w.effort * u2 + w.velocity * v2);
+        if t + 1 == T {
+            cost += w.terminal * d2 + w.terminal_velocity * v2;
+        }
         if !cost.is_finite() || !q.iter().chain(&v).all(|x| x.is_finite()) {
             return Ok((f64::INFINITY, f64::INFINITY));
         }
@@ -78,7 +106,14 @@ pub fn evaluate(
         .map(|t| rollout_cost(task, policy, t))
         .collect::<anyhow::Result<_>>()?;
     let k = results.len() as f64;
+    let mut dist: Vec<f64> = results.iter().map(|r| r.1).collect();
+    dist.sort_by(f64::total_cmp);
+    let quantile =
+        |p: f64| dist[((p * (dist.len() - 1) as f64).round() as usize).min(dist.len() - 1)];
     Ok(EvalReport {
+        median_task_error: quantile(0.5),
+        p99_task_error: quantile(0.99),
+        over_5cm: dist.iter().filter(|d| **d > 0.05).count(),
         trials: count,
         expected_cost: results.iter().map(|r| r.0).sum::<f64>() / k,
         task_error: results.iter().map(|r| r.1).sum::<f64>() / k,

@@ -2,22 +2,13 @@
 //! provenance.
 
 use msgs::policy::{
-    chain_indices, Activation, ChainJoint, Feature, FeatureMap, JointType, KinematicChain, Layer,
+    chain_indices, Activation, ChainJoint, FeatureMap, JointType, KinematicChain, Layer,
     Normalization, Policy, PolicyError, PolicyMeta, Provenance,
 };
 
 use crate::model::{Chain, JointKind, Model};
 use crate::regression::Architecture;
 use crate::task::{Task, H};
-
-/// The inputs of every reaching policy: joint angles, velocities, hand position, target position
-/// (paper section IV-C).
-pub const FEATURES: [Feature; 4] = [
-    Feature::JointPositions,
-    Feature::JointVelocities,
-    Feature::TaskPoint,
-    Feature::Target,
-];
 
 /// The serial chain from the base to the task point, in the file's form.
 pub fn kinematic_chain(chain: &Chain) -> KinematicChain {
@@ -53,9 +44,9 @@ pub fn kinematic_chain(chain: &Chain) -> KinematicChain {
 pub fn feature_map(task: &Task) -> FeatureMap {
     let names = task.model.joint_names();
     let chain = kinematic_chain(&task.model);
-    let index =
-        chain_indices(names, &FEATURES, Some(&chain)).expect("the chain's joints are the model's");
-    FeatureMap::new(names.len(), FEATURES.to_vec(), Some(chain), index)
+    let index = chain_indices(names, &task.features, Some(&chain))
+        .expect("the chain's joints are the model's");
+    FeatureMap::new(names.len(), task.features.clone(), Some(chain), index)
 }
 
 /// Packs a trained network into a validated policy.
@@ -84,7 +75,7 @@ pub fn build_policy(
         robot: task.model.name.clone(),
         joint_names: names.clone(),
         command_names: names,
-        features: FEATURES.to_vec(),
+        features: task.features.clone(),
         activation: Activation::Softplus,
         control_limits: task.model.effort_limits().to_vec(),
         period: H,

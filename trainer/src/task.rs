@@ -34,7 +34,9 @@
 
 use std::collections::BTreeMap;
 
-use msgs::task_file::{TargetSpec, TaskFileError, TaskSpec, TrainingSection};
+use msgs::policy::Feature;
+pub use msgs::task_file::EffortReference;
+use msgs::task_file::{default_features, TargetSpec, TaskFileError, TaskSpec, TrainingSection};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -70,6 +72,22 @@ pub struct CostWeights {
     pub velocity: f64,
     /// Weight of the squared torque-limit violation, per step.
     pub limit: f64,
+    /// What the effort term measures torques from: `g(q) = ID(q, 0, 0)` or zero.
+    #[serde(default)]
+    pub effort_reference: EffortReference,
+    /// Weight of the squared final task-point–target distance, once per trajectory (1/m²).
+    #[serde(default)]
+    pub terminal: f64,
+    /// Weight of the squared final joint velocities, once per trajectory (s²/rad²).
+    #[serde(default)]
+    pub terminal_velocity: f64,
+}
+
+impl CostWeights {
+    /// Whether the effort term is measured around the holding torque `g(q)`.
+    pub fn gravity_referenced(&self) -> bool {
+        self.effort_reference == EffortReference::Gravity
+    }
 }
 
 /// One trial: an initial state and a target.
@@ -123,6 +141,8 @@ pub struct Task {
     pub file_hash: Option<String>,
     /// Network and training defaults (`trainer train` flags override them).
     pub hidden: Vec<usize>,
+    /// The network's input blocks.
+    pub features: Vec<Feature>,
     pub training: TrainingSection,
 }
 
@@ -165,6 +185,9 @@ impl Task {
                     effort: 1e-4,
                     velocity: 3e-3,
                     limit: 1.0,
+                    effort_reference: EffortReference::Gravity,
+                    terminal: 0.0,
+                    terminal_velocity: 0.0,
                 },
                 robots::ARM_POSE_RANGES.to_vec(),
             ),
@@ -174,6 +197,9 @@ impl Task {
                     effort: 1e-3,
                     velocity: 3e-3,
                     limit: 0.0,
+                    effort_reference: EffortReference::Gravity,
+                    terminal: 0.0,
+                    terminal_velocity: 0.0,
                 },
                 robots::nlink_pose_ranges(links),
             ),
@@ -188,6 +214,7 @@ impl Task {
             locked: BTreeMap::new(),
             file_hash: None,
             hidden: vec![10, 10],
+            features: default_features(),
             training: TrainingSection::default(),
         })
     }
@@ -212,6 +239,9 @@ impl Task {
                 effort: c.effort,
                 velocity: c.velocity,
                 limit: c.limit,
+                effort_reference: c.effort_reference,
+                terminal: c.terminal,
+                terminal_velocity: c.terminal_velocity,
             },
             init_range: spec.ranges.clone(),
             task_link: spec.task_link.clone(),
@@ -219,6 +249,7 @@ impl Task {
             locked: spec.robot.locked(),
             file_hash: Some(spec.hash.clone()),
             hidden: spec.network.hidden.clone(),
+            features: spec.network.features.clone(),
             training: spec.training,
         })
     }

@@ -1,9 +1,11 @@
 //! On a linear system with a quadratic cost, the gains from the optimizer's KKT system must equal
-//! the exact finite-horizon discrete LQR gains of a Riccati recursion written here independently.
+//! the exact finite-horizon discrete LQR gains of a Riccati recursion written here independently:
+//! with the effort measured from zero or from the holding torque `g(q) = K q` (a cross term of
+//! the LQR cost), with terminal position and velocity costs, with and without the ADMM terms.
 
 use nalgebra::{DMatrix, DVector};
 use trainer::model::LinearModel;
-use trainer::task::CostWeights;
+use trainer::task::{CostWeights, EffortReference};
 use trainer::trajopt::{feedback_gains, solve, AdmmTerms, Problem, SolverOptions};
 
 fn model() -> LinearModel {
@@ -39,26 +41,45 @@ fn discrete(m: &LinearModel, h: f64) -> (DMatrix<f64>, DMatrix<f64>) {
     (a, b)
 }
 
-/// LQR gains for Σ_{t<T} (xᵀQx + uᵀRu) + x_Tᵀ Q_T x_T: u_t = −K_t x_t.
+/// LQR gains for `Σ_{t<T} (x_tᵀQx_t + u_tᵀRu_t + 2x_tᵀN u_t) + x_Tᵀ Q_T x_T`: `u_t = −K_t x_t`.
 fn riccati(
     a: &DMatrix<f64>,
     b: &DMatrix<f64>,
-    q: &DMatrix<f64>,
-    r: &DMatrix<f64>,
+    (q, r, n): (&DMatrix<f64>, &DMatrix<f64>, &DMatrix<f64>),
+    q_final: &DMatrix<f64>,
     horizon: usize,
 ) -> Vec<DMatrix<f64>> {
-    let mut p = q.clone();
+    let mut p = q_final.clone();
     let mut ks = vec![DMatrix::zeros(0, 0); horizon];
     for t in (0..horizon).rev() {
         let s = r + b.transpose() * &p * b;
-        let k = s.try_inverse().unwrap() * b.transpose() * &p * a;
-        p = q + a.transpose() * &p * (a - b * &k);
+        let k = s.try_inverse().unwrap() * (b.transpose() * &p * a + n.transpose());
+        p = q + a.transpose() * &p * a - (a.transpose() * &p * b + n) * &k;
         ks[t] = k;
     }
     ks
 }
 
-fn check(rho: f64) {
+/// The cost terms one check turns on.
+#[derive(Clone, Copy)]
+struct Terms {
+    rho: f64,
+    reference: EffortReference,
+    velocity: f64,
+    terminal: f64,
+    terminal_velocity: f64,
+}
+
+const PLAIN: Terms = Terms {
+    rho: 0.0,
+    reference: EffortReference::Zero,
+    velocity: 0.0,
+    terminal: 0.0,
+    terminal_velocity: 0.0,
+};
+
+fn check(terms: Terms) {
+    let rho = terms.rho;
     let m = model();
     let n = 2;
     let h = 0.02;
@@ -66,8 +87,11 @@ fn check(rho: f64) {
     let weights = CostWeights {
         task: 3.0,
         effort: 0.05,
-        velocity: 0.0,
+        velocity: terms.velocity,
         limit: 0.0,
+        effort_reference: terms.reference,
+        terminal: terms.terminal,
+        terminal_velocity: terms.terminal_velocity,
     };
     // Weights w_x, w_u: the ADMM terms are ρ/2‖W(x − x̄)‖², so Q gains ρ/2·W_x² and R ρ/2·W_u².
     let (wx, wu) = ([1.0, 0.5, 2.0, 1.5], [0.7, 1.3]);
@@ -94,20 +118,43 @@ fn check(rho: f64) {
     assert!(sol.converged);
     let gains = feedback_gains(&problem, &sol).unwrap();
 
-    // Cost in LQR form: task h·w·|C q|², effort h·w_u·|u|², ADMM ρ/2 on x and u.
+    // Cost in LQR form: task h·w·|C q|², velocity h·w_v·|v|², ADMM ρ/2 on x and u; effort
+    // h·w_e·|u − G x|² with G = (K, 0) when it is measured from the holding torque K q, that is
+    // xᵀ GᵀR_e G x + uᵀR_e u − 2 xᵀ GᵀR_e u; the terminal terms join Q at x_T.
     let c = DMatrix::from_fn(3, n, |i, j| m.c[i][j]);
     let mut q = DMatrix::zeros(2 * n, 2 * n);
     q.view_mut((0, 0), (n, n))
         .copy_from(&(c.transpose() * &c * (h * weights.task)));
     for i in 0..2 * n {
         q[(i, i)] += rho / 2.0 * wx[i] * wx[i];
+        if i >= n {
+            q[(i, i)] += h * weights.velocity;
+        }
     }
-    let mut r = DMatrix::identity(n, n) * (h * weights.effort);
+    let mut q_final = q.clone();
+    let top = c.transpose() * &c * weights.terminal;
+    for i in 0..n {
+        for j in 0..n {
+            q_final[(i, j)] += top[(i, j)];
+        }
+    }
+    for i in n..2 * n {
+        q_final[(i, i)] += weights.terminal_velocity;
+    }
+    let r_effort = DMatrix::identity(n, n) * (h * weights.effort);
+    let mut r = r_effort.clone();
     for i in 0..n {
         r[(i, i)] += rho / 2.0 * wu[i] * wu[i];
     }
+    let mut g = DMatrix::zeros(n, 2 * n);
+    if terms.reference == EffortReference::Gravity {
+        g.view_mut((0, 0), (n, n))
+            .copy_from(&DMatrix::from_fn(n, n, |i, j| m.k[i][j]));
+    }
+    let q_stage = &q + g.transpose() * &r_effort * &g;
+    let cross = -(g.transpose() * &r_effort);
     let (a, b) = discrete(&m, h);
-    let lqr = riccati(&a, &b, &q, &r, horizon);
+    let lqr = riccati(&a, &b, (&q_stage, &r, &cross), &q_final, horizon);
     let mut worst: f64 = 0.0;
     for t in 0..horizon {
         for i in 0..n {
@@ -118,11 +165,12 @@ fn check(rho: f64) {
             }
         }
     }
-    println!("ρ = {rho}: worst relative gain error against Riccati {worst:e}");
-    assert!(
-        worst < 1e-6,
-        "ρ = {rho}: worst relative gain error {worst:e}"
+    let what = format!(
+        "ρ = {rho}, effort from {:?}, terminal {} / {}",
+        terms.reference, terms.terminal, terms.terminal_velocity
     );
+    println!("{what}: worst relative gain error against Riccati {worst:e}");
+    assert!(worst < 1e-6, "{what}: worst relative gain error {worst:e}");
     // The closed-loop prediction also holds: rolling the open-loop controls through (A, B)
     // reproduces the optimizer's states.
     let mut x = DVector::from_vec(sol.states[0].clone());
@@ -137,10 +185,66 @@ fn check(rho: f64) {
 
 #[test]
 fn kkt_gains_equal_riccati_lqr_gains() {
-    check(0.0);
+    check(PLAIN);
 }
 
 #[test]
 fn kkt_gains_equal_riccati_lqr_gains_with_admm_terms() {
-    check(0.7);
+    check(Terms { rho: 0.7, ..PLAIN });
+}
+
+/// The precise-reach terms: effort measured from the holding torque, joint-velocity and terminal
+/// costs, alone and with the ADMM terms.
+#[test]
+fn kkt_gains_equal_riccati_lqr_gains_with_holding_torque_and_terminal_costs() {
+    let precise = Terms {
+        rho: 0.0,
+        reference: EffortReference::Gravity,
+        velocity: 0.4,
+        terminal: 20.0,
+        terminal_velocity: 0.3,
+    };
+    check(precise);
+    check(Terms {
+        rho: 0.7,
+        ..precise
+    });
+}
+
+/// The Riccati reference distinguishes the two effort references on this system (its K is not
+/// zero), so the test above could fail.
+#[test]
+fn the_holding_torque_changes_the_gains_here() {
+    let m = model();
+    let gains = |reference| {
+        let problem = Problem {
+            model: &m,
+            h: 0.02,
+            horizon: 40,
+            q0: vec![0.3, -0.4],
+            v0: vec![0.5, 0.2],
+            target: [0.2, -0.1, 0.0],
+            weights: CostWeights {
+                task: 3.0,
+                effort: 0.05,
+                velocity: 0.0,
+                limit: 0.0,
+                effort_reference: reference,
+                terminal: 0.0,
+                terminal_velocity: 0.0,
+            },
+            admm: None,
+        };
+        let sol = solve(&problem, None, &SolverOptions::default()).unwrap();
+        feedback_gains(&problem, &sol).unwrap()
+    };
+    let (zero, held) = (
+        gains(EffortReference::Zero),
+        gains(EffortReference::Gravity),
+    );
+    let diff = (0..40)
+        .flat_map(|t| (0..2).flat_map(move |i| (0..4).map(move |j| (t, i, j))))
+        .map(|(t, i, j)| (zero[t][i][j] - held[t][i][j]).abs())
+        .fold(0.0, f64::max);
+    assert!(diff > 0.1, "largest gain difference {diff:e}");
 }

@@ -82,16 +82,21 @@ impl FeatureMap {
                         }
                     }
                 }
-                Feature::TaskPoint => {
+                Feature::TaskPoint | Feature::TaskError => {
                     let chain = self
                         .chain
                         .as_ref()
-                        .expect("validated: task_point has a chain");
+                        .expect("validated: task_point and task_error have a chain");
                     for (cq, &i) in s.q.iter_mut().zip(&self.chain_index) {
                         *cq = q[i];
                     }
                     let p = chain.point_and_jacobian(&s.q, &mut s.jac);
                     z[k..k + 3].copy_from_slice(&p);
+                    if *f == Feature::TaskError {
+                        for c in 0..3 {
+                            z[k + c] -= target[c];
+                        }
+                    }
                     if let Some(dz) = dz.as_deref_mut() {
                         for c in 0..3 {
                             for (j, &i) in self.chain_index.iter().enumerate() {

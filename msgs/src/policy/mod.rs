@@ -47,6 +47,17 @@ pub enum Feature {
     TaskPoint,
     /// The task target: 3 values.
     Target,
+    /// The task point minus the target, `p(q) − target` (by forward kinematics of `chain`):
+    /// 3 values. Normalized on its own, it resolves the last millimetres of a reach that the
+    /// two points, each spread over the whole workspace, blur.
+    TaskError,
+}
+
+impl Feature {
+    /// Whether the feature needs the forward kinematics of `chain`.
+    pub fn needs_chain(&self) -> bool {
+        matches!(self, Feature::TaskPoint | Feature::TaskError)
+    }
 }
 
 impl Feature {
@@ -54,7 +65,7 @@ impl Feature {
     pub fn width(&self, n: usize) -> usize {
         match self {
             Feature::JointPositions | Feature::JointVelocities => n,
-            Feature::TaskPoint | Feature::Target => 3,
+            Feature::TaskPoint | Feature::Target | Feature::TaskError => 3,
         }
     }
 }
@@ -335,10 +346,15 @@ pub fn chain_indices(
     features: &[Feature],
     chain: Option<&KinematicChain>,
 ) -> Result<Vec<usize>, String> {
-    if !features.contains(&Feature::TaskPoint) {
+    let Some(f) = features.iter().find(|f| f.needs_chain()) else {
         return Ok(Vec::new());
-    }
-    let chain = chain.ok_or("feature task_point needs a kinematic chain")?;
+    };
+    let chain = chain.ok_or_else(|| {
+        format!(
+            "feature {} needs a kinematic chain",
+            serde_json::to_string(f).unwrap_or_default()
+        )
+    })?;
     chain.validate()?;
     chain
         .joints

@@ -48,6 +48,12 @@ struct StageWork {
     tau: Vec<f64>,
     /// `∂ID/∂(q, v, a)`, row-major `n × 3n`.
     jac: Vec<f64>,
+    /// `g(q_t) = ID(q_t, 0, 0)` and its Jacobian (row-major `n × 3n`; the position columns
+    /// are `∂g/∂q`), for an effort term measured around the holding torque.
+    gtau: Vec<f64>,
+    gjac: Vec<f64>,
+    /// The effort row `∂(u_i − g_i)/∂z` of one coordinate.
+    erow: Vec<f64>,
 }
 
 impl StageWork {
@@ -69,6 +75,9 @@ impl StageWork {
             col: vec![0.0; n],
             tau: vec![0.0; n],
             jac: vec![0.0; 3 * n * n],
+            gtau: vec![0.0; n],
+            gjac: vec![0.0; 3 * n * n],
+            erow: vec![0.0; 3 * n],
         }
     }
 }
@@ -87,6 +96,22 @@ impl Linearization {
 
     pub(crate) fn objective(&self) -> f64 {
         self.task_cost + self.admm_cost
+    }
+}
+
+/// Adds one residual row's share of `Jᵀr` (`row·wi`) and of the lower triangle of `JᵀJ`
+/// (`c·row rowᵀ`) to a stage's gradient and block.
+#[inline]
+fn add_row(row: &[f64], c: f64, wi: f64, grad: &mut [f64], blk: &mut [f64]) {
+    let nz = row.len();
+    for a in 0..nz {
+        grad[a] += row[a] * wi;
+        let ca = c * row[a];
+        if ca != 0.0 {
+            for b in 0..=a {
+                blk[a * nz + b] += ca * row[b];
+            }
+        }
     }
 }
 
@@ -112,10 +137,11 @@ impl<M: Model> Problem<'_, M> {
         let w = &self.weights;
         let se = (h * w.effort).sqrt();
         let sl = w.limit.sqrt();
-        let st = (h * w.task).sqrt();
-        let sv = (h * w.velocity).sqrt() / h;
+        let grav = self.gravity_referenced();
         let limits = self.model.effort_limits();
         for t in 0..self.horizon {
+            let st = self.task_scale(t);
+            let sv = self.velocity_scale(t);
             let z = &qe[t * n..t * n + nz];
             let r = &mut lin.res[t * m..(t + 1) * m];
             self.stage_residuals(t, z, &actuated, &mut u, r);
@@ -123,9 +149,21 @@ impl<M: Model> Problem<'_, M> {
                 let du = &mut lin.du[t * n * nz..(t + 1) * n * nz];
                 self.control_jacobian(z, &mut work, du);
                 self.task_jacobian(&z[2 * n..], &mut dp);
-                // JᵀJ and Jᵀr from the structure of each residual block: the effort, limit and
-                // ADMM-control rows of coordinate i are multiples of the row du_i, the task rows
-                // touch q_{t+1} only, the velocity and ADMM-state rows one or two entries.
+                if grav {
+                    let q = &z[n..2 * n];
+                    self.model.inverse_dynamics_jacobian(
+                        q,
+                        &work.zero,
+                        &work.zero,
+                        &mut work.gtau,
+                        &mut work.gjac,
+                    );
+                }
+                // JᵀJ and Jᵀr from the structure of each residual block: the limit and
+                // ADMM-control rows of coordinate i are multiples of the row du_i, and so is the
+                // effort row unless it is measured around g(q_t) (then it is du_i − ∂g_i/∂q_t);
+                // the task rows touch q_{t+1} only, the velocity and ADMM-state rows one or two
+                // entries.
                 blk.iter_mut().for_each(|x| *x = 0.0);
                 let base = t * n;
                 let admm = self.admm.as_ref().map(|ad| (ad, (0.5 * ad.rho).sqrt()));
@@ -137,19 +175,26 @@ impl<M: Model> Problem<'_, M> {
                     };
                     let lim = if u[i].abs() > limits[i] { sl } else { 0.0 };
                     let su = admm.map_or(0.0, |(ad, sa)| sa * ad.u_weight[i]);
-                    let c = slope * slope + lim * lim + su * su;
-                    let wi = slope * r[i]
+                    let referenced = grav && actuated[i];
+                    let eff = if referenced { 0.0 } else { slope };
+                    let c = eff * eff + lim * lim + su * su;
+                    let wi = eff * r[i]
                         + lim * r[lay.limit + i]
                         + su * admm.map_or(0.0, |_| r[lay.admm_u + i]);
                     let row = &du[i * nz..(i + 1) * nz];
-                    for a in 0..nz {
-                        lin.grad[base + a] += row[a] * wi;
-                        let ca = c * row[a];
-                        if ca != 0.0 {
-                            for b in 0..=a {
-                                blk[a * nz + b] += ca * row[b];
-                            }
+                    add_row(row, c, wi, &mut lin.grad[base..base + nz], &mut blk);
+                    if referenced {
+                        work.erow.copy_from_slice(row);
+                        for j in 0..n {
+                            work.erow[n + j] -= work.gjac[i * nz + j];
                         }
+                        add_row(
+                            &work.erow,
+                            slope * slope,
+                            slope * r[i],
+                            &mut lin.grad[base..base + nz],
+                            &mut blk,
+                        );
                     }
                 }
                 // Task rows: st ∂p/∂q_{t+1}.
@@ -190,7 +235,7 @@ impl<M: Model> Problem<'_, M> {
                         }
                     }
                 }
-                self.add_task_newton_term(z, r, base, &mut hp, &mut lin.hess);
+                self.add_task_newton_term(t, z, r, base, &mut hp, &mut lin.hess);
             }
             let (tc, ac) = self.split_cost(r);
             lin.task_cost += tc;
@@ -306,6 +351,7 @@ impl<M: Model> Problem<'_, M> {
     /// its curvature out would slow Gauss–Newton down.
     fn add_task_newton_term(
         &self,
+        t: usize,
         z: &[f64],
         r: &[f64],
         base: usize,
@@ -313,7 +359,7 @@ impl<M: Model> Problem<'_, M> {
         hess: &mut Band,
     ) {
         let n = self.dof();
-        let st = (self.h * self.weights.task).sqrt();
+        let st = self.task_scale(t);
         let task = self.layout().task;
         let c = [r[task] * st, r[task + 1] * st, r[task + 2] * st];
         self.model.task_hessian_weighted(&z[2 * n..], c, hp);
@@ -341,6 +387,8 @@ impl<M: Model> Problem<'_, M> {
         let ny = 3 * n;
         let mut y = vec![0.0; ny];
         let mut hy = vec![0.0; ny * ny];
+        let mut hg = vec![0.0; ny * ny];
+        let zero = vec![0.0; n];
         // dq/dz = (0, 1, 0), dv/dz = (−1/h, 1/h, 0), da/dz = (1/h², −2/h², 1/h²).
         let l = [
             [0.0, 1.0, 0.0],
@@ -358,6 +406,17 @@ impl<M: Model> Problem<'_, M> {
             }
             self.model
                 .inverse_dynamics_hessian(&y[..n], &y[n..2 * n], &y[2 * n..], &w, &mut hy);
+            if let Some(we) = self.gravity_weights(&lin.res[t * m..(t + 1) * m]) {
+                // The effort residuals are `se (u_i − g_i(q_t))`: their curvature loses
+                // `Σ_i w_i ∇²g_i`, which lives on the position block.
+                self.model
+                    .inverse_dynamics_hessian(q, &zero, &zero, &we, &mut hg);
+                for a in 0..n {
+                    for b in 0..n {
+                        hy[a * ny + b] -= hg[a * ny + b];
+                    }
+                }
+            }
             // H_z = Lᵀ H_y L, with L acting blockwise on each coordinate.
             let base = t * n;
             for zi in 0..ny {
@@ -424,6 +483,24 @@ impl<M: Model> Problem<'_, M> {
                 hy[a * ny + b] = s;
                 hy[b * ny + a] = s;
             }
+            // The effort residuals' reference g(q_t) = ID(q_t, 0, 0), differentiated twice.
+            if let Some(we) = self.gravity_weights(&lin.res[t * m..(t + 1) * m]) {
+                let zero = vec![HyperDual::from_re(0.0); n];
+                for a in 0..n {
+                    for b in 0..=a {
+                        let mut qh: Vec<HyperDual<f64>> =
+                            q.iter().map(|&x| HyperDual::from_re(x)).collect();
+                        qh[a].eps1 = 1.0;
+                        qh[b].eps2 = 1.0;
+                        self.model.inverse_dynamics(&qh, &zero, &zero, &mut th);
+                        let s: f64 = (0..n).map(|i| we[i] * th[i].eps1eps2).sum();
+                        hy[a * ny + b] -= s;
+                        if a != b {
+                            hy[b * ny + a] -= s;
+                        }
+                    }
+                }
+            }
             // H_z = Lᵀ H_y L, with L acting blockwise on each coordinate.
             let base = t * n;
             for zi in 0..ny {
@@ -471,6 +548,22 @@ impl<M: Model> Problem<'_, M> {
                 wi
             })
             .collect()
+    }
+
+    /// `w_i = r_i ∂r_i/∂g_i`-weights of the effort residuals measured around `g(q_t)`
+    /// (`se·r_i` on actuated coordinates, zero elsewhere), or `None` when the effort is not
+    /// referenced.
+    fn gravity_weights(&self, r: &[f64]) -> Option<Vec<f64>> {
+        if !self.gravity_referenced() {
+            return None;
+        }
+        let se = (self.h * self.weights.effort).sqrt();
+        let actuated = self.model.actuated();
+        Some(
+            (0..self.dof())
+                .map(|i| if actuated[i] { se * r[i] } else { 0.0 })
+                .collect(),
+        )
     }
 
     /// Extended positions `q_{−1}, q_0, q_1 … q_T` from the unknowns.

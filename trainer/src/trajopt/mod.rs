@@ -182,8 +182,18 @@ impl<'a, M: Model> Problem<'a, M> {
         let sl = w.limit.sqrt();
         let su = UNACTUATED_WEIGHT.sqrt();
         let limits = self.model.effort_limits();
+        let mut g = [S::zero(); MAX_DOF];
+        if self.gravity_referenced() {
+            let zero = [S::zero(); MAX_DOF];
+            self.model
+                .inverse_dynamics(q, &zero[..n], &zero[..n], &mut g[..n]);
+        }
         for i in 0..n {
-            r[i] = if actuated[i] { u[i] * se } else { u[i] * su };
+            r[i] = if actuated[i] {
+                (u[i] - g[i]) * se
+            } else {
+                u[i] * su
+            };
             let lim = limits[i];
             let ur = u[i].real();
             r[n + i] = if ur > lim {
@@ -196,13 +206,13 @@ impl<'a, M: Model> Problem<'a, M> {
         }
         let lay = self.layout();
         let p = self.model.task_point(qp);
-        let st = (h * w.task).sqrt();
+        let st = self.task_scale(t);
         for k in 0..3 {
             r[lay.task + k] = (p[k] - self.target[k]) * st;
         }
-        let sv = (h * w.velocity).sqrt();
+        let sv = self.velocity_scale(t);
         for i in 0..n {
-            r[lay.velocity + i] = (qp[i] - q[i]) * (sv / h);
+            r[lay.velocity + i] = (qp[i] - q[i]) * sv;
         }
         if let Some(ad) = &self.admm {
             let s = (0.5 * ad.rho).sqrt();
@@ -216,6 +226,39 @@ impl<'a, M: Model> Problem<'a, M> {
                     ((qp[i] - q[i]) * (1.0 / h) - xr[n + i]) * (s * ad.x_weight[n + i]);
             }
         }
+    }
+
+    /// Whether the effort residuals are measured around `g(q_t) = ID(q_t, 0, 0)` (and that
+    /// term is on: with a zero effort weight the reference changes nothing).
+    #[inline]
+    pub(crate) fn gravity_referenced(&self) -> bool {
+        self.weights.gravity_referenced() && self.weights.effort > 0.0
+    }
+
+    /// The factor of stage `t`'s task residual `p(q_{t+1}) − target`: `√(h·w_task)`, and on the
+    /// last stage `√(h·w_task + w_terminal)` (the terminal term shares the residual).
+    #[inline]
+    pub(crate) fn task_scale(&self, t: usize) -> f64 {
+        let w = &self.weights;
+        let terminal = if t + 1 == self.horizon {
+            w.terminal
+        } else {
+            0.0
+        };
+        (self.h * w.task + terminal).sqrt()
+    }
+
+    /// The factor of stage `t`'s velocity residual `q_{t+1} − q_t`: `√(h·w_velocity)/h`, and on
+    /// the last stage `√(h·w_velocity + w_terminal_velocity)/h`.
+    #[inline]
+    pub(crate) fn velocity_scale(&self, t: usize) -> f64 {
+        let w = &self.weights;
+        let terminal = if t + 1 == self.horizon {
+            w.terminal_velocity
+        } else {
+            0.0
+        };
+        (self.h * w.velocity + terminal).sqrt() / self.h
     }
 
     /// Splits a stage's squared residuals into (task cost, ADMM cost).

@@ -11,6 +11,10 @@ fn setup(task: &Task, horizon: usize) -> (Problem<'_, crate::model::Chain>, Vec<
     let trial = task.sample_trials(7, 1).pop().unwrap();
     let n = task.model.dof();
     let mut p = Problem::for_trial(&task.model, &trial, task.weights, H, horizon);
+    // Every cost term on: the effort around g(q) (the arm's default) and both terminal terms.
+    assert!(p.weights.gravity_referenced());
+    p.weights.terminal = 2.0;
+    p.weights.terminal_velocity = 0.05;
     p.admm = Some(AdmmTerms {
         rho: 0.3,
         x_weight: (0..2 * n).map(|i| 0.5 + 0.25 * i as f64).collect(),
@@ -166,5 +170,58 @@ fn effort_newton_terms_match_hyper_dual_reference() {
     assert!(
         term > 1e-6 * scale,
         "second-order term {term:e} too small to check"
+    );
+}
+
+/// The effort term measured around the holding torque, made the dominant term (weight 1 instead
+/// of 1e-4), so that its share of the gradient and of the exact Hessian is checked on its own
+/// scale: against central differences, and against the plain effort (which must differ).
+#[test]
+fn holding_torque_effort_derivatives_match_finite_differences() {
+    use crate::task::EffortReference;
+    let task = Task::new(TaskKind::Arm).unwrap();
+    let horizon = 6;
+    let (mut p, qe) = setup(&task, horizon);
+    p.weights.effort = 1.0;
+    p.admm = None;
+    let n = p.dof();
+    let m = p.residual_count();
+    let grad_at = |p: &Problem<'_, crate::model::Chain>, x: &[f64]| {
+        let mut l = Linearization::new(n, m, horizon);
+        p.linearize(x, true, &mut l);
+        l.grad
+    };
+    let mut lin = Linearization::new(n, m, horizon);
+    p.linearize(&qe, true, &mut lin);
+    p.add_effort_newton_terms(&qe, &mut lin);
+    let eps = 1e-6;
+    let (mut gworst, mut gscale, mut hworst, mut hscale): (f64, f64, f64, f64) =
+        (0.0, 0.0, 0.0, 0.0);
+    for j in 2 * n..qe.len() {
+        let mut a = qe.clone();
+        a[j] += eps;
+        let mut b = qe.clone();
+        b[j] -= eps;
+        let fd = (objective(&p, &a) - objective(&p, &b)) / (2.0 * eps) / 2.0;
+        gscale = gscale.max(fd.abs());
+        gworst = gworst.max((lin.grad[j] - fd).abs());
+        let (ga, gb) = (grad_at(&p, &a), grad_at(&p, &b));
+        for i in 2 * n..qe.len() {
+            let fd = (ga[i] - gb[i]) / (2.0 * eps);
+            hscale = hscale.max(fd.abs());
+            hworst = hworst.max((lin.hess.get(i, j) - fd).abs());
+        }
+    }
+    assert!(gworst < 1e-6 * gscale, "gradient {gworst:e} of {gscale:e}");
+    assert!(hworst < 1e-6 * hscale, "Hessian {hworst:e} of {hscale:e}");
+    let mut plain = p.clone();
+    plain.weights.effort_reference = EffortReference::Zero;
+    let g0 = grad_at(&plain, &qe);
+    let diff = (2 * n..qe.len())
+        .map(|j| (g0[j] - lin.grad[j]).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        diff > 1e3 * gworst.max(1e-12 * gscale),
+        "the holding torque changed the gradient by only {diff:e}"
     );
 }
