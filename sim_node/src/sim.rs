@@ -268,7 +268,14 @@ pub struct SegmentReport {
     /// Jumps: the hand–target distance at the last step before the next jump (m), for the same
     /// jumps as `reach_times`.
     pub final_distances: Vec<f64>,
+    /// Jumps: the worst hand–target distance from [`SETTLED_AFTER`] seconds after the jump
+    /// until the next one (m; `NaN` for a jump shorter than that): drift, a limit cycle or a
+    /// late arrival show here where the last distance may not.
+    pub settled_max_distances: Vec<f64>,
 }
+
+/// When a jump's hold starts being judged (s after the jump): `settled_max_distances`.
+pub const SETTLED_AFTER: f64 = 1.5;
 
 /// The whole run.
 #[derive(Debug, Clone, Serialize)]
@@ -321,6 +328,15 @@ impl Report {
                     worst,
                     each.join(", ")
                 );
+                let held: Vec<String> = seg
+                    .settled_max_distances
+                    .iter()
+                    .map(|d| format!("{:.1}", d * 1e3))
+                    .collect();
+                s += &format!(
+                    "\n           worst distance from {SETTLED_AFTER} s after each jump to the next: {} mm",
+                    held.join(", ")
+                );
             }
             s.push('\n');
         }
@@ -347,10 +363,21 @@ struct SegmentAcc {
     sum: f64,
     count: u64,
     max: f64,
-    /// Per jump: when it happened, how long the hand took to get there, and the latest
-    /// hand–target distance.
-    reach_times: Vec<(f64, Option<f64>, f64)>,
+    jumps: Vec<JumpAcc>,
     current_jump: Option<(usize, f64)>,
+}
+
+/// One jump as it goes.
+#[derive(Debug, Clone)]
+struct JumpAcc {
+    /// When it happened (s).
+    start: f64,
+    /// How long the hand took to get within the reach radius.
+    reached: Option<f64>,
+    /// The latest hand–target distance (m).
+    last: f64,
+    /// The worst distance since `SETTLED_AFTER` (NaN before).
+    settled_max: f64,
 }
 
 /// The simulator core.
@@ -871,18 +898,39 @@ impl Simulator {
                 Some((j, _)) if j == k => {}
                 _ => {
                     // A new jump: the previous one, if still unreached, stays `None`.
-                    acc.reach_times.push((t, None, d));
+                    acc.jumps.push(JumpAcc {
+                        start: t,
+                        reached: None,
+                        last: d,
+                        settled_max: f64::NAN,
+                    });
                     acc.current_jump = Some((k, t));
                 }
             }
             let (_, since) = acc.current_jump.expect("set above");
-            if let Some((_, slot, last)) = acc.reach_times.last_mut() {
-                *last = d;
-                if d <= self.config.reach_radius && slot.is_none() {
-                    *slot = Some(t - since);
+            if let Some(j) = acc.jumps.last_mut() {
+                j.last = d;
+                if d <= self.config.reach_radius && j.reached.is_none() {
+                    j.reached = Some(t - since);
+                }
+                if t - since >= SETTLED_AFTER - 1e-9 {
+                    j.settled_max = if j.settled_max.is_nan() {
+                        d
+                    } else {
+                        j.settled_max.max(d)
+                    };
                 }
             }
         }
+    }
+
+    /// The jumps a report judges: reached, or given at least one interval (a jump the run
+    /// ended too soon to judge is left out).
+    fn judged<'a>(&self, jumps: &'a [JumpAcc]) -> impl Iterator<Item = &'a JumpAcc> {
+        let (now, interval) = (self.time(), self.script.params().interval);
+        jumps
+            .iter()
+            .filter(move |j| j.reached.is_some() || now - j.start >= interval - 1e-9)
     }
 
     /// Tracking and command statistics so far.
@@ -901,18 +949,9 @@ impl Simulator {
                     f64::NAN
                 },
                 max_distance: acc.max,
-                // A jump the run ended too soon to judge (unreached, less than one interval
-                // before the end) is left out.
-                reach_times: judged(&acc.reach_times, self.time(), self.script.params().interval)
-                    .map(|(_, reached, _)| *reached)
-                    .collect(),
-                final_distances: judged(
-                    &acc.reach_times,
-                    self.time(),
-                    self.script.params().interval,
-                )
-                .map(|(_, _, d)| *d)
-                .collect(),
+                reach_times: self.judged(&acc.jumps).map(|j| j.reached).collect(),
+                final_distances: self.judged(&acc.jumps).map(|j| j.last).collect(),
+                settled_max_distances: self.judged(&acc.jumps).map(|j| j.settled_max).collect(),
             })
             .collect();
         Report {
@@ -928,17 +967,6 @@ impl Simulator {
             model_error: self.model_error.clone(),
         }
     }
-}
-
-/// The jumps a report judges: reached, or given at least one interval.
-fn judged(
-    jumps: &[(f64, Option<f64>, f64)],
-    now: f64,
-    interval: f64,
-) -> impl Iterator<Item = &(f64, Option<f64>, f64)> {
-    jumps
-        .iter()
-        .filter(move |(start, reached, _)| reached.is_some() || now - start >= interval - 1e-9)
 }
 
 /// The hand's bounding box over `samples` poses drawn from `ranges`, widened by 5 cm where it
