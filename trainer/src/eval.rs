@@ -32,6 +32,19 @@ pub struct EvalReport {
     pub p99_task_error: f64,
     /// Trials that end more than 5 cm from the target.
     pub over_5cm: usize,
+    /// The five trials that end farthest from their targets, worst first: where to look.
+    pub worst_trials: Vec<TrialResult>,
+}
+
+/// One evaluation trial's outcome.
+#[derive(Debug, Clone, Serialize)]
+pub struct TrialResult {
+    /// Index among the trials drawn with the evaluation seed.
+    pub index: usize,
+    pub cost: f64,
+    /// Final distance (m).
+    pub distance: f64,
+    pub trial: Trial,
 }
 
 /// Total cost and final distance of one rollout under the (clamped) policy.
@@ -106,6 +119,18 @@ pub fn evaluate(
         .map(|t| rollout_cost(task, policy, t))
         .collect::<anyhow::Result<_>>()?;
     let k = results.len() as f64;
+    let mut order: Vec<usize> = (0..results.len()).collect();
+    order.sort_by(|&a, &b| results[b].1.total_cmp(&results[a].1));
+    let worst_trials = order
+        .iter()
+        .take(5)
+        .map(|&i| TrialResult {
+            index: i,
+            cost: results[i].0,
+            distance: results[i].1,
+            trial: trials[i].clone(),
+        })
+        .collect();
     let mut dist: Vec<f64> = results.iter().map(|r| r.1).collect();
     dist.sort_by(f64::total_cmp);
     let quantile =
@@ -114,6 +139,7 @@ pub fn evaluate(
         median_task_error: quantile(0.5),
         p99_task_error: quantile(0.99),
         over_5cm: dist.iter().filter(|d| **d > 0.05).count(),
+        worst_trials,
         trials: count,
         expected_cost: results.iter().map(|r| r.0).sum::<f64>() / k,
         task_error: results.iter().map(|r| r.1).sum::<f64>() / k,

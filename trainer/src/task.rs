@@ -3,17 +3,23 @@
 //! A task is a robot model, a cost, and the distributions its trials are drawn from.
 //!
 //! **Cost** (per trajectory, with h = 0.02 s and T = 100 steps):
-//! `L = Σ_{t=1..T} h·(w_task·‖p(q_t) − target‖² + w_velocity·‖q̇_t‖²) + Σ_{t=0..T−1} h·w_effort·‖u_t‖²`
+//! `L = Σ_{t=1..T} h·(w_task·‖p(q_t) − target‖² + w_velocity·‖q̇_t‖²) + Σ_{t=0..T−1} h·w_effort·‖u_t − g(q_t)‖²
+//!  + w_terminal·‖p(q_T) − target‖² + w_terminal_velocity·‖q̇_T‖²`
 //! plus, only where a torque exceeds its URDF effort limit, `w_limit·(|u| − u_max)²`.
+//! `g(q) = ID(q, 0, 0)` is the holding torque (gravity, and any static load the model carries);
+//! with `effort_reference = zero` it is left out and the effort term is the paper's `‖u_t‖²`.
 //!
-//! | task | w_task | w_effort | w_velocity | w_limit |
-//! |---|---|---|---|---|
-//! | arm | 1 | 1e-4 | 3e-3 | 1 |
-//! | nlink | 1 | 1e-3 | 3e-3 | 0 |
+//! | task | w_task | w_effort | effort from | w_velocity | w_limit | w_terminal | w_terminal_velocity |
+//! |---|---|---|---|---|---|---|---|
+//! | arm | 1 | 1e-4 | g(q) | 3e-3 | 1 | 0 | 0 |
+//! | nlink | 1 | 1e-3 | g(q) (zero: the arms move in the horizontal plane) | 3e-3 | 0 | 0 | 0 |
 //!
-//! The effort weight is small so that the arm can hold itself against gravity and still reach
-//! (a larger one trades centimetres of reach for less gravity torque; a smaller one, 1e-5, gave
-//! first-step torque spikes of 160 N·m and policies that went unstable). The small
+//! The effort is measured around the holding torque so that holding the hand at the target
+//! costs nothing: with the plain `‖u‖²` the optimum trades centimetres of reach for less gravity
+//! torque (the arm's optimal trajectories ended 34.6 mm short on average, 3.9 mm around g(q):
+//! `trainer/tests/precise_cost.rs`; decision 014). The effort weight is small so that the
+//! arm's first-step torques stay moderate (1e-5 gave torque spikes of 160 N·m and policies that
+//! went unstable). The small
 //! joint-velocity weight is a regularizer: without it the redundant directions (the arm's elbow
 //! swivel, an N-link arm's self-motion) are nearly free, the optimum is a long flat curved valley,
 //! and Gauss–Newton needs hundreds of iterations instead of about ten (see

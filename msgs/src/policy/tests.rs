@@ -42,7 +42,7 @@ pub(crate) fn sample_policy() -> Policy {
         ],
         offset: [0.1, 0.0, -0.05],
     };
-    let n_in = 3 + 3 + 3 + 3;
+    let n_in = 3 + 3 + 3 + 3 + 3;
     let sizes = [n_in, 5, 4, 3];
     let mut seed = 1u64;
     let mut rnd = move || {
@@ -78,6 +78,7 @@ pub(crate) fn sample_policy() -> Policy {
             Feature::JointVelocities,
             Feature::TaskPoint,
             Feature::Target,
+            Feature::TaskError,
         ],
         activation: Activation::Softplus,
         control_limits: vec![5.0, 6.0, 7.0],
@@ -323,6 +324,35 @@ fn evaluator_jacobian_matches_finite_differences() {
             );
         }
     }
+}
+
+/// `task_error` is the task point minus the target, with the task point's Jacobian.
+#[test]
+fn task_error_feature_is_the_task_point_minus_the_target() {
+    let p = sample_policy();
+    let chain = p.meta().chain.clone().unwrap();
+    let fmap = FeatureMap::new(
+        3,
+        vec![Feature::TaskPoint, Feature::Target, Feature::TaskError],
+        Some(chain),
+        vec![0, 1, 2],
+    );
+    let mut s = fmap.scratch();
+    let (q, v, target) = ([0.3, -0.2, 0.7], [0.5, 1.1, -0.4], [0.2, 0.4, -0.1]);
+    let mut z = [0.0; 9];
+    let mut dz = [0.0; 9 * 6];
+    fmap.eval(&q, &v, &target, &mut z, Some(&mut dz), &mut s);
+    for c in 0..3 {
+        assert!((z[6 + c] - (z[c] - target[c])).abs() < 1e-15);
+        assert_eq!(z[3 + c], target[c]);
+        for k in 0..6 {
+            assert_eq!(dz[(6 + c) * 6 + k], dz[c * 6 + k]);
+        }
+    }
+    assert!(
+        dz[..18].iter().any(|x| x.abs() > 0.1),
+        "the Jacobian is not trivial"
+    );
 }
 
 #[test]
