@@ -17,13 +17,16 @@
 //!   the same [`Scalar`], their derivatives come for free.
 
 mod chain;
+pub mod drag;
 mod linear;
 pub mod scalar;
+pub mod swimmer;
 pub mod urdf;
 
 pub use chain::{Body, Chain, JointKind, TaskPoint};
 pub use linear::LinearModel;
 pub use scalar::Scalar;
+pub use swimmer::{Swimmer, SwimmerParams};
 pub use urdf::{load_urdf, load_urdf_str};
 
 use nalgebra::{DMatrix, DVector};
