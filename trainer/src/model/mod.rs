@@ -16,13 +16,16 @@
 //!   inverse dynamics as `τ = M q̈ + c + g + D q̇ − Jᵀ f_ext(q, q̇)`; since they are written over
 //!   the same [`Scalar`], their derivatives come for free.
 
+pub mod ball;
 mod chain;
+pub mod contact;
 pub mod drag;
 mod linear;
 pub mod scalar;
 pub mod swimmer;
 pub mod urdf;
 
+pub use ball::{Ball, BallParams};
 pub use chain::{Body, Chain, JointKind, TaskPoint};
 pub use linear::LinearModel;
 pub use scalar::Scalar;
