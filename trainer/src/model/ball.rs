@@ -41,6 +41,8 @@ pub struct BallParams {
     pub ground_point: [f64; 3],
     /// The contact law; its `inv_mass` is replaced by `1/mass`.
     pub contact: SoftContact,
+    /// Width `δ` of the contact's activation above the plane (m), see [`Ball::activation`].
+    pub activation_width: f64,
     /// Torque limit of the turn actuator (about the vertical, N·m).
     pub turn_effort: f64,
     /// Torque limit of the spin actuator (about the rolling axis, N·m).
@@ -63,6 +65,7 @@ impl Default for BallParams {
                 impratio: 10.0,
                 inv_mass: 1.0,
             },
+            activation_width: 0.005,
             turn_effort: 0.1,
             spin_effort: 0.5,
         }
@@ -100,8 +103,8 @@ impl Ball {
     pub fn new(params: BallParams) -> Result<Self, String> {
         let n = params.ground_normal;
         let norm = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
-        if !(params.radius > 0.0 && params.mass > 0.0) {
-            return Err("ball: radius and mass must be positive".into());
+        if !(params.radius > 0.0 && params.mass > 0.0 && params.activation_width > 0.0) {
+            return Err("ball: radius, mass and activation width must be positive".into());
         }
         if (norm - 1.0).abs() > 1e-9 {
             return Err(format!("ball: ground normal {n:?} is not a unit vector"));
@@ -170,10 +173,27 @@ impl Ball {
         }
     }
 
-    /// The contact force in the contact frame `(f_n, f_t₁, f_t₂)` and its zone.
+    /// The contact's activation `w(r)`: 1 in contact (`r ≤ 0`), `exp(−½ (r/δ)²)` above the
+    /// plane (`δ` = [`BallParams::activation_width`]). It scales the force and its potential,
+    /// which keeps the forward problem convex at every configuration; it bounds how far a
+    /// sliding ball can be pushed off the plane (the convex law's separation artifact,
+    /// docs/tasks.md) to a few `δ`. Continuously differentiable.
+    pub fn activation<S: Scalar>(&self, dist: S) -> S {
+        if dist.real() <= 0.0 {
+            S::one()
+        } else {
+            let x = dist * (1.0 / self.params.activation_width);
+            (x * x * -0.5).exp()
+        }
+    }
+
+    /// The contact force in the contact frame `(f_n, f_t₁, f_t₂)` and the zone of the cone
+    /// projection it came from.
     pub fn contact_force<S: Scalar>(&self, q: &[S], v: &[S], a: &[S]) -> ([S; 3], Zone) {
         let k = self.contact_kinematics(q, v, a);
-        self.contact.force_zone(k.dist, k.vel, k.acc)
+        let (f, zone) = self.contact.force_zone(k.dist, k.vel, k.acc);
+        let w = self.activation(k.dist);
+        ([f[0] * w, f[1] * w, f[2] * w], zone)
     }
 
     /// The contact force in world coordinates (N).
@@ -204,8 +224,9 @@ impl Ball {
         for i in 3..5 {
             phi += 0.5 * self.inertia * a[i] * a[i] - a[i] * tau[i];
         }
-        let (f, _) = self.contact_force(q, v, a);
-        phi + self.contact.potential(f)
+        let k = self.contact_kinematics(q, v, a);
+        let f = self.contact.force(k.dist, k.vel, k.acc);
+        phi + self.activation(k.dist) * self.contact.potential(f)
     }
 
     /// `∂ID/∂q̈` (symmetric positive definite: `M + Jᵀ ∂(−F)/∂a_c J`) by dual numbers.
@@ -253,6 +274,8 @@ impl Model for Ball {
         let g = self.params.gravity;
         let k = self.contact_kinematics(q, v, a);
         let f = self.contact.force(k.dist, k.vel, k.acc);
+        let w = self.activation(k.dist);
+        let f = [f[0] * w, f[1] * w, f[2] * w];
         let [n, t1, t2] = self.frame;
         let fw = v_add(
             c_scale(n, f[0]),

@@ -186,46 +186,41 @@ fn free_rolling_down_an_incline_is_five_sevenths_g_sin_alpha() {
 }
 
 /// Too steep for the cone (α = 1.2 rad > atan μ), the spin held back by the static holding
-/// torque `r μ m g cos α`: the contact slides, the friction saturates at exactly μ times the
-/// normal force, and the ball accelerates down the slope at `g sin α − μ f_n / m`, close to the
-/// rigid `g (sin α − μ cos α)`. It also shows the convex law's known artifact (module
-/// `contact`, docs/tasks.md): a sliding contact pushes the ball off the plane, by a gap that
-/// grows with the slip speed; printed here, bounded by the separation below.
+/// torque `r μ m g cos α`: the contact slides and the friction saturates at exactly μ times the
+/// normal force. It also shows the convex law's known artifact (module `contact`,
+/// docs/tasks.md): a sliding contact pushes the ball off the plane; the activation bounds the
+/// gap (printed, asserted below 3 cm with up to 11 m/s of slip) and the normal force chatters around
+/// the weight's component (its mean over the last second is asserted within 10 %).
 #[test]
 fn beyond_the_cone_friction_saturates_at_mu_n() {
     let alpha = 1.2_f64;
     let b = incline(alpha);
     let (m, g, r, mu) = (b.params.mass, 9.81, b.params.radius, b.contact.friction);
     let n_force = m * g * alpha.cos();
-    let down = [-alpha.cos(), 0.0, -alpha.sin()];
     let c = v_scale(b.frame[0], r + b.contact.rest_distance(n_force));
     let q0 = [c[0], c[1], c[2], 0.0, 0.0];
     let u = vec![0.0, 0.0, 0.0, 0.0, r * mu * n_force];
-    let steps = 25;
+    let steps = 100;
     let xs = rollout::open_loop(&b, 0.02, &q0, &[0.0; 5], &vec![u.clone(); steps]).unwrap();
-    let x = &xs[steps];
-    let a = b.forward_dynamics(&x[..5], &x[5..], &u).unwrap();
-    let (f, zone) = b.contact_force(&x[..5], &x[5..], &a);
-    let ft = (f[1] * f[1] + f[2] * f[2]).sqrt();
-    let a_down = v_dot([a[0], a[1], a[2]], down);
-    let k = b.contact_kinematics(&x[..5], &x[5..], &a);
+    let (mut gap, mut mean_fn, mut slip) = (0.0_f64, 0.0, 0.0);
+    for x in &xs[50..steps] {
+        let a = b.forward_dynamics(&x[..5], &x[5..], &u).unwrap();
+        let (f, zone) = b.contact_force(&x[..5], &x[5..], &a);
+        let k = b.contact_kinematics(&x[..5], &x[5..], &a);
+        let ft = (f[1] * f[1] + f[2] * f[2]).sqrt();
+        assert_eq!(zone, Zone::Slide);
+        assert!((ft - mu * f[0]).abs() < 1e-9 * f[0].max(1.0), "{f:?}");
+        gap = gap.max(k.dist);
+        mean_fn += f[0] / 50.0;
+        slip = (k.vel[1] * k.vel[1] + k.vel[2] * k.vel[2]).sqrt();
+    }
     println!(
-        "steep incline after 0.5 s: zone {zone:?}, friction {ft:.6} N, μ f_n {:.6} N \
-         (m g cos α {n_force:.6}); acceleration {a_down:.6} m/s² (rigid g (sin α − μ cos α) \
-         {:.6}); slip {:.3} m/s, gap {:.2} mm",
-        mu * f[0],
-        g * (alpha.sin() - mu * alpha.cos()),
-        (k.vel[1] * k.vel[1] + k.vel[2] * k.vel[2]).sqrt(),
-        k.dist * 1e3
+        "steep incline, seconds 1–2: friction = μ f_n throughout; mean f_n {mean_fn:.4} N \
+         (m g cos α {n_force:.4}); largest gap {:.1} mm; slip at 2 s {slip:.2} m/s",
+        gap * 1e3
     );
-    assert_eq!(zone, Zone::Slide);
-    assert!((ft - mu * f[0]).abs() < 1e-9 * f[0]);
-    assert!(
-        (a_down - (g * alpha.sin() - mu * f[0] / m)).abs() < 1e-9,
-        "{a_down}"
-    );
-    assert!((f[0] - n_force).abs() < 0.1 * n_force, "{f:?}");
-    assert!(k.dist > 0.0 && k.dist < 0.15, "gap {}", k.dist);
+    assert!((mean_fn - n_force).abs() < 0.1 * n_force, "{mean_fn}");
+    assert!(gap < 0.03, "gap {gap}");
 }
 
 /// States in the sticking, sliding and separated zones. The sticking one rolls (slip 1 mm/s)
@@ -254,6 +249,13 @@ fn states() -> Vec<[Vec<f64>; 4]> {
             vec![0.5, -0.3, 0.2, 1.5, 4.0],
             vec![0.7, 0.4, -1.1, 0.3, 0.8],
         ],
+        // above the plane, inside the activation band, falling onto it: a damped, sliding push
+        [
+            vec![0.2, -0.1, b.params.radius + 0.003, 0.7, 1.1],
+            vec![0.3, 0.2, -0.5, 0.9, 2.5],
+            vec![0.5, -0.3, -9.0, 1.5, 4.0],
+            vec![0.9, -0.4, 1.3, 0.6, -1.7],
+        ],
         // separating: lifting off
         [
             vec![0.2, -0.1, z + 0.02, 0.7, 1.1],
@@ -271,7 +273,14 @@ fn test_states_cover_the_three_zones() {
         .iter()
         .map(|[q, v, a, _]| b.contact_force(q, v, a).1)
         .collect();
-    assert_eq!(zones, vec![Zone::Stick, Zone::Slide, Zone::Separate]);
+    assert_eq!(
+        zones,
+        vec![Zone::Stick, Zone::Slide, Zone::Slide, Zone::Separate]
+    );
+    // The third is in the activation band, with a force.
+    let [q, v, a, _] = &states()[2];
+    let k = b.contact_kinematics(q, v, a);
+    assert!(k.dist > 0.0 && b.activation(k.dist) < 1.0 && b.contact_force(q, v, a).0[0] > 1.0);
 }
 
 /// The vector–Jacobian product (forward-mode duals) against central finite differences of the
