@@ -110,9 +110,13 @@ impl Ball {
             return Err(format!("ball: ground normal {n:?} is not a unit vector"));
         }
         let c = &params.contact;
-        if !(c.impedance > 0.0 && c.impedance < 1.0)
-            || !(c.timeconst > 0.0 && c.dampratio > 0.0 && c.impratio > 0.0 && c.friction >= 0.0)
-        {
+        let valid = c.impedance > 0.0
+            && c.impedance < 1.0
+            && c.timeconst > 0.0
+            && c.dampratio > 0.0
+            && c.impratio > 0.0
+            && c.friction >= 0.0;
+        if !valid {
             return Err("ball: contact needs 0 < impedance < 1 and positive timeconst, dampratio, impratio, friction ≥ 0".into());
         }
         let contact = SoftContact {
