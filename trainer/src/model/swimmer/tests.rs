@@ -297,3 +297,22 @@ fn undulation_produces_net_forward_thrust() {
     assert!((loss - 0.1).abs() < 0.02, "{fwd:?} vs {in_current:?}");
     assert!(umax <= SwimmerParams::default().joint_effort, "{umax}");
 }
+
+/// The segment count resolves the drag of the turning links: the stroke's speed with the
+/// shipped 4 segments per link is within 5 % of 16 segments (printed: 1, 2, 4, 8, 16).
+#[test]
+fn drag_segments_resolve_the_stroke() {
+    let lag = std::f64::consts::FRAC_PI_2;
+    let speed = |k: usize| {
+        let mut s = Swimmer::new(SwimmerParams {
+            current: [0.0, 0.0],
+            ..SwimmerParams::default()
+        });
+        s.drag.segments = k;
+        stroke_speed(&s, 0.6, lag).0[0]
+    };
+    let speeds: Vec<(usize, f64)> = [1, 2, 4, 8, 16].iter().map(|&k| (k, speed(k))).collect();
+    println!("stroke speed by segments per link: {speeds:?}");
+    let fine = speeds[4].1;
+    assert!((speeds[2].1 - fine).abs() < 0.05 * fine, "{speeds:?}");
+}
