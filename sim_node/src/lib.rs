@@ -8,13 +8,18 @@
 //! - [`clock`]: the lockstep and real-time clocks, over any front end;
 //! - [`zenoh_front`], [`ros2_front`]: the zenoh and ROS 2 front ends;
 //! - [`web`]: the browser view (`--web`), added to either front end;
-//! - [`rviz`]: `/tf`, `robot_description` and the target marker the ROS 2 front end publishes.
+//! - [`rviz`]: `/tf`, `robot_description` and the target marker the ROS 2 front end publishes;
+//! - [`ball`], [`swimmer`] (on [`serial`]): the paper's rolling ball and swimmer in rapier, with
+//!   the trainer's coordinates (not yet wired to the nodes).
 
+pub mod ball;
 pub mod clock;
 pub mod robot;
 pub mod ros2_front;
 pub mod rviz;
+pub mod serial;
 pub mod sim;
+pub mod swimmer;
 pub mod targets;
 pub mod web;
 pub mod zenoh_front;
