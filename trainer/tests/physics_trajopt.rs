@@ -1,0 +1,96 @@
+//! The ball through today's optimizer (its physics residuals on the unactuated coordinates,
+//! today's reaching cost with the goal as target): the model plugs into `trajopt` unchanged.
+//!
+//! From a guess without slip (turn in place, then roll) the optimizer finds a physical motion:
+//! the unactuated forces vanish and the actuated controls alone, rolled forward through the soft
+//! contact's forward dynamics, reproduce the optimized states. From the default cold start
+//! (`trajopt::init`: the centre slides to the goal without spinning) it stops at an unphysical
+//! point (about 10 N of unexplained force, printed): the ball task needs its own initial guess.
+
+use trainer::model::{Ball, BallParams, Model};
+use trainer::rollout;
+use trainer::task::CostWeights;
+use trainer::trajopt::{solve, Problem, SolverOptions};
+
+#[test]
+fn ball_rolls_to_a_goal_through_the_optimizer() {
+    let b = Ball::new(BallParams::default()).unwrap();
+    let z = b.rest_height();
+    let weights = CostWeights {
+        task: 1.0,
+        effort: 0.01,
+        velocity: 1e-3,
+        limit: 1.0,
+    };
+    let problem = Problem {
+        model: &b,
+        h: 0.02,
+        horizon: 100,
+        q0: vec![0.5, -0.3, z, 0.3, 0.0],
+        v0: vec![0.0; 5],
+        target: [0.0, 0.0, z],
+        weights,
+        admm: None,
+    };
+    // A guess without slip: turn in place towards the goal (first quarter), then a
+    // minimum-jerk roll there (second and third quarter) with the spin matching the distance.
+    let (dx, dy) = (0.0 - 0.5, 0.0 - (-0.3_f64));
+    let dist = (dx * dx + dy * dy).sqrt();
+    let psi = dy.atan2(dx);
+    let psi0 = problem.q0[3];
+    let mj = |s: f64| {
+        let s = s.clamp(0.0, 1.0);
+        10.0 * s.powi(3) - 15.0 * s.powi(4) + 6.0 * s.powi(5)
+    };
+    let guess: Vec<Vec<f64>> = (1..=100)
+        .map(|t| {
+            let turn = mj(t as f64 / 25.0);
+            let m = mj((t as f64 - 25.0) / 50.0);
+            let heading = psi0 + (psi - psi0) * turn;
+            vec![
+                0.5 + dx * m,
+                -0.3 + dy * m,
+                z,
+                heading,
+                dist * m / b.params.radius,
+            ]
+        })
+        .collect();
+    let cold = solve(&problem, None, &SolverOptions::default()).expect("solves");
+    let unexplained = |sol: &trainer::trajopt::Solution| {
+        sol.controls
+            .iter()
+            .flat_map(|u| u[..3].iter().copied())
+            .fold(0.0_f64, |m, x| m.max(x.abs()))
+    };
+    println!(
+        "ball trajopt from the default cold start: cost {:.3e}, largest unactuated force {:.2e} N",
+        cold.cost,
+        unexplained(&cold)
+    );
+    let sol = solve(&problem, Some(&guess[..]), &SolverOptions::default()).expect("solves");
+    let unact = unexplained(&sol);
+    println!(
+        "ball trajopt: cost {:.4e}, task error {:.4} m, {} iterations, converged {}, largest \
+         unactuated force {unact:.2e} N",
+        sol.cost, sol.task_error, sol.iterations, sol.converged,
+    );
+    // Roll the actuated controls forward with zero force on the unactuated coordinates.
+    let controls: Vec<Vec<f64>> = sol
+        .controls
+        .iter()
+        .map(|u| vec![0.0, 0.0, 0.0, u[3], u[4]])
+        .collect();
+    let xs = rollout::open_loop(&b, 0.02, &problem.q0, &problem.v0, &controls).unwrap();
+    let end = &xs[100];
+    let gap: f64 = (0..5)
+        .map(|i| (end[i] - sol.states[100][i]).abs())
+        .fold(0.0, f64::max);
+    println!(
+        "rollout of the actuated controls ends {gap:.2e} m from the optimized state, at {:?}",
+        &end[..5]
+    );
+    assert!(sol.task_error < 0.01, "{}", sol.task_error);
+    assert!(unact < 1e-3, "unexplained force {unact} N");
+    assert!(gap < 1e-3, "{gap}");
+}
