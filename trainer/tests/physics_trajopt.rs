@@ -7,7 +7,7 @@
 //! (`trajopt::init`: the centre slides to the goal without spinning) it stops at an unphysical
 //! point (about 10 N of unexplained force, printed): the ball task needs its own initial guess.
 
-use trainer::model::{Ball, BallParams, Model};
+use trainer::model::{Ball, BallParams};
 use trainer::rollout;
 use trainer::task::CostWeights;
 use trainer::trajopt::{solve, Problem, SolverOptions};
