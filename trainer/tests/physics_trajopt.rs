@@ -1,7 +1,7 @@
 //! The ball through today's optimizer (its physics residuals on the unactuated coordinates,
 //! today's reaching cost with the goal as target): the model plugs into `trajopt` unchanged.
 //!
-//! From a guess without slip (turn in place, then roll) the optimizer finds a physical motion:
+//! From a guess without slip (`Ball::no_slip_guess`: turn in place, then roll) the optimizer finds a physical motion:
 //! the unactuated forces vanish and the actuated controls alone, rolled forward through the soft
 //! contact's forward dynamics, reproduce the optimized states. From the default cold start
 //! (`trajopt::init`: the centre slides to the goal without spinning) it stops at an unphysical
@@ -32,30 +32,7 @@ fn ball_rolls_to_a_goal_through_the_optimizer() {
         weights,
         admm: None,
     };
-    // A guess without slip: turn in place towards the goal (first quarter), then a
-    // minimum-jerk roll there (second and third quarter) with the spin matching the distance.
-    let (dx, dy) = (0.0 - 0.5, 0.0 - (-0.3_f64));
-    let dist = (dx * dx + dy * dy).sqrt();
-    let psi = dy.atan2(dx);
-    let psi0 = problem.q0[3];
-    let mj = |s: f64| {
-        let s = s.clamp(0.0, 1.0);
-        10.0 * s.powi(3) - 15.0 * s.powi(4) + 6.0 * s.powi(5)
-    };
-    let guess: Vec<Vec<f64>> = (1..=100)
-        .map(|t| {
-            let turn = mj(t as f64 / 25.0);
-            let m = mj((t as f64 - 25.0) / 50.0);
-            let heading = psi0 + (psi - psi0) * turn;
-            vec![
-                0.5 + dx * m,
-                -0.3 + dy * m,
-                z,
-                heading,
-                dist * m / b.params.radius,
-            ]
-        })
-        .collect();
+    let guess = b.no_slip_guess(&problem.q0, [0.0, 0.0], 100);
     let cold = solve(&problem, None, &SolverOptions::default()).expect("solves");
     let unexplained = |sol: &trainer::trajopt::Solution| {
         sol.controls

@@ -216,6 +216,46 @@ impl Ball {
         self.params.radius + self.contact.rest_distance(self.params.mass * g)
     }
 
+    /// A trajectory guess without slip for reaching `goal` (x, y) from `q0` at rest in `horizon`
+    /// steps: turn in place (first quarter, minimum jerk) to face the goal, or face away from it
+    /// and roll backwards when that turn is shorter, then roll there (minimum jerk, second and
+    /// third quarter) with the spin matching the distance, then rest. Rows are `q_1 … q_T`.
+    /// The optimizer needs it: from a guess that slides the ball, it stops at an unphysical
+    /// point (`trainer/tests/physics_trajopt.rs`).
+    pub fn no_slip_guess(&self, q0: &[f64], goal: [f64; 2], horizon: usize) -> Vec<Vec<f64>> {
+        use std::f64::consts::PI;
+        let (dx, dy) = (goal[0] - q0[0], goal[1] - q0[1]);
+        let dist = (dx * dx + dy * dy).sqrt();
+        let wrap = |a: f64| (a + PI).rem_euclid(2.0 * PI) - PI;
+        let forward = wrap(dy.atan2(dx) - q0[3]);
+        let backward = wrap(forward + PI);
+        let (turn, sign) = if dist < 1e-9 {
+            (0.0, 1.0)
+        } else if forward.abs() <= backward.abs() {
+            (forward, 1.0)
+        } else {
+            (backward, -1.0)
+        };
+        let mj = |s: f64| {
+            let s = s.clamp(0.0, 1.0);
+            s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
+        };
+        let quarter = horizon as f64 / 4.0;
+        (1..=horizon)
+            .map(|t| {
+                let t = t as f64;
+                let m = mj((t - quarter) / (2.0 * quarter));
+                vec![
+                    q0[0] + dx * m,
+                    q0[1] + dy * m,
+                    q0[2],
+                    q0[3] + turn * mj(t / quarter),
+                    q0[4] + sign * dist * m / self.params.radius,
+                ]
+            })
+            .collect()
+    }
+
     /// The forward problem's objective `½ aᵀ M a − aᵀ (τ + m g_gen) + s(a)` (its gradient is
     /// `ID(q, v, a) − τ`).
     fn forward_objective(&self, q: &[f64], v: &[f64], a: &[f64], tau: &[f64]) -> f64 {

@@ -498,3 +498,41 @@ fn turning_redirects_the_rolling_ball() {
     assert!(along > 0.9999, "velocity not along the heading: {along}");
     assert!(v[1] > 0.1, "moving left: {v:?}");
 }
+
+/// The no-slip guess starts at `q0`, ends at the goal at rest, and never slips: along it the
+/// contact point's velocity (finite differences of the guess) stays at zero.
+#[test]
+fn no_slip_guess_rolls_without_slipping() {
+    let b = ball();
+    let r = b.params.radius;
+    let z = b.rest_height();
+    for (q0, goal) in [
+        ([0.5, -0.3, z, 0.3, 0.0], [0.0, 0.0]),
+        ([-0.4, 0.2, z, 0.2, 1.0], [0.3, 0.1]), // behind: rolls backwards
+        ([0.1, 0.1, z, -2.0, 0.0], [0.1, 0.1]), // already there
+    ] {
+        let g = b.no_slip_guess(&q0, goal, 100);
+        assert_eq!(g.len(), 100);
+        let last = &g[99];
+        assert!((last[0] - goal[0]).abs() < 1e-12 && (last[1] - goal[1]).abs() < 1e-12);
+        let mut prev = q0.to_vec();
+        let mut turned = 0.0_f64;
+        for q in &g {
+            let v: Vec<f64> = (0..5).map(|i| (q[i] - prev[i]) / 0.02).collect();
+            // Slip of the midpoint configuration: ẋ − r φ̇ e(ψ).
+            let psi = 0.5 * (q[3] + prev[3]);
+            let slip = [v[0] - r * v[4] * psi.cos(), v[1] - r * v[4] * psi.sin()];
+            // The turn and the roll never overlap, so the heading is constant while rolling.
+            assert!(
+                slip[0].abs() < 1e-9 && slip[1].abs() < 1e-9,
+                "{q:?}: slip {slip:?}"
+            );
+            turned = turned.max((q[3] - q0[3]).abs());
+            prev = q.clone();
+        }
+        assert!(
+            turned <= std::f64::consts::FRAC_PI_2 + 1e-12,
+            "turned {turned}"
+        );
+    }
+}
