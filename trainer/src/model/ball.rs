@@ -72,6 +72,19 @@ impl Default for BallParams {
     }
 }
 
+/// Why a ball could not be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum BallError {
+    #[error("ball: radius, mass and activation width must be positive")]
+    NotPositive,
+    #[error("ball: gravity, ground point and effort limits must be finite")]
+    NotFinite,
+    #[error("ball: ground normal {0:?} is not a unit vector")]
+    GroundNormal([f64; 3]),
+    #[error("ball: contact needs 0 < impedance < 1, positive timeconst, dampratio and impratio, and friction ≥ 0")]
+    Contact,
+}
+
 /// The rolling ball.
 #[derive(Debug, Clone)]
 pub struct Ball {
@@ -100,14 +113,23 @@ pub struct ContactKinematics<S> {
 }
 
 impl Ball {
-    pub fn new(params: BallParams) -> Result<Self, String> {
+    pub fn new(params: BallParams) -> Result<Self, BallError> {
         let n = params.ground_normal;
         let norm = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
         if !(params.radius > 0.0 && params.mass > 0.0 && params.activation_width > 0.0) {
-            return Err("ball: radius, mass and activation width must be positive".into());
+            return Err(BallError::NotPositive);
         }
-        if (norm - 1.0).abs() > 1e-9 {
-            return Err(format!("ball: ground normal {n:?} is not a unit vector"));
+        let finite = params
+            .gravity
+            .iter()
+            .chain(&params.ground_point)
+            .chain([&params.turn_effort, &params.spin_effort])
+            .all(|x| x.is_finite());
+        if !finite {
+            return Err(BallError::NotFinite);
+        }
+        if !norm.is_finite() || (norm - 1.0).abs() > 1e-9 {
+            return Err(BallError::GroundNormal(n));
         }
         let c = &params.contact;
         let valid = c.impedance > 0.0
@@ -117,7 +139,7 @@ impl Ball {
             && c.impratio > 0.0
             && c.friction >= 0.0;
         if !valid {
-            return Err("ball: contact needs 0 < impedance < 1 and positive timeconst, dampratio, impratio, friction ≥ 0".into());
+            return Err(BallError::Contact);
         }
         let contact = SoftContact {
             inv_mass: 1.0 / params.mass,

@@ -25,7 +25,7 @@ pub mod scalar;
 pub mod swimmer;
 pub mod urdf;
 
-pub use ball::{Ball, BallParams};
+pub use ball::{Ball, BallError, BallParams};
 pub use chain::{Body, Chain, JointKind, TaskPoint};
 pub use linear::LinearModel;
 pub use scalar::Scalar;

@@ -536,3 +536,52 @@ fn no_slip_guess_rolls_without_slipping() {
         );
     }
 }
+
+#[test]
+fn bad_parameters_are_refused() {
+    let bad = |p: BallParams| Ball::new(p).unwrap_err();
+    assert_eq!(
+        bad(BallParams {
+            radius: 0.0,
+            ..BallParams::default()
+        }),
+        BallError::NotPositive
+    );
+    assert_eq!(
+        bad(BallParams {
+            mass: f64::NAN,
+            ..BallParams::default()
+        }),
+        BallError::NotPositive
+    );
+    assert!(matches!(
+        bad(BallParams {
+            ground_normal: [0.0, 0.0, 2.0],
+            ..BallParams::default()
+        }),
+        BallError::GroundNormal(_)
+    ));
+    assert!(matches!(
+        bad(BallParams {
+            ground_normal: [f64::NAN, 0.0, 1.0],
+            ..BallParams::default()
+        }),
+        BallError::GroundNormal(_)
+    ));
+    assert_eq!(
+        bad(BallParams {
+            gravity: [0.0, 0.0, f64::INFINITY],
+            ..BallParams::default()
+        }),
+        BallError::NotFinite
+    );
+    let mut c = BallParams::default().contact;
+    c.impedance = 1.0;
+    assert_eq!(
+        bad(BallParams {
+            contact: c,
+            ..BallParams::default()
+        }),
+        BallError::Contact
+    );
+}
