@@ -56,7 +56,7 @@ fn swimmer_torque(k: usize) -> [f64; 2] {
 /// Max coordinate difference (m or rad) over 2 s between rapier at `dt` and the trainer at
 /// `dt` (first) and at 20 ms (second).
 fn swimmer_divergence(dt: f64, rapier_drag: bool) -> (f64, f64) {
-    let s = Swimmer::new(SwimmerParams::default());
+    let s = Swimmer::new(SwimmerParams::default()).unwrap();
     let mut r = rapier_swimmer(&s, dt, rapier_drag);
     let q0 = vec![0.1, -0.05, 0.3, 0.4, -0.3];
     let v0 = vec![0.0; 5];

@@ -78,7 +78,7 @@ fn ball_rolls_to_a_goal_through_the_optimizer() {
 #[test]
 fn swimmer_reaches_ahead_through_the_optimizer() {
     use trainer::model::{Swimmer, SwimmerParams};
-    let s = Swimmer::new(SwimmerParams::default());
+    let s = Swimmer::new(SwimmerParams::default()).unwrap();
     let weights = CostWeights {
         task: 1.0,
         effort: 0.01,

@@ -29,7 +29,7 @@ pub use ball::{Ball, BallError, BallParams};
 pub use chain::{Body, Chain, JointKind, TaskPoint};
 pub use linear::LinearModel;
 pub use scalar::Scalar;
-pub use swimmer::{Swimmer, SwimmerParams};
+pub use swimmer::{Swimmer, SwimmerError, SwimmerParams};
 pub use urdf::{load_urdf, load_urdf_str};
 
 use nalgebra::{DMatrix, DVector};

@@ -57,9 +57,22 @@ pub struct Swimmer {
     limits: Vec<(f64, f64)>,
 }
 
+/// Why a swimmer could not be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SwimmerError {
+    #[error("swimmer: link length, diameter, joint effort and joint range must be positive and finite, the current finite")]
+    Invalid,
+}
+
 impl Swimmer {
-    pub fn new(params: SwimmerParams) -> Self {
+    pub fn new(params: SwimmerParams) -> Result<Self, SwimmerError> {
         let (l, d) = (params.link_length, params.link_diameter);
+        let positive = [l, d, params.joint_effort, params.joint_range]
+            .iter()
+            .all(|x| x.is_finite() && *x > 0.0);
+        if !positive || !params.current.iter().all(|x| x.is_finite()) {
+            return Err(SwimmerError::Invalid);
+        }
         let drag = SlenderDrag::water(l, d);
         let m = WATER_DENSITY * std::f64::consts::PI * d * d / 4.0 * l;
         // Solid cylinder about its centre: axial m d²/8, transverse m (L²/12 + d²/16).
@@ -161,14 +174,14 @@ impl Swimmer {
         );
         let efforts = chain.effort_limits().to_vec();
         let limits = chain.position_limits().to_vec();
-        Swimmer {
+        Ok(Swimmer {
             params,
             drag,
             link_mass: m,
             chain,
             efforts,
             limits,
-        }
+        })
     }
 
     /// The rigid-body part (no drag): a fixed-base chain with the floating base as joints.

@@ -3,7 +3,7 @@ use crate::model::forward_mode_vjp;
 use crate::rollout;
 
 fn swimmer() -> Swimmer {
-    Swimmer::new(SwimmerParams::default())
+    Swimmer::new(SwimmerParams::default()).unwrap()
 }
 
 /// A generic state: bent joints, moving in every coordinate.
@@ -64,7 +64,8 @@ fn straight_swimmer_drag_matches_a_hand_calculation() {
     let still = Swimmer::new(SwimmerParams {
         current: [0.0, 0.0],
         ..SwimmerParams::default()
-    });
+    })
+    .unwrap();
     let d = still.generalized_drag(&q, &[0.0, 0.0, 1.0, 0.0, 0.0]);
     let torque: f64 = [
         -0.4125, -0.3375, -0.2625, -0.1875, -0.1125, -0.0375, 0.0375, 0.1125, 0.1875, 0.2625,
@@ -272,7 +273,8 @@ fn undulation_produces_net_forward_thrust() {
     let still = Swimmer::new(SwimmerParams {
         current: [0.0, 0.0],
         ..SwimmerParams::default()
-    });
+    })
+    .unwrap();
     let lag = std::f64::consts::FRAC_PI_2;
     let (fwd, umax) = stroke_speed(&still, 0.6, lag);
     let (back, _) = stroke_speed(&still, 0.6, -lag);
@@ -307,7 +309,8 @@ fn drag_segments_resolve_the_stroke() {
         let mut s = Swimmer::new(SwimmerParams {
             current: [0.0, 0.0],
             ..SwimmerParams::default()
-        });
+        })
+        .unwrap();
         s.drag.segments = k;
         stroke_speed(&s, 0.6, lag).0[0]
     };
@@ -315,4 +318,28 @@ fn drag_segments_resolve_the_stroke() {
     println!("stroke speed by segments per link: {speeds:?}");
     let fine = speeds[4].1;
     assert!((speeds[2].1 - fine).abs() < 0.05 * fine, "{speeds:?}");
+}
+
+#[test]
+fn bad_parameters_are_refused() {
+    for p in [
+        SwimmerParams {
+            link_length: 0.0,
+            ..SwimmerParams::default()
+        },
+        SwimmerParams {
+            link_diameter: f64::NAN,
+            ..SwimmerParams::default()
+        },
+        SwimmerParams {
+            joint_effort: -1.0,
+            ..SwimmerParams::default()
+        },
+        SwimmerParams {
+            current: [f64::INFINITY, 0.0],
+            ..SwimmerParams::default()
+        },
+    ] {
+        assert_eq!(Swimmer::new(p).unwrap_err(), SwimmerError::Invalid);
+    }
 }
