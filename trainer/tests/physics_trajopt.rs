@@ -9,7 +9,7 @@
 
 use trainer::model::{Ball, BallParams};
 use trainer::rollout;
-use trainer::task::CostWeights;
+use trainer::task::{CostWeights, EffortReference};
 use trainer::trajopt::{solve, Problem, SolverOptions};
 
 #[test]
@@ -21,6 +21,10 @@ fn ball_rolls_to_a_goal_through_the_optimizer() {
         effort: 0.01,
         velocity: 1e-3,
         limit: 1.0,
+        // The paper's plain effort ‖u‖² for the ball and the swimmer.
+        effort_reference: EffortReference::Zero,
+        terminal: 0.0,
+        terminal_velocity: 0.0,
     };
     let problem = Problem {
         model: &b,
@@ -84,6 +88,10 @@ fn swimmer_reaches_ahead_through_the_optimizer() {
         effort: 0.01,
         velocity: 1e-3,
         limit: 1.0,
+        // The paper's plain effort ‖u‖² for the ball and the swimmer.
+        effort_reference: EffortReference::Zero,
+        terminal: 0.0,
+        terminal_velocity: 0.0,
     };
     let problem = Problem {
         model: &s,
