@@ -81,10 +81,12 @@ fn gains_predict_the_reoptimized_control() {
         let s = solve(&p, None, &tight()).unwrap();
         assert!(s.converged, "{name}");
         let gains = feedback_gains(&p, &s).unwrap();
-        let worst = common::worst_gain_error(&p, &s, &gains, &[0, 50, 95]);
-        println!("{name} gains vs re-optimized controls: worst relative error {worst:e}");
-        // Measured: panda 4.8e-3 (the arm gives under 1e-3 in trajopt.rs; the Panda's light
-        // wrist makes the central differences of the re-optimized controls less accurate).
-        assert!(worst < 1e-2, "{name}: worst relative gain error {worst:e}");
+        // Steps 4δ (4e-4 rad, 4e-3 rad/s): on these arms the re-optimized controls carry
+        // rounding noise that dominates the central differences at δ (measured: δ/4 gives
+        // 1.5e-2 and 1.7e-2, δ 3.7e-3 and 1.3e-2, 4δ 1.8e-4 and 3.5e-4 for panda and ur5), so the
+        // larger step is the sharper check.
+        let worst = common::worst_gain_error_at(&p, &s, &gains, &[0, 50, 95], 4.0);
+        println!("{name} gains vs re-optimized controls (steps 4δ): worst relative error {worst:e}");
+        assert!(worst < 1e-3, "{name}: worst relative gain error {worst:e}");
     }
 }

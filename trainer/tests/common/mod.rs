@@ -50,6 +50,18 @@ pub fn worst_gain_error(
     gains: &[Vec<Vec<f64>>],
     times: &[usize],
 ) -> f64 {
+    worst_gain_error_at(p, s, gains, times, 1.0)
+}
+
+/// [`worst_gain_error`] with both steps δ multiplied by `scale`: the central differences'
+/// truncation error falls as `scale²`, an error in the gains does not.
+pub fn worst_gain_error_at(
+    p: &trainer::trajopt::Problem<'_, trainer::model::Chain>,
+    s: &trainer::trajopt::Solution,
+    gains: &[Vec<Vec<f64>>],
+    times: &[usize],
+    scale: f64,
+) -> f64 {
     use trainer::model::Model;
     let n = p.model.dof();
     let horizon = p.horizon;
@@ -70,7 +82,7 @@ pub fn worst_gain_error(
             r.controls[0].clone()
         };
         for j in 0..2 * n {
-            let delta = if j < n { 1e-4 } else { 1e-3 };
+            let delta = scale * if j < n { 1e-4 } else { 1e-3 };
             let mut dp = vec![0.0; 2 * n];
             dp[j] = delta;
             let mut dm = vec![0.0; 2 * n];
