@@ -253,7 +253,9 @@ pub fn solve<M: Model>(
         for (i, s) in step.iter().enumerate() {
             qn[off + i] = qe[off + i] + s;
         }
-        linearize(&qn, &mut trial, exact);
+        // The residuals alone decide the step; the derivatives (most of an iteration's cost)
+        // are computed only at an accepted point that is not the last.
+        problem.linearize(&qn, false, &mut trial);
         let fnew = trial.objective();
         if fnew.is_finite() && fnew < f {
             let gain = (f - fnew) / predicted.max(f64::MIN_POSITIVE);
@@ -268,7 +270,6 @@ pub fn solve<M: Model>(
                 && mu <= NEWTON_SWITCH_DAMPING
             {
                 exact = true;
-                problem.add_effort_newton_terms(&qe, &mut lin);
             }
             if gain > 0.75 {
                 mu /= 10.0;
@@ -280,6 +281,7 @@ pub fn solve<M: Model>(
                 converged = true;
                 break;
             }
+            linearize(&qe, &mut lin, exact);
         } else {
             mu = (mu * nu).max(1e-12);
             nu *= 2.0;
