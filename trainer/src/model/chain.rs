@@ -233,13 +233,14 @@ impl Model for Chain {
             (0..n).map(|i| self.joint_transform(i, q[i])).collect();
         // The forward sweep (velocities, accelerations, forces) once too: only λ depends on w.
         let fwd = self.adjoint_forward(&poses, v, a);
-        let mut st = Vec::with_capacity(n);
-        let mut w = vec![0.0; n];
+        let mut st = fwd.clone();
         for i in 0..n {
-            w[i] = 1.0;
+            st.copy_from_slice(&fwd);
+            for k in 0..n {
+                self.adjoint_lambda(&mut st, k, if k == i { 1.0 } else { 0.0 });
+            }
             let row = &mut jac[i * 3 * n..(i + 1) * 3 * n];
-            self.adjoint_reverse(&fwd, &mut st, v, &w, tau, row);
-            w[i] = 0.0;
+            self.adjoint_backward(&mut st, v, tau, row);
         }
     }
 
@@ -256,23 +257,43 @@ impl Model for Chain {
         let lift = |x: &[f64]| -> Vec<Dual64> { x.iter().map(|&x| Dual64::from_re(x)).collect() };
         let (qd, mut vd, ad, wd) = (lift(q), lift(v), lift(a), lift(w));
         // The transforms at q once; a position direction changes only its own joint's.
-        let mut poses: Vec<(M3<Dual64>, V3<Dual64>)> =
+        let poses: Vec<(M3<Dual64>, V3<Dual64>)> =
             (0..n).map(|i| self.joint_transform(i, qd[i])).collect();
+        // The forward and λ passes without a direction, once: along the direction of q_j or
+        // q̇_j only the bodies at and after j (its subtree) change, so each direction redoes
+        // those, from this state, and then the whole sweep back.
+        let mut base = self.adjoint_forward(&poses, &vd, &ad);
+        for i in 0..n {
+            self.adjoint_lambda(&mut base, i, wd[i]);
+        }
+        let mut st = base.clone();
+        let mut subtree = vec![false; n];
         let mut td = vec![Dual64::from_re(0.0); n];
         let mut gd = vec![Dual64::from_re(0.0); 3 * n];
         hess.iter_mut().for_each(|x| *x = 0.0);
-        for d in 0..n {
-            let keep = poses[d];
-            poses[d] = self.joint_transform(d, Dual64::new(q[d], 1.0));
-            self.adjoint_sweep(&poses, &vd, &ad, &wd, &mut td, &mut gd);
-            poses[d] = keep;
+        for d in 0..2 * n {
+            let j = d % n;
+            let pose_j = if d < n {
+                self.joint_transform(j, Dual64::new(q[j], 1.0))
+            } else {
+                vd[j].eps = 1.0;
+                poses[j]
+            };
+            st.copy_from_slice(&base);
+            for i in j..n {
+                subtree[i] = i == j
+                    || self.bodies[i]
+                        .parent
+                        .is_some_and(|pi| pi >= j && subtree[pi]);
+                if subtree[i] {
+                    let pose = if i == j { pose_j } else { poses[i] };
+                    st[i] = self.adjoint_forward_body(&st, i, pose, vd[i], ad[i]);
+                    self.adjoint_lambda(&mut st, i, wd[i]);
+                }
+            }
+            self.adjoint_backward(&mut st, &vd, &mut td, &mut gd);
+            vd[j].eps = 0.0;
             super::hessian_column(n, d, &gd, hess);
-        }
-        for d in 0..n {
-            vd[d].eps = 1.0;
-            self.adjoint_sweep(&poses, &vd, &ad, &wd, &mut td, &mut gd);
-            vd[d].eps = 0.0;
-            super::hessian_column(n, n + d, &gd, hess);
         }
     }
 
@@ -423,6 +444,8 @@ struct AdjBody<S> {
     xl: [V3<S>; 2],
     /// Spatial velocity and the virtual velocity `λ` (joint rates `w`) of the body.
     vel: [V3<S>; 2],
+    /// Spatial acceleration.
+    acc: [V3<S>; 2],
     /// `I v`.
     hv: [V3<S>; 2],
     lam: [V3<S>; 2],
@@ -537,9 +560,11 @@ impl Chain {
         tau: &mut [S],
         grad: &mut [S],
     ) {
-        let fwd = self.adjoint_forward(poses, v, a);
-        let mut st = Vec::with_capacity(fwd.len());
-        self.adjoint_reverse(&fwd, &mut st, v, w, tau, grad);
+        let mut st = self.adjoint_forward(poses, v, a);
+        for i in 0..st.len() {
+            self.adjoint_lambda(&mut st, i, w[i]);
+        }
+        self.adjoint_backward(&mut st, v, tau, grad);
     }
 
     /// The part of the sweep that does not depend on `w`: velocities, accelerations and body
@@ -551,84 +576,94 @@ impl Chain {
         a: &[S],
     ) -> Vec<AdjBody<S>> {
         let n = self.bodies.len();
-        let base_acc: V3<S> = v_c([-self.gravity[0], -self.gravity[1], -self.gravity[2]]);
-        let z6 = [v_zero::<S>(), v_zero()];
         let mut st: Vec<AdjBody<S>> = Vec::with_capacity(n);
         for i in 0..n {
-            let (r, p) = poses[i];
-            let (vp, ap) = match self.bodies[i].parent {
-                None => (z6, [v_zero(), base_acc]),
-                Some(pi) => {
-                    let s = &st[pi];
-                    // The parent's acceleration sits in its `ba` slot until the sweep back.
-                    (s.vel, s.ba)
-                }
-            };
-            let xv = Self::motion_in(&r, p, vp);
-            let xa = Self::motion_in(&r, p, ap);
-            let sv = self.joint_motion(i, v[i]);
-            let vel = add6(xv, sv);
-            let acc = add6(add6(xa, self.joint_motion(i, a[i])), cross_m(vel, sv));
-            // f = I a + v ×* (I v): the body's own force, the seed of λ̄.
-            let (ha, hl) = self.spatial_inertia_mul(i, vel[0], vel[1]);
-            let (ia, il) = self.spatial_inertia_mul(i, acc[0], acc[1]);
-            let f = add6([ia, il], cross_f(vel, [ha, hl]));
-            st.push(AdjBody {
-                r,
-                p,
-                xv,
-                xa,
-                xl: z6,
-                vel,
-                hv: [ha, hl],
-                lam: z6,
-                bl: f,
-                ba: acc,
-                bv: z6,
-            });
+            let body = self.adjoint_forward_body(&st, i, poses[i], v[i], a[i]);
+            st.push(body);
         }
         st
     }
 
-    /// The part that depends on `w`, from a copy of the forward state `fwd`: `λ` root to
-    /// leaves, then the adjoints leaves to root.
-    #[allow(clippy::too_many_arguments)]
-    fn adjoint_reverse<S: Scalar>(
+    /// Body `i` of [`Chain::adjoint_forward`], from its parent's entry in `st`.
+    #[inline(always)]
+    fn adjoint_forward_body<S: Scalar>(
         &self,
-        fwd: &[AdjBody<S>],
-        st: &mut Vec<AdjBody<S>>,
+        st: &[AdjBody<S>],
+        i: usize,
+        (r, p): (M3<S>, V3<S>),
+        vi: S,
+        ai: S,
+    ) -> AdjBody<S> {
+        let z6 = [v_zero::<S>(), v_zero()];
+        let (vp, ap) = match self.bodies[i].parent {
+            None => {
+                let g = self.gravity;
+                (z6, [v_zero(), v_c([-g[0], -g[1], -g[2]])])
+            }
+            Some(pi) => (st[pi].vel, st[pi].acc),
+        };
+        let xv = Self::motion_in(&r, p, vp);
+        let xa = Self::motion_in(&r, p, ap);
+        let sv = self.joint_motion(i, vi);
+        let vel = add6(xv, sv);
+        let acc = add6(add6(xa, self.joint_motion(i, ai)), cross_m(vel, sv));
+        // f = I a + v ×* (I v): the body's own force, the seed of λ̄.
+        let (ha, hl) = self.spatial_inertia_mul(i, vel[0], vel[1]);
+        let (ia, il) = self.spatial_inertia_mul(i, acc[0], acc[1]);
+        let f = add6([ia, il], cross_f(vel, [ha, hl]));
+        AdjBody {
+            r,
+            p,
+            xv,
+            xa,
+            xl: z6,
+            vel,
+            acc,
+            hv: [ha, hl],
+            lam: z6,
+            bl: f,
+            ba: z6,
+            bv: z6,
+        }
+    }
+
+    /// `λ_i` of joint rate `wi` (root to leaves: the parent's must be done) and the seeds of
+    /// `ā_i` and `v̄_i`.
+    #[inline(always)]
+    fn adjoint_lambda<S: Scalar>(&self, st: &mut [AdjBody<S>], i: usize, wi: S) {
+        let lp = match self.bodies[i].parent {
+            None => [v_zero::<S>(), v_zero()],
+            Some(pi) => st[pi].lam,
+        };
+        let s = &mut st[i];
+        let xl = Self::motion_in(&s.r, s.p, lp);
+        let lam = add6(xl, self.joint_motion(i, wi));
+        // ā seed: I λ. v̄ seed: −λ ×* (I v) − I (v ×m λ); (S q̇) ×* ā is added once ā is
+        // complete.
+        let (la, ll) = self.spatial_inertia_mul(i, lam[0], lam[1]);
+        let vl = cross_m(s.vel, lam);
+        let (ma, ml) = self.spatial_inertia_mul(i, vl[0], vl[1]);
+        let c = cross_f(lam, s.hv);
+        s.xl = xl;
+        s.lam = lam;
+        s.ba = [la, ll];
+        s.bv = [
+            v_sub(v_sub(v_zero(), c[0]), ma),
+            v_sub(v_sub(v_zero(), c[1]), ml),
+        ];
+    }
+
+    /// The adjoints leaves to root, after the forward and `λ` passes; writes `τ` and the
+    /// gradient.
+    fn adjoint_backward<S: Scalar>(
+        &self,
+        st: &mut [AdjBody<S>],
         v: &[S],
-        w: &[S],
         tau: &mut [S],
         grad: &mut [S],
     ) {
         let n = self.bodies.len();
-        debug_assert!(grad.len() == 3 * n && tau.len() == n && w.len() == n);
-        st.clear();
-        st.extend_from_slice(fwd);
-        let z6 = [v_zero::<S>(), v_zero()];
-        for i in 0..n {
-            let lp = match self.bodies[i].parent {
-                None => z6,
-                Some(pi) => st[pi].lam,
-            };
-            let s = &mut st[i];
-            let xl = Self::motion_in(&s.r, s.p, lp);
-            let lam = add6(xl, self.joint_motion(i, w[i]));
-            // ā seed: I λ. v̄ seed: −λ ×* (I v) − I (v ×m λ); (S q̇) ×* ā is added once ā is
-            // complete.
-            let (la, ll) = self.spatial_inertia_mul(i, lam[0], lam[1]);
-            let vl = cross_m(s.vel, lam);
-            let (ma, ml) = self.spatial_inertia_mul(i, vl[0], vl[1]);
-            let c = cross_f(lam, s.hv);
-            s.xl = xl;
-            s.lam = lam;
-            s.ba = [la, ll];
-            s.bv = [
-                v_sub(v_sub(v_zero(), c[0]), ma),
-                v_sub(v_sub(v_zero(), c[1]), ml),
-            ];
-        }
+        debug_assert!(grad.len() == 3 * n && tau.len() == n && st.len() == n);
         for i in (0..n).rev() {
             let s = &st[i];
             let sv = self.joint_motion(i, v[i]);
