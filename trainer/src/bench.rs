@@ -9,7 +9,7 @@ use std::time::Instant;
 use anyhow::{bail, Result};
 
 use crate::task::{Task, TaskKind, H, T};
-use crate::trajopt::{feedback_gains, solve, Problem, SolverOptions};
+use crate::trajopt::{feedback_gains, solve, Phase, PhaseBench, Problem, SolverOptions};
 
 #[derive(Debug, clap::Args)]
 pub struct BenchArgs {
@@ -215,6 +215,7 @@ fn trajopt(args: &BenchArgs) -> Result<()> {
         );
     }
     let mut arm_cost = None;
+    let mut profiles = Vec::new();
     for task in tasks(args)? {
         let trial = task.sample_trials(args.seed, 1).pop().expect("one trial");
         let problem = Problem::for_trial(&task.model, &trial, task.weights, H, T);
@@ -241,6 +242,8 @@ fn trajopt(args: &BenchArgs) -> Result<()> {
         if task.name == "arm" {
             arm_cost = Some((task.clone(), trial.clone(), solution.cost));
         }
+        let phases = phases(args.reps, &problem, &solution)?;
+        profiles.push((task.name.clone(), phases.clone()));
         if args.json {
             let line = serde_json::json!({
                 "task": task.name,
@@ -259,6 +262,8 @@ fn trajopt(args: &BenchArgs) -> Result<()> {
                     "cold_plus_gains": both.median_ms,
                 },
                 "cost": solution.cost,
+                "phase_ms": phases.json(),
+                "factorization_multiply_adds": phases.factor_madds,
             });
             println!("{line}");
         } else {
@@ -284,6 +289,33 @@ fn trajopt(args: &BenchArgs) -> Result<()> {
             );
         }
     }
+    if !args.json {
+        println!(
+            "\none iteration's pieces at the optimum, CPU ms per call (median of {}): inverse \
+             dynamics of all T stages (f64), residuals only (a trial point), Gauss–Newton \
+             linearization (Jacobians, JᵀJ), exact Newton terms, factorization (copy, damp, \
+             banded Cholesky), substitution; the factorization's multiply–adds and rate",
+            args.reps
+        );
+        println!(
+            "{:<8} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>12} {:>10}",
+            "task", "ID", "resid", "GN lin", "Newton", "factor", "subst", "factor madd", "Gmadd/s"
+        );
+        for (name, p) in &profiles {
+            println!(
+                "{:<8} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>12} {:>10.2}",
+                name,
+                p.ms[0],
+                p.ms[1],
+                p.ms[2],
+                p.ms[3],
+                p.ms[4],
+                p.ms[5],
+                p.factor_madds,
+                p.factor_madds as f64 / (p.ms[4] * 1e6)
+            );
+        }
+    }
     if !args.no_peer {
         if let Some((task, trial, cost)) = arm_cost {
             peer(args, &task, &trial, cost)?;
@@ -293,6 +325,56 @@ fn trajopt(args: &BenchArgs) -> Result<()> {
         sweep(args, args.sweep)?;
     }
     Ok(())
+}
+
+/// CPU medians of one solver iteration's pieces ([`Phase`]) at a solution.
+#[derive(Clone)]
+struct Phases {
+    ms: [f64; 6],
+    /// Multiply–adds of one banded Cholesky of the `N = T·n` unknowns with half-bandwidth
+    /// `kd = 3n − 1`: `N·kd(kd+1)/2` (the band fully used; the first rows have less).
+    factor_madds: u64,
+}
+
+const PHASES: [(Phase, &str); 6] = [
+    (Phase::InverseDynamics, "inverse_dynamics"),
+    (Phase::Residuals, "residuals"),
+    (Phase::GaussNewton, "gauss_newton"),
+    (Phase::NewtonTerms, "newton_terms"),
+    (Phase::Factorization, "factorization"),
+    (Phase::Substitution, "substitution"),
+];
+
+impl Phases {
+    fn json(&self) -> serde_json::Value {
+        let mut m = serde_json::Map::new();
+        for ((_, name), ms) in PHASES.iter().zip(self.ms) {
+            m.insert(name.to_string(), ms.into());
+        }
+        m.into()
+    }
+}
+
+fn phases<M: crate::model::Model>(
+    reps: usize,
+    problem: &Problem<'_, M>,
+    solution: &crate::trajopt::Solution,
+) -> Result<Phases> {
+    let mut bench = PhaseBench::new(problem, &solution.q[1..]);
+    let mut ms = [0.0; 6];
+    for (k, (phase, _)) in PHASES.iter().enumerate() {
+        ms[k] = time(reps, || {
+            bench.run(*phase);
+            Ok(0)
+        })?
+        .cpu_ms;
+    }
+    let n = problem.dof() as u64;
+    let (big_n, kd) = (problem.horizon as u64 * n, 3 * n - 1);
+    Ok(Phases {
+        ms,
+        factor_madds: big_n * kd * (kd + 1) / 2,
+    })
 }
 
 /// The arm problem of `trial` as the peer script reads it: the model's parameters, the cost,

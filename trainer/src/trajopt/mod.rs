@@ -21,6 +21,7 @@ mod tests;
 
 pub use gains::{feedback_gains, Gains};
 pub use solver::{solve, SecondOrder, SolveError, SolverOptions};
+pub(crate) use solver::{Phase, PhaseBench};
 
 use serde::{Deserialize, Serialize};
 

@@ -294,3 +294,85 @@ pub fn solve<M: Model>(
     }
     Ok(problem.solution_at(&qe, &lin, iterations, converged))
 }
+
+/// One piece of a solver iteration, timed on its own by `trainer bench` (the profile of an
+/// iteration: where its time goes, against the limits).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Phase {
+    /// `T` inverse dynamics (one per stage, `f64`): the unit the derivative passes are
+    /// measured in.
+    InverseDynamics,
+    /// Residuals and objective only: what a trial point costs before it is accepted.
+    Residuals,
+    /// Residuals, the stage Jacobians and the Gauss–Newton matrix and gradient.
+    GaussNewton,
+    /// The exact second-order term of the inverse dynamics (the Newton iteration's extra).
+    NewtonTerms,
+    /// Copy, damping and banded Cholesky of the trailing `T·n` unknowns.
+    Factorization,
+    /// Forward and back substitution with that factor.
+    Substitution,
+}
+
+/// The state [`Phase`]s run on: one linearization of a problem at a point.
+pub(crate) struct PhaseBench<'p, 'a, M: Model> {
+    problem: &'p Problem<'a, M>,
+    qe: Vec<f64>,
+    lin: Linearization,
+    work: Linearization,
+    factor: Band,
+    rhs: Vec<f64>,
+}
+
+impl<'p, 'a, M: Model> PhaseBench<'p, 'a, M> {
+    /// At `q` (`q_1 … q_T`), with the exact Hessian (positive definite at an optimum).
+    pub(crate) fn new(problem: &'p Problem<'a, M>, q: &[Vec<f64>]) -> Self {
+        let n = problem.dof();
+        let m = problem.residual_count();
+        let qe = problem.extend(q);
+        let mut lin = Linearization::new(n, m, problem.horizon);
+        problem.linearize(&qe, true, &mut lin);
+        problem.add_effort_newton_terms(&qe, &mut lin);
+        let factor = lin.hess.trailing(2 * n);
+        let rhs = lin.grad[2 * n..].to_vec();
+        PhaseBench {
+            problem,
+            qe,
+            work: Linearization::new(n, m, problem.horizon),
+            lin,
+            factor,
+            rhs,
+        }
+    }
+
+    /// Runs `phase` once.
+    pub(crate) fn run(&mut self, phase: Phase) {
+        let p = self.problem;
+        let n = p.dof();
+        match phase {
+            Phase::InverseDynamics => {
+                let mut u = [0.0; MAX_DOF];
+                for t in 0..p.horizon {
+                    let z = &self.qe[t * n..(t + 3) * n];
+                    p.stage_control(&z[..n], &z[n..2 * n], &z[2 * n..], &mut u[..n]);
+                }
+                std::hint::black_box(&u);
+            }
+            Phase::Residuals => p.linearize(&self.qe, false, &mut self.work),
+            Phase::GaussNewton => p.linearize(&self.qe, true, &mut self.work),
+            Phase::NewtonTerms => p.add_effort_newton_terms(&self.qe, &mut self.work),
+            Phase::Factorization => {
+                self.factor = self.lin.hess.trailing(2 * n);
+                self.factor.damp(1e-8, 1e-12);
+                self.factor
+                    .cholesky()
+                    .expect("the exact Hessian at an optimum is positive definite");
+            }
+            Phase::Substitution => {
+                self.rhs.copy_from_slice(&self.lin.grad[2 * n..]);
+                self.factor.solve(&mut self.rhs);
+                std::hint::black_box(&self.rhs);
+            }
+        }
+    }
+}
