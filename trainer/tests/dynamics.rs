@@ -272,3 +272,46 @@ fn cart_pole_matches_lagrangian_equations_of_motion() {
         assert!((tau[1] - t).abs() < 1e-12, "pole torque {} vs {t}", tau[1]);
     }
 }
+
+/// `Model::gravity_jacobian` on the two-link arm against the textbook gravity vector of
+/// `two_link_closed_form` differentiated by hand, and the trait's default (a linear system's
+/// `∂(Kq)/∂q = K`).
+#[test]
+fn gravity_jacobian_matches_the_textbook_two_link_and_a_linear_system() {
+    let m = two_link();
+    let g = 9.81;
+    for q in [[0.0, 0.0], [0.3, -0.7], [-1.1, 2.0], [2.9, 0.4]] {
+        let (mut tau, mut jac) = ([0.0; 2], [0.0; 4]);
+        m.gravity_jacobian(&q, &mut tau, &mut jac);
+        let want_g = two_link_closed_form(q, [0.0; 2], [0.0; 2]);
+        // g1 = (m1 lc1 + m2 l1) g cos q1 + m2 lc2 g cos(q1 + q2), g2 = m2 lc2 g cos(q1 + q2).
+        let (s1, s12) = (q[0].sin(), (q[0] + q[1]).sin());
+        let b = M2 * LC2 * g;
+        let want = [
+            -(M1 * LC1 + M2 * L1) * g * s1 - b * s12,
+            -b * s12,
+            -b * s12,
+            -b * s12,
+        ];
+        for i in 0..2 {
+            assert!((tau[i] - want_g[i]).abs() < 1e-12 * (1.0 + want_g[i].abs()));
+        }
+        for k in 0..4 {
+            assert!(
+                (jac[k] - want[k]).abs() < 1e-12 * (1.0 + want[k].abs()),
+                "q {q:?}: {jac:?} vs {want:?}"
+            );
+        }
+    }
+    let k = vec![vec![2.0, -0.5], vec![0.25, 3.0]];
+    let lin = trainer::model::LinearModel::new(
+        vec![vec![1.0, 0.0], vec![0.0, 1.0]],
+        vec![vec![0.1, 0.0], vec![0.0, 0.1]],
+        k.clone(),
+        [vec![1.0, 0.0], vec![0.0, 1.0], vec![0.0, 0.0]],
+    );
+    let (mut tau, mut jac) = ([0.0; 2], [0.0; 4]);
+    lin.gravity_jacobian(&[0.4, -0.2], &mut tau, &mut jac);
+    assert_eq!(tau, [2.0 * 0.4 + 0.5 * 0.2, 0.25 * 0.4 - 3.0 * 0.2]);
+    assert_eq!(jac, [k[0][0], k[0][1], k[1][0], k[1][1]]);
+}

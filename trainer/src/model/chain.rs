@@ -297,6 +297,61 @@ impl Model for Chain {
         }
     }
 
+    /// The reverse sweep of [`Chain::inverse_dynamics_adjoint`] at rest: with `q̇ = q̈ = 0`
+    /// every body's velocity, `v̄` and the `v`-terms vanish, so a row is the `λ` pass and the
+    /// `λ̄`, `ā` adjoints back, over the gravity accelerations `X a_parent` computed once.
+    fn gravity_jacobian(&self, q: &[f64], g: &mut [f64], jac: &mut [f64]) {
+        let n = self.bodies.len();
+        debug_assert!(q.len() == n && g.len() == n && jac.len() == n * n);
+        let z6 = [v_zero::<f64>(), v_zero()];
+        let grav = self.gravity;
+        // Forward, once: pose, X a_parent (= the body's acceleration at rest) and f = I a.
+        let mut poses: Vec<(M3<f64>, V3<f64>)> = Vec::with_capacity(n);
+        let mut acc: Vec<[V3<f64>; 2]> = Vec::with_capacity(n);
+        let mut force: Vec<[V3<f64>; 2]> = Vec::with_capacity(n);
+        for i in 0..n {
+            let (r, p) = self.joint_transform(i, q[i]);
+            let ap = match self.bodies[i].parent {
+                None => [v_zero(), [-grav[0], -grav[1], -grav[2]]],
+                Some(pi) => acc[pi],
+            };
+            let xa = Self::motion_in(&r, p, ap);
+            let (ia, il) = self.spatial_inertia_mul(i, xa[0], xa[1]);
+            poses.push((r, p));
+            acc.push(xa);
+            force.push([ia, il]);
+        }
+        let (mut xl, mut lam) = (vec![z6; n], vec![z6; n]);
+        let (mut bl, mut ba) = (vec![z6; n], vec![z6; n]);
+        for row in 0..n {
+            // λ of the joint rates e_row: zero outside the subtree of `row`.
+            for i in 0..n {
+                let lp = self.bodies[i].parent.map_or(z6, |pi| lam[pi]);
+                let (r, p) = &poses[i];
+                xl[i] = Self::motion_in(r, *p, lp);
+                lam[i] = add6(xl[i], self.joint_motion(i, if i == row { 1.0 } else { 0.0 }));
+                let (la, ll) = self.spatial_inertia_mul(i, lam[i][0], lam[i][1]);
+                ba[i] = [la, ll];
+                bl[i] = force[i];
+            }
+            for i in (0..n).rev() {
+                g[i] = self.joint_project(i, bl[i]);
+                let unit = self.joint_motion(i, 1.0);
+                jac[row * n + i] = dot6(cross_m(acc[i], unit), ba[i])
+                    + dot6(cross_m(xl[i], unit), bl[i]);
+                if let Some(pi) = self.bodies[i].parent {
+                    let (r, p) = &poses[i];
+                    let (tl, ta) = (
+                        Self::force_out(r, *p, bl[i]),
+                        Self::force_out(r, *p, ba[i]),
+                    );
+                    bl[pi] = add6(bl[pi], tl);
+                    ba[pi] = add6(ba[pi], ta);
+                }
+            }
+        }
+    }
+
     fn task_jacobian(&self, q: &[f64], jac: &mut [[f64; 3]]) -> [f64; 3] {
         let (p, _) = self.task_point_columns(q, jac);
         p
@@ -850,6 +905,51 @@ mod tests {
                     got[k]
                 );
             }
+        }
+    }
+
+    /// `gravity_jacobian`: the torques equal `ID(q, 0, 0)`, the Jacobian the trait's default
+    /// (the full reverse sweep at rest) and central finite differences of `ID(q, 0, 0)`.
+    #[test]
+    fn gravity_jacobian_matches_the_full_sweep_and_finite_differences() {
+        for c in chains() {
+            let n = c.dof();
+            let [q, ..] = state(n);
+            let zero = vec![0.0; n];
+            let (mut g, mut jac) = (vec![f64::NAN; n], vec![f64::NAN; n * n]);
+            c.gravity_jacobian(&q, &mut g, &mut jac);
+            let mut want_g = vec![0.0; n];
+            c.inverse_dynamics(&q, &zero, &zero, &mut want_g);
+            let (mut tau, mut full) = (vec![0.0; n], vec![0.0; 3 * n * n]);
+            c.inverse_dynamics_jacobian(&q, &zero, &zero, &mut tau, &mut full);
+            let scale = full.iter().fold(1.0_f64, |m, x| m.max(x.abs()));
+            let eps = 1e-6;
+            for i in 0..n {
+                assert!((g[i] - want_g[i]).abs() <= 1e-12 * (1.0 + want_g[i].abs()));
+                for k in 0..n {
+                    let got = jac[i * n + k];
+                    let want = full[i * 3 * n + k];
+                    assert!(
+                        (got - want).abs() <= 1e-12 * scale,
+                        "{}: ∂g_{i}/∂q_{k}: {got} vs full sweep {want}",
+                        c.name
+                    );
+                    let (mut qp, mut qm) = (q.clone(), q.clone());
+                    qp[k] += eps;
+                    qm[k] -= eps;
+                    let (mut gp, mut gm) = (vec![0.0; n], vec![0.0; n]);
+                    c.inverse_dynamics(&qp, &zero, &zero, &mut gp);
+                    c.inverse_dynamics(&qm, &zero, &zero, &mut gm);
+                    let fd = (gp[i] - gm[i]) / (2.0 * eps);
+                    assert!(
+                        (got - fd).abs() < 1e-6 * (1.0 + fd.abs()),
+                        "{}: ∂g_{i}/∂q_{k}: {got} vs fd {fd}",
+                        c.name
+                    );
+                }
+            }
+            // Gravity matters here: the Jacobian is not trivially zero.
+            assert!(jac.iter().any(|x| x.abs() > 1e-3), "{}", c.name);
         }
     }
 

@@ -114,6 +114,20 @@ pub trait Model: Send + Sync {
         }
     }
 
+    /// The gravity torques `g(q) = ID(q, 0, 0)` and their Jacobian `∂g/∂q`, row-major `n × n`
+    /// (for costs measured around gravity compensation). Default: the position columns of
+    /// [`Model::inverse_dynamics_jacobian`] at zero velocity and acceleration; [`Chain`]
+    /// overrides it with a reverse sweep that drops every velocity term.
+    fn gravity_jacobian(&self, q: &[f64], g: &mut [f64], jac: &mut [f64]) {
+        let n = self.dof();
+        let zero = vec![0.0; n];
+        let mut full = vec![0.0; 3 * n * n];
+        self.inverse_dynamics_jacobian(q, &zero, &zero, g, &mut full);
+        for i in 0..n {
+            jac[i * n..(i + 1) * n].copy_from_slice(&full[i * 3 * n..i * 3 * n + n]);
+        }
+    }
+
     /// Viscous damping of coordinate `i` (N·m·s/rad or N·s/m): a force `−d_i q̇_i`.
     fn joint_damping(&self, _i: usize) -> f64 {
         0.0
