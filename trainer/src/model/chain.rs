@@ -235,7 +235,11 @@ impl Model for Chain {
         let fwd = self.adjoint_forward(&poses, v, a);
         let mut st = fwd.clone();
         for i in 0..n {
-            st.copy_from_slice(&fwd);
+            // The λ pass rewrites every field the sweep back changes but the accumulated
+            // force `bl`, which restarts from the body's own force.
+            for (s, f) in st.iter_mut().zip(&fwd) {
+                s.bl = f.bl;
+            }
             for k in 0..n {
                 self.adjoint_lambda(&mut st, k, if k == i { 1.0 } else { 0.0 });
             }
@@ -262,12 +266,21 @@ impl Model for Chain {
         // The forward and λ passes without a direction, once: along the direction of q_j or
         // q̇_j only the bodies at and after j (its subtree) change, so each direction redoes
         // those, from this state, and then the whole sweep back.
-        let mut base = self.adjoint_forward(&poses, &vd, &ad);
+        // Every transform but a moving joint's is real: the sweeps use these.
+        let real: Vec<(M3<f64>, V3<f64>)> =
+            (0..n).map(|i| self.joint_transform(i, q[i])).collect();
+        let mut base = Vec::with_capacity(n);
+        for i in 0..n {
+            let body = self.adjoint_forward_body(&base, i, poses[i], Some(&real[i]), vd[i], ad[i]);
+            base.push(body);
+        }
         for i in 0..n {
             self.adjoint_lambda(&mut base, i, wd[i]);
         }
         let mut st = base.clone();
         let mut subtree = vec![false; n];
+        // Bodies whose whole state the last direction changed (its subtree).
+        let mut dirty = vec![false; n];
         let mut td = vec![Dual64::from_re(0.0); n];
         let mut gd = vec![Dual64::from_re(0.0); 3 * n];
         hess.iter_mut().for_each(|x| *x = 0.0);
@@ -279,15 +292,29 @@ impl Model for Chain {
                 vd[j].eps = 1.0;
                 poses[j]
             };
-            st.copy_from_slice(&base);
+            // Back to the shared state: the sweep back changed the adjoints of every body, the
+            // last direction the whole state of its subtree.
+            for ((s, b), dirty) in st.iter_mut().zip(&base).zip(&mut dirty) {
+                if *dirty {
+                    *s = *b;
+                    *dirty = false;
+                } else {
+                    (s.bl, s.ba, s.bv) = (b.bl, b.ba, b.bv);
+                }
+            }
             for i in j..n {
                 subtree[i] = i == j
                     || self.bodies[i]
                         .parent
                         .is_some_and(|pi| pi >= j && subtree[pi]);
                 if subtree[i] {
-                    let pose = if i == j { pose_j } else { poses[i] };
-                    st[i] = self.adjoint_forward_body(&st, i, pose, vd[i], ad[i]);
+                    dirty[i] = true;
+                    let (pose, re) = if i == j && d < n {
+                        (pose_j, None)
+                    } else {
+                        (poses[i], Some(&real[i]))
+                    };
+                    st[i] = self.adjoint_forward_body(&st, i, pose, re, vd[i], ad[i]);
                     self.adjoint_lambda(&mut st, i, wd[i]);
                 }
             }
@@ -493,6 +520,11 @@ impl Chain {
 struct AdjBody<S> {
     r: M3<S>,
     p: V3<S>,
+    /// The same transform as real numbers, used instead of `r`, `p` when `real_pose` (their
+    /// dual parts are zero: a real × dual product is cheaper than a dual × dual one and equal).
+    rc: M3<f64>,
+    pc: V3<f64>,
+    real_pose: bool,
     /// `X v_parent`, `X a_parent`, `X λ_parent`: the parent's motions in this body's frame.
     xv: [V3<S>; 2],
     xa: [V3<S>; 2],
@@ -568,6 +600,56 @@ impl Chain {
         ]
     }
 
+    /// [`Chain::motion_in`] for a real transform.
+    #[inline(always)]
+    fn motion_in_c<S: Scalar>(r: &M3<f64>, p: V3<f64>, m: [V3<S>; 2]) -> [V3<S>; 2] {
+        [
+            cm_tmul_v(r, m[0]),
+            cm_tmul_v(r, v_sub(m[1], c_cross_v(p, m[0]))),
+        ]
+    }
+
+    /// [`Chain::force_out`] for a real transform.
+    #[inline(always)]
+    fn force_out_c<S: Scalar>(r: &M3<f64>, p: V3<f64>, f: [V3<S>; 2]) -> [V3<S>; 2] {
+        let rf = cm_mul_v(r, f[1]);
+        [v_add(cm_mul_v(r, f[0]), c_cross_v(p, rf)), rf]
+    }
+
+    /// The motion transform into the body of `s`.
+    #[inline(always)]
+    fn body_motion_in<S: Scalar>(s: &AdjBody<S>, m: [V3<S>; 2]) -> [V3<S>; 2] {
+        if s.real_pose {
+            Self::motion_in_c(&s.rc, s.pc, m)
+        } else {
+            Self::motion_in(&s.r, s.p, m)
+        }
+    }
+
+    /// The force transform from the body of `s` to its parent.
+    #[inline(always)]
+    fn body_force_out<S: Scalar>(s: &AdjBody<S>, f: [V3<S>; 2]) -> [V3<S>; 2] {
+        if s.real_pose {
+            Self::force_out_c(&s.rc, s.pc, f)
+        } else {
+            Self::force_out(&s.r, s.p, f)
+        }
+    }
+
+    /// `(x ×m S_i) · b` for the unit joint motion `S_i`: `(x_ω × a)·b_ω + (x_v × a)·b_v` for a
+    /// revolute axis `a`, `(x_ω × a)·b_v` for a prismatic one (the terms with the zero half of
+    /// `S_i` left out).
+    #[inline(always)]
+    fn unit_cross_dot<S: Scalar>(&self, i: usize, x: [V3<S>; 2], b: [V3<S>; 2]) -> S {
+        let axis = self.bodies[i].axis;
+        match self.bodies[i].kind {
+            JointKind::Revolute => {
+                v_dot(v_cross_c(x[0], axis), b[0]) + v_dot(v_cross_c(x[1], axis), b[1])
+            }
+            JointKind::Prismatic => v_dot(v_cross_c(x[0], axis), b[1]),
+        }
+    }
+
     /// Its transpose, the force transform to the parent: `(R n + p × R f, R f)`.
     #[inline(always)]
     fn force_out<S: Scalar>(r: &M3<S>, p: V3<S>, f: [V3<S>; 2]) -> [V3<S>; 2] {
@@ -633,7 +715,7 @@ impl Chain {
         let n = self.bodies.len();
         let mut st: Vec<AdjBody<S>> = Vec::with_capacity(n);
         for i in 0..n {
-            let body = self.adjoint_forward_body(&st, i, poses[i], v[i], a[i]);
+            let body = self.adjoint_forward_body(&st, i, poses[i], None, v[i], a[i]);
             st.push(body);
         }
         st
@@ -646,6 +728,7 @@ impl Chain {
         st: &[AdjBody<S>],
         i: usize,
         (r, p): (M3<S>, V3<S>),
+        real: Option<&(M3<f64>, V3<f64>)>,
         vi: S,
         ai: S,
     ) -> AdjBody<S> {
@@ -657,8 +740,13 @@ impl Chain {
             }
             Some(pi) => (st[pi].vel, st[pi].acc),
         };
-        let xv = Self::motion_in(&r, p, vp);
-        let xa = Self::motion_in(&r, p, ap);
+        let (xv, xa) = match real {
+            Some((rc, pc)) => (
+                Self::motion_in_c(rc, *pc, vp),
+                Self::motion_in_c(rc, *pc, ap),
+            ),
+            None => (Self::motion_in(&r, p, vp), Self::motion_in(&r, p, ap)),
+        };
         let sv = self.joint_motion(i, vi);
         let vel = add6(xv, sv);
         let acc = add6(add6(xa, self.joint_motion(i, ai)), cross_m(vel, sv));
@@ -666,9 +754,13 @@ impl Chain {
         let (ha, hl) = self.spatial_inertia_mul(i, vel[0], vel[1]);
         let (ia, il) = self.spatial_inertia_mul(i, acc[0], acc[1]);
         let f = add6([ia, il], cross_f(vel, [ha, hl]));
+        let (rc, pc) = real.copied().unwrap_or(([[0.0; 3]; 3], [0.0; 3]));
         AdjBody {
             r,
             p,
+            rc,
+            pc,
+            real_pose: real.is_some(),
             xv,
             xa,
             xl: z6,
@@ -691,7 +783,7 @@ impl Chain {
             Some(pi) => st[pi].lam,
         };
         let s = &mut st[i];
-        let xl = Self::motion_in(&s.r, s.p, lp);
+        let xl = Self::body_motion_in(s, lp);
         let lam = add6(xl, self.joint_motion(i, wi));
         // ā seed: I λ. v̄ seed: −λ ×* (I v) − I (v ×m λ); (S q̇) ×* ā is added once ā is
         // complete.
@@ -727,17 +819,15 @@ impl Chain {
             let (bl, ba) = (s.bl, s.ba);
             tau[i] = self.joint_project(i, bl);
             grad[2 * n + i] = self.joint_project(i, ba);
-            let unit = self.joint_motion(i, S::one());
-            grad[n + i] = self.joint_project(i, bv) + dot6(cross_m(s.vel, unit), ba);
-            grad[i] = dot6(cross_m(s.xv, unit), bv)
-                + dot6(cross_m(s.xa, unit), ba)
-                + dot6(cross_m(s.xl, unit), bl);
+            grad[n + i] = self.joint_project(i, bv) + self.unit_cross_dot(i, s.vel, ba);
+            grad[i] = self.unit_cross_dot(i, s.xv, bv)
+                + self.unit_cross_dot(i, s.xa, ba)
+                + self.unit_cross_dot(i, s.xl, bl);
             if let Some(pi) = self.bodies[i].parent {
-                let (r, p) = (s.r, s.p);
                 let (tl, ta, tv) = (
-                    Self::force_out(&r, p, bl),
-                    Self::force_out(&r, p, ba),
-                    Self::force_out(&r, p, bv),
+                    Self::body_force_out(s, bl),
+                    Self::body_force_out(s, ba),
+                    Self::body_force_out(s, bv),
                 );
                 let parent = &mut st[pi];
                 parent.bl = add6(parent.bl, tl);

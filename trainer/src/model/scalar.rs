@@ -102,6 +102,11 @@ pub fn cm_mul_m<S: Scalar>(c: &[[f64; 3]; 3], m: &M3<S>) -> M3<S> {
 pub fn cm_mul_v<S: Scalar>(c: &[[f64; 3]; 3], a: V3<S>) -> V3<S> {
     std::array::from_fn(|i| a[0] * c[i][0] + a[1] * c[i][1] + a[2] * c[i][2])
 }
+/// `cᵀ · a` for a constant matrix `c`.
+#[inline(always)]
+pub fn cm_tmul_v<S: Scalar>(c: &[[f64; 3]; 3], a: V3<S>) -> V3<S> {
+    std::array::from_fn(|i| a[0] * c[0][i] + a[1] * c[1][i] + a[2] * c[2][i])
+}
 /// `a × c` for a constant vector `c`.
 #[inline(always)]
 pub fn v_cross_c<S: Scalar>(a: V3<S>, c: [f64; 3]) -> V3<S> {
