@@ -271,7 +271,8 @@ impl Model for Chain {
             (0..n).map(|i| self.joint_transform(i, q[i])).collect();
         let mut base = Vec::with_capacity(n);
         for i in 0..n {
-            let body = self.adjoint_forward_body(&base, i, poses[i], Some(&real[i]), vd[i], ad[i]);
+            let body =
+                self.adjoint_forward_body(&base, i, poses[i], Some(&real[i]), vd[i], Some(v[i]), ad[i]);
             base.push(body);
         }
         for i in 0..n {
@@ -314,7 +315,8 @@ impl Model for Chain {
                     } else {
                         (poses[i], Some(&real[i]))
                     };
-                    st[i] = self.adjoint_forward_body(&st, i, pose, re, vd[i], ad[i]);
+                    let vr = (d < n || i != j).then_some(v[i]);
+                    st[i] = self.adjoint_forward_body(&st, i, pose, re, vd[i], vr, ad[i]);
                     self.adjoint_lambda(&mut st, i, wd[i]);
                 }
             }
@@ -525,6 +527,8 @@ struct AdjBody<S> {
     rc: M3<f64>,
     pc: V3<f64>,
     real_pose: bool,
+    /// The joint rate as a real number, where its dual part is zero.
+    v_real: Option<f64>,
     /// `X v_parent`, `X a_parent`, `X λ_parent`: the parent's motions in this body's frame.
     xv: [V3<S>; 2],
     xa: [V3<S>; 2],
@@ -650,6 +654,47 @@ impl Chain {
         }
     }
 
+    /// `x ×m (S_i q̇_i)`, without the products with the zero half of the joint motion; with
+    /// `real`, the joint rate's value as a real number (its dual part zero).
+    #[inline(always)]
+    fn cross_joint_motion<S: Scalar>(
+        &self,
+        i: usize,
+        x: [V3<S>; 2],
+        qd: S,
+        real: Option<f64>,
+    ) -> [V3<S>; 2] {
+        let b = &self.bodies[i];
+        let cross = |y: V3<S>| match real {
+            Some(r) => v_cross_c(y, [r * b.axis[0], r * b.axis[1], r * b.axis[2]]),
+            None => v_cross(y, c_scale(b.axis, qd)),
+        };
+        match b.kind {
+            JointKind::Revolute => [cross(x[0]), cross(x[1])],
+            JointKind::Prismatic => [v_zero(), cross(x[0])],
+        }
+    }
+
+    /// `(S_i q̇_i) ×* f`, the same way.
+    #[inline(always)]
+    fn joint_motion_cross_f<S: Scalar>(
+        &self,
+        i: usize,
+        qd: S,
+        real: Option<f64>,
+        f: [V3<S>; 2],
+    ) -> [V3<S>; 2] {
+        let b = &self.bodies[i];
+        let cross = |y: V3<S>| match real {
+            Some(r) => c_cross_v([r * b.axis[0], r * b.axis[1], r * b.axis[2]], y),
+            None => v_cross(c_scale(b.axis, qd), y),
+        };
+        match b.kind {
+            JointKind::Revolute => [cross(f[0]), cross(f[1])],
+            JointKind::Prismatic => [cross(f[1]), v_zero()],
+        }
+    }
+
     /// Its transpose, the force transform to the parent: `(R n + p × R f, R f)`.
     #[inline(always)]
     fn force_out<S: Scalar>(r: &M3<S>, p: V3<S>, f: [V3<S>; 2]) -> [V3<S>; 2] {
@@ -715,7 +760,7 @@ impl Chain {
         let n = self.bodies.len();
         let mut st: Vec<AdjBody<S>> = Vec::with_capacity(n);
         for i in 0..n {
-            let body = self.adjoint_forward_body(&st, i, poses[i], None, v[i], a[i]);
+            let body = self.adjoint_forward_body(&st, i, poses[i], None, v[i], None, a[i]);
             st.push(body);
         }
         st
@@ -730,6 +775,7 @@ impl Chain {
         (r, p): (M3<S>, V3<S>),
         real: Option<&(M3<f64>, V3<f64>)>,
         vi: S,
+        vi_real: Option<f64>,
         ai: S,
     ) -> AdjBody<S> {
         let z6 = [v_zero::<S>(), v_zero()];
@@ -749,7 +795,10 @@ impl Chain {
         };
         let sv = self.joint_motion(i, vi);
         let vel = add6(xv, sv);
-        let acc = add6(add6(xa, self.joint_motion(i, ai)), cross_m(vel, sv));
+        let acc = add6(
+            add6(xa, self.joint_motion(i, ai)),
+            self.cross_joint_motion(i, vel, vi, vi_real),
+        );
         // f = I a + v ×* (I v): the body's own force, the seed of λ̄.
         let (ha, hl) = self.spatial_inertia_mul(i, vel[0], vel[1]);
         let (ia, il) = self.spatial_inertia_mul(i, acc[0], acc[1]);
@@ -761,6 +810,7 @@ impl Chain {
             rc,
             pc,
             real_pose: real.is_some(),
+            v_real: vi_real,
             xv,
             xa,
             xl: z6,
@@ -813,9 +863,8 @@ impl Chain {
         debug_assert!(grad.len() == 3 * n && tau.len() == n && st.len() == n);
         for i in (0..n).rev() {
             let s = &st[i];
-            let sv = self.joint_motion(i, v[i]);
             // The (S q̇) ×* ā term of v̄, now that ā is complete.
-            let bv = add6(s.bv, cross_f(sv, s.ba));
+            let bv = add6(s.bv, self.joint_motion_cross_f(i, v[i], s.v_real, s.ba));
             let (bl, ba) = (s.bl, s.ba);
             tau[i] = self.joint_project(i, bl);
             grad[2 * n + i] = self.joint_project(i, ba);
