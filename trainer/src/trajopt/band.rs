@@ -68,6 +68,25 @@ impl Band {
         out
     }
 
+    /// [`Band::trailing`] into `out` (of the right size and bandwidth), without allocating.
+    pub fn trailing_into(&self, start: usize, out: &mut Band) {
+        assert!(out.n == self.n - start && out.kd == self.kd);
+        let w = self.kd + 1;
+        out.data.copy_from_slice(&self.data[start * w..]);
+        // The first rows of the trailing block have entries left of its first column: zero.
+        for i in 0..self.kd.min(out.n) {
+            for d in (i + 1)..=self.kd {
+                out.data[i * w + d] = 0.0;
+            }
+        }
+    }
+
+    /// Makes `self` a copy of `other` (same size and bandwidth), without allocating.
+    pub fn copy_from(&mut self, other: &Band) {
+        assert!(self.n == other.n && self.kd == other.kd);
+        self.data.copy_from_slice(&other.data);
+    }
+
     /// The same matrix with rows and columns in reverse order.
     pub fn reversed(&self) -> Band {
         let n = self.n;
@@ -90,29 +109,71 @@ impl Band {
     }
 
     /// In-place Cholesky `A = L Lᵀ`; afterwards the band holds `L`.
+    ///
+    /// Each entry is its sum of products in ascending `k`, one after the other (a chain of
+    /// dependent subtractions, latency-bound); four rows of a column are computed side by side
+    /// so that four such chains overlap, each in its own order, so the factor is the same to
+    /// the bit as one row at a time.
     pub fn cholesky(&mut self) -> Result<(), NotPositiveDefinite> {
         let kd = self.kd;
         let w = kd + 1;
-        for j in 0..self.n {
+        let n = self.n;
+        let d = &mut self.data;
+        for j in 0..n {
             let j0 = j.saturating_sub(kd);
-            let mut s = self.data[j * w];
+            let mut s = d[j * w];
             for k in j0..j {
-                let l = self.data[j * w + (j - k)];
+                let l = d[j * w + (j - k)];
                 s -= l * l;
             }
             if s.is_nan() || s <= 0.0 || !s.is_finite() {
                 return Err(NotPositiveDefinite(j));
             }
             let ljj = s.sqrt();
-            self.data[j * w] = ljj;
-            let iend = (j + kd + 1).min(self.n);
-            for i in (j + 1)..iend {
-                let k0 = i.saturating_sub(kd);
-                let mut s = self.data[i * w + (i - j)];
-                for k in k0..j {
-                    s -= self.data[i * w + (i - k)] * self.data[j * w + (j - k)];
+            d[j * w] = ljj;
+            let iend = (j + kd + 1).min(n);
+            // Row i of column j: A[i][j] − Σ_{k0(i) ≤ k < j} L[i][k] L[j][k], k0(i) = i − kd.
+            // L[i][k] sits at i·w + (i − k): ascending k is descending offset.
+            let mut i = j + 1;
+            while i + 4 <= iend {
+                let kc = (i + 3).saturating_sub(kd);
+                let mut acc = [0.0; 4];
+                for (r, a) in acc.iter_mut().enumerate() {
+                    let ir = i + r;
+                    let mut v = d[ir * w + (ir - j)];
+                    // The leading products this row has and the fourth does not.
+                    for k in ir.saturating_sub(kd)..kc {
+                        v -= d[ir * w + (ir - k)] * d[j * w + (j - k)];
+                    }
+                    *a = v;
                 }
-                self.data[i * w + (i - j)] = s / ljj;
+                let m = j - kc;
+                let lj = &d[j * w + 1..j * w + 1 + m];
+                let row = |r: usize| {
+                    let ir = i + r;
+                    &d[ir * w + (ir - j + 1)..ir * w + (ir - j + 1) + m]
+                };
+                let (l0, l1, l2, l3) = (row(0), row(1), row(2), row(3));
+                for t in (0..m).rev() {
+                    let x = lj[t];
+                    acc[0] -= l0[t] * x;
+                    acc[1] -= l1[t] * x;
+                    acc[2] -= l2[t] * x;
+                    acc[3] -= l3[t] * x;
+                }
+                for (r, a) in acc.iter().enumerate() {
+                    let ir = i + r;
+                    d[ir * w + (ir - j)] = a / ljj;
+                }
+                i += 4;
+            }
+            for i in i..iend {
+                let k0 = i.saturating_sub(kd);
+                let mut s = d[i * w + (i - j)];
+                for k in k0..j {
+                    s -= d[i * w + (i - k)] * d[j * w + (j - k)];
+                }
+                d[i * w + (i - j)] = s / ljj;
             }
         }
         Ok(())
@@ -227,6 +288,17 @@ mod tests {
                         }
                 );
             }
+        }
+    }
+
+    #[test]
+    fn trailing_into_equals_trailing() {
+        let (band, _) = random_band(20, 5, 4);
+        for start in [0, 3, 8, 17] {
+            let mut out = Band::zeros(20 - start, 5);
+            out.data.iter_mut().for_each(|x| *x = f64::NAN);
+            band.trailing_into(start, &mut out);
+            assert_eq!(out, band.trailing(start));
         }
     }
 

@@ -224,6 +224,9 @@ pub fn solve<M: Model>(
     let mut step = vec![0.0; horizon * n];
     let mut hstep = vec![0.0; horizon * n];
     let mut qn = qe.clone();
+    // The Hessian of the unknowns and its damped factor, reused by every iteration.
+    let mut hu = Band::zeros(horizon * n, lin.hess.kd);
+    let mut a = hu.clone();
     while iterations < options.max_iterations {
         let f = lin.objective();
         let grad = &lin.grad[off..];
@@ -233,8 +236,8 @@ pub fn solve<M: Model>(
             break;
         }
         iterations += 1;
-        let hu = lin.hess.trailing(off);
-        let mut a = hu.clone();
+        lin.hess.trailing_into(off, &mut hu);
+        a.copy_from(&hu);
         a.damp(mu, 1e-12);
         if a.cholesky().is_err() {
             // Only possible with the exact Hessian away from a minimum: damp more.
@@ -362,7 +365,7 @@ impl<'p, 'a, M: Model> PhaseBench<'p, 'a, M> {
             Phase::GaussNewton => p.linearize(&self.qe, true, &mut self.work),
             Phase::NewtonTerms => p.add_effort_newton_terms(&self.qe, &mut self.work),
             Phase::Factorization => {
-                self.factor = self.lin.hess.trailing(2 * n);
+                self.lin.hess.trailing_into(2 * n, &mut self.factor);
                 self.factor.damp(1e-8, 1e-12);
                 self.factor
                     .cholesky()
