@@ -3,6 +3,10 @@
 //! Spatial-vector formulation (Featherstone, *Rigid Body Dynamics Algorithms*, ch. 5) written
 //! with plain 3-vectors: every body carries its angular and linear parts in its own frame.
 
+use std::cell::RefCell;
+
+use num_dual::Dual64;
+
 use super::scalar::*;
 use super::Model;
 
@@ -229,23 +233,30 @@ impl Model for Chain {
     ) {
         // The joint transforms (and their sines and cosines) once for all n sweeps.
         let n = self.bodies.len();
-        let poses: Vec<(M3<f64>, V3<f64>)> =
-            (0..n).map(|i| self.joint_transform(i, q[i])).collect();
-        // The forward sweep (velocities, accelerations, forces) once too: only λ depends on w.
-        let fwd = self.adjoint_forward(&poses, v, a);
-        let mut st = fwd.clone();
-        for i in 0..n {
-            // The λ pass rewrites every field the sweep back changes but the accumulated
-            // force `bl`, which restarts from the body's own force.
-            for (s, f) in st.iter_mut().zip(&fwd) {
-                s.bl = f.bl;
+        JACOBIAN_SCRATCH.with_borrow_mut(|JacobianScratch { poses, fwd, st }| {
+            poses.clear();
+            poses.extend((0..n).map(|i| self.joint_transform(i, q[i])));
+            // The forward sweep (velocities, accelerations, forces) once too: only λ depends
+            // on w.
+            fwd.clear();
+            for i in 0..n {
+                let body = self.adjoint_forward_body(fwd, i, poses[i], None, v[i], None, a[i]);
+                fwd.push(body);
             }
-            for k in 0..n {
-                self.adjoint_lambda(&mut st, k, if k == i { 1.0 } else { 0.0 });
+            st.clone_from(fwd);
+            for i in 0..n {
+                // The λ pass rewrites every field the sweep back changes but the accumulated
+                // force `bl`, which restarts from the body's own force.
+                for (s, f) in st.iter_mut().zip(fwd.iter()) {
+                    s.bl = f.bl;
+                }
+                for k in 0..n {
+                    self.adjoint_lambda(st, k, if k == i { 1.0 } else { 0.0 });
+                }
+                let row = &mut jac[i * 3 * n..(i + 1) * 3 * n];
+                self.adjoint_backward(st, v, tau, row);
             }
-            let row = &mut jac[i * 3 * n..(i + 1) * 3 * n];
-            self.adjoint_backward(&mut st, v, tau, row);
-        }
+        });
     }
 
     fn inverse_dynamics_hessian(
@@ -256,74 +267,94 @@ impl Model for Chain {
         w: &[f64],
         hess: &mut [f64],
     ) {
-        use num_dual::Dual64;
         let n = self.bodies.len();
-        let lift = |x: &[f64]| -> Vec<Dual64> { x.iter().map(|&x| Dual64::from_re(x)).collect() };
-        let (qd, mut vd, ad, wd) = (lift(q), lift(v), lift(a), lift(w));
-        // The transforms at q once; a position direction changes only its own joint's.
-        let poses: Vec<(M3<Dual64>, V3<Dual64>)> =
-            (0..n).map(|i| self.joint_transform(i, qd[i])).collect();
-        // The forward and λ passes without a direction, once: along the direction of q_j or
-        // q̇_j only the bodies at and after j (its subtree) change, so each direction redoes
-        // those, from this state, and then the whole sweep back.
-        // Every transform but a moving joint's is real: the sweeps use these.
-        let real: Vec<(M3<f64>, V3<f64>)> =
-            (0..n).map(|i| self.joint_transform(i, q[i])).collect();
-        let mut base = Vec::with_capacity(n);
-        for i in 0..n {
-            let body =
-                self.adjoint_forward_body(&base, i, poses[i], Some(&real[i]), vd[i], Some(v[i]), ad[i]);
-            base.push(body);
-        }
-        for i in 0..n {
-            self.adjoint_lambda(&mut base, i, wd[i]);
-        }
-        let mut st = base.clone();
-        let mut subtree = vec![false; n];
-        // Bodies whose whole state the last direction changed (its subtree).
-        let mut dirty = vec![false; n];
-        let mut td = vec![Dual64::from_re(0.0); n];
-        let mut gd = vec![Dual64::from_re(0.0); 3 * n];
-        hess.iter_mut().for_each(|x| *x = 0.0);
-        for d in 0..2 * n {
-            let j = d % n;
-            let pose_j = if d < n {
-                self.joint_transform(j, Dual64::new(q[j], 1.0))
-            } else {
-                vd[j].eps = 1.0;
-                poses[j]
+        HESSIAN_SCRATCH.with_borrow_mut(|sc| {
+            let HessianScratch {
+                vd,
+                ad,
+                wd,
+                real,
+                base,
+                st,
+                subtree,
+                dirty,
+                td,
+                gd,
+            } = sc;
+            let lift = |x: &[f64], out: &mut Vec<Dual64>| {
+                out.clear();
+                out.extend(x.iter().map(|&x| Dual64::from_re(x)));
             };
-            // Back to the shared state: the sweep back changed the adjoints of every body, the
-            // last direction the whole state of its subtree.
-            for ((s, b), dirty) in st.iter_mut().zip(&base).zip(&mut dirty) {
-                if *dirty {
-                    *s = *b;
-                    *dirty = false;
+            lift(v, vd);
+            lift(a, ad);
+            lift(w, wd);
+            // The forward and λ passes without a direction, once: along the direction of q_j
+            // or q̇_j only the bodies at and after j (its subtree) change, so each direction
+            // redoes those, from this state, and then the whole sweep back. Every transform but
+            // a moving joint's is real: the sweeps use these.
+            real.clear();
+            real.extend((0..n).map(|i| self.joint_transform(i, q[i])));
+            let lifted = |i: usize| -> (M3<Dual64>, V3<Dual64>) { (m_c(&real[i].0), v_c(real[i].1)) };
+            base.clear();
+            for i in 0..n {
+                let body =
+                    self.adjoint_forward_body(base, i, lifted(i), Some(&real[i]), vd[i], Some(v[i]), ad[i]);
+                base.push(body);
+            }
+            for i in 0..n {
+                self.adjoint_lambda(base, i, wd[i]);
+            }
+            st.clone_from(base);
+            subtree.clear();
+            subtree.resize(n, false);
+            // Bodies whose whole state the last direction changed (its subtree).
+            dirty.clear();
+            dirty.resize(n, false);
+            td.clear();
+            td.resize(n, Dual64::from_re(0.0));
+            gd.clear();
+            gd.resize(3 * n, Dual64::from_re(0.0));
+            hess.iter_mut().for_each(|x| *x = 0.0);
+            for d in 0..2 * n {
+                let j = d % n;
+                let pose_j = if d < n {
+                    self.joint_transform(j, Dual64::new(q[j], 1.0))
                 } else {
-                    (s.bl, s.ba, s.bv) = (b.bl, b.ba, b.bv);
-                }
-            }
-            for i in j..n {
-                subtree[i] = i == j
-                    || self.bodies[i]
-                        .parent
-                        .is_some_and(|pi| pi >= j && subtree[pi]);
-                if subtree[i] {
-                    dirty[i] = true;
-                    let (pose, re) = if i == j && d < n {
-                        (pose_j, None)
+                    vd[j].eps = 1.0;
+                    lifted(j)
+                };
+                // Back to the shared state: the sweep back changed the adjoints of every body,
+                // the last direction the whole state of its subtree.
+                for ((s, b), dirty) in st.iter_mut().zip(base.iter()).zip(dirty.iter_mut()) {
+                    if *dirty {
+                        *s = *b;
+                        *dirty = false;
                     } else {
-                        (poses[i], Some(&real[i]))
-                    };
-                    let vr = (d < n || i != j).then_some(v[i]);
-                    st[i] = self.adjoint_forward_body(&st, i, pose, re, vd[i], vr, ad[i]);
-                    self.adjoint_lambda(&mut st, i, wd[i]);
+                        (s.bl, s.ba, s.bv) = (b.bl, b.ba, b.bv);
+                    }
                 }
+                for i in j..n {
+                    subtree[i] = i == j
+                        || self.bodies[i]
+                            .parent
+                            .is_some_and(|pi| pi >= j && subtree[pi]);
+                    if subtree[i] {
+                        dirty[i] = true;
+                        let (pose, re) = if i == j && d < n {
+                            (pose_j, None)
+                        } else {
+                            (lifted(i), Some(&real[i]))
+                        };
+                        let vr = (d < n || i != j).then_some(v[i]);
+                        st[i] = self.adjoint_forward_body(st, i, pose, re, vd[i], vr, ad[i]);
+                        self.adjoint_lambda(st, i, wd[i]);
+                    }
+                }
+                self.adjoint_backward(st, vd, td, gd);
+                vd[j].eps = 0.0;
+                super::hessian_column(n, d, gd, hess);
             }
-            self.adjoint_backward(&mut st, &vd, &mut td, &mut gd);
-            vd[j].eps = 0.0;
-            super::hessian_column(n, d, &gd, hess);
-        }
+        });
     }
 
     /// The reverse sweep of [`Chain::inverse_dynamics_adjoint`] at rest: with `q̇ = q̈ = 0`
@@ -544,6 +575,35 @@ struct AdjBody<S> {
     bl: [V3<S>; 2],
     ba: [V3<S>; 2],
     bv: [V3<S>; 2],
+}
+
+/// The buffers of [`Model::inverse_dynamics_jacobian`], kept per thread (it runs once per
+/// stage and linearization).
+#[derive(Default)]
+struct JacobianScratch {
+    poses: Vec<(M3<f64>, V3<f64>)>,
+    fwd: Vec<AdjBody<f64>>,
+    st: Vec<AdjBody<f64>>,
+}
+
+/// The buffers of [`Model::inverse_dynamics_hessian`], kept per thread.
+#[derive(Default)]
+struct HessianScratch {
+    vd: Vec<Dual64>,
+    ad: Vec<Dual64>,
+    wd: Vec<Dual64>,
+    real: Vec<(M3<f64>, V3<f64>)>,
+    base: Vec<AdjBody<Dual64>>,
+    st: Vec<AdjBody<Dual64>>,
+    subtree: Vec<bool>,
+    dirty: Vec<bool>,
+    td: Vec<Dual64>,
+    gd: Vec<Dual64>,
+}
+
+thread_local! {
+    static JACOBIAN_SCRATCH: RefCell<JacobianScratch> = RefCell::default();
+    static HESSIAN_SCRATCH: RefCell<HessianScratch> = RefCell::default();
 }
 
 /// `(ω, v) ×m (ω', v') = (ω × ω', ω × v' + v × ω')`.
