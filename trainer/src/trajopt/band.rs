@@ -87,6 +87,20 @@ impl Band {
         self.data.copy_from_slice(&other.data);
     }
 
+    /// `y = A x`; each `y_i` the sum over `j` ascending of `A[i][j] x_j` (as with
+    /// [`Band::get`], without its branches).
+    pub fn mul_vec(&self, x: &[f64], y: &mut [f64]) {
+        let kd = self.kd;
+        let w = kd + 1;
+        for (i, yi) in y.iter_mut().enumerate() {
+            let lo = i.saturating_sub(kd);
+            let hi = (i + kd + 1).min(self.n);
+            let left = (lo..i).map(|j| self.data[i * w + (i - j)] * x[j]);
+            let right = (i..hi).map(|j| self.data[j * w + (j - i)] * x[j]);
+            *yi = left.chain(right).sum();
+        }
+    }
+
     /// The same matrix with rows and columns in reverse order.
     pub fn reversed(&self) -> Band {
         let n = self.n;
@@ -288,6 +302,24 @@ mod tests {
                         }
                 );
             }
+        }
+    }
+
+    #[test]
+    fn mul_vec_is_the_dense_product() {
+        let (band, a) = random_band(30, 7, 5);
+        let x: Vec<f64> = (0..30).map(|i| (i as f64 * 0.61).cos()).collect();
+        let mut y = vec![0.0; 30];
+        band.mul_vec(&x, &mut y);
+        let want = &a * DVector::from_column_slice(&x);
+        for i in 0..30_usize {
+            // The same products in the same order as through `get`: equal to the bit.
+            let banded: f64 = (0..30)
+                .filter(|&j| i.abs_diff(j) <= 7)
+                .map(|j| band.get(i, j) * x[j])
+                .sum();
+            assert_eq!(y[i], banded);
+            assert!((y[i] - want[i]).abs() <= 1e-12 * (1.0 + want[i].abs()));
         }
     }
 

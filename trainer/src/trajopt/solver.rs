@@ -157,15 +157,6 @@ impl<M: Model> Problem<'_, M> {
     }
 }
 
-/// `y = A x` for a symmetric band.
-fn band_mul(a: &Band, x: &[f64], y: &mut [f64]) {
-    for (i, yi) in y.iter_mut().enumerate() {
-        let lo = i.saturating_sub(a.kd);
-        let hi = (i + a.kd + 1).min(a.n);
-        *yi = (lo..hi).map(|j| a.get(i, j) * x[j]).sum();
-    }
-}
-
 /// Solves a trajectory problem by Levenberg–Marquardt.
 ///
 /// `warm` is an initial guess for `q_1 … q_T` (a previous solution); without it the guess of
@@ -249,7 +240,7 @@ pub fn solve<M: Model>(
             *s = -g;
         }
         a.solve(&mut step);
-        band_mul(&hu, &step, &mut hstep);
+        hu.mul_vec(&step, &mut hstep);
         let gs: f64 = step.iter().zip(grad).map(|(s, g)| s * g).sum();
         let shs: f64 = step.iter().zip(&hstep).map(|(s, h)| s * h).sum();
         let predicted = -(2.0 * gs + shs);
