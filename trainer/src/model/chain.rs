@@ -350,7 +350,9 @@ impl Model for Chain {
                         self.adjoint_lambda(st, i, wd[i]);
                     }
                 }
-                self.adjoint_backward(st, vd, td, gd);
+                // Column d needs the gradient's entries d.. only (the others are its
+                // mirror, written by earlier columns).
+                self.adjoint_backward_from(st, vd, td, gd, d);
                 vd[j].eps = 0.0;
                 super::hessian_column(n, d, gd, hess);
             }
@@ -919,27 +921,49 @@ impl Chain {
         tau: &mut [S],
         grad: &mut [S],
     ) {
+        self.adjoint_backward_from(st, v, tau, grad, 0);
+    }
+
+    /// [`Chain::adjoint_backward`] for the gradient entries `first..3n` only (the others are
+    /// left as they were). From a velocity entry on (`first ≥ n`) neither `τ`, the position
+    /// entries nor the force adjoint `λ̄` are needed, and the entries of body `i` depend only on
+    /// its subtree (later bodies), so the sweep back stops at body `first − n`.
+    fn adjoint_backward_from<S: Scalar>(
+        &self,
+        st: &mut [AdjBody<S>],
+        v: &[S],
+        tau: &mut [S],
+        grad: &mut [S],
+        first: usize,
+    ) {
         let n = self.bodies.len();
         debug_assert!(grad.len() == 3 * n && tau.len() == n && st.len() == n);
-        for i in (0..n).rev() {
+        let forces = first < n;
+        let lo = first.saturating_sub(n).min(n);
+        for i in (lo..n).rev() {
             let s = &st[i];
             // The (S q̇) ×* ā term of v̄, now that ā is complete.
             let bv = add6(s.bv, self.joint_motion_cross_f(i, v[i], s.v_real, s.ba));
             let (bl, ba) = (s.bl, s.ba);
-            tau[i] = self.joint_project(i, bl);
             grad[2 * n + i] = self.joint_project(i, ba);
-            grad[n + i] = self.joint_project(i, bv) + self.unit_cross_dot(i, s.vel, ba);
-            grad[i] = self.unit_cross_dot(i, s.xv, bv)
-                + self.unit_cross_dot(i, s.xa, ba)
-                + self.unit_cross_dot(i, s.xl, bl);
-            if let Some(pi) = self.bodies[i].parent {
-                let (tl, ta, tv) = (
-                    Self::body_force_out(s, bl),
-                    Self::body_force_out(s, ba),
-                    Self::body_force_out(s, bv),
-                );
+            if n + i >= first {
+                grad[n + i] = self.joint_project(i, bv) + self.unit_cross_dot(i, s.vel, ba);
+            }
+            if forces {
+                tau[i] = self.joint_project(i, bl);
+                if i >= first {
+                    grad[i] = self.unit_cross_dot(i, s.xv, bv)
+                        + self.unit_cross_dot(i, s.xa, ba)
+                        + self.unit_cross_dot(i, s.xl, bl);
+                }
+            }
+            if let Some(pi) = self.bodies[i].parent.filter(|&pi| pi >= lo) {
+                let (ta, tv) = (Self::body_force_out(s, ba), Self::body_force_out(s, bv));
+                let tl = forces.then(|| Self::body_force_out(s, bl));
                 let parent = &mut st[pi];
-                parent.bl = add6(parent.bl, tl);
+                if let Some(tl) = tl {
+                    parent.bl = add6(parent.bl, tl);
+                }
                 parent.ba = add6(parent.ba, ta);
                 parent.bv = add6(parent.bv, tv);
             }
