@@ -292,27 +292,33 @@ fn trajopt(args: &BenchArgs) -> Result<()> {
     if !args.json {
         println!(
             "\none iteration's pieces at the optimum, CPU ms per call (median of {}): inverse \
-             dynamics of all T stages (f64), residuals only (a trial point), Gauss–Newton \
+             dynamics of all T stages (f64), their Jacobians ∂ID/∂(q, q̇, q̈), their gravity \
+             Jacobians ∂g/∂q, residuals only (a trial point), Gauss–Newton \
              linearization (Jacobians, JᵀJ), exact Newton terms, factorization (copy, damp, \
              banded Cholesky), substitution; the factorization's multiply–adds and rate",
             args.reps
         );
         println!(
-            "{:<8} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>12} {:>10}",
-            "task", "ID", "resid", "GN lin", "Newton", "factor", "subst", "factor madd", "Gmadd/s"
+            "{:<8} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>12} {:>8}",
+            "task",
+            "ID",
+            "ID jac",
+            "g jac",
+            "resid",
+            "GN lin",
+            "Newton",
+            "factor",
+            "subst",
+            "factor madd",
+            "Gmadd/s"
         );
         for (name, p) in &profiles {
+            let cells: String = p.ms.iter().map(|ms| format!(" {ms:>7.3}")).collect();
             println!(
-                "{:<8} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>12} {:>10.2}",
+                "{:<8}{cells} {:>12} {:>8.2}",
                 name,
-                p.ms[0],
-                p.ms[1],
-                p.ms[2],
-                p.ms[3],
-                p.ms[4],
-                p.ms[5],
                 p.factor_madds,
-                p.factor_madds as f64 / (p.ms[4] * 1e6)
+                p.factor_madds as f64 / (p.ms[6] * 1e6)
             );
         }
     }
@@ -330,14 +336,16 @@ fn trajopt(args: &BenchArgs) -> Result<()> {
 /// CPU medians of one solver iteration's pieces ([`Phase`]) at a solution.
 #[derive(Clone)]
 struct Phases {
-    ms: [f64; 6],
+    ms: [f64; 8],
     /// Multiply–adds of one banded Cholesky of the `N = T·n` unknowns with half-bandwidth
     /// `kd = 3n − 1`: `N·kd(kd+1)/2` (the band fully used; the first rows have less).
     factor_madds: u64,
 }
 
-const PHASES: [(Phase, &str); 6] = [
+const PHASES: [(Phase, &str); 8] = [
     (Phase::InverseDynamics, "inverse_dynamics"),
+    (Phase::Jacobians, "id_jacobians"),
+    (Phase::GravityJacobians, "gravity_jacobians"),
     (Phase::Residuals, "residuals"),
     (Phase::GaussNewton, "gauss_newton"),
     (Phase::NewtonTerms, "newton_terms"),
@@ -361,7 +369,7 @@ fn phases<M: crate::model::Model>(
     solution: &crate::trajopt::Solution,
 ) -> Result<Phases> {
     let mut bench = PhaseBench::new(problem, &solution.q[1..]);
-    let mut ms = [0.0; 6];
+    let mut ms = [0.0; 8];
     for (k, (phase, _)) in PHASES.iter().enumerate() {
         ms[k] = time(reps, || {
             bench.run(*phase);

@@ -296,6 +296,10 @@ pub(crate) enum Phase {
     /// `T` inverse dynamics (one per stage, `f64`): the unit the derivative passes are
     /// measured in.
     InverseDynamics,
+    /// `T` inverse-dynamics Jacobians `∂ID/∂(q, q̇, q̈)` (`Model::inverse_dynamics_jacobian`).
+    Jacobians,
+    /// `T` gravity Jacobians `∂g/∂q` (`Model::gravity_jacobian`).
+    GravityJacobians,
     /// Residuals and objective only: what a trial point costs before it is accepted.
     Residuals,
     /// Residuals, the stage Jacobians and the Gauss–Newton matrix and gradient.
@@ -351,6 +355,25 @@ impl<'p, 'a, M: Model> PhaseBench<'p, 'a, M> {
                     p.stage_control(&z[..n], &z[n..2 * n], &z[2 * n..], &mut u[..n]);
                 }
                 std::hint::black_box(&u);
+            }
+            Phase::Jacobians | Phase::GravityJacobians => {
+                let (mut tau, mut v, mut a) = ([0.0; MAX_DOF], [0.0; MAX_DOF], [0.0; MAX_DOF]);
+                let mut jac = vec![0.0; 3 * n * n];
+                for t in 0..p.horizon {
+                    let z = &self.qe[t * n..(t + 3) * n];
+                    let q = &z[n..2 * n];
+                    if phase == Phase::GravityJacobians {
+                        p.model.gravity_jacobian(q, &mut tau[..n], &mut jac[..n * n]);
+                    } else {
+                        for i in 0..n {
+                            v[i] = (z[n + i] - z[i]) / p.h;
+                            a[i] = (z[2 * n + i] - 2.0 * z[n + i] + z[i]) / (p.h * p.h);
+                        }
+                        p.model
+                            .inverse_dynamics_jacobian(q, &v[..n], &a[..n], &mut tau[..n], &mut jac);
+                    }
+                }
+                std::hint::black_box(&jac);
             }
             Phase::Residuals => p.linearize(&self.qe, false, &mut self.work),
             Phase::GaussNewton => p.linearize(&self.qe, true, &mut self.work),
