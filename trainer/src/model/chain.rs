@@ -294,11 +294,19 @@ impl Model for Chain {
             // a moving joint's is real: the sweeps use these.
             real.clear();
             real.extend((0..n).map(|i| self.joint_transform(i, q[i])));
-            let lifted = |i: usize| -> (M3<Dual64>, V3<Dual64>) { (m_c(&real[i].0), v_c(real[i].1)) };
+            let lifted =
+                |i: usize| -> (M3<Dual64>, V3<Dual64>) { (m_c(&real[i].0), v_c(real[i].1)) };
             base.clear();
             for i in 0..n {
-                let body =
-                    self.adjoint_forward_body(base, i, lifted(i), Some(&real[i]), vd[i], Some(v[i]), ad[i]);
+                let body = self.adjoint_forward_body(
+                    base,
+                    i,
+                    lifted(i),
+                    Some(&real[i]),
+                    vd[i],
+                    Some(v[i]),
+                    ad[i],
+                );
                 base.push(body);
             }
             for i in 0..n {
@@ -391,7 +399,10 @@ impl Model for Chain {
                 let lp = self.bodies[i].parent.map_or(z6, |pi| lam[pi]);
                 let (r, p) = &poses[i];
                 xl[i] = Self::motion_in(r, *p, lp);
-                lam[i] = add6(xl[i], self.joint_motion(i, if i == row { 1.0 } else { 0.0 }));
+                lam[i] = add6(
+                    xl[i],
+                    self.joint_motion(i, if i == row { 1.0 } else { 0.0 }),
+                );
                 let (la, ll) = self.spatial_inertia_mul(i, lam[i][0], lam[i][1]);
                 ba[i] = [la, ll];
                 bl[i] = force[i];
@@ -399,14 +410,11 @@ impl Model for Chain {
             for i in (0..n).rev() {
                 g[i] = self.joint_project(i, bl[i]);
                 let unit = self.joint_motion(i, 1.0);
-                jac[row * n + i] = dot6(cross_m(acc[i], unit), ba[i])
-                    + dot6(cross_m(xl[i], unit), bl[i]);
+                jac[row * n + i] =
+                    dot6(cross_m(acc[i], unit), ba[i]) + dot6(cross_m(xl[i], unit), bl[i]);
                 if let Some(pi) = self.bodies[i].parent {
                     let (r, p) = &poses[i];
-                    let (tl, ta) = (
-                        Self::force_out(r, *p, bl[i]),
-                        Self::force_out(r, *p, ba[i]),
-                    );
+                    let (tl, ta) = (Self::force_out(r, *p, bl[i]), Self::force_out(r, *p, ba[i]));
                     bl[pi] = add6(bl[pi], tl);
                     ba[pi] = add6(ba[pi], ta);
                 }
@@ -828,8 +836,11 @@ impl Chain {
         st
     }
 
-    /// Body `i` of [`Chain::adjoint_forward`], from its parent's entry in `st`.
+    /// Body `i` of [`Chain::adjoint_forward`], from its parent's entry in `st`. `real`: the
+    /// transform `(r, p)` as real numbers, where its dual part is zero (the sweep then uses real
+    /// × dual products); `vi_real`: the joint rate likewise.
     #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
     fn adjoint_forward_body<S: Scalar>(
         &self,
         st: &[AdjBody<S>],

@@ -363,14 +363,20 @@ impl<'p, 'a, M: Model> PhaseBench<'p, 'a, M> {
                     let z = &self.qe[t * n..(t + 3) * n];
                     let q = &z[n..2 * n];
                     if phase == Phase::GravityJacobians {
-                        p.model.gravity_jacobian(q, &mut tau[..n], &mut jac[..n * n]);
+                        p.model
+                            .gravity_jacobian(q, &mut tau[..n], &mut jac[..n * n]);
                     } else {
                         for i in 0..n {
                             v[i] = (z[n + i] - z[i]) / p.h;
                             a[i] = (z[2 * n + i] - 2.0 * z[n + i] + z[i]) / (p.h * p.h);
                         }
-                        p.model
-                            .inverse_dynamics_jacobian(q, &v[..n], &a[..n], &mut tau[..n], &mut jac);
+                        p.model.inverse_dynamics_jacobian(
+                            q,
+                            &v[..n],
+                            &a[..n],
+                            &mut tau[..n],
+                            &mut jac,
+                        );
                     }
                 }
                 std::hint::black_box(&jac);
