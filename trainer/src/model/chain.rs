@@ -331,23 +331,29 @@ impl Model for Chain {
                     vd[j].eps = 1.0;
                     lifted(j)
                 };
+                for i in 0..n {
+                    subtree[i] = i == j
+                        || (i > j
+                            && self.bodies[i]
+                                .parent
+                                .is_some_and(|pi| pi >= j && subtree[pi]));
+                }
                 // Back to the shared state: the sweep back changed the adjoints of every body,
-                // the last direction the whole state of its subtree.
-                for ((s, b), dirty) in st.iter_mut().zip(base.iter()).zip(dirty.iter_mut()) {
-                    if *dirty {
-                        *s = *b;
-                        *dirty = false;
-                    } else {
-                        (s.bl, s.ba, s.bv) = (b.bl, b.ba, b.bv);
+                // the last direction the whole state of its subtree; this direction's subtree
+                // is redone whole below.
+                for i in 0..n {
+                    let (s, b) = (&mut st[i], &base[i]);
+                    if !subtree[i] {
+                        if dirty[i] {
+                            *s = *b;
+                        } else {
+                            (s.bl, s.ba, s.bv) = (b.bl, b.ba, b.bv);
+                        }
                     }
+                    dirty[i] = subtree[i];
                 }
                 for i in j..n {
-                    subtree[i] = i == j
-                        || self.bodies[i]
-                            .parent
-                            .is_some_and(|pi| pi >= j && subtree[pi]);
                     if subtree[i] {
-                        dirty[i] = true;
                         let (pose, re) = if i == j && d < n {
                             (pose_j, None)
                         } else {
@@ -355,7 +361,15 @@ impl Model for Chain {
                         };
                         let vr = (d < n || i != j).then_some(v[i]);
                         st[i] = self.adjoint_forward_body(st, i, pose, re, vd[i], vr, ad[i]);
-                        self.adjoint_lambda(st, i, wd[i]);
+                        if d < n {
+                            self.adjoint_lambda(st, i, wd[i]);
+                        } else {
+                            // λ depends on the positions and w only: along q̇_j it and I λ are
+                            // the shared state's; the v̄ seed (through the velocity) is not.
+                            let (s, b) = (&mut st[i], &base[i]);
+                            (s.xl, s.lam, s.ba) = (b.xl, b.lam, b.ba);
+                            self.adjoint_v_seed(s, i);
+                        }
                     }
                 }
                 // Column d needs the gradient's entries d.. only (the others are its
@@ -908,15 +922,21 @@ impl Chain {
         let s = &mut st[i];
         let xl = Self::body_motion_in(s, lp);
         let lam = add6(xl, self.joint_motion(i, wi));
-        // ā seed: I λ. v̄ seed: −λ ×* (I v) − I (v ×m λ); (S q̇) ×* ā is added once ā is
-        // complete.
+        // ā seed: I λ. v̄ seed: see `adjoint_v_seed`.
         let (la, ll) = self.spatial_inertia_mul(i, lam[0], lam[1]);
-        let vl = cross_m(s.vel, lam);
-        let (ma, ml) = self.spatial_inertia_mul(i, vl[0], vl[1]);
-        let c = cross_f(lam, s.hv);
         s.xl = xl;
         s.lam = lam;
         s.ba = [la, ll];
+        self.adjoint_v_seed(s, i);
+    }
+
+    /// The seed of `v̄_i` from the body's velocity and `λ_i`: `−λ ×* (I v) − I (v ×m λ)`;
+    /// `(S q̇) ×* ā` is added once `ā` is complete.
+    #[inline(always)]
+    fn adjoint_v_seed<S: Scalar>(&self, s: &mut AdjBody<S>, i: usize) {
+        let vl = cross_m(s.vel, s.lam);
+        let (ma, ml) = self.spatial_inertia_mul(i, vl[0], vl[1]);
+        let c = cross_f(s.lam, s.hv);
         s.bv = [
             v_sub(v_sub(v_zero(), c[0]), ma),
             v_sub(v_sub(v_zero(), c[1]), ml),
