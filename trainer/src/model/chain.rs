@@ -3,6 +3,10 @@
 //! Spatial-vector formulation (Featherstone, *Rigid Body Dynamics Algorithms*, ch. 5) written
 //! with plain 3-vectors: every body carries its angular and linear parts in its own frame.
 
+use std::cell::RefCell;
+
+use num_dual::Dual64;
+
 use super::scalar::*;
 use super::Model;
 
@@ -229,18 +233,30 @@ impl Model for Chain {
     ) {
         // The joint transforms (and their sines and cosines) once for all n sweeps.
         let n = self.bodies.len();
-        let poses: Vec<(M3<f64>, V3<f64>)> =
-            (0..n).map(|i| self.joint_transform(i, q[i])).collect();
-        // The forward sweep (velocities, accelerations, forces) once too: only λ depends on w.
-        let fwd = self.adjoint_forward(&poses, v, a);
-        let mut st = Vec::with_capacity(n);
-        let mut w = vec![0.0; n];
-        for i in 0..n {
-            w[i] = 1.0;
-            let row = &mut jac[i * 3 * n..(i + 1) * 3 * n];
-            self.adjoint_reverse(&fwd, &mut st, v, &w, tau, row);
-            w[i] = 0.0;
-        }
+        JACOBIAN_SCRATCH.with_borrow_mut(|JacobianScratch { poses, fwd, st }| {
+            poses.clear();
+            poses.extend((0..n).map(|i| self.joint_transform(i, q[i])));
+            // The forward sweep (velocities, accelerations, forces) once too: only λ depends
+            // on w.
+            fwd.clear();
+            for i in 0..n {
+                let body = self.adjoint_forward_body(fwd, i, poses[i], None, v[i], None, a[i]);
+                fwd.push(body);
+            }
+            st.clone_from(fwd);
+            for i in 0..n {
+                // The λ pass rewrites every field the sweep back changes but the accumulated
+                // force `bl`, which restarts from the body's own force.
+                for (s, f) in st.iter_mut().zip(fwd.iter()) {
+                    s.bl = f.bl;
+                }
+                for k in 0..n {
+                    self.adjoint_lambda(st, k, if k == i { 1.0 } else { 0.0 });
+                }
+                let row = &mut jac[i * 3 * n..(i + 1) * 3 * n];
+                self.adjoint_backward(st, v, tau, row);
+            }
+        });
     }
 
     fn inverse_dynamics_hessian(
@@ -251,28 +267,172 @@ impl Model for Chain {
         w: &[f64],
         hess: &mut [f64],
     ) {
-        use num_dual::Dual64;
         let n = self.bodies.len();
-        let lift = |x: &[f64]| -> Vec<Dual64> { x.iter().map(|&x| Dual64::from_re(x)).collect() };
-        let (qd, mut vd, ad, wd) = (lift(q), lift(v), lift(a), lift(w));
-        // The transforms at q once; a position direction changes only its own joint's.
-        let mut poses: Vec<(M3<Dual64>, V3<Dual64>)> =
-            (0..n).map(|i| self.joint_transform(i, qd[i])).collect();
-        let mut td = vec![Dual64::from_re(0.0); n];
-        let mut gd = vec![Dual64::from_re(0.0); 3 * n];
-        hess.iter_mut().for_each(|x| *x = 0.0);
-        for d in 0..n {
-            let keep = poses[d];
-            poses[d] = self.joint_transform(d, Dual64::new(q[d], 1.0));
-            self.adjoint_sweep(&poses, &vd, &ad, &wd, &mut td, &mut gd);
-            poses[d] = keep;
-            super::hessian_column(n, d, &gd, hess);
+        HESSIAN_SCRATCH.with_borrow_mut(|sc| {
+            let HessianScratch {
+                vd,
+                ad,
+                wd,
+                real,
+                base,
+                st,
+                subtree,
+                dirty,
+                td,
+                gd,
+            } = sc;
+            let lift = |x: &[f64], out: &mut Vec<Dual64>| {
+                out.clear();
+                out.extend(x.iter().map(|&x| Dual64::from_re(x)));
+            };
+            lift(v, vd);
+            lift(a, ad);
+            lift(w, wd);
+            // The forward and λ passes without a direction, once: along the direction of q_j
+            // or q̇_j only the bodies at and after j (its subtree) change, so each direction
+            // redoes those, from this state, and then the whole sweep back. Every transform but
+            // a moving joint's is real: the sweeps use these.
+            real.clear();
+            real.extend((0..n).map(|i| self.joint_transform(i, q[i])));
+            let lifted =
+                |i: usize| -> (M3<Dual64>, V3<Dual64>) { (m_c(&real[i].0), v_c(real[i].1)) };
+            base.clear();
+            for i in 0..n {
+                let body = self.adjoint_forward_body(
+                    base,
+                    i,
+                    lifted(i),
+                    Some(&real[i]),
+                    vd[i],
+                    Some(v[i]),
+                    ad[i],
+                );
+                base.push(body);
+            }
+            for i in 0..n {
+                self.adjoint_lambda(base, i, wd[i]);
+            }
+            st.clone_from(base);
+            subtree.clear();
+            subtree.resize(n, false);
+            // Bodies whose whole state the last direction changed (its subtree).
+            dirty.clear();
+            dirty.resize(n, false);
+            td.clear();
+            td.resize(n, Dual64::from_re(0.0));
+            gd.clear();
+            gd.resize(3 * n, Dual64::from_re(0.0));
+            hess.iter_mut().for_each(|x| *x = 0.0);
+            for d in 0..2 * n {
+                let j = d % n;
+                let pose_j = if d < n {
+                    self.joint_transform(j, Dual64::new(q[j], 1.0))
+                } else {
+                    vd[j].eps = 1.0;
+                    lifted(j)
+                };
+                for i in 0..n {
+                    subtree[i] = i == j
+                        || (i > j
+                            && self.bodies[i]
+                                .parent
+                                .is_some_and(|pi| pi >= j && subtree[pi]));
+                }
+                // Back to the shared state: the sweep back changed the adjoints of every body,
+                // the last direction the whole state of its subtree; this direction's subtree
+                // is redone whole below.
+                for i in 0..n {
+                    let (s, b) = (&mut st[i], &base[i]);
+                    if !subtree[i] {
+                        if dirty[i] {
+                            *s = *b;
+                        } else {
+                            (s.bl, s.ba, s.bv) = (b.bl, b.ba, b.bv);
+                        }
+                    }
+                    dirty[i] = subtree[i];
+                }
+                for i in j..n {
+                    if subtree[i] {
+                        let (pose, re) = if i == j && d < n {
+                            (pose_j, None)
+                        } else {
+                            (lifted(i), Some(&real[i]))
+                        };
+                        let vr = (d < n || i != j).then_some(v[i]);
+                        st[i] = self.adjoint_forward_body(st, i, pose, re, vd[i], vr, ad[i]);
+                        if d < n {
+                            self.adjoint_lambda(st, i, wd[i]);
+                        } else {
+                            // λ depends on the positions and w only: along q̇_j it and I λ are
+                            // the shared state's; the v̄ seed (through the velocity) is not.
+                            let (s, b) = (&mut st[i], &base[i]);
+                            (s.xl, s.lam, s.ba) = (b.xl, b.lam, b.ba);
+                            self.adjoint_v_seed(s, i);
+                        }
+                    }
+                }
+                // Column d needs the gradient's entries d.. only (the others are its
+                // mirror, written by earlier columns).
+                self.adjoint_backward_from(st, vd, td, gd, d);
+                vd[j].eps = 0.0;
+                super::hessian_column(n, d, gd, hess);
+            }
+        });
+    }
+
+    /// The reverse sweep of [`Chain::inverse_dynamics_adjoint`] at rest: with `q̇ = q̈ = 0`
+    /// every body's velocity, `v̄` and the `v`-terms vanish, so a row is the `λ` pass and the
+    /// `λ̄`, `ā` adjoints back, over the gravity accelerations `X a_parent` computed once.
+    fn gravity_jacobian(&self, q: &[f64], g: &mut [f64], jac: &mut [f64]) {
+        let n = self.bodies.len();
+        debug_assert!(q.len() == n && g.len() == n && jac.len() == n * n);
+        let z6 = [v_zero::<f64>(), v_zero()];
+        let grav = self.gravity;
+        // Forward, once: pose, X a_parent (= the body's acceleration at rest) and f = I a.
+        let mut poses: Vec<(M3<f64>, V3<f64>)> = Vec::with_capacity(n);
+        let mut acc: Vec<[V3<f64>; 2]> = Vec::with_capacity(n);
+        let mut force: Vec<[V3<f64>; 2]> = Vec::with_capacity(n);
+        for i in 0..n {
+            let (r, p) = self.joint_transform(i, q[i]);
+            let ap = match self.bodies[i].parent {
+                None => [v_zero(), [-grav[0], -grav[1], -grav[2]]],
+                Some(pi) => acc[pi],
+            };
+            let xa = Self::motion_in(&r, p, ap);
+            let (ia, il) = self.spatial_inertia_mul(i, xa[0], xa[1]);
+            poses.push((r, p));
+            acc.push(xa);
+            force.push([ia, il]);
         }
-        for d in 0..n {
-            vd[d].eps = 1.0;
-            self.adjoint_sweep(&poses, &vd, &ad, &wd, &mut td, &mut gd);
-            vd[d].eps = 0.0;
-            super::hessian_column(n, n + d, &gd, hess);
+        let (mut xl, mut lam) = (vec![z6; n], vec![z6; n]);
+        let (mut bl, mut ba) = (vec![z6; n], vec![z6; n]);
+        for row in 0..n {
+            // λ of the joint rates e_row: zero outside the subtree of `row`.
+            for i in 0..n {
+                let lp = self.bodies[i].parent.map_or(z6, |pi| lam[pi]);
+                let (r, p) = &poses[i];
+                xl[i] = Self::motion_in(r, *p, lp);
+                lam[i] = add6(
+                    xl[i],
+                    self.joint_motion(i, if i == row { 1.0 } else { 0.0 }),
+                );
+                let (la, ll) = self.spatial_inertia_mul(i, lam[i][0], lam[i][1]);
+                ba[i] = [la, ll];
+                bl[i] = force[i];
+            }
+            for i in (0..n).rev() {
+                g[i] = self.joint_project(i, bl[i]);
+                let unit = self.joint_motion(i, 1.0);
+                jac[row * n + i] =
+                    dot6(cross_m(acc[i], unit), ba[i]) + dot6(cross_m(xl[i], unit), bl[i]);
+                if let Some(pi) = self.bodies[i].parent {
+                    let (r, p) = &poses[i];
+                    let (tl, ta) = (Self::force_out(r, *p, bl[i]), Self::force_out(r, *p, ba[i]));
+                    bl[pi] = add6(bl[pi], tl);
+                    ba[pi] = add6(ba[pi], ta);
+                }
+            }
         }
     }
 
@@ -417,12 +577,21 @@ impl Chain {
 struct AdjBody<S> {
     r: M3<S>,
     p: V3<S>,
+    /// The same transform as real numbers, used instead of `r`, `p` when `real_pose` (their
+    /// dual parts are zero: a real × dual product is cheaper than a dual × dual one and equal).
+    rc: M3<f64>,
+    pc: V3<f64>,
+    real_pose: bool,
+    /// The joint rate as a real number, where its dual part is zero.
+    v_real: Option<f64>,
     /// `X v_parent`, `X a_parent`, `X λ_parent`: the parent's motions in this body's frame.
     xv: [V3<S>; 2],
     xa: [V3<S>; 2],
     xl: [V3<S>; 2],
     /// Spatial velocity and the virtual velocity `λ` (joint rates `w`) of the body.
     vel: [V3<S>; 2],
+    /// Spatial acceleration.
+    acc: [V3<S>; 2],
     /// `I v`.
     hv: [V3<S>; 2],
     lam: [V3<S>; 2],
@@ -430,6 +599,35 @@ struct AdjBody<S> {
     bl: [V3<S>; 2],
     ba: [V3<S>; 2],
     bv: [V3<S>; 2],
+}
+
+/// The buffers of [`Model::inverse_dynamics_jacobian`], kept per thread (it runs once per
+/// stage and linearization).
+#[derive(Default)]
+struct JacobianScratch {
+    poses: Vec<(M3<f64>, V3<f64>)>,
+    fwd: Vec<AdjBody<f64>>,
+    st: Vec<AdjBody<f64>>,
+}
+
+/// The buffers of [`Model::inverse_dynamics_hessian`], kept per thread.
+#[derive(Default)]
+struct HessianScratch {
+    vd: Vec<Dual64>,
+    ad: Vec<Dual64>,
+    wd: Vec<Dual64>,
+    real: Vec<(M3<f64>, V3<f64>)>,
+    base: Vec<AdjBody<Dual64>>,
+    st: Vec<AdjBody<Dual64>>,
+    subtree: Vec<bool>,
+    dirty: Vec<bool>,
+    td: Vec<Dual64>,
+    gd: Vec<Dual64>,
+}
+
+thread_local! {
+    static JACOBIAN_SCRATCH: RefCell<JacobianScratch> = RefCell::default();
+    static HESSIAN_SCRATCH: RefCell<HessianScratch> = RefCell::default();
 }
 
 /// `(ω, v) ×m (ω', v') = (ω × ω', ω × v' + v × ω')`.
@@ -490,6 +688,97 @@ impl Chain {
         ]
     }
 
+    /// [`Chain::motion_in`] for a real transform.
+    #[inline(always)]
+    fn motion_in_c<S: Scalar>(r: &M3<f64>, p: V3<f64>, m: [V3<S>; 2]) -> [V3<S>; 2] {
+        [
+            cm_tmul_v(r, m[0]),
+            cm_tmul_v(r, v_sub(m[1], c_cross_v(p, m[0]))),
+        ]
+    }
+
+    /// [`Chain::force_out`] for a real transform.
+    #[inline(always)]
+    fn force_out_c<S: Scalar>(r: &M3<f64>, p: V3<f64>, f: [V3<S>; 2]) -> [V3<S>; 2] {
+        let rf = cm_mul_v(r, f[1]);
+        [v_add(cm_mul_v(r, f[0]), c_cross_v(p, rf)), rf]
+    }
+
+    /// The motion transform into the body of `s`.
+    #[inline(always)]
+    fn body_motion_in<S: Scalar>(s: &AdjBody<S>, m: [V3<S>; 2]) -> [V3<S>; 2] {
+        if s.real_pose {
+            Self::motion_in_c(&s.rc, s.pc, m)
+        } else {
+            Self::motion_in(&s.r, s.p, m)
+        }
+    }
+
+    /// The force transform from the body of `s` to its parent.
+    #[inline(always)]
+    fn body_force_out<S: Scalar>(s: &AdjBody<S>, f: [V3<S>; 2]) -> [V3<S>; 2] {
+        if s.real_pose {
+            Self::force_out_c(&s.rc, s.pc, f)
+        } else {
+            Self::force_out(&s.r, s.p, f)
+        }
+    }
+
+    /// `(x ×m S_i) · b` for the unit joint motion `S_i`: `(x_ω × a)·b_ω + (x_v × a)·b_v` for a
+    /// revolute axis `a`, `(x_ω × a)·b_v` for a prismatic one (the terms with the zero half of
+    /// `S_i` left out).
+    #[inline(always)]
+    fn unit_cross_dot<S: Scalar>(&self, i: usize, x: [V3<S>; 2], b: [V3<S>; 2]) -> S {
+        let axis = self.bodies[i].axis;
+        match self.bodies[i].kind {
+            JointKind::Revolute => {
+                v_dot(v_cross_c(x[0], axis), b[0]) + v_dot(v_cross_c(x[1], axis), b[1])
+            }
+            JointKind::Prismatic => v_dot(v_cross_c(x[0], axis), b[1]),
+        }
+    }
+
+    /// `x ×m (S_i q̇_i)`, without the products with the zero half of the joint motion; with
+    /// `real`, the joint rate's value as a real number (its dual part zero).
+    #[inline(always)]
+    fn cross_joint_motion<S: Scalar>(
+        &self,
+        i: usize,
+        x: [V3<S>; 2],
+        qd: S,
+        real: Option<f64>,
+    ) -> [V3<S>; 2] {
+        let b = &self.bodies[i];
+        let cross = |y: V3<S>| match real {
+            Some(r) => v_cross_c(y, [r * b.axis[0], r * b.axis[1], r * b.axis[2]]),
+            None => v_cross(y, c_scale(b.axis, qd)),
+        };
+        match b.kind {
+            JointKind::Revolute => [cross(x[0]), cross(x[1])],
+            JointKind::Prismatic => [v_zero(), cross(x[0])],
+        }
+    }
+
+    /// `(S_i q̇_i) ×* f`, the same way.
+    #[inline(always)]
+    fn joint_motion_cross_f<S: Scalar>(
+        &self,
+        i: usize,
+        qd: S,
+        real: Option<f64>,
+        f: [V3<S>; 2],
+    ) -> [V3<S>; 2] {
+        let b = &self.bodies[i];
+        let cross = |y: V3<S>| match real {
+            Some(r) => c_cross_v([r * b.axis[0], r * b.axis[1], r * b.axis[2]], y),
+            None => v_cross(c_scale(b.axis, qd), y),
+        };
+        match b.kind {
+            JointKind::Revolute => [cross(f[0]), cross(f[1])],
+            JointKind::Prismatic => [cross(f[1]), v_zero()],
+        }
+    }
+
     /// Its transpose, the force transform to the parent: `(R n + p × R f, R f)`.
     #[inline(always)]
     fn force_out<S: Scalar>(r: &M3<S>, p: V3<S>, f: [V3<S>; 2]) -> [V3<S>; 2] {
@@ -537,9 +826,11 @@ impl Chain {
         tau: &mut [S],
         grad: &mut [S],
     ) {
-        let fwd = self.adjoint_forward(poses, v, a);
-        let mut st = Vec::with_capacity(fwd.len());
-        self.adjoint_reverse(&fwd, &mut st, v, w, tau, grad);
+        let mut st = self.adjoint_forward(poses, v, a);
+        for i in 0..st.len() {
+            self.adjoint_lambda(&mut st, i, w[i]);
+        }
+        self.adjoint_backward(&mut st, v, tau, grad);
     }
 
     /// The part of the sweep that does not depend on `w`: velocities, accelerations and body
@@ -551,106 +842,159 @@ impl Chain {
         a: &[S],
     ) -> Vec<AdjBody<S>> {
         let n = self.bodies.len();
-        let base_acc: V3<S> = v_c([-self.gravity[0], -self.gravity[1], -self.gravity[2]]);
-        let z6 = [v_zero::<S>(), v_zero()];
         let mut st: Vec<AdjBody<S>> = Vec::with_capacity(n);
         for i in 0..n {
-            let (r, p) = poses[i];
-            let (vp, ap) = match self.bodies[i].parent {
-                None => (z6, [v_zero(), base_acc]),
-                Some(pi) => {
-                    let s = &st[pi];
-                    // The parent's acceleration sits in its `ba` slot until the sweep back.
-                    (s.vel, s.ba)
-                }
-            };
-            let xv = Self::motion_in(&r, p, vp);
-            let xa = Self::motion_in(&r, p, ap);
-            let sv = self.joint_motion(i, v[i]);
-            let vel = add6(xv, sv);
-            let acc = add6(add6(xa, self.joint_motion(i, a[i])), cross_m(vel, sv));
-            // f = I a + v ×* (I v): the body's own force, the seed of λ̄.
-            let (ha, hl) = self.spatial_inertia_mul(i, vel[0], vel[1]);
-            let (ia, il) = self.spatial_inertia_mul(i, acc[0], acc[1]);
-            let f = add6([ia, il], cross_f(vel, [ha, hl]));
-            st.push(AdjBody {
-                r,
-                p,
-                xv,
-                xa,
-                xl: z6,
-                vel,
-                hv: [ha, hl],
-                lam: z6,
-                bl: f,
-                ba: acc,
-                bv: z6,
-            });
+            let body = self.adjoint_forward_body(&st, i, poses[i], None, v[i], None, a[i]);
+            st.push(body);
         }
         st
     }
 
-    /// The part that depends on `w`, from a copy of the forward state `fwd`: `λ` root to
-    /// leaves, then the adjoints leaves to root.
+    /// Body `i` of [`Chain::adjoint_forward`], from its parent's entry in `st`. `real`: the
+    /// transform `(r, p)` as real numbers, where its dual part is zero (the sweep then uses real
+    /// × dual products); `vi_real`: the joint rate likewise.
+    #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    fn adjoint_reverse<S: Scalar>(
+    fn adjoint_forward_body<S: Scalar>(
         &self,
-        fwd: &[AdjBody<S>],
-        st: &mut Vec<AdjBody<S>>,
+        st: &[AdjBody<S>],
+        i: usize,
+        (r, p): (M3<S>, V3<S>),
+        real: Option<&(M3<f64>, V3<f64>)>,
+        vi: S,
+        vi_real: Option<f64>,
+        ai: S,
+    ) -> AdjBody<S> {
+        let z6 = [v_zero::<S>(), v_zero()];
+        let (vp, ap) = match self.bodies[i].parent {
+            None => {
+                let g = self.gravity;
+                (z6, [v_zero(), v_c([-g[0], -g[1], -g[2]])])
+            }
+            Some(pi) => (st[pi].vel, st[pi].acc),
+        };
+        let (xv, xa) = match real {
+            Some((rc, pc)) => (
+                Self::motion_in_c(rc, *pc, vp),
+                Self::motion_in_c(rc, *pc, ap),
+            ),
+            None => (Self::motion_in(&r, p, vp), Self::motion_in(&r, p, ap)),
+        };
+        let sv = self.joint_motion(i, vi);
+        let vel = add6(xv, sv);
+        let acc = add6(
+            add6(xa, self.joint_motion(i, ai)),
+            self.cross_joint_motion(i, vel, vi, vi_real),
+        );
+        // f = I a + v ×* (I v): the body's own force, the seed of λ̄.
+        let (ha, hl) = self.spatial_inertia_mul(i, vel[0], vel[1]);
+        let (ia, il) = self.spatial_inertia_mul(i, acc[0], acc[1]);
+        let f = add6([ia, il], cross_f(vel, [ha, hl]));
+        let (rc, pc) = real.copied().unwrap_or(([[0.0; 3]; 3], [0.0; 3]));
+        AdjBody {
+            r,
+            p,
+            rc,
+            pc,
+            real_pose: real.is_some(),
+            v_real: vi_real,
+            xv,
+            xa,
+            xl: z6,
+            vel,
+            acc,
+            hv: [ha, hl],
+            lam: z6,
+            bl: f,
+            ba: z6,
+            bv: z6,
+        }
+    }
+
+    /// `λ_i` of joint rate `wi` (root to leaves: the parent's must be done) and the seeds of
+    /// `ā_i` and `v̄_i`.
+    #[inline(always)]
+    fn adjoint_lambda<S: Scalar>(&self, st: &mut [AdjBody<S>], i: usize, wi: S) {
+        let lp = match self.bodies[i].parent {
+            None => [v_zero::<S>(), v_zero()],
+            Some(pi) => st[pi].lam,
+        };
+        let s = &mut st[i];
+        let xl = Self::body_motion_in(s, lp);
+        let lam = add6(xl, self.joint_motion(i, wi));
+        // ā seed: I λ. v̄ seed: see `adjoint_v_seed`.
+        let (la, ll) = self.spatial_inertia_mul(i, lam[0], lam[1]);
+        s.xl = xl;
+        s.lam = lam;
+        s.ba = [la, ll];
+        self.adjoint_v_seed(s, i);
+    }
+
+    /// The seed of `v̄_i` from the body's velocity and `λ_i`: `−λ ×* (I v) − I (v ×m λ)`;
+    /// `(S q̇) ×* ā` is added once `ā` is complete.
+    #[inline(always)]
+    fn adjoint_v_seed<S: Scalar>(&self, s: &mut AdjBody<S>, i: usize) {
+        let vl = cross_m(s.vel, s.lam);
+        let (ma, ml) = self.spatial_inertia_mul(i, vl[0], vl[1]);
+        let c = cross_f(s.lam, s.hv);
+        s.bv = [
+            v_sub(v_sub(v_zero(), c[0]), ma),
+            v_sub(v_sub(v_zero(), c[1]), ml),
+        ];
+    }
+
+    /// The adjoints leaves to root, after the forward and `λ` passes; writes `τ` and the
+    /// gradient.
+    fn adjoint_backward<S: Scalar>(
+        &self,
+        st: &mut [AdjBody<S>],
         v: &[S],
-        w: &[S],
         tau: &mut [S],
         grad: &mut [S],
     ) {
+        self.adjoint_backward_from(st, v, tau, grad, 0);
+    }
+
+    /// [`Chain::adjoint_backward`] for the gradient entries `first..3n` only (the others are
+    /// left as they were). From a velocity entry on (`first ≥ n`) neither `τ`, the position
+    /// entries nor the force adjoint `λ̄` are needed, and the entries of body `i` depend only on
+    /// its subtree (later bodies), so the sweep back stops at body `first − n`.
+    fn adjoint_backward_from<S: Scalar>(
+        &self,
+        st: &mut [AdjBody<S>],
+        v: &[S],
+        tau: &mut [S],
+        grad: &mut [S],
+        first: usize,
+    ) {
         let n = self.bodies.len();
-        debug_assert!(grad.len() == 3 * n && tau.len() == n && w.len() == n);
-        st.clear();
-        st.extend_from_slice(fwd);
-        let z6 = [v_zero::<S>(), v_zero()];
-        for i in 0..n {
-            let lp = match self.bodies[i].parent {
-                None => z6,
-                Some(pi) => st[pi].lam,
-            };
-            let s = &mut st[i];
-            let xl = Self::motion_in(&s.r, s.p, lp);
-            let lam = add6(xl, self.joint_motion(i, w[i]));
-            // ā seed: I λ. v̄ seed: −λ ×* (I v) − I (v ×m λ); (S q̇) ×* ā is added once ā is
-            // complete.
-            let (la, ll) = self.spatial_inertia_mul(i, lam[0], lam[1]);
-            let vl = cross_m(s.vel, lam);
-            let (ma, ml) = self.spatial_inertia_mul(i, vl[0], vl[1]);
-            let c = cross_f(lam, s.hv);
-            s.xl = xl;
-            s.lam = lam;
-            s.ba = [la, ll];
-            s.bv = [
-                v_sub(v_sub(v_zero(), c[0]), ma),
-                v_sub(v_sub(v_zero(), c[1]), ml),
-            ];
-        }
-        for i in (0..n).rev() {
+        debug_assert!(grad.len() == 3 * n && tau.len() == n && st.len() == n);
+        let forces = first < n;
+        let lo = first.saturating_sub(n).min(n);
+        for i in (lo..n).rev() {
             let s = &st[i];
-            let sv = self.joint_motion(i, v[i]);
             // The (S q̇) ×* ā term of v̄, now that ā is complete.
-            let bv = add6(s.bv, cross_f(sv, s.ba));
+            let bv = add6(s.bv, self.joint_motion_cross_f(i, v[i], s.v_real, s.ba));
             let (bl, ba) = (s.bl, s.ba);
-            tau[i] = self.joint_project(i, bl);
             grad[2 * n + i] = self.joint_project(i, ba);
-            let unit = self.joint_motion(i, S::one());
-            grad[n + i] = self.joint_project(i, bv) + dot6(cross_m(s.vel, unit), ba);
-            grad[i] = dot6(cross_m(s.xv, unit), bv)
-                + dot6(cross_m(s.xa, unit), ba)
-                + dot6(cross_m(s.xl, unit), bl);
-            if let Some(pi) = self.bodies[i].parent {
-                let (r, p) = (s.r, s.p);
-                let (tl, ta, tv) = (
-                    Self::force_out(&r, p, bl),
-                    Self::force_out(&r, p, ba),
-                    Self::force_out(&r, p, bv),
-                );
+            if n + i >= first {
+                grad[n + i] = self.joint_project(i, bv) + self.unit_cross_dot(i, s.vel, ba);
+            }
+            if forces {
+                tau[i] = self.joint_project(i, bl);
+                if i >= first {
+                    grad[i] = self.unit_cross_dot(i, s.xv, bv)
+                        + self.unit_cross_dot(i, s.xa, ba)
+                        + self.unit_cross_dot(i, s.xl, bl);
+                }
+            }
+            if let Some(pi) = self.bodies[i].parent.filter(|&pi| pi >= lo) {
+                let (ta, tv) = (Self::body_force_out(s, ba), Self::body_force_out(s, bv));
+                let tl = forces.then(|| Self::body_force_out(s, bl));
                 let parent = &mut st[pi];
-                parent.bl = add6(parent.bl, tl);
+                if let Some(tl) = tl {
+                    parent.bl = add6(parent.bl, tl);
+                }
                 parent.ba = add6(parent.ba, ta);
                 parent.bv = add6(parent.bv, tv);
             }
@@ -815,6 +1159,51 @@ mod tests {
                     got[k]
                 );
             }
+        }
+    }
+
+    /// `gravity_jacobian`: the torques equal `ID(q, 0, 0)`, the Jacobian the trait's default
+    /// (the full reverse sweep at rest) and central finite differences of `ID(q, 0, 0)`.
+    #[test]
+    fn gravity_jacobian_matches_the_full_sweep_and_finite_differences() {
+        for c in chains() {
+            let n = c.dof();
+            let [q, ..] = state(n);
+            let zero = vec![0.0; n];
+            let (mut g, mut jac) = (vec![f64::NAN; n], vec![f64::NAN; n * n]);
+            c.gravity_jacobian(&q, &mut g, &mut jac);
+            let mut want_g = vec![0.0; n];
+            c.inverse_dynamics(&q, &zero, &zero, &mut want_g);
+            let (mut tau, mut full) = (vec![0.0; n], vec![0.0; 3 * n * n]);
+            c.inverse_dynamics_jacobian(&q, &zero, &zero, &mut tau, &mut full);
+            let scale = full.iter().fold(1.0_f64, |m, x| m.max(x.abs()));
+            let eps = 1e-6;
+            for i in 0..n {
+                assert!((g[i] - want_g[i]).abs() <= 1e-12 * (1.0 + want_g[i].abs()));
+                for k in 0..n {
+                    let got = jac[i * n + k];
+                    let want = full[i * 3 * n + k];
+                    assert!(
+                        (got - want).abs() <= 1e-12 * scale,
+                        "{}: ∂g_{i}/∂q_{k}: {got} vs full sweep {want}",
+                        c.name
+                    );
+                    let (mut qp, mut qm) = (q.clone(), q.clone());
+                    qp[k] += eps;
+                    qm[k] -= eps;
+                    let (mut gp, mut gm) = (vec![0.0; n], vec![0.0; n]);
+                    c.inverse_dynamics(&qp, &zero, &zero, &mut gp);
+                    c.inverse_dynamics(&qm, &zero, &zero, &mut gm);
+                    let fd = (gp[i] - gm[i]) / (2.0 * eps);
+                    assert!(
+                        (got - fd).abs() < 1e-6 * (1.0 + fd.abs()),
+                        "{}: ∂g_{i}/∂q_{k}: {got} vs fd {fd}",
+                        c.name
+                    );
+                }
+            }
+            // Gravity matters here: the Jacobian is not trivially zero.
+            assert!(jac.iter().any(|x| x.abs() > 1e-3), "{}", c.name);
         }
     }
 

@@ -157,15 +157,6 @@ impl<M: Model> Problem<'_, M> {
     }
 }
 
-/// `y = A x` for a symmetric band.
-fn band_mul(a: &Band, x: &[f64], y: &mut [f64]) {
-    for (i, yi) in y.iter_mut().enumerate() {
-        let lo = i.saturating_sub(a.kd);
-        let hi = (i + a.kd + 1).min(a.n);
-        *yi = (lo..hi).map(|j| a.get(i, j) * x[j]).sum();
-    }
-}
-
 /// Solves a trajectory problem by Levenberg–Marquardt.
 ///
 /// `warm` is an initial guess for `q_1 … q_T` (a previous solution); without it the guess of
@@ -224,6 +215,9 @@ pub fn solve<M: Model>(
     let mut step = vec![0.0; horizon * n];
     let mut hstep = vec![0.0; horizon * n];
     let mut qn = qe.clone();
+    // The Hessian of the unknowns and its damped factor, reused by every iteration.
+    let mut hu = Band::zeros(horizon * n, lin.hess.kd);
+    let mut a = hu.clone();
     while iterations < options.max_iterations {
         let f = lin.objective();
         let grad = &lin.grad[off..];
@@ -233,8 +227,8 @@ pub fn solve<M: Model>(
             break;
         }
         iterations += 1;
-        let hu = lin.hess.trailing(off);
-        let mut a = hu.clone();
+        lin.hess.trailing_into(off, &mut hu);
+        a.copy_from(&hu);
         a.damp(mu, 1e-12);
         if a.cholesky().is_err() {
             // Only possible with the exact Hessian away from a minimum: damp more.
@@ -246,14 +240,16 @@ pub fn solve<M: Model>(
             *s = -g;
         }
         a.solve(&mut step);
-        band_mul(&hu, &step, &mut hstep);
+        hu.mul_vec(&step, &mut hstep);
         let gs: f64 = step.iter().zip(grad).map(|(s, g)| s * g).sum();
         let shs: f64 = step.iter().zip(&hstep).map(|(s, h)| s * h).sum();
         let predicted = -(2.0 * gs + shs);
         for (i, s) in step.iter().enumerate() {
             qn[off + i] = qe[off + i] + s;
         }
-        linearize(&qn, &mut trial, exact);
+        // The residuals alone decide the step; the derivatives (most of an iteration's cost)
+        // are computed only at an accepted point that is not the last.
+        problem.linearize(&qn, false, &mut trial);
         let fnew = trial.objective();
         if fnew.is_finite() && fnew < f {
             let gain = (f - fnew) / predicted.max(f64::MIN_POSITIVE);
@@ -268,7 +264,6 @@ pub fn solve<M: Model>(
                 && mu <= NEWTON_SWITCH_DAMPING
             {
                 exact = true;
-                problem.add_effort_newton_terms(&qe, &mut lin);
             }
             if gain > 0.75 {
                 mu /= 10.0;
@@ -280,6 +275,7 @@ pub fn solve<M: Model>(
                 converged = true;
                 break;
             }
+            linearize(&qe, &mut lin, exact);
         } else {
             mu = (mu * nu).max(1e-12);
             nu *= 2.0;
@@ -291,4 +287,115 @@ pub fn solve<M: Model>(
         }
     }
     Ok(problem.solution_at(&qe, &lin, iterations, converged))
+}
+
+/// One piece of a solver iteration, timed on its own by `trainer bench` (the profile of an
+/// iteration: where its time goes, against the limits).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Phase {
+    /// `T` inverse dynamics (one per stage, `f64`): the unit the derivative passes are
+    /// measured in.
+    InverseDynamics,
+    /// `T` inverse-dynamics Jacobians `∂ID/∂(q, q̇, q̈)` (`Model::inverse_dynamics_jacobian`).
+    Jacobians,
+    /// `T` gravity Jacobians `∂g/∂q` (`Model::gravity_jacobian`).
+    GravityJacobians,
+    /// Residuals and objective only: what a trial point costs before it is accepted.
+    Residuals,
+    /// Residuals, the stage Jacobians and the Gauss–Newton matrix and gradient.
+    GaussNewton,
+    /// The exact second-order term of the inverse dynamics (the Newton iteration's extra).
+    NewtonTerms,
+    /// Copy, damping and banded Cholesky of the trailing `T·n` unknowns.
+    Factorization,
+    /// Forward and back substitution with that factor.
+    Substitution,
+}
+
+/// The state [`Phase`]s run on: one linearization of a problem at a point.
+pub(crate) struct PhaseBench<'p, 'a, M: Model> {
+    problem: &'p Problem<'a, M>,
+    qe: Vec<f64>,
+    lin: Linearization,
+    work: Linearization,
+    factor: Band,
+    rhs: Vec<f64>,
+}
+
+impl<'p, 'a, M: Model> PhaseBench<'p, 'a, M> {
+    /// At `q` (`q_1 … q_T`), with the exact Hessian (positive definite at an optimum).
+    pub(crate) fn new(problem: &'p Problem<'a, M>, q: &[Vec<f64>]) -> Self {
+        let n = problem.dof();
+        let m = problem.residual_count();
+        let qe = problem.extend(q);
+        let mut lin = Linearization::new(n, m, problem.horizon);
+        problem.linearize(&qe, true, &mut lin);
+        problem.add_effort_newton_terms(&qe, &mut lin);
+        let factor = lin.hess.trailing(2 * n);
+        let rhs = lin.grad[2 * n..].to_vec();
+        PhaseBench {
+            problem,
+            qe,
+            work: Linearization::new(n, m, problem.horizon),
+            lin,
+            factor,
+            rhs,
+        }
+    }
+
+    /// Runs `phase` once.
+    pub(crate) fn run(&mut self, phase: Phase) {
+        let p = self.problem;
+        let n = p.dof();
+        match phase {
+            Phase::InverseDynamics => {
+                let mut u = [0.0; MAX_DOF];
+                for t in 0..p.horizon {
+                    let z = &self.qe[t * n..(t + 3) * n];
+                    p.stage_control(&z[..n], &z[n..2 * n], &z[2 * n..], &mut u[..n]);
+                }
+                std::hint::black_box(&u);
+            }
+            Phase::Jacobians | Phase::GravityJacobians => {
+                let (mut tau, mut v, mut a) = ([0.0; MAX_DOF], [0.0; MAX_DOF], [0.0; MAX_DOF]);
+                let mut jac = vec![0.0; 3 * n * n];
+                for t in 0..p.horizon {
+                    let z = &self.qe[t * n..(t + 3) * n];
+                    let q = &z[n..2 * n];
+                    if phase == Phase::GravityJacobians {
+                        p.model
+                            .gravity_jacobian(q, &mut tau[..n], &mut jac[..n * n]);
+                    } else {
+                        for i in 0..n {
+                            v[i] = (z[n + i] - z[i]) / p.h;
+                            a[i] = (z[2 * n + i] - 2.0 * z[n + i] + z[i]) / (p.h * p.h);
+                        }
+                        p.model.inverse_dynamics_jacobian(
+                            q,
+                            &v[..n],
+                            &a[..n],
+                            &mut tau[..n],
+                            &mut jac,
+                        );
+                    }
+                }
+                std::hint::black_box(&jac);
+            }
+            Phase::Residuals => p.linearize(&self.qe, false, &mut self.work),
+            Phase::GaussNewton => p.linearize(&self.qe, true, &mut self.work),
+            Phase::NewtonTerms => p.add_effort_newton_terms(&self.qe, &mut self.work),
+            Phase::Factorization => {
+                self.lin.hess.trailing_into(2 * n, &mut self.factor);
+                self.factor.damp(1e-8, 1e-12);
+                // At an optimum whose gains exist the Hessian is positive definite; if not, the
+                // factorization stops at the failing pivot, and the timing says so much less.
+                let _ = self.factor.cholesky();
+            }
+            Phase::Substitution => {
+                self.rhs.copy_from_slice(&self.lin.grad[2 * n..]);
+                self.factor.solve(&mut self.rhs);
+                std::hint::black_box(&self.rhs);
+            }
+        }
+    }
 }
