@@ -48,8 +48,8 @@ struct StageWork {
     tau: Vec<f64>,
     /// `∂ID/∂(q, v, a)`, row-major `n × 3n`.
     jac: Vec<f64>,
-    /// `g(q_t) = ID(q_t, 0, 0)` and its Jacobian (row-major `n × 3n`; the position columns
-    /// are `∂g/∂q`), for an effort term measured around the holding torque.
+    /// `g(q_t) = ID(q_t, 0, 0)` and its Jacobian `∂g/∂q` (row-major `n × n`), for an effort
+    /// term measured around the holding torque.
     gtau: Vec<f64>,
     gjac: Vec<f64>,
     /// The effort row `∂(u_i − g_i)/∂z` of one coordinate.
@@ -76,7 +76,7 @@ impl StageWork {
             tau: vec![0.0; n],
             jac: vec![0.0; 3 * n * n],
             gtau: vec![0.0; n],
-            gjac: vec![0.0; 3 * n * n],
+            gjac: vec![0.0; n * n],
             erow: vec![0.0; 3 * n],
         }
     }
@@ -151,13 +151,8 @@ impl<M: Model> Problem<'_, M> {
                 self.task_jacobian(&z[2 * n..], &mut dp);
                 if grav {
                     let q = &z[n..2 * n];
-                    self.model.inverse_dynamics_jacobian(
-                        q,
-                        &work.zero,
-                        &work.zero,
-                        &mut work.gtau,
-                        &mut work.gjac,
-                    );
+                    self.model
+                        .gravity_jacobian(q, &mut work.gtau, &mut work.gjac);
                 }
                 // JᵀJ and Jᵀr from the structure of each residual block: the limit and
                 // ADMM-control rows of coordinate i are multiples of the row du_i, and so is the
@@ -186,7 +181,7 @@ impl<M: Model> Problem<'_, M> {
                     if referenced {
                         work.erow.copy_from_slice(row);
                         for j in 0..n {
-                            work.erow[n + j] -= work.gjac[i * nz + j];
+                            work.erow[n + j] -= work.gjac[i * n + j];
                         }
                         add_row(
                             &work.erow,
