@@ -184,6 +184,18 @@ impl Task {
                 want,
             });
         }
+        let (hidden, training) = match kind {
+            // Measured in decision 014: 40,40 sets the median final distance (3.2 mm against
+            // 36 mm for 10,10), 400 trials the tail.
+            TaskKind::Arm => (
+                vec![40, 40],
+                TrainingSection {
+                    trials: 400,
+                    ..TrainingSection::default()
+                },
+            ),
+            TaskKind::Nlink { .. } => (vec![10, 10], TrainingSection::default()),
+        };
         let (weights, init_range) = match kind {
             TaskKind::Arm => (
                 CostWeights {
@@ -219,9 +231,9 @@ impl Task {
             targets: TargetSpec::Reachable,
             locked: BTreeMap::new(),
             file_hash: None,
-            hidden: vec![10, 10],
+            hidden,
             features: default_features(),
-            training: TrainingSection::default(),
+            training,
         })
     }
 
