@@ -86,7 +86,9 @@ fn gains_predict_the_reoptimized_control() {
         // 1.5e-2 and 1.7e-2, δ 3.7e-3 and 1.3e-2, 4δ 1.8e-4 and 3.5e-4 for panda and ur5), so the
         // larger step is the sharper check.
         let worst = common::worst_gain_error_at(&p, &s, &gains, &[0, 50, 95], 4.0);
-        println!("{name} gains vs re-optimized controls (steps 4δ): worst relative error {worst:e}");
+        println!(
+            "{name} gains vs re-optimized controls (steps 4δ): worst relative error {worst:e}"
+        );
         assert!(worst < 1e-3, "{name}: worst relative gain error {worst:e}");
     }
 }

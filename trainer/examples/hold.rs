@@ -1,0 +1,83 @@
+//! How a policy holds after it reaches, in the trainer's own model: rollouts of `--seconds`
+//! (default 11.5 s, the closed-loop hold check's jump interval) from the evaluation trials,
+//! printing the final distance at 2 s (the training horizon) and at the end, and the worst
+//! distance from 1.5 s on.
+//!
+//! `cargo run --release -p trainer --example hold -- POLICY [TASK] [--trials N] [--seconds S]`
+
+use msgs::policy::Policy;
+use trainer::model::Model;
+use trainer::rollout::step_saturated;
+use trainer::task::H;
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let flag = |name: &str, default: f64| {
+        args.iter()
+            .position(|a| a == name)
+            .and_then(|k| args.get(k + 1))
+            .map_or(Ok(default), |v| v.parse::<f64>())
+    };
+    let positional: Vec<&String> = args
+        .iter()
+        .enumerate()
+        .filter(|(k, a)| !a.starts_with("--") && (*k == 0 || !args[k - 1].starts_with("--")))
+        .map(|(_, a)| a)
+        .collect();
+    let policy_path = positional
+        .first()
+        .ok_or_else(|| anyhow::anyhow!("usage: hold POLICY [TASK] [--trials N] [--seconds S]"))?;
+    let task_name = positional.get(1).map_or("arm", |s| s.as_str());
+    let trials = flag("--trials", 200.0)? as usize;
+    let seconds = flag("--seconds", 11.5)?;
+    let task = trainer::cli::task_named(task_name)?;
+    let policy = Policy::read(std::path::Path::new(policy_path.as_str()))?;
+    let model = &task.model;
+    let n = model.dof();
+    let steps = (seconds / H).round() as usize;
+    let vmax = model.velocity_limits();
+    let (mut at2, mut end, mut held) = (Vec::new(), Vec::new(), Vec::new());
+    for trial in task.sample_trials(1, trials) {
+        let mut ev = policy.evaluator();
+        let (mut q, mut v) = (trial.q0.clone(), trial.v0.clone());
+        let mut u = vec![0.0; n];
+        let mut worst: f64 = 0.0;
+        for k in 1..=steps {
+            ev.control(&q, &v, &trial.target, &mut u)?;
+            ev.clamp(&mut u);
+            (q, v) = step_saturated(model, H, &q, &v, &u, &vmax)
+                .ok_or_else(|| anyhow::anyhow!("singular mass matrix"))?;
+            let p = model.task_point(&q);
+            let d = (0..3)
+                .map(|i| (p[i] - trial.target[i]).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            if k == 100 {
+                at2.push(d);
+            }
+            if k as f64 * H >= 1.5 - 1e-9 {
+                worst = worst.max(d);
+            }
+            if k == steps {
+                end.push(d);
+            }
+        }
+        held.push(worst);
+    }
+    let stats = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        let mean = v.iter().sum::<f64>() / v.len() as f64;
+        format!(
+            "mean {:.2} mm, median {:.2}, 90th percentile {:.2}, worst {:.2}",
+            mean * 1e3,
+            v[v.len() / 2] * 1e3,
+            v[(v.len() * 9) / 10] * 1e3,
+            v[v.len() - 1] * 1e3
+        )
+    };
+    println!("{trials} trials, {seconds} s each, in the trainer's model:");
+    println!("  distance at 2 s:        {}", stats(&mut at2));
+    println!("  distance at the end:    {}", stats(&mut end));
+    println!("  worst from 1.5 s on:    {}", stats(&mut held));
+    Ok(())
+}
