@@ -570,6 +570,11 @@ impl Controller {
         Ok(())
     }
 
+    /// When the last valid state goes stale (it is fresh up to and including this instant).
+    pub fn stale_at(&self) -> Option<Instant> {
+        self.state_at.map(|t| t + self.timeout)
+    }
+
     /// Whether the policy can run at `now`, and if not why.
     pub fn check(&self, now: Instant) -> Option<SafeReason> {
         match (self.state_at, self.target) {

@@ -5,10 +5,12 @@
 //!
 //! One task takes states and targets (the select is biased so a target and a state that are
 //! both waiting are taken target first); the controller sits behind a mutex held only for an
-//! update, and commands are published after it is released. The watchdog is a task of its own,
-//! reading the timeout and period from the controller at every tick (a swap changes them), so a
-//! stream of states or a slow message cannot starve it: while the state is missing or stale it
-//! publishes the safe output once per control period. A policy command whose state went stale
+//! update, and commands are published after it is released. The watchdog runs on a thread and
+//! single-threaded runtime of its own ([`Dedicated`]), so neither a stream of states, nor a slow
+//! message, nor a busy runtime can delay its timer; it wakes at the moment the last valid state
+//! goes stale (the timeout, 1.5 periods by default, after it: not a polling tick later) and reads
+//! the timeout and period from the controller at every wake (a swap changes them). While the
+//! state is missing or stale it publishes the safe output once per control period. A policy command whose state went stale
 //! before it could go out is dropped (counted as `late_dropped`), and an older command never
 //! follows a newer one. DDS has no per-sample attachment, so commands carry no sequence: a
 //! lockstep simulator pairs them by time (see `sim_node::ros2_front`). States are pinned to one
@@ -30,7 +32,7 @@ use msgs::wire::{Float64MultiArray, JointState, PointStamped};
 use crate::controller::{Command, Controller, Counters};
 use crate::output::{lock, SendGate};
 use crate::reload::{swap, PolicyWatcher};
-use crate::watchdog::{AbortOnDrop, SafeSchedule};
+use crate::watchdog::{Dedicated, SafeSchedule};
 
 pub use transport::ros2::TopicNames as Topics;
 
@@ -85,15 +87,13 @@ impl Output {
 /// ([`SafeSchedule`]).
 async fn watchdog(shared: Arc<Mutex<Controller>>, output: Arc<Output>) -> anyhow::Result<()> {
     let mut schedule = SafeSchedule::new(&lock(&shared), Instant::now());
-    let mut interval = schedule.interval();
+    let mut wake = Instant::now();
     loop {
-        interval.tick().await;
+        tokio::time::sleep_until(wake.into()).await;
         let out = {
             let mut sh = lock(&shared);
-            let (command, retick) = schedule.on_tick(&mut sh, Instant::now());
-            if retick {
-                interval = schedule.interval();
-            }
+            let (command, next) = schedule.on_tick(&mut sh, Instant::now());
+            wake = next;
             command
         };
         if let Some(command) = out {
@@ -120,7 +120,8 @@ pub async fn run(
         publisher: commands,
         gate: tokio::sync::Mutex::new(SendGate::default()),
     });
-    let mut dog = AbortOnDrop(tokio::spawn(watchdog(shared.clone(), output.clone())));
+    let (s, o) = (shared.clone(), output.clone());
+    let mut dog = Dedicated::spawn("policy-watchdog", move || watchdog(s, o))?;
     let mut states = std::pin::pin!(states.async_stream());
     let mut targets = std::pin::pin!(targets.async_stream());
     let mut file_watch = tokio::time::interval(watch.unwrap_or(Duration::from_secs(3600)));
@@ -133,10 +134,10 @@ pub async fn run(
     let result: anyhow::Result<()> = loop {
         tokio::select! {
             biased;
-            ended = &mut dog.0 => break match ended {
+            ended = &mut dog.ended => break match ended {
                 Ok(Err(e)) => Err(e),
                 Ok(Ok(())) => Err(anyhow::anyhow!("the watchdog stopped")),
-                Err(e) => Err(anyhow::anyhow!("the watchdog failed: {e}")),
+                Err(_) => Err(anyhow::anyhow!("the watchdog's thread failed")),
             },
             item = targets.next() => match item {
                 Some(Ok((msg, _))) => {

@@ -17,8 +17,9 @@
 //! states); after that the next valid state's publisher is pinned (a restarted simulator takes
 //! over).
 //!
-//! The watchdog runs in a task of its own and reads the timeout and period from the controller
-//! at every tick (a hot swap changes them). While the state is missing or stale it publishes the
+//! The watchdog runs in a task of its own, wakes at the moment the last state goes stale (not a
+//! polling tick later) and reads the timeout and period from the controller at every wake (a hot
+//! swap changes them). While the state is missing or stale it publishes the
 //! safe output once per control period, marked with the last state's sequence (or [`NO_STATE`]
 //! before any), so a lockstep simulator never mistakes it for an answer. Its attachment
 //! otherwise carries the answered state's sequence number (see the `transport` crate).
@@ -213,22 +214,20 @@ fn on_target_sample(shared: &Mutex<Shared>, sample: &Sample) {
 }
 
 /// The watchdog: while the state is missing or stale, the safe output once per control period
-/// ([`SafeSchedule`]: timeout and period read at every tick, so a swap updates them).
+/// ([`SafeSchedule`]: timeout and period read at every wake, so a swap updates them).
 async fn watchdog(shared: Arc<Mutex<Shared>>, output: Arc<Output>) -> anyhow::Result<()> {
     let mut schedule = SafeSchedule::new(&lock(&shared).controller, Instant::now());
-    let mut interval = schedule.interval();
+    let mut wake = Instant::now();
     loop {
-        interval.tick().await;
+        tokio::time::sleep_until(wake.into()).await;
         if let Some(e) = output.take_error() {
             anyhow::bail!("publishing a command: {e}");
         }
         let out = {
             let mut sh = lock(&shared);
             let sh = &mut *sh;
-            let (command, retick) = schedule.on_tick(&mut sh.controller, Instant::now());
-            if retick {
-                interval = schedule.interval();
-            }
+            let (command, next) = schedule.on_tick(&mut sh.controller, Instant::now());
+            wake = next;
             if let Some(c) = &command {
                 note_mode(&mut sh.was_safe, c.safe);
             }

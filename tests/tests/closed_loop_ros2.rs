@@ -256,30 +256,57 @@ fn scenario() -> Simulator {
     .unwrap()
 }
 
-/// Gives the policy node on `domain` the scenario's target, and waits until it has used it.
+/// Runs `sim` in lockstep on `domain` (republishing every `republish`) after giving the policy
+/// node the scenario's target and first state through the simulator's own writers, until it
+/// has answered them with policy torque.
 ///
 /// Over DDS the simulator's first target can be lost: discovery may match its state writer
 /// with the policy's reader before its target writer, and the first state is then answered
 /// with the safe output (no target yet), which a lockstep simulator pairing by write time
 /// takes as the answer. Seen under load in about 1 run in 20 (`safe_commands: 1`,
 /// `targets: 299`); zenoh keeps the order of one session's samples and never showed it.
-async fn prime_target(domain: u16, point: [f64; 3]) {
-    let robot = Robot::new(domain);
+///
+/// The priming goes through the simulator's own writers (not a second participant's, as it
+/// used to): the policy pins states to their writer, and the first state of a new writer can
+/// also be lost before discovery matched it; either way, with a primer of its own, the
+/// simulator's state 0 went unanswered until its republish (2 s), while the primer's last
+/// state went stale after the timeout (2 s): the watchdog's safe output, written after state 0,
+/// was taken as its answer. A watchdog polling every quarter timeout (500 ms) fired after the
+/// republish most of the time; one waking at the stale deadline always fired first, and the
+/// runs differed every time (`safe_commands: 1`). The primer's answers are now to the very
+/// state and target of step 0, so even a late one is the command step 0 gets.
+async fn run_sim_primed(domain: u16, sim: Simulator, seconds: f64, republish: Duration) -> Report {
+    use sim_node::clock::SimIo;
+    let a = args(domain);
+    let context = a.context().unwrap();
+    let mut node = a.node(&context, "", "sim_node").unwrap();
+    let mut io = sim_node::ros2_front::Io::new(&mut node, &a, &topics(), &sim).unwrap();
+    let mut live = false;
     for _ in 0..300 {
-        let _ = robot.targets.publish(target(point));
-        let _ = robot
-            .states
-            .publish(joint_state(&ARM_JOINTS, &[0.6, 0.5, 0.0, 1.0], &[0.0; 4]));
+        io.publish(&sim).unwrap();
         tokio::time::sleep(Duration::from_millis(20)).await;
-        if robot
-            .drain_heard()
-            .iter()
-            .any(|u| u.iter().any(|x| *x != 0.0))
-        {
-            return;
+        while let Some(incoming) = io.try_command().unwrap() {
+            if let sim_node::clock::Payload::Values(u) = incoming.payload {
+                live |= u.iter().any(|x| *x != 0.0);
+            }
+        }
+        if live {
+            break;
         }
     }
-    panic!("the policy node on domain {domain} never answered");
+    assert!(live, "the policy node on domain {domain} never answered");
+    let options = RunOptions {
+        lockstep: true,
+        duration: Some(seconds),
+        timeout: Duration::from_secs(20),
+        republish,
+    };
+    with_limit(
+        Duration::from_secs(120),
+        sim_node::ros2_front::run(sim, io, &options),
+    )
+    .await
+    .expect("the closed loop over ROS 2 runs to the end")
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -298,12 +325,10 @@ async fn lockstep_gives_the_same_physics_over_ros2_and_zenoh() {
     //   republish a state, the policy answers both copies; if the second answer is written
     //   after the next state was published, it is taken as that state's answer (1 in 50,
     //   `stale: 1`).
-    let target_point = scenario().target_point();
     let mut runs = Vec::new();
     for domain in [44, 45] {
         let policy = start_policy(domain, lockstep_config());
-        prime_target(domain, target_point).await;
-        let report = run_sim_republishing(domain, scenario(), 6.0, Duration::from_secs(2)).await;
+        let report = run_sim_primed(domain, scenario(), 6.0, Duration::from_secs(2)).await;
         let counters = policy.stop().await;
         println!(
             "ROS 2, domain {domain}: {:?}\n  {counters:?}",

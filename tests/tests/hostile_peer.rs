@@ -747,6 +747,123 @@ mod ros2 {
         assert!(counters.foreign_states > 0, "the second writer was refused");
     }
 
+    /// Nanoseconds since the Unix epoch, the clock of DDS source timestamps.
+    fn now_nanos() -> i64 {
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_nanos() as i64
+    }
+
+    /// The contract (issue 18, Figures; hardening: the watchdog in its own task with a deadline
+    /// it cannot miss): a safe output within two control periods of the last valid fresh state,
+    /// also while another writer floods the node with bad states (empty, NaN, 5,000 names) and
+    /// nothing from after the safe output is policy torque.
+    ///
+    /// Measured without the peer's own delays: from just before the last good state was written
+    /// to the DDS source timestamp of the first safe command (written by the node's writer, the
+    /// same host clock). Ten silences; the bound is on their median (two periods, 40 ms for the
+    /// shipped policy's 20 ms; the schedule itself puts the first safe output one timeout, 1.5
+    /// periods, after the state, with the exact deadline tested in `policy_node::watchdog`), so
+    /// that one descheduling of a loaded machine cannot fail it, and every silence must get a
+    /// safe output within 20 periods (a starved or polling watchdog: 39.6 ms median before, a
+    /// 5 s stall in the issue). The order assertions hold under any load.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_safe_output_within_two_periods_of_the_last_valid_state_over_ros2() {
+        const DOMAIN: u16 = 64;
+        let period_s = Policy::read(&shipped_policy()).unwrap().meta().period;
+        let period = Duration::from_secs_f64(period_s);
+        let node = Ros2PolicyTask::start(
+            &args(DOMAIN),
+            "",
+            &shipped_policy(),
+            ControllerConfig::default(),
+            None,
+        );
+        let peer = Peer::new(DOMAIN);
+        peer.until_live().await;
+        let names: Vec<String> = (0..5000).map(|i| format!("k{i}")).collect();
+        let refs: Vec<&str> = names.iter().map(String::as_str).collect();
+        let zeros = vec![0.0; names.len()];
+        let many = joint_state(&refs, &zeros, &zeros);
+        let nan = joint_state(&ARM_JOINTS, &[f64::NAN; 4], &[0.0; 4]);
+        let take = |peer: &Peer| {
+            let mut out = Vec::new();
+            while let Ok(Some((m, info))) = peer.heard.take() {
+                let at = info.source_timestamp().map(|t| t.to_nanos());
+                out.push((at.expect("a source timestamp"), m.data));
+            }
+            out
+        };
+        let mut delays = Vec::new();
+        for silence in 0..10 {
+            let mut last_good = 0;
+            for _ in 0..10 {
+                let _ = peer.targets.publish(target([0.25, 0.0, -0.3]));
+                last_good = now_nanos();
+                let _ = peer
+                    .states
+                    .publish(joint_state(&ARM_JOINTS, &GOOD_Q, &[0.0; 4]));
+                tokio::time::sleep(period).await;
+            }
+            let live = take(&peer);
+            assert!(
+                live.iter().any(|(_, u)| u.iter().any(|x| *x != 0.0)),
+                "silence {silence}: the policy was running before it"
+            );
+            // The good writer is silent; the other one floods for 10 periods.
+            let flood_until = Instant::now() + 10 * period;
+            let _ = peer.other_states.publish(many.clone());
+            while Instant::now() < flood_until {
+                let _ = peer.other_states.publish(JointState::default());
+                let _ = peer.other_states.publish(nan.clone());
+                tokio::time::sleep(Duration::from_millis(1)).await;
+            }
+            tokio::time::sleep(10 * period).await;
+            let heard: Vec<(i64, Vec<f64>)> = take(&peer)
+                .into_iter()
+                .chain(live.into_iter())
+                .filter(|(at, _)| *at > last_good)
+                .collect();
+            let mut heard = heard;
+            heard.sort_by_key(|(at, _)| *at);
+            let first_safe = heard
+                .iter()
+                .position(|(_, u)| u.iter().all(|x| *x == 0.0))
+                .unwrap_or_else(|| panic!("silence {silence}: no safe output: {heard:?}"));
+            assert!(
+                heard[first_safe..]
+                    .iter()
+                    .all(|(_, u)| u.iter().all(|x| *x == 0.0)),
+                "silence {silence}: policy torque after the safe output: {heard:?}"
+            );
+            let delay = (heard[first_safe].0 - last_good) as f64 * 1e-9 / period_s;
+            delays.push(delay);
+        }
+        let counters = node.stop().await;
+        println!(
+            "first safe output after the last good state, in periods of {:.0} ms: {delays:.2?}; \
+             counters {counters:?}",
+            period_s * 1e3
+        );
+        assert!(
+            counters.foreign_states + counters.missing_joints + counters.bad_states > 0,
+            "the flood arrived"
+        );
+        let mut sorted = delays.clone();
+        sorted.sort_by(f64::total_cmp);
+        let median = (sorted[4] + sorted[5]) / 2.0;
+        assert!(
+            median <= 2.0,
+            "median first safe output {median:.2} periods after the last good state"
+        );
+        assert!(
+            sorted[9] <= 20.0,
+            "a safe output only {:.2} periods after the last good state",
+            sorted[9]
+        );
+    }
+
     /// One RTPS message: a DATA_FRAG from the SPDP writer of participant `prefix` to the SPDP
     /// reader, first fragment of a sample announced as `sample_size` bytes (1,080 bytes in all,
     /// as in the issue's reproduction). Written from the RTPS 2.5 specification (8.3.3, 9.4.5.16).
