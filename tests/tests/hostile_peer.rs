@@ -298,6 +298,103 @@ async fn a_huge_state_neither_stalls_the_watchdog_nor_grows_memory() {
     );
 }
 
+/// The contract over zenoh, as `ros2::a_safe_output_within_two_periods_of_the_last_valid_state_over_ros2`
+/// asserts it over DDS: a safe output within two control periods of the last valid fresh state
+/// while a second session floods bad states (empty, NaN, 5,000 names, a 1 MiB state, old
+/// sequence numbers), and no policy torque after it. Zenoh samples carry no source timestamp
+/// here, so the delay runs from just before the last good state was put to the command's
+/// arrival at the peer (an over-estimate). The bound is on the median of ten silences (two
+/// periods), every one within 20 periods; the order assertions hold under any load.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_safe_output_within_two_periods_of_the_last_valid_state() {
+    let period_s = Policy::read(&shipped_policy()).unwrap().meta().period;
+    let period = Duration::from_secs_f64(period_s);
+    let port = free_port();
+    let (_, k) = keys("contract");
+    let node = Node::start(
+        &shipped_policy(),
+        ControllerConfig::default(),
+        session(Some(port), None).await,
+        k.clone(),
+        RunOptions::default(),
+    )
+    .await;
+    let peer = session(None, Some(port)).await;
+    let bad = session(None, Some(port)).await;
+    let (_sub, log) = listen_commands(&peer, &k.commands).await;
+    let mut seq = 0;
+    until_live(&peer, &k, &log, &mut seq).await;
+    let flood = |n: usize| {
+        let names: Vec<String> = (0..n).map(|i| format!("k{i}")).collect();
+        let refs: Vec<&str> = names.iter().map(String::as_str).collect();
+        let zeros = vec![0.0; n];
+        wire::encode(&joint_state(&refs, &zeros, &zeros)).unwrap()
+    };
+    let (many, huge) = (flood(5000), flood(43_000));
+    let empty = wire::encode(&JointState::default()).unwrap();
+    let nan = wire::encode(&joint_state(&ARM_JOINTS, &[f64::NAN; 4], &[0.0; 4])).unwrap();
+    let old = wire::encode(&joint_state(&ARM_JOINTS, &[0.0; 4], &[0.0; 4])).unwrap();
+    let mut delays = Vec::new();
+    for silence in 0..10 {
+        let mut last_good = Instant::now();
+        for _ in 0..10 {
+            last_good = Instant::now();
+            good(&peer, &k, seq).await;
+            seq += 1;
+            tokio::time::sleep(period).await;
+        }
+        let flood_until = Instant::now() + 10 * period;
+        for payload in [&many, &huge] {
+            bad.put(&k.joint_states, payload.clone()).await.unwrap();
+        }
+        while Instant::now() < flood_until {
+            for payload in [&empty, &nan, &old] {
+                bad.put(&k.joint_states, payload.clone())
+                    .attachment(Seq(0).to_attachment_from(Origin::of(&bad)))
+                    .await
+                    .unwrap();
+            }
+            tokio::time::sleep(Duration::from_millis(1)).await;
+        }
+        tokio::time::sleep(10 * period).await;
+        let heard: Vec<Heard> = log
+            .lock()
+            .unwrap()
+            .iter()
+            .filter(|h| h.at > last_good)
+            .cloned()
+            .collect();
+        let first_safe = heard
+            .iter()
+            .position(Heard::is_zero)
+            .unwrap_or_else(|| panic!("silence {silence}: no safe output: {heard:?}"));
+        assert!(
+            heard[first_safe..].iter().all(Heard::is_zero),
+            "silence {silence}: policy torque after the safe output: {heard:?}"
+        );
+        delays.push((heard[first_safe].at - last_good).as_secs_f64() / period_s);
+    }
+    let counters = node.stop().await;
+    println!(
+        "first safe output after the last good state, in periods of {:.0} ms: {delays:.2?}; \
+         counters {counters:?}",
+        period_s * 1e3
+    );
+    assert!(counters.too_large > 0 && counters.too_many_joints > 0 && counters.bad_states > 0);
+    let mut sorted = delays.clone();
+    sorted.sort_by(f64::total_cmp);
+    let median = (sorted[4] + sorted[5]) / 2.0;
+    assert!(
+        median <= 2.0,
+        "median first safe output {median:.2} periods after the last good state"
+    );
+    assert!(
+        sorted[9] <= 20.0,
+        "a safe output only {:.2} periods after the last good state",
+        sorted[9]
+    );
+}
+
 /// States from several publishers over zenoh: the soak showed a second publisher's
 /// valid-looking states answered, and a sequence number far ahead let a second publisher lock
 /// the first one out (its states were then "older"). States are pinned to the first
