@@ -1061,6 +1061,25 @@ mod ros2 {
                 .any(|s| s.local.port() == spdp && s.local.ip().is_unspecified()),
             "RustDDS's SPDP socket on 0.0.0.0:{spdp}"
         );
+        // Each of the participant's listeners on this domain's ports (SPDP and user traffic,
+        // multicast and unicast) is bound to the loopback device as well (`SO_BINDTODEVICE`;
+        // `ss -uan` shows 0.0.0.0%lo).
+        let domain_ports = spdp..spdp + 250;
+        let listeners: Vec<_> = ours
+            .iter()
+            .filter(|s| domain_ports.contains(&s.local.port()))
+            .collect();
+        assert!(listeners.len() >= 4, "{listeners:?}");
+        for s in &listeners {
+            assert_eq!(
+                transport::loopback_filter::bound_device(s.fd)
+                    .unwrap()
+                    .as_deref(),
+                Some("lo"),
+                "{}",
+                s.local
+            );
+        }
         let attack = |src: std::net::Ipv4Addr, first: u8| {
             for i in 0..4u8 {
                 let mut prefix = [0x5a; 12];
@@ -1078,10 +1097,31 @@ mod ros2 {
         attack(std::net::Ipv4Addr::LOCALHOST, 2);
         settle();
         let from_loopback = rss_kib();
+        // Same host: the known upstream limitation, measured. RustDDS 0.15.1 keeps up to 128
+        // incomplete samples per writer GUID (and writer GUIDs are the sender's to choose), each
+        // as large as announced (up to 4 GiB), until it has not been added to for 10 s; it looks
+        // only when the next incomplete fragment reaches the same reader, at most every 2 s. So
+        // the memory is bounded in time (10 s of a sender's announcements), not in size. Shown:
+        // after 11 s one more small fragment from loopback releases the four buffers.
+        tokio::time::sleep(Duration::from_secs(11)).await;
+        let mut prefix = [0x5a; 12];
+        prefix[0] = 3;
+        send_from(
+            std::net::Ipv4Addr::LOCALHOST,
+            spdp,
+            &data_frag(prefix, 4096),
+        );
+        settle();
+        let after_expiry = rss_kib();
         let counters = node.stop().await;
         println!(
             "RSS {before} KiB; after 4 × 64 MiB announcements from 192.0.2.7: {from_elsewhere} \
-             KiB; after the same from 127.0.0.1: {from_loopback} KiB; counters {counters:?}"
+             KiB; after the same from 127.0.0.1: {from_loopback} KiB; 11 s later and one more \
+             fragment: {after_expiry} KiB; counters {counters:?}"
+        );
+        assert!(
+            after_expiry + 128 * 1024 < from_loopback,
+            "RustDDS released nothing after 11 s: {from_loopback} → {after_expiry} KiB"
         );
         assert!(
             from_elsewhere < before + 32 * 1024,

@@ -7,9 +7,13 @@
 //! matched against `/proc/net/udp`) gets a classic BPF socket filter (`SO_ATTACH_FILTER`) that
 //! keeps only datagrams whose IPv4 source is in 127.0.0.0/8 and drops the rest in the kernel,
 //! before RustDDS reads anything, so a datagram from another host never reaches its parser or
-//! its fragment assembler. The sockets stay bound to `0.0.0.0` (what `/proc/net/udp` shows);
-//! what changes is what they accept. A process on the same host can still send to them, and
-//! RustDDS's fragment reassembly stays uncapped for it (see docs/decisions/006-dds-binding.md).
+//! its fragment assembler. Each is also bound to the loopback device (`SO_BINDTODEVICE` `lo`),
+//! so the kernel delivers to it only what arrived on `lo` and sends from it only through `lo`.
+//! The sockets stay bound to the address `0.0.0.0` (what `/proc/net/udp` shows; `ss -uan` shows
+//! `0.0.0.0%lo`): the address is chosen inside RustDDS before we see the socket. What changes is
+//! what they accept. A process on the same host can still send to them, and RustDDS's fragment
+//! reassembly stays uncapped for it (see docs/decisions/006-dds-binding.md and
+//! docs/decisions/010-zenoh-security.md).
 //!
 //! Linux only (`/proc`, socket filters); elsewhere [`confine_new_sockets`] reports that it
 //! could not confine anything and the caller refuses to start without `--ros-all-interfaces`.
@@ -76,6 +80,9 @@ pub fn udp_inodes() -> HashSet<u64> {
         .map(|v| v.into_iter().map(|s| s.inode).collect())
         .unwrap_or_default()
 }
+
+/// The loopback device (Linux names it `lo`).
+pub const LOOPBACK_DEVICE: &str = "lo";
 
 /// The filter: keep a datagram whose IPv4 source address is 127.x.x.x, drop any other.
 #[cfg(target_os = "linux")]
@@ -146,6 +153,67 @@ pub fn attach(fd: i32) -> std::io::Result<()> {
     }
 }
 
+/// Binds the socket `fd` to the network device `device` (`SO_BINDTODEVICE`): the kernel then
+/// delivers to it only datagrams that arrived on that device, and it sends only through it.
+/// The bound address stays what it was (`0.0.0.0` for RustDDS's sockets; `ss -uan` shows
+/// `0.0.0.0%lo:PORT`). Unprivileged since Linux 5.7 for a socket not yet bound to a device;
+/// before that it needs CAP_NET_RAW.
+#[cfg(target_os = "linux")]
+pub fn bind_to_device(fd: i32, device: &str) -> std::io::Result<()> {
+    // SAFETY: the pointer and length describe `device`'s bytes, alive for the call; on a
+    // descriptor that is not a socket the call fails and changes nothing.
+    let rc = unsafe {
+        libc::setsockopt(
+            fd,
+            libc::SOL_SOCKET,
+            libc::SO_BINDTODEVICE,
+            device.as_ptr().cast(),
+            device.len() as libc::socklen_t,
+        )
+    };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
+}
+
+/// The device the socket `fd` is bound to (`SO_BINDTODEVICE`), `None` for none.
+#[cfg(target_os = "linux")]
+pub fn bound_device(fd: i32) -> std::io::Result<Option<String>> {
+    let mut name = [0u8; libc::IFNAMSIZ];
+    let mut len = name.len() as libc::socklen_t;
+    // SAFETY: the kernel writes at most `len` bytes into `name` and updates `len`.
+    let rc = unsafe {
+        libc::getsockopt(
+            fd,
+            libc::SOL_SOCKET,
+            libc::SO_BINDTODEVICE,
+            name.as_mut_ptr().cast(),
+            &mut len,
+        )
+    };
+    if rc != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    let name = &name[..(len as usize).min(name.len())];
+    let name = name.split(|&b| b == 0).next().unwrap_or_default();
+    Ok((!name.is_empty()).then(|| String::from_utf8_lossy(name).into_owned()))
+}
+
+#[cfg(not(target_os = "linux"))]
+pub fn bind_to_device(_fd: i32, _device: &str) -> std::io::Result<()> {
+    Err(std::io::Error::new(
+        std::io::ErrorKind::Unsupported,
+        "SO_BINDTODEVICE is Linux only",
+    ))
+}
+
+#[cfg(not(target_os = "linux"))]
+pub fn bound_device(_fd: i32) -> std::io::Result<Option<String>> {
+    Ok(None)
+}
+
 #[cfg(not(target_os = "linux"))]
 pub fn attach(_fd: i32) -> std::io::Result<()> {
     Err(std::io::Error::new(
@@ -155,8 +223,12 @@ pub fn attach(_fd: i32) -> std::io::Result<()> {
 }
 
 /// Confines every wildcard-bound UDP socket this process opened since `before` (a snapshot of
-/// [`udp_inodes`]) to loopback senders; returns the sockets it confined. An error when one of
-/// them could not be confined, or none was found (the caller then refuses to run).
+/// [`udp_inodes`]) to loopback senders, and binds it to the loopback device `lo` as well
+/// ([`bind_to_device`]: then it neither takes nor sends a datagram through any other device);
+/// returns the sockets it confined. An error when one of them could not be filtered, or none
+/// was found (the caller then refuses to run). The device binding is a second fence: where the
+/// kernel refuses it (before Linux 5.7 without CAP_NET_RAW) a warning says so and the filter
+/// alone keeps other hosts out.
 pub fn confine_new_sockets(before: &HashSet<u64>) -> anyhow::Result<Vec<UdpSocket>> {
     let sockets = udp_sockets().map_err(|e| anyhow::anyhow!("listing UDP sockets: {e}"))?;
     let new: Vec<UdpSocket> = sockets
@@ -170,6 +242,13 @@ pub fn confine_new_sockets(before: &HashSet<u64>) -> anyhow::Result<Vec<UdpSocke
         attach(s.fd).map_err(|e| {
             anyhow::anyhow!("confining DDS socket {} to loopback senders: {e}", s.local)
         })?;
+        if let Err(e) = bind_to_device(s.fd, LOOPBACK_DEVICE) {
+            tracing::warn!(
+                "DDS socket {} not bound to device {LOOPBACK_DEVICE} ({e}); its loopback \
+                 filter still drops other hosts' datagrams",
+                s.local
+            );
+        }
     }
     Ok(new)
 }
@@ -304,5 +383,31 @@ mod tests {
         let confined = confine_new_sockets(&before).unwrap();
         let fds: Vec<i32> = confined.iter().map(|c| c.fd).collect();
         assert_eq!(fds, vec![new.as_raw_fd()], "not {:?}", local.as_raw_fd());
+        // Also bound to the loopback device (the other socket is not), and still reachable
+        // from loopback.
+        assert_eq!(
+            bound_device(new.as_raw_fd()).unwrap().as_deref(),
+            Some("lo")
+        );
+        assert_eq!(bound_device(local.as_raw_fd()).unwrap(), None);
+        new.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+        let sender = StdUdp::bind("127.0.0.1:0").unwrap();
+        sender
+            .send_to(b"still", ("127.0.0.1", new.local_addr().unwrap().port()))
+            .unwrap();
+        let mut buf = [0u8; 16];
+        let (n, _) = new.recv_from(&mut buf).unwrap();
+        assert_eq!(&buf[..n], b"still");
+    }
+
+    /// `SO_BINDTODEVICE` on a wildcard socket, as [`confine_new_sockets`] does: the kernel
+    /// reports the device, and a socket bound to a device that does not exist is refused.
+    #[test]
+    fn a_socket_bound_to_the_loopback_device_reports_it() {
+        let s = StdUdp::bind("0.0.0.0:0").unwrap();
+        assert_eq!(bound_device(s.as_raw_fd()).unwrap(), None);
+        bind_to_device(s.as_raw_fd(), LOOPBACK_DEVICE).unwrap();
+        assert_eq!(bound_device(s.as_raw_fd()).unwrap().as_deref(), Some("lo"));
+        assert!(bind_to_device(s.as_raw_fd(), "no-such-dev0").is_err());
     }
 }

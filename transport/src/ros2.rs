@@ -80,7 +80,8 @@ impl Ros2Args {
             let ports: Vec<u16> = confined.iter().map(|s| s.local.port()).collect();
             tracing::info!(
                 "DDS: UDP sockets on ports {ports:?} (bound to 0.0.0.0 by RustDDS) take \
-                 loopback senders only"
+                 loopback senders only, through device {}",
+                crate::loopback_filter::LOOPBACK_DEVICE
             );
         }
         Ok(context)
