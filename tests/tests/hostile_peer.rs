@@ -395,6 +395,171 @@ async fn a_safe_output_within_two_periods_of_the_last_valid_state() {
     );
 }
 
+/// Defect 5, its last part: the front ends read the period once, so a hot swap never updated
+/// the watchdog (a policy of period 3600 s kept the torque on for 5400 s after the states
+/// stopped). Swapped from the shipped 20 ms policy to one of 100 ms (timeout 150 ms), the node
+/// must wait the new timeout: no safe output within three old timeouts (90 ms) of the last good
+/// state (load can only delay a safe output, so this cannot fail spuriously), then one.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_swapped_policys_period_sets_the_watchdog() {
+    let dir = temp_dir("swap-period");
+    let file = dir.join("arm.safetensors");
+    Policy::read(&shipped_policy())
+        .unwrap()
+        .write(&file)
+        .unwrap();
+    let port = free_port();
+    let (_, k) = keys("swapperiod");
+    let node = Node::start(
+        &file,
+        ControllerConfig::default(),
+        session(Some(port), None).await,
+        k.clone(),
+        RunOptions {
+            watch: Some(Duration::from_millis(20)),
+            reload_query: false,
+        },
+    )
+    .await;
+    let peer = session(None, Some(port)).await;
+    let (_sub, log) = listen_commands(&peer, &k.commands).await;
+    let mut seq = 0;
+    until_live(&peer, &k, &log, &mut seq).await;
+    let before = log
+        .lock()
+        .unwrap()
+        .iter()
+        .rev()
+        .find(|h| !h.is_zero())
+        .unwrap()
+        .data
+        .clone();
+    let slow = {
+        let v = variant_policy();
+        let mut meta = v.meta().clone();
+        meta.period = 0.1;
+        Policy::new(meta, v.layers().to_vec(), v.normalization().clone()).unwrap()
+    };
+    slow.write(&file).unwrap();
+    // Good states until the new policy answers (its commands differ).
+    let mut swapped = false;
+    for _ in 0..400 {
+        good(&peer, &k, seq).await;
+        seq += 1;
+        tokio::time::sleep(Duration::from_millis(5)).await;
+        let heard = log.lock().unwrap();
+        if heard
+            .iter()
+            .rev()
+            .take(3)
+            .any(|h| !h.is_zero() && h.data != before)
+        {
+            swapped = true;
+            break;
+        }
+    }
+    assert!(swapped, "the new policy never answered");
+    let mut last_good = Instant::now();
+    for _ in 0..5 {
+        last_good = Instant::now();
+        good(&peer, &k, seq).await;
+        seq += 1;
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    tokio::time::sleep(Duration::from_millis(600)).await;
+    let heard: Vec<Heard> = log
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|h| h.at > last_good)
+        .cloned()
+        .collect();
+    let counters = node.stop().await;
+    std::fs::remove_dir_all(&dir).ok();
+    let first_safe = heard
+        .iter()
+        .find(|h| h.is_zero())
+        .expect("a safe output after the states stopped");
+    let delay = first_safe.at - last_good;
+    println!(
+        "first safe output {delay:?} after the last good state (new timeout 150 ms); {counters:?}"
+    );
+    assert_eq!(counters.reloads, 1);
+    assert!(
+        delay > Duration::from_millis(90),
+        "the watchdog kept the old period's timeout: safe output after {delay:?}"
+    );
+}
+
+/// Defect 6, the optional part: with `--max-stamp-skew`, states stamped long ago (4.2 s, as a
+/// queue after a stall delivered them in the issue) command no torque, while the same states
+/// stamped now do.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn old_stamps_command_no_torque_with_a_skew_bound() {
+    let port = free_port();
+    let (_, k) = keys("stamps");
+    let node = Node::start(
+        &shipped_policy(),
+        ControllerConfig {
+            max_stamp_skew: Some(Duration::from_millis(500)),
+            ..config(100)
+        },
+        session(Some(port), None).await,
+        k.clone(),
+        RunOptions::default(),
+    )
+    .await;
+    let peer = session(None, Some(port)).await;
+    let (_sub, log) = listen_commands(&peer, &k.commands).await;
+    let stamped = |ago: Duration| {
+        let t = std::time::SystemTime::now() - ago;
+        let d = t.duration_since(std::time::UNIX_EPOCH).unwrap();
+        let mut msg = joint_state(&ARM_JOINTS, &GOOD_Q, &[0.0; 4]);
+        msg.header.stamp = msgs::wire::Time {
+            sec: d.as_secs() as i32,
+            nanosec: d.subsec_nanos(),
+        };
+        wire::encode(&msg).unwrap()
+    };
+    let put = |payload: Vec<u8>, seq: u64| {
+        let peer = &peer;
+        let k = &k;
+        async move {
+            peer.put(&k.target, wire::encode(&target([0.25, 0.0, -0.3])).unwrap())
+                .await
+                .unwrap();
+            peer.put(&k.joint_states, payload)
+                .attachment(Seq(seq).to_attachment_from(Origin::of(peer)))
+                .await
+                .unwrap();
+        }
+    };
+    for seq in 0..200 {
+        put(stamped(Duration::from_millis(4200)), seq).await;
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let old: Vec<Heard> = log.lock().unwrap().clone();
+    let mut live = false;
+    for seq in 200..1200 {
+        put(stamped(Duration::ZERO), seq).await;
+        tokio::time::sleep(Duration::from_millis(5)).await;
+        if log.lock().unwrap().iter().any(|h| !h.is_zero()) {
+            live = true;
+            break;
+        }
+    }
+    let counters = node.stop().await;
+    println!("{} commands during old stamps; {counters:?}", old.len());
+    assert!(counters.bad_stamps > 0, "the old stamps arrived");
+    assert!(!old.is_empty(), "safe outputs were heard meanwhile");
+    assert!(
+        old.iter().all(Heard::is_zero),
+        "torque from a state stamped 4.2 s ago"
+    );
+    assert!(live, "states stamped now run the policy");
+}
+
 /// States from several publishers over zenoh: the soak showed a second publisher's
 /// valid-looking states answered, and a sequence number far ahead let a second publisher lock
 /// the first one out (its states were then "older"). States are pinned to the first
@@ -944,8 +1109,8 @@ mod ros2 {
             period_s * 1e3
         );
         assert!(
-            counters.foreign_states + counters.missing_joints + counters.bad_states > 0,
-            "the flood arrived"
+            counters.missing_joints > 0 && counters.non_finite > 0 && counters.too_many_joints > 0,
+            "the flood arrived and was refused for what it is"
         );
         let mut sorted = delays.clone();
         sorted.sort_by(f64::total_cmp);
