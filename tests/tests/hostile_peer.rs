@@ -560,6 +560,150 @@ async fn old_stamps_command_no_torque_with_a_skew_bound() {
     assert!(live, "states stamped now run the policy");
 }
 
+/// Hardening: `--safe-output hold` held the last torque forever. Now it holds it for
+/// `hold_for` after the state went stale, then commands zero: after the states stop, the
+/// commands are the held policy command, then zeros, and never torque again (order only).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn held_torque_ends_in_zero() {
+    let port = free_port();
+    let (_, k) = keys("hold");
+    let node = Node::start(
+        &shipped_policy(),
+        ControllerConfig {
+            safe_output: policy_node::controller::SafeOutput::Hold,
+            hold_for: Duration::from_millis(200),
+            ..config(50)
+        },
+        session(Some(port), None).await,
+        k.clone(),
+        RunOptions::default(),
+    )
+    .await;
+    let peer = session(None, Some(port)).await;
+    let (_sub, log) = listen_commands(&peer, &k.commands).await;
+    let mut seq = 0;
+    until_live(&peer, &k, &log, &mut seq).await;
+    let last_good = Instant::now();
+    good(&peer, &k, seq).await;
+    tokio::time::sleep(Duration::from_millis(1000)).await;
+    let heard: Vec<Heard> = log
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|h| h.at > last_good)
+        .cloned()
+        .collect();
+    let counters = node.stop().await;
+    let last_policy = heard.iter().find(|h| h.answers == Some(seq)).cloned();
+    let first_zero = heard
+        .iter()
+        .position(Heard::is_zero)
+        .unwrap_or_else(|| panic!("the torque was held for ever: {heard:?}"));
+    println!(
+        "{} commands after the last state, the first zero at {:?}; {counters:?}",
+        heard.len(),
+        heard[first_zero].at - last_good
+    );
+    let held = &heard[..first_zero];
+    assert!(
+        held.len() >= 2
+            && held
+                .iter()
+                .all(|h| Some(&h.data) == last_policy.as_ref().map(|h| &h.data)),
+        "before the zeros, the last policy command held: {heard:?}"
+    );
+    assert!(
+        heard[first_zero..].iter().all(Heard::is_zero),
+        "torque again after the zeros: {heard:?}"
+    );
+}
+
+/// Defect 9: with `--zenoh-config` a file of just `{}` made the node listen on `tcp/*` and
+/// scout by multicast, also with `--listen`. The node's session made from such a file exactly
+/// as `--zenoh-config FILE --listen tcp/127.0.0.1:PORT` makes it: the kernel shows its TCP
+/// listener on 127.0.0.1 only and no socket on zenoh's scouting port 7446; a peer runs the
+/// loop through it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_config_file_of_braces_keeps_the_node_on_loopback() {
+    let dir = temp_dir("braces");
+    let file = dir.join("zenoh.json5");
+    std::fs::write(&file, "{}").unwrap();
+    let port = free_port();
+    let args = transport::ZenohArgs {
+        listen: vec![format!("tcp/127.0.0.1:{port}")],
+        connect: vec![],
+        config: Some(file.clone()),
+        mode: None,
+        namespace: String::new(),
+    };
+    // The node's defaults, as `policy_node` passes them.
+    let defaults = [transport::DEFAULT_POLICY_ENDPOINT];
+    let zconfig = args
+        .config(&defaults, &[])
+        .expect("the node takes the file");
+    println!("{}", transport::ZenohArgs::describe(&zconfig));
+    let (_, k) = keys("braces");
+    let node = Node::start(
+        &shipped_policy(),
+        config(100),
+        zenoh::open(zconfig).await.unwrap(),
+        k.clone(),
+        RunOptions::default(),
+    )
+    .await;
+    // Local addresses of the kernel's sockets on `port` (TCP listening) and 7446 (UDP).
+    let table = |name: &str, want_port: u16, listening: bool| -> Vec<String> {
+        let text = std::fs::read_to_string(format!("/proc/net/{name}")).unwrap_or_default();
+        text.lines()
+            .skip(1)
+            .filter_map(|line| {
+                let cols: Vec<&str> = line.split_whitespace().collect();
+                let (addr, p) = cols.get(1)?.split_once(':')?;
+                let p = u16::from_str_radix(p, 16).ok()?;
+                let state = cols.get(3)?;
+                (p == want_port && (!listening || *state == "0A")).then(|| addr.to_string())
+            })
+            .collect()
+    };
+    let v4 = table("tcp", port, true);
+    let v6 = table("tcp6", port, true);
+    let scouting: Vec<String> = table("udp", 7446, false)
+        .into_iter()
+        .chain(table("udp6", 7446, false))
+        .collect();
+    let peer = session(None, Some(port)).await;
+    let (_sub, log) = listen_commands(&peer, &k.commands).await;
+    let mut seq = 0;
+    until_live(&peer, &k, &log, &mut seq).await;
+    node.stop().await;
+    println!("listening on {port}: {v4:?} {v6:?}; on 7446: {scouting:?}");
+    assert_eq!(
+        v4,
+        vec!["0100007F".to_string()],
+        "IPv4 listener on 127.0.0.1 only"
+    );
+    assert!(v6.is_empty(), "an IPv6 listener on {port}: {v6:?}");
+    assert!(scouting.is_empty(), "a scouting socket: {scouting:?}");
+    // The same file without `--listen`: the default endpoint, 127.0.0.1:7447, not `tcp/*`.
+    let args = transport::ZenohArgs {
+        listen: vec![],
+        ..args
+    };
+    let session = zenoh::open(args.config(&defaults, &[]).unwrap())
+        .await
+        .unwrap();
+    let (v4, v6) = (table("tcp", 7447, true), table("tcp6", 7447, true));
+    session.close().await.ok();
+    std::fs::remove_dir_all(&dir).ok();
+    println!("without --listen, listening on 7447: {v4:?} {v6:?}");
+    assert_eq!(
+        v4,
+        vec!["0100007F".to_string()],
+        "IPv4 listener on 127.0.0.1 only"
+    );
+    assert!(v6.is_empty(), "an IPv6 listener on 7447: {v6:?}");
+}
+
 /// States from several publishers over zenoh: the soak showed a second publisher's
 /// valid-looking states answered, and a sequence number far ahead let a second publisher lock
 /// the first one out (its states were then "older"). States are pinned to the first
