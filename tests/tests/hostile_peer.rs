@@ -704,6 +704,66 @@ async fn a_config_file_of_braces_keeps_the_node_on_loopback() {
     assert!(v6.is_empty(), "an IPv6 listener on 7447: {v6:?}");
 }
 
+/// Hardening: zenoh reassembled messages of any size (a 300 MiB payload peaked at 615 MB)
+/// before the node could look at the length. The node's session, made as `policy_node` makes
+/// it, caps reassembly at 2 MiB (`transport::MAX_MESSAGE_SIZE`): a 300 KiB state still reaches
+/// the node and is refused by its length (`too_large`), an 8 MiB one never reaches it at all,
+/// and good states go on being answered. The control: with the cap raised to 16 MiB by a
+/// config file, the 8 MiB state does reach the node (`too_large` 2), so the count means
+/// something.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_message_over_the_cap_never_reaches_the_node() {
+    let dir = temp_dir("cap");
+    let raised = dir.join("raised.json5");
+    std::fs::write(
+        &raised,
+        "{ transport: { link: { rx: { max_message_size: 16777216 } } } }",
+    )
+    .unwrap();
+    for (file, want) in [(None, 1), (Some(raised.clone()), 2)] {
+        let port = free_port();
+        let args = transport::ZenohArgs {
+            listen: vec![format!("tcp/127.0.0.1:{port}")],
+            connect: vec![],
+            config: file,
+            mode: None,
+            namespace: String::new(),
+        };
+        let zconfig = args
+            .config(&[transport::DEFAULT_POLICY_ENDPOINT], &[])
+            .unwrap();
+        let (_, k) = keys("cap");
+        let node = Node::start(
+            &shipped_policy(),
+            config(100),
+            zenoh::open(zconfig).await.unwrap(),
+            k.clone(),
+            RunOptions::default(),
+        )
+        .await;
+        let peer = session(None, Some(port)).await;
+        let bad = session(None, Some(port)).await;
+        let (_sub, log) = listen_commands(&peer, &k.commands).await;
+        let mut seq = 0;
+        until_live(&peer, &k, &log, &mut seq).await;
+        bad.put(&k.joint_states, vec![0u8; 300 * 1024])
+            .await
+            .unwrap();
+        let _ = bad.put(&k.joint_states, vec![0u8; 8 << 20]).await;
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        log.lock().unwrap().clear();
+        until_live(&peer, &k, &log, &mut seq).await;
+        let counters = node.stop().await;
+        println!("cap raised: {}; {counters:?}", want == 2);
+        assert_eq!(
+            counters.too_large, want,
+            "the 300 KiB state is refused by the node; the 8 MiB one reaches it only with the \
+             cap raised"
+        );
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 /// States from several publishers over zenoh: the soak showed a second publisher's
 /// valid-looking states answered, and a sequence number far ahead let a second publisher lock
 /// the first one out (its states were then "older"). States are pinned to the first
