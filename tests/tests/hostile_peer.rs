@@ -764,6 +764,118 @@ async fn a_message_over_the_cap_never_reaches_the_node() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// Hardening: the reload queryable had zenoh's default handler (256 slots, blocking when full),
+/// so a flood of queries could stall zenoh's receive thread, and with it the states. Now it is
+/// a 4-slot ring served off the control path: 3,000 exact-key queries sent without waiting,
+/// while the good peer goes on, neither stop the answers to its states nor reload more than
+/// the rate limit allows.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_flood_of_reload_queries_does_not_stall_the_states() {
+    let port = free_port();
+    let (_, k) = keys("qflood");
+    let node = Node::start(
+        &shipped_policy(),
+        config(2000),
+        session(Some(port), None).await,
+        k.clone(),
+        RunOptions {
+            watch: None,
+            reload_query: true,
+        },
+    )
+    .await;
+    let peer = session(None, Some(port)).await;
+    let bad = session(None, Some(port)).await;
+    let (_sub, log) = listen_commands(&peer, &k.commands).await;
+    let mut seq = 0;
+    until_live(&peer, &k, &log, &mut seq).await;
+    let first = seq;
+    let flood = {
+        let (bad, key) = (bad.clone(), k.reload.clone());
+        tokio::spawn(async move {
+            let mut pending = Vec::new();
+            for _ in 0..3000 {
+                pending.push(bad.get(&key).timeout(Duration::from_secs(5)).await.unwrap());
+            }
+            pending
+        })
+    };
+    let started = Instant::now();
+    for _ in 0..200 {
+        good(&peer, &k, seq).await;
+        seq += 1;
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    let elapsed = started.elapsed();
+    let pending = flood.await.unwrap();
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let answered: std::collections::HashSet<u64> = log
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|h| !h.is_zero())
+        .filter_map(|h| h.answers)
+        .filter(|a| (first..seq).contains(a))
+        .collect();
+    drop(pending);
+    let counters = node.stop().await;
+    println!(
+        "{} of {} states answered during 3,000 reload queries ({elapsed:?}); {counters:?}",
+        answered.len(),
+        seq - first
+    );
+    assert!(
+        answered.len() as u64 >= (seq - first) * 3 / 4,
+        "states went unanswered during the flood"
+    );
+    let allowed = elapsed.as_secs() + 2;
+    assert!(
+        counters.reloads <= allowed,
+        "{} reloads in {elapsed:?}",
+        counters.reloads
+    );
+}
+
+/// Sequence order (hardening, states from one publisher): a replayed older state of the same
+/// publisher, while the newer one is fresh, is refused (`out_of_order`) and never answered.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_replayed_older_state_is_never_answered() {
+    let port = free_port();
+    let (_, k) = keys("replay");
+    let node = Node::start(
+        &shipped_policy(),
+        config(2000),
+        session(Some(port), None).await,
+        k.clone(),
+        RunOptions::default(),
+    )
+    .await;
+    let peer = session(None, Some(port)).await;
+    let (_sub, log) = listen_commands(&peer, &k.commands).await;
+    let mut seq = 100;
+    until_live(&peer, &k, &log, &mut seq).await;
+    // Replays of states 0..50 (another pose), between good ones.
+    let other = wire::encode(&joint_state(&ARM_JOINTS, &[0.0, -0.4, 0.3, 0.2], &[0.0; 4])).unwrap();
+    for old in 0..50u64 {
+        peer.put(&k.joint_states, other.clone())
+            .attachment(Seq(old).to_attachment_from(Origin::of(&peer)))
+            .await
+            .unwrap();
+        good(&peer, &k, seq).await;
+        seq += 1;
+        tokio::time::sleep(Duration::from_millis(3)).await;
+    }
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let heard = log.lock().unwrap().clone();
+    let counters = node.stop().await;
+    println!("{counters:?}");
+    assert_eq!(counters.out_of_order, 50, "every replay refused");
+    assert!(
+        heard.iter().all(|h| h.answers.is_none_or(|a| a >= 100)),
+        "a replayed state was answered"
+    );
+}
+
 /// States from several publishers over zenoh: the soak showed a second publisher's
 /// valid-looking states answered, and a sequence number far ahead let a second publisher lock
 /// the first one out (its states were then "older"). States are pinned to the first
