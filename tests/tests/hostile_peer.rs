@@ -876,6 +876,145 @@ async fn a_replayed_older_state_is_never_answered() {
     );
 }
 
+/// `file`'s policy with its metadata edited by `edit` and the checksum recomputed, written from
+/// the format (docs/policy-file.md: safetensors, `__metadata__.meta` the metadata as JSON,
+/// `checksum` the FNV-1a 64 of that JSON followed by every tensor's bytes in name order), so
+/// that only the edited value can make the node refuse it.
+fn edited_policy(file: &std::path::Path, edit: impl FnOnce(&mut serde_json::Value)) -> Vec<u8> {
+    let bytes = std::fs::read(file).unwrap();
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let mut header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+    let data = &bytes[8 + n..];
+    let meta_json = header["__metadata__"]["meta"].as_str().unwrap().to_string();
+    let mut meta: serde_json::Value = serde_json::from_str(&meta_json).unwrap();
+    edit(&mut meta);
+    let meta_json = meta.to_string();
+    let mut names: Vec<String> = header
+        .as_object()
+        .unwrap()
+        .keys()
+        .filter(|k| *k != "__metadata__")
+        .cloned()
+        .collect();
+    names.sort();
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut feed = |b: &[u8]| {
+        for x in b {
+            h ^= u64::from(*x);
+            h = h.wrapping_mul(0x0100_0000_01b3);
+        }
+    };
+    feed(meta_json.as_bytes());
+    for name in &names {
+        let off = &header[name]["data_offsets"];
+        let (a, b) = (off[0].as_u64().unwrap(), off[1].as_u64().unwrap());
+        feed(&data[a as usize..b as usize]);
+    }
+    header["__metadata__"]["meta"] = serde_json::Value::String(meta_json);
+    header["__metadata__"]["checksum"] = serde_json::Value::String(format!("{h:016x}"));
+    let mut head = header.to_string().into_bytes();
+    while head.len() % 8 != 0 {
+        head.push(b' ');
+    }
+    let mut out = (head.len() as u64).to_le_bytes().to_vec();
+    out.extend_from_slice(&head);
+    out.extend_from_slice(data);
+    out
+}
+
+/// Defect 5: a policy file's period had no upper bound (3600 s hot-swapped: the torque stayed
+/// on for 5400 s after the states stopped; 1e20 s: a panic in the swap, exit 101), and limits of
+/// 1e300 and a commanded joint listed twice were taken. Each such file, swapped in under a
+/// running node (the file watch), is refused and the running policy and its timeout continue:
+/// after the states stop, the safe output still comes (within 20 periods, not 5400 s) and the
+/// node ends without error. The control: the same file rewritten unchanged by the same editor
+/// is swapped in (`reloads` 1), so the refusals are the values'.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn policy_files_with_unbounded_numbers_are_refused_under_a_running_node() {
+    let dir = temp_dir("unbounded");
+    let file = dir.join("arm.safetensors");
+    Policy::read(&shipped_policy())
+        .unwrap()
+        .write(&file)
+        .unwrap();
+    let port = free_port();
+    let (_, k) = keys("unbounded");
+    let node = Node::start(
+        &file,
+        ControllerConfig::default(),
+        session(Some(port), None).await,
+        k.clone(),
+        RunOptions {
+            watch: Some(Duration::from_millis(20)),
+            reload_query: false,
+        },
+    )
+    .await;
+    let peer = session(None, Some(port)).await;
+    let (_sub, log) = listen_commands(&peer, &k.commands).await;
+    let mut seq = 0;
+    until_live(&peer, &k, &log, &mut seq).await;
+    let edits: Vec<(&str, Box<dyn Fn(&mut serde_json::Value)>)> = vec![
+        ("unchanged", Box::new(|_| {})),
+        (
+            "period 3600",
+            Box::new(|m| m["period"] = serde_json::json!(3600.0)),
+        ),
+        (
+            "period 1e20",
+            Box::new(|m| m["period"] = serde_json::json!(1e20)),
+        ),
+        (
+            "limit 1e300",
+            Box::new(|m| m["control_limits"][0] = serde_json::json!(1e300)),
+        ),
+        (
+            "a command listed twice",
+            Box::new(|m| m["command_names"][1] = m["command_names"][0].clone()),
+        ),
+    ];
+    for (what, edit) in &edits {
+        let bytes = edited_policy(&file, edit);
+        // Replaced atomically, as the README asks.
+        let tmp = dir.join("next.tmp");
+        std::fs::write(&tmp, bytes).unwrap();
+        std::fs::rename(&tmp, &file).unwrap();
+        println!("wrote {what}");
+        for _ in 0..50 {
+            good(&peer, &k, seq).await;
+            seq += 1;
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+    }
+    let last_good = Instant::now();
+    good(&peer, &k, seq).await;
+    tokio::time::sleep(Duration::from_millis(600)).await;
+    let heard: Vec<Heard> = log
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|h| h.at > last_good)
+        .cloned()
+        .collect();
+    let counters = node.stop().await;
+    std::fs::remove_dir_all(&dir).ok();
+    println!("{counters:?}");
+    assert_eq!(counters.reloads, 1, "the unchanged rewrite was swapped in");
+    assert_eq!(
+        counters.refused_reloads, 4,
+        "the four unbounded files were refused"
+    );
+    let safe = heard
+        .iter()
+        .find(|h| h.is_zero())
+        .expect("a safe output after the states stopped");
+    assert!(
+        safe.at - last_good < Duration::from_millis(400),
+        "the timeout grew: safe output after {:?}",
+        safe.at - last_good
+    );
+}
+
 /// States from several publishers over zenoh: the soak showed a second publisher's
 /// valid-looking states answered, and a sequence number far ahead let a second publisher lock
 /// the first one out (its states were then "older"). States are pinned to the first
