@@ -913,7 +913,7 @@ fn edited_policy(file: &std::path::Path, edit: impl FnOnce(&mut serde_json::Valu
     header["__metadata__"]["meta"] = serde_json::Value::String(meta_json);
     header["__metadata__"]["checksum"] = serde_json::Value::String(format!("{h:016x}"));
     let mut head = header.to_string().into_bytes();
-    while head.len() % 8 != 0 {
+    while !head.len().is_multiple_of(8) {
         head.push(b' ');
     }
     let mut out = (head.len() as u64).to_le_bytes().to_vec();
@@ -954,7 +954,8 @@ async fn policy_files_with_unbounded_numbers_are_refused_under_a_running_node() 
     let (_sub, log) = listen_commands(&peer, &k.commands).await;
     let mut seq = 0;
     until_live(&peer, &k, &log, &mut seq).await;
-    let edits: Vec<(&str, Box<dyn Fn(&mut serde_json::Value)>)> = vec![
+    type Edit = Box<dyn Fn(&mut serde_json::Value)>;
+    let edits: Vec<(&str, Edit)> = vec![
         ("unchanged", Box::new(|_| {})),
         (
             "period 3600",
