@@ -4,7 +4,8 @@
 //! (`std_msgs/msg/Float64MultiArray` on `<controller>/commands`, reliable).
 //!
 //! One task takes states and targets (the select is biased so a target and a state that are
-//! both waiting are taken target first); the controller sits behind a mutex held only for an
+//! both waiting are taken target first); a state's age counts from when RustDDS received it
+//! (its reception stamp), so states that queued while the task was stalled are stale, not fresh; the controller sits behind a mutex held only for an
 //! update, and commands are published after it is released. The watchdog runs on a thread and
 //! single-threaded runtime of its own ([`Dedicated`]), so neither a stream of states, nor a slow
 //! message, nor a busy runtime can delay its timer; it wakes at the moment the last valid state
@@ -154,7 +155,11 @@ pub async fn run(
             },
             item = states.next() => match item {
                 Some(Ok((msg, info))) => {
-                    let received = Instant::now();
+                    let received = arrival(
+                        info.received_timestamp().map(|t| t.to_nanos()),
+                        Instant::now(),
+                        wall_nanos(),
+                    );
                     let gid = info.publisher_gid();
                     let out = {
                         let mut sh = lock(&shared);
@@ -220,6 +225,49 @@ pub async fn run(
     Ok(counters)
 }
 
+/// Nanoseconds since the Unix epoch (the clock of RustDDS's reception stamps).
+fn wall_nanos() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as i64)
+}
+
+/// When a state arrived, on the monotonic clock: RustDDS stamps each sample with the wall clock
+/// as its own event loop receives it, so a state that waited in the reader's queue while this
+/// task was stalled is judged by its real age, not by when the task got to it (issue 18, defect
+/// 6: after a stall, queued states up to 4.2 s old commanded torque as if fresh). `now` and
+/// `wall` are the two clocks read together; a stamp from the future (the wall clock stepped) or
+/// none counts as now, an older one as that much before now.
+fn arrival(received: Option<i64>, now: Instant, wall: i64) -> Instant {
+    match received {
+        Some(t) if t < wall => {
+            let age = Duration::from_nanos((wall - t) as u64);
+            now.checked_sub(age).unwrap_or(now)
+        }
+        _ => now,
+    }
+}
+
 fn read_error(e: &ReadError) -> String {
     format!("undecodable sample: {e:?}")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_state_is_as_old_as_its_reception_stamp_says() {
+        let now = Instant::now();
+        let wall = 1_800_000_000_000_000_000;
+        let ms = 1_000_000;
+        assert_eq!(arrival(None, now, wall), now);
+        assert_eq!(arrival(Some(wall), now, wall), now);
+        assert_eq!(
+            arrival(Some(wall - 4200 * ms), now, wall),
+            now - Duration::from_millis(4200)
+        );
+        // A stamp from the future: now, not later.
+        assert_eq!(arrival(Some(wall + 50 * ms), now, wall), now);
+    }
 }

@@ -1582,6 +1582,85 @@ mod ros2 {
         );
     }
 
+    /// Defect 6 over ROS 2, and the watchdog's own thread: the node's runtime is stalled for
+    /// 400 ms (its only worker blocked) while the peer goes on publishing good states for the
+    /// first 100 ms of it. During the stall the watchdog, on its thread, commands the safe
+    /// output; after it, the states that queued meanwhile (300 ms old and more, against a 30 ms
+    /// timeout) command no torque: their age counts from when RustDDS received them, not from
+    /// when the stalled task got to them. Order only: no policy command written after the stall
+    /// began (+50 ms for one in flight), and safe ones written during it.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn states_queued_during_a_stall_command_no_torque_over_ros2() {
+        const DOMAIN: u16 = 65;
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .build()
+            .unwrap();
+        let node = {
+            let _entered = rt.enter();
+            Ros2PolicyTask::start(
+                &args(DOMAIN),
+                "",
+                &shipped_policy(),
+                ControllerConfig::default(),
+                None,
+            )
+        };
+        let peer = Peer::new(DOMAIN);
+        peer.until_live().await;
+        for _ in 0..20 {
+            let _ = peer.targets.publish(target([0.25, 0.0, -0.3]));
+            let _ = peer
+                .states
+                .publish(joint_state(&ARM_JOINTS, &GOOD_Q, &[0.0; 4]));
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        let stall_start = now_nanos();
+        let stall = rt.spawn(async { std::thread::sleep(Duration::from_millis(400)) });
+        let until = Instant::now() + Duration::from_millis(100);
+        while Instant::now() < until {
+            let _ = peer.targets.publish(target([0.25, 0.0, -0.3]));
+            let _ = peer
+                .states
+                .publish(joint_state(&ARM_JOINTS, &GOOD_Q, &[0.0; 4]));
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        stall.await.unwrap();
+        let stall_end = now_nanos();
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let mut heard = Vec::new();
+        while let Ok(Some((m, info))) = peer.heard.take() {
+            let at = info.source_timestamp().map(|t| t.to_nanos()).unwrap();
+            heard.push((at, m.data));
+        }
+        let counters = node.stop().await;
+        rt.shutdown_background();
+        let torque_after: Vec<&(i64, Vec<f64>)> = heard
+            .iter()
+            .filter(|(at, u)| *at > stall_start + 50_000_000 && u.iter().any(|x| *x != 0.0))
+            .collect();
+        let safe_during = heard
+            .iter()
+            .filter(|(at, u)| (stall_start..stall_end).contains(at) && u.iter().all(|x| *x == 0.0))
+            .count();
+        println!(
+            "{} commands; {safe_during} safe ones during the stall; {} with torque after it \
+             began; {counters:?}",
+            heard.len(),
+            torque_after.len()
+        );
+        assert!(
+            torque_after.is_empty(),
+            "torque from states that queued during the stall: {torque_after:?}"
+        );
+        assert!(safe_during >= 3, "the watchdog ran during the stall");
+        assert!(
+            counters.states > 20,
+            "the queued states were taken: {counters:?}"
+        );
+    }
+
     /// One RTPS message: a DATA_FRAG from the SPDP writer of participant `prefix` to the SPDP
     /// reader, first fragment of a sample announced as `sample_size` bytes (1,080 bytes in all,
     /// as in the issue's reproduction). Written from the RTPS 2.5 specification (8.3.3, 9.4.5.16).
