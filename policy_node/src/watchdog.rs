@@ -79,18 +79,8 @@ fn tick_for(timeout: Duration) -> Duration {
     (timeout / 4).max(Duration::from_millis(1))
 }
 
-/// A task that is aborted when its handle is dropped (the front ends' watchdog and helpers end
-/// with the run that started them).
-pub struct AbortOnDrop<T>(pub tokio::task::JoinHandle<T>);
-
-impl<T> Drop for AbortOnDrop<T> {
-    fn drop(&mut self) {
-        self.0.abort();
-    }
-}
-
-/// A future run on an OS thread of its own, on a single-threaded tokio runtime with a timer
-/// (the ROS 2 front end's watchdog): the front end's runtime may be busy or starved, this
+/// A future run on an OS thread of its own, on a tokio runtime of its own with a timer (both
+/// front ends' watchdogs): the front end's runtime may be busy or starved, this
 /// thread's timer still fires. Dropping it stops the future at its next await and joins the
 /// thread.
 pub struct Dedicated {
@@ -109,10 +99,16 @@ impl Dedicated {
     {
         let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
         let (done, ended) = tokio::sync::oneshot::channel();
+        let name = name.to_string();
         let thread = std::thread::Builder::new()
-            .name(name.into())
+            .name(name.clone())
             .spawn(move || {
-                let result = tokio::runtime::Builder::new_current_thread()
+                // Multi-threaded (one worker) rather than current-thread: zenoh's synchronous
+                // put, which the zenoh front end's watchdog calls, refuses a current-thread
+                // runtime. The future itself runs on this thread (`block_on`).
+                let result = tokio::runtime::Builder::new_multi_thread()
+                    .worker_threads(1)
+                    .thread_name(format!("{name}-rt"))
                     .enable_time()
                     .build()
                     .map_err(|e| anyhow::anyhow!("the watchdog's runtime: {e}"))

@@ -17,7 +17,8 @@
 //! states); after that the next valid state's publisher is pinned (a restarted simulator takes
 //! over).
 //!
-//! The watchdog runs in a task of its own, wakes at the moment the last state goes stale (not a
+//! The watchdog runs on a thread and runtime of its own ([`Dedicated`]: a stalled or busy
+//! runtime of the node cannot delay it), wakes at the moment the last state goes stale (not a
 //! polling tick later) and reads the timeout and period from the controller at every wake (a hot
 //! swap changes them). While the state is missing or stale it publishes the
 //! safe output once per control period, marked with the last state's sequence (or [`NO_STATE`]
@@ -43,7 +44,7 @@ use msgs::wire::{self, JointState, PointStamped};
 use crate::controller::{Command, Controller, Counters, InputError, SafeReason};
 use crate::output::{lock, SendGate};
 use crate::reload::{swap, PolicyWatcher};
-use crate::watchdog::{AbortOnDrop, SafeSchedule};
+use crate::watchdog::{Dedicated, SafeSchedule};
 
 /// The sequence attached to commands sent before any state arrived.
 pub const NO_STATE: u64 = u64::MAX;
@@ -291,7 +292,8 @@ pub async fn run(
         None
     };
 
-    let mut dog = AbortOnDrop(tokio::spawn(watchdog(shared.clone(), output.clone())));
+    let (s, o) = (shared.clone(), output.clone());
+    let mut dog = Dedicated::spawn("policy-watchdog", move || watchdog(s, o))?;
     let mut watch = tokio::time::interval(options.watch.unwrap_or(Duration::from_secs(3600)));
     watch.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     tokio::pin!(stop);
@@ -307,11 +309,11 @@ pub async fn run(
             }
         };
         tokio::select! {
-            ended = &mut dog.0 => {
+            ended = &mut dog.ended => {
                 break match ended {
                     Ok(Err(e)) => Err(e),
                     Ok(Ok(())) => Err(anyhow::anyhow!("the watchdog stopped")),
-                    Err(e) => Err(anyhow::anyhow!("the watchdog failed: {e}")),
+                    Err(_) => Err(anyhow::anyhow!("the watchdog's thread failed")),
                 };
             }
             _ = watch.tick(), if options.watch.is_some() => {

@@ -1016,6 +1016,89 @@ async fn policy_files_with_unbounded_numbers_are_refused_under_a_running_node() 
     );
 }
 
+/// Hardening (the watchdog's own task and a deadline it cannot miss), over zenoh: the node's
+/// runtime is stalled (its only worker blocked for 500 ms) while zenoh's callbacks still take
+/// and answer the states; the states then stop. The safe output must come while the runtime is
+/// still stalled (the watchdog runs on a thread and runtime of its own); a watchdog task on the
+/// node's runtime would wait for the end of the stall. Order only: a safe output heard after
+/// the last good state and before the stall ended.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_safe_output_comes_while_the_nodes_runtime_is_stalled() {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .unwrap();
+    let port = free_port();
+    let (_, k) = keys("stall");
+    let node_session = session(Some(port), None).await;
+    let kk = k.clone();
+    let node = rt
+        .spawn(async move {
+            Node::start(
+                &shipped_policy(),
+                ControllerConfig::default(),
+                node_session,
+                kk,
+                RunOptions::default(),
+            )
+            .await
+        })
+        .await
+        .unwrap();
+    let peer = session(None, Some(port)).await;
+    let (_sub, log) = listen_commands(&peer, &k.commands).await;
+    let mut seq = 0;
+    until_live(&peer, &k, &log, &mut seq).await;
+    let (started_tx, started) = std::sync::mpsc::channel();
+    let stall = rt.spawn(async move {
+        started_tx.send(()).unwrap();
+        std::thread::sleep(Duration::from_millis(500));
+    });
+    started.recv_timeout(Duration::from_secs(10)).unwrap();
+    let stall_began = Instant::now();
+    // Good states during the stall: zenoh's callbacks answer them.
+    let mut last_good = Instant::now();
+    for _ in 0..5 {
+        last_good = Instant::now();
+        good(&peer, &k, seq).await;
+        seq += 1;
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    stall.await.unwrap();
+    let stall_ended = Instant::now();
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let heard: Vec<Heard> = log
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|h| h.at > stall_began)
+        .cloned()
+        .collect();
+    let counters = node.stop().await;
+    rt.shutdown_background();
+    let answered = heard.iter().filter(|h| !h.is_zero()).count();
+    let safe = heard
+        .iter()
+        .find(|h| h.is_zero() && h.at > last_good)
+        .map(|h| h.at);
+    println!(
+        "stall {:?}; {answered} states answered during it; first safe output {:?} after the \
+         last good state; {counters:?}",
+        stall_ended - stall_began,
+        safe.map(|t| t - last_good)
+    );
+    assert!(answered >= 3, "zenoh's callbacks answered during the stall");
+    let safe = safe.expect("a safe output after the last good state");
+    assert!(
+        safe < stall_ended,
+        "the safe output waited for the stalled runtime: {:?} after the last good state, the \
+         stall ended {:?} after it",
+        safe - last_good,
+        stall_ended - last_good
+    );
+}
+
 /// States from several publishers over zenoh: the soak showed a second publisher's
 /// valid-looking states answered, and a sequence number far ahead let a second publisher lock
 /// the first one out (its states were then "older"). States are pinned to the first
