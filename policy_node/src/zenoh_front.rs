@@ -17,8 +17,10 @@
 //! states); after that the next valid state's publisher is pinned (a restarted simulator takes
 //! over).
 //!
-//! The watchdog runs in a task of its own and reads the timeout and period from the controller
-//! at every tick (a hot swap changes them). While the state is missing or stale it publishes the
+//! The watchdog runs on a thread and runtime of its own ([`Dedicated`]: a stalled or busy
+//! runtime of the node cannot delay it), wakes at the moment the last state goes stale (not a
+//! polling tick later) and reads the timeout and period from the controller at every wake (a hot
+//! swap changes them). While the state is missing or stale it publishes the
 //! safe output once per control period, marked with the last state's sequence (or [`NO_STATE`]
 //! before any), so a lockstep simulator never mistakes it for an answer. Its attachment
 //! otherwise carries the answered state's sequence number (see the `transport` crate).
@@ -42,7 +44,7 @@ use msgs::wire::{self, JointState, PointStamped};
 use crate::controller::{Command, Controller, Counters, InputError, SafeReason};
 use crate::output::{lock, SendGate};
 use crate::reload::{swap, PolicyWatcher};
-use crate::watchdog::{AbortOnDrop, SafeSchedule};
+use crate::watchdog::{Dedicated, SafeSchedule};
 
 /// The sequence attached to commands sent before any state arrived.
 pub const NO_STATE: u64 = u64::MAX;
@@ -213,22 +215,20 @@ fn on_target_sample(shared: &Mutex<Shared>, sample: &Sample) {
 }
 
 /// The watchdog: while the state is missing or stale, the safe output once per control period
-/// ([`SafeSchedule`]: timeout and period read at every tick, so a swap updates them).
+/// ([`SafeSchedule`]: timeout and period read at every wake, so a swap updates them).
 async fn watchdog(shared: Arc<Mutex<Shared>>, output: Arc<Output>) -> anyhow::Result<()> {
     let mut schedule = SafeSchedule::new(&lock(&shared).controller, Instant::now());
-    let mut interval = schedule.interval();
+    let mut wake = Instant::now();
     loop {
-        interval.tick().await;
+        tokio::time::sleep_until(wake.into()).await;
         if let Some(e) = output.take_error() {
             anyhow::bail!("publishing a command: {e}");
         }
         let out = {
             let mut sh = lock(&shared);
             let sh = &mut *sh;
-            let (command, retick) = schedule.on_tick(&mut sh.controller, Instant::now());
-            if retick {
-                interval = schedule.interval();
-            }
+            let (command, next) = schedule.on_tick(&mut sh.controller, Instant::now());
+            wake = next;
             if let Some(c) = &command {
                 note_mode(&mut sh.was_safe, c.safe);
             }
@@ -292,7 +292,8 @@ pub async fn run(
         None
     };
 
-    let mut dog = AbortOnDrop(tokio::spawn(watchdog(shared.clone(), output.clone())));
+    let (s, o) = (shared.clone(), output.clone());
+    let mut dog = Dedicated::spawn("policy-watchdog", move || watchdog(s, o))?;
     let mut watch = tokio::time::interval(options.watch.unwrap_or(Duration::from_secs(3600)));
     watch.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     tokio::pin!(stop);
@@ -308,11 +309,11 @@ pub async fn run(
             }
         };
         tokio::select! {
-            ended = &mut dog.0 => {
+            ended = &mut dog.ended => {
                 break match ended {
                     Ok(Err(e)) => Err(e),
                     Ok(Ok(())) => Err(anyhow::anyhow!("the watchdog stopped")),
-                    Err(e) => Err(anyhow::anyhow!("the watchdog failed: {e}")),
+                    Err(_) => Err(anyhow::anyhow!("the watchdog's thread failed")),
                 };
             }
             _ = watch.tick(), if options.watch.is_some() => {

@@ -298,6 +298,807 @@ async fn a_huge_state_neither_stalls_the_watchdog_nor_grows_memory() {
     );
 }
 
+/// The contract over zenoh, as `ros2::a_safe_output_within_two_periods_of_the_last_valid_state_over_ros2`
+/// asserts it over DDS: a safe output within two control periods of the last valid fresh state
+/// while a second session floods bad states (empty, NaN, 5,000 names, a 1 MiB state, old
+/// sequence numbers), and no policy torque after it. Zenoh samples carry no source timestamp
+/// here, so the delay runs from just before the last good state was put to the command's
+/// arrival at the peer (an over-estimate). The bound is on the median of ten silences (two
+/// periods), every one within 20 periods; the order assertions hold under any load.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_safe_output_within_two_periods_of_the_last_valid_state() {
+    let period_s = Policy::read(&shipped_policy()).unwrap().meta().period;
+    let period = Duration::from_secs_f64(period_s);
+    let port = free_port();
+    let (_, k) = keys("contract");
+    let node = Node::start(
+        &shipped_policy(),
+        ControllerConfig::default(),
+        session(Some(port), None).await,
+        k.clone(),
+        RunOptions::default(),
+    )
+    .await;
+    let peer = session(None, Some(port)).await;
+    let bad = session(None, Some(port)).await;
+    let (_sub, log) = listen_commands(&peer, &k.commands).await;
+    let mut seq = 0;
+    until_live(&peer, &k, &log, &mut seq).await;
+    let flood = |n: usize| {
+        let names: Vec<String> = (0..n).map(|i| format!("k{i}")).collect();
+        let refs: Vec<&str> = names.iter().map(String::as_str).collect();
+        let zeros = vec![0.0; n];
+        wire::encode(&joint_state(&refs, &zeros, &zeros)).unwrap()
+    };
+    let (many, huge) = (flood(5000), flood(43_000));
+    let empty = wire::encode(&JointState::default()).unwrap();
+    let nan = wire::encode(&joint_state(&ARM_JOINTS, &[f64::NAN; 4], &[0.0; 4])).unwrap();
+    let old = wire::encode(&joint_state(&ARM_JOINTS, &[0.0; 4], &[0.0; 4])).unwrap();
+    let mut delays = Vec::new();
+    for silence in 0..10 {
+        let mut last_good = Instant::now();
+        for _ in 0..10 {
+            last_good = Instant::now();
+            good(&peer, &k, seq).await;
+            seq += 1;
+            tokio::time::sleep(period).await;
+        }
+        let flood_until = Instant::now() + 10 * period;
+        for payload in [&many, &huge] {
+            bad.put(&k.joint_states, payload.clone()).await.unwrap();
+        }
+        while Instant::now() < flood_until {
+            for payload in [&empty, &nan, &old] {
+                bad.put(&k.joint_states, payload.clone())
+                    .attachment(Seq(0).to_attachment_from(Origin::of(&bad)))
+                    .await
+                    .unwrap();
+            }
+            tokio::time::sleep(Duration::from_millis(1)).await;
+        }
+        tokio::time::sleep(10 * period).await;
+        let heard: Vec<Heard> = log
+            .lock()
+            .unwrap()
+            .iter()
+            .filter(|h| h.at > last_good)
+            .cloned()
+            .collect();
+        let first_safe = heard
+            .iter()
+            .position(Heard::is_zero)
+            .unwrap_or_else(|| panic!("silence {silence}: no safe output: {heard:?}"));
+        assert!(
+            heard[first_safe..].iter().all(Heard::is_zero),
+            "silence {silence}: policy torque after the safe output: {heard:?}"
+        );
+        delays.push((heard[first_safe].at - last_good).as_secs_f64() / period_s);
+    }
+    let counters = node.stop().await;
+    println!(
+        "first safe output after the last good state, in periods of {:.0} ms: {delays:.2?}; \
+         counters {counters:?}",
+        period_s * 1e3
+    );
+    assert!(counters.too_large > 0 && counters.too_many_joints > 0 && counters.bad_states > 0);
+    let mut sorted = delays.clone();
+    sorted.sort_by(f64::total_cmp);
+    let median = (sorted[4] + sorted[5]) / 2.0;
+    assert!(
+        median <= 2.0,
+        "median first safe output {median:.2} periods after the last good state"
+    );
+    assert!(
+        sorted[9] <= 20.0,
+        "a safe output only {:.2} periods after the last good state",
+        sorted[9]
+    );
+}
+
+/// Defect 5, its last part: the front ends read the period once, so a hot swap never updated
+/// the watchdog (a policy of period 3600 s kept the torque on for 5400 s after the states
+/// stopped). Swapped from the shipped 20 ms policy to one of 100 ms (timeout 150 ms), the node
+/// must wait the new timeout: no safe output within three old timeouts (90 ms) of the last good
+/// state (load can only delay a safe output, so this cannot fail spuriously), then one.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_swapped_policys_period_sets_the_watchdog() {
+    let dir = temp_dir("swap-period");
+    let file = dir.join("arm.safetensors");
+    Policy::read(&shipped_policy())
+        .unwrap()
+        .write(&file)
+        .unwrap();
+    let port = free_port();
+    let (_, k) = keys("swapperiod");
+    let node = Node::start(
+        &file,
+        ControllerConfig::default(),
+        session(Some(port), None).await,
+        k.clone(),
+        RunOptions {
+            watch: Some(Duration::from_millis(20)),
+            reload_query: false,
+        },
+    )
+    .await;
+    let peer = session(None, Some(port)).await;
+    let (_sub, log) = listen_commands(&peer, &k.commands).await;
+    let mut seq = 0;
+    until_live(&peer, &k, &log, &mut seq).await;
+    let before = log
+        .lock()
+        .unwrap()
+        .iter()
+        .rev()
+        .find(|h| !h.is_zero())
+        .unwrap()
+        .data
+        .clone();
+    let slow = {
+        let v = variant_policy();
+        let mut meta = v.meta().clone();
+        meta.period = 0.1;
+        Policy::new(meta, v.layers().to_vec(), v.normalization().clone()).unwrap()
+    };
+    slow.write(&file).unwrap();
+    // Good states until the new policy answers (its commands differ).
+    let mut swapped = false;
+    for _ in 0..400 {
+        good(&peer, &k, seq).await;
+        seq += 1;
+        tokio::time::sleep(Duration::from_millis(5)).await;
+        let heard = log.lock().unwrap();
+        if heard
+            .iter()
+            .rev()
+            .take(3)
+            .any(|h| !h.is_zero() && h.data != before)
+        {
+            swapped = true;
+            break;
+        }
+    }
+    assert!(swapped, "the new policy never answered");
+    let mut last_good = Instant::now();
+    for _ in 0..5 {
+        last_good = Instant::now();
+        good(&peer, &k, seq).await;
+        seq += 1;
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    tokio::time::sleep(Duration::from_millis(600)).await;
+    let heard: Vec<Heard> = log
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|h| h.at > last_good)
+        .cloned()
+        .collect();
+    let counters = node.stop().await;
+    std::fs::remove_dir_all(&dir).ok();
+    let first_safe = heard
+        .iter()
+        .find(|h| h.is_zero())
+        .expect("a safe output after the states stopped");
+    let delay = first_safe.at - last_good;
+    println!(
+        "first safe output {delay:?} after the last good state (new timeout 150 ms); {counters:?}"
+    );
+    assert_eq!(counters.reloads, 1);
+    assert!(
+        delay > Duration::from_millis(90),
+        "the watchdog kept the old period's timeout: safe output after {delay:?}"
+    );
+}
+
+/// Defect 6, the optional part: with `--max-stamp-skew`, states stamped long ago (4.2 s, as a
+/// queue after a stall delivered them in the issue) command no torque, while the same states
+/// stamped now do.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn old_stamps_command_no_torque_with_a_skew_bound() {
+    let port = free_port();
+    let (_, k) = keys("stamps");
+    let node = Node::start(
+        &shipped_policy(),
+        ControllerConfig {
+            max_stamp_skew: Some(Duration::from_millis(500)),
+            ..config(100)
+        },
+        session(Some(port), None).await,
+        k.clone(),
+        RunOptions::default(),
+    )
+    .await;
+    let peer = session(None, Some(port)).await;
+    let (_sub, log) = listen_commands(&peer, &k.commands).await;
+    let stamped = |ago: Duration| {
+        let t = std::time::SystemTime::now() - ago;
+        let d = t.duration_since(std::time::UNIX_EPOCH).unwrap();
+        let mut msg = joint_state(&ARM_JOINTS, &GOOD_Q, &[0.0; 4]);
+        msg.header.stamp = msgs::wire::Time {
+            sec: d.as_secs() as i32,
+            nanosec: d.subsec_nanos(),
+        };
+        wire::encode(&msg).unwrap()
+    };
+    let put = |payload: Vec<u8>, seq: u64| {
+        let peer = &peer;
+        let k = &k;
+        async move {
+            peer.put(&k.target, wire::encode(&target([0.25, 0.0, -0.3])).unwrap())
+                .await
+                .unwrap();
+            peer.put(&k.joint_states, payload)
+                .attachment(Seq(seq).to_attachment_from(Origin::of(peer)))
+                .await
+                .unwrap();
+        }
+    };
+    for seq in 0..200 {
+        put(stamped(Duration::from_millis(4200)), seq).await;
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let old: Vec<Heard> = log.lock().unwrap().clone();
+    let mut live = false;
+    for seq in 200..1200 {
+        put(stamped(Duration::ZERO), seq).await;
+        tokio::time::sleep(Duration::from_millis(5)).await;
+        if log.lock().unwrap().iter().any(|h| !h.is_zero()) {
+            live = true;
+            break;
+        }
+    }
+    let counters = node.stop().await;
+    println!("{} commands during old stamps; {counters:?}", old.len());
+    assert!(counters.bad_stamps > 0, "the old stamps arrived");
+    assert!(!old.is_empty(), "safe outputs were heard meanwhile");
+    assert!(
+        old.iter().all(Heard::is_zero),
+        "torque from a state stamped 4.2 s ago"
+    );
+    assert!(live, "states stamped now run the policy");
+}
+
+/// Hardening: `--safe-output hold` held the last torque forever. Now it holds it for
+/// `hold_for` after the state went stale, then commands zero: after the states stop, the
+/// commands are the held policy command, then zeros, and never torque again (order only).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn held_torque_ends_in_zero() {
+    let port = free_port();
+    let (_, k) = keys("hold");
+    let node = Node::start(
+        &shipped_policy(),
+        ControllerConfig {
+            safe_output: policy_node::controller::SafeOutput::Hold,
+            hold_for: Duration::from_millis(200),
+            ..config(50)
+        },
+        session(Some(port), None).await,
+        k.clone(),
+        RunOptions::default(),
+    )
+    .await;
+    let peer = session(None, Some(port)).await;
+    let (_sub, log) = listen_commands(&peer, &k.commands).await;
+    let mut seq = 0;
+    until_live(&peer, &k, &log, &mut seq).await;
+    let last_good = Instant::now();
+    good(&peer, &k, seq).await;
+    tokio::time::sleep(Duration::from_millis(1000)).await;
+    let heard: Vec<Heard> = log
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|h| h.at > last_good)
+        .cloned()
+        .collect();
+    let counters = node.stop().await;
+    let last_policy = heard.iter().find(|h| h.answers == Some(seq)).cloned();
+    let first_zero = heard
+        .iter()
+        .position(Heard::is_zero)
+        .unwrap_or_else(|| panic!("the torque was held for ever: {heard:?}"));
+    println!(
+        "{} commands after the last state, the first zero at {:?}; {counters:?}",
+        heard.len(),
+        heard[first_zero].at - last_good
+    );
+    let held = &heard[..first_zero];
+    assert!(
+        held.len() >= 2
+            && held
+                .iter()
+                .all(|h| Some(&h.data) == last_policy.as_ref().map(|h| &h.data)),
+        "before the zeros, the last policy command held: {heard:?}"
+    );
+    assert!(
+        heard[first_zero..].iter().all(Heard::is_zero),
+        "torque again after the zeros: {heard:?}"
+    );
+}
+
+/// Defect 9: with `--zenoh-config` a file of just `{}` made the node listen on `tcp/*` and
+/// scout by multicast, also with `--listen`. The node's session made from such a file exactly
+/// as `--zenoh-config FILE --listen tcp/127.0.0.1:PORT` makes it: the kernel shows its TCP
+/// listener on 127.0.0.1 only and no socket on zenoh's scouting port 7446; a peer runs the
+/// loop through it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_config_file_of_braces_keeps_the_node_on_loopback() {
+    let dir = temp_dir("braces");
+    let file = dir.join("zenoh.json5");
+    std::fs::write(&file, "{}").unwrap();
+    let port = free_port();
+    let args = transport::ZenohArgs {
+        listen: vec![format!("tcp/127.0.0.1:{port}")],
+        connect: vec![],
+        config: Some(file.clone()),
+        mode: None,
+        namespace: String::new(),
+    };
+    // The node's defaults, as `policy_node` passes them.
+    let defaults = [transport::DEFAULT_POLICY_ENDPOINT];
+    let zconfig = args
+        .config(&defaults, &[])
+        .expect("the node takes the file");
+    println!("{}", transport::ZenohArgs::describe(&zconfig));
+    let (_, k) = keys("braces");
+    let node = Node::start(
+        &shipped_policy(),
+        config(100),
+        zenoh::open(zconfig).await.unwrap(),
+        k.clone(),
+        RunOptions::default(),
+    )
+    .await;
+    // Local addresses of the kernel's sockets on `port` (TCP listening) and 7446 (UDP).
+    let table = |name: &str, want_port: u16, listening: bool| -> Vec<String> {
+        let text = std::fs::read_to_string(format!("/proc/net/{name}")).unwrap_or_default();
+        text.lines()
+            .skip(1)
+            .filter_map(|line| {
+                let cols: Vec<&str> = line.split_whitespace().collect();
+                let (addr, p) = cols.get(1)?.split_once(':')?;
+                let p = u16::from_str_radix(p, 16).ok()?;
+                let state = cols.get(3)?;
+                (p == want_port && (!listening || *state == "0A")).then(|| addr.to_string())
+            })
+            .collect()
+    };
+    let v4 = table("tcp", port, true);
+    let v6 = table("tcp6", port, true);
+    let scouting: Vec<String> = table("udp", 7446, false)
+        .into_iter()
+        .chain(table("udp6", 7446, false))
+        .collect();
+    let peer = session(None, Some(port)).await;
+    let (_sub, log) = listen_commands(&peer, &k.commands).await;
+    let mut seq = 0;
+    until_live(&peer, &k, &log, &mut seq).await;
+    node.stop().await;
+    println!("listening on {port}: {v4:?} {v6:?}; on 7446: {scouting:?}");
+    assert_eq!(
+        v4,
+        vec!["0100007F".to_string()],
+        "IPv4 listener on 127.0.0.1 only"
+    );
+    assert!(v6.is_empty(), "an IPv6 listener on {port}: {v6:?}");
+    assert!(scouting.is_empty(), "a scouting socket: {scouting:?}");
+    // The same file without `--listen`: the default endpoint, 127.0.0.1:7447, not `tcp/*`.
+    let args = transport::ZenohArgs {
+        listen: vec![],
+        ..args
+    };
+    let session = zenoh::open(args.config(&defaults, &[]).unwrap())
+        .await
+        .unwrap();
+    let (v4, v6) = (table("tcp", 7447, true), table("tcp6", 7447, true));
+    session.close().await.ok();
+    std::fs::remove_dir_all(&dir).ok();
+    println!("without --listen, listening on 7447: {v4:?} {v6:?}");
+    assert_eq!(
+        v4,
+        vec!["0100007F".to_string()],
+        "IPv4 listener on 127.0.0.1 only"
+    );
+    assert!(v6.is_empty(), "an IPv6 listener on 7447: {v6:?}");
+}
+
+/// Hardening: zenoh reassembled messages of any size (a 300 MiB payload peaked at 615 MB)
+/// before the node could look at the length. The node's session, made as `policy_node` makes
+/// it, caps reassembly at 2 MiB (`transport::MAX_MESSAGE_SIZE`): a 300 KiB state still reaches
+/// the node and is refused by its length (`too_large`), an 8 MiB one never reaches it at all,
+/// and good states go on being answered. The control: with the cap raised to 16 MiB by a
+/// config file, the 8 MiB state does reach the node (`too_large` 2), so the count means
+/// something.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_message_over_the_cap_never_reaches_the_node() {
+    let dir = temp_dir("cap");
+    let raised = dir.join("raised.json5");
+    std::fs::write(
+        &raised,
+        "{ transport: { link: { rx: { max_message_size: 16777216 } } } }",
+    )
+    .unwrap();
+    for (file, want) in [(None, 1), (Some(raised.clone()), 2)] {
+        let port = free_port();
+        let args = transport::ZenohArgs {
+            listen: vec![format!("tcp/127.0.0.1:{port}")],
+            connect: vec![],
+            config: file,
+            mode: None,
+            namespace: String::new(),
+        };
+        let zconfig = args
+            .config(&[transport::DEFAULT_POLICY_ENDPOINT], &[])
+            .unwrap();
+        let (_, k) = keys("cap");
+        let node = Node::start(
+            &shipped_policy(),
+            config(100),
+            zenoh::open(zconfig).await.unwrap(),
+            k.clone(),
+            RunOptions::default(),
+        )
+        .await;
+        let peer = session(None, Some(port)).await;
+        let bad = session(None, Some(port)).await;
+        let (_sub, log) = listen_commands(&peer, &k.commands).await;
+        let mut seq = 0;
+        until_live(&peer, &k, &log, &mut seq).await;
+        bad.put(&k.joint_states, vec![0u8; 300 * 1024])
+            .await
+            .unwrap();
+        let _ = bad.put(&k.joint_states, vec![0u8; 8 << 20]).await;
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        log.lock().unwrap().clear();
+        until_live(&peer, &k, &log, &mut seq).await;
+        let counters = node.stop().await;
+        println!("cap raised: {}; {counters:?}", want == 2);
+        assert_eq!(
+            counters.too_large, want,
+            "the 300 KiB state is refused by the node; the 8 MiB one reaches it only with the \
+             cap raised"
+        );
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Hardening: the reload queryable had zenoh's default handler (256 slots, blocking when full),
+/// so a flood of queries could stall zenoh's receive thread, and with it the states. Now it is
+/// a 4-slot ring served off the control path: 3,000 exact-key queries sent without waiting,
+/// while the good peer goes on, neither stop the answers to its states nor reload more than
+/// the rate limit allows.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_flood_of_reload_queries_does_not_stall_the_states() {
+    let port = free_port();
+    let (_, k) = keys("qflood");
+    let node = Node::start(
+        &shipped_policy(),
+        config(2000),
+        session(Some(port), None).await,
+        k.clone(),
+        RunOptions {
+            watch: None,
+            reload_query: true,
+        },
+    )
+    .await;
+    let peer = session(None, Some(port)).await;
+    let bad = session(None, Some(port)).await;
+    let (_sub, log) = listen_commands(&peer, &k.commands).await;
+    let mut seq = 0;
+    until_live(&peer, &k, &log, &mut seq).await;
+    let first = seq;
+    let flood = {
+        let (bad, key) = (bad.clone(), k.reload.clone());
+        tokio::spawn(async move {
+            let mut pending = Vec::new();
+            for _ in 0..3000 {
+                pending.push(bad.get(&key).timeout(Duration::from_secs(5)).await.unwrap());
+            }
+            pending
+        })
+    };
+    let started = Instant::now();
+    for _ in 0..200 {
+        good(&peer, &k, seq).await;
+        seq += 1;
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    let elapsed = started.elapsed();
+    let pending = flood.await.unwrap();
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let answered: std::collections::HashSet<u64> = log
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|h| !h.is_zero())
+        .filter_map(|h| h.answers)
+        .filter(|a| (first..seq).contains(a))
+        .collect();
+    drop(pending);
+    let counters = node.stop().await;
+    println!(
+        "{} of {} states answered during 3,000 reload queries ({elapsed:?}); {counters:?}",
+        answered.len(),
+        seq - first
+    );
+    assert!(
+        answered.len() as u64 >= (seq - first) * 3 / 4,
+        "states went unanswered during the flood"
+    );
+    let allowed = elapsed.as_secs() + 2;
+    assert!(
+        counters.reloads <= allowed,
+        "{} reloads in {elapsed:?}",
+        counters.reloads
+    );
+}
+
+/// Sequence order (hardening, states from one publisher): a replayed older state of the same
+/// publisher, while the newer one is fresh, is refused (`out_of_order`) and never answered.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_replayed_older_state_is_never_answered() {
+    let port = free_port();
+    let (_, k) = keys("replay");
+    let node = Node::start(
+        &shipped_policy(),
+        config(2000),
+        session(Some(port), None).await,
+        k.clone(),
+        RunOptions::default(),
+    )
+    .await;
+    let peer = session(None, Some(port)).await;
+    let (_sub, log) = listen_commands(&peer, &k.commands).await;
+    let mut seq = 100;
+    until_live(&peer, &k, &log, &mut seq).await;
+    // Replays of states 0..50 (another pose), between good ones.
+    let other = wire::encode(&joint_state(&ARM_JOINTS, &[0.0, -0.4, 0.3, 0.2], &[0.0; 4])).unwrap();
+    for old in 0..50u64 {
+        peer.put(&k.joint_states, other.clone())
+            .attachment(Seq(old).to_attachment_from(Origin::of(&peer)))
+            .await
+            .unwrap();
+        good(&peer, &k, seq).await;
+        seq += 1;
+        tokio::time::sleep(Duration::from_millis(3)).await;
+    }
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let heard = log.lock().unwrap().clone();
+    let counters = node.stop().await;
+    println!("{counters:?}");
+    assert_eq!(counters.out_of_order, 50, "every replay refused");
+    assert!(
+        heard.iter().all(|h| h.answers.is_none_or(|a| a >= 100)),
+        "a replayed state was answered"
+    );
+}
+
+/// `file`'s policy with its metadata edited by `edit` and the checksum recomputed, written from
+/// the format (docs/policy-file.md: safetensors, `__metadata__.meta` the metadata as JSON,
+/// `checksum` the FNV-1a 64 of that JSON followed by every tensor's bytes in name order), so
+/// that only the edited value can make the node refuse it.
+fn edited_policy(file: &std::path::Path, edit: impl FnOnce(&mut serde_json::Value)) -> Vec<u8> {
+    let bytes = std::fs::read(file).unwrap();
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let mut header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+    let data = &bytes[8 + n..];
+    let meta_json = header["__metadata__"]["meta"].as_str().unwrap().to_string();
+    let mut meta: serde_json::Value = serde_json::from_str(&meta_json).unwrap();
+    edit(&mut meta);
+    let meta_json = meta.to_string();
+    let mut names: Vec<String> = header
+        .as_object()
+        .unwrap()
+        .keys()
+        .filter(|k| *k != "__metadata__")
+        .cloned()
+        .collect();
+    names.sort();
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut feed = |b: &[u8]| {
+        for x in b {
+            h ^= u64::from(*x);
+            h = h.wrapping_mul(0x0100_0000_01b3);
+        }
+    };
+    feed(meta_json.as_bytes());
+    for name in &names {
+        let off = &header[name]["data_offsets"];
+        let (a, b) = (off[0].as_u64().unwrap(), off[1].as_u64().unwrap());
+        feed(&data[a as usize..b as usize]);
+    }
+    header["__metadata__"]["meta"] = serde_json::Value::String(meta_json);
+    header["__metadata__"]["checksum"] = serde_json::Value::String(format!("{h:016x}"));
+    let mut head = header.to_string().into_bytes();
+    while !head.len().is_multiple_of(8) {
+        head.push(b' ');
+    }
+    let mut out = (head.len() as u64).to_le_bytes().to_vec();
+    out.extend_from_slice(&head);
+    out.extend_from_slice(data);
+    out
+}
+
+/// Defect 5: a policy file's period had no upper bound (3600 s hot-swapped: the torque stayed
+/// on for 5400 s after the states stopped; 1e20 s: a panic in the swap, exit 101), and limits of
+/// 1e300 and a commanded joint listed twice were taken. Each such file, swapped in under a
+/// running node (the file watch), is refused and the running policy and its timeout continue:
+/// after the states stop, the safe output still comes (within 20 periods, not 5400 s) and the
+/// node ends without error. The control: the same file rewritten unchanged by the same editor
+/// is swapped in (`reloads` 1), so the refusals are the values'.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn policy_files_with_unbounded_numbers_are_refused_under_a_running_node() {
+    let dir = temp_dir("unbounded");
+    let file = dir.join("arm.safetensors");
+    Policy::read(&shipped_policy())
+        .unwrap()
+        .write(&file)
+        .unwrap();
+    let port = free_port();
+    let (_, k) = keys("unbounded");
+    let node = Node::start(
+        &file,
+        ControllerConfig::default(),
+        session(Some(port), None).await,
+        k.clone(),
+        RunOptions {
+            watch: Some(Duration::from_millis(20)),
+            reload_query: false,
+        },
+    )
+    .await;
+    let peer = session(None, Some(port)).await;
+    let (_sub, log) = listen_commands(&peer, &k.commands).await;
+    let mut seq = 0;
+    until_live(&peer, &k, &log, &mut seq).await;
+    type Edit = Box<dyn Fn(&mut serde_json::Value)>;
+    let edits: Vec<(&str, Edit)> = vec![
+        ("unchanged", Box::new(|_| {})),
+        (
+            "period 3600",
+            Box::new(|m| m["period"] = serde_json::json!(3600.0)),
+        ),
+        (
+            "period 1e20",
+            Box::new(|m| m["period"] = serde_json::json!(1e20)),
+        ),
+        (
+            "limit 1e300",
+            Box::new(|m| m["control_limits"][0] = serde_json::json!(1e300)),
+        ),
+        (
+            "a command listed twice",
+            Box::new(|m| m["command_names"][1] = m["command_names"][0].clone()),
+        ),
+    ];
+    for (what, edit) in &edits {
+        let bytes = edited_policy(&file, edit);
+        // Replaced atomically, as the README asks.
+        let tmp = dir.join("next.tmp");
+        std::fs::write(&tmp, bytes).unwrap();
+        std::fs::rename(&tmp, &file).unwrap();
+        println!("wrote {what}");
+        for _ in 0..50 {
+            good(&peer, &k, seq).await;
+            seq += 1;
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+    }
+    let last_good = Instant::now();
+    good(&peer, &k, seq).await;
+    tokio::time::sleep(Duration::from_millis(600)).await;
+    let heard: Vec<Heard> = log
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|h| h.at > last_good)
+        .cloned()
+        .collect();
+    let counters = node.stop().await;
+    std::fs::remove_dir_all(&dir).ok();
+    println!("{counters:?}");
+    assert_eq!(counters.reloads, 1, "the unchanged rewrite was swapped in");
+    assert_eq!(
+        counters.refused_reloads, 4,
+        "the four unbounded files were refused"
+    );
+    let safe = heard
+        .iter()
+        .find(|h| h.is_zero())
+        .expect("a safe output after the states stopped");
+    assert!(
+        safe.at - last_good < Duration::from_millis(400),
+        "the timeout grew: safe output after {:?}",
+        safe.at - last_good
+    );
+}
+
+/// Hardening (the watchdog's own task and a deadline it cannot miss), over zenoh: the node's
+/// runtime is stalled (its only worker blocked for 500 ms) while zenoh's callbacks still take
+/// and answer the states; the states then stop. The safe output must come while the runtime is
+/// still stalled (the watchdog runs on a thread and runtime of its own); a watchdog task on the
+/// node's runtime would wait for the end of the stall. Order only: a safe output heard after
+/// the last good state and before the stall ended.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_safe_output_comes_while_the_nodes_runtime_is_stalled() {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .unwrap();
+    let port = free_port();
+    let (_, k) = keys("stall");
+    let node_session = session(Some(port), None).await;
+    let kk = k.clone();
+    let node = rt
+        .spawn(async move {
+            Node::start(
+                &shipped_policy(),
+                ControllerConfig::default(),
+                node_session,
+                kk,
+                RunOptions::default(),
+            )
+            .await
+        })
+        .await
+        .unwrap();
+    let peer = session(None, Some(port)).await;
+    let (_sub, log) = listen_commands(&peer, &k.commands).await;
+    let mut seq = 0;
+    until_live(&peer, &k, &log, &mut seq).await;
+    let (started_tx, started) = std::sync::mpsc::channel();
+    let stall = rt.spawn(async move {
+        started_tx.send(()).unwrap();
+        std::thread::sleep(Duration::from_millis(500));
+    });
+    started.recv_timeout(Duration::from_secs(10)).unwrap();
+    let stall_began = Instant::now();
+    // Good states during the stall: zenoh's callbacks answer them.
+    let mut last_good = Instant::now();
+    for _ in 0..5 {
+        last_good = Instant::now();
+        good(&peer, &k, seq).await;
+        seq += 1;
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    stall.await.unwrap();
+    let stall_ended = Instant::now();
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let heard: Vec<Heard> = log
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|h| h.at > stall_began)
+        .cloned()
+        .collect();
+    let counters = node.stop().await;
+    rt.shutdown_background();
+    let answered = heard.iter().filter(|h| !h.is_zero()).count();
+    let safe = heard
+        .iter()
+        .find(|h| h.is_zero() && h.at > last_good)
+        .map(|h| h.at);
+    println!(
+        "stall {:?}; {answered} states answered during it; first safe output {:?} after the \
+         last good state; {counters:?}",
+        stall_ended - stall_began,
+        safe.map(|t| t - last_good)
+    );
+    assert!(answered >= 3, "zenoh's callbacks answered during the stall");
+    let safe = safe.expect("a safe output after the last good state");
+    assert!(
+        safe < stall_ended,
+        "the safe output waited for the stalled runtime: {:?} after the last good state, the \
+         stall ended {:?} after it",
+        safe - last_good,
+        stall_ended - last_good
+    );
+}
+
 /// States from several publishers over zenoh: the soak showed a second publisher's
 /// valid-looking states answered, and a sequence number far ahead let a second publisher lock
 /// the first one out (its states were then "older"). States are pinned to the first
@@ -747,6 +1548,202 @@ mod ros2 {
         assert!(counters.foreign_states > 0, "the second writer was refused");
     }
 
+    /// Nanoseconds since the Unix epoch, the clock of DDS source timestamps.
+    fn now_nanos() -> i64 {
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_nanos() as i64
+    }
+
+    /// The contract (issue 18, Figures; hardening: the watchdog in its own task with a deadline
+    /// it cannot miss): a safe output within two control periods of the last valid fresh state,
+    /// also while another writer floods the node with bad states (empty, NaN, 5,000 names) and
+    /// nothing from after the safe output is policy torque.
+    ///
+    /// Measured without the peer's own delays: from just before the last good state was written
+    /// to the DDS source timestamp of the first safe command (written by the node's writer, the
+    /// same host clock). Ten silences; the bound is on their median (two periods, 40 ms for the
+    /// shipped policy's 20 ms; the schedule itself puts the first safe output one timeout, 1.5
+    /// periods, after the state, with the exact deadline tested in `policy_node::watchdog`), so
+    /// that one descheduling of a loaded machine cannot fail it, and every silence must get a
+    /// safe output within 20 periods (a starved or polling watchdog: 39.6 ms median before, a
+    /// 5 s stall in the issue). The order assertions hold under any load.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_safe_output_within_two_periods_of_the_last_valid_state_over_ros2() {
+        const DOMAIN: u16 = 64;
+        let period_s = Policy::read(&shipped_policy()).unwrap().meta().period;
+        let period = Duration::from_secs_f64(period_s);
+        let node = Ros2PolicyTask::start(
+            &args(DOMAIN),
+            "",
+            &shipped_policy(),
+            ControllerConfig::default(),
+            None,
+        );
+        let peer = Peer::new(DOMAIN);
+        peer.until_live().await;
+        let names: Vec<String> = (0..5000).map(|i| format!("k{i}")).collect();
+        let refs: Vec<&str> = names.iter().map(String::as_str).collect();
+        let zeros = vec![0.0; names.len()];
+        let many = joint_state(&refs, &zeros, &zeros);
+        let nan = joint_state(&ARM_JOINTS, &[f64::NAN; 4], &[0.0; 4]);
+        let take = |peer: &Peer| {
+            let mut out = Vec::new();
+            while let Ok(Some((m, info))) = peer.heard.take() {
+                let at = info.source_timestamp().map(|t| t.to_nanos());
+                out.push((at.expect("a source timestamp"), m.data));
+            }
+            out
+        };
+        let mut delays = Vec::new();
+        for silence in 0..10 {
+            let mut last_good = 0;
+            for _ in 0..10 {
+                let _ = peer.targets.publish(target([0.25, 0.0, -0.3]));
+                last_good = now_nanos();
+                let _ = peer
+                    .states
+                    .publish(joint_state(&ARM_JOINTS, &GOOD_Q, &[0.0; 4]));
+                tokio::time::sleep(period).await;
+            }
+            let live = take(&peer);
+            assert!(
+                live.iter().any(|(_, u)| u.iter().any(|x| *x != 0.0)),
+                "silence {silence}: the policy was running before it"
+            );
+            // The good writer is silent; the other one floods for 10 periods.
+            let flood_until = Instant::now() + 10 * period;
+            let _ = peer.other_states.publish(many.clone());
+            while Instant::now() < flood_until {
+                let _ = peer.other_states.publish(JointState::default());
+                let _ = peer.other_states.publish(nan.clone());
+                tokio::time::sleep(Duration::from_millis(1)).await;
+            }
+            tokio::time::sleep(10 * period).await;
+            let heard: Vec<(i64, Vec<f64>)> = take(&peer)
+                .into_iter()
+                .chain(live.into_iter())
+                .filter(|(at, _)| *at > last_good)
+                .collect();
+            let mut heard = heard;
+            heard.sort_by_key(|(at, _)| *at);
+            let first_safe = heard
+                .iter()
+                .position(|(_, u)| u.iter().all(|x| *x == 0.0))
+                .unwrap_or_else(|| panic!("silence {silence}: no safe output: {heard:?}"));
+            assert!(
+                heard[first_safe..]
+                    .iter()
+                    .all(|(_, u)| u.iter().all(|x| *x == 0.0)),
+                "silence {silence}: policy torque after the safe output: {heard:?}"
+            );
+            let delay = (heard[first_safe].0 - last_good) as f64 * 1e-9 / period_s;
+            delays.push(delay);
+        }
+        let counters = node.stop().await;
+        println!(
+            "first safe output after the last good state, in periods of {:.0} ms: {delays:.2?}; \
+             counters {counters:?}",
+            period_s * 1e3
+        );
+        assert!(
+            counters.missing_joints > 0 && counters.non_finite > 0 && counters.too_many_joints > 0,
+            "the flood arrived and was refused for what it is"
+        );
+        let mut sorted = delays.clone();
+        sorted.sort_by(f64::total_cmp);
+        let median = (sorted[4] + sorted[5]) / 2.0;
+        assert!(
+            median <= 2.0,
+            "median first safe output {median:.2} periods after the last good state"
+        );
+        assert!(
+            sorted[9] <= 20.0,
+            "a safe output only {:.2} periods after the last good state",
+            sorted[9]
+        );
+    }
+
+    /// Defect 6 over ROS 2, and the watchdog's own thread: the node's runtime is stalled for
+    /// 400 ms (its only worker blocked) while the peer goes on publishing good states for the
+    /// first 100 ms of it. During the stall the watchdog, on its thread, commands the safe
+    /// output; after it, the states that queued meanwhile (300 ms old and more, against a 30 ms
+    /// timeout) command no torque: their age counts from when RustDDS received them, not from
+    /// when the stalled task got to them. Order only: no policy command written after the stall
+    /// began (+50 ms for one in flight), and safe ones written during it.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn states_queued_during_a_stall_command_no_torque_over_ros2() {
+        const DOMAIN: u16 = 65;
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .build()
+            .unwrap();
+        let node = {
+            let _entered = rt.enter();
+            Ros2PolicyTask::start(
+                &args(DOMAIN),
+                "",
+                &shipped_policy(),
+                ControllerConfig::default(),
+                None,
+            )
+        };
+        let peer = Peer::new(DOMAIN);
+        peer.until_live().await;
+        for _ in 0..20 {
+            let _ = peer.targets.publish(target([0.25, 0.0, -0.3]));
+            let _ = peer
+                .states
+                .publish(joint_state(&ARM_JOINTS, &GOOD_Q, &[0.0; 4]));
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        let stall_start = now_nanos();
+        let stall = rt.spawn(async { std::thread::sleep(Duration::from_millis(400)) });
+        let until = Instant::now() + Duration::from_millis(100);
+        while Instant::now() < until {
+            let _ = peer.targets.publish(target([0.25, 0.0, -0.3]));
+            let _ = peer
+                .states
+                .publish(joint_state(&ARM_JOINTS, &GOOD_Q, &[0.0; 4]));
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        stall.await.unwrap();
+        let stall_end = now_nanos();
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let mut heard = Vec::new();
+        while let Ok(Some((m, info))) = peer.heard.take() {
+            let at = info.source_timestamp().map(|t| t.to_nanos()).unwrap();
+            heard.push((at, m.data));
+        }
+        let counters = node.stop().await;
+        rt.shutdown_background();
+        let torque_after: Vec<&(i64, Vec<f64>)> = heard
+            .iter()
+            .filter(|(at, u)| *at > stall_start + 50_000_000 && u.iter().any(|x| *x != 0.0))
+            .collect();
+        let safe_during = heard
+            .iter()
+            .filter(|(at, u)| (stall_start..stall_end).contains(at) && u.iter().all(|x| *x == 0.0))
+            .count();
+        println!(
+            "{} commands; {safe_during} safe ones during the stall; {} with torque after it \
+             began; {counters:?}",
+            heard.len(),
+            torque_after.len()
+        );
+        assert!(
+            torque_after.is_empty(),
+            "torque from states that queued during the stall: {torque_after:?}"
+        );
+        assert!(safe_during >= 3, "the watchdog ran during the stall");
+        assert!(
+            counters.states > 20,
+            "the queued states were taken: {counters:?}"
+        );
+    }
+
     /// One RTPS message: a DATA_FRAG from the SPDP writer of participant `prefix` to the SPDP
     /// reader, first fragment of a sample announced as `sample_size` bytes (1,080 bytes in all,
     /// as in the issue's reproduction). Written from the RTPS 2.5 specification (8.3.3, 9.4.5.16).
@@ -847,6 +1844,25 @@ mod ros2 {
                 .any(|s| s.local.port() == spdp && s.local.ip().is_unspecified()),
             "RustDDS's SPDP socket on 0.0.0.0:{spdp}"
         );
+        // Each of the participant's listeners on this domain's ports (SPDP and user traffic,
+        // multicast and unicast) is bound to the loopback device as well (`SO_BINDTODEVICE`;
+        // `ss -uan` shows 0.0.0.0%lo).
+        let domain_ports = spdp..spdp + 250;
+        let listeners: Vec<_> = ours
+            .iter()
+            .filter(|s| domain_ports.contains(&s.local.port()))
+            .collect();
+        assert!(listeners.len() >= 4, "{listeners:?}");
+        for s in &listeners {
+            assert_eq!(
+                transport::loopback_filter::bound_device(s.fd)
+                    .unwrap()
+                    .as_deref(),
+                Some("lo"),
+                "{}",
+                s.local
+            );
+        }
         let attack = |src: std::net::Ipv4Addr, first: u8| {
             for i in 0..4u8 {
                 let mut prefix = [0x5a; 12];
@@ -864,10 +1880,31 @@ mod ros2 {
         attack(std::net::Ipv4Addr::LOCALHOST, 2);
         settle();
         let from_loopback = rss_kib();
+        // Same host: the known upstream limitation, measured. RustDDS 0.15.1 keeps up to 128
+        // incomplete samples per writer GUID (and writer GUIDs are the sender's to choose), each
+        // as large as announced (up to 4 GiB), until it has not been added to for 10 s; it looks
+        // only when the next incomplete fragment reaches the same reader, at most every 2 s. So
+        // the memory is bounded in time (10 s of a sender's announcements), not in size. Shown:
+        // after 11 s one more small fragment from loopback releases the four buffers.
+        tokio::time::sleep(Duration::from_secs(11)).await;
+        let mut prefix = [0x5a; 12];
+        prefix[0] = 3;
+        send_from(
+            std::net::Ipv4Addr::LOCALHOST,
+            spdp,
+            &data_frag(prefix, 4096),
+        );
+        settle();
+        let after_expiry = rss_kib();
         let counters = node.stop().await;
         println!(
             "RSS {before} KiB; after 4 × 64 MiB announcements from 192.0.2.7: {from_elsewhere} \
-             KiB; after the same from 127.0.0.1: {from_loopback} KiB; counters {counters:?}"
+             KiB; after the same from 127.0.0.1: {from_loopback} KiB; 11 s later and one more \
+             fragment: {after_expiry} KiB; counters {counters:?}"
+        );
+        assert!(
+            after_expiry + 128 * 1024 < from_loopback,
+            "RustDDS released nothing after 11 s: {from_loopback} → {after_expiry} KiB"
         );
         assert!(
             from_elsewhere < before + 32 * 1024,
