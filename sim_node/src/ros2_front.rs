@@ -217,5 +217,16 @@ impl SimIo for Io {
 
 /// Runs the simulation over ROS 2 until the duration is reached or Ctrl-C.
 pub async fn run(sim: Simulator, mut io: Io, options: &RunOptions) -> anyhow::Result<Report> {
-    crate::clock::run(sim, &mut io, options).await
+    run_borrowed(sim, &mut io, options).await
+}
+
+/// [`run`] on a borrowed [`Io`], which outlives the run: its writers, the transient-local
+/// `robot_description` among them, stay matched (and keep serving late subscribers) until the
+/// caller drops it.
+pub async fn run_borrowed(
+    sim: Simulator,
+    io: &mut Io,
+    options: &RunOptions,
+) -> anyhow::Result<Report> {
+    crate::clock::run(sim, io, options).await
 }

@@ -77,22 +77,24 @@ async fn tf_robot_description_and_marker_for_rviz() {
     let urdf = sim.task().urdf.clone();
     let sctx = args.context().unwrap();
     let mut node = args.node(&sctx, "", "sim_node").unwrap();
-    let io = sim_node::ros2_front::Io::new(&mut node, &args, &ros2_topics(), &sim).unwrap();
+    let mut io = sim_node::ros2_front::Io::new(&mut node, &args, &ros2_topics(), &sim).unwrap();
     let options = RunOptions {
         lockstep: true,
         duration: Some(6.0),
         timeout: Duration::from_secs(20),
         republish: Duration::from_millis(50),
     };
+    // The simulator's writers outlive its loop (they come back with the report) until the
+    // late subscriber has had its chance: a lockstep run can end, on a fast or a loaded
+    // machine, before discovery has matched the late reader, and dropping the transient-local
+    // writer then would take the history with it.
     let sim_task = tokio::spawn(async move {
         let r = with_limit(
             Duration::from_secs(120),
-            sim_node::ros2_front::run(sim, io, &options),
+            sim_node::ros2_front::run_borrowed(sim, &mut io, &options),
         )
         .await;
-        drop(node);
-        drop(sctx);
-        r
+        (r, io, node, sctx)
     });
 
     // Read for as long as the loop runs.
@@ -139,10 +141,12 @@ async fn tf_robot_description_and_marker_for_rviz() {
         }
         tokio::time::sleep(Duration::from_millis(5)).await;
     }
-    let report = sim_task.await.unwrap().expect("the loop ran");
+    let (report, sim_io, sim_node, sim_ctx) = sim_task.await.unwrap();
+    let report = report.expect("the loop ran");
     policy.stop().await;
-    // A late-joining subscriber may need a moment more for the transient-local history.
-    for _ in 0..200 {
+    // A late-joining subscriber may need a moment more for the transient-local history (up to
+    // 10 s, for a loaded machine; the writer is still there).
+    for _ in 0..500 {
         if description.is_some() {
             break;
         }
@@ -153,6 +157,9 @@ async fn tf_robot_description_and_marker_for_rviz() {
         }
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
+    drop(sim_io);
+    drop(sim_node);
+    drop(sim_ctx);
     println!(
         "{} steps; read {} tf messages, {} joint states, {} markers",
         report.steps,
