@@ -254,6 +254,11 @@ pub struct TrainingSection {
     pub admm_iterations: usize,
     #[serde(default = "default_fit_iterations")]
     pub fit_iterations: usize,
+    /// Regression samples come from the first this many steps of each optimal trajectory
+    /// (default: all of them). The last steps of a finite horizon carry its end: feedback that
+    /// fades because nothing is charged after `T`, which a time-invariant policy must not learn.
+    #[serde(default)]
+    pub sample_steps: Option<usize>,
 }
 
 fn default_trials() -> usize {
@@ -287,6 +292,7 @@ impl Default for TrainingSection {
             control_scale: 1.0,
             admm_iterations: default_admm_iterations(),
             fit_iterations: default_fit_iterations(),
+            sample_steps: None,
         }
     }
 }
@@ -689,6 +695,14 @@ impl TaskSpec {
             }
         }
         let t = &tf.training;
+        if let Some(k) = t.sample_steps {
+            if k == 0 || k > tf.horizon.steps {
+                return Err(err(
+                    "training.sample_steps",
+                    format!("{k} is not in 1..={} (horizon.steps)", tf.horizon.steps),
+                ));
+            }
+        }
         if t.trials == 0 {
             return Err(err("training.trials", "at least one trial".into()));
         }

@@ -69,6 +69,10 @@ pub struct TrainArgs {
     /// Cap on L-BFGS iterations (for ADMM: of the first regression) [default: the task's, 1000].
     #[arg(long)]
     pub max_iterations: Option<usize>,
+    /// Regression samples from the first K steps of each trajectory only (1 to T) [default: the
+    /// task's `training.sample_steps`, else all T].
+    #[arg(long, value_name = "K")]
+    pub sample_steps: Option<usize>,
     /// ADMM: ρ of eqs. (4)–(6), in units of the standard deviations of states and controls
     /// [default: the task's, 0.01].
     #[arg(long)]
@@ -287,7 +291,13 @@ fn train(args: TrainArgs) -> Result<()> {
     if args.config.is_some() {
         bail!("--config applies to --method admm only");
     }
-    let task = args.task.task()?;
+    let mut task = args.task.task()?;
+    if let Some(k) = args.sample_steps {
+        if !(1..=T).contains(&k) {
+            bail!("--sample-steps {k}: must be in 1..={T}");
+        }
+        task.training.sample_steps = Some(k);
+    }
     let d = task.training;
     let opts = crate::train::TrainOptions {
         method: match args.method {

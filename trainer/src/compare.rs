@@ -171,7 +171,11 @@ fn regression_gains_same_time(
     };
     let trials = task.sample_trials(opts.seed, opts.trials);
     let solved = crate::train::solve_trials(task, &trials)?;
-    let raw = crate::train::samples(&trials, &solved);
+    let raw = crate::train::samples_until(
+        &trials,
+        &solved,
+        task.training.sample_steps.unwrap_or(usize::MAX),
+    );
     let fmap = feature_map(task);
     let norm = fit_normalization(&raw, &fmap);
     let data = Dataset::build(&raw, &fmap, &norm);

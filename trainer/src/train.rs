@@ -88,10 +88,20 @@ pub fn solve_trials(task: &Task, trials: &[Trial]) -> anyhow::Result<Vec<(Soluti
 
 /// The training samples of solved trials: every step's state, target, control and gain.
 pub fn samples(trials: &[Trial], solved: &[(Solution, Gains)]) -> Vec<RawSample> {
+    samples_until(trials, solved, usize::MAX)
+}
+
+/// [`samples`] from the first `steps` steps of each trajectory only (the task file's
+/// `training.sample_steps`).
+pub fn samples_until(
+    trials: &[Trial],
+    solved: &[(Solution, Gains)],
+    steps: usize,
+) -> Vec<RawSample> {
     let mut out = Vec::new();
     for (trial, (s, gains)) in trials.iter().zip(solved) {
         let n = trial.q0.len();
-        for t in 0..s.controls.len() {
+        for t in 0..s.controls.len().min(steps) {
             let x = &s.states[t];
             out.push(RawSample {
                 q: x[..n].to_vec(),
@@ -120,7 +130,11 @@ pub fn train(
         seconds = trajectory_seconds,
         "trajectories optimized"
     );
-    let raw = samples(&trials, &solved);
+    let raw = samples_until(
+        &trials,
+        &solved,
+        task.training.sample_steps.unwrap_or(usize::MAX),
+    );
     let fmap = feature_map(task);
     let norm = fit_normalization(&raw, &fmap);
     let data = Dataset::build(&raw, &fmap, &norm);
@@ -159,16 +173,20 @@ pub fn train(
         gain_loss: report.terms.gains,
         mean_trajectory_cost: mean_cost,
     };
+    let mut hyperparameters = serde_json::json!({
+        "alpha": alpha,
+        "hidden": opts.hidden,
+        "max_iterations": opts.max_iterations,
+        "h": H,
+        "horizon": T,
+        "weights": task.weights,
+    });
+    if let Some(k) = task.training.sample_steps {
+        hyperparameters["sample_steps"] = k.into();
+    }
     let provenance = msgs::policy::Provenance {
         method: opts.method.name().to_string(),
-        hyperparameters: serde_json::json!({
-            "alpha": alpha,
-            "hidden": opts.hidden,
-            "max_iterations": opts.max_iterations,
-            "h": H,
-            "horizon": T,
-            "weights": task.weights,
-        }),
+        hyperparameters,
         trials: opts.trials,
         samples: data.len(),
         seed: opts.seed,
