@@ -11,13 +11,15 @@
 //!
 //! | task | w_task | w_effort | effort from | w_velocity | w_limit | w_terminal | w_terminal_velocity |
 //! |---|---|---|---|---|---|---|---|
-//! | arm | 1 | 1e-4 | g(q) | 3e-3 | 1 | 0 | 0 |
+//! | arm | 1 | 1e-4 | g(q) | 3e-3 | 1 | 1 | 0.01 |
 //! | nlink | 1 | 1e-3 | g(q) (zero: the arms move in the horizontal plane) | 3e-3 | 0 | 0 | 0 |
 //!
 //! The effort is measured around the holding torque so that holding the hand at the target
 //! costs nothing: with the plain `‖u‖²` the optimum trades centimetres of reach for less gravity
-//! torque (the arm's optimal trajectories ended 34.6 mm short on average, 3.9 mm around g(q):
-//! `trainer/tests/precise_cost.rs`; decision 014). The effort weight is small so that the
+//! torque (the arm's optimal trajectories ended 34.6 mm short on average, 2.2 mm around g(q):
+//! `trainer/tests/precise_cost.rs`; decision 014). The light terminal terms make the learned
+//! policy hold at the target past the 2 s horizon (in rapier, 10 s holds within 1–12 mm against
+//! 2–32 mm without them; decision 014). The effort weight is small so that the
 //! arm's first-step torques stay moderate (1e-5 gave torque spikes of 160 N·m and policies that
 //! went unstable). The small
 //! joint-velocity weight is a regularizer: without it the redundant directions (the arm's elbow
@@ -204,8 +206,8 @@ impl Task {
                     velocity: 3e-3,
                     limit: 1.0,
                     effort_reference: EffortReference::Gravity,
-                    terminal: 0.0,
-                    terminal_velocity: 0.0,
+                    terminal: 1.0,
+                    terminal_velocity: 0.01,
                 },
                 robots::ARM_POSE_RANGES.to_vec(),
             ),
