@@ -12,20 +12,24 @@ use trainer::rollout;
 use trainer::task::{CostWeights, EffortReference};
 use trainer::trajopt::{solve, Problem, SolverOptions};
 
-#[test]
-fn ball_rolls_to_a_goal_through_the_optimizer() {
-    let b = Ball::new(BallParams::default()).unwrap();
-    let z = b.rest_height();
-    let weights = CostWeights {
+/// Today's reaching cost, with the paper's plain effort `‖u‖²` for the ball and the swimmer.
+fn reaching_weights() -> CostWeights {
+    CostWeights {
         task: 1.0,
         effort: 0.01,
         velocity: 1e-3,
         limit: 1.0,
-        // The paper's plain effort ‖u‖² for the ball and the swimmer.
         effort_reference: EffortReference::Zero,
         terminal: 0.0,
         terminal_velocity: 0.0,
-    };
+    }
+}
+
+#[test]
+fn ball_rolls_to_a_goal_through_the_optimizer() {
+    let b = Ball::new(BallParams::default()).unwrap();
+    let z = b.rest_height();
+    let weights = reaching_weights();
     let problem = Problem {
         model: &b,
         h: 0.02,
@@ -83,16 +87,7 @@ fn ball_rolls_to_a_goal_through_the_optimizer() {
 fn swimmer_reaches_ahead_through_the_optimizer() {
     use trainer::model::{Swimmer, SwimmerParams};
     let s = Swimmer::new(SwimmerParams::default()).unwrap();
-    let weights = CostWeights {
-        task: 1.0,
-        effort: 0.01,
-        velocity: 1e-3,
-        limit: 1.0,
-        // The paper's plain effort ‖u‖² for the ball and the swimmer.
-        effort_reference: EffortReference::Zero,
-        terminal: 0.0,
-        terminal_velocity: 0.0,
-    };
+    let weights = reaching_weights();
     let problem = Problem {
         model: &s,
         h: 0.02,
