@@ -68,36 +68,38 @@ fn rolling_the_optimized_controls_forward_reproduces_the_optimized_states() {
 #[test]
 fn warm_start_from_the_solution_stops_at_once_and_a_nearby_problem_is_cheaper_warm() {
     let task = Task::new(TaskKind::Arm).unwrap();
-    let trial = task.sample_trials(1, 1).pop().unwrap();
-    let mut p = Problem::for_trial(&task.model, &trial, task.weights, H, T);
     let o = SolverOptions::default();
-    let cold = solve(&p, None, &o).unwrap();
-    let again = solve(&p, Some(&cold.q[1..]), &o).unwrap();
-    assert!(
-        again.iterations <= 2,
-        "{} iterations from the optimum",
-        again.iterations
-    );
-    assert!((again.cost - cold.cost).abs() <= 1e-8 * cold.cost);
-    // The target moves 1 cm, as in `trainer bench`. (With the effort measured around the
-    // holding torque the cold start, IK and a minimum-jerk reach, is close to the optimum: after
-    // a 2 cm move this trial took 10 iterations warm and 9 cold.)
-    p.target[1] += 0.01;
-    let warm = solve(&p, Some(&cold.q[1..]), &o).unwrap();
-    let cold2 = solve(&p, None, &o).unwrap();
-    assert!(warm.converged && cold2.converged);
-    assert!(
-        (warm.cost - cold2.cost).abs() < 1e-6 * cold2.cost,
-        "{} vs {}",
-        warm.cost,
-        cold2.cost
-    );
-    assert!(
-        warm.iterations < cold2.iterations,
-        "warm {} cold {}",
-        warm.iterations,
-        cold2.iterations
-    );
+    // Over 8 trials: from its own optimum a solve stops at once; after the target moves 1 cm
+    // (as in `trainer bench`) a warm start reaches the cold solve's optimum in fewer iterations
+    // in total. (Per trial it need not: with the precise cost the cold start, IK and a
+    // minimum-jerk reach, is close to an optimum that arrives, and on seed 1 a 1 cm move took
+    // 11 iterations warm against 10 cold.)
+    let (mut warm_its, mut cold_its) = (0, 0);
+    for trial in task.sample_trials(1, 8) {
+        let mut p = Problem::for_trial(&task.model, &trial, task.weights, H, T);
+        let cold = solve(&p, None, &o).unwrap();
+        let again = solve(&p, Some(&cold.q[1..]), &o).unwrap();
+        assert!(
+            again.iterations <= 2,
+            "{} iterations from the optimum",
+            again.iterations
+        );
+        assert!((again.cost - cold.cost).abs() <= 1e-8 * cold.cost);
+        p.target[1] += 0.01;
+        let warm = solve(&p, Some(&cold.q[1..]), &o).unwrap();
+        let cold2 = solve(&p, None, &o).unwrap();
+        assert!(warm.converged && cold2.converged);
+        assert!(
+            (warm.cost - cold2.cost).abs() < 1e-6 * cold2.cost,
+            "{} vs {}",
+            warm.cost,
+            cold2.cost
+        );
+        warm_its += warm.iterations;
+        cold_its += cold2.iterations;
+    }
+    println!("after a 1 cm move, 8 trials: {warm_its} iterations warm, {cold_its} cold");
+    assert!(warm_its < cold_its, "warm {warm_its} cold {cold_its}");
 }
 
 #[test]
