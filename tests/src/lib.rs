@@ -289,27 +289,27 @@ pub async fn with_limit<T>(
         .map_err(|_| anyhow::anyhow!("no result within {limit:?}"))?
 }
 
-/// The shipped arm policy's contract on the four lockstep jumps of the closed-loop tests: at
-/// least three reached within 5 cm in `reach_time`, and every jump ending within 10 cm. (The
-/// policy stops a few centimetres short by design of its cost, issue 17: the policy retrained
-/// with the faster optimizer ends jump 1 at 7.6 cm, the others at 1.9–4.8 cm; the one before it
-/// reached all four.)
+/// The shipped arm policy's contract on the four lockstep jumps of the closed-loop tests (issue
+/// 17's goals): every jump reached within 5 cm in `reach_time`, and held within 1 cm from 1.5 s
+/// after it until the next. (Measured with the precise-cost policy: reached in 0.22–0.34 s,
+/// final distances 1.0–4.5 mm; the policy before it ended one jump at 7.6 cm.)
 pub fn check_jumps(jumps: &sim_node::sim::SegmentReport, reach_time: f64) {
     assert_eq!(jumps.reach_times.len(), 4);
     println!(
-        "jumps: reached in {:?} s, final distances {:?} m",
-        jumps.reach_times, jumps.final_distances
+        "jumps: reached in {:?} s, final distances {:?} m, worst from {} s on {:?} m",
+        jumps.reach_times,
+        jumps.final_distances,
+        sim_node::sim::SETTLED_AFTER,
+        jumps.settled_max_distances
     );
-    let reached: Vec<f64> = jumps.reach_times.iter().flatten().copied().collect();
-    assert!(
-        reached.len() >= 3,
-        "only {} of 4 jumps reached",
-        reached.len()
-    );
-    for t in reached {
-        assert!(t <= reach_time, "a jump took {t:.2} s");
+    for (k, t) in jumps.reach_times.iter().enumerate() {
+        let t = t.unwrap_or_else(|| panic!("jump {k} was not reached within 5 cm"));
+        assert!(t <= reach_time, "jump {k} took {t:.2} s");
     }
-    for (k, d) in jumps.final_distances.iter().enumerate() {
-        assert!(*d < 0.10, "jump {k} ended {d:.3} m from its target");
+    for (k, d) in jumps.settled_max_distances.iter().enumerate() {
+        assert!(
+            *d < 0.01,
+            "jump {k} strayed {d:.4} m from its target while holding"
+        );
     }
 }
