@@ -115,6 +115,51 @@ fn add_row(row: &[f64], c: f64, wi: f64, grad: &mut [f64], blk: &mut [f64]) {
     }
 }
 
+/// `y = (q, v, a)` of a stage `z = (q_{t−1}, q_t, q_{t+1})`: `q_t`, `(q_t − q_{t−1})/h`,
+/// `(q_{t+1} − 2q_t + q_{t−1})/h²`.
+fn stage_qva(h: f64, z: &[f64], y: &mut [f64]) {
+    let n = z.len() / 3;
+    let (qm, q, qp) = (&z[..n], &z[n..2 * n], &z[2 * n..]);
+    for i in 0..n {
+        y[i] = q[i];
+        y[n + i] = (q[i] - qm[i]) / h;
+        y[2 * n + i] = (qp[i] - 2.0 * q[i] + qm[i]) / (h * h);
+    }
+}
+
+/// Adds a Hessian over a stage's `y = (q, v, a)` (row-major `3n × 3n`) to the band at block
+/// `base` in the stage's own coordinates `z`: `H_z = Lᵀ H_y L`, with `L` the finite-difference
+/// map of [`stage_qva`] acting blockwise on each coordinate.
+fn add_stage_hessian(h: f64, n: usize, hy: &[f64], base: usize, hess: &mut Band) {
+    let ny = 3 * n;
+    // dq/dz = (0, 1, 0), dv/dz = (−1/h, 1/h, 0), da/dz = (1/h², −2/h², 1/h²).
+    let l = [
+        [0.0, 1.0, 0.0],
+        [-1.0 / h, 1.0 / h, 0.0],
+        [1.0 / (h * h), -2.0 / (h * h), 1.0 / (h * h)],
+    ];
+    for zi in 0..ny {
+        let (bi, ci) = (zi / n, zi % n);
+        for zj in 0..=zi {
+            let (bj, cj) = (zj / n, zj % n);
+            let mut s = 0.0;
+            for (ya, la) in l.iter().map(|row| row[bi]).enumerate() {
+                if la == 0.0 {
+                    continue;
+                }
+                for (yb, lb) in l.iter().map(|row| row[bj]).enumerate() {
+                    if lb != 0.0 {
+                        s += la * lb * hy[(ya * n + ci) * ny + yb * n + cj];
+                    }
+                }
+            }
+            if s != 0.0 {
+                hess.add_lower(base + zi, base + zj, s);
+            }
+        }
+    }
+}
+
 impl<M: Model> Problem<'_, M> {
     /// Residuals (and, with `jac`, their Jacobians, the Gauss–Newton matrix and the gradient)
     /// at the extended positions `qe`.
@@ -384,21 +429,11 @@ impl<M: Model> Problem<'_, M> {
         let mut hy = vec![0.0; ny * ny];
         let mut hg = vec![0.0; ny * ny];
         let zero = vec![0.0; n];
-        // dq/dz = (0, 1, 0), dv/dz = (−1/h, 1/h, 0), da/dz = (1/h², −2/h², 1/h²).
-        let l = [
-            [0.0, 1.0, 0.0],
-            [-1.0 / h, 1.0 / h, 0.0],
-            [1.0 / (h * h), -2.0 / (h * h), 1.0 / (h * h)],
-        ];
         for t in 0..self.horizon {
             let z = &qe[t * n..t * n + ny];
             let w = self.control_weights(&lin.res[t * m..(t + 1) * m]);
-            let (qm, q, qp) = (&z[..n], &z[n..2 * n], &z[2 * n..]);
-            for i in 0..n {
-                y[i] = q[i];
-                y[n + i] = (q[i] - qm[i]) / h;
-                y[2 * n + i] = (qp[i] - 2.0 * q[i] + qm[i]) / (h * h);
-            }
+            let q = &z[n..2 * n];
+            stage_qva(h, z, &mut y);
             self.model
                 .inverse_dynamics_hessian(&y[..n], &y[n..2 * n], &y[2 * n..], &w, &mut hy);
             if let Some(we) = self.gravity_weights(&lin.res[t * m..(t + 1) * m]) {
@@ -412,28 +447,7 @@ impl<M: Model> Problem<'_, M> {
                     }
                 }
             }
-            // H_z = Lᵀ H_y L, with L acting blockwise on each coordinate.
-            let base = t * n;
-            for zi in 0..ny {
-                let (bi, ci) = (zi / n, zi % n);
-                for zj in 0..=zi {
-                    let (bj, cj) = (zj / n, zj % n);
-                    let mut s = 0.0;
-                    for (ya, la) in l.iter().map(|row| row[bi]).enumerate() {
-                        if la == 0.0 {
-                            continue;
-                        }
-                        for (yb, lb) in l.iter().map(|row| row[bj]).enumerate() {
-                            if lb != 0.0 {
-                                s += la * lb * hy[(ya * n + ci) * ny + yb * n + cj];
-                            }
-                        }
-                    }
-                    if s != 0.0 {
-                        lin.hess.add_lower(base + zi, base + zj, s);
-                    }
-                }
-            }
+            add_stage_hessian(h, n, &hy, t * n, &mut lin.hess);
         }
     }
 
@@ -447,21 +461,11 @@ impl<M: Model> Problem<'_, M> {
         let mut hy = vec![0.0; ny * ny];
         let mut yh = vec![HyperDual::from_re(0.0); ny];
         let mut th = vec![HyperDual::from_re(0.0); n];
-        // dq/dz = (0, 1, 0), dv/dz = (−1/h, 1/h, 0), da/dz = (1/h², −2/h², 1/h²).
-        let l = [
-            [0.0, 1.0, 0.0],
-            [-1.0 / h, 1.0 / h, 0.0],
-            [1.0 / (h * h), -2.0 / (h * h), 1.0 / (h * h)],
-        ];
         for t in 0..self.horizon {
             let z = &qe[t * n..t * n + ny];
             let w = self.control_weights(&lin.res[t * m..(t + 1) * m]);
-            let (qm, q, qp) = (&z[..n], &z[n..2 * n], &z[2 * n..]);
-            for i in 0..n {
-                y[i] = q[i];
-                y[n + i] = (q[i] - qm[i]) / h;
-                y[2 * n + i] = (qp[i] - 2.0 * q[i] + qm[i]) / (h * h);
-            }
+            let q = &z[n..2 * n];
+            stage_qva(h, z, &mut y);
             hy.iter_mut().for_each(|x| *x = 0.0);
             let pairs = (0..2 * n)
                 .flat_map(|a| (0..=a).map(move |b| (a, b)))
@@ -496,28 +500,7 @@ impl<M: Model> Problem<'_, M> {
                     }
                 }
             }
-            // H_z = Lᵀ H_y L, with L acting blockwise on each coordinate.
-            let base = t * n;
-            for zi in 0..ny {
-                let (bi, ci) = (zi / n, zi % n);
-                for zj in 0..=zi {
-                    let (bj, cj) = (zj / n, zj % n);
-                    let mut s = 0.0;
-                    for (ya, la) in l.iter().map(|row| row[bi]).enumerate() {
-                        if la == 0.0 {
-                            continue;
-                        }
-                        for (yb, lb) in l.iter().map(|row| row[bj]).enumerate() {
-                            if lb != 0.0 {
-                                s += la * lb * hy[(ya * n + ci) * ny + yb * n + cj];
-                            }
-                        }
-                    }
-                    if s != 0.0 {
-                        lin.hess.add_lower(base + zi, base + zj, s);
-                    }
-                }
-            }
+            add_stage_hessian(h, n, &hy, t * n, &mut lin.hess);
         }
     }
 
