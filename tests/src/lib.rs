@@ -126,8 +126,13 @@ pub struct PolicyTask {
 
 impl PolicyTask {
     pub async fn stop(self) -> Counters {
+        self.stop_within(Duration::from_secs(10)).await
+    }
+
+    /// [`PolicyTask::stop`], waiting up to `limit` for the node to finish.
+    pub async fn stop_within(self, limit: Duration) -> Counters {
         let _ = self.stop.send(());
-        let counters = tokio::time::timeout(Duration::from_secs(10), self.handle)
+        let counters = tokio::time::timeout(limit, self.handle)
             .await
             .expect("policy node stops")
             .expect("policy task joined")
@@ -145,18 +150,35 @@ pub async fn start_policy(
     keys: policy_node::zenoh_front::Keys,
     watch: Option<Duration>,
 ) -> PolicyTask {
+    // The reload queryable is opt-in; the tests exercise it.
+    let options = policy_node::zenoh_front::RunOptions {
+        watch,
+        reload_query: true,
+    };
+    start_policy_on(
+        policy_file,
+        config,
+        session(Some(port), None).await,
+        keys,
+        options,
+    )
+    .await
+}
+
+/// Starts a policy node on `session` (which it closes when stopped) with `options`.
+pub async fn start_policy_on(
+    policy_file: &Path,
+    config: ControllerConfig,
+    session: Session,
+    keys: policy_node::zenoh_front::Keys,
+    options: policy_node::zenoh_front::RunOptions,
+) -> PolicyTask {
     let mut watcher = PolicyWatcher::new(policy_file);
     let policy = watcher.load().expect("policy loads");
     let controller = Controller::new(policy, config).expect("controller");
-    let session = session(Some(port), None).await;
     let (tx, rx) = tokio::sync::oneshot::channel::<()>();
     let s = session.clone();
     let handle = tokio::spawn(async move {
-        // The reload queryable is opt-in; the tests exercise it.
-        let options = policy_node::zenoh_front::RunOptions {
-            watch,
-            reload_query: true,
-        };
         let stop = async move {
             let _ = rx.await;
         };

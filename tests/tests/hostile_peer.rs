@@ -14,8 +14,7 @@ use std::time::{Duration, Instant};
 
 use msgs::policy::Policy;
 use msgs::wire::{self, Float64MultiArray, JointState};
-use policy_node::controller::{Controller, ControllerConfig, Counters};
-use policy_node::reload::PolicyWatcher;
+use policy_node::controller::{ControllerConfig, Counters};
 use policy_node::zenoh_front::{self, RunOptions};
 use tests::{free_port, joint_state, keys, session, shipped_policy, target, ARM_JOINTS};
 use transport::zenoh::{self, Session};
@@ -59,11 +58,8 @@ async fn session_with(
     zenoh::open(c).await.expect("zenoh session on loopback")
 }
 
-struct Node {
-    stop: tokio::sync::oneshot::Sender<()>,
-    handle: tokio::task::JoinHandle<anyhow::Result<Counters>>,
-    session: Session,
-}
+/// A policy node in this process on a session the test chooses (`tests::start_policy_on`).
+struct Node(tests::PolicyTask);
 
 impl Node {
     async fn start(
@@ -73,32 +69,11 @@ impl Node {
         keys: zenoh_front::Keys,
         options: RunOptions,
     ) -> Node {
-        let mut watcher = PolicyWatcher::new(policy_file);
-        let controller = Controller::new(watcher.load().unwrap(), config).unwrap();
-        let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-        let s = session.clone();
-        let handle = tokio::spawn(async move {
-            let stop = async move {
-                let _ = rx.await;
-            };
-            zenoh_front::run(controller, watcher, &s, &keys, &options, stop).await
-        });
-        Node {
-            stop: tx,
-            handle,
-            session,
-        }
+        Node(tests::start_policy_on(policy_file, config, session, keys, options).await)
     }
 
     async fn stop(self) -> Counters {
-        let _ = self.stop.send(());
-        let counters = tokio::time::timeout(Duration::from_secs(20), self.handle)
-            .await
-            .expect("the node stops")
-            .expect("the node did not panic")
-            .expect("the node ran without error");
-        self.session.close().await.ok();
-        counters
+        self.0.stop_within(Duration::from_secs(20)).await
     }
 }
 
@@ -1770,57 +1745,10 @@ mod ros2 {
         m
     }
 
-    /// A raw IPv4/UDP datagram from `src` to 127.0.0.1:`port` (needs CAP_NET_RAW, as root in
-    /// the test's network namespace): "another host" on a machine with only loopback.
+    /// A raw IPv4/UDP datagram from `src` to 127.0.0.1:`port`: "another host" on a machine with
+    /// only loopback.
     fn send_from(src: std::net::Ipv4Addr, port: u16, payload: &[u8]) {
-        use std::net::Ipv4Addr;
-        // SAFETY: plain socket calls on a descriptor created and closed here; the buffers
-        // outlive the calls.
-        let fd = unsafe { libc::socket(libc::AF_INET, libc::SOCK_RAW, libc::IPPROTO_RAW) };
-        assert!(fd >= 0, "raw socket: {}", std::io::Error::last_os_error());
-        let total = 20 + 8 + payload.len();
-        let mut p = vec![
-            0x45,
-            0,
-            (total >> 8) as u8,
-            total as u8,
-            0,
-            0,
-            0x40,
-            0,
-            64,
-            17,
-            0,
-            0,
-        ];
-        p.extend_from_slice(&src.octets());
-        p.extend_from_slice(&Ipv4Addr::LOCALHOST.octets());
-        p.extend_from_slice(&40000u16.to_be_bytes());
-        p.extend_from_slice(&port.to_be_bytes());
-        p.extend_from_slice(&((8 + payload.len()) as u16).to_be_bytes());
-        p.extend_from_slice(&[0, 0]);
-        p.extend_from_slice(payload);
-        let to = libc::sockaddr_in {
-            sin_family: libc::AF_INET as libc::sa_family_t,
-            sin_port: 0,
-            sin_addr: libc::in_addr {
-                s_addr: u32::from_ne_bytes(Ipv4Addr::LOCALHOST.octets()),
-            },
-            sin_zero: [0; 8],
-        };
-        let rc = unsafe {
-            libc::sendto(
-                fd,
-                p.as_ptr().cast(),
-                p.len(),
-                0,
-                (&to as *const libc::sockaddr_in).cast(),
-                std::mem::size_of::<libc::sockaddr_in>() as libc::socklen_t,
-            )
-        };
-        let err = std::io::Error::last_os_error();
-        unsafe { libc::close(fd) };
-        assert!(rc >= 0, "sendto: {err}");
+        transport::loopback_filter::send_udp_from(src, port, payload).expect("raw datagram");
     }
 
     /// Defect 4: RustDDS binds 0.0.0.0 and its fragment assembler allocates and zero-fills

@@ -253,6 +253,65 @@ pub fn confine_new_sockets(before: &HashSet<u64>) -> anyhow::Result<Vec<UdpSocke
     Ok(new)
 }
 
+/// Tests only (feature `testing`): a raw IPv4/UDP datagram from `src` to 127.0.0.1:`port`
+/// (needs CAP_NET_RAW, as root in the test's network namespace): how a test on one machine
+/// sends "from another host".
+#[cfg(any(test, feature = "testing"))]
+pub fn send_udp_from(src: std::net::Ipv4Addr, port: u16, payload: &[u8]) -> std::io::Result<()> {
+    let fd = unsafe { libc::socket(libc::AF_INET, libc::SOCK_RAW, libc::IPPROTO_RAW) };
+    if fd < 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    let total = 20 + 8 + payload.len();
+    let mut p = Vec::with_capacity(total);
+    p.extend_from_slice(&[
+        0x45,
+        0,
+        (total >> 8) as u8,
+        total as u8,
+        0,
+        0,
+        0x40,
+        0,
+        64,
+        17,
+        0,
+        0,
+    ]);
+    p.extend_from_slice(&src.octets());
+    p.extend_from_slice(&std::net::Ipv4Addr::LOCALHOST.octets());
+    p.extend_from_slice(&40000u16.to_be_bytes());
+    p.extend_from_slice(&port.to_be_bytes());
+    p.extend_from_slice(&((8 + payload.len()) as u16).to_be_bytes());
+    p.extend_from_slice(&[0, 0]); // no UDP checksum (allowed over IPv4)
+    p.extend_from_slice(payload);
+    let to = libc::sockaddr_in {
+        sin_family: libc::AF_INET as libc::sa_family_t,
+        sin_port: 0,
+        sin_addr: libc::in_addr {
+            s_addr: u32::from_ne_bytes(std::net::Ipv4Addr::LOCALHOST.octets()),
+        },
+        sin_zero: [0; 8],
+    };
+    let rc = unsafe {
+        libc::sendto(
+            fd,
+            p.as_ptr().cast(),
+            p.len(),
+            0,
+            (&to as *const libc::sockaddr_in).cast(),
+            std::mem::size_of::<libc::sockaddr_in>() as libc::socklen_t,
+        )
+    };
+    let err = std::io::Error::last_os_error();
+    unsafe { libc::close(fd) };
+    if rc < 0 {
+        Err(err)
+    } else {
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -272,63 +331,6 @@ mod tests {
                 (SocketAddrV4::new(Ipv4Addr::LOCALHOST, 7410), 41235),
             ]
         );
-    }
-
-    /// A raw IPv4/UDP datagram from `src` to 127.0.0.1:`port` (needs CAP_NET_RAW): how a test
-    /// on one machine sends "from another host".
-    fn send_from(src: Ipv4Addr, port: u16, payload: &[u8]) -> std::io::Result<()> {
-        let fd = unsafe { libc::socket(libc::AF_INET, libc::SOCK_RAW, libc::IPPROTO_RAW) };
-        if fd < 0 {
-            return Err(std::io::Error::last_os_error());
-        }
-        let total = 20 + 8 + payload.len();
-        let mut p = Vec::with_capacity(total);
-        p.extend_from_slice(&[
-            0x45,
-            0,
-            (total >> 8) as u8,
-            total as u8,
-            0,
-            0,
-            0x40,
-            0,
-            64,
-            17,
-            0,
-            0,
-        ]);
-        p.extend_from_slice(&src.octets());
-        p.extend_from_slice(&Ipv4Addr::LOCALHOST.octets());
-        p.extend_from_slice(&40000u16.to_be_bytes());
-        p.extend_from_slice(&port.to_be_bytes());
-        p.extend_from_slice(&((8 + payload.len()) as u16).to_be_bytes());
-        p.extend_from_slice(&[0, 0]); // no UDP checksum (allowed over IPv4)
-        p.extend_from_slice(payload);
-        let to = libc::sockaddr_in {
-            sin_family: libc::AF_INET as libc::sa_family_t,
-            sin_port: 0,
-            sin_addr: libc::in_addr {
-                s_addr: u32::from_ne_bytes(Ipv4Addr::LOCALHOST.octets()),
-            },
-            sin_zero: [0; 8],
-        };
-        let rc = unsafe {
-            libc::sendto(
-                fd,
-                p.as_ptr().cast(),
-                p.len(),
-                0,
-                (&to as *const libc::sockaddr_in).cast(),
-                std::mem::size_of::<libc::sockaddr_in>() as libc::socklen_t,
-            )
-        };
-        let err = std::io::Error::last_os_error();
-        unsafe { libc::close(fd) };
-        if rc < 0 {
-            Err(err)
-        } else {
-            Ok(())
-        }
     }
 
     fn received(sock: &StdUdp) -> Vec<Vec<u8>> {
@@ -359,7 +361,8 @@ mod tests {
         for s in [&plain, &filtered] {
             let sender = StdUdp::bind("127.0.0.1:0").unwrap();
             sender.send_to(b"loopback", ("127.0.0.1", port(s))).unwrap();
-            if let Err(e) = send_from(Ipv4Addr::new(192, 0, 2, 7), port(s), b"elsewhere") {
+            if let Err(e) = super::send_udp_from(Ipv4Addr::new(192, 0, 2, 7), port(s), b"elsewhere")
+            {
                 panic!("raw socket (run as root in a network namespace, like CI): {e}");
             }
         }
