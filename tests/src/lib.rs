@@ -20,6 +20,16 @@ pub const ARM_JOINTS: [&str; 4] = [
     "elbow_flexion",
 ];
 
+/// This process's resident memory, KiB (`VmRSS` of /proc/self/status).
+pub fn rss_kib() -> u64 {
+    let status = std::fs::read_to_string("/proc/self/status").expect("/proc/self/status");
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        .expect("VmRSS in /proc/self/status")
+}
+
 /// A joint state as a robot would publish it (no efforts).
 pub fn joint_state(names: &[&str], q: &[f64], v: &[f64]) -> msgs::wire::JointState {
     msgs::wire::JointState {
