@@ -16,7 +16,7 @@ use msgs::policy::Policy;
 use msgs::wire::{self, Float64MultiArray, JointState};
 use policy_node::controller::{ControllerConfig, Counters};
 use policy_node::zenoh_front::{self, RunOptions};
-use tests::{free_port, joint_state, keys, session, shipped_policy, target, ARM_JOINTS};
+use tests::{free_port, joint_state, keys, rss_kib, session, shipped_policy, target, ARM_JOINTS};
 use transport::zenoh::{self, Session};
 use transport::{Origin, Seq};
 
@@ -96,15 +96,6 @@ async fn listen_commands(peer: &Session, key: &str) -> (zenoh::pubsub::Subscribe
         .await
         .unwrap();
     (sub, log)
-}
-
-fn rss_kib() -> u64 {
-    let status = std::fs::read_to_string("/proc/self/status").unwrap();
-    status
-        .lines()
-        .find_map(|l| l.strip_prefix("VmRSS:"))
-        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
-        .expect("VmRSS in /proc/self/status")
 }
 
 fn config(timeout_ms: u64) -> ControllerConfig {
@@ -1182,6 +1173,56 @@ async fn a_second_publisher_cannot_interleave_its_states() {
     );
 }
 
+/// Hardening: sim_node's subscribers. zenoh's default handler is a 256-slot channel that blocks
+/// the receive path of the link when full, so a peer flooding the dragged-target topic faster
+/// than the simulator steps would also hold back the commands behind it on the same link. The
+/// simulator's handlers are rings that drop the oldest sample instead: 10,000 targets queued
+/// while the simulator does not read, then one command on the same link, and the command still
+/// arrives; what is left of the flood is its newest end.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_flood_of_targets_does_not_hold_back_the_simulators_commands() {
+    use sim_node::clock::SimIo;
+    let port = free_port();
+    let (sim_keys, _) = keys("simflood");
+    let mut sim = tests::arm_sim(vec![(sim_node::targets::TargetKind::Topic, 4.0)]);
+    let sim_session = session(Some(port), None).await;
+    let mut io = sim_node::zenoh_front::Io::new(&sim_session, &sim_keys, &sim)
+        .await
+        .unwrap();
+    let peer = session(None, Some(port)).await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    const FLOOD: usize = 10_000;
+    let point = |i: usize| [0.2 + 1e-6 * i as f64, 0.05, -0.3];
+    for i in 0..FLOOD {
+        peer.put(&sim_keys.target, wire::encode(&target(point(i))).unwrap())
+            .congestion_control(zenoh::qos::CongestionControl::Block)
+            .await
+            .unwrap();
+    }
+    let command = Float64MultiArray {
+        data: vec![0.5; 4],
+        ..Float64MultiArray::default()
+    };
+    peer.put(&sim_keys.commands, wire::encode(&command).unwrap())
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .await
+        .unwrap();
+    let arrived = io.next_command(Duration::from_secs(10)).await.unwrap();
+    io.drain_targets(&mut sim);
+    let last = sim.target_point();
+    peer.close().await.ok();
+    sim_session.close().await.ok();
+    println!(
+        "after {FLOOD} targets: command arrived {}; the simulator's target {last:?}",
+        arrived.is_some()
+    );
+    assert!(
+        arrived.is_some(),
+        "the command queued behind the flood never arrived"
+    );
+    assert_eq!(last, point(FLOOD - 1), "the newest target is kept");
+}
+
 /// The helper process of the congestion case: a peer that subscribes to the commands on a
 /// tiny receive buffer and is then stopped with SIGSTOP by the test. Does nothing unless run
 /// by [`a_stopped_subscriber_does_not_stop_the_commands`].
@@ -1719,129 +1760,110 @@ mod ros2 {
         );
     }
 
-    /// One RTPS message: a DATA_FRAG from the SPDP writer of participant `prefix` to the SPDP
-    /// reader, first fragment of a sample announced as `sample_size` bytes (1,080 bytes in all,
-    /// as in the issue's reproduction). Written from the RTPS 2.5 specification (8.3.3, 9.4.5.16).
-    fn data_frag(prefix: [u8; 12], sample_size: u32) -> Vec<u8> {
-        let mut m = b"RTPS".to_vec();
-        m.extend_from_slice(&[2, 4, 0x01, 0x99]); // protocol 2.4, a vendor id
-        m.extend_from_slice(&prefix);
-        let fragment = vec![0u8; 1024];
-        let body_len = 4 + 28 + fragment.len();
-        m.push(0x16); // DATA_FRAG
-        m.push(0x01); // little endian
-        m.extend_from_slice(&(body_len as u16).to_le_bytes());
-        m.extend_from_slice(&0u16.to_le_bytes()); // extra flags
-        m.extend_from_slice(&28u16.to_le_bytes()); // octets to inline QoS
-        m.extend_from_slice(&[0x00, 0x01, 0x00, 0xc7]); // reader: SPDP builtin participant reader
-        m.extend_from_slice(&[0x00, 0x01, 0x00, 0xc2]); // writer: SPDP builtin participant writer
-        m.extend_from_slice(&0i32.to_le_bytes()); // writer sequence number, high
-        m.extend_from_slice(&1u32.to_le_bytes()); // low
-        m.extend_from_slice(&1u32.to_le_bytes()); // fragment starting number
-        m.extend_from_slice(&1u16.to_le_bytes()); // fragments in this submessage
-        m.extend_from_slice(&(fragment.len() as u16).to_le_bytes()); // fragment size
-        m.extend_from_slice(&sample_size.to_le_bytes());
-        m.extend_from_slice(&fragment);
-        m
+    /// The helper process of the ROS 2 congestion case: a participant whose reliable reader
+    /// of the commands is then stopped with SIGSTOP by the test, so it acknowledges nothing
+    /// more. Does nothing unless run by
+    /// [`a_stopped_subscriber_does_not_stop_the_commands_over_ros2`].
+    #[test]
+    #[ignore = "run as a helper process by a_stopped_subscriber_does_not_stop_the_commands_over_ros2"]
+    fn stalled_ros2_peer_helper() {
+        let Ok(domain) = std::env::var("HOSTILE_ROS2_DOMAIN") else {
+            return;
+        };
+        let a = args(domain.parse().unwrap());
+        let context = a.context().unwrap();
+        let mut node = a.node(&context, "", "stalled_peer").unwrap();
+        let t = ros2::LoopTopics::new(&mut node, &a, &topics()).unwrap();
+        let _heard: Subscription<Float64MultiArray> =
+            node.create_subscription(&t.commands, None).unwrap();
+        // Long enough for discovery and the reliable match on loopback.
+        std::thread::sleep(Duration::from_millis(1500));
+        println!("HOSTILE_PEER_READY");
+        std::thread::sleep(Duration::from_secs(120));
     }
 
-    /// A raw IPv4/UDP datagram from `src` to 127.0.0.1:`port`: "another host" on a machine with
-    /// only loopback.
-    fn send_from(src: std::net::Ipv4Addr, port: u16, payload: &[u8]) {
-        transport::loopback_filter::send_udp_from(src, port, payload).expect("raw datagram");
-    }
-
-    /// Defect 4: RustDDS binds 0.0.0.0 and its fragment assembler allocates and zero-fills
-    /// whatever size the first fragment announces, from any sender, before discovery. The
-    /// sockets stay bound to 0.0.0.0 (checked in /proc/net/udp), but a kernel filter now drops
-    /// every datagram from outside 127.0.0.0/8: announcements of 4 × 64 MiB "from another host"
-    /// leave memory flat. The same datagrams from 127.0.0.1 still allocate (a process on this
-    /// host can still do it, documented in 006-dds-binding.md): that control shows the attack
-    /// is live, so the flat figure means something.
+    /// Defect 3 over ROS 2: a peer whose reliable command reader stops (SIGSTOP) must not stop
+    /// the commands or the safe output. The commands are reliable with keep-last 10, so the
+    /// writer may resend to the stopped reader but never waits for it. Commands are timed by
+    /// their DDS source stamps, read by a second, healthy peer throughout.
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-    async fn dds_sockets_drop_datagrams_from_other_hosts() {
-        const DOMAIN: u16 = 63;
-        const SIZE: u32 = 64 << 20;
-        let node = start_policy(DOMAIN, &shipped_policy(), None);
-        let spdp = 7400 + 250 * DOMAIN;
-        let ours = transport::loopback_filter::udp_sockets().unwrap();
-        let bound: Vec<String> = ours.iter().map(|s| s.local.to_string()).collect();
-        println!("this process's UDP sockets: {bound:?}");
-        assert!(
-            ours.iter()
-                .any(|s| s.local.port() == spdp && s.local.ip().is_unspecified()),
-            "RustDDS's SPDP socket on 0.0.0.0:{spdp}"
-        );
-        // Each of the participant's listeners on this domain's ports (SPDP and user traffic,
-        // multicast and unicast) is bound to the loopback device as well (`SO_BINDTODEVICE`;
-        // `ss -uan` shows 0.0.0.0%lo).
-        let domain_ports = spdp..spdp + 250;
-        let listeners: Vec<_> = ours
-            .iter()
-            .filter(|s| domain_ports.contains(&s.local.port()))
-            .collect();
-        assert!(listeners.len() >= 4, "{listeners:?}");
-        for s in &listeners {
-            assert_eq!(
-                transport::loopback_filter::bound_device(s.fd)
-                    .unwrap()
-                    .as_deref(),
-                Some("lo"),
-                "{}",
-                s.local
-            );
-        }
-        let attack = |src: std::net::Ipv4Addr, first: u8| {
-            for i in 0..4u8 {
-                let mut prefix = [0x5a; 12];
-                prefix[0] = first;
-                prefix[1] = i;
-                send_from(src, spdp, &data_frag(prefix, SIZE));
+    async fn a_stopped_subscriber_does_not_stop_the_commands_over_ros2() {
+        const DOMAIN: u16 = 67;
+        let node = Ros2PolicyTask::start(&args(DOMAIN), "", &shipped_policy(), config(100), None);
+        let mut helper = std::process::Command::new(std::env::current_exe().unwrap())
+            .args([
+                "--exact",
+                "ros2::stalled_ros2_peer_helper",
+                "--ignored",
+                "--nocapture",
+            ])
+            .env("HOSTILE_ROS2_DOMAIN", DOMAIN.to_string())
+            .stdout(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let pid = helper.id();
+        let stdout = helper.stdout.take().unwrap();
+        let ready = tokio::task::spawn_blocking(move || {
+            std::io::BufReader::new(stdout)
+                .lines()
+                .map_while(Result::ok)
+                .any(|l| l.contains("HOSTILE_PEER_READY"))
+        })
+        .await
+        .unwrap();
+        assert!(ready, "the helper peer started");
+        let peer = Peer::new(DOMAIN);
+        peer.until_live().await;
+        signal(pid, "-STOP");
+        let mut heard: Vec<(i64, Vec<f64>)> = Vec::new();
+        let take = |heard: &mut Vec<(i64, Vec<f64>)>| {
+            while let Ok(Some((m, info))) = peer.heard.take() {
+                let at = info.source_timestamp().map(|t| t.to_nanos()).unwrap();
+                heard.push((at, m.data));
             }
         };
-        let settle = || std::thread::sleep(Duration::from_millis(500));
-        settle();
-        let before = rss_kib();
-        attack(std::net::Ipv4Addr::new(192, 0, 2, 7), 1);
-        settle();
-        let from_elsewhere = rss_kib();
-        attack(std::net::Ipv4Addr::LOCALHOST, 2);
-        settle();
-        let from_loopback = rss_kib();
-        // Same host: the known upstream limitation, measured. RustDDS 0.15.1 keeps up to 128
-        // incomplete samples per writer GUID (and writer GUIDs are the sender's to choose), each
-        // as large as announced (up to 4 GiB), until it has not been added to for 10 s; it looks
-        // only when the next incomplete fragment reaches the same reader, at most every 2 s. So
-        // the memory is bounded in time (10 s of a sender's announcements), not in size. Shown:
-        // after 11 s one more small fragment from loopback releases the four buffers.
-        tokio::time::sleep(Duration::from_secs(11)).await;
-        let mut prefix = [0x5a; 12];
-        prefix[0] = 3;
-        send_from(
-            std::net::Ipv4Addr::LOCALHOST,
-            spdp,
-            &data_frag(prefix, 4096),
-        );
-        settle();
-        let after_expiry = rss_kib();
+        let flood_start = now_nanos();
+        let started = Instant::now();
+        let mut sent = 0;
+        while started.elapsed() < Duration::from_secs(4) {
+            let _ = peer.targets.publish(target([0.25, 0.0, -0.3]));
+            let _ = peer
+                .states
+                .publish(joint_state(&ARM_JOINTS, &GOOD_Q, &[0.0; 4]));
+            sent += 1;
+            tokio::time::sleep(Duration::from_millis(2)).await;
+            take(&mut heard);
+        }
+        let last_good = now_nanos();
+        for _ in 0..50 {
+            tokio::time::sleep(Duration::from_millis(10)).await;
+            take(&mut heard);
+        }
+        signal(pid, "-CONT");
+        let _ = helper.kill();
+        let _ = helper.wait();
         let counters = node.stop().await;
+        heard.retain(|(at, _)| *at > flood_start);
+        heard.sort_by_key(|(at, _)| *at);
+        let gaps: Vec<i64> = heard.windows(2).map(|w| w[1].0 - w[0].0).collect();
+        let worst_ms = gaps.iter().max().copied().unwrap_or(i64::MAX) as f64 / 1e6;
+        let answers = heard
+            .iter()
+            .filter(|(at, u)| *at < last_good && u.iter().any(|x| *x != 0.0))
+            .count();
+        let safe_after = heard
+            .iter()
+            .find(|(at, u)| *at > last_good && u.iter().all(|x| *x == 0.0))
+            .map(|(at, _)| (at - last_good) as f64 / 1e6);
         println!(
-            "RSS {before} KiB; after 4 × 64 MiB announcements from 192.0.2.7: {from_elsewhere} \
-             KiB; after the same from 127.0.0.1: {from_loopback} KiB; 11 s later and one more \
-             fragment: {after_expiry} KiB; counters {counters:?}"
+            "{sent} states sent, {} commands heard ({answers} policy), worst gap {worst_ms:.1} \
+             ms, first safe output {safe_after:?} ms after the last good state; {counters:?}",
+            heard.len()
         );
-        assert!(
-            after_expiry + 128 * 1024 < from_loopback,
-            "RustDDS released nothing after 11 s: {from_loopback} → {after_expiry} KiB"
-        );
-        assert!(
-            from_elsewhere < before + 32 * 1024,
-            "datagrams from another host grew RSS from {before} to {from_elsewhere} KiB"
-        );
-        assert!(
-            from_loopback > from_elsewhere + 128 * 1024,
-            "the control did not allocate: the attack packets are not what RustDDS takes"
-        );
+        assert!(answers > 100, "policy commands kept flowing");
+        assert!(worst_ms < 1000.0, "commands stopped for {worst_ms:.1} ms");
+        let safe_after = safe_after.expect("a safe output after the flood");
+        assert!(safe_after < 1000.0, "{safe_after} ms");
     }
 
     /// The test-honesty item: a policy file changed under a running node is swapped in over
