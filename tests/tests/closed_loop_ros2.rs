@@ -132,8 +132,13 @@ impl Robot {
 async fn bad_input_over_ros2_is_counted_and_the_loop_keeps_going() {
     let policy = start_policy(42, lockstep_config());
     let vandal = Robot::new(42);
+    // The vandal writes all through the run, not for a fixed time from its start: how soon the
+    // participants discover each other depends on the machine's load (a 0.6 s flood once ended
+    // before the simulator had matched the vandal's command writers).
+    let done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let running = done.clone();
     let flood = tokio::spawn(async move {
-        for _ in 0..60 {
+        while !running.load(std::sync::atomic::Ordering::Relaxed) {
             let _ = vandal.garbage_states.publish(Garbage { x: 7 });
             let _ = vandal.states.publish(joint_state(
                 &ARM_JOINTS,
@@ -160,6 +165,7 @@ async fn bad_input_over_ros2_is_counted_and_the_loop_keeps_going() {
     });
     let sim = arm_sim(vec![(TargetKind::Figure8, 8.0)]);
     let report = run_sim(42, sim, 8.0).await;
+    done.store(true, std::sync::atomic::Ordering::Relaxed);
     let _vandal = flood.await.unwrap();
     let counters = policy.stop().await;
     print!("{}", report.to_text());
