@@ -126,6 +126,20 @@ pub struct CostSection {
     /// Squared final joint velocities, once per trajectory (s²/rad²).
     #[serde(default)]
     pub terminal_velocity: f64,
+    /// Squared joint-position-limit violation, per second (1/(rad²·s), or 1/(m²·s) for a
+    /// prismatic joint): where a joint leaves its URDF limits the optimizer pays
+    /// `h·w·(q − bound)²`, so the optimal trajectories stay where the robot's hard stops let it
+    /// go. Off by default (decision 018: on the arm it keeps the optima inside the limits but the
+    /// learned policies came out less precise).
+    #[serde(default = "position_limit")]
+    pub position_limit: f64,
+}
+
+/// The default `cost.position_limit`: off.
+pub const DEFAULT_POSITION_LIMIT_WEIGHT: f64 = 0.0;
+
+fn position_limit() -> f64 {
+    DEFAULT_POSITION_LIMIT_WEIGHT
 }
 
 /// The torque the effort term is measured from (`cost.effort_reference`).
@@ -160,6 +174,7 @@ impl Default for CostSection {
             effort_reference: EffortReference::Gravity,
             terminal: 0.0,
             terminal_velocity: 0.0,
+            position_limit: DEFAULT_POSITION_LIMIT_WEIGHT,
         }
     }
 }
@@ -650,6 +665,7 @@ impl TaskSpec {
             ("cost.limit", c.limit),
             ("cost.terminal", c.terminal),
             ("cost.terminal_velocity", c.terminal_velocity),
+            ("cost.position_limit", c.position_limit),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(err(f, format!("{v} is not a finite weight ≥ 0")));

@@ -9,7 +9,8 @@ a_t = (q_{t+1} − 2q_t + q_{t−1})/h², controls u_t = RNEA(q_t, v_t, a_t) + D
 and the cost of trainer/src/trajopt/mod.rs (stage_residuals) without ADMM terms:
 Σ_t h·w_e‖u_t − g_t‖² + w_l‖hinge(|u_t| − limit)‖² + h·w_task‖p(q_{t+1}) − target‖²
 + h·w_v‖(q_{t+1} − q_t)/h‖², with g_t = RNEA(q_t, 0, 0) when "effort_reference" is "gravity"
-(zero when it is "zero"), plus w_T‖p(q_T) − target‖² + w_Tv‖(q_T − q_{T−1})/h‖² at the end. The recursive Newton–Euler pass is written from Featherstone's
+(zero when it is "zero"), plus h·w_pl‖hinge(q_{t+1} − upper) + hinge(lower − q_{t+1})‖² (the
+joint-position limits), plus w_T‖p(q_T) − target‖² + w_Tv‖(q_T − q_{T−1})/h‖² at the end. The recursive Newton–Euler pass is written from Featherstone's
 equations (every body in its own frame), independently of the Rust code.
 
 Prints one JSON line {"solver": "casadi-ipopt", "median_ms" (CPU time of the process per
@@ -17,7 +18,8 @@ solve, which waiting for a core on a loaded machine does not inflate), "wall_ms"
 "cost", "status", "reps"}. Exits 3 if casadi is not installed (the bench then says the part was skipped).
 
 Problem schema: {"h", "horizon", "q0", "v0", "target", "weights": {"task", "effort",
-"velocity", "limit", "effort_reference", "terminal", "terminal_velocity"}, "gravity", "task_point": {"body", "offset"}, "bodies": [{"parent",
+"velocity", "limit", "effort_reference", "terminal", "terminal_velocity", "position_limit"},
+"position_limits": [[lower or null, upper or null], …], "gravity", "task_point": {"body", "offset"}, "bodies": [{"parent",
 "kind": "revolute"|"prismatic", "axis", "rot_tree", "pos_tree", "mass", "com", "inertia",
 "damping", "effort"}], "guess": [[q_1], …, [q_T]]}.
 """
@@ -130,6 +132,10 @@ def build(model):
     damping = ca.DM([b["damping"] for b in model["bodies"]])
     limit = ca.DM([b["effort"] for b in model["bodies"]])
     gravity_referenced = wt.get("effort_reference", "zero") == "gravity"
+    bounds = model.get("position_limits") or [[None, None]] * n
+    lower = ca.DM([-ca.inf if lo is None else lo for lo, _ in bounds])
+    upper = ca.DM([ca.inf if hi is None else hi for _, hi in bounds])
+    w_pl = wt.get("position_limit", 0.0)
     zero = ca.DM.zeros(n)
     x = ca.SX.sym("q", n * horizon)
     qs = [qm1, q0] + [x[t * n : (t + 1) * n] for t in range(horizon)]
@@ -149,6 +155,9 @@ def build(model):
             + h * wt["task"] * ca.sumsqr(e)
             + h * wt["velocity"] * ca.sumsqr(vel)
         )
+        if w_pl > 0:
+            outside = ca.fmax(qp - upper, 0) + ca.fmin(qp - lower, 0)
+            cost += h * w_pl * ca.sumsqr(outside)
         if t + 1 == horizon:
             cost += wt.get("terminal", 0.0) * ca.sumsqr(e)
             cost += wt.get("terminal_velocity", 0.0) * ca.sumsqr(vel)

@@ -426,7 +426,13 @@ fn peer_problem(task: &Task, trial: &crate::task::Trial) -> serde_json::Value {
             "effort_reference": task.weights.effort_reference,
             "terminal": task.weights.terminal,
             "terminal_velocity": task.weights.terminal_velocity,
+            "position_limit": task.weights.position_limit,
         },
+        // [lower, upper] per coordinate; an unbounded side is null.
+        "position_limits": crate::model::Model::position_limits(m).iter().map(|(lo, hi)| {
+            let side = |x: f64| x.is_finite().then_some(x);
+            serde_json::json!([side(*lo), side(*hi)])
+        }).collect::<Vec<_>>(),
         "gravity": m.gravity,
         "task_point": { "body": m.task_point.body, "offset": m.task_point.offset },
         "bodies": bodies,

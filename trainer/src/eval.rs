@@ -75,6 +75,7 @@ pub fn rollout_cost_with(
     let zero = vec![0.0; n];
     let mut cost = 0.0;
     let vmax = model.velocity_limits();
+    let bounds = model.position_limits();
     for t in 0..T {
         control(t, &q, &v, &mut u)?;
         if w.gravity_referenced() {
@@ -88,7 +89,12 @@ pub fn rollout_cost_with(
         let d2: f64 = (0..3).map(|k| (p[k] - trial.target[k]).powi(2)).sum();
         let u2: f64 = u.iter().zip(&hold).map(|(x, g)| (x - g).powi(2)).sum();
         let v2: f64 = v.iter().map(|x| x * x).sum();
-        cost += H * (w.task * d2 + w.effort * u2 + w.velocity * v2);
+        let l2: f64 = q
+            .iter()
+            .zip(bounds)
+            .map(|(x, (lo, hi))| (lo - x).max(x - hi).max(0.0).powi(2))
+            .sum();
+        cost += H * (w.task * d2 + w.effort * u2 + w.velocity * v2 + w.position_limit * l2);
         if t + 1 == T {
             cost += w.terminal * d2 + w.terminal_velocity * v2;
         }

@@ -5,14 +5,15 @@
 //! **Cost** (per trajectory, with h = 0.02 s and T = 100 steps):
 //! `L = Σ_{t=1..T} h·(w_task·‖p(q_t) − target‖² + w_velocity·‖q̇_t‖²) + Σ_{t=0..T−1} h·w_effort·‖u_t − g(q_t)‖²
 //!  + w_terminal·‖p(q_T) − target‖² + w_terminal_velocity·‖q̇_T‖²`
-//! plus, only where a torque exceeds its URDF effort limit, `w_limit·(|u| − u_max)²`.
+//! plus, only where a torque exceeds its URDF effort limit, `w_limit·(|u| − u_max)²`, and only
+//! where a joint leaves its URDF position limits, `h·w_position_limit·(q_t − bound)²`.
 //! `g(q) = ID(q, 0, 0)` is the holding torque (gravity, and any static load the model carries);
 //! with `effort_reference = zero` it is left out and the effort term is the paper's `‖u_t‖²`.
 //!
-//! | task | w_task | w_effort | effort from | w_velocity | w_limit | w_terminal | w_terminal_velocity |
-//! |---|---|---|---|---|---|---|---|
-//! | arm | 1 | 1e-4 | g(q) | 3e-3 | 1 | 1 | 0.01 |
-//! | nlink | 1 | 1e-3 | g(q) (zero: the arms move in the horizontal plane) | 3e-3 | 0 | 0 | 0 |
+//! | task | w_task | w_effort | effort from | w_velocity | w_limit | w_terminal | w_terminal_velocity | w_position_limit |
+//! |---|---|---|---|---|---|---|---|---|
+//! | arm | 1 | 1e-4 | g(q) | 3e-3 | 1 | 1 | 0.01 | 0 |
+//! | nlink | 1 | 1e-3 | g(q) (zero: the arms move in the horizontal plane) | 3e-3 | 0 | 0 | 0 | 0 |
 //!
 //! The effort is measured around the holding torque so that holding the hand at the target
 //! costs nothing: with the plain `‖u‖²` the optimum trades centimetres of reach for less gravity
@@ -89,6 +90,15 @@ pub struct CostWeights {
     /// Weight of the squared final joint velocities, once per trajectory (s²/rad²).
     #[serde(default)]
     pub terminal_velocity: f64,
+    /// Weight of the squared joint-position-limit violation, per second (1/(rad²·s)): where
+    /// `q_t` leaves the URDF limits, `w·h·(q_t − bound)²`. Left out of the JSON when zero, so
+    /// the metadata of policies trained without it is unchanged.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub position_limit: f64,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 impl CostWeights {
@@ -208,6 +218,7 @@ impl Task {
                     effort_reference: EffortReference::Gravity,
                     terminal: 1.0,
                     terminal_velocity: 0.01,
+                    position_limit: msgs::task_file::DEFAULT_POSITION_LIMIT_WEIGHT,
                 },
                 robots::ARM_POSE_RANGES.to_vec(),
             ),
@@ -220,6 +231,7 @@ impl Task {
                     effort_reference: EffortReference::Gravity,
                     terminal: 0.0,
                     terminal_velocity: 0.0,
+                    position_limit: msgs::task_file::DEFAULT_POSITION_LIMIT_WEIGHT,
                 },
                 robots::nlink_pose_ranges(links),
             ),
@@ -262,6 +274,7 @@ impl Task {
                 effort_reference: c.effort_reference,
                 terminal: c.terminal,
                 terminal_velocity: c.terminal_velocity,
+                position_limit: c.position_limit,
             },
             init_range: spec.ranges.clone(),
             task_link: spec.task_link.clone(),

@@ -299,17 +299,24 @@ fn admm_config_file_fields_take_effect() {
         lib.layers(),
         "the file's options were not all used"
     );
-    // One L-BFGS iteration fewer in the warm-started fits is another network.
+    // One L-BFGS iteration fewer in the warm-started fits is another network. Without the
+    // validation rule, so that the last iterate is returned (with it, the first regression,
+    // which the fits do not touch, may be the best).
+    let last = AdmmOptions {
+        validation_trials: 0,
+        ..opts.clone()
+    };
+    let (all, _) = train_admm(&task, &last, |_| {}).unwrap();
     let (fewer, _) = train_admm(
         &task,
         &AdmmOptions {
             fit_iterations: 6,
-            ..opts.clone()
+            ..last.clone()
         },
         |_| {},
     )
     .unwrap();
-    assert_ne!(fewer.layers(), lib.layers());
+    assert_ne!(fewer.layers(), all.layers());
     // An unknown or mistyped field is refused by name, on one line.
     std::fs::write(&config, "trials = 2\nrhoo = 0.05\n").unwrap();
     let bad = trainer()

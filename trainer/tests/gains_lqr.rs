@@ -92,6 +92,7 @@ fn check(terms: Terms) {
         effort_reference: terms.reference,
         terminal: terms.terminal,
         terminal_velocity: terms.terminal_velocity,
+        position_limit: 0.0,
     };
     // Weights w_x, w_u: the ADMM terms are ρ/2‖W(x − x̄)‖², so Q gains ρ/2·W_x² and R ρ/2·W_u².
     let (wx, wu) = ([1.0, 0.5, 2.0, 1.5], [0.7, 1.3]);
@@ -232,6 +233,7 @@ fn the_holding_torque_changes_the_gains_here() {
                 effort_reference: reference,
                 terminal: 0.0,
                 terminal_velocity: 0.0,
+                position_limit: 0.0,
             },
             admm: None,
         };

@@ -22,6 +22,7 @@ fn reaching_weights() -> CostWeights {
         effort_reference: EffortReference::Zero,
         terminal: 0.0,
         terminal_velocity: 0.0,
+        position_limit: 0.0,
     }
 }
 

@@ -184,6 +184,7 @@ impl<M: Model> Problem<'_, M> {
         let sl = w.limit.sqrt();
         let grav = self.gravity_referenced();
         let limits = self.model.effort_limits();
+        let sp = self.position_limit_scale();
         for t in 0..self.horizon {
             let st = self.task_scale(t);
             let sv = self.velocity_scale(t);
@@ -248,7 +249,7 @@ impl<M: Model> Problem<'_, M> {
                     }
                 }
                 // Rows c (q_{t+1,i} − q_{t,i}) with weight c: velocity, ADMM velocity; and the
-                // ADMM position rows c q_{t+1,i}.
+                // rows c q_{t+1,i}: ADMM position, and the position limit where it is active.
                 for i in 0..n {
                     let (hi, lo) = (2 * n + i, n + i);
                     let (cv, rv) = admm.map_or((0.0, 0.0), |(ad, sa)| {
@@ -265,6 +266,11 @@ impl<M: Model> Problem<'_, M> {
                     if let Some((c, ri)) = pos {
                         lin.grad[base + hi] += c * ri;
                         blk[hi * nz + hi] += c * c;
+                    }
+                    let rp = r[lay.position_limit + i];
+                    if rp != 0.0 {
+                        lin.grad[base + hi] += sp * rp;
+                        blk[hi * nz + hi] += sp * sp;
                     }
                 }
                 for a in 0..nz {

@@ -116,11 +116,12 @@ impl<'a, M: Model> Problem<'a, M> {
     /// Where each residual block of a stage starts.
     pub(crate) fn layout(&self) -> Layout {
         let n = self.dof();
-        let admm_u = 3 * n + 3;
+        let admm_u = 4 * n + 3;
         Layout {
             limit: n,
             task: 2 * n,
             velocity: 2 * n + 3,
+            position_limit: 3 * n + 3,
             admm_u,
             admm_x: admm_u + n,
             len: if self.admm.is_some() {
@@ -163,7 +164,8 @@ impl<'a, M: Model> Problem<'a, M> {
     }
 
     /// The residuals of stage `t` (control `u_t`, state `x_{t+1}`), written into `r`:
-    /// `[effort (n) | limit (n) | task (3) | velocity (n) | ADMM control (n) | ADMM state (2n)]`.
+    /// `[effort (n) | limit (n) | task (3) | velocity (n) | position limit (n) | ADMM control (n)
+    /// | ADMM state (2n)]`.
     /// `z = (q_{t−1}, q_t, q_{t+1})`; `u` receives the control.
     pub(crate) fn stage_residuals<S: Scalar>(
         &self,
@@ -215,6 +217,19 @@ impl<'a, M: Model> Problem<'a, M> {
         for i in 0..n {
             r[lay.velocity + i] = (qp[i] - q[i]) * sv;
         }
+        let sp = self.position_limit_scale();
+        let bounds = self.model.position_limits();
+        for i in 0..n {
+            let (lo, hi) = bounds[i];
+            let x = qp[i].real();
+            r[lay.position_limit + i] = if sp > 0.0 && x > hi {
+                (qp[i] - hi) * sp
+            } else if sp > 0.0 && x < lo {
+                (qp[i] - lo) * sp
+            } else {
+                S::zero()
+            };
+        }
         if let Some(ad) = &self.admm {
             let s = (0.5 * ad.rho).sqrt();
             for i in 0..n {
@@ -262,6 +277,13 @@ impl<'a, M: Model> Problem<'a, M> {
         (self.h * w.velocity + terminal).sqrt() / self.h
     }
 
+    /// The factor of a stage's position-limit residual `q_{t+1,i} − bound` (where `q_{t+1,i}`
+    /// is outside the URDF limits): `√(h·w_position_limit)`.
+    #[inline]
+    pub(crate) fn position_limit_scale(&self) -> f64 {
+        (self.h * self.weights.position_limit).sqrt()
+    }
+
     /// Splits a stage's squared residuals into (task cost, ADMM cost).
     pub(crate) fn split_cost(&self, r: &[f64]) -> (f64, f64) {
         let o = self.layout().admm_u;
@@ -277,6 +299,7 @@ pub(crate) struct Layout {
     pub limit: usize,
     pub task: usize,
     pub velocity: usize,
+    pub position_limit: usize,
     pub admm_u: usize,
     pub admm_x: usize,
     pub len: usize,

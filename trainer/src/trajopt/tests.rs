@@ -15,6 +15,7 @@ fn setup(task: &Task, horizon: usize) -> (Problem<'_, crate::model::Chain>, Vec<
     assert!(p.weights.gravity_referenced());
     p.weights.terminal = 2.0;
     p.weights.terminal_velocity = 0.05;
+    p.weights.position_limit = 1e3;
     p.admm = Some(AdmmTerms {
         rho: 0.3,
         x_weight: (0..2 * n).map(|i| 0.5 + 0.25 * i as f64).collect(),
@@ -31,9 +32,45 @@ fn setup(task: &Task, horizon: usize) -> (Problem<'_, crate::model::Chain>, Vec<
         for (i, x) in q.iter_mut().enumerate() {
             *x += 0.05 * ((3 * t + 7 * i) as f64).sin();
         }
+        // The position-limit rows on too, on both sides and away from their kinks: the elbow
+        // (limits 0 … 2.6) hyperextended, the shoulder rotation (−1.5 … 1.5) past its upper stop.
+        if t % 2 == 0 {
+            q[3] = -0.08 - 0.01 * t as f64;
+        }
+        if t % 3 == 1 {
+            q[2] = 1.6 + 0.01 * t as f64;
+        }
     }
     let qe = p.extend(&guess);
     (p, qe)
+}
+
+#[test]
+fn the_position_limit_rows_are_active_in_the_checks() {
+    let task = Task::new(TaskKind::Arm).unwrap();
+    let horizon = 6;
+    let (p, qe) = setup(&task, horizon);
+    assert!(p.weights.position_limit > 0.0);
+    let (n, m) = (p.dof(), p.residual_count());
+    let mut lin = Linearization::new(n, m, horizon);
+    p.linearize(&qe, true, &mut lin);
+    let lay = p.layout();
+    let active = (0..horizon)
+        .flat_map(|t| (0..n).map(move |i| t * m + lay.position_limit + i))
+        .filter(|&k| lin.res[k] != 0.0)
+        .count();
+    assert!(active >= 4, "{active} position-limit rows active");
+    let mut free = p.clone();
+    free.weights.position_limit = 0.0;
+    let mut lin0 = Linearization::new(n, m, horizon);
+    free.linearize(&qe, true, &mut lin0);
+    let diff = (2 * n..qe.len())
+        .map(|j| (lin.grad[j] - lin0.grad[j]).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        diff > 1e-2,
+        "the position limit moved the gradient by {diff:e}"
+    );
 }
 
 fn objective(p: &Problem<'_, crate::model::Chain>, qe: &[f64]) -> f64 {

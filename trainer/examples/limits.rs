@@ -1,0 +1,71 @@
+//! How far optimal trajectories and policy rollouts leave the URDF position limits, in the
+//! trainer's model (which, like the optimizer, has no hard stops; rapier has): over the
+//! evaluation trials (seed 1), how many optima and how many rollouts of `POLICY` pass a limit by
+//! more than a milliradian, and by how much at worst.
+//!
+//! `cargo run --release -p trainer --example limits -- POLICY [TASK] [--trials N]`
+
+use msgs::policy::Policy;
+use trainer::model::Model;
+use trainer::rollout::step_saturated;
+use trainer::task::{H, T};
+use trainer::trajopt::{solve, Problem, SolverOptions};
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let trials = match args.iter().position(|a| a == "--trials") {
+        Some(k) => args
+            .get(k + 1)
+            .ok_or_else(|| anyhow::anyhow!("--trials needs a count"))?
+            .parse()?,
+        None => 300,
+    };
+    let positional: Vec<&String> = args
+        .iter()
+        .enumerate()
+        .filter(|(k, a)| !a.starts_with("--") && (*k == 0 || args[k - 1] != "--trials"))
+        .map(|(_, a)| a)
+        .collect();
+    let policy_path = positional
+        .first()
+        .ok_or_else(|| anyhow::anyhow!("usage: limits POLICY [TASK] [--trials N]"))?;
+    let task = trainer::cli::task_named(positional.get(1).map_or("arm", |s| s.as_str()))?;
+    let policy = Policy::read(std::path::Path::new(policy_path.as_str()))?;
+    let model = &task.model;
+    let n = model.dof();
+    let bounds = model.position_limits();
+    let vmax = model.velocity_limits();
+    let outside = |q: &[f64]| {
+        (0..n)
+            .map(|i| (bounds[i].0 - q[i]).max(q[i] - bounds[i].1).max(0.0))
+            .fold(0.0, f64::max)
+    };
+    let (mut opt_worst, mut pol_worst, mut opt_count, mut pol_count) = (0.0f64, 0.0f64, 0, 0);
+    for trial in task.sample_trials(1, trials) {
+        let p = Problem::for_trial(&task.model, &trial, task.weights, H, T);
+        let s = solve(&p, None, &SolverOptions::default())?;
+        let o = s.states.iter().map(|x| outside(&x[..n])).fold(0.0, f64::max);
+        opt_count += usize::from(o > 1e-3);
+        opt_worst = opt_worst.max(o);
+        let mut ev = policy.evaluator();
+        let (mut q, mut v) = (trial.q0.clone(), trial.v0.clone());
+        let mut u = vec![0.0; n];
+        let mut worst: f64 = 0.0;
+        for _ in 0..p.horizon {
+            ev.control(&q, &v, &trial.target, &mut u)?;
+            ev.clamp(&mut u);
+            (q, v) = step_saturated(model, p.h, &q, &v, &u, &vmax)
+                .ok_or_else(|| anyhow::anyhow!("singular mass matrix"))?;
+            worst = worst.max(outside(&q));
+        }
+        pol_count += usize::from(worst > 1e-3);
+        pol_worst = pol_worst.max(worst);
+    }
+    println!(
+        "{trials} trials of {} (position-limit weight {}): optima past a limit by over 1 mrad: \
+         {opt_count}, worst {opt_worst:.3} rad; policy rollouts: {pol_count}, worst \
+         {pol_worst:.3} rad",
+        task.name, task.weights.position_limit
+    );
+    Ok(())
+}
