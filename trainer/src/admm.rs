@@ -759,11 +759,12 @@ pub fn train_admm_observed(
     let trials = task.sample_trials(opts.seed, opts.trials);
     // Line 2: X^R, U^R from plain trajectory optimization.
     let t0 = Instant::now();
-    let solved = solve_trials(task, &trials)?;
+    let solved = solve_trials(task, &trials, opts.seed)?;
     let initial_trajectory_seconds = t0.elapsed().as_secs_f64();
-    let mut states: Vec<TrialState> = trials
+    let mut states: Vec<TrialState> = solved
+        .trials
         .iter()
-        .zip(solved)
+        .zip(solved.solved)
         .map(|(trial, (s, g))| TrialState {
             trial: trial.clone(),
             xr: s.states.clone(),
@@ -777,6 +778,8 @@ pub fn train_admm_observed(
             cost: s.cost,
         })
         .collect();
+    // Trials that failed (at most `MAX_FAILED_FRACTION`) are left out of the whole run.
+    let kept = states.len();
     let fmap = feature_map(task);
     let raw = reconstruction_samples(&states);
     // Every scale of the run comes from the initial trajectories and stays.
@@ -809,7 +812,7 @@ pub fn train_admm_observed(
             "validation_trials": opts.validation_trials,
         }),
         trials: opts.trials,
-        samples: opts.trials * T,
+        samples: kept * T,
         seed: opts.seed,
         results: serde_json::json!({ "iterations": records }),
     };

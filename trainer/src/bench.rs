@@ -160,8 +160,8 @@ fn regression(reps: usize) -> Result<()> {
     use crate::train::{samples, solve_trials};
     let task = Task::new(TaskKind::Arm)?;
     let trials = task.sample_trials(0, 100);
-    let solved = solve_trials(&task, &trials)?;
-    let raw = samples(&trials, &solved);
+    let solved = solve_trials(&task, &trials, 0)?;
+    let raw = samples(&solved.trials, &solved.solved);
     let fmap = feature_map(&task);
     let norm = fit_normalization(&raw, &fmap);
     let data = Dataset::build(&raw, &fmap, &norm);

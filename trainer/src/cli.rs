@@ -332,6 +332,20 @@ fn train(args: TrainArgs) -> Result<()> {
             report.gain_loss,
             args.out.display()
         );
+        if report.failed_trials > 0 {
+            println!(
+                "{} of {} training trials skipped (at most {:.0} % may be): {}",
+                report.failed_trials,
+                report.trials,
+                crate::train::MAX_FAILED_FRACTION * 100.0,
+                report
+                    .failed
+                    .iter()
+                    .map(|f| format!("trial {}: {}", f.trial, f.reason))
+                    .collect::<Vec<_>>()
+                    .join("; ")
+            );
+        }
     }
     if args.eval_trials > 0 {
         let eval = crate::eval::evaluate(&task, &policy, 1, args.eval_trials)?;

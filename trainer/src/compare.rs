@@ -170,10 +170,10 @@ fn regression_gains_same_time(
         fit, fit_normalization, Architecture, Dataset, FitOptions, LbfgsOptions,
     };
     let trials = task.sample_trials(opts.seed, opts.trials);
-    let solved = crate::train::solve_trials(task, &trials)?;
+    let solved = crate::train::solve_trials(task, &trials, opts.seed)?;
     let raw = crate::train::samples_until(
-        &trials,
-        &solved,
+        &solved.trials,
+        &solved.solved,
         task.training.sample_steps.unwrap_or(usize::MAX),
     );
     let fmap = feature_map(task);
@@ -181,6 +181,7 @@ fn regression_gains_same_time(
     let data = Dataset::build(&raw, &fmap, &norm);
     let arch = Architecture::new(fmap.width(), &opts.admm.hidden, task.model.dof());
     let mut params = arch.initial_parameters(opts.seed);
+    let solved = solved.solved;
     let l = solved.iter().map(|(s, _)| s.cost).sum::<f64>() / solved.len() as f64;
     let run = |params: &mut Vec<f64>, iterations| {
         let fo = FitOptions {

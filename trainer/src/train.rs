@@ -48,9 +48,17 @@ pub struct TrainOptions {
 /// Times and figures of a training run.
 #[derive(Debug, Clone, Serialize)]
 pub struct TrainReport {
+    /// Training trials drawn (failed ones included).
     pub trials: usize,
     pub samples: usize,
     pub unconverged_trajectories: usize,
+    /// Trials skipped because their trajectory or its gains could not be computed (absent from
+    /// the policy metadata when none failed, so files written before the field read the same).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub failed_trials: usize,
+    /// Which trials were skipped, and why.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub failed: Vec<FailedTrial>,
     pub trajectory_seconds: f64,
     pub regression_seconds: f64,
     pub lbfgs_iterations: usize,
@@ -73,17 +81,90 @@ pub fn check_network_options(trials: usize, hidden: &[usize], alpha: f64) -> any
     Ok(())
 }
 
-/// Solves every trial (in parallel) and computes its gains.
-pub fn solve_trials(task: &Task, trials: &[Trial]) -> anyhow::Result<Vec<(Solution, Gains)>> {
-    trials
-        .par_iter()
-        .map(|trial| {
-            let p = Problem::for_trial(&task.model, trial, task.weights, H, T);
-            let s = solve(&p, None, &SolverOptions::default())?;
-            let g = feedback_gains(&p, &s)?;
-            Ok((s, g))
-        })
-        .collect()
+fn is_zero(n: &usize) -> bool {
+    *n == 0
+}
+
+/// The largest fraction of a run's training trials that may fail (their trajectory problem
+/// refused, or the Hessian at its solution not positive definite, so no gains) before the run
+/// fails: up to 5 % are skipped with a warning and counted in the report (`failed_trials`).
+pub const MAX_FAILED_FRACTION: f64 = 0.05;
+
+/// A training trial that was skipped.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FailedTrial {
+    /// Its index among the run's trials (the `seed`'s draws, from 0).
+    pub trial: usize,
+    /// The solver's or the gains' error.
+    pub reason: String,
+}
+
+/// The trials of a run that solved, with their trajectories and gains, and those that failed.
+#[derive(Debug, Clone)]
+pub struct SolvedTrials {
+    /// The trials that solved, in their original order.
+    pub trials: Vec<Trial>,
+    /// Their optimal trajectories and gains, in the same order.
+    pub solved: Vec<(Solution, Gains)>,
+    /// The trials that failed, in index order.
+    pub failed: Vec<FailedTrial>,
+}
+
+/// Solves one trial and computes its gains.
+fn solve_one(task: &Task, trial: &Trial) -> Result<(Solution, Gains), String> {
+    let p = Problem::for_trial(&task.model, trial, task.weights, H, T);
+    let s = solve(&p, None, &SolverOptions::default()).map_err(|e| format!("solver: {e}"))?;
+    let g = feedback_gains(&p, &s).map_err(|e| format!("gains: {e}"))?;
+    Ok((s, g))
+}
+
+/// Solves every trial (in parallel) and computes its gains. A trial that fails is skipped with
+/// a warning naming it (`seed` is only named in the warning); the run fails if more than
+/// [`MAX_FAILED_FRACTION`] of the trials (or all of them) fail.
+pub fn solve_trials(task: &Task, trials: &[Trial], seed: u64) -> anyhow::Result<SolvedTrials> {
+    let results: Vec<_> = trials.par_iter().map(|t| solve_one(task, t)).collect();
+    let mut out = SolvedTrials {
+        trials: Vec::with_capacity(trials.len()),
+        solved: Vec::with_capacity(trials.len()),
+        failed: Vec::new(),
+    };
+    for (i, (trial, result)) in trials.iter().zip(results).enumerate() {
+        match result {
+            Ok(s) => {
+                out.trials.push(trial.clone());
+                out.solved.push(s);
+            }
+            Err(reason) => {
+                tracing::warn!(
+                    trial = i,
+                    seed,
+                    %reason,
+                    "training trial {i} of seed {seed} skipped: {reason}"
+                );
+                out.failed.push(FailedTrial { trial: i, reason });
+            }
+        }
+    }
+    check_failures(trials.len(), &out.failed)?;
+    Ok(out)
+}
+
+/// Fails if more than [`MAX_FAILED_FRACTION`] of `total` trials (or every one) failed.
+pub fn check_failures(total: usize, failed: &[FailedTrial]) -> anyhow::Result<()> {
+    let n = failed.len();
+    if n == 0 {
+        return Ok(());
+    }
+    if n == total || n as f64 > MAX_FAILED_FRACTION * total as f64 {
+        let first = &failed[0];
+        anyhow::bail!(
+            "{n} of {total} training trials failed (more than {:.0} % may be skipped); the first, trial {}: {}",
+            MAX_FAILED_FRACTION * 100.0,
+            first.trial,
+            first.reason
+        );
+    }
+    Ok(())
 }
 
 /// The training samples of solved trials: every step's state, target, control and gain.
@@ -122,11 +203,27 @@ pub fn train(
 ) -> anyhow::Result<(msgs::policy::Policy, TrainReport)> {
     check_network_options(opts.trials, &opts.hidden, opts.alpha)?;
     let trials = task.sample_trials(opts.seed, opts.trials);
+    train_on_trials(task, opts, &trials)
+}
+
+/// [`train`] on the given trials instead of `opts.trials` drawn from `opts.seed` (which still
+/// seeds the initial weights): a test can hand it a trial that fails.
+pub fn train_on_trials(
+    task: &Task,
+    opts: &TrainOptions,
+    trials: &[Trial],
+) -> anyhow::Result<(msgs::policy::Policy, TrainReport)> {
+    check_network_options(trials.len(), &opts.hidden, opts.alpha)?;
     let start = Instant::now();
-    let solved = solve_trials(task, &trials)?;
+    let SolvedTrials {
+        trials,
+        solved,
+        failed,
+    } = solve_trials(task, trials, opts.seed)?;
     let trajectory_seconds = start.elapsed().as_secs_f64();
     tracing::info!(
-        trials = opts.trials,
+        trials = solved.len(),
+        failed = failed.len(),
         seconds = trajectory_seconds,
         "trajectories optimized"
     );
@@ -163,9 +260,11 @@ pub fn train(
     let mean_cost = solved.iter().map(|(s, _)| s.cost).sum::<f64>() / solved.len() as f64;
     let unconverged = solved.iter().filter(|(s, _)| !s.converged).count();
     let train_report = TrainReport {
-        trials: opts.trials,
+        trials: trials.len() + failed.len(),
         samples: data.len(),
         unconverged_trajectories: unconverged,
+        failed_trials: failed.len(),
+        failed,
         trajectory_seconds,
         regression_seconds: report.seconds,
         lbfgs_iterations: report.lbfgs.iterations,
@@ -187,7 +286,7 @@ pub fn train(
     let provenance = msgs::policy::Provenance {
         method: opts.method.name().to_string(),
         hyperparameters,
-        trials: opts.trials,
+        trials: train_report.trials,
         samples: data.len(),
         seed: opts.seed,
         results: serde_json::to_value(&train_report)?,

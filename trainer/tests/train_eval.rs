@@ -150,3 +150,60 @@ fn training_is_bitwise_reproducible_across_thread_counts() {
     assert_eq!(b.layers(), c.layers(), "two runs on 2 threads");
     assert_eq!(a.normalization(), b.normalization());
 }
+
+/// A training run survives a trial that fails (here: one whose target is not finite, which the
+/// solver refuses, deterministically): the trial is skipped, named and counted in the report and
+/// in the policy's metadata; more than 5 % failing fails the run, naming the first.
+#[test]
+fn a_failed_training_trial_is_skipped_and_counted_up_to_five_percent() {
+    use trainer::train::{train_on_trials, MAX_FAILED_FRACTION};
+    let task = Task::new(TaskKind::Nlink { links: 2 }).unwrap();
+    let opts = TrainOptions {
+        method: Method::RegressionGains,
+        trials: 20,
+        seed: 0,
+        hidden: vec![4],
+        alpha: 1.0,
+        max_iterations: 5,
+    };
+    let mut trials = task.sample_trials(0, 20);
+    trials[7].target[1] = f64::NAN;
+    let (policy, report) = train_on_trials(&task, &opts, &trials).unwrap();
+    assert_eq!(report.trials, 20);
+    assert_eq!(report.failed_trials, 1);
+    assert_eq!(report.failed.len(), 1);
+    assert_eq!(report.failed[0].trial, 7);
+    assert!(
+        report.failed[0].reason.starts_with("solver: ")
+            && report.failed[0].reason.contains("not finite"),
+        "{:?}",
+        report.failed[0]
+    );
+    assert_eq!(
+        report.samples,
+        19 * 100,
+        "the failed trial gives no samples"
+    );
+    let results = &policy.meta().training.results;
+    assert_eq!(results["failed_trials"], 1, "{results}");
+    assert_eq!(results["failed"][0]["trial"], 7, "{results}");
+    assert_eq!(policy.meta().training.trials, 20);
+
+    // The same trials without the bad one: the report has no failure fields at all.
+    let (policy, report) = train_on_trials(&task, &opts, &task.sample_trials(0, 20)).unwrap();
+    assert_eq!(report.failed_trials, 0);
+    let results = &policy.meta().training.results;
+    assert!(results.get("failed_trials").is_none(), "{results}");
+    assert!(results.get("failed").is_none(), "{results}");
+
+    // 2 of 20 is 10 %: over the limit, the run fails and says why.
+    const { assert!(2.0 > MAX_FAILED_FRACTION * 20.0) };
+    trials[12].q0[0] = f64::INFINITY;
+    let err = train_on_trials(&task, &opts, &trials)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("2 of 20 training trials failed") && err.contains("trial 7"),
+        "{err}"
+    );
+}
