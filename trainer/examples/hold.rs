@@ -1,6 +1,6 @@
 //! How a policy holds after it reaches, in the trainer's own model: rollouts of `--seconds`
 //! (default 11.5 s, the closed-loop hold check's jump interval) from the evaluation trials,
-//! printing the final distance at 2 s (the training horizon) and at the end, and the worst
+//! printing the final distance at the training horizon (2 s for the built-in tasks) and at the end, and the worst
 //! distance from 1.5 s on.
 //!
 //! `cargo run --release -p trainer --example hold -- POLICY [TASK] [--trials N] [--seconds S]`
@@ -8,7 +8,6 @@
 use msgs::policy::Policy;
 use trainer::model::Model;
 use trainer::rollout::step_saturated;
-use trainer::task::H;
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -34,7 +33,9 @@ fn main() -> anyhow::Result<()> {
     let policy = Policy::read(std::path::Path::new(policy_path.as_str()))?;
     let model = &task.model;
     let n = model.dof();
-    let steps = (seconds / H).round() as usize;
+    // The task's time step, which is the policy's control period.
+    let h = task.h;
+    let steps = (seconds / h).round() as usize;
     let vmax = model.velocity_limits();
     let (mut at2, mut end, mut held) = (Vec::new(), Vec::new(), Vec::new());
     for trial in task.sample_trials(1, trials) {
@@ -45,17 +46,17 @@ fn main() -> anyhow::Result<()> {
         for k in 1..=steps {
             ev.control(&q, &v, &trial.target, &mut u)?;
             ev.clamp(&mut u);
-            (q, v) = step_saturated(model, H, &q, &v, &u, &vmax)
+            (q, v) = step_saturated(model, h, &q, &v, &u, &vmax)
                 .ok_or_else(|| anyhow::anyhow!("singular mass matrix"))?;
             let p = model.task_point(&q);
             let d = (0..3)
                 .map(|i| (p[i] - trial.target[i]).powi(2))
                 .sum::<f64>()
                 .sqrt();
-            if k == 100 {
+            if k == task.horizon {
                 at2.push(d);
             }
-            if k as f64 * H >= 1.5 - 1e-9 {
+            if k as f64 * h >= 1.5 - 1e-9 {
                 worst = worst.max(d);
             }
             if k == steps {

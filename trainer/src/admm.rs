@@ -33,7 +33,7 @@ use crate::policy::{build_policy, feature_map};
 use crate::regression::{
     fit, fit_normalization, state_std, Architecture, Dataset, FitOptions, LbfgsOptions, RawSample,
 };
-use crate::task::{Task, Trial, H, T};
+use crate::task::{Task, Trial};
 use crate::train::solve_trials;
 use crate::trajopt::{feedback_gains, solve, AdmmTerms, Gains, Problem, SolverOptions};
 
@@ -485,7 +485,7 @@ pub fn trajectory_problem<'a>(
             .map(|(a, b)| a.iter().zip(b).map(|(p, q)| p - q).collect())
             .collect()
     };
-    let mut p = Problem::for_trial(&task.model, &s.trial, task.weights, H, T);
+    let mut p = task.problem(&s.trial);
     p.admm = Some(AdmmTerms {
         rho,
         x_weight: x_weight.to_vec(),
@@ -555,7 +555,7 @@ pub fn gain_targets(
 ) -> anyhow::Result<GainChoice> {
     let n = task.model.dof();
     let admm = feedback_gains(p, sol)?;
-    let plain = Problem::for_trial(&task.model, &s.trial, task.weights, H, T);
+    let plain = task.problem(&s.trial);
     let task_gains = feedback_gains(&plain, sol).ok();
     let (admm_q0, task_q0) = (sum_q0(&admm, n), task_gains.as_ref().map(|g| sum_q0(g, n)));
     let (gains, fell_back) = match (opts.gains, task_gains) {
@@ -585,7 +585,7 @@ fn shifted_gains(
     let ad = p.admm.as_ref()?;
     let mut tau = 1e-8;
     while tau < ad.rho {
-        let mut shifted = Problem::for_trial(&task.model, &s.trial, task.weights, H, T);
+        let mut shifted = task.problem(&s.trial);
         shifted.admm = Some(AdmmTerms {
             rho: tau,
             x_weight: ad.x_weight.clone(),
@@ -646,7 +646,7 @@ pub fn rescale_duals(s: &mut TrialState, old: f64, new: f64) {
 
 /// Samples from the trials' states: inputs `X^R`, targets `U^R`, gains of `X^L`.
 fn reconstruction_samples(states: &[TrialState]) -> Vec<RawSample> {
-    let mut out = Vec::with_capacity(states.len() * T);
+    let mut out = Vec::with_capacity(states.iter().map(|s| s.ur.len()).sum());
     for s in states {
         let n = s.trial.q0.len();
         for t in 0..s.ur.len() {
@@ -769,8 +769,8 @@ pub fn train_admm_observed(
             trial: trial.clone(),
             xr: s.states.clone(),
             ur: s.controls.clone(),
-            lx: vec![vec![0.0; 2 * n]; T + 1],
-            lu: vec![vec![0.0; n]; T],
+            lx: vec![vec![0.0; 2 * n]; task.horizon + 1],
+            lu: vec![vec![0.0; n]; task.horizon],
             xl: s.states,
             ul: s.controls,
             gains: g,
@@ -804,7 +804,7 @@ pub fn train_admm_observed(
         hyperparameters: serde_json::json!({
             "alpha": opts.alpha, "rho": opts.rho, "kappa": opts.kappa, "control_scale": opts.control_scale,
             "hidden": opts.hidden, "iterations": opts.iterations,
-            "tolerance": opts.tolerance, "h": H, "horizon": T, "weights": task.weights,
+            "tolerance": opts.tolerance, "h": task.h, "horizon": task.horizon, "weights": task.weights,
             "first_fit_iterations": opts.first_fit_iterations, "fit_iterations": opts.fit_iterations,
             "gains": opts.gains, "gain_fallback": opts.gain_fallback,
             "rho_schedule": opts.rho_schedule, "rho_factor": opts.rho_factor,
@@ -812,7 +812,7 @@ pub fn train_admm_observed(
             "validation_trials": opts.validation_trials,
         }),
         trials: opts.trials,
-        samples: kept * T,
+        samples: kept * task.horizon,
         seed: opts.seed,
         results: serde_json::json!({ "iterations": records }),
     };
@@ -888,7 +888,7 @@ pub fn train_admm_observed(
             s.gains = r.gains;
             s.cost = r.cost;
         }
-        let samples = (states.len() * T) as f64;
+        let samples = (states.len() * task.horizon) as f64;
         let taught_gain_q0: Vec<f64> = states
             .iter()
             .map(|s| sum_q0(&s.gains, n))
@@ -901,7 +901,7 @@ pub fn train_admm_observed(
         admm_q0.iter_mut().for_each(|x| *x /= samples);
         task_q0
             .iter_mut()
-            .for_each(|x| *x /= (task_count.max(1) * T) as f64);
+            .for_each(|x| *x /= (task_count.max(1) * task.horizon) as f64);
         let trajectory_seconds = t0.elapsed().as_secs_f64();
         // Line 5, eq. (5): the regression on X^R, U^R, warm-started.
         let t0 = Instant::now();
@@ -945,7 +945,7 @@ pub fn train_admm_observed(
         let mut ev = policy.evaluator();
         let mut pi = vec![0.0; n];
         for s in states.iter_mut() {
-            for t in 0..T {
+            for t in 0..task.horizon {
                 ev.control(&s.xl[t][..n], &s.xl[t][n..], &s.trial.target, &mut pi)?;
                 ev.clamp(&mut pi);
                 reconstruction_cost += (0..n)

@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use anyhow::{bail, Result};
 
-use crate::task::{Task, TaskKind, H, T};
+use crate::task::{Task, TaskKind};
 use crate::trajopt::{feedback_gains, solve, Phase, PhaseBench, Problem, SolverOptions};
 
 #[derive(Debug, clap::Args)]
@@ -203,7 +203,9 @@ fn regression(reps: usize) -> Result<()> {
 fn trajopt(args: &BenchArgs) -> Result<()> {
     if !args.json {
         println!(
-            "trajectory optimization, T = {T}, h = {H} s, one thread, median of {} runs (seed {})",
+            "trajectory optimization (each task's T and h; the built-in tasks' T = {}, h = {} s), one thread, median of {} runs (seed {})",
+            crate::task::T,
+            crate::task::H,
             args.reps, args.seed
         );
         println!(
@@ -218,7 +220,7 @@ fn trajopt(args: &BenchArgs) -> Result<()> {
     let mut profiles = Vec::new();
     for task in tasks(args)? {
         let trial = task.sample_trials(args.seed, 1).pop().expect("one trial");
-        let problem = Problem::for_trial(&task.model, &trial, task.weights, H, T);
+        let problem = task.problem(&trial);
         let options = SolverOptions::default();
         let solution = solve(&problem, None, &options)?;
         let cold = time(
@@ -389,7 +391,7 @@ fn phases<M: crate::model::Model>(
 /// the discretization and our cold-start guess.
 fn peer_problem(task: &Task, trial: &crate::task::Trial) -> serde_json::Value {
     use crate::model::JointKind;
-    let problem = Problem::for_trial(&task.model, trial, task.weights, H, T);
+    let problem = task.problem(trial);
     let m = &task.model;
     let bodies: Vec<serde_json::Value> = m
         .bodies
@@ -413,8 +415,8 @@ fn peer_problem(task: &Task, trial: &crate::task::Trial) -> serde_json::Value {
         })
         .collect();
     serde_json::json!({
-        "h": H,
-        "horizon": T,
+        "h": task.h,
+        "horizon": task.horizon,
         "q0": trial.q0,
         "v0": trial.v0,
         "target": trial.target,
@@ -525,7 +527,7 @@ fn sweep(args: &BenchArgs, count: usize) -> Result<()> {
         let options = SolverOptions::default();
         let (mut ms, mut its, mut dist) = (Vec::new(), Vec::new(), Vec::new());
         for trial in task.sample_trials(0, count) {
-            let problem = Problem::for_trial(&task.model, &trial, task.weights, H, T);
+            let problem = task.problem(&trial);
             let start = Instant::now();
             let c0 = thread_cpu_ns();
             let s = solve(&problem, None, &options)?;

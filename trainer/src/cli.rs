@@ -8,8 +8,8 @@ use clap::{Parser, Subcommand, ValueEnum};
 use serde::Serialize;
 
 use crate::model::Model;
-use crate::task::{Task, TaskKind, H, T};
-use crate::trajopt::{feedback_gains, solve, Problem, SolverOptions};
+use crate::task::{Task, TaskKind};
+use crate::trajopt::{feedback_gains, solve, SolverOptions};
 use msgs::task_file::TaskSpec;
 
 /// Learns neural-network feedback controllers from trajectory optimization
@@ -295,8 +295,8 @@ fn train(args: TrainArgs) -> Result<()> {
     }
     let mut task = args.task.task()?;
     if let Some(k) = args.sample_steps {
-        if !(1..=T).contains(&k) {
-            bail!("--sample-steps {k}: must be in 1..={T}");
+        if !(1..=task.horizon).contains(&k) {
+            bail!("--sample-steps {k}: must be in 1..={}", task.horizon);
         }
         task.training.sample_steps = Some(k);
     }
@@ -539,7 +539,7 @@ fn optimize(args: OptimizeArgs) -> Result<()> {
         .sample_trials(args.seed, 1)
         .pop()
         .context("no trial sampled")?;
-    let problem = Problem::for_trial(&task.model, &trial, task.weights, H, T);
+    let problem = task.problem(&trial);
     let start = Instant::now();
     let sol = solve(&problem, None, &SolverOptions::default())?;
     let gains = feedback_gains(&problem, &sol)?;
@@ -557,7 +557,7 @@ fn optimize(args: OptimizeArgs) -> Result<()> {
         let file = TrajectoryFile {
             task: summary.task.clone(),
             seed: args.seed,
-            h: H,
+            h: task.h,
             joint_names: task.model.joint_names().to_vec(),
             locked: task.locked.clone(),
             target: trial.target,

@@ -17,9 +17,9 @@ use msgs::policy::Policy;
 use crate::admm::{train_admm, AdmmOptions, IterationRecord};
 use crate::eval::evaluate;
 use crate::model::Model;
-use crate::task::{Task, TaskKind, H, T};
+use crate::task::{Task, TaskKind};
 use crate::train::{train, Method, TrainOptions};
-use crate::trajopt::{feedback_gains, solve, Problem, SolverOptions};
+use crate::trajopt::{feedback_gains, solve, SolverOptions};
 
 /// One method's result on one dataset.
 #[derive(Debug, Clone, Serialize)]
@@ -191,7 +191,7 @@ fn regression_gains_same_time(
                 ..LbfgsOptions::default()
             },
         };
-        fit(&arch, params, &data, &fo).terms.control * T as f64
+        fit(&arch, params, &data, &fo).terms.control * task.horizon as f64
     };
     run(&mut params, opts.max_iterations);
     let mut curve = Vec::new();
@@ -516,20 +516,23 @@ fn fig7(
 ) -> Result<[f64; 4]> {
     use plotters::style::RGBColor;
     let trial = task.sample_trials(seed, 1).pop().context("one trial")?;
-    let p = Problem::for_trial(&task.model, &trial, task.weights, H, T);
+    let p = task.problem(&trial);
     let s = solve(&p, None, &SolverOptions::default())?;
     let gains = feedback_gains(&p, &s)?;
     let n = task.model.dof();
-    let optimal: Vec<(f64, f64)> = (0..T).map(|t| (t as f64 * H, gains[t][0][0])).collect();
+    let (h, horizon) = (task.h, task.horizon);
+    let optimal: Vec<(f64, f64)> = (0..horizon)
+        .map(|t| (t as f64 * h, gains[t][0][0]))
+        .collect();
     let net = |policy: &Policy| -> Result<Vec<(f64, f64)>> {
         let mut ev = policy.evaluator();
         let mut u = vec![0.0; n];
         let mut jac = vec![0.0; n * 2 * n];
-        (0..T)
+        (0..horizon)
             .map(|t| {
                 let x = &s.states[t];
                 ev.control_and_jacobian(&x[..n], &x[n..], &trial.target, &mut u, &mut jac)?;
-                Ok((t as f64 * H, jac[0]))
+                Ok((t as f64 * h, jac[0]))
             })
             .collect()
     };

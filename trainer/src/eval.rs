@@ -14,7 +14,7 @@ use msgs::policy::Policy;
 
 use crate::model::Model;
 use crate::rollout::step_saturated;
-use crate::task::{Task, Trial, H, T};
+use crate::task::{Task, Trial};
 
 /// What `trainer eval` prints.
 #[derive(Debug, Clone, Serialize)]
@@ -57,7 +57,7 @@ pub fn rollout_cost(task: &Task, policy: &Policy, trial: &Trial) -> anyhow::Resu
     })
 }
 
-/// Total cost and final distance of one rollout of `T` steps whose control at step `t` and
+/// Total cost and final distance of one rollout of the task's `T` steps of `h` whose control at step `t` and
 /// state `(q, v)` is `control(t, q, v, u)`: the task cost of [`crate::task`] (the same terms the
 /// optimizer minimizes, so the optimal controls played open loop cost the optimum).
 pub fn rollout_cost_with(
@@ -75,12 +75,13 @@ pub fn rollout_cost_with(
     let zero = vec![0.0; n];
     let mut cost = 0.0;
     let vmax = model.velocity_limits();
-    for t in 0..T {
+    let (h, horizon) = (task.h, task.horizon);
+    for t in 0..horizon {
         control(t, &q, &v, &mut u)?;
         if w.gravity_referenced() {
             model.inverse_dynamics(&q, &zero, &zero, &mut hold);
         }
-        let (q1, v1) = step_saturated(model, H, &q, &v, &u, &vmax)
+        let (q1, v1) = step_saturated(model, h, &q, &v, &u, &vmax)
             .ok_or_else(|| anyhow::anyhow!("singular mass matrix"))?;
         q = q1;
         v = v1;
@@ -88,8 +89,8 @@ pub fn rollout_cost_with(
         let d2: f64 = (0..3).map(|k| (p[k] - trial.target[k]).powi(2)).sum();
         let u2: f64 = u.iter().zip(&hold).map(|(x, g)| (x - g).powi(2)).sum();
         let v2: f64 = v.iter().map(|x| x * x).sum();
-        cost += H * (w.task * d2 + w.effort * u2 + w.velocity * v2);
-        if t + 1 == T {
+        cost += h * (w.task * d2 + w.effort * u2 + w.velocity * v2);
+        if t + 1 == horizon {
             cost += w.terminal * d2 + w.terminal_velocity * v2;
         }
         if !cost.is_finite() || !q.iter().chain(&v).all(|x| x.is_finite()) {
@@ -113,6 +114,13 @@ pub fn evaluate(
 ) -> anyhow::Result<EvalReport> {
     anyhow::ensure!(count > 0, "at least one evaluation trial is needed");
     policy.check_robot(task.model.joint_names())?;
+    let period = policy.meta().period;
+    anyhow::ensure!(
+        period == task.h,
+        "the policy's control period is {period} s but task `{}` has h = {} s",
+        task.name,
+        task.h
+    );
     let trials = task.sample_trials(seed, count);
     let results: Vec<(f64, f64)> = trials
         .par_iter()

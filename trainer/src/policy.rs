@@ -8,7 +8,7 @@ use msgs::policy::{
 
 use crate::model::{Chain, JointKind, Model};
 use crate::regression::Architecture;
-use crate::task::{Task, H};
+use crate::task::Task;
 
 /// The serial chain from the base to the task point, in the file's form.
 pub fn kinematic_chain(chain: &Chain) -> KinematicChain {
@@ -78,7 +78,7 @@ pub fn build_policy(
         features: task.features.clone(),
         activation: Activation::Softplus,
         control_limits: task.model.effort_limits().to_vec(),
-        period: H,
+        period: task.h,
         chain: Some(kinematic_chain(&task.model)),
         training,
         locked: task.locked.clone(),

@@ -2,7 +2,8 @@
 //!
 //! A task is a robot model, a cost, and the distributions its trials are drawn from.
 //!
-//! **Cost** (per trajectory, with h = 0.02 s and T = 100 steps):
+//! **Cost** (per trajectory of T steps of h seconds; the built-in tasks have h = 0.02 s and
+//! T = 100, a task file sets its own in `[horizon]`):
 //! `L = Σ_{t=1..T} h·(w_task·‖p(q_t) − target‖² + w_velocity·‖q̇_t‖²) + Σ_{t=0..T−1} h·w_effort·‖u_t − g(q_t)‖²
 //!  + w_terminal·‖p(q_T) − target‖² + w_terminal_velocity·‖q̇_T‖²`
 //! plus, only where a torque exceeds its URDF effort limit, `w_limit·(|u| − u_max)²`.
@@ -52,10 +53,13 @@ use serde::{Deserialize, Serialize};
 use crate::model::urdf::chain_from_description;
 use crate::model::{load_urdf_str, Chain, Model};
 use crate::robots;
+use crate::trajopt::Problem;
 
-/// Discrete time step (s), as in the paper.
+/// Discrete time step (s) of the built-in tasks, as in the paper, and a task file's default
+/// (`horizon.h`); a task's own is [`Task::h`].
 pub const H: f64 = 0.02;
-/// Horizon (steps), as in the paper: 2 s.
+/// Horizon (steps) of the built-in tasks, as in the paper (2 s), and a task file's default
+/// (`horizon.steps`); a task's own is [`Task::horizon`].
 pub const T: usize = 100;
 
 /// Which task.
@@ -117,8 +121,6 @@ pub enum TaskError {
     Urdf(#[from] crate::model::urdf::UrdfError),
     #[error(transparent)]
     File(#[from] TaskFileError),
-    #[error("{file}: horizon: this trainer's discretization is h = {H} s, T = {T} steps (got h = {h} s, T = {steps})")]
-    Horizon { file: String, h: f64, steps: usize },
     #[error("robot has {got} joints but task `{task}` expects {want}")]
     WrongDof {
         task: String,
@@ -137,6 +139,11 @@ pub struct Task {
     pub name: String,
     pub model: Chain,
     pub weights: CostWeights,
+    /// Time step (s): of the trajectory problems, the evaluation rollouts and the policy's
+    /// control period.
+    pub h: f64,
+    /// Horizon `T` (steps) of the trajectory problems and the evaluation rollouts.
+    pub horizon: usize,
     /// Per-joint range of the initial (and target-generating) poses.
     pub init_range: Vec<(f64, f64)>,
     /// The link the task point is fixed to.
@@ -228,6 +235,8 @@ impl Task {
             name: kind.name(),
             model,
             weights,
+            h: H,
+            horizon: T,
             init_range,
             task_link: link.to_string(),
             targets: TargetSpec::Reachable,
@@ -241,13 +250,6 @@ impl Task {
 
     /// The task a checked task file describes (locked joints become fixed joints of the chain).
     pub fn from_spec(spec: &TaskSpec) -> Result<Task, TaskError> {
-        if spec.horizon.h != H || spec.horizon.steps != T {
-            return Err(TaskError::Horizon {
-                file: spec.source.clone(),
-                h: spec.horizon.h,
-                steps: spec.horizon.steps,
-            });
-        }
         let model = chain_from_description(&spec.robot, &spec.task_link, spec.task_offset)?;
         debug_assert_eq!(model.joint_names(), spec.joints.as_slice());
         let c = spec.cost;
@@ -263,6 +265,8 @@ impl Task {
                 terminal: c.terminal,
                 terminal_velocity: c.terminal_velocity,
             },
+            h: spec.horizon.h,
+            horizon: spec.horizon.steps,
             init_range: spec.ranges.clone(),
             task_link: spec.task_link.clone(),
             targets: spec.targets.clone(),
@@ -272,6 +276,11 @@ impl Task {
             features: spec.network.features.clone(),
             training: spec.training,
         })
+    }
+
+    /// The trajectory problem of one trial: this task's model, weights, time step and horizon.
+    pub fn problem(&self, trial: &Trial) -> Problem<'_, Chain> {
+        Problem::for_trial(&self.model, trial, self.weights, self.h, self.horizon)
     }
 
     /// The link the task point is attached to.

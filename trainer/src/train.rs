@@ -11,8 +11,8 @@ use crate::policy::{build_policy, feature_map};
 use crate::regression::{
     fit, fit_normalization, Architecture, Dataset, FitOptions, FitReport, LbfgsOptions, RawSample,
 };
-use crate::task::{Task, Trial, H, T};
-use crate::trajopt::{feedback_gains, solve, Gains, Problem, Solution, SolverOptions};
+use crate::task::{Task, Trial};
+use crate::trajopt::{feedback_gains, solve, Gains, Solution, SolverOptions};
 
 /// The regression methods (ADMM is the paper's third).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -112,7 +112,7 @@ pub struct SolvedTrials {
 
 /// Solves one trial and computes its gains.
 fn solve_one(task: &Task, trial: &Trial) -> Result<(Solution, Gains), String> {
-    let p = Problem::for_trial(&task.model, trial, task.weights, H, T);
+    let p = task.problem(trial);
     let s = solve(&p, None, &SolverOptions::default()).map_err(|e| format!("solver: {e}"))?;
     let g = feedback_gains(&p, &s).map_err(|e| format!("gains: {e}"))?;
     Ok((s, g))
@@ -276,8 +276,8 @@ pub fn train_on_trials(
         "alpha": alpha,
         "hidden": opts.hidden,
         "max_iterations": opts.max_iterations,
-        "h": H,
-        "horizon": T,
+        "h": task.h,
+        "horizon": task.horizon,
         "weights": task.weights,
     });
     if let Some(k) = task.training.sample_steps {

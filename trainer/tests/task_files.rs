@@ -231,16 +231,11 @@ fn every_refusal_is_one_line_naming_file_and_field() {
         assert!(msg.contains(field), "{what}: no field `{field}`: {msg}");
         assert!(msg.contains(needle), "{what}: no `{needle}`: {msg}");
     }
-    // The trainer's own refusal: a horizon other than its discretization.
+    // Another horizon is the task's own (`trainer/tests/horizon.rs` trains on one).
     let path = dir.join("case.toml");
     std::fs::write(&path, edit("steps = 100", "steps = 50")).unwrap();
-    let msg = Task::from_spec(&TaskSpec::from_path(&path).unwrap())
-        .unwrap_err()
-        .to_string();
-    assert!(
-        !msg.contains('\n') && msg.contains("case.toml") && msg.contains("horizon"),
-        "{msg}"
-    );
+    let task = Task::from_spec(&TaskSpec::from_path(&path).unwrap()).unwrap();
+    assert_eq!((task.h, task.horizon), (0.02, 50));
     // The good file itself is accepted.
     std::fs::write(&path, &good).unwrap();
     TaskSpec::from_path(&path).unwrap();
