@@ -8,8 +8,7 @@
 use msgs::policy::Policy;
 use trainer::model::Model;
 use trainer::rollout::step_saturated;
-use trainer::task::{H, T};
-use trainer::trajopt::{solve, Problem, SolverOptions};
+use trainer::trajopt::{solve, SolverOptions};
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -42,9 +41,13 @@ fn main() -> anyhow::Result<()> {
     };
     let (mut opt_worst, mut pol_worst, mut opt_count, mut pol_count) = (0.0f64, 0.0f64, 0, 0);
     for trial in task.sample_trials(1, trials) {
-        let p = Problem::for_trial(&task.model, &trial, task.weights, H, T);
+        let p = task.problem(&trial);
         let s = solve(&p, None, &SolverOptions::default())?;
-        let o = s.states.iter().map(|x| outside(&x[..n])).fold(0.0, f64::max);
+        let o = s
+            .states
+            .iter()
+            .map(|x| outside(&x[..n]))
+            .fold(0.0, f64::max);
         opt_count += usize::from(o > 1e-3);
         opt_worst = opt_worst.max(o);
         let mut ev = policy.evaluator();
