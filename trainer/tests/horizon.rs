@@ -19,7 +19,11 @@ fn fine_arm() -> Task {
     let text = text
         .replace("h = 0.02", "h = 0.01")
         .replace("steps = 100", "steps = 150");
-    let dir = common::tmp_dir("horizon");
+    // A folder of each call's own: the tests run in parallel in this process, and one removing
+    // the folder while the other reads its file made the other fail (CI, stop 24).
+    static CALLS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let call = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let dir = common::tmp_dir(&format!("horizon-{call}"));
     let path = dir.join("arm_fine.toml");
     std::fs::write(
         &path,
