@@ -1251,6 +1251,28 @@ fn stalled_peer_helper() {
     });
 }
 
+/// Runs this test binary's ignored helper test `name` (exact path) as a second process with
+/// `env`, and returns once it has printed `HOSTILE_PEER_READY`.
+async fn start_helper(name: &str, env: &[(&str, String)]) -> std::process::Child {
+    let mut helper = std::process::Command::new(std::env::current_exe().unwrap())
+        .args(["--exact", name, "--ignored", "--nocapture"])
+        .envs(env.iter().map(|(k, v)| (*k, v.as_str())))
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stdout = helper.stdout.take().unwrap();
+    let ready = tokio::task::spawn_blocking(move || {
+        std::io::BufReader::new(stdout)
+            .lines()
+            .map_while(Result::ok)
+            .any(|l| l.contains("HOSTILE_PEER_READY"))
+    })
+    .await
+    .unwrap();
+    assert!(ready, "the helper process {name} started");
+    helper
+}
+
 fn signal(pid: u32, sig: &str) {
     let ok = std::process::Command::new("kill")
         .args([sig, &pid.to_string()])
@@ -1282,24 +1304,15 @@ async fn a_stopped_subscriber_does_not_stop_the_commands() {
         RunOptions::default(),
     )
     .await;
-    let mut helper = std::process::Command::new(std::env::current_exe().unwrap())
-        .args(["--exact", "stalled_peer_helper", "--ignored", "--nocapture"])
-        .env("HOSTILE_PEER_PORT", port.to_string())
-        .env("HOSTILE_PEER_KEY", &k.commands)
-        .stdout(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut helper = start_helper(
+        "stalled_peer_helper",
+        &[
+            ("HOSTILE_PEER_PORT", port.to_string()),
+            ("HOSTILE_PEER_KEY", k.commands.clone()),
+        ],
+    )
+    .await;
     let pid = helper.id();
-    let stdout = helper.stdout.take().unwrap();
-    let ready = tokio::task::spawn_blocking(move || {
-        std::io::BufReader::new(stdout)
-            .lines()
-            .map_while(Result::ok)
-            .any(|l| l.contains("HOSTILE_PEER_READY"))
-    })
-    .await
-    .unwrap();
-    assert!(ready, "the helper peer started");
     let peer = session(None, Some(port)).await;
     let (_sub, log) = listen_commands(&peer, &k.commands).await;
     let mut seq = 0;
@@ -1790,28 +1803,12 @@ mod ros2 {
     async fn a_stopped_subscriber_does_not_stop_the_commands_over_ros2() {
         const DOMAIN: u16 = 67;
         let node = Ros2PolicyTask::start(&args(DOMAIN), "", &shipped_policy(), config(100), None);
-        let mut helper = std::process::Command::new(std::env::current_exe().unwrap())
-            .args([
-                "--exact",
-                "ros2::stalled_ros2_peer_helper",
-                "--ignored",
-                "--nocapture",
-            ])
-            .env("HOSTILE_ROS2_DOMAIN", DOMAIN.to_string())
-            .stdout(std::process::Stdio::piped())
-            .spawn()
-            .unwrap();
+        let mut helper = start_helper(
+            "ros2::stalled_ros2_peer_helper",
+            &[("HOSTILE_ROS2_DOMAIN", DOMAIN.to_string())],
+        )
+        .await;
         let pid = helper.id();
-        let stdout = helper.stdout.take().unwrap();
-        let ready = tokio::task::spawn_blocking(move || {
-            std::io::BufReader::new(stdout)
-                .lines()
-                .map_while(Result::ok)
-                .any(|l| l.contains("HOSTILE_PEER_READY"))
-        })
-        .await
-        .unwrap();
-        assert!(ready, "the helper peer started");
         let peer = Peer::new(DOMAIN);
         peer.until_live().await;
         signal(pid, "-STOP");
