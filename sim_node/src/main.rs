@@ -49,9 +49,10 @@ struct Cli {
     /// Step only when the command for the current state has arrived (deterministic).
     #[arg(long)]
     lockstep: bool,
-    /// Control rate: state published, and commands held, at this rate (Hz).
-    #[arg(long, default_value_t = 50.0)]
-    rate: f64,
+    /// Control rate: state published, and commands held, at this rate (Hz). Default: the
+    /// policy's own (1 / its period) with --policy, else 50.
+    #[arg(long)]
+    rate: Option<f64>,
     /// Internal physics step (s); the control period is a whole number of them.
     #[arg(long, default_value_t = 0.001)]
     physics_dt: f64,
@@ -120,6 +121,25 @@ struct Cli {
     ros2: Ros2Args,
 }
 
+/// The control rate: `--rate`, else the rate the `--policy` file was trained at, else 50 Hz.
+fn control_rate(rate: Option<f64>, policy_period: Option<f64>) -> f64 {
+    match (rate, policy_period) {
+        (Some(r), _) => r,
+        (None, Some(period)) => 1.0 / period,
+        (None, None) => 50.0,
+    }
+}
+
+/// The control period of the `--policy` file, if one is given.
+fn policy_period(cli: &Cli) -> anyhow::Result<Option<f64>> {
+    let Some(path) = &cli.policy else {
+        return Ok(None);
+    };
+    let policy =
+        msgs::policy::Policy::read(path).with_context(|| format!("--policy {}", path.display()))?;
+    Ok(Some(policy.meta().period))
+}
+
 fn task(cli: &Cli) -> anyhow::Result<SimTask> {
     let name = cli.task.as_deref().unwrap_or("arm");
     let mut task = match name {
@@ -178,8 +198,9 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         None if single_open_ended => None,
         None => Some(segments.iter().map(|(_, d)| d).sum()),
     };
+    let rate = control_rate(cli.rate, policy_period(&cli)?);
     let config = SimConfig {
-        rate: cli.rate,
+        rate,
         physics_dt: cli.physics_dt,
         on_bad_command: cli.on_bad_command,
         limits: !cli.no_limits,
@@ -223,7 +244,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
     tracing::info!(
         "sim_node: {} at {} Hz ({} physics steps of {:.2} ms), {}, over {}",
         sim.joint_names().join(", "),
-        cli.rate,
+        rate,
         sim.substeps(),
         sim.physics_dt() * 1e3,
         if cli.lockstep {
@@ -299,4 +320,17 @@ async fn main() -> ExitCode {
     transport::init_tracing();
     let cli = Cli::parse();
     transport::exit("sim_node", run(cli).await)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::control_rate;
+
+    #[test]
+    fn the_control_rate_is_the_flag_else_the_policys_else_50_hz() {
+        assert_eq!(control_rate(Some(200.0), Some(0.01)), 200.0);
+        assert_eq!(control_rate(None, Some(0.01)), 100.0);
+        assert_eq!(control_rate(None, Some(0.02)), 50.0);
+        assert_eq!(control_rate(None, None), 50.0);
+    }
 }
