@@ -130,23 +130,23 @@ fn control_rate(rate: Option<f64>, policy_period: Option<f64>) -> f64 {
     }
 }
 
-/// The control period of the `--policy` file, if one is given.
-fn policy_period(cli: &Cli) -> anyhow::Result<Option<f64>> {
-    let Some(path) = &cli.policy else {
-        return Ok(None);
-    };
-    let policy =
-        msgs::policy::Policy::read(path).with_context(|| format!("--policy {}", path.display()))?;
-    Ok(Some(policy.meta().period))
+/// The `--policy` file, read once: it sets up the robot and the default control rate.
+fn read_policy(cli: &Cli) -> anyhow::Result<Option<msgs::policy::Policy>> {
+    cli.policy
+        .as_ref()
+        .map(|path| {
+            msgs::policy::Policy::read(path).with_context(|| format!("--policy {}", path.display()))
+        })
+        .transpose()
 }
 
-fn task(cli: &Cli) -> anyhow::Result<SimTask> {
+/// The robot and task from `--policy` (its file already read: `policy`) or `--task`.
+fn task(cli: &Cli, policy: Option<&msgs::policy::Policy>) -> anyhow::Result<SimTask> {
     let name = cli.task.as_deref().unwrap_or("arm");
+    let from_policy = policy.zip(cli.policy.as_ref());
     let mut task = match name {
-        _ if cli.policy.is_some() => {
-            let path = cli.policy.as_ref().expect("checked");
-            let policy = msgs::policy::Policy::read(path)
-                .with_context(|| format!("--policy {}", path.display()))?;
+        _ if from_policy.is_some() => {
+            let (policy, path) = from_policy.expect("checked");
             SimTask::for_policy(policy.meta())
                 .map_err(|e| anyhow::anyhow!("--policy {}: {e}", path.display()))?
         }
@@ -198,7 +198,8 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         None if single_open_ended => None,
         None => Some(segments.iter().map(|(_, d)| d).sum()),
     };
-    let rate = control_rate(cli.rate, policy_period(&cli)?);
+    let policy = read_policy(&cli)?;
+    let rate = control_rate(cli.rate, policy.as_ref().map(|p| p.meta().period));
     let config = SimConfig {
         rate,
         physics_dt: cli.physics_dt,
@@ -223,7 +224,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         interval: cli.jump_interval,
         seed: cli.seed,
     };
-    let sim = Simulator::new(task(&cli)?, config, segments, drag)?;
+    let sim = Simulator::new(task(&cli, policy.as_ref())?, config, segments, drag)?;
     let keys = Keys {
         joint_states: cli.zenoh.key(msgs::topics::JOINT_STATES)?,
         target: cli.zenoh.key(msgs::topics::TARGET)?,

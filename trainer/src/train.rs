@@ -201,7 +201,6 @@ pub fn train(
     task: &Task,
     opts: &TrainOptions,
 ) -> anyhow::Result<(msgs::policy::Policy, TrainReport)> {
-    check_network_options(opts.trials, &opts.hidden, opts.alpha)?;
     let trials = task.sample_trials(opts.seed, opts.trials);
     train_on_trials(task, opts, &trials)
 }
