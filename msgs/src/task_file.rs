@@ -274,6 +274,15 @@ pub struct TrainingSection {
     /// fades because nothing is charged after `T`, which a time-invariant policy must not learn.
     #[serde(default)]
     pub sample_steps: Option<usize>,
+    /// Closed-loop rounds after the regression (Regression, Regression+Gains): the policy is
+    /// rolled out, trajectories are re-optimized from the states it visits and added to the
+    /// data, the network refitted (the trainer's `closed_loop` module). 0: none.
+    #[serde(default, skip_serializing_if = "is_zero_usize")]
+    pub closed_loop_rounds: usize,
+}
+
+fn is_zero_usize(n: &usize) -> bool {
+    *n == 0
 }
 
 fn default_trials() -> usize {
@@ -308,6 +317,7 @@ impl Default for TrainingSection {
             admm_iterations: default_admm_iterations(),
             fit_iterations: default_fit_iterations(),
             sample_steps: None,
+            closed_loop_rounds: 0,
         }
     }
 }

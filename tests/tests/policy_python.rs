@@ -61,6 +61,7 @@ fn check(task: &Task, tag: &str) {
         hidden: vec![10, 10],
         alpha: 1.0,
         max_iterations: 30,
+        closed_loop: Default::default(),
     };
     let (policy, _) = train(task, &opts).unwrap();
     let dir = std::env::temp_dir().join(format!("policy-python-{tag}-{}", std::process::id()));

@@ -75,6 +75,28 @@ pub struct TrainArgs {
     /// task's `training.sample_steps`, else all T].
     #[arg(long, value_name = "K")]
     pub sample_steps: Option<usize>,
+    /// Closed-loop rounds after the regression (regression, regression-gains): roll the policy
+    /// out from the training trials, re-optimize trajectories from states it visits (some with
+    /// a fresh target), add them to the data and refit [default: the task's
+    /// `training.closed_loop_rounds`, else 0].
+    #[arg(long, value_name = "K")]
+    pub closed_loop_rounds: Option<usize>,
+    /// Closed loop: start states taken from each training trial's rollout per round.
+    #[arg(long, default_value_t = crate::closed_loop::ClosedLoopOptions::default().starts)]
+    pub closed_loop_starts: usize,
+    /// Closed loop: fraction of the new trials given a fresh target (a target jump).
+    #[arg(long, default_value_t = crate::closed_loop::ClosedLoopOptions::default().retarget)]
+    pub closed_loop_retarget: f64,
+    /// Closed loop: steps of each rollout [default: 2 × the horizon].
+    #[arg(long)]
+    pub closed_loop_rollout_steps: Option<usize>,
+    /// Closed loop: warm-started L-BFGS iterations of each round's refit.
+    #[arg(long, default_value_t = crate::closed_loop::ClosedLoopOptions::default().fit_iterations)]
+    pub closed_loop_fit_iterations: usize,
+    /// Closed loop: validation trials (seed 2^64 − 1 − seed) on which the best round, plain
+    /// training included, is chosen (0: keep the last round).
+    #[arg(long, default_value_t = crate::closed_loop::ClosedLoopOptions::default().validation_trials)]
+    pub closed_loop_validation: usize,
     /// ADMM: ρ of eqs. (4)–(6), in units of the standard deviations of states and controls
     /// [default: the task's, 0.01].
     #[arg(long)]
@@ -293,6 +315,9 @@ fn train(args: TrainArgs) -> Result<()> {
     if args.config.is_some() {
         bail!("--config applies to --method admm only");
     }
+    if args.closed_loop_rollout_steps == Some(0) {
+        bail!("--closed-loop-rollout-steps must be at least 1");
+    }
     let mut task = args.task.task()?;
     if let Some(k) = args.sample_steps {
         if !(1..=task.horizon).contains(&k) {
@@ -311,6 +336,14 @@ fn train(args: TrainArgs) -> Result<()> {
         hidden: args.hidden.clone().unwrap_or_else(|| task.hidden.clone()),
         alpha: args.alpha.unwrap_or(d.alpha),
         max_iterations: args.max_iterations.unwrap_or(d.max_iterations),
+        closed_loop: crate::closed_loop::ClosedLoopOptions {
+            rounds: args.closed_loop_rounds.unwrap_or(d.closed_loop_rounds),
+            starts: args.closed_loop_starts,
+            retarget: args.closed_loop_retarget,
+            rollout_steps: args.closed_loop_rollout_steps.unwrap_or(0),
+            fit_iterations: args.closed_loop_fit_iterations,
+            validation_trials: args.closed_loop_validation,
+        },
     };
     let (policy, report) = crate::train::train(&task, &opts)?;
     policy
@@ -332,6 +365,28 @@ fn train(args: TrainArgs) -> Result<()> {
             report.gain_loss,
             args.out.display()
         );
+        for r in &report.closed_loop {
+            println!(
+                "closed-loop round {}: {} trials from the policy's states ({} with a new target, {} skipped), {} samples; refit {:.1} s, control loss {:.3e}, gain loss {:.3e}{}",
+                r.round,
+                r.new_trials,
+                r.retargeted,
+                r.failed,
+                r.samples,
+                r.regression_seconds,
+                r.control_loss,
+                r.gain_loss,
+                r.validation_cost
+                    .map(|c| format!(", validation cost {c:.4e}"))
+                    .unwrap_or_default()
+            );
+        }
+        if let Some(r) = report.chosen_round {
+            println!(
+                "closed loop: the network of round {r} is kept (lowest validation cost; plain training, round 0: {:.4e})",
+                report.plain_validation_cost.unwrap_or(f64::NAN)
+            );
+        }
         if report.failed_trials > 0 {
             println!(
                 "{} of {} training trials skipped (at most {:.0} % may be): {}",
@@ -355,6 +410,9 @@ fn train(args: TrainArgs) -> Result<()> {
 }
 
 fn train_admm(args: TrainArgs) -> Result<()> {
+    if args.closed_loop_rounds.is_some_and(|k| k > 0) {
+        bail!("--closed-loop-rounds applies to --method regression and regression-gains (ADMM has its own iterations)");
+    }
     let task = args.task.task()?;
     let opts = match &args.config {
         Some(path) => {

@@ -103,6 +103,7 @@ fn run_methods(task: &Task, opts: &CompareOptions, trials: usize) -> Result<Meth
                 hidden: opts.admm.hidden.clone(),
                 alpha: opts.admm.alpha,
                 max_iterations: opts.max_iterations,
+                closed_loop: Default::default(),
             },
         )?;
         let seconds = start.elapsed().as_secs_f64();

@@ -8,6 +8,7 @@
 pub mod admm;
 pub mod bench;
 pub mod cli;
+pub mod closed_loop;
 pub mod compare;
 pub mod eval;
 pub mod model;

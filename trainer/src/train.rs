@@ -6,10 +6,12 @@ use std::time::Instant;
 use rayon::prelude::*;
 use serde::Serialize;
 
+use crate::closed_loop::{mean_cost, round_trials, ClosedLoopOptions, RoundRecord};
 use crate::model::Model;
 use crate::policy::{build_policy, feature_map};
 use crate::regression::{
-    fit, fit_normalization, Architecture, Dataset, FitOptions, FitReport, LbfgsOptions, RawSample,
+    fit, fit_normalization, state_std, Architecture, Dataset, FitOptions, FitReport, LbfgsOptions,
+    RawSample,
 };
 use crate::task::{Task, Trial};
 use crate::trajopt::{feedback_gains, solve, Gains, Solution, SolverOptions};
@@ -43,6 +45,23 @@ pub struct TrainOptions {
     /// α of eq. (8) for `regression-gains`.
     pub alpha: f64,
     pub max_iterations: usize,
+    /// The optimizer as a teacher in the closed loop ([`crate::closed_loop`]); `rounds = 0`
+    /// (the default) is plain training.
+    pub closed_loop: ClosedLoopOptions,
+}
+
+impl Default for TrainOptions {
+    fn default() -> Self {
+        TrainOptions {
+            method: Method::RegressionGains,
+            trials: 100,
+            seed: 0,
+            hidden: vec![10, 10],
+            alpha: 1.0,
+            max_iterations: 1000,
+            closed_loop: ClosedLoopOptions::default(),
+        }
+    }
 }
 
 /// Times and figures of a training run.
@@ -65,6 +84,15 @@ pub struct TrainReport {
     pub control_loss: f64,
     pub gain_loss: f64,
     pub mean_trajectory_cost: f64,
+    /// The closed-loop rounds (absent without them, so files written before read the same).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub closed_loop: Vec<RoundRecord>,
+    /// With closed-loop validation: the round whose network is returned (0: plain training).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub chosen_round: Option<usize>,
+    /// With closed-loop validation: the plain-trained network's validation cost.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub plain_validation_cost: Option<f64>,
 }
 
 /// The checks every training method shares: some trials, positive layer widths, α ≥ 0.
@@ -122,6 +150,13 @@ fn solve_one(task: &Task, trial: &Trial) -> Result<(Solution, Gains), String> {
 /// a warning naming it (`seed` is only named in the warning); the run fails if more than
 /// [`MAX_FAILED_FRACTION`] of the trials (or all of them) fail.
 pub fn solve_trials(task: &Task, trials: &[Trial], seed: u64) -> anyhow::Result<SolvedTrials> {
+    let out = solve_all(task, trials, seed);
+    check_failures(trials.len(), &out.failed)?;
+    Ok(out)
+}
+
+/// [`solve_trials`] without the failure limit: every trial that fails is skipped and named.
+pub fn solve_all(task: &Task, trials: &[Trial], seed: u64) -> SolvedTrials {
     let results: Vec<_> = trials.par_iter().map(|t| solve_one(task, t)).collect();
     let mut out = SolvedTrials {
         trials: Vec::with_capacity(trials.len()),
@@ -145,8 +180,7 @@ pub fn solve_trials(task: &Task, trials: &[Trial], seed: u64) -> anyhow::Result<
             }
         }
     }
-    check_failures(trials.len(), &out.failed)?;
-    Ok(out)
+    out
 }
 
 /// Fails if more than [`MAX_FAILED_FRACTION`] of `total` trials (or every one) failed.
@@ -213,6 +247,7 @@ pub fn train_on_trials(
     trials: &[Trial],
 ) -> anyhow::Result<(msgs::policy::Policy, TrainReport)> {
     check_network_options(trials.len(), &opts.hidden, opts.alpha)?;
+    opts.closed_loop.check()?;
     let start = Instant::now();
     let SolvedTrials {
         trials,
@@ -226,28 +261,27 @@ pub fn train_on_trials(
         seconds = trajectory_seconds,
         "trajectories optimized"
     );
-    let raw = samples_until(
-        &trials,
-        &solved,
-        task.training.sample_steps.unwrap_or(usize::MAX),
-    );
+    let sample_steps = task.training.sample_steps.unwrap_or(usize::MAX);
+    let mut raw = samples_until(&trials, &solved, sample_steps);
     let fmap = feature_map(task);
     let norm = fit_normalization(&raw, &fmap);
-    let data = Dataset::build(&raw, &fmap, &norm);
+    // The gain loss's state deviations are the first data's, kept for every refit.
+    let sx = state_std(&raw);
+    let data = Dataset::build_with_state_std(&raw, &fmap, &norm, &sx);
     let arch = Architecture::new(fmap.width(), &opts.hidden, task.model.joint_names().len());
     let mut params = arch.initial_parameters(opts.seed);
     let alpha = match opts.method {
         Method::Regression => 0.0,
         Method::RegressionGains => opts.alpha,
     };
-    let fit_opts = FitOptions {
+    let fit_opts = |max_iterations| FitOptions {
         alpha,
         lbfgs: LbfgsOptions {
-            max_iterations: opts.max_iterations,
+            max_iterations,
             ..LbfgsOptions::default()
         },
     };
-    let report: FitReport = fit(&arch, &mut params, &data, &fit_opts);
+    let mut report: FitReport = fit(&arch, &mut params, &data, &fit_opts(opts.max_iterations));
     tracing::info!(
         iterations = report.lbfgs.iterations,
         control_loss = report.terms.control,
@@ -256,20 +290,126 @@ pub fn train_on_trials(
         stop = ?report.lbfgs.stop,
         "network fitted"
     );
-    let mean_cost = solved.iter().map(|(s, _)| s.cost).sum::<f64>() / solved.len() as f64;
+    let mut regression_seconds = report.seconds;
+    let mut lbfgs_iterations = report.lbfgs.iterations;
+    let mut samples = data.len();
+    drop(data);
+    // The closed-loop rounds.
+    let cl = &opts.closed_loop;
+    let mut rounds = Vec::new();
+    let mut chosen_round = None;
+    let mut plain_validation_cost = None;
+    let mut trajectory_seconds = trajectory_seconds;
+    if cl.rounds > 0 {
+        let scratch = |params: &[f64]| {
+            build_policy(
+                task,
+                &arch,
+                params,
+                norm.clone(),
+                msgs::policy::Provenance {
+                    method: opts.method.name().to_string(),
+                    hyperparameters: serde_json::Value::Null,
+                    trials: trials.len(),
+                    samples: 0,
+                    seed: opts.seed,
+                    results: serde_json::Value::Null,
+                },
+            )
+        };
+        let validation = task.sample_trials(u64::MAX - opts.seed, cl.validation_trials);
+        let validate = |policy: &msgs::policy::Policy| -> anyhow::Result<Option<f64>> {
+            if validation.is_empty() {
+                return Ok(None);
+            }
+            mean_cost(task, policy, &validation).map(Some)
+        };
+        let mut policy = scratch(&params)?;
+        plain_validation_cost = validate(&policy)?;
+        let mut best = plain_validation_cost.map(|c| (c, 0, params.clone()));
+        for round in 1..=cl.rounds {
+            let t0 = std::time::Instant::now();
+            let (new, retargeted) = round_trials(task, &policy, &trials, cl, opts.seed, round)?;
+            let got = solve_all(task, &new, opts.seed);
+            anyhow::ensure!(
+                !got.solved.is_empty() || new.is_empty(),
+                "closed-loop round {round}: none of the {} trials from the policy's states solved; the first: {}",
+                new.len(),
+                got.failed.first().map_or("", |f| f.reason.as_str())
+            );
+            let seconds = t0.elapsed().as_secs_f64();
+            trajectory_seconds += seconds;
+            raw.extend(samples_until(&got.trials, &got.solved, sample_steps));
+            let data = Dataset::build_with_state_std(&raw, &fmap, &norm, &sx);
+            report = fit(&arch, &mut params, &data, &fit_opts(cl.fit_iterations));
+            regression_seconds += report.seconds;
+            lbfgs_iterations += report.lbfgs.iterations;
+            samples = data.len();
+            drop(data);
+            policy = scratch(&params)?;
+            let validation_cost = validate(&policy)?;
+            if let (Some(c), Some(b)) = (validation_cost, best.as_mut()) {
+                if c < b.0 {
+                    *b = (c, round, params.clone());
+                }
+            }
+            let record = RoundRecord {
+                round,
+                new_trials: new.len(),
+                failed: got.failed.len(),
+                retargeted,
+                samples,
+                trajectory_seconds: seconds,
+                regression_seconds: report.seconds,
+                lbfgs_iterations: report.lbfgs.iterations,
+                control_loss: report.terms.control,
+                gain_loss: report.terms.gains,
+                validation_cost,
+            };
+            tracing::info!(
+                round,
+                new_trials = record.new_trials,
+                failed = record.failed,
+                samples,
+                control_loss = record.control_loss,
+                gain_loss = record.gain_loss,
+                validation_cost = ?validation_cost,
+                "closed-loop round"
+            );
+            rounds.push(record);
+        }
+        if let Some((_, round, p)) = best {
+            chosen_round = Some(round);
+            if round != cl.rounds {
+                params = p;
+                report.terms = crate::regression::loss_and_gradient(
+                    &arch,
+                    &params,
+                    &Dataset::build_with_state_std(&raw, &fmap, &norm, &sx),
+                    1.0,
+                    None,
+                );
+            }
+        }
+    }
+    let mean_trajectory_cost =
+        solved.iter().map(|(s, _)| s.cost).sum::<f64>() / solved.len() as f64;
     let unconverged = solved.iter().filter(|(s, _)| !s.converged).count();
     let train_report = TrainReport {
         trials: trials.len() + failed.len(),
-        samples: data.len(),
+        samples,
         unconverged_trajectories: unconverged,
         failed_trials: failed.len(),
         failed,
         trajectory_seconds,
-        regression_seconds: report.seconds,
-        lbfgs_iterations: report.lbfgs.iterations,
+        regression_seconds,
+        lbfgs_iterations,
         control_loss: report.terms.control,
         gain_loss: report.terms.gains,
-        mean_trajectory_cost: mean_cost,
+        mean_trajectory_cost,
+        closed_loop: rounds,
+        chosen_round,
+        plain_validation_cost,
     };
     let mut hyperparameters = serde_json::json!({
         "alpha": alpha,
@@ -282,11 +422,14 @@ pub fn train_on_trials(
     if let Some(k) = task.training.sample_steps {
         hyperparameters["sample_steps"] = k.into();
     }
+    if cl.rounds > 0 {
+        hyperparameters["closed_loop"] = serde_json::to_value(cl)?;
+    }
     let provenance = msgs::policy::Provenance {
         method: opts.method.name().to_string(),
         hyperparameters,
         trials: train_report.trials,
-        samples: data.len(),
+        samples,
         seed: opts.seed,
         results: serde_json::to_value(&train_report)?,
     };

@@ -158,6 +158,7 @@ fn small_policy(task: &Task) -> Policy {
         hidden: vec![6],
         alpha: 1.0,
         max_iterations: 50,
+        closed_loop: Default::default(),
     };
     train(task, &opts).unwrap().0
 }
@@ -312,6 +313,7 @@ fn reconstruction_step_matches_brute_force_minimization() {
         hidden: vec![6],
         alpha: 1.0,
         max_iterations: 50,
+        closed_loop: Default::default(),
     };
     let (policy, _) = train(&task, &opts).unwrap();
     let (sx, su) = ([0.8, 1.7], [8.0]);

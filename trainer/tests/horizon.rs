@@ -88,6 +88,7 @@ fn a_policy_trained_at_h_0_01_has_that_period_and_is_evaluated_at_it() {
         hidden: vec![4],
         alpha: 1.0,
         max_iterations: 5,
+        closed_loop: Default::default(),
     };
     let (policy, report) = train(&task, &opts).unwrap();
     assert_eq!(report.samples, 3 * 150);

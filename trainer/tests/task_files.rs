@@ -75,6 +75,7 @@ fn task_files_train_the_same_policy_bits() {
         hidden: vec![6],
         alpha: 1.0,
         max_iterations: 40,
+        closed_loop: Default::default(),
     };
     for (name, kind) in [BUILT_IN[0], BUILT_IN[1]] {
         let (a, _) = train(&Task::new(kind).unwrap(), &opts).unwrap();
@@ -356,6 +357,7 @@ fn policy_files_carry_locked_joints_and_the_task_hash() {
         hidden: vec![4],
         alpha: 1.0,
         max_iterations: 20,
+        closed_loop: Default::default(),
     };
     let (policy, _) = train(&task, &opts).unwrap();
     let file = dir.join("p.safetensors");

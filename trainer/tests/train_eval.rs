@@ -73,6 +73,7 @@ fn eval_refuses_a_corrupted_policy_file_with_one_line() {
         hidden: vec![4],
         alpha: 0.0,
         max_iterations: 5,
+        closed_loop: Default::default(),
     };
     let (policy, _) = train(&task, &opts).unwrap();
     let mut bytes = policy.to_bytes().unwrap();
@@ -111,6 +112,7 @@ fn on_the_arm_regression_with_gains_beats_plain_regression() {
             hidden: vec![10, 10],
             alpha,
             max_iterations: 400,
+            closed_loop: Default::default(),
         };
         let (policy, _) = train(&task, &opts).unwrap();
         evaluate(&task, &policy, 1, 300).unwrap()
@@ -137,6 +139,7 @@ fn training_is_bitwise_reproducible_across_thread_counts() {
         hidden: vec![6, 6],
         alpha: 1.0,
         max_iterations: 80,
+        closed_loop: Default::default(),
     };
     let run = |threads| {
         let pool = rayon::ThreadPoolBuilder::new()
@@ -165,6 +168,7 @@ fn a_failed_training_trial_is_skipped_and_counted_up_to_five_percent() {
         hidden: vec![4],
         alpha: 1.0,
         max_iterations: 5,
+        closed_loop: Default::default(),
     };
     let mut trials = task.sample_trials(0, 20);
     trials[7].target[1] = f64::NAN;

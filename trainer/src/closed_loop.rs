@@ -1,0 +1,206 @@
+//! The optimizer as a teacher in the closed loop (issue 20's "beyond the paper"; the data
+//! aggregation of DAgger, Ross, Gordon & Bagnell, AISTATS 2011, with the trajectory optimizer as
+//! the expert).
+//!
+//! Regression and ADMM both learn from states on (or near) optimal trajectories from rest. A
+//! deployed policy sees others: the states its own small errors lead to, a target that jumps
+//! while the arm moves, and the hold after the horizon `T` ends, where nothing in the training
+//! data was charged. Each round here
+//! 1. rolls the current policy out from every training trial for `rollout_steps` steps (by
+//!    default 2T, so the hold past the horizon is visited), in the same clamped, speed-saturated
+//!    model `trainer eval` uses;
+//! 2. takes `starts` states of each rollout at random steps, and for a fraction `retarget` of
+//!    them draws a fresh target from the task's distribution (a target jump);
+//! 3. optimizes a full-horizon trajectory from each such state (moving: `v0 ≠ 0`) with its
+//!    gains, the same problem every other trial gets;
+//! 4. adds their samples to the data and refits the network, warm-started, for
+//!    `fit_iterations` L-BFGS iterations.
+//!
+//! The scalings (input and output normalization, the gain loss's state deviations) stay those
+//! of the first fit, so the policy file's normalization and the loss's weighting do not drift.
+//! With `validation_trials > 0` the network of every round (round 0, plain training, included)
+//! is rolled out on that many validation trials (seed `u64::MAX − seed`, apart from training
+//! and test trials) and the best is kept, so a round can never make the returned policy worse
+//! on the expected cost of section V-A.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::Serialize;
+
+use msgs::policy::Policy;
+
+use crate::eval::rollout_cost_with;
+use crate::task::{Task, Trial};
+
+/// Options of the closed-loop rounds (`rounds = 0`: none, plain training).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ClosedLoopOptions {
+    pub rounds: usize,
+    /// States taken from each training trial's rollout per round.
+    pub starts: usize,
+    /// Fraction of the new trials whose target is drawn afresh (a jump), the others keep the
+    /// trial's target.
+    pub retarget: f64,
+    /// Steps of each rollout (0: 2T).
+    pub rollout_steps: usize,
+    /// Warm-started L-BFGS iterations of each round's refit.
+    pub fit_iterations: usize,
+    /// Validation trials for choosing the best round (0: keep the last).
+    pub validation_trials: usize,
+}
+
+impl Default for ClosedLoopOptions {
+    fn default() -> Self {
+        ClosedLoopOptions {
+            rounds: 0,
+            starts: 2,
+            retarget: 0.5,
+            rollout_steps: 0,
+            fit_iterations: 300,
+            validation_trials: 200,
+        }
+    }
+}
+
+impl ClosedLoopOptions {
+    /// Checks the options; `horizon` is the task's `T`.
+    pub fn check(&self) -> anyhow::Result<()> {
+        if self.rounds == 0 {
+            return Ok(());
+        }
+        anyhow::ensure!(
+            self.starts > 0,
+            "closed-loop rounds need at least one start state per trial"
+        );
+        anyhow::ensure!(
+            (0.0..=1.0).contains(&self.retarget),
+            "the closed-loop retarget fraction must be in [0, 1] (got {})",
+            self.retarget
+        );
+        anyhow::ensure!(
+            self.fit_iterations > 0,
+            "closed-loop rounds need at least one L-BFGS iteration per refit"
+        );
+        Ok(())
+    }
+
+    /// The rollout length for a task of horizon `horizon`.
+    pub fn rollout_len(&self, horizon: usize) -> usize {
+        if self.rollout_steps == 0 {
+            2 * horizon
+        } else {
+            self.rollout_steps
+        }
+    }
+}
+
+/// One round, as reported.
+#[derive(Debug, Clone, Serialize)]
+pub struct RoundRecord {
+    pub round: usize,
+    /// Start states taken from the rollouts (non-finite ones dropped).
+    pub new_trials: usize,
+    /// Of those, the trials whose trajectory or gains could not be computed (skipped).
+    pub failed: usize,
+    /// Of those, the trials with a fresh target.
+    pub retargeted: usize,
+    /// Samples in the data after this round.
+    pub samples: usize,
+    pub trajectory_seconds: f64,
+    pub regression_seconds: f64,
+    pub lbfgs_iterations: usize,
+    pub control_loss: f64,
+    pub gain_loss: f64,
+    /// Expected cost of this round's network on the validation trials.
+    pub validation_cost: Option<f64>,
+}
+
+/// A 64-bit mix of the run's seed, the round and the trial (SplitMix64's finalizer), so that
+/// each rollout draws its starts from its own stream whatever the thread order.
+fn stream(seed: u64, round: usize, trial: usize) -> u64 {
+    let mut z = seed
+        ^ (round as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ (trial as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// The states `x_0 … x_steps` of a rollout of `policy` from `trial` in the evaluation model
+/// (clamped controls, saturated speeds), each `(q, v)`; it stops early at a non-finite state.
+pub fn rollout_states(
+    task: &Task,
+    policy: &Policy,
+    trial: &Trial,
+    steps: usize,
+) -> anyhow::Result<Vec<(Vec<f64>, Vec<f64>)>> {
+    let mut longer = task.clone();
+    longer.horizon = steps;
+    let mut ev = policy.evaluator();
+    let mut states = Vec::with_capacity(steps + 1);
+    rollout_cost_with(&longer, trial, |_, q, v, u| {
+        states.push((q.to_vec(), v.to_vec()));
+        ev.control(q, v, &trial.target, u)?;
+        ev.clamp(u);
+        Ok(())
+    })?;
+    states.retain(|(q, v)| q.iter().chain(v).all(|x| x.is_finite()));
+    Ok(states)
+}
+
+/// The new trials of a round: `opts.starts` states of each training trial's rollout under
+/// `policy`, at uniformly drawn steps `1 … rollout_len − 1`, each with the trial's target or,
+/// with probability `opts.retarget`, a fresh one. Deterministic for `(seed, round)`.
+pub fn round_trials(
+    task: &Task,
+    policy: &Policy,
+    trials: &[Trial],
+    opts: &ClosedLoopOptions,
+    seed: u64,
+    round: usize,
+) -> anyhow::Result<(Vec<Trial>, usize)> {
+    let steps = opts.rollout_len(task.horizon);
+    let per_trial: Vec<anyhow::Result<Vec<(Trial, bool)>>> = trials
+        .par_iter()
+        .enumerate()
+        .map(|(i, trial)| {
+            let states = rollout_states(task, policy, trial, steps)?;
+            let mut rng = ChaCha8Rng::seed_from_u64(stream(seed, round, i));
+            let mut out = Vec::with_capacity(opts.starts);
+            if states.len() < 2 {
+                return Ok(out);
+            }
+            for _ in 0..opts.starts {
+                let t = rng.random_range(1..states.len());
+                let retarget = rng.random_bool(opts.retarget);
+                let target = if retarget {
+                    task.sample_trials(rng.random(), 1)[0].target
+                } else {
+                    trial.target
+                };
+                let (q0, v0) = states[t].clone();
+                out.push((Trial { q0, v0, target }, retarget));
+            }
+            Ok(out)
+        })
+        .collect();
+    let mut new = Vec::new();
+    let mut retargeted = 0;
+    for r in per_trial {
+        for (t, re) in r? {
+            retargeted += usize::from(re);
+            new.push(t);
+        }
+    }
+    Ok((new, retargeted))
+}
+
+/// Mean rollout cost of `policy` on `trials` (the expected cost of section V-A).
+pub fn mean_cost(task: &Task, policy: &Policy, trials: &[Trial]) -> anyhow::Result<f64> {
+    let costs: Vec<f64> = trials
+        .par_iter()
+        .map(|t| crate::eval::rollout_cost(task, policy, t).map(|c| c.0))
+        .collect::<anyhow::Result<_>>()?;
+    Ok(costs.iter().sum::<f64>() / costs.len().max(1) as f64)
+}
