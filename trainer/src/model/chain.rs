@@ -240,7 +240,16 @@ impl Model for Chain {
             // on w.
             fwd.clear();
             for i in 0..n {
-                let body = self.adjoint_forward_body(fwd, i, poses[i], None, v[i], None, a[i]);
+                let body = self.adjoint_forward_body(
+                    self.gravity,
+                    fwd,
+                    i,
+                    poses[i],
+                    None,
+                    v[i],
+                    None,
+                    a[i],
+                );
                 fwd.push(body);
             }
             st.clone_from(fwd);
@@ -267,118 +276,39 @@ impl Model for Chain {
         w: &[f64],
         hess: &mut [f64],
     ) {
+        self.hessian_in_gravity(self.gravity, q, v, a, w, hess);
+    }
+
+    /// One sweep instead of two where the effort is measured around `g(q)` with the same
+    /// weights: `wᵀID(q, v, a) − wgᵀg(q) = wᵀID₀(q, v, a) + (w − wg)ᵀg(q)`, `ID₀` the inverse
+    /// dynamics without gravity (gravity enters the recursion only as the base's
+    /// acceleration, linearly). The second term only where `w ≠ wg` (a limit, ADMM term or
+    /// unactuated coordinate).
+    #[allow(clippy::too_many_arguments)]
+    fn inverse_dynamics_hessian_referenced(
+        &self,
+        q: &[f64],
+        v: &[f64],
+        a: &[f64],
+        w: &[f64],
+        wg: &[f64],
+        hess: &mut [f64],
+        work: &mut [f64],
+    ) {
+        self.hessian_in_gravity([0.0; 3], q, v, a, w, hess);
         let n = self.bodies.len();
-        HESSIAN_SCRATCH.with_borrow_mut(|sc| {
-            let HessianScratch {
-                vd,
-                ad,
-                wd,
-                real,
-                base,
-                st,
-                subtree,
-                dirty,
-                td,
-                gd,
-            } = sc;
-            let lift = |x: &[f64], out: &mut Vec<Dual64>| {
-                out.clear();
-                out.extend(x.iter().map(|&x| Dual64::from_re(x)));
-            };
-            lift(v, vd);
-            lift(a, ad);
-            lift(w, wd);
-            // The forward and λ passes without a direction, once: along the direction of q_j
-            // or q̇_j only the bodies at and after j (its subtree) change, so each direction
-            // redoes those, from this state, and then the whole sweep back. Every transform but
-            // a moving joint's is real: the sweeps use these.
-            real.clear();
-            real.extend((0..n).map(|i| self.joint_transform(i, q[i])));
-            let lifted =
-                |i: usize| -> (M3<Dual64>, V3<Dual64>) { (m_c(&real[i].0), v_c(real[i].1)) };
-            base.clear();
-            for i in 0..n {
-                let body = self.adjoint_forward_body(
-                    base,
-                    i,
-                    lifted(i),
-                    Some(&real[i]),
-                    vd[i],
-                    Some(v[i]),
-                    ad[i],
-                );
-                base.push(body);
+        if w.iter().zip(wg).all(|(a, b)| a == b) {
+            return;
+        }
+        let d: Vec<f64> = w.iter().zip(wg).map(|(a, b)| a - b).collect();
+        let zero = vec![0.0; n];
+        self.hessian_in_gravity(self.gravity, q, &zero, &zero, &d, work);
+        let ny = 3 * n;
+        for r in 0..n {
+            for c in 0..n {
+                hess[r * ny + c] += work[r * ny + c];
             }
-            for i in 0..n {
-                self.adjoint_lambda(base, i, wd[i]);
-            }
-            st.clone_from(base);
-            subtree.clear();
-            subtree.resize(n, false);
-            // Bodies whose whole state the last direction changed (its subtree).
-            dirty.clear();
-            dirty.resize(n, false);
-            td.clear();
-            td.resize(n, Dual64::from_re(0.0));
-            gd.clear();
-            gd.resize(3 * n, Dual64::from_re(0.0));
-            hess.iter_mut().for_each(|x| *x = 0.0);
-            for d in 0..2 * n {
-                let j = d % n;
-                let pose_j = if d < n {
-                    self.joint_transform(j, Dual64::new(q[j], 1.0))
-                } else {
-                    vd[j].eps = 1.0;
-                    lifted(j)
-                };
-                for i in 0..n {
-                    subtree[i] = i == j
-                        || (i > j
-                            && self.bodies[i]
-                                .parent
-                                .is_some_and(|pi| pi >= j && subtree[pi]));
-                }
-                // Back to the shared state: the sweep back changed the adjoints of every body,
-                // the last direction the whole state of its subtree; this direction's subtree
-                // is redone whole below.
-                for i in 0..n {
-                    let (s, b) = (&mut st[i], &base[i]);
-                    if !subtree[i] {
-                        if dirty[i] {
-                            *s = *b;
-                        } else {
-                            (s.bl, s.ba, s.bv) = (b.bl, b.ba, b.bv);
-                        }
-                    }
-                    dirty[i] = subtree[i];
-                }
-                for i in j..n {
-                    if subtree[i] {
-                        let (pose, re) = if i == j && d < n {
-                            (pose_j, None)
-                        } else {
-                            (lifted(i), Some(&real[i]))
-                        };
-                        let vr = (d < n || i != j).then_some(v[i]);
-                        st[i] = self.adjoint_forward_body(st, i, pose, re, vd[i], vr, ad[i]);
-                        if d < n {
-                            self.adjoint_lambda(st, i, wd[i]);
-                        } else {
-                            // λ depends on the positions and w only: along q̇_j it and I λ are
-                            // the shared state's; the v̄ seed (through the velocity) is not.
-                            let (s, b) = (&mut st[i], &base[i]);
-                            (s.xl, s.lam, s.ba) = (b.xl, b.lam, b.ba);
-                            self.adjoint_v_seed(s, i);
-                        }
-                    }
-                }
-                // Column d needs the gradient's entries d.. only (the others are its
-                // mirror, written by earlier columns).
-                self.adjoint_backward_from(st, vd, td, gd, d);
-                vd[j].eps = 0.0;
-                super::hessian_column(n, d, gd, hess);
-            }
-        });
+        }
     }
 
     /// The reverse sweep of [`Chain::inverse_dynamics_adjoint`] at rest: with `q̇ = q̈ = 0`
@@ -844,10 +774,138 @@ impl Chain {
         let n = self.bodies.len();
         let mut st: Vec<AdjBody<S>> = Vec::with_capacity(n);
         for i in 0..n {
-            let body = self.adjoint_forward_body(&st, i, poses[i], None, v[i], None, a[i]);
+            let body =
+                self.adjoint_forward_body(self.gravity, &st, i, poses[i], None, v[i], None, a[i]);
             st.push(body);
         }
         st
+    }
+
+    /// [`Model::inverse_dynamics_hessian`] with the base accelerating at `−gravity` (the
+    /// chain's own gravity, or none).
+    fn hessian_in_gravity(
+        &self,
+        gravity: [f64; 3],
+        q: &[f64],
+        v: &[f64],
+        a: &[f64],
+        w: &[f64],
+        hess: &mut [f64],
+    ) {
+        let n = self.bodies.len();
+        HESSIAN_SCRATCH.with_borrow_mut(|sc| {
+            let HessianScratch {
+                vd,
+                ad,
+                wd,
+                real,
+                base,
+                st,
+                subtree,
+                dirty,
+                td,
+                gd,
+            } = sc;
+            let lift = |x: &[f64], out: &mut Vec<Dual64>| {
+                out.clear();
+                out.extend(x.iter().map(|&x| Dual64::from_re(x)));
+            };
+            lift(v, vd);
+            lift(a, ad);
+            lift(w, wd);
+            // The forward and λ passes without a direction, once: along the direction of q_j
+            // or q̇_j only the bodies at and after j (its subtree) change, so each direction
+            // redoes those, from this state, and then the whole sweep back. Every transform but
+            // a moving joint's is real: the sweeps use these.
+            real.clear();
+            real.extend((0..n).map(|i| self.joint_transform(i, q[i])));
+            let lifted =
+                |i: usize| -> (M3<Dual64>, V3<Dual64>) { (m_c(&real[i].0), v_c(real[i].1)) };
+            base.clear();
+            for i in 0..n {
+                let body = self.adjoint_forward_body(
+                    gravity,
+                    base,
+                    i,
+                    lifted(i),
+                    Some(&real[i]),
+                    vd[i],
+                    Some(v[i]),
+                    ad[i],
+                );
+                base.push(body);
+            }
+            for i in 0..n {
+                self.adjoint_lambda(base, i, wd[i]);
+            }
+            st.clone_from(base);
+            subtree.clear();
+            subtree.resize(n, false);
+            // Bodies whose whole state the last direction changed (its subtree).
+            dirty.clear();
+            dirty.resize(n, false);
+            td.clear();
+            td.resize(n, Dual64::from_re(0.0));
+            gd.clear();
+            gd.resize(3 * n, Dual64::from_re(0.0));
+            hess.iter_mut().for_each(|x| *x = 0.0);
+            for d in 0..2 * n {
+                let j = d % n;
+                let pose_j = if d < n {
+                    self.joint_transform(j, Dual64::new(q[j], 1.0))
+                } else {
+                    vd[j].eps = 1.0;
+                    lifted(j)
+                };
+                for i in 0..n {
+                    subtree[i] = i == j
+                        || (i > j
+                            && self.bodies[i]
+                                .parent
+                                .is_some_and(|pi| pi >= j && subtree[pi]));
+                }
+                // Back to the shared state: the sweep back changed the adjoints of every body,
+                // the last direction the whole state of its subtree; this direction's subtree
+                // is redone whole below.
+                for i in 0..n {
+                    let (s, b) = (&mut st[i], &base[i]);
+                    if !subtree[i] {
+                        if dirty[i] {
+                            *s = *b;
+                        } else {
+                            (s.bl, s.ba, s.bv) = (b.bl, b.ba, b.bv);
+                        }
+                    }
+                    dirty[i] = subtree[i];
+                }
+                for i in j..n {
+                    if subtree[i] {
+                        let (pose, re) = if i == j && d < n {
+                            (pose_j, None)
+                        } else {
+                            (lifted(i), Some(&real[i]))
+                        };
+                        let vr = (d < n || i != j).then_some(v[i]);
+                        st[i] =
+                            self.adjoint_forward_body(gravity, st, i, pose, re, vd[i], vr, ad[i]);
+                        if d < n {
+                            self.adjoint_lambda(st, i, wd[i]);
+                        } else {
+                            // λ depends on the positions and w only: along q̇_j it and I λ are
+                            // the shared state's; the v̄ seed (through the velocity) is not.
+                            let (s, b) = (&mut st[i], &base[i]);
+                            (s.xl, s.lam, s.ba) = (b.xl, b.lam, b.ba);
+                            self.adjoint_v_seed(s, i);
+                        }
+                    }
+                }
+                // Column d needs the gradient's entries d.. only (the others are its
+                // mirror, written by earlier columns).
+                self.adjoint_backward_from(st, vd, td, gd, d);
+                vd[j].eps = 0.0;
+                super::hessian_column(n, d, gd, hess);
+            }
+        });
     }
 
     /// Body `i` of [`Chain::adjoint_forward`], from its parent's entry in `st`. `real`: the
@@ -857,6 +915,7 @@ impl Chain {
     #[allow(clippy::too_many_arguments)]
     fn adjoint_forward_body<S: Scalar>(
         &self,
+        gravity: [f64; 3],
         st: &[AdjBody<S>],
         i: usize,
         (r, p): (M3<S>, V3<S>),
@@ -868,7 +927,7 @@ impl Chain {
         let z6 = [v_zero::<S>(), v_zero()];
         let (vp, ap) = match self.bodies[i].parent {
             None => {
-                let g = self.gravity;
+                let g = gravity;
                 (z6, [v_zero(), v_c([-g[0], -g[1], -g[2]])])
             }
             Some(pi) => (st[pi].vel, st[pi].acc),

@@ -101,6 +101,34 @@ pub trait Model: Send + Sync {
         }
     }
 
+    /// The Hessian of `wᵀID(q, v, a) − wgᵀg(q)`, `g(q) = ID(q, 0, 0)` the gravity torques, in
+    /// the layout of [`Model::inverse_dynamics_hessian`] (`g` touches the position block only):
+    /// the curvature of effort residuals measured around the holding torque. `work` is scratch
+    /// of the same size as `hess`. Default: the two Hessians; [`Chain`] does it in one sweep
+    /// without gravity where `w = wg`.
+    #[allow(clippy::too_many_arguments)]
+    fn inverse_dynamics_hessian_referenced(
+        &self,
+        q: &[f64],
+        v: &[f64],
+        a: &[f64],
+        w: &[f64],
+        wg: &[f64],
+        hess: &mut [f64],
+        work: &mut [f64],
+    ) {
+        let n = self.dof();
+        let ny = 3 * n;
+        let zero = vec![0.0; n];
+        self.inverse_dynamics_hessian(q, v, a, w, hess);
+        self.inverse_dynamics_hessian(q, &zero, &zero, wg, work);
+        for r in 0..n {
+            for c in 0..n {
+                hess[r * ny + c] -= work[r * ny + c];
+            }
+        }
+    }
+
     /// `τ = ID(q, v, a)` and its Jacobian `∂τ/∂(q, v, a)`, row-major `n × 3n`, from `n`
     /// vector–Jacobian products ([`Model::inverse_dynamics_vjp`] with unit weights).
     fn inverse_dynamics_jacobian(

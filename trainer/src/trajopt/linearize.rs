@@ -428,24 +428,30 @@ impl<M: Model> Problem<'_, M> {
         let mut y = vec![0.0; ny];
         let mut hy = vec![0.0; ny * ny];
         let mut hg = vec![0.0; ny * ny];
-        let zero = vec![0.0; n];
         for t in 0..self.horizon {
             let z = &qe[t * n..t * n + ny];
             let w = self.control_weights(&lin.res[t * m..(t + 1) * m]);
-            let q = &z[n..2 * n];
             stage_qva(h, z, &mut y);
-            self.model
-                .inverse_dynamics_hessian(&y[..n], &y[n..2 * n], &y[2 * n..], &w, &mut hy);
             if let Some(we) = self.gravity_weights(&lin.res[t * m..(t + 1) * m]) {
                 // The effort residuals are `se (u_i − g_i(q_t))`: their curvature loses
                 // `Σ_i w_i ∇²g_i`, which lives on the position block.
-                self.model
-                    .inverse_dynamics_hessian(q, &zero, &zero, &we, &mut hg);
-                for a in 0..n {
-                    for b in 0..n {
-                        hy[a * ny + b] -= hg[a * ny + b];
-                    }
-                }
+                self.model.inverse_dynamics_hessian_referenced(
+                    &y[..n],
+                    &y[n..2 * n],
+                    &y[2 * n..],
+                    &w,
+                    &we,
+                    &mut hy,
+                    &mut hg,
+                );
+            } else {
+                self.model.inverse_dynamics_hessian(
+                    &y[..n],
+                    &y[n..2 * n],
+                    &y[2 * n..],
+                    &w,
+                    &mut hy,
+                );
             }
             add_stage_hessian(h, n, &hy, t * n, &mut lin.hess);
         }

@@ -145,8 +145,19 @@ fn control_jacobian_matches_dual_reference() {
 fn effort_newton_terms_match_hyper_dual_reference() {
     let task = Task::new(TaskKind::Arm).unwrap();
     let horizon = 8;
-    let (p, qe) = setup(&task, horizon);
-    let n = p.dof();
+    let (with_admm, qe) = setup(&task, horizon);
+    // With ADMM terms the effort's curvature weights differ from the holding torque's (two
+    // sweeps); without, they are equal (one sweep without gravity).
+    let mut plain = with_admm.clone();
+    plain.admm = None;
+    for p in [with_admm, plain] {
+        newton_terms_match(&p, &qe);
+    }
+}
+
+fn newton_terms_match(p: &Problem<'_, crate::model::Chain>, qe: &[f64]) {
+    let (n, horizon) = (p.dof(), p.horizon);
+    let qe = qe.to_vec();
     let m = p.residual_count();
     let mut got = Linearization::new(n, m, horizon);
     p.linearize(&qe, true, &mut got);
