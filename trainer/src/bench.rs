@@ -524,12 +524,19 @@ fn sweep(args: &BenchArgs, count: usize) -> Result<()> {
     for task in tasks(args)? {
         let options = SolverOptions::default();
         let (mut ms, mut its, mut dist) = (Vec::new(), Vec::new(), Vec::new());
-        for trial in task.sample_trials(0, count) {
+        for (k, trial) in task.sample_trials(0, count).into_iter().enumerate() {
             let problem = Problem::for_trial(&task.model, &trial, task.weights, H, T);
             let start = Instant::now();
             let c0 = thread_cpu_ns();
             let s = solve(&problem, None, &options)?;
-            feedback_gains(&problem, &s)?;
+            feedback_gains(&problem, &s).map_err(|e| {
+                anyhow::anyhow!(
+                    "{} sweep trial {k}: gains: {e} ({} iterations, converged {})",
+                    task.name,
+                    s.iterations,
+                    s.converged
+                )
+            })?;
             let wall = start.elapsed().as_secs_f64() * 1e3;
             ms.push(match (c0, thread_cpu_ns()) {
                 (Some(a), Some(b)) => (b - a) as f64 * 1e-6,
@@ -537,6 +544,12 @@ fn sweep(args: &BenchArgs, count: usize) -> Result<()> {
             });
             its.push(s.iterations as f64);
             dist.push(s.task_error * 1e3);
+            if std::env::var("K_DUMP").is_ok() {
+                eprintln!(
+                    "{} {k} {:e} {} {}",
+                    task.name, s.cost, s.iterations, s.task_error
+                );
+            }
         }
         let max = |v: &[f64]| v.iter().copied().fold(f64::MIN, f64::max);
         let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
