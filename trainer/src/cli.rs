@@ -156,6 +156,10 @@ pub struct CompareArgs {
     /// Seed of the training trials; the test trials use seed + 1.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Rounds of the fourth method, Regression+Gains with the optimizer as a teacher in the
+    /// closed loop (0 leaves it out).
+    #[arg(long, default_value_t = 2)]
+    pub closed_loop_rounds: usize,
 }
 
 #[derive(Debug, clap::Args)]
@@ -501,6 +505,7 @@ fn compare(args: CompareArgs) -> Result<()> {
         seed: args.seed,
         admm: crate::admm::AdmmOptions::default(),
         max_iterations: 1000,
+        closed_loop_rounds: args.closed_loop_rounds,
     };
     match (args.task.as_str(), args.links) {
         ("nlink", None) => {

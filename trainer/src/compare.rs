@@ -43,6 +43,8 @@ pub struct Timing {
     pub total_regression: f64,
     pub total_regression_gains: f64,
     pub total_admm: f64,
+    /// Regression+Gains with the closed-loop rounds (0 without them).
+    pub total_closed_loop: f64,
 }
 
 /// Everything the report shows.
@@ -74,6 +76,10 @@ pub struct CompareOptions {
     pub seed: u64,
     pub admm: AdmmOptions,
     pub max_iterations: usize,
+    /// Rounds of the fourth method, Regression+Gains with the optimizer as a teacher in the
+    /// closed loop (`crate::closed_loop`, its other options the defaults but the fit budget,
+    /// ADMM's `fit_iterations`); 0 leaves the row out.
+    pub closed_loop_rounds: usize,
 }
 
 /// A named, coloured line of a chart.
@@ -138,6 +144,36 @@ fn run_methods(task: &Task, opts: &CompareOptions, trials: usize) -> Result<Meth
         train_seconds: report.total_seconds,
     });
     policies.push(policy);
+    let mut total_closed_loop = 0.0;
+    if opts.closed_loop_rounds > 0 {
+        let start = Instant::now();
+        let (policy, _) = train(
+            task,
+            &TrainOptions {
+                method: Method::RegressionGains,
+                trials,
+                seed: opts.seed,
+                hidden: opts.admm.hidden.clone(),
+                alpha: opts.admm.alpha,
+                max_iterations: opts.max_iterations,
+                closed_loop: crate::closed_loop::ClosedLoopOptions {
+                    rounds: opts.closed_loop_rounds,
+                    ..Default::default()
+                },
+            },
+        )?;
+        total_closed_loop = start.elapsed().as_secs_f64();
+        let e = evaluate(task, &policy, opts.seed + 1, opts.test_trials)?;
+        results.push(MethodResult {
+            method: format!("closed-loop ({} rounds)", opts.closed_loop_rounds),
+            trials,
+            expected_cost: e.expected_cost,
+            task_error: e.task_error,
+            worst_task_error: e.worst_task_error,
+            train_seconds: total_closed_loop,
+        });
+        policies.push(policy);
+    }
     let xr: f64 = report
         .iterations
         .iter()
@@ -151,6 +187,7 @@ fn run_methods(task: &Task, opts: &CompareOptions, trials: usize) -> Result<Meth
         total_regression: totals[0],
         total_regression_gains: totals[1],
         total_admm: report.total_seconds,
+        total_closed_loop,
     };
     Ok((results, policies, timing, report.iterations))
 }
@@ -266,6 +303,16 @@ pub fn compare_task(task: &Task, opts: &CompareOptions, dir: &Path) -> Result<Co
             if g <= r { "holds" } else { "FAILS" },
             if a <= g { "holds" } else { "FAILS" }
         ));
+        if let Some(c) = rs.get(3) {
+            claims.push(format!(
+                "{name} (beyond the paper): the closed-loop teacher ≤ Regression+Gains {}; ≤ ADMM {} ({:.3e} against {:.3e} and {:.3e}).",
+                if c.expected_cost <= g { "holds" } else { "FAILS" },
+                if c.expected_cost <= a { "holds" } else { "FAILS" },
+                c.expected_cost,
+                g,
+                a
+            ));
+        }
     }
     let mut report = CompareReport {
         task: task.name.clone(),
@@ -339,6 +386,10 @@ fn markdown(r: &CompareReport) -> String {
         ("total for Regression", t.total_regression),
         ("total for Regression+Gains", t.total_regression_gains),
         ("total for ADMM", t.total_admm),
+        (
+            "total for Regression+Gains with closed-loop rounds",
+            t.total_closed_loop,
+        ),
     ] {
         let _ = writeln!(s, "| {name} | {v:.2} |");
     }
@@ -555,7 +606,7 @@ fn fig7(
     Ok(means)
 }
 
-/// The N-link scaling table (paper section V-D): the three methods on N = 2, 5, 10, with the
+/// The N-link scaling table (paper section V-D): the three methods (and the closed-loop teacher) on N = 2, 5, 10, with the
 /// mean final distance as the task error. Writes `scaling.md` and `scaling.json`.
 pub fn scaling(
     links: &[usize],
@@ -578,7 +629,7 @@ pub fn scaling(
         s.push_str("---|");
     }
     s.push('\n');
-    for m in 0..3 {
+    for m in 0..rows[0].1.len() {
         let _ = write!(s, "| {} |", rows[0].1[m].method);
         for (_, r) in &rows {
             let _ = write!(s, " {:.2e} ({:.2e}) |", r[m].task_error, r[m].expected_cost);

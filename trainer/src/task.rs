@@ -205,11 +205,12 @@ impl Task {
         }
         let (hidden, training) = match kind {
             // Measured in decision 014: 40,40 sets the median final distance (3.2 mm against
-            // 36 mm for 10,10), 400 trials the tail.
+            // 36 mm for 10,10), 400 trials the tail; decision 019: two closed-loop rounds.
             TaskKind::Arm => (
                 vec![40, 40],
                 TrainingSection {
                     trials: 400,
+                    closed_loop_rounds: 2,
                     ..TrainingSection::default()
                 },
             ),

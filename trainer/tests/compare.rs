@@ -21,10 +21,17 @@ fn compare_writes_report_json_and_plots() {
             ..AdmmOptions::default()
         },
         max_iterations: 40,
+        closed_loop_rounds: 1,
     };
     let report = compare(TaskKind::Nlink { links: 2 }, &opts, &dir).unwrap();
-    assert_eq!(report.performance.len(), 3);
-    assert_eq!(report.small_dataset.len(), 3);
+    assert_eq!(report.performance.len(), 4);
+    assert_eq!(report.small_dataset.len(), 4);
+    assert_eq!(report.performance[3].method, "closed-loop (1 rounds)");
+    assert!(report.timing.total_closed_loop > 0.0);
+    assert!(report
+        .claims
+        .iter()
+        .any(|c| c.contains("closed-loop teacher")));
     assert_eq!(report.admm_iterations.len(), 2);
     let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
     for needle in [
@@ -33,6 +40,7 @@ fn compare_writes_report_json_and_plots() {
         "## Timing",
         "## Claims",
         "| admm | 4 |",
+        "| closed-loop (1 rounds) | 4 |",
         "fig5.png",
     ] {
         assert!(md.contains(needle), "report.md lacks {needle}");
