@@ -20,13 +20,26 @@ fn split(bytes: &[u8]) -> (serde_json::Value, &[u8]) {
     (header, &bytes[8 + n..])
 }
 
-/// The policy metadata with the wall-clock timings of the training report removed.
+/// The policy metadata with the wall-clock timings of the training report (and of each of its
+/// closed-loop rounds) removed.
 fn meta_without_timings(header: &serde_json::Value) -> serde_json::Value {
     let text = header["__metadata__"]["meta"].as_str().unwrap();
     let mut meta: serde_json::Value = serde_json::from_str(text).unwrap();
     let results = meta["training"]["results"].as_object_mut().unwrap();
     for key in ["trajectory_seconds", "regression_seconds"] {
         assert!(results.remove(key).is_some_and(|v| v.is_f64()), "no {key}");
+    }
+    // Each closed-loop round records its own two timings.
+    if let Some(rounds) = results
+        .get_mut("closed_loop")
+        .and_then(|r| r.as_array_mut())
+    {
+        for round in rounds {
+            let round = round.as_object_mut().unwrap();
+            for key in ["trajectory_seconds", "regression_seconds"] {
+                assert!(round.remove(key).is_some_and(|v| v.is_f64()), "no {key}");
+            }
+        }
     }
     meta
 }
