@@ -264,10 +264,7 @@ pub fn compare(kind: TaskKind, opts: &CompareOptions, dir: &Path) -> Result<Comp
 /// [`compare`] on any task (a task file's).
 pub fn compare_task(task: &Task, opts: &CompareOptions, dir: &Path) -> Result<CompareReport> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    eprintln!(
-        "[1/4] {}: the methods on {} trials",
-        task.name, opts.trials
-    );
+    eprintln!("[1/4] {}: the methods on {} trials", task.name, opts.trials);
     let (performance, policies, timing, admm_iterations) = run_methods(task, opts, opts.trials)?;
     eprintln!(
         "[2/4] {}: the methods on {} trials (small dataset)",
