@@ -821,17 +821,8 @@ pub fn train_admm_observed(
     fit_with(&mut params, &states, opts.first_fit_iterations);
     let first_regression_seconds = t0.elapsed().as_secs_f64();
     let first = build_policy(task, &arch, &params, norm.clone(), provenance(&[]))?;
-    let validation = task.sample_trials(u64::MAX - opts.seed, opts.validation_trials);
-    let validate = |policy: &Policy| -> anyhow::Result<Option<f64>> {
-        if validation.is_empty() {
-            return Ok(None);
-        }
-        let mut sum = 0.0;
-        for t in &validation {
-            sum += crate::eval::rollout_cost(task, policy, t)?.0;
-        }
-        Ok(Some(sum / validation.len() as f64))
-    };
+    let validation = crate::eval::validation_trials(task, opts.seed, opts.validation_trials);
+    let validate = |policy: &Policy| crate::eval::validation_cost(task, policy, &validation);
     let first_fit_validation_cost = validate(&first)?;
     // The best network so far by validation cost: (cost, iteration, parameters).
     let mut best = first_fit_validation_cost.map(|c| (c, 0, params.clone()));

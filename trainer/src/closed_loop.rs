@@ -30,7 +30,7 @@ use serde::Serialize;
 
 use msgs::policy::Policy;
 
-use crate::eval::rollout_cost_with;
+use crate::eval::rollout_cost_steps;
 use crate::task::{Task, Trial};
 
 /// Options of the closed-loop rounds (`rounds = 0`: none, plain training).
@@ -127,19 +127,18 @@ fn stream(seed: u64, round: usize, trial: usize) -> u64 {
     z ^ (z >> 31)
 }
 
-/// The states `x_0 … x_steps` of a rollout of `policy` from `trial` in the evaluation model
-/// (clamped controls, saturated speeds), each `(q, v)`; it stops early at a non-finite state.
+/// The states `x_0 … x_{steps−1}` (each before its control) of a rollout of `policy` from
+/// `trial` in the evaluation model (clamped controls, saturated speeds), each `(q, v)`;
+/// non-finite states are dropped.
 pub fn rollout_states(
     task: &Task,
     policy: &Policy,
     trial: &Trial,
     steps: usize,
 ) -> anyhow::Result<Vec<(Vec<f64>, Vec<f64>)>> {
-    let mut longer = task.clone();
-    longer.horizon = steps;
     let mut ev = policy.evaluator();
-    let mut states = Vec::with_capacity(steps + 1);
-    rollout_cost_with(&longer, trial, |_, q, v, u| {
+    let mut states = Vec::with_capacity(steps);
+    rollout_cost_steps(task, trial, steps, |_, q, v, u| {
         states.push((q.to_vec(), v.to_vec()));
         ev.control(q, v, &trial.target, u)?;
         ev.clamp(u);
@@ -194,13 +193,4 @@ pub fn round_trials(
         }
     }
     Ok((new, retargeted))
-}
-
-/// Mean rollout cost of `policy` on `trials` (the expected cost of section V-A).
-pub fn mean_cost(task: &Task, policy: &Policy, trials: &[Trial]) -> anyhow::Result<f64> {
-    let costs: Vec<f64> = trials
-        .par_iter()
-        .map(|t| crate::eval::rollout_cost(task, policy, t).map(|c| c.0))
-        .collect::<anyhow::Result<_>>()?;
-    Ok(costs.iter().sum::<f64>() / costs.len().max(1) as f64)
 }

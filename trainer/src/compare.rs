@@ -85,9 +85,23 @@ pub struct CompareOptions {
 /// A named, coloured line of a chart.
 type Series<'a> = (&'a str, Vec<(f64, f64)>, plotters::style::RGBColor);
 
-/// The three methods trained and evaluated on one dataset: results, policies, timings, and the
-/// ADMM iterations.
+/// The methods trained and evaluated on one dataset: results, policies, timings, and the ADMM
+/// iterations.
 type MethodsRun = (Vec<MethodResult>, Vec<Policy>, Timing, Vec<IterationRecord>);
+
+impl MethodResult {
+    /// A method's row from its evaluation.
+    fn new(method: String, trials: usize, e: &crate::eval::EvalReport, train_seconds: f64) -> Self {
+        MethodResult {
+            method,
+            trials,
+            expected_cost: e.expected_cost,
+            task_error: e.task_error,
+            worst_task_error: e.worst_task_error,
+            train_seconds,
+        }
+    }
+}
 
 fn run_methods(task: &Task, opts: &CompareOptions, trials: usize) -> Result<MethodsRun> {
     let mut results = Vec::new();
@@ -95,6 +109,15 @@ fn run_methods(task: &Task, opts: &CompareOptions, trials: usize) -> Result<Meth
     let mut reg_seconds = [0.0; 2];
     let mut traj_seconds = 0.0;
     let mut totals = [0.0; 2];
+    let base = TrainOptions {
+        method: Method::RegressionGains,
+        trials,
+        seed: opts.seed,
+        hidden: opts.admm.hidden.clone(),
+        alpha: opts.admm.alpha,
+        max_iterations: opts.max_iterations,
+        closed_loop: Default::default(),
+    };
     for (k, method) in [Method::Regression, Method::RegressionGains]
         .into_iter()
         .enumerate()
@@ -104,12 +127,7 @@ fn run_methods(task: &Task, opts: &CompareOptions, trials: usize) -> Result<Meth
             task,
             &TrainOptions {
                 method,
-                trials,
-                seed: opts.seed,
-                hidden: opts.admm.hidden.clone(),
-                alpha: opts.admm.alpha,
-                max_iterations: opts.max_iterations,
-                closed_loop: Default::default(),
+                ..base.clone()
             },
         )?;
         let seconds = start.elapsed().as_secs_f64();
@@ -117,14 +135,7 @@ fn run_methods(task: &Task, opts: &CompareOptions, trials: usize) -> Result<Meth
         reg_seconds[k] = report.regression_seconds;
         totals[k] = seconds;
         let e = evaluate(task, &policy, opts.seed + 1, opts.test_trials)?;
-        results.push(MethodResult {
-            method: method.name().into(),
-            trials,
-            expected_cost: e.expected_cost,
-            task_error: e.task_error,
-            worst_task_error: e.worst_task_error,
-            train_seconds: seconds,
-        });
+        results.push(MethodResult::new(method.name().into(), trials, &e, seconds));
         policies.push(policy);
     }
     let admm_opts = AdmmOptions {
@@ -135,14 +146,12 @@ fn run_methods(task: &Task, opts: &CompareOptions, trials: usize) -> Result<Meth
     };
     let (policy, report) = train_admm(task, &admm_opts, |_| {})?;
     let e = evaluate(task, &policy, opts.seed + 1, opts.test_trials)?;
-    results.push(MethodResult {
-        method: "admm".into(),
+    results.push(MethodResult::new(
+        "admm".into(),
         trials,
-        expected_cost: e.expected_cost,
-        task_error: e.task_error,
-        worst_task_error: e.worst_task_error,
-        train_seconds: report.total_seconds,
-    });
+        &e,
+        report.total_seconds,
+    ));
     policies.push(policy);
     let mut total_closed_loop = 0.0;
     if opts.closed_loop_rounds > 0 {
@@ -150,28 +159,21 @@ fn run_methods(task: &Task, opts: &CompareOptions, trials: usize) -> Result<Meth
         let (policy, _) = train(
             task,
             &TrainOptions {
-                method: Method::RegressionGains,
-                trials,
-                seed: opts.seed,
-                hidden: opts.admm.hidden.clone(),
-                alpha: opts.admm.alpha,
-                max_iterations: opts.max_iterations,
                 closed_loop: crate::closed_loop::ClosedLoopOptions {
                     rounds: opts.closed_loop_rounds,
                     ..Default::default()
                 },
+                ..base
             },
         )?;
         total_closed_loop = start.elapsed().as_secs_f64();
         let e = evaluate(task, &policy, opts.seed + 1, opts.test_trials)?;
-        results.push(MethodResult {
-            method: format!("closed-loop ({} rounds)", opts.closed_loop_rounds),
+        results.push(MethodResult::new(
+            format!("closed-loop ({} rounds)", opts.closed_loop_rounds),
             trials,
-            expected_cost: e.expected_cost,
-            task_error: e.task_error,
-            worst_task_error: e.worst_task_error,
-            train_seconds: total_closed_loop,
-        });
+            &e,
+            total_closed_loop,
+        ));
         policies.push(policy);
     }
     let xr: f64 = report
@@ -277,14 +279,12 @@ pub fn compare_task(task: &Task, opts: &CompareOptions, dir: &Path) -> Result<Co
     );
     let (rg_curve, rg_policy) = regression_gains_same_time(task, opts, &admm_iterations)?;
     let e = evaluate(task, &rg_policy, opts.seed + 1, opts.test_trials)?;
-    let regression_gains_same_time = MethodResult {
-        method: "regression-gains, ADMM's time".into(),
-        trials: opts.trials,
-        expected_cost: e.expected_cost,
-        task_error: e.task_error,
-        worst_task_error: e.worst_task_error,
-        train_seconds: performance[2].train_seconds,
-    };
+    let regression_gains_same_time = MethodResult::new(
+        "regression-gains, ADMM's time".into(),
+        opts.trials,
+        &e,
+        performance[2].train_seconds,
+    );
     let mut claims = Vec::new();
     for (name, rs) in [
         ("normal dataset", &performance),

@@ -63,6 +63,17 @@ pub fn rollout_cost(task: &Task, policy: &Policy, trial: &Trial) -> anyhow::Resu
 pub fn rollout_cost_with(
     task: &Task,
     trial: &Trial,
+    control: impl FnMut(usize, &[f64], &[f64], &mut [f64]) -> anyhow::Result<()>,
+) -> anyhow::Result<(f64, f64)> {
+    rollout_cost_steps(task, trial, task.horizon, control)
+}
+
+/// [`rollout_cost_with`] for `horizon` steps instead of the task's `T` (the terminal terms at the
+/// last of them): a rollout past the horizon, as the closed-loop rounds make.
+pub fn rollout_cost_steps(
+    task: &Task,
+    trial: &Trial,
+    horizon: usize,
     mut control: impl FnMut(usize, &[f64], &[f64], &mut [f64]) -> anyhow::Result<()>,
 ) -> anyhow::Result<(f64, f64)> {
     let model = &task.model;
@@ -76,7 +87,7 @@ pub fn rollout_cost_with(
     let mut cost = 0.0;
     let vmax = model.velocity_limits();
     let bounds = model.position_limits();
-    let (h, horizon) = (task.h, task.horizon);
+    let h = task.h;
     for t in 0..horizon {
         control(t, &q, &v, &mut u)?;
         if w.gravity_referenced() {
@@ -109,6 +120,35 @@ pub fn rollout_cost_with(
         .sum::<f64>()
         .sqrt();
     Ok((cost, dist))
+}
+
+/// Mean rollout cost of `policy` on `trials` (the expected cost of section V-A), the rollouts in
+/// parallel, summed in trial order.
+pub fn mean_cost(task: &Task, policy: &Policy, trials: &[Trial]) -> anyhow::Result<f64> {
+    let costs: Vec<f64> = trials
+        .par_iter()
+        .map(|t| rollout_cost(task, policy, t).map(|c| c.0))
+        .collect::<anyhow::Result<_>>()?;
+    Ok(costs.iter().sum::<f64>() / costs.len().max(1) as f64)
+}
+
+/// The validation trials of a training run with seed `seed` (seed `u64::MAX − seed`, apart from
+/// the training trials and the test trials of `trainer eval`): where ADMM and the closed-loop
+/// rounds choose the network they return.
+pub fn validation_trials(task: &Task, seed: u64, count: usize) -> Vec<Trial> {
+    task.sample_trials(u64::MAX - seed, count)
+}
+
+/// [`mean_cost`] on validation trials, `None` where there are none (validation off).
+pub fn validation_cost(
+    task: &Task,
+    policy: &Policy,
+    trials: &[Trial],
+) -> anyhow::Result<Option<f64>> {
+    if trials.is_empty() {
+        return Ok(None);
+    }
+    mean_cost(task, policy, trials).map(Some)
 }
 
 /// Rolls the policy out on `count` trials drawn with `seed`. Deterministic for a seed.

@@ -6,7 +6,8 @@ use std::time::Instant;
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::closed_loop::{mean_cost, round_trials, ClosedLoopOptions, RoundRecord};
+use crate::closed_loop::{round_trials, ClosedLoopOptions, RoundRecord};
+use crate::eval::{validation_cost, validation_trials};
 use crate::model::Model;
 use crate::policy::{build_policy, feature_map};
 use crate::regression::{
@@ -50,20 +51,6 @@ pub struct TrainOptions {
     pub closed_loop: ClosedLoopOptions,
 }
 
-impl Default for TrainOptions {
-    fn default() -> Self {
-        TrainOptions {
-            method: Method::RegressionGains,
-            trials: 100,
-            seed: 0,
-            hidden: vec![10, 10],
-            alpha: 1.0,
-            max_iterations: 1000,
-            closed_loop: ClosedLoopOptions::default(),
-        }
-    }
-}
-
 /// Times and figures of a training run.
 #[derive(Debug, Clone, Serialize)]
 pub struct TrainReport {
@@ -81,6 +68,8 @@ pub struct TrainReport {
     pub trajectory_seconds: f64,
     pub regression_seconds: f64,
     pub lbfgs_iterations: usize,
+    /// The loss terms of the returned network on the data it was fitted to (with closed-loop
+    /// rounds: the chosen round's).
     pub control_loss: f64,
     pub gain_loss: f64,
     pub mean_trajectory_cost: f64,
@@ -317,16 +306,12 @@ pub fn train_on_trials(
                 },
             )
         };
-        let validation = task.sample_trials(u64::MAX - opts.seed, cl.validation_trials);
-        let validate = |policy: &msgs::policy::Policy| -> anyhow::Result<Option<f64>> {
-            if validation.is_empty() {
-                return Ok(None);
-            }
-            mean_cost(task, policy, &validation).map(Some)
-        };
+        let validation = validation_trials(task, opts.seed, cl.validation_trials);
+        let validate = |policy: &msgs::policy::Policy| validation_cost(task, policy, &validation);
         let mut policy = scratch(&params)?;
         plain_validation_cost = validate(&policy)?;
-        let mut best = plain_validation_cost.map(|c| (c, 0, params.clone()));
+        // The best network so far by validation cost: (cost, round, parameters, its loss terms).
+        let mut best = plain_validation_cost.map(|c| (c, 0, params.clone(), report.terms));
         for round in 1..=cl.rounds {
             let t0 = std::time::Instant::now();
             let (new, retargeted) = round_trials(task, &policy, &trials, cl, opts.seed, round)?;
@@ -350,7 +335,7 @@ pub fn train_on_trials(
             let validation_cost = validate(&policy)?;
             if let (Some(c), Some(b)) = (validation_cost, best.as_mut()) {
                 if c < b.0 {
-                    *b = (c, round, params.clone());
+                    *b = (c, round, params.clone(), report.terms);
                 }
             }
             let record = RoundRecord {
@@ -378,18 +363,10 @@ pub fn train_on_trials(
             );
             rounds.push(record);
         }
-        if let Some((_, round, p)) = best {
+        if let Some((_, round, p, terms)) = best {
             chosen_round = Some(round);
-            if round != cl.rounds {
-                params = p;
-                report.terms = crate::regression::loss_and_gradient(
-                    &arch,
-                    &params,
-                    &Dataset::build_with_state_std(&raw, &fmap, &norm, &sx),
-                    1.0,
-                    None,
-                );
-            }
+            params = p;
+            report.terms = terms;
         }
     }
     let mean_trajectory_cost =

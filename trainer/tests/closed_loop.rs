@@ -6,7 +6,8 @@ mod common;
 
 use common::{run_ok, tmp_dir, trainer};
 
-use trainer::closed_loop::{mean_cost, rollout_states, round_trials, ClosedLoopOptions};
+use trainer::closed_loop::{rollout_states, round_trials, ClosedLoopOptions};
+use trainer::eval::mean_cost;
 use trainer::task::{Task, TaskKind, Trial};
 use trainer::train::{train, Method, TrainOptions};
 use trainer::trajopt::{feedback_gains, solve};
@@ -193,30 +194,25 @@ fn bad_closed_loop_options_are_refused_with_a_reason() {
 fn the_cli_runs_rounds_from_the_flag_and_from_the_task_file() {
     let dir = tmp_dir("closed_loop_cli");
     let file = dir.join("p.safetensors");
-    let out = run_ok(
-        trainer()
-            .args([
-                "train",
-                "--task",
-                "nlink",
-                "--links",
-                "2",
-                "--trials",
-                "4",
-                "--max-iterations",
-                "20",
-                "--closed-loop-rounds",
-                "1",
-                "--closed-loop-fit-iterations",
-                "5",
-                "--closed-loop-validation",
-                "0",
-                "--json",
-                "--out",
-            ])
-            .arg(&file),
-    );
-    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    // `trainer train --task TASK EXTRA…` on a small run without validation: its JSON report.
+    let train = |task: &str, extra: &[&str]| -> serde_json::Value {
+        let out = run_ok(
+            trainer()
+                .args(["train", "--task", task])
+                .args(extra)
+                .args(["--trials", "4", "--max-iterations", "20"])
+                .args([
+                    "--closed-loop-fit-iterations",
+                    "5",
+                    "--closed-loop-validation",
+                    "0",
+                ])
+                .args(["--json", "--out"])
+                .arg(&file),
+        );
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    let report = train("nlink", &["--links", "2", "--closed-loop-rounds", "1"]);
     assert_eq!(
         report["closed_loop"].as_array().unwrap().len(),
         1,
@@ -235,31 +231,7 @@ fn the_cli_runs_rounds_from_the_flag_and_from_the_task_file() {
         + "\n[training]\nclosed_loop_rounds = 1\n";
     let task_file = dir.join("nlink2_closed_loop.toml");
     std::fs::write(&task_file, &toml).unwrap();
-    let out = trainer()
-        .args([
-            "train",
-            "--task",
-            task_file.to_str().unwrap(),
-            "--trials",
-            "4",
-            "--max-iterations",
-            "20",
-            "--closed-loop-fit-iterations",
-            "5",
-            "--closed-loop-validation",
-            "0",
-            "--json",
-            "--out",
-        ])
-        .arg(&file)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let report = train(task_file.to_str().unwrap(), &[]);
     assert_eq!(
         report["closed_loop"].as_array().unwrap().len(),
         1,
