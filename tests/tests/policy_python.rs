@@ -31,7 +31,7 @@ fn python_evaluates_the_policy_file_like_rust() {
 fn python_evaluates_a_policy_for_the_rotated_arm_like_rust() {
     let xml = include_str!("../data/arm_rotated.urdf");
     let task = Task::with_urdf(TaskKind::Arm, xml).unwrap();
-    let chain = trainer::policy::kinematic_chain(&task.model);
+    let chain = trainer::policy::model_chain(&task.model).expect("the arm has a chain");
     let rotated = chain.joints.iter().all(|j| {
         (0..3)
             .any(|r| (0..3).any(|c| (j.rotation[r][c] - f64::from(u8::from(r == c))).abs() > 1e-3))

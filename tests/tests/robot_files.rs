@@ -32,7 +32,10 @@ fn every_shipped_urdf_loads_with_positive_masses_and_a_task_link() {
             .unwrap_or_else(|| panic!("{}: no shipped task file uses it", path.display()));
         let task = trainer::task::Task::from_spec(spec)
             .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        let chain = &task.model;
+        let chain = task
+            .model
+            .as_chain()
+            .expect("a URDF task's model is a chain");
         let name = &spec.name;
         assert!(chain.dof() >= 1, "{name}: no joints");
         assert!(

@@ -303,7 +303,8 @@ fn rotated_arm_in_rapier_is_the_arm_in_rapier() {
     let mut r = Robot::from_urdf(ROTATED, SIM_DT, &options).unwrap();
     assert_eq!(a.joint_names(), r.joint_names());
     let chain =
-        trainer::policy::kinematic_chain(&Task::with_urdf(TaskKind::Arm, ROTATED).unwrap().model);
+        trainer::policy::model_chain(&Task::with_urdf(TaskKind::Arm, ROTATED).unwrap().model)
+            .expect("the arm has a chain");
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     let mut jac = vec![[0.0; 3]; 4];
     for _ in 0..100 {

@@ -478,7 +478,7 @@ pub fn trajectory_problem<'a>(
     rho: f64,
     x_weight: &[f64],
     u_weight: &[f64],
-) -> Problem<'a, crate::model::Chain> {
+) -> Problem<'a, crate::model::TaskModel> {
     let minus = |a: &[Vec<f64>], b: &[Vec<f64>]| -> Rows {
         a.iter()
             .zip(b)
@@ -549,7 +549,7 @@ pub type GainChoice = (Gains, bool, Vec<f64>, Option<Vec<f64>>);
 pub fn gain_targets(
     task: &Task,
     s: &TrialState,
-    p: &Problem<'_, crate::model::Chain>,
+    p: &Problem<'_, crate::model::TaskModel>,
     sol: &crate::trajopt::Solution,
     opts: &AdmmOptions,
 ) -> anyhow::Result<GainChoice> {
@@ -580,7 +580,7 @@ fn shifted_gains(
     task: &Task,
     s: &TrialState,
     sol: &crate::trajopt::Solution,
-    p: &Problem<'_, crate::model::Chain>,
+    p: &Problem<'_, crate::model::TaskModel>,
 ) -> Option<Gains> {
     let ad = p.admm.as_ref()?;
     let mut tau = 1e-8;

@@ -389,10 +389,13 @@ fn phases<M: crate::model::Model>(
 
 /// The arm problem of `trial` as the peer script reads it: the model's parameters, the cost,
 /// the discretization and our cold-start guess.
-fn peer_problem(task: &Task, trial: &crate::task::Trial) -> serde_json::Value {
+fn peer_problem(
+    task: &Task,
+    m: &crate::model::Chain,
+    trial: &crate::task::Trial,
+) -> serde_json::Value {
     use crate::model::JointKind;
     let problem = task.problem(trial);
-    let m = &task.model;
     let bodies: Vec<serde_json::Value> = m
         .bodies
         .iter()
@@ -459,8 +462,15 @@ fn peer(args: &BenchArgs, task: &Task, trial: &crate::task::Trial, our_cost: f64
         skipped(format!("no script at {}", args.peer_script.display()));
         return Ok(());
     }
+    let Some(chain) = task.model.as_chain() else {
+        skipped(format!(
+            "the peer script models URDF chains, not the {}",
+            task.model.name()
+        ));
+        return Ok(());
+    };
     let path = std::env::temp_dir().join(format!("trainer-bench-peer-{}.json", std::process::id()));
-    std::fs::write(&path, peer_problem(task, trial).to_string())?;
+    std::fs::write(&path, peer_problem(task, chain, trial).to_string())?;
     let out = std::process::Command::new("python3")
         .arg(&args.peer_script)
         .arg(&path)

@@ -6,7 +6,7 @@ use msgs::policy::{
     Normalization, Policy, PolicyError, PolicyMeta, Provenance,
 };
 
-use crate::model::{Chain, JointKind, Model};
+use crate::model::{Chain, JointKind, Model, TaskModel};
 use crate::regression::Architecture;
 use crate::task::Task;
 
@@ -40,13 +40,38 @@ pub fn kinematic_chain(chain: &Chain) -> KinematicChain {
     }
 }
 
+/// The task point's chain of a task's model, in the file's form: a URDF chain's path to its
+/// task link; the ball's centre behind its three prismatic coordinates; none for the swimmer,
+/// whose task point (the centre of mass) is no point of one body.
+pub fn model_chain(model: &TaskModel) -> Option<KinematicChain> {
+    match model {
+        TaskModel::Chain(c) => Some(kinematic_chain(c)),
+        TaskModel::Ball(b) => {
+            let identity = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+            Some(KinematicChain {
+                joints: (0..3)
+                    .map(|k| ChainJoint {
+                        joint: b.joint_names()[k].clone(),
+                        kind: JointType::Prismatic,
+                        axis: identity[k],
+                        translation: [0.0; 3],
+                        rotation: identity,
+                    })
+                    .collect(),
+                offset: [0.0; 3],
+            })
+        }
+        TaskModel::Swimmer(_) => None,
+    }
+}
+
 /// The feature map of a task's policy.
 pub fn feature_map(task: &Task) -> FeatureMap {
     let names = task.model.joint_names();
-    let chain = kinematic_chain(&task.model);
-    let index = chain_indices(names, &task.features, Some(&chain))
-        .expect("the chain's joints are the model's");
-    FeatureMap::new(names.len(), task.features.clone(), Some(chain), index)
+    let chain = model_chain(&task.model);
+    let index = chain_indices(names, &task.features, chain.as_ref())
+        .expect("the task's features are checked against its model");
+    FeatureMap::new(names.len(), task.features.clone(), chain, index)
 }
 
 /// Packs a trained network into a validated policy.
@@ -72,14 +97,14 @@ pub fn build_policy(
         .collect();
     let meta = PolicyMeta {
         task: task.name.clone(),
-        robot: task.model.name.clone(),
+        robot: task.model.name().to_string(),
         joint_names: names.clone(),
         command_names: names,
         features: task.features.clone(),
         activation: Activation::Softplus,
         control_limits: task.model.effort_limits().to_vec(),
         period: task.h,
-        chain: Some(kinematic_chain(&task.model)),
+        chain: model_chain(&task.model),
         training,
         locked: task.locked.clone(),
         task_hash: task.file_hash.clone(),

@@ -52,7 +52,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::model::urdf::chain_from_description;
-use crate::model::{load_urdf_str, Chain, Model};
+use crate::model::{load_urdf_str, Model, TaskModel};
 use crate::robots;
 use crate::trajopt::Problem;
 
@@ -147,7 +147,7 @@ pub const MAX_LINKS: usize = 50;
 pub struct Task {
     /// `arm`, `nlink5`, or the task file's name.
     pub name: String,
-    pub model: Chain,
+    pub model: TaskModel,
     pub weights: CostWeights,
     /// Time step (s): of the trajectory problems, the evaluation rollouts and the policy's
     /// control period.
@@ -246,7 +246,7 @@ impl Task {
         };
         Ok(Task {
             name: kind.name(),
-            model,
+            model: model.into(),
             weights,
             h: H,
             horizon: T,
@@ -268,7 +268,7 @@ impl Task {
         let c = spec.cost;
         Ok(Task {
             name: spec.name.clone(),
-            model,
+            model: model.into(),
             weights: CostWeights {
                 task: c.task,
                 effort: c.effort,
@@ -293,7 +293,7 @@ impl Task {
     }
 
     /// The trajectory problem of one trial: this task's model, weights, time step and horizon.
-    pub fn problem(&self, trial: &Trial) -> Problem<'_, Chain> {
+    pub fn problem(&self, trial: &Trial) -> Problem<'_, TaskModel> {
         Problem::for_trial(&self.model, trial, self.weights, self.h, self.horizon)
     }
 

@@ -333,6 +333,11 @@ impl Model for Ball {
     fn actuated(&self) -> Vec<bool> {
         vec![false, false, false, true, true]
     }
+    /// [`Ball::no_slip_guess`] to the target's `x, y`: from the generic guess, which slides the
+    /// centre to the goal without spinning, the optimizer stops at an unphysical point.
+    fn initial_guess(&self, q0: &[f64], target: [f64; 3], horizon: usize) -> Option<Vec<Vec<f64>>> {
+        Some(self.no_slip_guess(q0, [target[0], target[1]], horizon))
+    }
 
     /// `τ = M q̈ − m g_gen − Jᵀ F(q, q̇, q̈)`.
     fn inverse_dynamics<S: Scalar>(&self, q: &[S], v: &[S], a: &[S], tau: &mut [S]) {

@@ -1164,7 +1164,10 @@ mod tests {
     fn chains() -> Vec<Chain> {
         let arm = crate::task::Task::new(crate::task::TaskKind::Arm)
             .unwrap()
-            .model;
+            .model
+            .as_chain()
+            .unwrap()
+            .clone();
         vec![tree(), arm]
     }
 
@@ -1356,10 +1359,16 @@ mod task_point_tests {
     fn chains() -> Vec<Chain> {
         let arm = crate::task::Task::new(crate::task::TaskKind::Arm)
             .unwrap()
-            .model;
+            .model
+            .as_chain()
+            .unwrap()
+            .clone();
         let nlink = crate::task::Task::new(crate::task::TaskKind::Nlink { links: 5 })
             .unwrap()
-            .model;
+            .model
+            .as_chain()
+            .unwrap()
+            .clone();
         vec![super::tests::tree(), arm, nlink]
     }
 

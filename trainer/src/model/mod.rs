@@ -23,6 +23,7 @@ pub mod drag;
 mod linear;
 pub mod scalar;
 pub mod swimmer;
+mod task_model;
 pub mod urdf;
 
 pub use ball::{Ball, BallError, BallParams};
@@ -30,6 +31,7 @@ pub use chain::{Body, Chain, JointKind, TaskPoint};
 pub use linear::LinearModel;
 pub use scalar::Scalar;
 pub use swimmer::{Swimmer, SwimmerError, SwimmerParams};
+pub use task_model::TaskModel;
 pub use urdf::{load_urdf, load_urdf_str};
 
 use nalgebra::{DMatrix, DVector};
@@ -221,6 +223,18 @@ pub trait Model: Send + Sync {
     /// generalized force; the optimizer penalizes it instead of treating it as a control.
     fn actuated(&self) -> Vec<bool> {
         vec![true; self.dof()]
+    }
+
+    /// A cold-start guess `q_1 … q_T` of the system's own for reaching `target` from `q0` at
+    /// rest, where the generic one of [`crate::trajopt::init`] (inverse kinematics and a
+    /// minimum-jerk reach) does not give the optimizer a physical start. Default: none.
+    fn initial_guess(
+        &self,
+        _q0: &[f64],
+        _target: [f64; 3],
+        _horizon: usize,
+    ) -> Option<Vec<Vec<f64>>> {
+        None
     }
 
     /// Joint-space mass matrix `M(q)`, from the inverse dynamics: column `j` is

@@ -56,8 +56,15 @@ pub fn inverse_kinematics<M: Model>(model: &M, q0: &[f64], target: [f64; 3]) -> 
 }
 
 impl<M: Model> Problem<'_, M> {
-    /// `q_1 … q_T` of the cold-start guess.
+    /// `q_1 … q_T` of the cold-start guess: the model's own ([`Model::initial_guess`]) or
+    /// inverse kinematics and a minimum-jerk reach.
     pub fn initial_guess(&self) -> Vec<Vec<f64>> {
+        if let Some(guess) = self
+            .model
+            .initial_guess(&self.q0, self.target, self.horizon)
+        {
+            return guess;
+        }
         let goal = inverse_kinematics(self.model, &self.q0, self.target);
         let reach = (self.horizon as f64 * REACH_FRACTION).max(1.0);
         (1..=self.horizon)

@@ -7,7 +7,7 @@ use crate::model::Model;
 use crate::task::{Task, TaskKind, H};
 
 /// An arm problem with every residual block active (ADMM terms included), away from optimum.
-fn setup(task: &Task, horizon: usize) -> (Problem<'_, crate::model::Chain>, Vec<f64>) {
+fn setup(task: &Task, horizon: usize) -> (Problem<'_, crate::model::TaskModel>, Vec<f64>) {
     let trial = task.sample_trials(7, 1).pop().unwrap();
     let n = task.model.dof();
     let mut p = Problem::for_trial(&task.model, &trial, task.weights, H, horizon);
@@ -73,7 +73,7 @@ fn the_position_limit_rows_are_active_in_the_checks() {
     );
 }
 
-fn objective(p: &Problem<'_, crate::model::Chain>, qe: &[f64]) -> f64 {
+fn objective(p: &Problem<'_, crate::model::TaskModel>, qe: &[f64]) -> f64 {
     let mut lin = Linearization::new(p.dof(), p.residual_count(), p.horizon);
     p.linearize(qe, false, &mut lin);
     lin.objective()
@@ -192,7 +192,7 @@ fn effort_newton_terms_match_hyper_dual_reference() {
     }
 }
 
-fn newton_terms_match(p: &Problem<'_, crate::model::Chain>, qe: &[f64]) {
+fn newton_terms_match(p: &Problem<'_, crate::model::TaskModel>, qe: &[f64]) {
     let (n, horizon) = (p.dof(), p.horizon);
     let qe = qe.to_vec();
     let m = p.residual_count();
@@ -234,7 +234,7 @@ fn holding_torque_effort_derivatives_match_finite_differences() {
     p.admm = None;
     let n = p.dof();
     let m = p.residual_count();
-    let grad_at = |p: &Problem<'_, crate::model::Chain>, x: &[f64]| {
+    let grad_at = |p: &Problem<'_, crate::model::TaskModel>, x: &[f64]| {
         let mut l = Linearization::new(n, m, horizon);
         p.linearize(x, true, &mut l);
         l.grad

@@ -44,8 +44,8 @@ pub fn tight() -> trainer::trajopt::SolverOptions {
 /// from step t with the state perturbed by ±δ along each direction (δ = 1e-4 for positions,
 /// 1e-3 for velocities), central differences against K_t·e_j. Returns the worst error relative
 /// to the difference quotient's norm (at least 1e-3).
-pub fn worst_gain_error(
-    p: &trainer::trajopt::Problem<'_, trainer::model::Chain>,
+pub fn worst_gain_error<M: trainer::model::Model + Clone>(
+    p: &trainer::trajopt::Problem<'_, M>,
     s: &trainer::trajopt::Solution,
     gains: &[Vec<Vec<f64>>],
     times: &[usize],
@@ -55,14 +55,13 @@ pub fn worst_gain_error(
 
 /// [`worst_gain_error`] with both steps δ multiplied by `scale`: the central differences'
 /// truncation error falls as `scale²`, an error in the gains does not.
-pub fn worst_gain_error_at(
-    p: &trainer::trajopt::Problem<'_, trainer::model::Chain>,
+pub fn worst_gain_error_at<M: trainer::model::Model + Clone>(
+    p: &trainer::trajopt::Problem<'_, M>,
     s: &trainer::trajopt::Solution,
     gains: &[Vec<Vec<f64>>],
     times: &[usize],
     scale: f64,
 ) -> f64 {
-    use trainer::model::Model;
     let n = p.model.dof();
     let horizon = p.horizon;
     let mut worst: f64 = 0.0;
