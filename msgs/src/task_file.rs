@@ -750,6 +750,8 @@ impl TaskSpec {
                 ));
             }
         }
+        crate::policy::named_indices(&actuated, &tf.network.features)
+            .map_err(|why| err("network.features", why))?;
         let mut initial_pose = Vec::new();
         for (jn, &(a, b)) in actuated.iter().zip(&ranges) {
             let q = match tf.sim.initial_pose.get(jn) {

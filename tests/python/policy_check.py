@@ -95,8 +95,16 @@ def main():
                 parts.append(task_point(meta["chain"], names, q))
             elif feat == "target":
                 parts.append(np.array(case["target"]))
+            elif feat == "task_error":
+                parts.append(task_point(meta["chain"], names, q) - np.array(case["target"]))
+            elif isinstance(feat, dict) and list(feat) == ["sin_cos"]:
+                for joint in feat["sin_cos"]:
+                    angle = q[names.index(joint)]
+                    parts.append(np.array([np.sin(angle), np.cos(angle)]))
+            elif isinstance(feat, dict) and list(feat) == ["positions"]:
+                parts.append(np.array([q[names.index(joint)] for joint in feat["positions"]]))
             else:
-                raise ValueError("unknown feature " + feat)
+                raise ValueError("unknown feature " + json.dumps(feat))
         z = (np.concatenate(parts) - tensors["input_mean"]) / tensors["input_std"]
         h = z
         for i, (w, b) in enumerate(layers):

@@ -116,3 +116,81 @@ fn check(task: &Task, tag: &str) {
     assert!(report["max_point_error"].as_f64().unwrap() <= 1e-12);
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// The swimmer's policy file: its features name joints (`sin_cos` of the heading, `positions`
+/// of the two joints), it has no kinematic chain, and it commands two of its five coordinates.
+/// A network with seeded initial weights and a made-up normalization, evaluated by Python from
+/// the file alone.
+#[test]
+fn python_evaluates_a_swimmer_policy_with_named_features_like_rust() {
+    use msgs::policy::{Normalization, Provenance};
+    use trainer::policy::{build_policy, feature_map};
+    use trainer::regression::Architecture;
+    if !python_ready() {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "CI must install the Python packages numpy and safetensors"
+        );
+        println!("SKIPPED python_evaluates_a_swimmer_policy: python3 with numpy and safetensors not found");
+        return;
+    }
+    let task = Task::new(TaskKind::Swimmer).unwrap();
+    let fmap = feature_map(&task);
+    let arch = Architecture::new(fmap.width(), &[8, 6], 2);
+    let params = arch.initial_parameters(3);
+    let w = fmap.width();
+    let norm = Normalization {
+        input_mean: (0..w).map(|k| 0.05 * k as f64).collect(),
+        input_std: (0..w).map(|k| 0.5 + 0.1 * k as f64).collect(),
+        output_mean: vec![0.1, -0.2],
+        output_std: vec![1.5, 0.7],
+    };
+    let provenance = Provenance {
+        method: "none".into(),
+        hyperparameters: serde_json::Value::Null,
+        trials: 0,
+        samples: 0,
+        seed: 3,
+        results: serde_json::Value::Null,
+    };
+    let policy = build_policy(&task, &arch, &params, norm, provenance).unwrap();
+    let meta = policy.meta();
+    assert!(meta.chain.is_none());
+    assert_eq!(meta.command_names, meta.joint_names[3..].to_vec());
+    let dir = std::env::temp_dir().join(format!("policy-python-swimmer-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("swimmer.safetensors");
+    policy.write(&file).unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let mut ev = policy.evaluator();
+    let cases: Vec<serde_json::Value> = (0..200)
+        .map(|_| {
+            let q: Vec<f64> = (0..5).map(|_| rng.random_range(-4.0..4.0)).collect();
+            let v: Vec<f64> = (0..5).map(|_| rng.random_range(-2.0..2.0)).collect();
+            let target = [rng.random_range(0.0..0.2), 0.0, 0.0];
+            let mut u = vec![0.0; 2];
+            ev.control(&q, &v, &target, &mut u).unwrap();
+            serde_json::json!({"q": q, "v": v, "target": target, "u": u})
+        })
+        .collect();
+    let cases_file = dir.join("cases.json");
+    std::fs::write(&cases_file, serde_json::to_string(&cases).unwrap()).unwrap();
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/python/policy_check.py");
+    let out = Command::new("python3")
+        .arg(script)
+        .arg(&file)
+        .arg(&cases_file)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    println!("python: {stdout}");
+    assert!(
+        out.status.success(),
+        "python disagrees: {stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(report["cases"], 200);
+    assert!(report["max_rel_error"].as_f64().unwrap() <= 1e-12);
+    std::fs::remove_dir_all(&dir).ok();
+}

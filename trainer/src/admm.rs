@@ -754,6 +754,20 @@ pub fn train_admm_observed(
         opts.balance_mu.is_finite() && opts.balance_mu >= 1.0,
         "μ of residual balancing must be finite and ≥ 1"
     );
+    anyhow::ensure!(
+        task.model.actuated().iter().all(|&a| a),
+        "ADMM is built for fully actuated tasks; `{}` has unactuated coordinates ({}): train it \
+         with regression or regression-gains",
+        task.name,
+        task.model
+            .joint_names()
+            .iter()
+            .zip(task.model.actuated())
+            .filter(|(_, a)| !a)
+            .map(|(n, _)| n.as_str())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
     let start = Instant::now();
     let n = task.model.dof();
     let trials = task.sample_trials(opts.seed, opts.trials);
@@ -778,7 +792,7 @@ pub fn train_admm_observed(
             cost: s.cost,
         })
         .collect();
-    // Trials that failed (at most `MAX_FAILED_FRACTION`) are left out of the whole run.
+    // Trials that failed (at most `Task::max_failed_fraction`) are left out of the whole run.
     let kept = states.len();
     let fmap = feature_map(task);
     let raw = reconstruction_samples(&states);

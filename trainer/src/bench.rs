@@ -161,7 +161,11 @@ fn regression(reps: usize) -> Result<()> {
     let task = Task::new(TaskKind::Arm)?;
     let trials = task.sample_trials(0, 100);
     let solved = solve_trials(&task, &trials, 0)?;
-    let raw = samples(&solved.trials, &solved.solved);
+    let raw = samples(
+        &solved.trials,
+        &solved.solved,
+        &crate::policy::command_indices(&task),
+    );
     let fmap = feature_map(&task);
     let norm = fit_normalization(&raw, &fmap);
     let data = Dataset::build(&raw, &fmap, &norm);

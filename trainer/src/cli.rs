@@ -185,7 +185,8 @@ pub struct EvalArgs {
 /// The task flags shared by every subcommand.
 #[derive(Debug, Clone, clap::Args)]
 pub struct TaskArgs {
-    /// The task: `arm` (3D humanoid arm, 4 DOF), `nlink` (planar arm of --links links), another
+    /// The task: `arm` (3D humanoid arm, 4 DOF), `nlink` (planar arm of --links links), `ball`
+    /// and `swimmer` (the paper's sections IV-A, IV-B), another
     /// shipped task (`nlink2`, `nlink5`, `nlink10`, …: `tasks/*.toml`, compiled in), or a task
     /// file `FILE.toml` (docs/task-file.md).
     #[arg(long, default_value = "arm", value_name = "NAME|FILE.toml")]
@@ -203,7 +204,17 @@ impl TaskArgs {
     pub fn task(&self) -> Result<Task> {
         let kind = match (self.task.as_str(), self.links) {
             ("arm", None) => TaskKind::Arm,
-            ("arm", Some(_)) => bail!("--links applies to --task nlink only"),
+            ("arm" | "ball" | "swimmer", Some(_)) => bail!("--links applies to --task nlink only"),
+            (own @ ("ball" | "swimmer"), None) => {
+                if self.urdf.is_some() {
+                    bail!("--urdf applies to --task arm and nlink only (the {own} is the trainer's own model)");
+                }
+                if own == "ball" {
+                    TaskKind::Ball
+                } else {
+                    TaskKind::Swimmer
+                }
+            }
             ("nlink", links) => TaskKind::Nlink {
                 links: links.unwrap_or(5),
             },
@@ -236,6 +247,12 @@ impl TaskArgs {
 pub fn task_named(name: &str) -> Result<Task> {
     if name == "arm" {
         return Ok(Task::new(TaskKind::Arm)?);
+    }
+    if name == "ball" {
+        return Ok(Task::new(TaskKind::Ball)?);
+    }
+    if name == "swimmer" {
+        return Ok(Task::new(TaskKind::Swimmer)?);
     }
     if name.ends_with(".toml") || name.contains(std::path::MAIN_SEPARATOR) || name.contains('/') {
         let spec = TaskSpec::from_path(std::path::Path::new(name))?;
@@ -396,7 +413,7 @@ fn train(args: TrainArgs) -> Result<()> {
                 "{} of {} training trials skipped (at most {:.0} % may be): {}",
                 report.failed_trials,
                 report.trials,
-                crate::train::MAX_FAILED_FRACTION * 100.0,
+                task.max_failed_fraction * 100.0,
                 report
                     .failed
                     .iter()
@@ -408,7 +425,7 @@ fn train(args: TrainArgs) -> Result<()> {
     }
     if args.eval_trials > 0 {
         let eval = crate::eval::evaluate(&task, &policy, 1, args.eval_trials)?;
-        print_eval(&policy, &eval, args.json)?;
+        print_eval(&task, &policy, &eval, args.json)?;
     }
     Ok(())
 }
@@ -492,7 +509,7 @@ fn train_admm(args: TrainArgs) -> Result<()> {
     }
     if args.eval_trials > 0 {
         let eval = crate::eval::evaluate(&task, &policy, 1, args.eval_trials)?;
-        print_eval(&policy, &eval, json)?;
+        print_eval(&task, &policy, &eval, json)?;
     }
     Ok(())
 }
@@ -541,12 +558,25 @@ fn compare(args: CompareArgs) -> Result<()> {
 }
 
 fn print_eval(
+    task: &Task,
     policy: &msgs::policy::Policy,
     report: &crate::eval::EvalReport,
     json: bool,
 ) -> Result<()> {
     if json {
         println!("{}", serde_json::to_string(report)?);
+    } else if task.weights.task_term == crate::task::TaskTerm::Velocity {
+        println!(
+            "{} ({}): expected cost {:.4e} over {} test trials, mean final velocity error {:.1} mm/s (median {:.1}, 99th percentile {:.1}, worst {:.1} mm/s)",
+            policy.meta().task,
+            policy.meta().training.method,
+            report.expected_cost,
+            report.trials,
+            report.task_error * 1e3,
+            report.median_task_error * 1e3,
+            report.p99_task_error * 1e3,
+            report.worst_task_error * 1e3,
+        );
     } else {
         println!(
             "{} ({}): expected cost {:.4e} over {} test trials, mean final distance {:.2} mm (median {:.2}, 99th percentile {:.2}, worst {:.2} mm; {} over 5 cm)",
@@ -580,13 +610,19 @@ fn eval(args: EvalArgs) -> Result<()> {
         }
     };
     let report = crate::eval::evaluate(&task, &policy, args.seed, args.trials)?;
-    print_eval(&policy, &report, args.json)
+    print_eval(&task, &policy, &report, args.json)
 }
 
 /// The task a policy file names.
 fn task_kind_of(name: &str) -> Result<TaskKind> {
     if name == "arm" {
         return Ok(TaskKind::Arm);
+    }
+    if name == "ball" {
+        return Ok(TaskKind::Ball);
+    }
+    if name == "swimmer" {
+        return Ok(TaskKind::Swimmer);
     }
     if let Some(n) = name.strip_prefix("nlink") {
         if let Ok(links) = n.parse() {

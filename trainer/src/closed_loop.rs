@@ -136,12 +136,11 @@ pub fn rollout_states(
     trial: &Trial,
     steps: usize,
 ) -> anyhow::Result<Vec<(Vec<f64>, Vec<f64>)>> {
-    let mut ev = policy.evaluator();
+    let mut ctl = crate::policy::TaskController::new(task, policy);
     let mut states = Vec::with_capacity(steps);
     rollout_cost_steps(task, trial, steps, |_, q, v, u| {
         states.push((q.to_vec(), v.to_vec()));
-        ev.control(q, v, &trial.target, u)?;
-        ev.clamp(u);
+        ctl.control(q, v, &trial.target, u)?;
         Ok(())
     })?;
     states.retain(|(q, v)| q.iter().chain(v).all(|x| x.is_finite()));

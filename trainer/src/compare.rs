@@ -211,15 +211,17 @@ fn regression_gains_same_time(
     };
     let trials = task.sample_trials(opts.seed, opts.trials);
     let solved = crate::train::solve_trials(task, &trials, opts.seed)?;
+    let commands = crate::policy::command_indices(task);
     let raw = crate::train::samples_until(
         &solved.trials,
         &solved.solved,
+        &commands,
         task.training.sample_steps.unwrap_or(usize::MAX),
     );
     let fmap = feature_map(task);
     let norm = fit_normalization(&raw, &fmap);
     let data = Dataset::build(&raw, &fmap, &norm);
-    let arch = Architecture::new(fmap.width(), &opts.admm.hidden, task.model.dof());
+    let arch = Architecture::new(fmap.width(), &opts.admm.hidden, commands.len());
     let mut params = arch.initial_parameters(opts.seed);
     let solved = solved.solved;
     let l = solved.iter().map(|(s, _)| s.cost).sum::<f64>() / solved.len() as f64;

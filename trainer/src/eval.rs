@@ -13,8 +13,10 @@ use serde::Serialize;
 use msgs::policy::Policy;
 
 use crate::model::Model;
+use crate::policy::TaskController;
 use crate::rollout::step_saturated;
 use crate::task::{Task, Trial};
+use crate::trajopt::task_error_squared;
 
 /// What `trainer eval` prints.
 #[derive(Debug, Clone, Serialize)]
@@ -22,7 +24,8 @@ pub struct EvalReport {
     pub trials: usize,
     /// Mean total cost of the rollouts.
     pub expected_cost: f64,
-    /// Mean final hand–target distance (m).
+    /// Mean final hand–target distance (m; for a velocity task term, the final velocity error in
+    /// m/s).
     pub task_error: f64,
     /// Worst final distance (m).
     pub worst_task_error: f64,
@@ -49,10 +52,9 @@ pub struct TrialResult {
 
 /// Total cost and final distance of one rollout under the (clamped) policy.
 pub fn rollout_cost(task: &Task, policy: &Policy, trial: &Trial) -> anyhow::Result<(f64, f64)> {
-    let mut ev = policy.evaluator();
+    let mut ctl = TaskController::new(task, policy);
     rollout_cost_with(task, trial, |_, q, v, u| {
-        ev.control(q, v, &trial.target, u)?;
-        ev.clamp(u);
+        ctl.control(q, v, &trial.target, u)?;
         Ok(())
     })
 }
@@ -88,6 +90,8 @@ pub fn rollout_cost_steps(
     let vmax = model.velocity_limits();
     let bounds = model.position_limits();
     let h = task.h;
+    // The last step's task error: the final distance, or the final velocity error.
+    let mut last = 0.0;
     for t in 0..horizon {
         control(t, &q, &v, &mut u)?;
         if w.gravity_referenced() {
@@ -95,10 +99,12 @@ pub fn rollout_cost_steps(
         }
         let (q1, v1) = step_saturated(model, h, &q, &v, &u, &vmax)
             .ok_or_else(|| anyhow::anyhow!("singular mass matrix"))?;
-        q = q1;
+        let q0 = std::mem::replace(&mut q, q1);
         v = v1;
-        let p: [f64; 3] = model.task_point(&q);
-        let d2: f64 = (0..3).map(|k| (p[k] - trial.target[k]).powi(2)).sum();
+        let d2 = task_error_squared(model, w.task_term, h, &q0, &q, &trial.target);
+        if t + 1 == horizon {
+            last = d2.sqrt();
+        }
         let u2: f64 = u.iter().zip(&hold).map(|(x, g)| (x - g).powi(2)).sum();
         let v2: f64 = v.iter().map(|x| x * x).sum();
         let l2: f64 = q
@@ -114,12 +120,7 @@ pub fn rollout_cost_steps(
             return Ok((f64::INFINITY, f64::INFINITY));
         }
     }
-    let p: [f64; 3] = model.task_point(&q);
-    let dist = (0..3)
-        .map(|k| (p[k] - trial.target[k]).powi(2))
-        .sum::<f64>()
-        .sqrt();
-    Ok((cost, dist))
+    Ok((cost, last))
 }
 
 /// Mean rollout cost of `policy` on `trials` (the expected cost of section V-A), the rollouts in

@@ -2,8 +2,8 @@
 //! provenance.
 
 use msgs::policy::{
-    chain_indices, Activation, ChainJoint, FeatureMap, JointType, KinematicChain, Layer,
-    Normalization, Policy, PolicyError, PolicyMeta, Provenance,
+    chain_indices, named_indices, Activation, ChainJoint, FeatureMap, JointType, KinematicChain,
+    Layer, Normalization, Policy, PolicyError, PolicyMeta, Provenance,
 };
 
 use crate::model::{Chain, JointKind, Model, TaskModel};
@@ -71,7 +71,8 @@ pub fn feature_map(task: &Task) -> FeatureMap {
     let chain = model_chain(&task.model);
     let index = chain_indices(names, &task.features, chain.as_ref())
         .expect("the task's features are checked against its model");
-    FeatureMap::new(names.len(), task.features.clone(), chain, index)
+    let named = named_indices(names, &task.features).expect("the task's features name its joints");
+    FeatureMap::new(names.len(), task.features.clone(), chain, index).with_named(named)
 }
 
 /// Packs a trained network into a validated policy.
@@ -83,6 +84,8 @@ pub fn build_policy(
     training: Provenance,
 ) -> Result<Policy, PolicyError> {
     let names = task.model.joint_names().to_vec();
+    let commands = command_indices(task);
+    let limits = task.model.effort_limits();
     let layers = (0..arch.layers())
         .map(|l| {
             let (fi, fo) = (arch.widths[l], arch.widths[l + 1]);
@@ -99,10 +102,10 @@ pub fn build_policy(
         task: task.name.clone(),
         robot: task.model.name().to_string(),
         joint_names: names.clone(),
-        command_names: names,
+        command_names: commands.iter().map(|&i| names[i].clone()).collect(),
         features: task.features.clone(),
         activation: Activation::Softplus,
-        control_limits: task.model.effort_limits().to_vec(),
+        control_limits: commands.iter().map(|&i| limits[i]).collect(),
         period: task.h,
         chain: model_chain(&task.model),
         training,
@@ -110,4 +113,48 @@ pub fn build_policy(
         task_hash: task.file_hash.clone(),
     };
     Policy::new(meta, layers, norm)
+}
+
+/// The coordinates a task's policy commands, in order: the actuated ones ([`Model::actuated`];
+/// every joint of an arm, the ball's turn and spin, the swimmer's two joints). The regression
+/// learns their controls and gains; the unactuated coordinates' generalized forces are physics
+/// residuals, zero at an optimum, and no command.
+pub fn command_indices(task: &Task) -> Vec<usize> {
+    task.model.actuated_indices()
+}
+
+/// A policy driving a task's model: its clamped commands written into the generalized forces of
+/// every coordinate (zero on the unactuated ones), as [`crate::rollout`] takes them.
+pub struct TaskController<'p> {
+    ev: msgs::policy::Evaluator<&'p Policy>,
+    index: Vec<usize>,
+    cmd: Vec<f64>,
+}
+
+impl<'p> TaskController<'p> {
+    pub fn new(task: &Task, policy: &'p Policy) -> Self {
+        let index = command_indices(task);
+        TaskController {
+            ev: policy.evaluator(),
+            cmd: vec![0.0; index.len()],
+            index,
+        }
+    }
+
+    /// The clamped command at `(q, v)` for `target`, scattered into `u` (`dof` long).
+    pub fn control(
+        &mut self,
+        q: &[f64],
+        v: &[f64],
+        target: &[f64; 3],
+        u: &mut [f64],
+    ) -> Result<(), msgs::policy::EvalError> {
+        self.ev.control(q, v, target, &mut self.cmd)?;
+        self.ev.clamp(&mut self.cmd);
+        u.iter_mut().for_each(|x| *x = 0.0);
+        for (&i, &c) in self.index.iter().zip(&self.cmd) {
+            u[i] = c;
+        }
+        Ok(())
+    }
 }

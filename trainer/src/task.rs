@@ -71,6 +71,10 @@ pub enum TaskKind {
     Arm,
     /// Planar arm with `links` equal links.
     Nlink { links: usize },
+    /// The rolling ball of section IV-A (`docs/tasks.md`): no URDF, the trainer's own model.
+    Ball,
+    /// The swimmer of section IV-B (`docs/tasks.md`): no URDF, the trainer's own model.
+    Swimmer,
 }
 
 /// Weights of the cost terms (see the module docs).
@@ -99,6 +103,27 @@ pub struct CostWeights {
     /// the metadata of policies trained without it is unchanged.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub position_limit: f64,
+    /// What the task term measures: the task point's position against the target (the reaches)
+    /// or its velocity (the swimmer). Left out of the JSON for positions.
+    #[serde(default, skip_serializing_if = "TaskTerm::is_position")]
+    pub task_term: TaskTerm,
+}
+
+/// The quantity the task term (`w_task`, `w_terminal`) compares with the target.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TaskTerm {
+    /// `p(q_{t+1}) − target` (m).
+    #[default]
+    Position,
+    /// `(p(q_{t+1}) − p(q_t))/h − target` (m/s): the task point's velocity over the step.
+    Velocity,
+}
+
+impl TaskTerm {
+    pub fn is_position(&self) -> bool {
+        *self == TaskTerm::Position
+    }
 }
 
 fn is_zero(x: &f64) -> bool {
@@ -131,6 +156,12 @@ pub enum TaskError {
     Urdf(#[from] crate::model::urdf::UrdfError),
     #[error(transparent)]
     File(#[from] TaskFileError),
+    #[error("task `{0}` is the trainer's own model, not a URDF robot: it takes no --urdf")]
+    NoUrdf(String),
+    #[error(transparent)]
+    Ball(#[from] crate::model::BallError),
+    #[error(transparent)]
+    Swimmer(#[from] crate::model::SwimmerError),
     #[error("robot has {got} joints but task `{task}` expects {want}")]
     WrongDof {
         task: String,
@@ -169,6 +200,9 @@ pub struct Task {
     /// The network's input blocks.
     pub features: Vec<Feature>,
     pub training: TrainingSection,
+    /// The largest fraction of a run's training trials that may fail and be skipped
+    /// ([`crate::train::MAX_FAILED_FRACTION`], the swimmer's more: decision 020).
+    pub max_failed_fraction: f64,
 }
 
 impl Task {
@@ -180,6 +214,8 @@ impl Task {
                 check_links(links)?;
                 (robots::nlink_urdf_text(links), robots::NLINK_TASK_LINK)
             }
+            TaskKind::Ball => return Task::ball(),
+            TaskKind::Swimmer => return Task::swimmer(),
         };
         let task = Task::with_urdf(kind, &xml)?;
         debug_assert_eq!(task.task_link(), link);
@@ -194,6 +230,7 @@ impl Task {
                 check_links(links)?;
                 (links, robots::NLINK_TASK_LINK)
             }
+            TaskKind::Ball | TaskKind::Swimmer => return Err(TaskError::NoUrdf(kind.name())),
         };
         let model = load_urdf_str(xml, link)?;
         if model.dof() != want {
@@ -215,6 +252,7 @@ impl Task {
                 },
             ),
             TaskKind::Nlink { .. } => (vec![10, 10], TrainingSection::default()),
+            TaskKind::Ball | TaskKind::Swimmer => unreachable!("returned above"),
         };
         let (weights, init_range) = match kind {
             TaskKind::Arm => (
@@ -227,6 +265,7 @@ impl Task {
                     terminal: 1.0,
                     terminal_velocity: 0.01,
                     position_limit: msgs::task_file::DEFAULT_POSITION_LIMIT_WEIGHT,
+                    task_term: TaskTerm::Position,
                 },
                 robots::ARM_POSE_RANGES.to_vec(),
             ),
@@ -240,9 +279,11 @@ impl Task {
                     terminal: 0.0,
                     terminal_velocity: 0.0,
                     position_limit: msgs::task_file::DEFAULT_POSITION_LIMIT_WEIGHT,
+                    task_term: TaskTerm::Position,
                 },
                 robots::nlink_pose_ranges(links),
             ),
+            TaskKind::Ball | TaskKind::Swimmer => unreachable!("returned above"),
         };
         Ok(Task {
             name: kind.name(),
@@ -258,6 +299,112 @@ impl Task {
             hidden,
             features: default_features(),
             training,
+            max_failed_fraction: crate::train::MAX_FAILED_FRACTION,
+        })
+    }
+
+    /// The rolling ball (paper section IV-A; every number in `docs/tasks.md`): roll the centre
+    /// to a goal on the ground, `L = Σ h (‖p − goal‖² + 0.01 ‖u‖² + 10⁻³ ‖q̇‖²)`. Trials start at
+    /// rest on the ground, `x, y` uniform in ±1 m, heading uniform in ±π, spin 0; the goal (a task
+    /// parameter the network sees, as `task_error`) is uniform in ±0.5 m at the rest height. The
+    /// network sees the goal error, the heading as `sin, cos` (it wraps) and the velocities, not
+    /// the position or the spin angle, which the cost and the dynamics do not depend on.
+    pub fn ball() -> Result<Task, TaskError> {
+        use std::f64::consts::PI;
+        let ball = crate::model::Ball::new(crate::model::BallParams::default())?;
+        let z = ball.rest_height();
+        let identity = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+        Ok(Task {
+            name: TaskKind::Ball.name(),
+            weights: CostWeights {
+                task: 1.0,
+                effort: 0.01,
+                velocity: 1e-3,
+                limit: 1.0,
+                effort_reference: EffortReference::Zero,
+                terminal: 0.0,
+                terminal_velocity: 0.0,
+                position_limit: 0.0,
+                task_term: TaskTerm::Position,
+            },
+            h: H,
+            horizon: T,
+            init_range: vec![(-1.0, 1.0), (-1.0, 1.0), (z, z), (-PI, PI), (0.0, 0.0)],
+            task_link: "ball".into(),
+            targets: TargetSpec::Box {
+                frame: "world".into(),
+                rot: identity,
+                pos: [0.0; 3],
+                min: [-0.5, -0.5, z],
+                max: [0.5, 0.5, z],
+            },
+            locked: BTreeMap::new(),
+            file_hash: None,
+            hidden: vec![20, 20],
+            features: vec![
+                Feature::TaskError,
+                Feature::SinCos(vec![ball.joint_names()[3].clone()]),
+                Feature::JointVelocities,
+            ],
+            training: TrainingSection::default(),
+            max_failed_fraction: crate::train::MAX_FAILED_FRACTION,
+            model: TaskModel::Ball(ball),
+        })
+    }
+
+    /// The swimmer (paper section IV-B; every number in `docs/tasks.md`): reach and hold a target
+    /// forward velocity of the centre of mass against the current, `L = Σ h (100 ‖ṗ − (v*, 0)‖² +
+    /// 0.5 ‖u‖² + 10⁻³ ‖q̇‖²)` with `ṗ` the centre of mass's velocity over each step. With a
+    /// velocity weight of 1 and effort 0.01 (the ball's), a 0.1 m/s error cost as much as 1 N·m
+    /// of stroke and the optimum often did not swim; with effort 0.01 against 100, every optimum
+    /// pressed its torques onto the 2 N·m limit, whose penalty's kink then broke the gains
+    /// (decision 020). Trials
+    /// start at rest at the origin, heading uniform in ±π, joints uniform in ±1 rad; the target
+    /// velocity `v*` (a task parameter the network sees) is uniform in 0–0.15 m/s along `+x`.
+    /// The network sees the target, the heading as `sin, cos`, the joint angles and every
+    /// velocity, not the position in the water, on which nothing depends.
+    pub fn swimmer() -> Result<Task, TaskError> {
+        use std::f64::consts::PI;
+        let swimmer = crate::model::Swimmer::new(crate::model::SwimmerParams::default())?;
+        let names = swimmer.joint_names().to_vec();
+        let identity = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+        Ok(Task {
+            name: TaskKind::Swimmer.name(),
+            weights: CostWeights {
+                task: 100.0,
+                effort: 0.5,
+                velocity: 1e-3,
+                limit: 1.0,
+                effort_reference: EffortReference::Zero,
+                terminal: 0.0,
+                terminal_velocity: 0.0,
+                position_limit: 0.0,
+                task_term: TaskTerm::Velocity,
+            },
+            h: H,
+            horizon: T,
+            init_range: vec![(0.0, 0.0), (0.0, 0.0), (-PI, PI), (-1.0, 1.0), (-1.0, 1.0)],
+            task_link: "swimmer".into(),
+            targets: TargetSpec::Box {
+                frame: "world".into(),
+                rot: identity,
+                pos: [0.0; 3],
+                min: [0.0, 0.0, 0.0],
+                max: [0.15, 0.0, 0.0],
+            },
+            locked: BTreeMap::new(),
+            file_hash: None,
+            hidden: vec![20, 20],
+            features: vec![
+                Feature::Target,
+                Feature::SinCos(vec![names[2].clone()]),
+                Feature::Positions(names[3..].to_vec()),
+                Feature::JointVelocities,
+            ],
+            training: TrainingSection::default(),
+            // About one trial in five ends on the torque limit without gains (decision 020).
+            max_failed_fraction: 0.3,
+            model: TaskModel::Swimmer(swimmer),
         })
     }
 
@@ -278,6 +425,7 @@ impl Task {
                 terminal: c.terminal,
                 terminal_velocity: c.terminal_velocity,
                 position_limit: c.position_limit,
+                task_term: TaskTerm::Position,
             },
             h: spec.horizon.h,
             horizon: spec.horizon.steps,
@@ -289,6 +437,7 @@ impl Task {
             hidden: spec.network.hidden.clone(),
             features: spec.network.features.clone(),
             training: spec.training,
+            max_failed_fraction: crate::train::MAX_FAILED_FRACTION,
         })
     }
 
@@ -346,6 +495,8 @@ impl TaskKind {
         match self {
             TaskKind::Arm => "arm".into(),
             TaskKind::Nlink { links } => format!("nlink{links}"),
+            TaskKind::Ball => "ball".into(),
+            TaskKind::Swimmer => "swimmer".into(),
         }
     }
 }

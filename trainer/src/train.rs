@@ -8,8 +8,7 @@ use serde::Serialize;
 
 use crate::closed_loop::{round_trials, ClosedLoopOptions, RoundRecord};
 use crate::eval::{validation_cost, validation_trials};
-use crate::model::Model;
-use crate::policy::{build_policy, feature_map};
+use crate::policy::{build_policy, command_indices, feature_map};
 use crate::regression::{
     fit, fit_normalization, state_std, Architecture, Dataset, FitOptions, FitReport, LbfgsOptions,
     RawSample,
@@ -140,7 +139,7 @@ fn solve_one(task: &Task, trial: &Trial) -> Result<(Solution, Gains), String> {
 /// [`MAX_FAILED_FRACTION`] of the trials (or all of them) fail.
 pub fn solve_trials(task: &Task, trials: &[Trial], seed: u64) -> anyhow::Result<SolvedTrials> {
     let out = solve_all(task, trials, seed);
-    check_failures(trials.len(), &out.failed)?;
+    check_failures(trials.len(), &out.failed, task.max_failed_fraction)?;
     Ok(out)
 }
 
@@ -172,17 +171,18 @@ pub fn solve_all(task: &Task, trials: &[Trial], seed: u64) -> SolvedTrials {
     out
 }
 
-/// Fails if more than [`MAX_FAILED_FRACTION`] of `total` trials (or every one) failed.
-pub fn check_failures(total: usize, failed: &[FailedTrial]) -> anyhow::Result<()> {
+/// Fails if more than `fraction` ([`Task::max_failed_fraction`], by default
+/// [`MAX_FAILED_FRACTION`]) of `total` trials (or every one) failed.
+pub fn check_failures(total: usize, failed: &[FailedTrial], fraction: f64) -> anyhow::Result<()> {
     let n = failed.len();
     if n == 0 {
         return Ok(());
     }
-    if n == total || n as f64 > MAX_FAILED_FRACTION * total as f64 {
+    if n == total || n as f64 > fraction * total as f64 {
         let first = &failed[0];
         anyhow::bail!(
             "{n} of {total} training trials failed (more than {:.0} % may be skipped); the first, trial {}: {}",
-            MAX_FAILED_FRACTION * 100.0,
+            fraction * 100.0,
             first.trial,
             first.reason
         );
@@ -190,9 +190,14 @@ pub fn check_failures(total: usize, failed: &[FailedTrial]) -> anyhow::Result<()
     Ok(())
 }
 
-/// The training samples of solved trials: every step's state, target, control and gain.
-pub fn samples(trials: &[Trial], solved: &[(Solution, Gains)]) -> Vec<RawSample> {
-    samples_until(trials, solved, usize::MAX)
+/// The training samples of solved trials: every step's state, target, control and gain, of
+/// the commanded coordinates `commands` ([`crate::policy::command_indices`]) only.
+pub fn samples(
+    trials: &[Trial],
+    solved: &[(Solution, Gains)],
+    commands: &[usize],
+) -> Vec<RawSample> {
+    samples_until(trials, solved, commands, usize::MAX)
 }
 
 /// [`samples`] from the first `steps` steps of each trajectory only (the task file's
@@ -200,6 +205,7 @@ pub fn samples(trials: &[Trial], solved: &[(Solution, Gains)]) -> Vec<RawSample>
 pub fn samples_until(
     trials: &[Trial],
     solved: &[(Solution, Gains)],
+    commands: &[usize],
     steps: usize,
 ) -> Vec<RawSample> {
     let mut out = Vec::new();
@@ -211,8 +217,11 @@ pub fn samples_until(
                 q: x[..n].to_vec(),
                 v: x[n..].to_vec(),
                 target: trial.target,
-                u: s.controls[t].clone(),
-                gain: gains[t].iter().flatten().copied().collect(),
+                u: commands.iter().map(|&i| s.controls[t][i]).collect(),
+                gain: commands
+                    .iter()
+                    .flat_map(|&i| gains[t][i].iter().copied())
+                    .collect(),
             });
         }
     }
@@ -251,13 +260,14 @@ pub fn train_on_trials(
         "trajectories optimized"
     );
     let sample_steps = task.training.sample_steps.unwrap_or(usize::MAX);
-    let mut raw = samples_until(&trials, &solved, sample_steps);
+    let commands = command_indices(task);
+    let mut raw = samples_until(&trials, &solved, &commands, sample_steps);
     let fmap = feature_map(task);
     let norm = fit_normalization(&raw, &fmap);
     // The gain loss's state deviations are the first data's, kept for every refit.
     let sx = state_std(&raw);
     let data = Dataset::build_with_state_std(&raw, &fmap, &norm, &sx);
-    let arch = Architecture::new(fmap.width(), &opts.hidden, task.model.joint_names().len());
+    let arch = Architecture::new(fmap.width(), &opts.hidden, commands.len());
     let mut params = arch.initial_parameters(opts.seed);
     let alpha = match opts.method {
         Method::Regression => 0.0,
@@ -324,7 +334,12 @@ pub fn train_on_trials(
             );
             let seconds = t0.elapsed().as_secs_f64();
             trajectory_seconds += seconds;
-            raw.extend(samples_until(&got.trials, &got.solved, sample_steps));
+            raw.extend(samples_until(
+                &got.trials,
+                &got.solved,
+                &commands,
+                sample_steps,
+            ));
             let data = Dataset::build_with_state_std(&raw, &fmap, &norm, &sx);
             report = fit(&arch, &mut params, &data, &fit_opts(cl.fit_iterations));
             regression_seconds += report.seconds;

@@ -551,6 +551,7 @@ fn regression_dataset_keeps_the_initial_state_scaling() {
             .unwrap(),
             s.gains.clone(),
         )],
+        &trainer::policy::command_indices(&task),
     );
     let norm = trainer::regression::fit_normalization(&raw0, &fmap);
     let sx0 = trainer::regression::state_std(&raw0);

@@ -6,7 +6,7 @@
 use nalgebra::{DMatrix, DVector};
 use trainer::model::LinearModel;
 use trainer::task::{CostWeights, EffortReference};
-use trainer::trajopt::{feedback_gains, solve, AdmmTerms, Problem, SolverOptions};
+use trainer::trajopt::{feedback_gains, solve, AdmmTerms, Physics, Problem, SolverOptions};
 
 fn model() -> LinearModel {
     // Two coupled masses with springs and dampers; task point (q0 + 0.5 q1, q1, 0).
@@ -93,6 +93,7 @@ fn check(terms: Terms) {
         terminal: terms.terminal,
         terminal_velocity: terms.terminal_velocity,
         position_limit: 0.0,
+        task_term: trainer::task::TaskTerm::Position,
     };
     // Weights w_x, w_u: the ADMM terms are ρ/2‖W(x − x̄)‖², so Q gains ρ/2·W_x² and R ρ/2·W_u².
     let (wx, wu) = ([1.0, 0.5, 2.0, 1.5], [0.7, 1.3]);
@@ -114,6 +115,7 @@ fn check(terms: Terms) {
         target: [0.2, -0.1, 0.0],
         weights,
         admm,
+        physics: Physics::of(&m),
     };
     let sol = solve(&problem, None, &SolverOptions::default()).unwrap();
     assert!(sol.converged);
@@ -234,8 +236,10 @@ fn the_holding_torque_changes_the_gains_here() {
                 terminal: 0.0,
                 terminal_velocity: 0.0,
                 position_limit: 0.0,
+                task_term: trainer::task::TaskTerm::Position,
             },
             admm: None,
+            physics: Physics::of(&m),
         };
         let sol = solve(&problem, None, &SolverOptions::default()).unwrap();
         feedback_gains(&problem, &sol).unwrap()

@@ -1,16 +1,18 @@
 //! The ball through today's optimizer (its physics residuals on the unactuated coordinates,
 //! today's reaching cost with the goal as target): the model plugs into `trajopt` unchanged.
 //!
-//! From a guess without slip (`Ball::no_slip_guess`: turn in place, then roll) the optimizer finds a physical motion:
-//! the unactuated forces vanish and the actuated controls alone, rolled forward through the soft
-//! contact's forward dynamics, reproduce the optimized states. From the default cold start
-//! (`trajopt::init`: the centre slides to the goal without spinning) it stops at an unphysical
-//! point (about 10 N of unexplained force, printed): the ball task needs its own initial guess.
+//! From a guess without slip (`Ball::no_slip_guess`: turn in place, then roll; the ball's own cold
+//! start, `Model::initial_guess`) the optimizer finds a physical motion: the unactuated forces
+//! vanish and the actuated controls alone, rolled forward through the soft contact's forward
+//! dynamics, reproduce the optimized states. (From the generic cold start, which slides the centre
+//! to the goal without spinning, it stopped at an unphysical point with about 10 N unexplained.)
+//! The ball's trajectories are physical but their Hessians cannot be factored for gains
+//! (decision 020), so the ball is not trained yet.
 
 use trainer::model::{Ball, BallParams};
 use trainer::rollout;
 use trainer::task::{CostWeights, EffortReference};
-use trainer::trajopt::{solve, Problem, SolverOptions};
+use trainer::trajopt::{solve, Physics, Problem, SolverOptions};
 
 /// Today's reaching cost, with the paper's plain effort `‖u‖²` for the ball and the swimmer.
 fn reaching_weights() -> CostWeights {
@@ -23,6 +25,7 @@ fn reaching_weights() -> CostWeights {
         terminal: 0.0,
         terminal_velocity: 0.0,
         position_limit: 0.0,
+        task_term: trainer::task::TaskTerm::Position,
     }
 }
 
@@ -40,21 +43,22 @@ fn ball_rolls_to_a_goal_through_the_optimizer() {
         target: [0.0, 0.0, z],
         weights,
         admm: None,
+        physics: Physics::of(&b),
     };
     let guess = b.no_slip_guess(&problem.q0, [0.0, 0.0], 100);
-    let cold = solve(&problem, None, &SolverOptions::default()).expect("solves");
+    use trainer::model::Model;
+    assert_eq!(
+        b.initial_guess(&problem.q0, problem.target, 100),
+        Some(guess),
+        "the ball's cold start is its no-slip guess"
+    );
     let unexplained = |sol: &trainer::trajopt::Solution| {
         sol.controls
             .iter()
             .flat_map(|u| u[..3].iter().copied())
             .fold(0.0_f64, |m, x| m.max(x.abs()))
     };
-    println!(
-        "ball trajopt from the default cold start: cost {:.3e}, largest unactuated force {:.2e} N",
-        cold.cost,
-        unexplained(&cold)
-    );
-    let sol = solve(&problem, Some(&guess[..]), &SolverOptions::default()).expect("solves");
+    let sol = solve(&problem, None, &SolverOptions::default()).expect("solves");
     let unact = unexplained(&sol);
     println!(
         "ball trajopt: cost {:.4e}, task error {:.4} m, {} iterations, converged {}, largest \
@@ -81,9 +85,9 @@ fn ball_rolls_to_a_goal_through_the_optimizer() {
     assert!(gap < 1e-3, "{gap}");
 }
 
-/// The swimmer through today's optimizer with today's reaching cost (its centre of mass to a
-/// point ahead; the velocity cost of the swimmer task is not wired yet): the optimizer has to
-/// discover a stroke, and the physics residuals must vanish.
+/// The swimmer through the optimizer with a reaching cost (its centre of mass to a point ahead;
+/// the swimmer task's own velocity cost is in `tests/swimmer.rs`): the optimizer has to discover
+/// a stroke within the 2 N·m torque limit, and the physics residuals must vanish.
 #[test]
 fn swimmer_reaches_ahead_through_the_optimizer() {
     use trainer::model::{Swimmer, SwimmerParams};
@@ -98,6 +102,7 @@ fn swimmer_reaches_ahead_through_the_optimizer() {
         target: [0.2, 0.0, 0.0],
         weights,
         admm: None,
+        physics: Physics::of(&s),
     };
     let sol = solve(&problem, None, &SolverOptions::default()).expect("solves");
     let unact = sol
@@ -125,9 +130,12 @@ fn swimmer_reaches_ahead_through_the_optimizer() {
         .map(|i| (xs[100][i] - sol.states[100][i]).abs())
         .fold(0.0, f64::max);
     println!("swimmer rollout of the actuated controls ends {gap:.2e} from the optimized state");
-    // Measured: task error 0.7 mm, unactuated force 1.7e-2 N, rollout gap 1.2e-2 (m or rad),
-    // torques up to 11.5 N·m (over the 2 N·m limit: 0.2 m in 2 s against the current is hard).
-    assert!(sol.task_error < 0.01, "{}", sol.task_error);
-    assert!(unact < 0.1, "unexplained force {unact} N");
-    assert!(gap < 0.05, "{gap}");
+    // Measured with the multiplier updates (decision 020): 4.4 cm short of the point 0.2 m ahead,
+    // unactuated force 5.3e-6, rollout gap 4.4e-6 (m or rad), torques at the 2.00 N·m limit.
+    // (With the penalty of weight 1e4 alone: 0.7 mm short but 1.7e-2 N unexplained, a rollout
+    // 1.2e-2 off and torques of 11.5 N·m: the reach was bought with unphysical forces.)
+    assert!(sol.task_error < 0.06, "{}", sol.task_error);
+    assert!(sol.physics_residual < 1e-4, "unexplained force {unact} N");
+    assert!(umax < 2.05, "torque {umax} N·m");
+    assert!(gap < 1e-4, "{gap}");
 }

@@ -11,6 +11,9 @@ pub struct FeatureMap {
     chain: Option<KinematicChain>,
     /// For each chain joint, its index among the state joints.
     chain_index: Vec<usize>,
+    /// For each joint the `sin_cos` and `positions` features name (in feature order), its index
+    /// among the state joints ([`super::named_indices`]).
+    named: Vec<usize>,
 }
 
 /// Buffers for [`FeatureMap::eval`].
@@ -34,7 +37,15 @@ impl FeatureMap {
             features,
             chain,
             chain_index,
+            named: Vec::new(),
         }
+    }
+
+    /// The state index of each joint the `sin_cos` and `positions` features name, in feature
+    /// order (required when there are any; [`super::named_indices`] resolves them by name).
+    pub fn with_named(mut self, named: Vec<usize>) -> Self {
+        self.named = named;
+        self
     }
 
     /// Number of features.
@@ -67,6 +78,7 @@ impl FeatureMap {
             dz.iter_mut().for_each(|x| *x = 0.0);
         }
         let mut k = 0;
+        let mut named = self.named.iter();
         for f in &self.features {
             match f {
                 Feature::JointPositions | Feature::JointVelocities => {
@@ -106,6 +118,25 @@ impl FeatureMap {
                     }
                 }
                 Feature::Target => z[k..k + 3].copy_from_slice(target),
+                Feature::SinCos(joints) => {
+                    for (j, &i) in named.by_ref().take(joints.len()).enumerate() {
+                        let (sn, cs) = q[i].sin_cos();
+                        z[k + 2 * j] = sn;
+                        z[k + 2 * j + 1] = cs;
+                        if let Some(dz) = dz.as_deref_mut() {
+                            dz[(k + 2 * j) * d + i] = cs;
+                            dz[(k + 2 * j + 1) * d + i] = -sn;
+                        }
+                    }
+                }
+                Feature::Positions(joints) => {
+                    for (j, &i) in named.by_ref().take(joints.len()).enumerate() {
+                        z[k + j] = q[i];
+                        if let Some(dz) = dz.as_deref_mut() {
+                            dz[(k + j) * d + i] = 1.0;
+                        }
+                    }
+                }
             }
             k += f.width(n);
         }

@@ -36,7 +36,7 @@ pub const MIN_PERIOD: f64 = 1e-4;
 pub const MAX_CONTROL_LIMIT: f64 = 1e5;
 
 /// One block of the network's input vector, in file order.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Feature {
     /// The positions of every joint in `joint_names`, in that order.
@@ -51,6 +51,13 @@ pub enum Feature {
     /// 3 values. Normalized on its own, it resolves the last millimetres of a reach that the
     /// two points, each spread over the whole workspace, blur.
     TaskError,
+    /// `sin q_j, cos q_j` of each named joint, in order: 2 values per joint. For a joint whose
+    /// angle wraps (the ball's heading), where the raw angle would make the same pose look
+    /// different to the network. Written `{ "sin_cos": ["ball_heading"] }`.
+    SinCos(Vec<String>),
+    /// The positions of the named joints, in order: for a task whose other coordinates do not
+    /// matter (the swimmer's position in the water). Written `{ "positions": ["joint_a"] }`.
+    Positions(Vec<String>),
 }
 
 impl Feature {
@@ -66,6 +73,8 @@ impl Feature {
         match self {
             Feature::JointPositions | Feature::JointVelocities => n,
             Feature::TaskPoint | Feature::Target | Feature::TaskError => 3,
+            Feature::SinCos(joints) => 2 * joints.len(),
+            Feature::Positions(joints) => joints.len(),
         }
     }
 }
@@ -284,7 +293,10 @@ impl Policy {
         {
             return bad("normalization scales must be positive".into());
         }
-        let features = FeatureMap::new(n, meta.features.clone(), meta.chain.clone(), chain_index);
+        let named =
+            named_indices(&meta.joint_names, &meta.features).map_err(PolicyError::Invalid)?;
+        let features = FeatureMap::new(n, meta.features.clone(), meta.chain.clone(), chain_index)
+            .with_named(named);
         Ok(Policy {
             meta,
             layers,
@@ -341,6 +353,30 @@ impl Policy {
 }
 
 /// For each chain joint, its index among `joints`; checks the chain is there when needed.
+/// For each joint the `sin_cos` and `positions` features name, in feature order, its index
+/// among `joints`.
+pub fn named_indices(joints: &[String], features: &[Feature]) -> Result<Vec<usize>, String> {
+    let mut out = Vec::new();
+    for f in features {
+        if let Feature::SinCos(names) | Feature::Positions(names) = f {
+            if names.is_empty() {
+                return Err(format!(
+                    "feature {} names no joint",
+                    serde_json::to_string(f).unwrap_or_default()
+                ));
+            }
+            for name in names {
+                let i = joints
+                    .iter()
+                    .position(|j| j == name)
+                    .ok_or_else(|| format!("feature joint `{name}` is not an input joint"))?;
+                out.push(i);
+            }
+        }
+    }
+    Ok(out)
+}
+
 pub fn chain_indices(
     joints: &[String],
     features: &[Feature],

@@ -404,3 +404,93 @@ fn evaluator_refuses_wrong_sizes_and_non_finite_inputs() {
     ev.clamp(&mut c);
     assert_eq!(c, [5.0, -6.0, 1.0]);
 }
+
+/// A policy of the sample's network on other features and commands: `j1` unactuated.
+fn named_feature_policy(features: Vec<Feature>) -> Result<Policy, PolicyError> {
+    let p = sample_policy();
+    let mut meta = p.meta().clone();
+    meta.features = features;
+    meta.command_names = vec!["j2".into(), "j0".into()];
+    meta.control_limits = vec![5.0, 6.0];
+    let n = meta.joint_names.len();
+    let n_in: usize = meta.features.iter().map(|f| f.width(n)).sum();
+    let sizes = [n_in, 4, 2];
+    let layers = sizes
+        .windows(2)
+        .map(|w| Layer {
+            inputs: w[0],
+            outputs: w[1],
+            weight: (0..w[0] * w[1]).map(|k| 0.1 * (k as f64).sin()).collect(),
+            bias: (0..w[1]).map(|k| 0.05 * k as f64).collect(),
+        })
+        .collect();
+    let norm = Normalization {
+        input_mean: vec![0.1; n_in],
+        input_std: vec![0.8; n_in],
+        output_mean: vec![0.2, -0.1],
+        output_std: vec![2.0, 1.5],
+    };
+    Policy::new(meta, layers, norm)
+}
+
+/// `sin_cos` and `positions` name their joints: values, Jacobian against finite differences,
+/// a file round trip of the named form, and the refusals of unknown or missing joints.
+#[test]
+fn named_joint_features_evaluate_round_trip_and_refuse_unknown_joints() {
+    let features = vec![
+        Feature::SinCos(vec!["j2".into(), "j0".into()]),
+        Feature::Positions(vec!["j1".into()]),
+        Feature::JointVelocities,
+        Feature::TaskError,
+    ];
+    let p = named_feature_policy(features.clone()).unwrap();
+    assert_eq!(p.outputs(), 2);
+    let fmap = p.feature_map();
+    assert_eq!(fmap.width(), 4 + 1 + 3 + 3);
+    let mut s = fmap.scratch();
+    let (q, v, target) = ([0.3, -0.2, 0.7], [0.5, 1.1, -0.4], [0.2, 0.4, -0.1]);
+    let mut z = [0.0; 11];
+    let mut dz = [0.0; 11 * 6];
+    fmap.eval(&q, &v, &target, &mut z, Some(&mut dz), &mut s);
+    let want = [0.7f64.sin(), 0.7f64.cos(), 0.3f64.sin(), 0.3f64.cos(), -0.2];
+    for (k, w) in want.iter().enumerate() {
+        assert!((z[k] - w).abs() < 1e-15, "z[{k}] = {} against {w}", z[k]);
+    }
+    assert_eq!(&z[5..8], &v);
+    let eps = 1e-6;
+    let mut worst: f64 = 0.0;
+    for c in 0..6 {
+        let (mut qp, mut vp, mut qm, mut vm) = (q, v, q, v);
+        if c < 3 {
+            qp[c] += eps;
+            qm[c] -= eps;
+        } else {
+            vp[c - 3] += eps;
+            vm[c - 3] -= eps;
+        }
+        let (mut za, mut zb) = ([0.0; 11], [0.0; 11]);
+        fmap.eval(&qp, &vp, &target, &mut za, None, &mut s);
+        fmap.eval(&qm, &vm, &target, &mut zb, None, &mut s);
+        for k in 0..11 {
+            worst = worst.max((dz[k * 6 + c] - (za[k] - zb[k]) / (2.0 * eps)).abs());
+        }
+    }
+    assert!(worst < 1e-8, "feature Jacobian off by {worst:e}");
+    let back = Policy::from_bytes(&p.to_bytes().unwrap()).unwrap();
+    assert_eq!(back.meta().features, features);
+    let text = serde_json::to_string(&back.meta().features).unwrap();
+    assert!(
+        text.contains(r#"{"sin_cos":["j2","j0"]}"#) && text.contains(r#"{"positions":["j1"]}"#),
+        "{text}"
+    );
+    for (bad, why) in [
+        (
+            Feature::SinCos(vec!["elbow".into()]),
+            "`elbow` is not an input joint",
+        ),
+        (Feature::Positions(vec![]), "names no joint"),
+    ] {
+        let e = named_feature_policy(vec![bad, Feature::Target]).unwrap_err();
+        assert!(e.to_string().contains(why), "{e}");
+    }
+}

@@ -225,6 +225,13 @@ pub trait Model: Send + Sync {
         vec![true; self.dof()]
     }
 
+    /// The weight `μ` of the squared generalized force on an unactuated coordinate, per step, in
+    /// the optimizer's augmented Lagrangian ([`crate::trajopt::Physics`]). Default
+    /// [`crate::trajopt::UNACTUATED_WEIGHT`]; a stiff contact wants less.
+    fn physics_weight(&self) -> f64 {
+        crate::trajopt::UNACTUATED_WEIGHT
+    }
+
     /// A cold-start guess `q_1 … q_T` of the system's own for reaching `target` from `q0` at
     /// rest, where the generic one of [`crate::trajopt::init`] (inverse kinematics and a
     /// minimum-jerk reach) does not give the optimizer a physical start. Default: none.

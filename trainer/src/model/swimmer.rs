@@ -304,6 +304,12 @@ impl Model for Swimmer {
     fn position_limits(&self) -> &[(f64, f64)] {
         &self.limits
     }
+    /// `μ = 1` (N⁻² per step): the default 1e4 made the Hessian's condition about 1e14
+    /// (`∂F/∂q ≈ m/h²`), and no gains could be factored at the solutions; with 1 and the
+    /// multiplier updates the forces end below 1e-6 N (`docs/decisions/020-physics-constraints.md`).
+    fn physics_weight(&self) -> f64 {
+        1.0
+    }
     fn actuated(&self) -> Vec<bool> {
         vec![false, false, false, true, true]
     }

@@ -145,6 +145,9 @@ impl Model for TaskModel {
     fn mass_matrix(&self, q: &[f64]) -> DMatrix<f64> {
         each!(self, m => m.mass_matrix(q))
     }
+    fn physics_weight(&self) -> f64 {
+        each!(self, m => m.physics_weight())
+    }
     fn initial_guess(&self, q0: &[f64], target: [f64; 3], horizon: usize) -> Option<Vec<Vec<f64>>> {
         each!(self, m => m.initial_guess(q0, target, horizon))
     }

@@ -23,6 +23,20 @@ use crate::model::Model;
 /// Gains `K_t = ∂u_t/∂x_t`, `T` matrices of `n × 2n` (columns: positions, then velocities).
 pub type Gains = Vec<Vec<Vec<f64>>>;
 
+/// The problem whose Hessian gives a solution's gains: the problem with the physics terms the
+/// solve ended on ([`Solution::physics`]: the augmented Lagrangian's weight and shift at its
+/// multipliers); the problem itself for a fully actuated model.
+pub fn gains_problem<'a, M: Model>(
+    problem: &Problem<'a, M>,
+    solution: &Solution,
+) -> Problem<'a, M> {
+    let mut p = problem.clone();
+    if let Some(physics) = &solution.physics {
+        p.physics = physics.clone();
+    }
+    p
+}
+
 /// Feedback gains of every step of a solved trajectory.
 ///
 /// Fails if the Hessian at the solution is not positive definite: the solution is not a strict
@@ -31,6 +45,13 @@ pub fn feedback_gains<M: Model>(
     problem: &Problem<'_, M>,
     solution: &Solution,
 ) -> Result<Gains, NotPositiveDefinite> {
+    let shifted;
+    let problem = if solution.physics.is_none() {
+        problem
+    } else {
+        shifted = gains_problem(problem, solution);
+        &shifted
+    };
     let n = problem.dof();
     let horizon = problem.horizon;
     let h = problem.h;

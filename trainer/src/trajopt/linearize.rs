@@ -9,8 +9,9 @@ use num_dual::Dual64;
 use num_dual::HyperDual;
 
 use super::band::Band;
-use super::{Problem, Solution, UNACTUATED_WEIGHT};
+use super::{Problem, Solution};
 use crate::model::Model;
+use crate::task::TaskTerm;
 
 /// Residuals, Gauss–Newton matrix and gradient at one point, over the extended unknowns
 /// `q_{−1} … q_T` (block `k` is `q_{k−1}`).
@@ -23,7 +24,9 @@ pub(crate) struct Linearization {
     pub du: Vec<f64>,
     /// Stage residuals, `T` blocks of `m`.
     pub res: Vec<f64>,
+    /// The task cost `L(X, U)` of the linearization point.
     pub task_cost: f64,
+    /// The rest of the objective: the ADMM terms and the physics residuals.
     pub admm_cost: f64,
 }
 
@@ -54,6 +57,8 @@ struct StageWork {
     gjac: Vec<f64>,
     /// The effort row `∂(u_i − g_i)/∂z` of one coordinate.
     erow: Vec<f64>,
+    /// `∂p/∂q_t` of the task point at the stage's start (a velocity task term).
+    dp0: Vec<[f64; 3]>,
 }
 
 impl StageWork {
@@ -78,6 +83,7 @@ impl StageWork {
             gtau: vec![0.0; n],
             gjac: vec![0.0; n * n],
             erow: vec![0.0; 3 * n],
+            dp0: vec![[0.0; 3]; n],
         }
     }
 }
@@ -212,7 +218,7 @@ impl<M: Model> Problem<'_, M> {
                     let slope = if actuated[i] {
                         se
                     } else {
-                        UNACTUATED_WEIGHT.sqrt()
+                        self.physics.weight.sqrt()
                     };
                     let lim = if u[i].abs() > limits[i] { sl } else { 0.0 };
                     let su = admm.map_or(0.0, |(ad, sa)| sa * ad.u_weight[i]);
@@ -238,14 +244,40 @@ impl<M: Model> Problem<'_, M> {
                         );
                     }
                 }
-                // Task rows: st ∂p/∂q_{t+1}.
-                for j in 0..n {
-                    let a = 2 * n + j;
-                    lin.grad[base + a] +=
-                        st * (0..3).map(|k| dp[j][k] * r[lay.task + k]).sum::<f64>();
-                    for l in 0..=j {
-                        let s: f64 = (0..3).map(|k| dp[j][k] * dp[l][k]).sum();
-                        blk[a * nz + 2 * n + l] += st * st * s;
+                // Task rows: st ∂p/∂q_{t+1}; for a velocity, st (∂p/∂q_{t+1} − ∂p/∂q_t)/h.
+                if w.task_term == TaskTerm::Position {
+                    for j in 0..n {
+                        let a = 2 * n + j;
+                        lin.grad[base + a] +=
+                            st * (0..3).map(|k| dp[j][k] * r[lay.task + k]).sum::<f64>();
+                        for l in 0..=j {
+                            let s: f64 = (0..3).map(|k| dp[j][k] * dp[l][k]).sum();
+                            blk[a * nz + 2 * n + l] += st * st * s;
+                        }
+                    }
+                } else {
+                    self.task_jacobian(&z[n..2 * n], &mut work.dp0);
+                    let c = st / h;
+                    // The row over (q_t, q_{t+1}): (−∂p/∂q_t, ∂p/∂q_{t+1}) · c.
+                    let row = |k: usize, a: usize| -> f64 {
+                        if a < n {
+                            -c * work.dp0[a][k]
+                        } else {
+                            c * dp[a - n][k]
+                        }
+                    };
+                    for k in 0..3 {
+                        let rk = r[lay.task + k];
+                        for a in 0..2 * n {
+                            let ra = row(k, a);
+                            if ra == 0.0 {
+                                continue;
+                            }
+                            lin.grad[base + n + a] += ra * rk;
+                            for b in 0..=a {
+                                blk[(n + a) * nz + n + b] += ra * row(k, b);
+                            }
+                        }
                     }
                 }
                 // Rows c (q_{t+1,i} − q_{t,i}) with weight c: velocity, ADMM velocity; and the
@@ -283,7 +315,7 @@ impl<M: Model> Problem<'_, M> {
                 }
                 self.add_task_newton_term(t, z, r, base, &mut hp, &mut lin.hess);
             }
-            let (tc, ac) = self.split_cost(r);
+            let (tc, ac) = self.split_cost(r, &actuated);
             lin.task_cost += tc;
             lin.admm_cost += ac;
         }
@@ -407,13 +439,24 @@ impl<M: Model> Problem<'_, M> {
         let n = self.dof();
         let st = self.task_scale(t);
         let task = self.layout().task;
-        let c = [r[task] * st, r[task + 1] * st, r[task + 2] * st];
-        self.model.task_hessian_weighted(&z[2 * n..], c, hp);
-        for a in 0..n {
-            for b in 0..=a {
-                let s = hp[a * n + b];
-                if s != 0.0 {
-                    hess.add_lower(base + 2 * n + a, base + 2 * n + b, s);
+        let mut c = [r[task] * st, r[task + 1] * st, r[task + 2] * st];
+        // A velocity residual is (p(q_{t+1}) − p(q_t))·st/h: both points' curvature, opposite.
+        let points: &[(usize, f64)] = match self.weights.task_term {
+            TaskTerm::Position => &[(2, 1.0)],
+            TaskTerm::Velocity => {
+                c = c.map(|x| x / self.h);
+                &[(2, 1.0), (1, -1.0)]
+            }
+        };
+        for &(block, sign) in points {
+            self.model
+                .task_hessian_weighted(&z[block * n..(block + 1) * n], c, hp);
+            for a in 0..n {
+                for b in 0..=a {
+                    let s = sign * hp[a * n + b];
+                    if s != 0.0 {
+                        hess.add_lower(base + block * n + a, base + block * n + b, s);
+                    }
                 }
             }
         }
@@ -529,7 +572,7 @@ impl<M: Model> Problem<'_, M> {
                 let slope = if actuated[i] {
                     se
                 } else {
-                    UNACTUATED_WEIGHT.sqrt()
+                    self.physics.weight.sqrt()
                 };
                 let mut wi = r[i] * slope + r[lay.limit + i] * sl;
                 if let Some(ad) = &self.admm {
@@ -587,7 +630,7 @@ impl<M: Model> Problem<'_, M> {
                 x
             })
             .collect();
-        let controls = (0..self.horizon)
+        let controls: Vec<Vec<f64>> = (0..self.horizon)
             .map(|t| {
                 let z = &qe[t * n..(t + 3) * n];
                 let mut u = vec![0.0; n];
@@ -595,11 +638,8 @@ impl<M: Model> Problem<'_, M> {
                 u
             })
             .collect();
-        let p = self.model.task_point(&q[self.horizon]);
-        let task_error = (0..3)
-            .map(|k| (p[k] - self.target[k]).powi(2))
-            .sum::<f64>()
-            .sqrt();
+        let physics_residual = self.physics_residual(&controls);
+        let task_error = self.task_error(&q[self.horizon - 1], &q[self.horizon]);
         Solution {
             q,
             states,
@@ -609,6 +649,8 @@ impl<M: Model> Problem<'_, M> {
             task_error,
             iterations,
             converged,
+            physics: (!self.model.actuated().iter().all(|&a| a)).then(|| self.physics.clone()),
+            physics_residual,
         }
     }
 }

@@ -19,17 +19,49 @@ mod solver;
 #[cfg(test)]
 mod tests;
 
-pub use gains::{feedback_gains, Gains};
-pub use solver::{solve, SecondOrder, SolveError, SolverOptions};
+pub use gains::{feedback_gains, gains_problem, Gains};
+pub use solver::{solve, SecondOrder, SolveError, SolverOptions, GAIN_PHYSICS_FACTOR};
 pub(crate) use solver::{Phase, PhaseBench};
 
 use serde::{Deserialize, Serialize};
 
 use crate::model::{Model, Scalar};
-use crate::task::{CostWeights, Trial};
+use crate::task::{CostWeights, TaskTerm, Trial};
 
-/// Weight of the squared generalized force on an unactuated coordinate (a physics residual).
+/// The default weight of the squared generalized force on an unactuated coordinate (a physics
+/// residual), per step ([`crate::model::Model::physics_weight`]).
 pub const UNACTUATED_WEIGHT: f64 = 1e4;
+
+/// The physics residuals of the unactuated coordinates: their generalized forces `F_t` must
+/// vanish. They enter the objective as `μ ‖F_t − s_t‖²` per step: a quadratic penalty of weight
+/// `μ` shifted by `s_t = −λ_t/μ`, the augmented Lagrangian of the constraints `F_t = 0` with
+/// multipliers `λ_t`. The solver updates the shift (`s ← s − F`, the method of multipliers) until
+/// the forces vanish, so `μ` need not be large: a stiff contact makes `∂F/∂q` large, and a large
+/// `μ` on top made the Hessian too ill-conditioned for double precision
+/// (`docs/decisions/020-physics-constraints.md`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Physics {
+    /// `μ`: the weight of the squared force per step.
+    pub weight: f64,
+    /// `s_t`, `T` rows of `n` (entries of actuated coordinates unused); empty: no shift.
+    pub shift: Vec<Vec<f64>>,
+}
+
+impl Physics {
+    /// The model's weight ([`Model::physics_weight`]), no shift.
+    pub fn of<M: Model>(model: &M) -> Self {
+        Physics {
+            weight: model.physics_weight(),
+            shift: Vec::new(),
+        }
+    }
+
+    /// The shift of coordinate `i` at step `t`.
+    #[inline]
+    pub(crate) fn shift(&self, t: usize, i: usize) -> f64 {
+        self.shift.get(t).map_or(0.0, |s| s[i])
+    }
+}
 
 /// The two quadratic ADMM terms of eq. (4), `ρ/2‖W_x(x_t − x̄_t)‖² + ρ/2‖W_u(u_t − ū_t)‖²`,
 /// with diagonal weights `W` that put states and controls in common units (the ADMM trainer
@@ -50,7 +82,7 @@ pub struct AdmmTerms {
 }
 
 /// One trajectory-optimization problem: eq. (4) for one trial.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct Problem<'a, M: Model> {
     pub model: &'a M,
     /// Time step (s).
@@ -62,6 +94,25 @@ pub struct Problem<'a, M: Model> {
     pub target: [f64; 3],
     pub weights: CostWeights,
     pub admm: Option<AdmmTerms>,
+    /// The unactuated coordinates' physics residuals (unused by a fully actuated model).
+    pub physics: Physics,
+}
+
+// By hand: the derive would ask `M: Clone`, and only the reference to the model is copied.
+impl<M: Model> Clone for Problem<'_, M> {
+    fn clone(&self) -> Self {
+        Problem {
+            model: self.model,
+            h: self.h,
+            horizon: self.horizon,
+            q0: self.q0.clone(),
+            v0: self.v0.clone(),
+            target: self.target,
+            weights: self.weights,
+            admm: self.admm.clone(),
+            physics: self.physics.clone(),
+        }
+    }
 }
 
 /// The result of a solve.
@@ -81,6 +132,18 @@ pub struct Solution {
     pub task_error: f64,
     pub iterations: usize,
     pub converged: bool,
+    /// The physics terms of the objective the solver ended on (weight and shift): the gains are
+    /// that objective's. `None` for a fully actuated model.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub physics: Option<Physics>,
+    /// The largest generalized force left on an unactuated coordinate (N or N·m; 0 for a fully
+    /// actuated model).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub physics_residual: f64,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 impl<'a, M: Model> Problem<'a, M> {
@@ -101,6 +164,7 @@ impl<'a, M: Model> Problem<'a, M> {
             target: trial.target,
             weights,
             admm: None,
+            physics: Physics::of(model),
         }
     }
 
@@ -183,7 +247,7 @@ impl<'a, M: Model> Problem<'a, M> {
         self.stage_control(qm, q, qp, u);
         let se = (h * w.effort).sqrt();
         let sl = w.limit.sqrt();
-        let su = UNACTUATED_WEIGHT.sqrt();
+        let su = self.physics.weight.sqrt();
         let limits = self.model.effort_limits();
         let mut g = [S::zero(); MAX_DOF];
         if self.gravity_referenced() {
@@ -195,7 +259,7 @@ impl<'a, M: Model> Problem<'a, M> {
             r[i] = if actuated[i] {
                 (u[i] - g[i]) * se
             } else {
-                u[i] * su
+                (u[i] - self.physics.shift(t, i)) * su
             };
             let lim = limits[i];
             let ur = u[i].real();
@@ -210,8 +274,18 @@ impl<'a, M: Model> Problem<'a, M> {
         let lay = self.layout();
         let p = self.model.task_point(qp);
         let st = self.task_scale(t);
-        for k in 0..3 {
-            r[lay.task + k] = (p[k] - self.target[k]) * st;
+        match self.weights.task_term {
+            TaskTerm::Position => {
+                for k in 0..3 {
+                    r[lay.task + k] = (p[k] - self.target[k]) * st;
+                }
+            }
+            TaskTerm::Velocity => {
+                let p0 = self.model.task_point(q);
+                for k in 0..3 {
+                    r[lay.task + k] = ((p[k] - p0[k]) * (1.0 / h) - self.target[k]) * st;
+                }
+            }
         }
         let sv = self.velocity_scale(t);
         for i in 0..n {
@@ -284,13 +358,80 @@ impl<'a, M: Model> Problem<'a, M> {
         (self.h * self.weights.position_limit).sqrt()
     }
 
-    /// Splits a stage's squared residuals into (task cost, ADMM cost).
-    pub(crate) fn split_cost(&self, r: &[f64]) -> (f64, f64) {
-        let o = self.layout().admm_u;
-        let task: f64 = r[..o].iter().map(|x| x * x).sum();
-        let admm: f64 = r[o..].iter().map(|x| x * x).sum();
-        (task, admm)
+    /// The task error of the last step `q_{T−1} → q_T`: the distance `‖p(q_T) − target‖` (m),
+    /// or for a velocity task term the velocity error `‖(p(q_T) − p(q_{T−1}))/h − target‖`
+    /// (m/s).
+    pub fn task_error(&self, q_prev: &[f64], q: &[f64]) -> f64 {
+        task_error(
+            self.model,
+            self.weights.task_term,
+            self.h,
+            q_prev,
+            q,
+            &self.target,
+        )
     }
+
+    /// The largest generalized force on an unactuated coordinate among `controls` (0 when all
+    /// are actuated).
+    pub fn physics_residual(&self, controls: &[Vec<f64>]) -> f64 {
+        let actuated = self.model.actuated();
+        controls
+            .iter()
+            .flat_map(|u| {
+                u.iter()
+                    .zip(&actuated)
+                    .filter(|(_, a)| !**a)
+                    .map(|(x, _)| x.abs())
+            })
+            .fold(0.0, f64::max)
+    }
+
+    /// Splits a stage's squared residuals into (task cost, the rest): the rest is the ADMM
+    /// terms and the physics residuals of the unactuated coordinates, which are no part of the
+    /// task cost `L(X, U)`.
+    pub(crate) fn split_cost(&self, r: &[f64], actuated: &[bool]) -> (f64, f64) {
+        let o = self.layout().admm_u;
+        let mut task: f64 = r[..o].iter().map(|x| x * x).sum();
+        let mut rest: f64 = r[o..].iter().map(|x| x * x).sum();
+        for (i, _) in actuated.iter().enumerate().filter(|(_, a)| !**a) {
+            task -= r[i] * r[i];
+            rest += r[i] * r[i];
+        }
+        (task, rest)
+    }
+}
+
+/// The task error of a step `q_prev → q` against `target` (see [`Problem::task_error`]).
+pub fn task_error<M: Model>(
+    model: &M,
+    term: TaskTerm,
+    h: f64,
+    q_prev: &[f64],
+    q: &[f64],
+    target: &[f64; 3],
+) -> f64 {
+    task_error_squared(model, term, h, q_prev, q, target).sqrt()
+}
+
+/// The square of [`task_error`] (summed, not squared back from the root).
+pub fn task_error_squared<M: Model>(
+    model: &M,
+    term: TaskTerm,
+    h: f64,
+    q_prev: &[f64],
+    q: &[f64],
+    target: &[f64; 3],
+) -> f64 {
+    let p: [f64; 3] = model.task_point(q);
+    let e: [f64; 3] = match term {
+        TaskTerm::Position => std::array::from_fn(|k| p[k] - target[k]),
+        TaskTerm::Velocity => {
+            let p0: [f64; 3] = model.task_point(q_prev);
+            std::array::from_fn(|k| (p[k] - p0[k]) / h - target[k])
+        }
+    };
+    e.iter().map(|x| x * x).sum::<f64>()
 }
 
 /// Offsets of the residual blocks of one stage (the effort block starts at 0).

@@ -24,6 +24,21 @@ pub struct SolverOptions {
     pub warm_damping: f64,
     /// How the second-order term of the inverse-dynamics residuals is modelled.
     pub second_order: SecondOrder,
+    /// The most multiplier updates of the physics residuals ([`super::Physics`]): after each
+    /// Levenberg–Marquardt solve whose largest unactuated force exceeds
+    /// [`SolverOptions::physics_tolerance`], the shift moves by the forces and the solve is
+    /// repeated from its end. Unused by a fully actuated model.
+    pub physics_updates: usize,
+    /// The largest generalized force left on an unactuated coordinate that ends the updates
+    /// (N or N·m).
+    pub physics_tolerance: f64,
+    /// The iteration cap of each solve after a multiplier update (the first solve has
+    /// [`SolverOptions::max_iterations`]): inexact inner solves and more frequent updates reached
+    /// better swimmer optima in fewer iterations than solves run to the cap (`docs/decisions/020-physics-constraints.md`).
+    pub physics_iterations: usize,
+    /// The factor of the weight in the last solve after the updates (1: none), see
+    /// [`GAIN_PHYSICS_FACTOR`], the default.
+    pub physics_final_factor: f64,
 }
 
 /// The model of `Σ r_i ∇²r_i` for the control residuals (the task residual's is always exact).
@@ -57,6 +72,10 @@ impl Default for SolverOptions {
             initial_damping: 1e-4,
             warm_damping: 1e-8,
             second_order: SecondOrder::Adaptive,
+            physics_updates: 100,
+            physics_tolerance: 1e-6,
+            physics_iterations: 30,
+            physics_final_factor: GAIN_PHYSICS_FACTOR,
         }
     }
 }
@@ -162,7 +181,74 @@ impl<M: Model> Problem<'_, M> {
 /// `warm` is an initial guess for `q_1 … q_T` (a previous solution); without it the guess of
 /// [`Problem::initial_guess`] is used. The result reports whether the convergence test was met
 /// within the iteration cap; a solution that did not converge is still the best point found.
+///
+/// With unactuated coordinates the physics residuals are constraints, met by the method of
+/// multipliers ([`super::Physics`]): up to [`SolverOptions::physics_updates`] more solves, each
+/// warm-started from the last, until no unactuated force exceeds
+/// [`SolverOptions::physics_tolerance`]. `iterations` counts them all; `converged` is the last
+/// solve's test and the force tolerance together.
 pub fn solve<M: Model>(
+    problem: &Problem<'_, M>,
+    warm: Option<&[Vec<f64>]>,
+    options: &SolverOptions,
+) -> Result<Solution, SolveError> {
+    let mut sol = solve_penalized(problem, warm, options)?;
+    let actuated = problem.model.actuated();
+    if actuated.iter().all(|&a| a) {
+        return Ok(sol);
+    }
+    let n = problem.dof();
+    let mut p = problem.clone();
+    if p.physics.shift.len() != p.horizon {
+        p.physics.shift = vec![vec![0.0; n]; p.horizon];
+    }
+    let mut iterations = sol.iterations;
+    let mut updates = 0;
+    while sol.physics_residual > options.physics_tolerance && updates < options.physics_updates {
+        updates += 1;
+        for (s, u) in p.physics.shift.iter_mut().zip(&sol.controls) {
+            for i in (0..n).filter(|&i| !actuated[i]) {
+                s[i] -= u[i];
+            }
+        }
+        let inner = SolverOptions {
+            max_iterations: options.physics_iterations,
+            ..*options
+        };
+        sol = solve_penalized(&p, Some(&sol.q[1..]), &inner)?;
+        iterations += sol.iterations;
+    }
+    // A last solve with the weight raised by GAIN_PHYSICS_FACTOR at the same multipliers
+    // (`λ = −μ s` kept): the gains are this objective's, and the augmented Lagrangian's
+    // sensitivity differs from the constrained one's by O(1/μ).
+    let k = options.physics_final_factor;
+    if k != 1.0 {
+        p.physics.weight *= k;
+        for row in &mut p.physics.shift {
+            row.iter_mut().for_each(|x| *x /= k);
+        }
+        let inner = SolverOptions {
+            max_iterations: options.physics_iterations,
+            ..*options
+        };
+        sol = solve_penalized(&p, Some(&sol.q[1..]), &inner)?;
+        iterations += sol.iterations;
+    }
+    sol.iterations = iterations;
+    sol.converged &= sol.physics_residual <= options.physics_tolerance;
+    Ok(sol)
+}
+
+/// How much stiffer the physics residuals are in the solve's last step than in its multiplier
+/// updates ([`solve`]). The augmented Lagrangian's minimizer with its multipliers held moves
+/// off the constraints under a perturbation, so the gains, its sensitivity, differ from the
+/// constrained one's by `O(1/μ)`: on a swimmer trajectory (`trainer/tests/swimmer.rs`) the worst
+/// relative error against constrained re-optimization at steps 0, 10, 20 was 6.4e-3, 3.4e-2,
+/// 5.2e-2 at the swimmer's `μ` = 1 and 6.4e-5, 3.5e-4, 5.8e-4 at 100 (decision 020).
+pub const GAIN_PHYSICS_FACTOR: f64 = 100.0;
+
+/// One Levenberg–Marquardt solve of the problem's objective as it stands (physics shift fixed).
+fn solve_penalized<M: Model>(
     problem: &Problem<'_, M>,
     warm: Option<&[Vec<f64>]>,
     options: &SolverOptions,

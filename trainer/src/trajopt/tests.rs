@@ -273,3 +273,133 @@ fn holding_torque_effort_derivatives_match_finite_differences() {
         "the holding torque changed the gradient by only {diff:e}"
     );
 }
+
+/// The swimmer's problem with every term of its own active: the velocity task term (against
+/// a target velocity, with a terminal weight), unactuated coordinates with a physics shift (the
+/// augmented Lagrangian's), away from an optimum: gradient and exact Hessian against central
+/// differences, and the task cost without the physics residuals.
+#[test]
+fn velocity_task_and_shifted_physics_derivatives_match_finite_differences() {
+    use crate::model::{Swimmer, SwimmerParams, TaskModel};
+    use crate::task::{CostWeights, EffortReference, TaskTerm};
+    let model = TaskModel::Swimmer(Swimmer::new(SwimmerParams::default()).unwrap());
+    let horizon = 6;
+    let n = model.dof();
+    let weights = CostWeights {
+        task: 2.0,
+        effort: 0.01,
+        velocity: 1e-3,
+        limit: 1.0,
+        effort_reference: EffortReference::Zero,
+        terminal: 0.5,
+        terminal_velocity: 0.0,
+        position_limit: 0.0,
+        task_term: TaskTerm::Velocity,
+    };
+    let mut p = Problem {
+        model: &model,
+        h: H,
+        horizon,
+        q0: vec![0.1, -0.05, 0.4, 0.3, -0.5],
+        v0: vec![0.05, 0.02, -0.3, 0.5, 0.2],
+        target: [0.15, 0.0, 0.0],
+        weights,
+        admm: None,
+        physics: super::Physics::of(&model),
+    };
+    p.physics.shift = (0..horizon)
+        .map(|t| (0..n).map(|i| 0.05 * ((t + 2 * i) as f64).sin()).collect())
+        .collect();
+    let guess: Vec<Vec<f64>> = (1..=horizon)
+        .map(|t| {
+            (0..n)
+                .map(|i| p.q0[i] + p.h * t as f64 * p.v0[i] + 0.02 * ((t * (i + 1)) as f64).cos())
+                .collect()
+        })
+        .collect();
+    let qe = p.extend(&guess);
+    let m = p.residual_count();
+    // Worst gradient and Hessian errors against central differences, each relative to the
+    // largest entry.
+    let check = |p: &Problem<'_, TaskModel>| -> (f64, f64) {
+        let grad_at = |x: &[f64]| {
+            let mut l = Linearization::new(n, m, horizon);
+            p.linearize(x, true, &mut l);
+            l.grad
+        };
+        let mut lin = Linearization::new(n, m, horizon);
+        p.linearize(&qe, true, &mut lin);
+        p.add_effort_newton_terms(&qe, &mut lin);
+        let eps = 1e-6;
+        let (mut gworst, mut gscale, mut hworst, mut hscale): (f64, f64, f64, f64) =
+            (0.0, 0.0, 0.0, 0.0);
+        for j in 2 * n..qe.len() {
+            let mut a = qe.clone();
+            a[j] += eps;
+            let mut b = qe.clone();
+            b[j] -= eps;
+            let fd = (objective(p, &a) - objective(p, &b)) / (2.0 * eps) / 2.0;
+            gscale = gscale.max(fd.abs());
+            gworst = gworst.max((lin.grad[j] - fd).abs());
+            let (ga, gb) = (grad_at(&a), grad_at(&b));
+            for i in 2 * n..qe.len() {
+                let fd = (ga[i] - gb[i]) / (2.0 * eps);
+                hscale = hscale.max(fd.abs());
+                hworst = hworst.max((lin.hess.get(i, j) - fd).abs());
+            }
+        }
+        (gworst / gscale, hworst / hscale)
+    };
+    // The physics residuals' curvature (about 1e8) hides the task term's in the differences'
+    // round-off; with a negligible physics weight the task terms are checked on their own scale.
+    let mut light = p.clone();
+    light.physics.weight = 1e-8;
+    for (what, q, tol) in [("all terms", &p, 3e-9), ("without physics", &light, 1e-7)] {
+        let (g, hh) = check(q);
+        println!("{what}: gradient {g:e}, Hessian {hh:e} (relative to the largest entry)");
+        assert!(
+            g < 1e-8 && hh < tol,
+            "{what}: gradient {g:e}, Hessian {hh:e}"
+        );
+    }
+    let mut lin = Linearization::new(n, m, horizon);
+    p.linearize(&qe, false, &mut lin);
+    // The task cost by hand: velocity error, effort on the two joints, velocity regularizer.
+    let q: Vec<&[f64]> = (0..=horizon + 1).map(|j| &qe[j * n..(j + 1) * n]).collect();
+    let mut want = 0.0;
+    for t in 0..horizon {
+        let (pa, pb) = (model.task_point(q[t + 1]), model.task_point(q[t + 2]));
+        let st2 = p.h * weights.task
+            + if t + 1 == horizon {
+                weights.terminal
+            } else {
+                0.0
+            };
+        want += st2
+            * (0..3)
+                .map(|k| ((pb[k] - pa[k]) / p.h - p.target[k]).powi(2))
+                .sum::<f64>();
+        let mut u = vec![0.0; n];
+        p.stage_control(q[t], q[t + 1], q[t + 2], &mut u);
+        want += p.h * weights.effort * (u[3] * u[3] + u[4] * u[4]);
+        want += p.h
+            * weights.velocity
+            * (0..n)
+                .map(|i| ((q[t + 2][i] - q[t + 1][i]) / p.h).powi(2))
+                .sum::<f64>();
+        let limits = model.effort_limits();
+        want += weights.limit
+            * (3..n)
+                .map(|i| (u[i].abs() - limits[i]).max(0.0).powi(2))
+                .sum::<f64>();
+    }
+    assert!(
+        (lin.task_cost - want).abs() < 1e-12 * want,
+        "task cost {} against {want} by hand",
+        lin.task_cost
+    );
+    assert!(
+        lin.admm_cost > 0.0,
+        "the physics residuals are in the objective"
+    );
+}

@@ -36,6 +36,9 @@ pub fn tight() -> trainer::trajopt::SolverOptions {
         relative_decrease: 1e-14,
         gradient_tolerance: 1e-13,
         second_order: trainer::trajopt::SecondOrder::Exact,
+        physics_tolerance: 1e-9,
+        physics_updates: 400,
+        physics_iterations: 500,
         ..trainer::trajopt::SolverOptions::default()
     }
 }
@@ -72,6 +75,15 @@ pub fn worst_gain_error_at<M: trainer::model::Model + Clone>(
             tail.horizon = horizon - t;
             tail.q0 = (0..n).map(|i| x[i] + dx[i]).collect();
             tail.v0 = (0..n).map(|i| x[n + i] + dx[n + i]).collect();
+            if let Some(physics) = &s.physics {
+                // The multipliers `λ = −μ s` warm-started too, at the problem's own weight (the
+                // solve updates them to convergence).
+                let k = physics.weight / p.physics.weight;
+                tail.physics.shift = physics.shift[t..]
+                    .iter()
+                    .map(|row| row.iter().map(|x| x * k).collect())
+                    .collect();
+            }
             let warm: Vec<Vec<f64>> = s.q[t + 1..].to_vec();
             let r = trainer::trajopt::solve(&tail, Some(&warm), &tight()).unwrap();
             assert!(

@@ -1,0 +1,194 @@
+//! The swimmer (paper section IV-B) through the optimizer: its physics residuals met by the
+//! method of multipliers, its velocity task, and gains that are the derivative of the
+//! re-optimized controls (decision 020).
+
+mod common;
+
+use trainer::model::Model;
+use trainer::task::{Task, TaskKind};
+use trainer::trajopt::{feedback_gains, gains_problem, solve, Problem, Solution, SolverOptions};
+
+/// A short swimmer problem (0.6 s) of one trial: a stroke starts within it.
+fn short_task() -> Task {
+    let mut task = Task::new(TaskKind::Swimmer).unwrap();
+    task.horizon = 30;
+    task
+}
+
+/// The gains at step `t` against central differences of the first control of the tail problem
+/// of `p` re-solved from perturbed states, with the physics shift of the gains' objective held
+/// (`held`: no multiplier updates, so the gains' own derivative) or with the constraints met
+/// (multiplier updates): the worst column's error relative to the largest column.
+fn worst_against(
+    p: &Problem<'_, impl Model + Clone>,
+    s: &Solution,
+    t: usize,
+    scale_delta: f64,
+    held: bool,
+) -> f64 {
+    let gains = feedback_gains(p, s).unwrap();
+    let g = gains_problem(p, s);
+    let n = p.model.dof();
+    let x = &s.states[t];
+    let opts = if held {
+        // The shift held: no multiplier update, and no force tolerance in the convergence test.
+        SolverOptions {
+            physics_updates: 0,
+            physics_tolerance: f64::INFINITY,
+            physics_final_factor: 1.0,
+            ..common::tight()
+        }
+    } else {
+        // The constraints met: multiplier updates at the problem's own weight.
+        SolverOptions {
+            physics_final_factor: 1.0,
+            ..common::tight()
+        }
+    };
+    let reopt = |dx: &[f64]| {
+        let mut tail = if held { g.clone() } else { p.clone() };
+        tail.horizon = p.horizon - t;
+        tail.q0 = (0..n).map(|i| x[i] + dx[i]).collect();
+        tail.v0 = (0..n).map(|i| x[n + i] + dx[n + i]).collect();
+        // The multipliers `λ = −μ s` of the solution, at the tail's weight.
+        let k = g.physics.weight / tail.physics.weight;
+        tail.physics.shift = g.physics.shift[t..]
+            .iter()
+            .map(|row| row.iter().map(|v| v * k).collect())
+            .collect();
+        let r = solve(&tail, Some(&s.q[t + 1..]), &opts).unwrap();
+        assert!(
+            r.converged,
+            "the tail from step {t} did not converge: {} iterations, force {:e}",
+            r.iterations, r.physics_residual
+        );
+        r.controls[0].clone()
+    };
+    // Columns of the translations are zero (nothing depends on where the swimmer is): the
+    // errors are relative to the largest column's norm, not each column's.
+    let mut errs = Vec::new();
+    let mut scale: f64 = 0.0;
+    for j in 0..2 * n {
+        let delta = scale_delta * if j < n { 1e-4 } else { 1e-3 };
+        let mut dp = vec![0.0; 2 * n];
+        dp[j] = delta;
+        let dm: Vec<f64> = dp.iter().map(|x| -x).collect();
+        let (up, um) = (reopt(&dp), reopt(&dm));
+        let fd: Vec<f64> = (0..n).map(|i| (up[i] - um[i]) / (2.0 * delta)).collect();
+        scale = scale.max(fd.iter().map(|x| x * x).sum::<f64>().sqrt());
+        errs.push(
+            (0..n)
+                .map(|i| (gains[t][i][j] - fd[i]).powi(2))
+                .sum::<f64>()
+                .sqrt(),
+        );
+    }
+    errs.iter().fold(0.0, |m: f64, e| m.max(*e)) / scale
+}
+
+#[test]
+fn swimmer_physics_vanish_and_gains_match_reoptimization() {
+    let task = short_task();
+    let trial = task.sample_trials(2, 1).pop().unwrap();
+    let p = task.problem(&trial);
+    let opts = common::tight();
+    let t0 = std::time::Instant::now();
+    let s = solve(&p, None, &opts).unwrap();
+    println!(
+        "swimmer, T = 30: cost {:.4e}, velocity error {:.4} m/s, {} iterations, converged {}, \
+         largest unactuated force {:.2e} N, {:.1} s",
+        s.cost,
+        s.task_error,
+        s.iterations,
+        s.converged,
+        s.physics_residual,
+        t0.elapsed().as_secs_f64()
+    );
+    assert!(s.converged);
+    let umax = s
+        .controls
+        .iter()
+        .flat_map(|u| u[3..].iter().copied())
+        .fold(0.0f64, |m, x| m.max(x.abs()));
+    println!("umax {umax}");
+    assert!(s.physics_residual <= 1e-9, "{}", s.physics_residual);
+    // The plain penalty (no multiplier updates) leaves forces unexplained.
+    let penalty = solve(
+        &p,
+        None,
+        &SolverOptions {
+            physics_updates: 0,
+            physics_final_factor: 1.0,
+            ..opts
+        },
+    )
+    .unwrap();
+    println!(
+        "the penalty alone: largest unactuated force {:.2e} N",
+        penalty.physics_residual
+    );
+    assert!(penalty.physics_residual > 1e4 * s.physics_residual.max(1e-12));
+    // The gains are the exact derivative of their objective's minimizer...
+    for t in [0, 10, 20] {
+        let e = worst_against(&p, &s, t, 1.0, true);
+        println!("step {t}: gains against re-optimization with the multipliers held: {e:.2e}");
+        assert!(e < 1e-3, "step {t}: {e}");
+    }
+    // ...and near the constrained one's, by O(1/μ') (decision 020).
+    for t in [0, 10, 20] {
+        let e = worst_against(&p, &s, t, 1.0, false);
+        println!("step {t}: gains against constrained re-optimization: {e:.2e}");
+        assert!(e < 5e-3, "step {t}: {e}");
+    }
+}
+
+/// A swimmer policy from a few short trajectories: it commands the two joints only (the base's
+/// forces are physics, not commands), its rollouts in the trainer's model put zero force on the
+/// base and clamp the joints to 2 N·m, and its evaluation is finite.
+#[test]
+fn swimmer_policy_commands_its_joints_and_evaluates() {
+    use trainer::policy::TaskController;
+    use trainer::train::{train, Method, TrainOptions};
+    let task = short_task();
+    let opts = TrainOptions {
+        method: Method::RegressionGains,
+        trials: 4,
+        seed: 1,
+        hidden: vec![10, 10],
+        alpha: 1.0,
+        max_iterations: 100,
+        closed_loop: Default::default(),
+    };
+    let (policy, report) = train(&task, &opts).unwrap();
+    println!(
+        "4 trials: {} failed, {} samples, control loss {:.3e}, gain loss {:.3e}",
+        report.failed_trials, report.samples, report.control_loss, report.gain_loss
+    );
+    let meta = policy.meta();
+    assert_eq!(meta.command_names, task.model.joint_names()[3..].to_vec());
+    assert_eq!(meta.control_limits, vec![2.0, 2.0]);
+    let back = msgs::policy::Policy::from_bytes(&policy.to_bytes().unwrap()).unwrap();
+    assert_eq!(back.meta().features, task.features);
+    let mut ctl = TaskController::new(&task, &policy);
+    let mut u = vec![f64::NAN; 5];
+    for k in 0..20 {
+        let a = k as f64;
+        let q = [
+            0.3 * a,
+            -0.1 * a,
+            (0.7 * a).sin() * 3.0,
+            (1.3 * a).cos(),
+            (0.4 * a).sin(),
+        ];
+        let v = [0.1, -0.05, 0.5 * (a).cos(), 2.0 * (a).sin(), -1.5];
+        ctl.control(&q, &v, &[0.1, 0.0, 0.0], &mut u).unwrap();
+        assert_eq!(&u[..3], &[0.0, 0.0, 0.0], "no force on the base");
+        assert!(u[3..].iter().all(|x| x.abs() <= 2.0), "{u:?}");
+    }
+    let eval = trainer::eval::evaluate(&task, &policy, 99, 10).unwrap();
+    println!(
+        "eval over 10 trials: expected cost {:.3e}, mean final velocity error {:.3} m/s",
+        eval.expected_cost, eval.task_error
+    );
+    assert!(eval.expected_cost.is_finite() && eval.task_error.is_finite());
+}
