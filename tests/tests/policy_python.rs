@@ -22,6 +22,32 @@ fn python_ready() -> bool {
         .unwrap_or(false)
 }
 
+/// Writes `cases` beside the policy `file` in `dir`, runs the Python checker on both and returns
+/// its report (it must succeed).
+fn python_report(
+    dir: &std::path::Path,
+    file: &std::path::Path,
+    cases: &[serde_json::Value],
+) -> serde_json::Value {
+    let cases_file = dir.join("cases.json");
+    std::fs::write(&cases_file, serde_json::to_string(cases).unwrap()).unwrap();
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/python/policy_check.py");
+    let out = Command::new("python3")
+        .arg(script)
+        .arg(file)
+        .arg(&cases_file)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    println!("python: {stdout}");
+    assert!(
+        out.status.success(),
+        "python disagrees: {stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_str(stdout.trim()).unwrap()
+}
+
 #[test]
 fn python_evaluates_the_policy_file_like_rust() {
     check(&Task::new(TaskKind::Arm).unwrap(), "arm");
@@ -93,23 +119,7 @@ fn check(task: &Task, tag: &str) {
         assert!((0..3).all(|k| (p[k] - p_trainer[k]).abs() < 1e-12));
         cases.push(serde_json::json!({"q": q, "v": v, "target": target, "u": u, "p": p}));
     }
-    let cases_file = dir.join("cases.json");
-    std::fs::write(&cases_file, serde_json::to_string(&cases).unwrap()).unwrap();
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/python/policy_check.py");
-    let out = Command::new("python3")
-        .arg(script)
-        .arg(&file)
-        .arg(&cases_file)
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    println!("python: {stdout}");
-    assert!(
-        out.status.success(),
-        "python disagrees: {stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let report: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    let report = python_report(&dir, &file, &cases);
     assert_eq!(report["cases"], 200);
     assert!(report["max_rel_error"].as_f64().unwrap() <= 1e-12);
     assert_eq!(report["points"], 200, "python compared the hand points");
@@ -173,23 +183,7 @@ fn python_evaluates_a_swimmer_policy_with_named_features_like_rust() {
             serde_json::json!({"q": q, "v": v, "target": target, "u": u})
         })
         .collect();
-    let cases_file = dir.join("cases.json");
-    std::fs::write(&cases_file, serde_json::to_string(&cases).unwrap()).unwrap();
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/python/policy_check.py");
-    let out = Command::new("python3")
-        .arg(script)
-        .arg(&file)
-        .arg(&cases_file)
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    println!("python: {stdout}");
-    assert!(
-        out.status.success(),
-        "python disagrees: {stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let report: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    let report = python_report(&dir, &file, &cases);
     assert_eq!(report["cases"], 200);
     assert!(report["max_rel_error"].as_f64().unwrap() <= 1e-12);
     std::fs::remove_dir_all(&dir).ok();

@@ -565,32 +565,28 @@ fn print_eval(
 ) -> Result<()> {
     if json {
         println!("{}", serde_json::to_string(report)?);
-    } else if task.weights.task_term == crate::task::TaskTerm::Velocity {
-        println!(
-            "{} ({}): expected cost {:.4e} over {} test trials, mean final velocity error {:.1} mm/s (median {:.1}, 99th percentile {:.1}, worst {:.1} mm/s)",
-            policy.meta().task,
-            policy.meta().training.method,
-            report.expected_cost,
-            report.trials,
-            report.task_error * 1e3,
-            report.median_task_error * 1e3,
-            report.p99_task_error * 1e3,
-            report.worst_task_error * 1e3,
-        );
-    } else {
-        println!(
-            "{} ({}): expected cost {:.4e} over {} test trials, mean final distance {:.2} mm (median {:.2}, 99th percentile {:.2}, worst {:.2} mm; {} over 5 cm)",
-            policy.meta().task,
-            policy.meta().training.method,
-            report.expected_cost,
-            report.trials,
-            report.task_error * 1e3,
-            report.median_task_error * 1e3,
-            report.p99_task_error * 1e3,
-            report.worst_task_error * 1e3,
-            report.over_5cm
-        );
+        return Ok(());
     }
+    let (what, unit, over) = if task.weights.task_term == crate::task::TaskTerm::Velocity {
+        ("final velocity error", "mm/s", String::new())
+    } else {
+        (
+            "final distance",
+            "mm",
+            format!("; {} over 5 cm", report.over_5cm),
+        )
+    };
+    println!(
+        "{} ({}): expected cost {:.4e} over {} test trials, mean {what} {:.2} {unit} (median {:.2}, 99th percentile {:.2}, worst {:.2} {unit}{over})",
+        policy.meta().task,
+        policy.meta().training.method,
+        report.expected_cost,
+        report.trials,
+        report.task_error * 1e3,
+        report.median_task_error * 1e3,
+        report.p99_task_error * 1e3,
+        report.worst_task_error * 1e3,
+    );
     Ok(())
 }
 
@@ -641,7 +637,12 @@ fn optimize(args: OptimizeArgs) -> Result<()> {
     let problem = task.problem(&trial);
     let start = Instant::now();
     let sol = solve(&problem, None, &SolverOptions::default())?;
-    let gains = feedback_gains(&problem, &sol)?;
+    let gains = feedback_gains(&problem, &sol).with_context(|| {
+        format!(
+            "the gains of the optimal trajectory (cost {:.4e}, {} iterations, converged {})",
+            sol.cost, sol.iterations, sol.converged
+        )
+    })?;
     let seconds = start.elapsed().as_secs_f64();
     let summary = OptimizeSummary {
         task: task.name,

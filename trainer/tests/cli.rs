@@ -116,6 +116,38 @@ fn bad_arguments_give_one_clear_line_and_fail() {
             ],
             "task link `tip`",
         ),
+        (
+            vec![
+                "optimize".into(),
+                "--task".into(),
+                "swimmer".into(),
+                "--links".into(),
+                "3".into(),
+            ],
+            "--links",
+        ),
+        (
+            vec![
+                "optimize".into(),
+                "--task".into(),
+                "ball".into(),
+                "--urdf".into(),
+                "robots/arm.urdf".into(),
+            ],
+            "the ball is the trainer's own model",
+        ),
+        (
+            vec![
+                "train".into(),
+                "--task".into(),
+                "swimmer".into(),
+                "--method".into(),
+                "admm".into(),
+                "--out".into(),
+                dir.join("x.safetensors").display().to_string(),
+            ],
+            "ADMM is built for fully actuated tasks",
+        ),
     ];
     for (args, needle) in cases {
         let out = trainer()

@@ -73,6 +73,40 @@ fn the_position_limit_rows_are_active_in_the_checks() {
     );
 }
 
+/// The gradient and exact Hessian (Newton terms included) at `qe` against central differences
+/// of the objective and of the gradient: `[gradient error, gradient scale, Hessian error,
+/// Hessian scale]`, each the largest entry over the unknowns.
+fn finite_difference_errors(p: &Problem<'_, crate::model::TaskModel>, qe: &[f64]) -> [f64; 4] {
+    let (n, m, horizon) = (p.dof(), p.residual_count(), p.horizon);
+    let grad_at = |x: &[f64]| {
+        let mut l = Linearization::new(n, m, horizon);
+        p.linearize(x, true, &mut l);
+        l.grad
+    };
+    let mut lin = Linearization::new(n, m, horizon);
+    p.linearize(qe, true, &mut lin);
+    p.add_effort_newton_terms(qe, &mut lin);
+    let eps = 1e-6;
+    let mut e = [0.0_f64; 4];
+    for j in 2 * n..qe.len() {
+        let mut a = qe.to_vec();
+        a[j] += eps;
+        let mut b = qe.to_vec();
+        b[j] -= eps;
+        // objective = ‖r‖², grad = Jᵀr = ½ ∇objective.
+        let fd = (objective(p, &a) - objective(p, &b)) / (2.0 * eps) / 2.0;
+        e[1] = e[1].max(fd.abs());
+        e[0] = e[0].max((lin.grad[j] - fd).abs());
+        let (ga, gb) = (grad_at(&a), grad_at(&b));
+        for i in 2 * n..qe.len() {
+            let fd = (ga[i] - gb[i]) / (2.0 * eps);
+            e[3] = e[3].max(fd.abs());
+            e[2] = e[2].max((lin.hess.get(i, j) - fd).abs());
+        }
+    }
+    e
+}
+
 fn objective(p: &Problem<'_, crate::model::TaskModel>, qe: &[f64]) -> f64 {
     let mut lin = Linearization::new(p.dof(), p.residual_count(), p.horizon);
     p.linearize(qe, false, &mut lin);
@@ -242,24 +276,7 @@ fn holding_torque_effort_derivatives_match_finite_differences() {
     let mut lin = Linearization::new(n, m, horizon);
     p.linearize(&qe, true, &mut lin);
     p.add_effort_newton_terms(&qe, &mut lin);
-    let eps = 1e-6;
-    let (mut gworst, mut gscale, mut hworst, mut hscale): (f64, f64, f64, f64) =
-        (0.0, 0.0, 0.0, 0.0);
-    for j in 2 * n..qe.len() {
-        let mut a = qe.clone();
-        a[j] += eps;
-        let mut b = qe.clone();
-        b[j] -= eps;
-        let fd = (objective(&p, &a) - objective(&p, &b)) / (2.0 * eps) / 2.0;
-        gscale = gscale.max(fd.abs());
-        gworst = gworst.max((lin.grad[j] - fd).abs());
-        let (ga, gb) = (grad_at(&p, &a), grad_at(&p, &b));
-        for i in 2 * n..qe.len() {
-            let fd = (ga[i] - gb[i]) / (2.0 * eps);
-            hscale = hscale.max(fd.abs());
-            hworst = hworst.max((lin.hess.get(i, j) - fd).abs());
-        }
-    }
+    let [gworst, gscale, hworst, hscale] = finite_difference_errors(&p, &qe);
     assert!(gworst < 1e-6 * gscale, "gradient {gworst:e} of {gscale:e}");
     assert!(hworst < 1e-6 * hscale, "Hessian {hworst:e} of {hscale:e}");
     let mut plain = p.clone();
@@ -322,32 +339,7 @@ fn velocity_task_and_shifted_physics_derivatives_match_finite_differences() {
     // Worst gradient and Hessian errors against central differences, each relative to the
     // largest entry.
     let check = |p: &Problem<'_, TaskModel>| -> (f64, f64) {
-        let grad_at = |x: &[f64]| {
-            let mut l = Linearization::new(n, m, horizon);
-            p.linearize(x, true, &mut l);
-            l.grad
-        };
-        let mut lin = Linearization::new(n, m, horizon);
-        p.linearize(&qe, true, &mut lin);
-        p.add_effort_newton_terms(&qe, &mut lin);
-        let eps = 1e-6;
-        let (mut gworst, mut gscale, mut hworst, mut hscale): (f64, f64, f64, f64) =
-            (0.0, 0.0, 0.0, 0.0);
-        for j in 2 * n..qe.len() {
-            let mut a = qe.clone();
-            a[j] += eps;
-            let mut b = qe.clone();
-            b[j] -= eps;
-            let fd = (objective(p, &a) - objective(p, &b)) / (2.0 * eps) / 2.0;
-            gscale = gscale.max(fd.abs());
-            gworst = gworst.max((lin.grad[j] - fd).abs());
-            let (ga, gb) = (grad_at(&a), grad_at(&b));
-            for i in 2 * n..qe.len() {
-                let fd = (ga[i] - gb[i]) / (2.0 * eps);
-                hscale = hscale.max(fd.abs());
-                hworst = hworst.max((lin.hess.get(i, j) - fd).abs());
-            }
-        }
+        let [gworst, gscale, hworst, hscale] = finite_difference_errors(p, &qe);
         (gworst / gscale, hworst / hscale)
     };
     // The physics residuals' curvature (about 1e8) hides the task term's in the differences'
