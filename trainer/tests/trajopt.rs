@@ -124,6 +124,24 @@ fn invalid_problems_are_refused_with_a_reason() {
     assert!(
         matches!(solve(&p, Some(&short), &o), Err(SolveError::Invalid(m)) if m.contains("warm start"))
     );
+    let mut p = base.clone();
+    p.physics.weight = f64::INFINITY;
+    assert!(
+        matches!(solve(&p, None, &o), Err(SolveError::Invalid(m)) if m.contains("physics weight"))
+    );
+    let mut p = base.clone();
+    p.physics.shift = vec![vec![0.0; 4]; T - 1];
+    assert!(
+        matches!(solve(&p, None, &o), Err(SolveError::Invalid(m)) if m.contains("physics shift"))
+    );
+    let p = base.clone();
+    let bad = SolverOptions {
+        physics_final_factor: 0.5,
+        ..o
+    };
+    assert!(
+        matches!(solve(&p, None, &bad), Err(SolveError::Invalid(m)) if m.contains("final weight factor"))
+    );
 }
 
 /// The gain K_t predicts the first control of the problem re-optimized from a perturbed state

@@ -131,6 +131,25 @@ impl<M: Model> Problem<'_, M> {
                 "weights must be finite and ≥ 0, effort > 0 (got {w:?})"
             ));
         }
+        let ph = &self.physics;
+        if !(ph.weight > 0.0 && ph.weight.is_finite()) {
+            return bad(format!(
+                "the physics weight must be positive and finite (got {})",
+                ph.weight
+            ));
+        }
+        if !ph.shift.is_empty()
+            && (ph.shift.len() != self.horizon
+                || ph
+                    .shift
+                    .iter()
+                    .any(|r| r.len() != n || r.iter().any(|x| !x.is_finite())))
+        {
+            return bad(format!(
+                "the physics shift must be empty or {} finite rows of {n}",
+                self.horizon
+            ));
+        }
         if let Some(ad) = &self.admm {
             if !(ad.rho >= 0.0 && ad.rho.is_finite()) {
                 return bad(format!("ADMM ρ must be finite and ≥ 0 (got {})", ad.rho));
@@ -192,6 +211,12 @@ pub fn solve<M: Model>(
     warm: Option<&[Vec<f64>]>,
     options: &SolverOptions,
 ) -> Result<Solution, SolveError> {
+    let k = options.physics_final_factor;
+    if !(k >= 1.0 && k.is_finite()) {
+        return Err(SolveError::Invalid(format!(
+            "the physics' final weight factor must be finite and ≥ 1 (got {k})"
+        )));
+    }
     let mut sol = solve_penalized(problem, warm, options)?;
     let actuated = problem.model.actuated();
     if actuated.iter().all(|&a| a) {
@@ -221,7 +246,6 @@ pub fn solve<M: Model>(
     // A last solve with the weight raised by GAIN_PHYSICS_FACTOR at the same multipliers
     // (`λ = −μ s` kept): the gains are this objective's, and the augmented Lagrangian's
     // sensitivity differs from the constrained one's by O(1/μ).
-    let k = options.physics_final_factor;
     if k != 1.0 {
         p.physics.weight *= k;
         for row in &mut p.physics.shift {
