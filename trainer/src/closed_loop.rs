@@ -136,7 +136,7 @@ pub fn rollout_states(
     trial: &Trial,
     steps: usize,
 ) -> anyhow::Result<Vec<(Vec<f64>, Vec<f64>)>> {
-    let mut ctl = crate::policy::TaskController::new(task, policy);
+    let mut ctl = crate::policy::TaskController::new(task, policy)?;
     let mut states = Vec::with_capacity(steps);
     rollout_cost_steps(task, trial, steps, |_, q, v, u| {
         states.push((q.to_vec(), v.to_vec()));

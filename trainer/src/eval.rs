@@ -52,7 +52,7 @@ pub struct TrialResult {
 
 /// Total cost and final distance of one rollout under the (clamped) policy.
 pub fn rollout_cost(task: &Task, policy: &Policy, trial: &Trial) -> anyhow::Result<(f64, f64)> {
-    let mut ctl = TaskController::new(task, policy);
+    let mut ctl = TaskController::new(task, policy)?;
     rollout_cost_with(task, trial, |_, q, v, u| {
         ctl.control(q, v, &trial.target, u)?;
         Ok(())

@@ -132,13 +132,32 @@ pub struct TaskController<'p> {
 }
 
 impl<'p> TaskController<'p> {
-    pub fn new(task: &Task, policy: &'p Policy) -> Self {
-        let index = command_indices(task);
-        TaskController {
+    /// The policy's commands matched to the task's coordinates by name: every command must be
+    /// one of the task's actuated joints.
+    pub fn new(task: &Task, policy: &'p Policy) -> anyhow::Result<Self> {
+        let names = task.model.joint_names();
+        let actuated = task.model.actuated();
+        let index = policy
+            .meta()
+            .command_names
+            .iter()
+            .map(|c| match names.iter().position(|n| n == c) {
+                Some(i) if actuated[i] => Ok(i),
+                Some(_) => Err(anyhow::anyhow!(
+                    "the policy commands `{c}`, which task `{}` does not actuate",
+                    task.name
+                )),
+                None => Err(anyhow::anyhow!(
+                    "the policy commands `{c}`, which is no joint of task `{}`",
+                    task.name
+                )),
+            })
+            .collect::<anyhow::Result<Vec<_>>>()?;
+        Ok(TaskController {
             ev: policy.evaluator(),
             cmd: vec![0.0; index.len()],
             index,
-        }
+        })
     }
 
     /// The clamped command at `(q, v)` for `target`, scattered into `u` (`dof` long).

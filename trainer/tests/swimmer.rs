@@ -169,7 +169,18 @@ fn swimmer_policy_commands_its_joints_and_evaluates() {
     assert_eq!(meta.control_limits, vec![2.0, 2.0]);
     let back = msgs::policy::Policy::from_bytes(&policy.to_bytes().unwrap()).unwrap();
     assert_eq!(back.meta().features, task.features);
-    let mut ctl = TaskController::new(&task, &policy);
+    // Commands are matched to the task by name: a command on the base is refused.
+    let mut wrong = meta.clone();
+    wrong.command_names[0] = task.model.joint_names()[0].clone();
+    let wrong = msgs::policy::Policy::new(
+        wrong,
+        policy.layers().to_vec(),
+        policy.normalization().clone(),
+    )
+    .unwrap();
+    let e = TaskController::new(&task, &wrong).err().expect("refused");
+    assert!(e.to_string().contains("does not actuate"), "{e}");
+    let mut ctl = TaskController::new(&task, &policy).unwrap();
     let mut u = vec![f64::NAN; 5];
     for k in 0..20 {
         let a = k as f64;
