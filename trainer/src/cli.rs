@@ -675,14 +675,23 @@ fn optimize(args: OptimizeArgs) -> Result<()> {
     if args.json {
         println!("{}", serde_json::to_string(&summary)?);
     } else {
+        let (what, unit) = if task.weights.task_term == crate::task::TaskTerm::Velocity {
+            ("final velocity error", "mm/s")
+        } else {
+            ("final hand–target distance", "mm")
+        };
         println!(
-            "{} seed {}: cost {:.4e}, final hand–target distance {:.2} mm, {} iterations{}, {:.1} ms",
+            "{} seed {}: cost {:.4e}, {what} {:.2} {unit}, {} iterations{}, {:.1} ms",
             summary.task,
             summary.seed,
             summary.cost,
             summary.task_error * 1e3,
             summary.iterations,
-            if summary.converged { "" } else { " (not converged)" },
+            if summary.converged {
+                ""
+            } else {
+                " (not converged)"
+            },
             seconds * 1e3
         );
     }
