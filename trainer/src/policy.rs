@@ -2,8 +2,8 @@
 //! provenance.
 
 use msgs::policy::{
-    chain_indices, named_indices, Activation, ChainJoint, FeatureMap, JointType, KinematicChain,
-    Layer, Normalization, Policy, PolicyError, PolicyMeta, Provenance,
+    Activation, ChainJoint, FeatureMap, JointType, KinematicChain, Layer, Normalization, Policy,
+    PolicyError, PolicyMeta, Provenance,
 };
 
 use crate::model::{Chain, JointKind, Model, TaskModel};
@@ -69,10 +69,8 @@ pub fn model_chain(model: &TaskModel) -> Option<KinematicChain> {
 pub fn feature_map(task: &Task) -> FeatureMap {
     let names = task.model.joint_names();
     let chain = model_chain(&task.model);
-    let index = chain_indices(names, &task.features, chain.as_ref())
-        .expect("the task's features are checked against its model");
-    let named = named_indices(names, &task.features).expect("the task's features name its joints");
-    FeatureMap::new(names.len(), task.features.clone(), chain, index).with_named(named)
+    FeatureMap::for_joints(names, task.features.clone(), chain)
+        .expect("the task's features are checked against its model")
 }
 
 /// Packs a trained network into a validated policy.
@@ -120,7 +118,8 @@ pub fn build_policy(
 /// learns their controls and gains; the unactuated coordinates' generalized forces are physics
 /// residuals, zero at an optimum, and no command.
 pub fn command_indices(task: &Task) -> Vec<usize> {
-    task.model.actuated_indices()
+    let actuated = task.model.actuated();
+    (0..actuated.len()).filter(|&i| actuated[i]).collect()
 }
 
 /// A policy driving a task's model: its clamped commands written into the generalized forces of

@@ -52,14 +52,8 @@ fn ball_rolls_to_a_goal_through_the_optimizer() {
         Some(guess),
         "the ball's cold start is its no-slip guess"
     );
-    let unexplained = |sol: &trainer::trajopt::Solution| {
-        sol.controls
-            .iter()
-            .flat_map(|u| u[..3].iter().copied())
-            .fold(0.0_f64, |m, x| m.max(x.abs()))
-    };
     let sol = solve(&problem, None, &SolverOptions::default()).expect("solves");
-    let unact = unexplained(&sol);
+    let unact = sol.physics_residual;
     println!(
         "ball trajopt: cost {:.4e}, task error {:.4} m, {} iterations, converged {}, largest \
          unactuated force {unact:.2e} N",
@@ -105,11 +99,7 @@ fn swimmer_reaches_ahead_through_the_optimizer() {
         physics: Physics::of(&s),
     };
     let sol = solve(&problem, None, &SolverOptions::default()).expect("solves");
-    let unact = sol
-        .controls
-        .iter()
-        .flat_map(|u| u[..3].iter().copied())
-        .fold(0.0_f64, |m, x| m.max(x.abs()));
+    let unact = sol.physics_residual;
     let umax = sol
         .controls
         .iter()

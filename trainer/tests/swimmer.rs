@@ -28,62 +28,42 @@ fn worst_against(
 ) -> f64 {
     let gains = feedback_gains(p, s).unwrap();
     let g = gains_problem(p, s);
-    let n = p.model.dof();
-    let x = &s.states[t];
-    let opts = if held {
+    let (base, opts) = if held {
         // The shift held: no multiplier update, and no force tolerance in the convergence test.
-        SolverOptions {
+        let opts = SolverOptions {
             physics_updates: 0,
             physics_tolerance: f64::INFINITY,
             physics_final_factor: 1.0,
             ..common::tight()
-        }
+        };
+        (&g, opts)
     } else {
         // The constraints met: multiplier updates at the problem's own weight.
-        SolverOptions {
+        let opts = SolverOptions {
             physics_final_factor: 1.0,
             ..common::tight()
-        }
+        };
+        (p, opts)
     };
-    let reopt = |dx: &[f64]| {
-        let mut tail = if held { g.clone() } else { p.clone() };
-        tail.horizon = p.horizon - t;
-        tail.q0 = (0..n).map(|i| x[i] + dx[i]).collect();
-        tail.v0 = (0..n).map(|i| x[n + i] + dx[n + i]).collect();
-        // The multipliers `λ = −μ s` of the solution, at the tail's weight.
-        let k = g.physics.weight / tail.physics.weight;
-        tail.physics.shift = g.physics.shift[t..]
-            .iter()
-            .map(|row| row.iter().map(|v| v * k).collect())
-            .collect();
-        let r = solve(&tail, Some(&s.q[t + 1..]), &opts).unwrap();
-        assert!(
-            r.converged,
-            "the tail from step {t} did not converge: {} iterations, force {:e}",
-            r.iterations, r.physics_residual
-        );
-        r.controls[0].clone()
-    };
+    let columns = common::reoptimized_columns(base, s, t, scale_delta, &opts);
     // Columns of the translations are zero (nothing depends on where the swimmer is): the
     // errors are relative to the largest column's norm, not each column's.
-    let mut errs = Vec::new();
-    let mut scale: f64 = 0.0;
-    for j in 0..2 * n {
-        let delta = scale_delta * if j < n { 1e-4 } else { 1e-3 };
-        let mut dp = vec![0.0; 2 * n];
-        dp[j] = delta;
-        let dm: Vec<f64> = dp.iter().map(|x| -x).collect();
-        let (up, um) = (reopt(&dp), reopt(&dm));
-        let fd: Vec<f64> = (0..n).map(|i| (up[i] - um[i]) / (2.0 * delta)).collect();
-        scale = scale.max(fd.iter().map(|x| x * x).sum::<f64>().sqrt());
-        errs.push(
-            (0..n)
-                .map(|i| (gains[t][i][j] - fd[i]).powi(2))
+    let scale = columns
+        .iter()
+        .map(|fd| fd.iter().map(|x| x * x).sum::<f64>().sqrt())
+        .fold(0.0, f64::max);
+    let worst = columns
+        .iter()
+        .enumerate()
+        .map(|(j, fd)| {
+            fd.iter()
+                .enumerate()
+                .map(|(i, f)| (gains[t][i][j] - f).powi(2))
                 .sum::<f64>()
-                .sqrt(),
-        );
-    }
-    errs.iter().fold(0.0, |m: f64, e| m.max(*e)) / scale
+                .sqrt()
+        })
+        .fold(0.0, f64::max);
+    worst / scale
 }
 
 #[test]
@@ -105,12 +85,6 @@ fn swimmer_physics_vanish_and_gains_match_reoptimization() {
         t0.elapsed().as_secs_f64()
     );
     assert!(s.converged);
-    let umax = s
-        .controls
-        .iter()
-        .flat_map(|u| u[3..].iter().copied())
-        .fold(0.0f64, |m, x| m.max(x.abs()));
-    println!("umax {umax}");
     assert!(s.physics_residual <= 1e-9, "{}", s.physics_residual);
     // The plain penalty (no multiplier updates) leaves forces unexplained.
     let penalty = solve(

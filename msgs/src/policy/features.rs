@@ -41,11 +41,20 @@ impl FeatureMap {
         }
     }
 
-    /// The state index of each joint the `sin_cos` and `positions` features name, in feature
-    /// order (required when there are any; [`super::named_indices`] resolves them by name).
-    pub fn with_named(mut self, named: Vec<usize>) -> Self {
-        self.named = named;
-        self
+    /// The map of `features` over the state joints `joints`, every index resolved by name: the
+    /// chain's joints ([`super::chain_indices`]) and those the `sin_cos` and `positions` features
+    /// name ([`super::named_indices`]). The one constructor for features that name joints.
+    pub fn for_joints(
+        joints: &[String],
+        features: Vec<Feature>,
+        chain: Option<KinematicChain>,
+    ) -> Result<Self, String> {
+        let chain_index = super::chain_indices(joints, &features, chain.as_ref())?;
+        let named = super::named_indices(joints, &features)?;
+        Ok(FeatureMap {
+            named,
+            ..FeatureMap::new(joints.len(), features, chain, chain_index)
+        })
     }
 
     /// Number of features.

@@ -238,8 +238,9 @@ impl Policy {
                 meta.period
             ));
         }
-        let chain_index = chain_indices(&meta.joint_names, &meta.features, meta.chain.as_ref())
-            .map_err(PolicyError::Invalid)?;
+        let features =
+            FeatureMap::for_joints(&meta.joint_names, meta.features.clone(), meta.chain.clone())
+                .map_err(PolicyError::Invalid)?;
         if layers.is_empty() {
             return bad("no layers".into());
         }
@@ -293,10 +294,6 @@ impl Policy {
         {
             return bad("normalization scales must be positive".into());
         }
-        let named =
-            named_indices(&meta.joint_names, &meta.features).map_err(PolicyError::Invalid)?;
-        let features = FeatureMap::new(n, meta.features.clone(), meta.chain.clone(), chain_index)
-            .with_named(named);
         Ok(Policy {
             meta,
             layers,

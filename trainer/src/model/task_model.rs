@@ -50,16 +50,6 @@ impl TaskModel {
             _ => None,
         }
     }
-
-    /// The indices of the actuated coordinates ([`Model::actuated`]), in order: the policy's
-    /// commands.
-    pub fn actuated_indices(&self) -> Vec<usize> {
-        self.actuated()
-            .iter()
-            .enumerate()
-            .filter_map(|(i, &a)| a.then_some(i))
-            .collect()
-    }
 }
 
 impl Model for TaskModel {

@@ -45,13 +45,12 @@ pub fn feedback_gains<M: Model>(
     problem: &Problem<'_, M>,
     solution: &Solution,
 ) -> Result<Gains, NotPositiveDefinite> {
-    let shifted;
-    let problem = if solution.physics.is_none() {
-        problem
-    } else {
-        shifted = gains_problem(problem, solution);
-        &shifted
-    };
+    // The objective the solve ended on (a copy only where it has physics terms of its own).
+    let own = solution
+        .physics
+        .as_ref()
+        .map(|_| gains_problem(problem, solution));
+    let problem = own.as_ref().unwrap_or(problem);
     let n = problem.dof();
     let horizon = problem.horizon;
     let h = problem.h;

@@ -362,7 +362,7 @@ impl<'a, M: Model> Problem<'a, M> {
     /// or for a velocity task term the velocity error `‖(p(q_T) − p(q_{T−1}))/h − target‖`
     /// (m/s).
     pub fn task_error(&self, q_prev: &[f64], q: &[f64]) -> f64 {
-        task_error(
+        task_error_squared(
             self.model,
             self.weights.task_term,
             self.h,
@@ -370,6 +370,7 @@ impl<'a, M: Model> Problem<'a, M> {
             q,
             &self.target,
         )
+        .sqrt()
     }
 
     /// The largest generalized force on an unactuated coordinate among `controls` (0 when all
@@ -402,19 +403,8 @@ impl<'a, M: Model> Problem<'a, M> {
     }
 }
 
-/// The task error of a step `q_prev → q` against `target` (see [`Problem::task_error`]).
-pub fn task_error<M: Model>(
-    model: &M,
-    term: TaskTerm,
-    h: f64,
-    q_prev: &[f64],
-    q: &[f64],
-    target: &[f64; 3],
-) -> f64 {
-    task_error_squared(model, term, h, q_prev, q, target).sqrt()
-}
-
-/// The square of [`task_error`] (summed, not squared back from the root).
+/// The square of [`Problem::task_error`] for a step `q_prev → q` against `target`: of the distance
+/// or of the velocity error (summed, not squared back from a root).
 pub fn task_error_squared<M: Model>(
     model: &M,
     term: TaskTerm,

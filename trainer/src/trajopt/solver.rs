@@ -224,9 +224,14 @@ pub fn solve<M: Model>(
     }
     let n = problem.dof();
     let mut p = problem.clone();
-    if p.physics.shift.len() != p.horizon {
+    if p.physics.shift.is_empty() {
         p.physics.shift = vec![vec![0.0; n]; p.horizon];
     }
+    // Every solve after the first: warm-started, capped at `physics_iterations`.
+    let inner = SolverOptions {
+        max_iterations: options.physics_iterations,
+        ..*options
+    };
     let mut iterations = sol.iterations;
     let mut updates = 0;
     while sol.physics_residual > options.physics_tolerance && updates < options.physics_updates {
@@ -236,10 +241,6 @@ pub fn solve<M: Model>(
                 s[i] -= u[i];
             }
         }
-        let inner = SolverOptions {
-            max_iterations: options.physics_iterations,
-            ..*options
-        };
         sol = solve_penalized(&p, Some(&sol.q[1..]), &inner)?;
         iterations += sol.iterations;
     }
@@ -251,10 +252,6 @@ pub fn solve<M: Model>(
         for row in &mut p.physics.shift {
             row.iter_mut().for_each(|x| *x /= k);
         }
-        let inner = SolverOptions {
-            max_iterations: options.physics_iterations,
-            ..*options
-        };
         sol = solve_penalized(&p, Some(&sol.q[1..]), &inner)?;
         iterations += sol.iterations;
     }

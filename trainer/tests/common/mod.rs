@@ -65,48 +65,67 @@ pub fn worst_gain_error_at<M: trainer::model::Model + Clone>(
     times: &[usize],
     scale: f64,
 ) -> f64 {
-    let n = p.model.dof();
-    let horizon = p.horizon;
     let mut worst: f64 = 0.0;
     for &t in times {
-        let x = &s.states[t];
-        let reopt = |dx: &[f64]| {
-            let mut tail = p.clone();
-            tail.horizon = horizon - t;
-            tail.q0 = (0..n).map(|i| x[i] + dx[i]).collect();
-            tail.v0 = (0..n).map(|i| x[n + i] + dx[n + i]).collect();
-            if let Some(physics) = &s.physics {
-                // The multipliers `λ = −μ s` warm-started too, at the problem's own weight (the
-                // solve updates them to convergence).
-                let k = physics.weight / p.physics.weight;
-                tail.physics.shift = physics.shift[t..]
-                    .iter()
-                    .map(|row| row.iter().map(|x| x * k).collect())
-                    .collect();
-            }
-            let warm: Vec<Vec<f64>> = s.q[t + 1..].to_vec();
-            let r = trainer::trajopt::solve(&tail, Some(&warm), &tight()).unwrap();
-            assert!(
-                r.converged,
-                "the tail problem from step {t} did not converge"
-            );
-            r.controls[0].clone()
-        };
-        for j in 0..2 * n {
-            let delta = scale * if j < n { 1e-4 } else { 1e-3 };
-            let mut dp = vec![0.0; 2 * n];
-            dp[j] = delta;
-            let mut dm = vec![0.0; 2 * n];
-            dm[j] = -delta;
-            let (up, um) = (reopt(&dp), reopt(&dm));
-            let fd: Vec<f64> = (0..n).map(|i| (up[i] - um[i]) / (2.0 * delta)).collect();
+        for (j, fd) in reoptimized_columns(p, s, t, scale, &tight())
+            .iter()
+            .enumerate()
+        {
             let norm = fd.iter().map(|x| x * x).sum::<f64>().sqrt();
-            let err = (0..n)
-                .map(|i| (gains[t][i][j] - fd[i]).powi(2))
+            let err = fd
+                .iter()
+                .enumerate()
+                .map(|(i, f)| (gains[t][i][j] - f).powi(2))
                 .sum::<f64>()
                 .sqrt();
             worst = worst.max(err / norm.max(1e-3));
         }
     }
     worst
+}
+
+/// For each state direction `j`, the central difference of the first control of `base`'s tail
+/// from step `t`, re-solved with `opts` (warm-started from `s`) from `x_t ± δ e_j` (δ =
+/// `scale`·1e-4 for positions, `scale`·1e-3 for velocities): the column `j` the gain `K_t` must
+/// match. With physics terms, the solution's multipliers `λ = −μ s` warm-start the tail too, at
+/// `base`'s weight.
+pub fn reoptimized_columns<M: trainer::model::Model + Clone>(
+    base: &trainer::trajopt::Problem<'_, M>,
+    s: &trainer::trajopt::Solution,
+    t: usize,
+    scale: f64,
+    opts: &trainer::trajopt::SolverOptions,
+) -> Vec<Vec<f64>> {
+    let n = base.model.dof();
+    let x = &s.states[t];
+    let reopt = |dx: &[f64]| {
+        let mut tail = base.clone();
+        tail.horizon = base.horizon - t;
+        tail.q0 = (0..n).map(|i| x[i] + dx[i]).collect();
+        tail.v0 = (0..n).map(|i| x[n + i] + dx[n + i]).collect();
+        if let Some(physics) = &s.physics {
+            let k = physics.weight / base.physics.weight;
+            tail.physics.shift = physics.shift[t..]
+                .iter()
+                .map(|row| row.iter().map(|x| x * k).collect())
+                .collect();
+        }
+        let r = trainer::trajopt::solve(&tail, Some(&s.q[t + 1..]), opts).unwrap();
+        assert!(
+            r.converged,
+            "the tail problem from step {t} did not converge: {} iterations, force {:e}",
+            r.iterations, r.physics_residual
+        );
+        r.controls[0].clone()
+    };
+    (0..2 * n)
+        .map(|j| {
+            let delta = scale * if j < n { 1e-4 } else { 1e-3 };
+            let mut dp = vec![0.0; 2 * n];
+            dp[j] = delta;
+            let dm: Vec<f64> = dp.iter().map(|x| -x).collect();
+            let (up, um) = (reopt(&dp), reopt(&dm));
+            (0..n).map(|i| (up[i] - um[i]) / (2.0 * delta)).collect()
+        })
+        .collect()
 }
