@@ -40,6 +40,7 @@ pub fn small_policy_with_period(names: &[&str], seed: u64, period: f64) -> Polic
     let meta = PolicyMeta {
         locked: Default::default(),
         task_hash: None,
+        gravity_compensation: None,
         task: "test".into(),
         robot: "testbot".into(),
         joint_names: joints.clone(),

@@ -3,6 +3,7 @@
 use std::ops::Deref;
 
 use super::features::FeatureScratch;
+use super::gravity::GravityScratch;
 use super::Policy;
 
 /// Why an evaluation was refused (the inputs, never the policy: that was validated on load).
@@ -50,6 +51,16 @@ pub struct Evaluator<P: Deref<Target = Policy> + Clone> {
     tz: Vec<f64>,
     tan: Vec<Vec<f64>>,
     fs: FeatureScratch,
+    gravity: Option<GravityBuffers>,
+}
+
+/// The gravity model's positions, torques, Jacobian and scratch.
+#[derive(Debug, Clone)]
+struct GravityBuffers {
+    q: Vec<f64>,
+    tau: Vec<f64>,
+    jac: Vec<f64>,
+    scratch: GravityScratch,
 }
 
 impl Policy {
@@ -70,6 +81,15 @@ impl<P: Deref<Target = Policy> + Clone> Evaluator<P> {
         let tz = vec![0.0; p.inputs() * d];
         let tan = p.layers.iter().map(|l| vec![0.0; l.outputs * d]).collect();
         let fs = p.features.scratch();
+        let gravity = p.meta.gravity_compensation.as_ref().map(|g| {
+            let nb = g.bodies.len();
+            GravityBuffers {
+                q: vec![0.0; nb],
+                tau: vec![0.0; nb],
+                jac: vec![0.0; nb * nb],
+                scratch: g.scratch(),
+            }
+        });
         Evaluator {
             policy,
             z,
@@ -78,6 +98,7 @@ impl<P: Deref<Target = Policy> + Clone> Evaluator<P> {
             tz,
             tan,
             fs,
+            gravity,
         }
     }
 
@@ -210,16 +231,37 @@ impl<P: Deref<Target = Policy> + Clone> Evaluator<P> {
         for o in 0..u.len() {
             u[o] = norm.output_mean[o] + norm.output_std[o] * y[o];
         }
-        if !u.iter().all(|x| x.is_finite()) {
-            return Err(EvalError::NonFinite("the network output"));
-        }
-        if let Some(jac) = jac {
+        let mut jac = jac;
+        if let Some(jac) = jac.as_deref_mut() {
             let t = &self.tan[last];
             for o in 0..u.len() {
                 for c in 0..d {
                     jac[o * d + c] = norm.output_std[o] * t[o * d + c];
                 }
             }
+        }
+        if let (Some(model), Some(map), Some(g)) = (
+            p.meta.gravity_compensation.as_ref(),
+            p.gravity.as_ref(),
+            self.gravity.as_mut(),
+        ) {
+            for (qb, &i) in g.q.iter_mut().zip(&map.state_index) {
+                *qb = q[i];
+            }
+            let gj = if tangents { Some(&mut g.jac[..]) } else { None };
+            model.torques(&g.q, &mut g.tau, gj, &mut g.scratch);
+            let nb = g.q.len();
+            for (o, &b) in map.command_body.iter().enumerate() {
+                u[o] += g.tau[b];
+                if let Some(jac) = jac.as_deref_mut() {
+                    for (k, &i) in map.state_index.iter().enumerate() {
+                        jac[o * d + i] += g.jac[b * nb + k];
+                    }
+                }
+            }
+        }
+        if !u.iter().all(|x| x.is_finite()) {
+            return Err(EvalError::NonFinite("the network output"));
         }
         Ok(())
     }

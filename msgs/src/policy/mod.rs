@@ -13,11 +13,13 @@
 mod evaluator;
 mod features;
 mod file;
+pub mod gravity;
 pub mod kinematics;
 
 pub use evaluator::{sigmoid, softplus, EvalError, Evaluator};
 pub use features::{FeatureMap, FeatureScratch};
 pub use file::PolicyError;
+pub use gravity::{GravityBody, GravityModel, GravityScratch};
 pub use kinematics::{ChainJoint, JointType, KinematicChain};
 
 use serde::{Deserialize, Serialize};
@@ -132,6 +134,11 @@ pub struct PolicyMeta {
     /// absent for the built-in tasks and in older files.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub task_hash: Option<String>,
+    /// Gravity compensation: when present, every command is the network's output plus the
+    /// holding torque `g(q)` of this tree of bodies for its joint ([`gravity`]), so the network
+    /// learns only the part of the control that moves the robot. Absent in older files.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gravity_compensation: Option<GravityModel>,
 }
 
 /// One fully connected layer: `y = W x + b`.
@@ -160,6 +167,51 @@ pub struct Policy {
     layers: Vec<Layer>,
     norm: Normalization,
     features: FeatureMap,
+    gravity: Option<GravityMap>,
+}
+
+/// Where the gravity model's joints are among the state joints, and which of its bodies each
+/// command compensates.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct GravityMap {
+    /// For each body, the state index of its joint.
+    pub(crate) state_index: Vec<usize>,
+    /// For each command, the index of its joint's body.
+    pub(crate) command_body: Vec<usize>,
+}
+
+impl GravityMap {
+    fn new(model: &GravityModel, joints: &[String], commands: &[String]) -> Result<Self, String> {
+        model.validate()?;
+        let state_index = model
+            .bodies
+            .iter()
+            .map(|b| {
+                joints.iter().position(|j| *j == b.joint).ok_or_else(|| {
+                    format!(
+                        "gravity compensation: joint `{}` is not an input joint",
+                        b.joint
+                    )
+                })
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let command_body = commands
+            .iter()
+            .map(|c| {
+                model
+                    .bodies
+                    .iter()
+                    .position(|b| b.joint == *c)
+                    .ok_or_else(|| {
+                        format!("gravity compensation has no body for commanded joint `{c}`")
+                    })
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(GravityMap {
+            state_index,
+            command_body,
+        })
+    }
 }
 
 impl Policy {
@@ -241,6 +293,12 @@ impl Policy {
         let features =
             FeatureMap::for_joints(&meta.joint_names, meta.features.clone(), meta.chain.clone())
                 .map_err(PolicyError::Invalid)?;
+        let gravity = meta
+            .gravity_compensation
+            .as_ref()
+            .map(|g| GravityMap::new(g, &meta.joint_names, &meta.command_names))
+            .transpose()
+            .map_err(PolicyError::Invalid)?;
         if layers.is_empty() {
             return bad("no layers".into());
         }
@@ -299,6 +357,7 @@ impl Policy {
             layers,
             norm,
             features,
+            gravity,
         })
     }
 

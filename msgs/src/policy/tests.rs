@@ -69,6 +69,7 @@ pub(crate) fn sample_policy() -> Policy {
     let meta = PolicyMeta {
         locked: Default::default(),
         task_hash: None,
+        gravity_compensation: None,
         task: "test".into(),
         robot: "testbot".into(),
         joint_names: joints.clone(),
@@ -493,4 +494,278 @@ fn named_joint_features_evaluate_round_trip_and_refuse_unknown_joints() {
         let e = named_feature_policy(vec![bad, Feature::Target]).unwrap_err();
         assert!(e.to_string().contains(why), "{e}");
     }
+}
+
+/// A branching tree: j0 (revolute, z) carries j2 (revolute, y) and, on a second branch, j1
+/// (prismatic); every body with a mass and an off-axis centre, gravity tilted off −z.
+fn sample_gravity() -> GravityModel {
+    let body = |joint: &str, kind, parent, axis, translation, rotation, mass, com| GravityBody {
+        joint: joint.into(),
+        kind,
+        parent,
+        axis,
+        translation,
+        rotation,
+        mass,
+        com,
+    };
+    let s = 1.0 / 2f64.sqrt();
+    GravityModel {
+        gravity: [0.4, -0.3, -9.81],
+        bodies: vec![
+            body(
+                "j0",
+                JointType::Revolute,
+                None,
+                [0.0, 0.0, 1.0],
+                [0.0, 0.0, 0.1],
+                rot_z(0.3),
+                2.0,
+                [0.05, 0.02, 0.1],
+            ),
+            body(
+                "j2",
+                JointType::Revolute,
+                Some(0),
+                [0.0, 1.0, 0.0],
+                [0.4, 0.0, 0.0],
+                rot_z(-0.2),
+                1.5,
+                [0.2, 0.01, -0.03],
+            ),
+            body(
+                "j1",
+                JointType::Prismatic,
+                Some(0),
+                [s, 0.0, s],
+                [0.1, 0.2, 0.0],
+                rot_z(0.7),
+                0.7,
+                [0.0, 0.1, 0.05],
+            ),
+            body(
+                "tip",
+                JointType::Revolute,
+                Some(1),
+                [1.0, 0.0, 0.0],
+                [0.3, 0.0, 0.0],
+                rot_z(0.1),
+                0.4,
+                [0.1, 0.05, 0.0],
+            ),
+        ],
+    }
+}
+
+/// The potential energy `−Σ m γ·c` of the tree at `q`, walked without the module's code.
+fn potential(model: &GravityModel, q: &[f64]) -> f64 {
+    let mut frames: Vec<([[f64; 3]; 3], [f64; 3])> = Vec::new();
+    let mut v = 0.0;
+    for (i, b) in model.bodies.iter().enumerate() {
+        let (r, p) = match b.parent {
+            None => (
+                [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+                [0.0; 3],
+            ),
+            Some(k) => frames[k],
+        };
+        let mv = |m: &[[f64; 3]; 3], x: [f64; 3]| -> [f64; 3] {
+            std::array::from_fn(|a| (0..3).map(|k| m[a][k] * x[k]).sum())
+        };
+        let mm = |a: &[[f64; 3]; 3], c: &[[f64; 3]; 3]| -> [[f64; 3]; 3] {
+            std::array::from_fn(|x| {
+                std::array::from_fn(|y| (0..3).map(|k| a[x][k] * c[k][y]).sum())
+            })
+        };
+        let t = mv(&r, b.translation);
+        let mut pos = [p[0] + t[0], p[1] + t[1], p[2] + t[2]];
+        let mut rot = mm(&r, &b.rotation);
+        match b.kind {
+            JointType::Revolute => {
+                // Rodrigues' formula, written out again.
+                let [x, y, z] = b.axis;
+                let k = [[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]];
+                let k2 = mm(&k, &k);
+                let (s, c) = q[i].sin_cos();
+                let rj: [[f64; 3]; 3] = std::array::from_fn(|a| {
+                    std::array::from_fn(|e| {
+                        f64::from(u8::from(a == e)) + s * k[a][e] + (1.0 - c) * k2[a][e]
+                    })
+                });
+                rot = mm(&rot, &rj);
+            }
+            JointType::Prismatic => {
+                let a = mv(&rot, b.axis);
+                pos = [
+                    pos[0] + a[0] * q[i],
+                    pos[1] + a[1] * q[i],
+                    pos[2] + a[2] * q[i],
+                ];
+            }
+        }
+        let c = mv(&rot, b.com);
+        let g = model.gravity;
+        v -= b.mass * (g[0] * (pos[0] + c[0]) + g[1] * (pos[1] + c[1]) + g[2] * (pos[2] + c[2]));
+        frames.push((rot, pos));
+    }
+    v
+}
+
+/// The holding torque is the gradient of the potential energy, its Jacobian the gradient of
+/// the torque (both by central differences), and the Jacobian is symmetric.
+#[test]
+fn gravity_torques_and_jacobian_match_finite_differences_of_the_potential() {
+    let model = sample_gravity();
+    model.validate().unwrap();
+    let mut s = model.scratch();
+    let n = model.bodies.len();
+    for q in [[0.3, -0.2, 0.15, 0.7], [-1.2, 2.0, -0.4, -2.5], [0.0; 4]] {
+        let mut tau = vec![0.0; n];
+        let mut jac = vec![0.0; n * n];
+        model.torques(&q, &mut tau, Some(&mut jac), &mut s);
+        let eps = 1e-5;
+        for j in 0..n {
+            let (mut qp, mut qm) = (q, q);
+            qp[j] += eps;
+            qm[j] -= eps;
+            let fd = (potential(&model, &qp) - potential(&model, &qm)) / (2.0 * eps);
+            assert!((tau[j] - fd).abs() < 1e-8, "g{j}: {} vs {fd}", tau[j]);
+            let (mut tp, mut tm) = (vec![0.0; n], vec![0.0; n]);
+            model.torques(&qp, &mut tp, None, &mut s);
+            model.torques(&qm, &mut tm, None, &mut s);
+            for i in 0..n {
+                let fd = (tp[i] - tm[i]) / (2.0 * eps);
+                assert!(
+                    (jac[i * n + j] - fd).abs() < 1e-7,
+                    "∂g{i}/∂q{j}: {} vs {fd}",
+                    jac[i * n + j]
+                );
+                assert_eq!(jac[i * n + j], jac[j * n + i]);
+            }
+        }
+    }
+}
+
+/// One horizontal link of mass m, centre L out along x, about a y axis under −z gravity:
+/// holding it takes −m·g·L (a positive angle lowers it), and the Jacobian is m·g·L·sin q.
+#[test]
+fn gravity_torque_of_one_link_is_the_closed_form() {
+    let (m, l, g) = (2.5, 0.4, 9.81);
+    let model = GravityModel {
+        gravity: [0.0, 0.0, -g],
+        bodies: vec![GravityBody {
+            joint: "j".into(),
+            kind: JointType::Revolute,
+            parent: None,
+            axis: [0.0, 1.0, 0.0],
+            translation: [0.0; 3],
+            rotation: rot_z(0.0),
+            mass: m,
+            com: [l, 0.0, 0.0],
+        }],
+    };
+    let mut s = model.scratch();
+    for q in [0.0, 0.6, -1.3] {
+        let (mut tau, mut jac) = ([0.0], [0.0]);
+        model.torques(&[q], &mut tau, Some(&mut jac), &mut s);
+        assert!(
+            (tau[0] - (-m * g * l * f64::cos(q))).abs() < 1e-12,
+            "{q}: {}",
+            tau[0]
+        );
+        assert!(
+            (jac[0] - m * g * l * f64::sin(q)).abs() < 1e-12,
+            "{q}: {}",
+            jac[0]
+        );
+    }
+}
+
+/// A policy with gravity compensation commands the network's output plus `g(q)` on each
+/// commanded joint, its Jacobian matches finite differences, it survives a file round trip,
+/// and bad models are refused by name.
+#[test]
+fn gravity_compensation_adds_the_holding_torque_and_bad_models_are_refused() {
+    let plain = sample_policy();
+    let mut meta = plain.meta().clone();
+    let mut model = sample_gravity();
+    model.bodies.truncate(3);
+    meta.gravity_compensation = Some(model.clone());
+    let p = Policy::new(
+        meta.clone(),
+        plain.layers().to_vec(),
+        plain.normalization().clone(),
+    )
+    .unwrap();
+    let back = Policy::from_bytes(&p.to_bytes().unwrap()).unwrap();
+    assert_eq!(back, p);
+    let q = [0.3, -0.2, 0.7];
+    let v = [0.5, 1.1, -0.4];
+    let target = [0.2, 0.4, -0.1];
+    let (mut u0, mut u) = ([0.0; 3], [0.0; 3]);
+    plain.evaluator().control(&q, &v, &target, &mut u0).unwrap();
+    let mut ev = p.evaluator();
+    let mut jac = [0.0; 18];
+    ev.control_and_jacobian(&q, &v, &target, &mut u, &mut jac)
+        .unwrap();
+    // Body order j0, j2, j1: each body's position is its joint's.
+    let qb = [q[0], q[2], q[1]];
+    let mut tau = [0.0; 3];
+    model.torques(&qb, &mut tau, None, &mut model.scratch());
+    for (o, b) in [(0, 0), (1, 2), (2, 1)] {
+        assert!((u[o] - u0[o] - tau[b]).abs() < 1e-12, "command {o}");
+        assert!(
+            tau[b].abs() > 0.1,
+            "a real torque on command {o}: {}",
+            tau[b]
+        );
+    }
+    let eps = 1e-6;
+    for c in 0..6 {
+        let (mut qp, mut vp, mut qm, mut vm) = (q, v, q, v);
+        if c < 3 {
+            qp[c] += eps;
+            qm[c] -= eps;
+        } else {
+            vp[c - 3] += eps;
+            vm[c - 3] -= eps;
+        }
+        let (mut up, mut um) = ([0.0; 3], [0.0; 3]);
+        ev.control(&qp, &vp, &target, &mut up).unwrap();
+        ev.control(&qm, &vm, &target, &mut um).unwrap();
+        for o in 0..3 {
+            let fd = (up[o] - um[o]) / (2.0 * eps);
+            assert!(
+                (jac[o * 6 + c] - fd).abs() < 1e-7 * (1.0 + fd.abs()),
+                "∂u{o}/∂x{c}: {} vs {fd}",
+                jac[o * 6 + c]
+            );
+        }
+    }
+    let refused = |edit: &dyn Fn(&mut GravityModel), why: &str| {
+        let mut m = meta.clone();
+        let mut g = model.clone();
+        edit(&mut g);
+        m.gravity_compensation = Some(g);
+        let got = Policy::new(m, plain.layers().to_vec(), plain.normalization().clone());
+        match got {
+            Err(PolicyError::Invalid(msg)) => assert!(msg.contains(why), "{msg} lacks {why}"),
+            other => panic!("accepted or wrong error for {why}: {other:?}"),
+        }
+    };
+    refused(
+        &|g| g.bodies[1].joint = "nope".into(),
+        "`nope` is not an input joint",
+    );
+    refused(
+        &|g| g.bodies.truncate(2),
+        "no body for commanded joint `j1`",
+    );
+    refused(&|g| g.bodies[1].parent = Some(2), "does not come before");
+    refused(&|g| g.bodies[2].axis = [1.0, 1.0, 0.0], "non-unit axis");
+    refused(&|g| g.bodies[0].mass = -1.0, "mass -1");
+    refused(&|g| g.bodies[0].com[1] = f64::NAN, "non-finite");
+    refused(&|g| g.gravity[2] = f64::INFINITY, "gravity is not finite");
+    refused(&|g| g.bodies[2].joint = "j0".into(), "listed twice");
+    refused(&|g| g.bodies.clear(), "no bodies");
 }
