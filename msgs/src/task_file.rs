@@ -133,6 +133,11 @@ pub struct CostSection {
     /// learned policies came out less precise).
     #[serde(default = "position_limit")]
     pub position_limit: f64,
+    /// Squared distance of every joint from the middle of its trial range, per second
+    /// (1/(rad²·s)): `h·w·‖q − q̄‖²`. A restoring force on a redundant arm's self-motion, which
+    /// the task term does not see. Off by default.
+    #[serde(default)]
+    pub posture: f64,
 }
 
 /// The default `cost.position_limit`: off.
@@ -175,6 +180,7 @@ impl Default for CostSection {
             terminal: 0.0,
             terminal_velocity: 0.0,
             position_limit: DEFAULT_POSITION_LIMIT_WEIGHT,
+            posture: 0.0,
         }
     }
 }
@@ -215,6 +221,10 @@ pub struct NetworkSection {
     /// The network's input blocks, in order (`docs/policy-file.md`).
     #[serde(default = "default_features")]
     pub features: Vec<crate::policy::Feature>,
+    /// Whether the policy adds the robot's holding torque `g(q)` to its network's output
+    /// (`docs/policy-file.md`, `gravity_compensation`): the network then learns the rest.
+    #[serde(default)]
+    pub gravity_compensation: bool,
 }
 
 /// The inputs of a reaching policy unless a task file says otherwise: joint angles,
@@ -238,6 +248,7 @@ impl Default for NetworkSection {
         NetworkSection {
             hidden: default_hidden(),
             features: default_features(),
+            gravity_compensation: false,
         }
     }
 }
@@ -676,6 +687,7 @@ impl TaskSpec {
             ("cost.terminal", c.terminal),
             ("cost.terminal_velocity", c.terminal_velocity),
             ("cost.position_limit", c.position_limit),
+            ("cost.posture", c.posture),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(err(f, format!("{v} is not a finite weight ≥ 0")));

@@ -5,7 +5,7 @@ Usage: policy_check.py POLICY.safetensors CASES.json
 CASES.json is a list of {"q": [...], "v": [...], "target": [x, y, z], "u": [...], "p": [...]}
 where "u" is what the Rust evaluator computed and "p" (optional) the task point the Rust
 kinematic chain computed. Prints one JSON line {"cases": N, "max_abs_error": e,
-"max_rel_error": r, "points": P, "max_point_error": d} and exits 0 if every control matches to
+"max_rel_error": r, "points": P, "max_point_error": d, "gravity_compensated": G} and exits 0 if every control matches to
 1e-12 (relative to max(1, |u|)) and every task point to 1e-12 m, 1 otherwise. Written from docs/policy-file.md alone: it is the format's second implementation.
 """
 
@@ -52,6 +52,52 @@ def task_point(chain, joint_names, q):
     return pos + rot @ np.array(chain["offset"])
 
 
+def holding_torque(model, joint_names, q):
+    """g(q) of the file's gravity_compensation, by the potential energy's gradient written as in
+    docs/policy-file.md: subtree masses and mass-weighted centres, then a x (C - M o) per joint.
+    Returns {joint name: torque}."""
+    bodies = model["bodies"]
+    gravity = np.array(model["gravity"])
+    rot, pos, origin, axis = [], [], [], []
+    mass = [b["mass"] for b in bodies]
+    moment = []
+    for i, b in enumerate(bodies):
+        assert b["parent"] is None or 0 <= b["parent"] < i, b
+        if b["parent"] is None:
+            r, p = np.eye(3), np.zeros(3)
+        else:
+            r, p = rot[b["parent"]], pos[b["parent"]]
+        qj = q[joint_names.index(b["joint"])]
+        o = p + r @ np.array(b["translation"])
+        r = r @ np.array(b["rotation"])
+        a = r @ np.array(b["axis"])
+        if b["type"] == "revolute":
+            r = r @ axis_angle(np.array(b["axis"]), qj)
+            p = o
+        elif b["type"] == "prismatic":
+            p = o + a * qj
+        else:
+            raise ValueError("unknown joint type " + b["type"])
+        rot.append(r)
+        pos.append(p)
+        origin.append(o)
+        axis.append(a)
+        moment.append(b["mass"] * (p + r @ np.array(b["com"])))
+    for i in reversed(range(len(bodies))):
+        parent = bodies[i]["parent"]
+        if parent is not None:
+            mass[parent] += mass[i]
+            moment[parent] = moment[parent] + moment[i]
+    torque = {}
+    for i, b in enumerate(bodies):
+        if b["type"] == "revolute":
+            w = np.cross(axis[i], moment[i] - mass[i] * origin[i])
+        else:
+            w = mass[i] * axis[i]
+        torque[b["joint"]] = -float(gravity @ w)
+    return torque
+
+
 def main():
     path, cases_path = sys.argv[1], sys.argv[2]
     with safe_open(path, framework="np") as f:
@@ -78,6 +124,7 @@ def main():
     max_rel = 0.0
     points = 0
     max_point = 0.0
+    compensated = 0
     for case in cases:
         q = np.array(case["q"])
         v = np.array(case["v"])
@@ -111,6 +158,10 @@ def main():
             a = w @ h + b
             h = softplus(a) if i + 1 < len(layers) else a
         u = tensors["output_mean"] + tensors["output_std"] * h
+        if meta.get("gravity_compensation") is not None:
+            g = holding_torque(meta["gravity_compensation"], names, q)
+            u = u + np.array([g[c] for c in meta["command_names"]])
+            compensated += 1
         want = np.array(case["u"])
         err = np.abs(u - want)
         max_abs = max(max_abs, float(err.max()))
@@ -123,6 +174,7 @@ def main():
                 "max_rel_error": max_rel,
                 "points": points,
                 "max_point_error": max_point,
+                "gravity_compensated": compensated,
             }
         )
     )

@@ -188,3 +188,73 @@ fn python_evaluates_a_swimmer_policy_with_named_features_like_rust() {
     assert!(report["max_rel_error"].as_f64().unwrap() <= 1e-12);
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// A Panda policy with gravity compensation: Python adds the holding torque of the file's tree
+/// of bodies (its own implementation of `docs/policy-file.md`) and must match the Rust
+/// evaluator to 1e-12 at random poses, where that torque is tens of newton-metres.
+#[test]
+fn python_adds_the_gravity_compensation_like_rust() {
+    use msgs::policy::{Normalization, Provenance};
+    use trainer::policy::{build_policy, feature_map};
+    use trainer::regression::Architecture;
+    if !python_ready() {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "CI must install the Python packages numpy and safetensors"
+        );
+        println!("SKIPPED python_adds_the_gravity_compensation: python3 with numpy and safetensors not found");
+        return;
+    }
+    let spec = msgs::task_file::TaskSpec::shipped("panda")
+        .unwrap()
+        .unwrap();
+    let mut task = Task::from_spec(&spec).unwrap();
+    task.gravity_compensation = true;
+    let fmap = feature_map(&task);
+    let arch = Architecture::new(fmap.width(), &[8, 6], 7);
+    let params = arch.initial_parameters(3);
+    let w = fmap.width();
+    let norm = Normalization {
+        input_mean: vec![0.0; w],
+        input_std: vec![1.0; w],
+        output_mean: vec![0.0; 7],
+        output_std: vec![0.5; 7],
+    };
+    let provenance = Provenance {
+        method: "none".into(),
+        hyperparameters: serde_json::Value::Null,
+        trials: 0,
+        samples: 0,
+        seed: 3,
+        results: serde_json::Value::Null,
+    };
+    let policy = build_policy(&task, &arch, &params, norm, provenance).unwrap();
+    assert!(policy.meta().gravity_compensation.is_some());
+    let dir = std::env::temp_dir().join(format!("policy-python-gravity-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("panda.safetensors");
+    policy.write(&file).unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let mut ev = policy.evaluator();
+    let mut largest = 0.0f64;
+    let cases: Vec<serde_json::Value> = (0..200)
+        .map(|_| {
+            let q: Vec<f64> = (0..7).map(|_| rng.random_range(-2.0..2.0)).collect();
+            let v: Vec<f64> = (0..7).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let target = [rng.random_range(0.2..0.6), 0.0, rng.random_range(0.2..0.6)];
+            let mut u = vec![0.0; 7];
+            ev.control(&q, &v, &target, &mut u).unwrap();
+            largest = u.iter().fold(largest, |m, x| m.max(x.abs()));
+            serde_json::json!({"q": q, "v": v, "target": target, "u": u})
+        })
+        .collect();
+    assert!(
+        largest > 10.0,
+        "the holding torque is in the commands: {largest}"
+    );
+    let report = python_report(&dir, &file, &cases);
+    assert_eq!(report["cases"], 200);
+    assert_eq!(report["gravity_compensated"], 200);
+    assert!(report["max_rel_error"].as_f64().unwrap() <= 1e-12);
+    std::fs::remove_dir_all(&dir).ok();
+}

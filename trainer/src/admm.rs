@@ -755,6 +755,12 @@ pub fn train_admm_observed(
         "μ of residual balancing must be finite and ≥ 1"
     );
     anyhow::ensure!(
+        !task.gravity_compensation,
+        "ADMM does not yet support gravity compensation (task `{}` sets \
+         `network.gravity_compensation`): train it with regression or regression-gains",
+        task.name
+    );
+    anyhow::ensure!(
         task.model.actuated().iter().all(|&a| a),
         "ADMM is built for fully actuated tasks; `{}` has unactuated coordinates ({}): train it \
          with regression or regression-gains",

@@ -89,6 +89,7 @@ pub fn rollout_cost_steps(
     let mut cost = 0.0;
     let vmax = model.velocity_limits();
     let bounds = model.position_limits();
+    let posture = task.posture_reference();
     let h = task.h;
     // The last step's task error: the final distance, or the final velocity error.
     let mut last = 0.0;
@@ -112,7 +113,12 @@ pub fn rollout_cost_steps(
             .zip(bounds)
             .map(|(x, (lo, hi))| (lo - x).max(x - hi).max(0.0).powi(2))
             .sum();
-        cost += h * (w.task * d2 + w.effort * u2 + w.velocity * v2 + w.position_limit * l2);
+        let mut step = w.task * d2 + w.effort * u2 + w.velocity * v2 + w.position_limit * l2;
+        if w.posture > 0.0 {
+            let p2: f64 = q.iter().zip(&posture).map(|(x, r)| (x - r).powi(2)).sum();
+            step += w.posture * p2;
+        }
+        cost += h * step;
         if t + 1 == horizon {
             cost += w.terminal * d2 + w.terminal_velocity * v2;
         }

@@ -2,8 +2,8 @@
 //! provenance.
 
 use msgs::policy::{
-    Activation, ChainJoint, FeatureMap, JointType, KinematicChain, Layer, Normalization, Policy,
-    PolicyError, PolicyMeta, Provenance,
+    Activation, ChainJoint, FeatureMap, GravityBody, GravityModel, JointType, KinematicChain,
+    Layer, Normalization, Policy, PolicyError, PolicyMeta, Provenance,
 };
 
 use crate::model::{Chain, JointKind, Model, TaskModel};
@@ -26,10 +26,7 @@ pub fn kinematic_chain(chain: &Chain) -> KinematicChain {
                 let body = &chain.bodies[b];
                 ChainJoint {
                     joint: body.joint.clone(),
-                    kind: match body.kind {
-                        JointKind::Revolute => JointType::Revolute,
-                        JointKind::Prismatic => JointType::Prismatic,
-                    },
+                    kind: joint_type(body.kind),
                     axis: body.axis,
                     translation: body.pos_tree,
                     rotation: body.rot_tree,
@@ -37,6 +34,52 @@ pub fn kinematic_chain(chain: &Chain) -> KinematicChain {
             })
             .collect(),
         offset: chain.task_point.offset,
+    }
+}
+
+/// A URDF chain's bodies under gravity, in the file's form: every body's joint, frame, mass
+/// and centre of mass (locked and fixed links already merged into their bodies), so that
+/// [`GravityModel::torques`] equals the chain's inverse dynamics at rest.
+pub fn gravity_model(chain: &Chain) -> GravityModel {
+    GravityModel {
+        gravity: chain.gravity,
+        bodies: chain
+            .bodies
+            .iter()
+            .map(|b| GravityBody {
+                joint: b.joint.clone(),
+                kind: joint_type(b.kind),
+                parent: b.parent,
+                axis: b.axis,
+                translation: b.pos_tree,
+                rotation: b.rot_tree,
+                mass: b.mass,
+                com: b.com,
+            })
+            .collect(),
+    }
+}
+
+fn joint_type(kind: JointKind) -> JointType {
+    match kind {
+        JointKind::Revolute => JointType::Revolute,
+        JointKind::Prismatic => JointType::Prismatic,
+    }
+}
+
+/// The gravity compensation of a task's policy: its chain's [`gravity_model`] when the task asks
+/// for it (`network.gravity_compensation`), else none. Only a URDF chain has one.
+pub fn task_gravity_model(task: &Task) -> anyhow::Result<Option<GravityModel>> {
+    if !task.gravity_compensation {
+        return Ok(None);
+    }
+    match &task.model {
+        TaskModel::Chain(c) => Ok(Some(gravity_model(c))),
+        _ => anyhow::bail!(
+            "gravity compensation needs a URDF robot; task `{}` is the {}",
+            task.name,
+            task.model.name()
+        ),
     }
 }
 
@@ -109,6 +152,8 @@ pub fn build_policy(
         training,
         locked: task.locked.clone(),
         task_hash: task.file_hash.clone(),
+        gravity_compensation: task_gravity_model(task)
+            .map_err(|e| PolicyError::Invalid(e.to_string()))?,
     };
     Policy::new(meta, layers, norm)
 }

@@ -7,7 +7,9 @@
 //! `L = Σ_{t=1..T} h·(w_task·‖p(q_t) − target‖² + w_velocity·‖q̇_t‖²) + Σ_{t=0..T−1} h·w_effort·‖u_t − g(q_t)‖²
 //!  + w_terminal·‖p(q_T) − target‖² + w_terminal_velocity·‖q̇_T‖²`
 //! plus, only where a torque exceeds its URDF effort limit, `w_limit·(|u| − u_max)²`, and only
-//! where a joint leaves its URDF position limits, `h·w_position_limit·(q_t − bound)²`.
+//! where a joint leaves its URDF position limits, `h·w_position_limit·(q_t − bound)²`, and with a
+//! posture weight, `Σ_{t=1..T} h·w_posture·‖q_t − q̄‖²` (`q̄` the middle of the trial ranges,
+//! [`Task::posture_reference`]; zero on the built-in tasks, 1e-2 on the Panda: decision 021).
 //! `g(q) = ID(q, 0, 0)` is the holding torque (gravity, and any static load the model carries);
 //! with `effort_reference = zero` it is left out and the effort term is the paper's `‖u_t‖²`.
 //!
@@ -103,6 +105,13 @@ pub struct CostWeights {
     /// the metadata of policies trained without it is unchanged.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub position_limit: f64,
+    /// Weight of the squared distance of every joint from the task's posture reference (the
+    /// middle of its trial range, [`Task::posture_reference`]), per second (1/(rad²·s)):
+    /// `h·w·‖q_t − q̄‖²`. It gives a redundant arm's self-motion a restoring force (the Panda's
+    /// seventh joint turns its hand about the reach point and nothing else). Left out of the
+    /// JSON when zero.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub posture: f64,
     /// What the task term measures: the task point's position against the target (the reaches)
     /// or its velocity (the swimmer). Left out of the JSON for positions.
     #[serde(default, skip_serializing_if = "TaskTerm::is_position")]
@@ -199,6 +208,10 @@ pub struct Task {
     pub hidden: Vec<usize>,
     /// The network's input blocks.
     pub features: Vec<Feature>,
+    /// Whether the policy adds the holding torque `g(q)` to its network's output (the task
+    /// file's `network.gravity_compensation`); the network learns the controls and gains less
+    /// `g` and `∂g/∂q` ([`crate::train::subtract_feedforward`]).
+    pub gravity_compensation: bool,
     pub training: TrainingSection,
     /// The largest fraction of a run's training trials that may fail and be skipped
     /// ([`crate::train::MAX_FAILED_FRACTION`], the swimmer's more: decision 020).
@@ -265,6 +278,7 @@ impl Task {
                     terminal: 1.0,
                     terminal_velocity: 0.01,
                     position_limit: msgs::task_file::DEFAULT_POSITION_LIMIT_WEIGHT,
+                    posture: 0.0,
                     task_term: TaskTerm::Position,
                 },
                 robots::ARM_POSE_RANGES.to_vec(),
@@ -279,6 +293,7 @@ impl Task {
                     terminal: 0.0,
                     terminal_velocity: 0.0,
                     position_limit: msgs::task_file::DEFAULT_POSITION_LIMIT_WEIGHT,
+                    posture: 0.0,
                     task_term: TaskTerm::Position,
                 },
                 robots::nlink_pose_ranges(links),
@@ -300,6 +315,7 @@ impl Task {
             features: default_features(),
             training,
             max_failed_fraction: crate::train::MAX_FAILED_FRACTION,
+            gravity_compensation: false,
         })
     }
 
@@ -325,6 +341,7 @@ impl Task {
                 terminal: 0.0,
                 terminal_velocity: 0.0,
                 position_limit: 0.0,
+                posture: 0.0,
                 task_term: TaskTerm::Position,
             },
             h: H,
@@ -348,6 +365,7 @@ impl Task {
             ],
             training: TrainingSection::default(),
             max_failed_fraction: crate::train::MAX_FAILED_FRACTION,
+            gravity_compensation: false,
             model: TaskModel::Ball(ball),
         })
     }
@@ -379,6 +397,7 @@ impl Task {
                 terminal: 0.0,
                 terminal_velocity: 0.0,
                 position_limit: 0.0,
+                posture: 0.0,
                 task_term: TaskTerm::Velocity,
             },
             h: H,
@@ -404,6 +423,7 @@ impl Task {
             training: TrainingSection::default(),
             // About one trial in five ends on the torque limit without gains (decision 020).
             max_failed_fraction: 0.3,
+            gravity_compensation: false,
             model: TaskModel::Swimmer(swimmer),
         })
     }
@@ -425,6 +445,7 @@ impl Task {
                 terminal: c.terminal,
                 terminal_velocity: c.terminal_velocity,
                 position_limit: c.position_limit,
+                posture: c.posture,
                 task_term: TaskTerm::Position,
             },
             h: spec.horizon.h,
@@ -438,12 +459,25 @@ impl Task {
             features: spec.network.features.clone(),
             training: spec.training,
             max_failed_fraction: crate::train::MAX_FAILED_FRACTION,
+            gravity_compensation: spec.network.gravity_compensation,
         })
     }
 
     /// The trajectory problem of one trial: this task's model, weights, time step and horizon.
     pub fn problem(&self, trial: &Trial) -> Problem<'_, TaskModel> {
-        Problem::for_trial(&self.model, trial, self.weights, self.h, self.horizon)
+        let mut p = Problem::for_trial(&self.model, trial, self.weights, self.h, self.horizon);
+        if self.weights.posture > 0.0 {
+            p.posture = Some(self.posture_reference());
+        }
+        p
+    }
+
+    /// The pose the posture term pulls towards: the middle of each joint's trial range.
+    pub fn posture_reference(&self) -> Vec<f64> {
+        self.init_range
+            .iter()
+            .map(|(lo, hi)| 0.5 * (lo + hi))
+            .collect()
     }
 
     /// The link the task point is attached to.

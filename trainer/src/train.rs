@@ -8,6 +8,7 @@ use serde::Serialize;
 
 use crate::closed_loop::{round_trials, ClosedLoopOptions, RoundRecord};
 use crate::eval::{validation_cost, validation_trials};
+use crate::model::Model;
 use crate::policy::{build_policy, command_indices, feature_map};
 use crate::regression::{
     fit, fit_normalization, state_std, Architecture, Dataset, FitOptions, FitReport, LbfgsOptions,
@@ -228,6 +229,27 @@ pub fn samples_until(
     out
 }
 
+/// Turns samples of the task's optimal controls and gains into what the network must learn
+/// when the policy adds the holding torque `g(q)` ([`Task::gravity_compensation`]): each
+/// commanded control less `g`, each gain row's position columns less `∂g/∂q`. Nothing happens
+/// for a task without gravity compensation. `commands` as in [`samples`].
+pub fn subtract_feedforward(task: &Task, commands: &[usize], raw: &mut [RawSample]) {
+    if !task.gravity_compensation {
+        return;
+    }
+    let n = task.model.dof();
+    let (mut g, mut jac) = (vec![0.0; n], vec![0.0; n * n]);
+    for r in raw.iter_mut() {
+        task.model.gravity_jacobian(&r.q, &mut g, &mut jac);
+        for (o, &i) in commands.iter().enumerate() {
+            r.u[o] -= g[i];
+            for j in 0..n {
+                r.gain[o * 2 * n + j] -= jac[i * n + j];
+            }
+        }
+    }
+}
+
 /// Trains a policy with one of the regression methods.
 pub fn train(
     task: &Task,
@@ -261,7 +283,9 @@ pub fn train_on_trials(
     );
     let sample_steps = task.training.sample_steps.unwrap_or(usize::MAX);
     let commands = command_indices(task);
+    crate::policy::task_gravity_model(task)?;
     let mut raw = samples_until(&trials, &solved, &commands, sample_steps);
+    subtract_feedforward(task, &commands, &mut raw);
     let fmap = feature_map(task);
     let norm = fit_normalization(&raw, &fmap);
     // The gain loss's state deviations are the first data's, kept for every refit.
@@ -334,12 +358,9 @@ pub fn train_on_trials(
             );
             let seconds = t0.elapsed().as_secs_f64();
             trajectory_seconds += seconds;
-            raw.extend(samples_until(
-                &got.trials,
-                &got.solved,
-                &commands,
-                sample_steps,
-            ));
+            let mut added = samples_until(&got.trials, &got.solved, &commands, sample_steps);
+            subtract_feedforward(task, &commands, &mut added);
+            raw.extend(added);
             let data = Dataset::build_with_state_std(&raw, &fmap, &norm, &sx);
             report = fit(&arch, &mut params, &data, &fit_opts(cl.fit_iterations));
             regression_seconds += report.seconds;

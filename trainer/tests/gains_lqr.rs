@@ -68,6 +68,7 @@ struct Terms {
     velocity: f64,
     terminal: f64,
     terminal_velocity: f64,
+    posture: f64,
 }
 
 const PLAIN: Terms = Terms {
@@ -76,6 +77,7 @@ const PLAIN: Terms = Terms {
     velocity: 0.0,
     terminal: 0.0,
     terminal_velocity: 0.0,
+    posture: 0.0,
 };
 
 fn check(terms: Terms) {
@@ -93,6 +95,7 @@ fn check(terms: Terms) {
         terminal: terms.terminal,
         terminal_velocity: terms.terminal_velocity,
         position_limit: 0.0,
+        posture: terms.posture,
         task_term: trainer::task::TaskTerm::Position,
     };
     // Weights w_x, w_u: the ADMM terms are ρ/2‖W(x − x̄)‖², so Q gains ρ/2·W_x² and R ρ/2·W_u².
@@ -116,6 +119,8 @@ fn check(terms: Terms) {
         weights,
         admm,
         physics: Physics::of(&m),
+        // The posture's reference moves the optimum, not the gains.
+        posture: Some(vec![0.25, -0.15]),
     };
     let sol = solve(&problem, None, &SolverOptions::default()).unwrap();
     assert!(sol.converged);
@@ -132,6 +137,8 @@ fn check(terms: Terms) {
         q[(i, i)] += rho / 2.0 * wx[i] * wx[i];
         if i >= n {
             q[(i, i)] += h * weights.velocity;
+        } else {
+            q[(i, i)] += h * weights.posture;
         }
     }
     let mut q_final = q.clone();
@@ -169,8 +176,8 @@ fn check(terms: Terms) {
         }
     }
     let what = format!(
-        "ρ = {rho}, effort from {:?}, terminal {} / {}",
-        terms.reference, terms.terminal, terms.terminal_velocity
+        "ρ = {rho}, effort from {:?}, terminal {} / {}, posture {}",
+        terms.reference, terms.terminal, terms.terminal_velocity, terms.posture
     );
     println!("{what}: worst relative gain error against Riccati {worst:e}");
     assert!(worst < 1e-6, "{what}: worst relative gain error {worst:e}");
@@ -206,8 +213,14 @@ fn kkt_gains_equal_riccati_lqr_gains_with_holding_torque_and_terminal_costs() {
         velocity: 0.4,
         terminal: 20.0,
         terminal_velocity: 0.3,
+        posture: 0.0,
     };
     check(precise);
+    // The posture term (a redundant arm's restoring force) on top.
+    check(Terms {
+        posture: 0.6,
+        ..precise
+    });
     check(Terms {
         rho: 0.7,
         ..precise
@@ -236,10 +249,12 @@ fn the_holding_torque_changes_the_gains_here() {
                 terminal: 0.0,
                 terminal_velocity: 0.0,
                 position_limit: 0.0,
+                posture: 0.0,
                 task_term: trainer::task::TaskTerm::Position,
             },
             admm: None,
             physics: Physics::of(&m),
+            posture: None,
         };
         let sol = solve(&problem, None, &SolverOptions::default()).unwrap();
         feedback_gains(&problem, &sol).unwrap()

@@ -25,6 +25,7 @@ fn reaching_weights() -> CostWeights {
         terminal: 0.0,
         terminal_velocity: 0.0,
         position_limit: 0.0,
+        posture: 0.0,
         task_term: trainer::task::TaskTerm::Position,
     }
 }
@@ -44,6 +45,7 @@ fn ball_rolls_to_a_goal_through_the_optimizer() {
         weights,
         admm: None,
         physics: Physics::of(&b),
+        posture: None,
     };
     let guess = b.no_slip_guess(&problem.q0, [0.0, 0.0], 100);
     use trainer::model::Model;
@@ -97,6 +99,7 @@ fn swimmer_reaches_ahead_through_the_optimizer() {
         weights,
         admm: None,
         physics: Physics::of(&s),
+        posture: None,
     };
     let sol = solve(&problem, None, &SolverOptions::default()).expect("solves");
     let unact = sol.physics_residual;

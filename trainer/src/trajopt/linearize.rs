@@ -191,6 +191,8 @@ impl<M: Model> Problem<'_, M> {
         let grav = self.gravity_referenced();
         let limits = self.model.effort_limits();
         let sp = self.position_limit_scale();
+        let posture = self.posture_reference().is_some();
+        let so = self.posture_scale();
         for t in 0..self.horizon {
             let st = self.task_scale(t);
             let sv = self.velocity_scale(t);
@@ -303,6 +305,10 @@ impl<M: Model> Problem<'_, M> {
                     if rp != 0.0 {
                         lin.grad[base + hi] += sp * rp;
                         blk[hi * nz + hi] += sp * sp;
+                    }
+                    if posture {
+                        lin.grad[base + hi] += so * r[lay.posture + i];
+                        blk[hi * nz + hi] += so * so;
                     }
                 }
                 for a in 0..nz {

@@ -96,6 +96,9 @@ pub struct Problem<'a, M: Model> {
     pub admm: Option<AdmmTerms>,
     /// The unactuated coordinates' physics residuals (unused by a fully actuated model).
     pub physics: Physics,
+    /// The pose the posture term (`weights.posture`) pulls every joint towards, one position
+    /// per coordinate; `None` leaves the term out (as does a zero weight).
+    pub posture: Option<Vec<f64>>,
 }
 
 // By hand: the derive would ask `M: Clone`, and only the reference to the model is copied.
@@ -111,6 +114,7 @@ impl<M: Model> Clone for Problem<'_, M> {
             weights: self.weights,
             admm: self.admm.clone(),
             physics: self.physics.clone(),
+            posture: self.posture.clone(),
         }
     }
 }
@@ -165,6 +169,7 @@ impl<'a, M: Model> Problem<'a, M> {
             weights,
             admm: None,
             physics: Physics::of(model),
+            posture: None,
         }
     }
 
@@ -180,12 +185,20 @@ impl<'a, M: Model> Problem<'a, M> {
     /// Where each residual block of a stage starts.
     pub(crate) fn layout(&self) -> Layout {
         let n = self.dof();
-        let admm_u = 4 * n + 3;
+        // The posture block only where the term is on, so that tasks without it keep their
+        // residual vectors (and their arithmetic) unchanged.
+        let posture_rows = if self.posture_reference().is_some() {
+            n
+        } else {
+            0
+        };
+        let admm_u = 4 * n + 3 + posture_rows;
         Layout {
             limit: n,
             task: 2 * n,
             velocity: 2 * n + 3,
             position_limit: 3 * n + 3,
+            posture: 4 * n + 3,
             admm_u,
             admm_x: admm_u + n,
             len: if self.admm.is_some() {
@@ -228,8 +241,8 @@ impl<'a, M: Model> Problem<'a, M> {
     }
 
     /// The residuals of stage `t` (control `u_t`, state `x_{t+1}`), written into `r`:
-    /// `[effort (n) | limit (n) | task (3) | velocity (n) | position limit (n) | ADMM control (n)
-    /// | ADMM state (2n)]`.
+    /// `[effort (n) | limit (n) | task (3) | velocity (n) | position limit (n) | posture (n, where
+    /// on) | ADMM control (n) | ADMM state (2n)]`.
     /// `z = (q_{t−1}, q_t, q_{t+1})`; `u` receives the control.
     pub(crate) fn stage_residuals<S: Scalar>(
         &self,
@@ -304,6 +317,12 @@ impl<'a, M: Model> Problem<'a, M> {
                 S::zero()
             };
         }
+        if let Some(reference) = self.posture_reference() {
+            let so = self.posture_scale();
+            for i in 0..n {
+                r[lay.posture + i] = (qp[i] - reference[i]) * so;
+            }
+        }
         if let Some(ad) = &self.admm {
             let s = (0.5 * ad.rho).sqrt();
             for i in 0..n {
@@ -356,6 +375,22 @@ impl<'a, M: Model> Problem<'a, M> {
     #[inline]
     pub(crate) fn position_limit_scale(&self) -> f64 {
         (self.h * self.weights.position_limit).sqrt()
+    }
+
+    /// The posture term's reference pose, when the term is on (a reference and a positive
+    /// weight).
+    #[inline]
+    pub(crate) fn posture_reference(&self) -> Option<&[f64]> {
+        match &self.posture {
+            Some(p) if self.weights.posture > 0.0 => Some(p),
+            _ => None,
+        }
+    }
+
+    /// The factor of a stage's posture residual `q_{t+1,i} − q̄_i`: `√(h·w_posture)`.
+    #[inline]
+    pub(crate) fn posture_scale(&self) -> f64 {
+        (self.h * self.weights.posture).sqrt()
     }
 
     /// The task error of the last step `q_{T−1} → q_T`: the distance `‖p(q_T) − target‖` (m),
@@ -431,6 +466,8 @@ pub(crate) struct Layout {
     pub task: usize,
     pub velocity: usize,
     pub position_limit: usize,
+    /// Only meaningful where [`Problem::posture_reference`] is `Some`.
+    pub posture: usize,
     pub admm_u: usize,
     pub admm_x: usize,
     pub len: usize,

@@ -16,6 +16,8 @@ fn setup(task: &Task, horizon: usize) -> (Problem<'_, crate::model::TaskModel>, 
     p.weights.terminal = 2.0;
     p.weights.terminal_velocity = 0.05;
     p.weights.position_limit = 1e3;
+    p.weights.posture = 0.7;
+    p.posture = Some((0..n).map(|i| 0.3 - 0.2 * i as f64).collect());
     p.admm = Some(AdmmTerms {
         rho: 0.3,
         x_weight: (0..2 * n).map(|i| 0.5 + 0.25 * i as f64).collect(),
@@ -43,6 +45,30 @@ fn setup(task: &Task, horizon: usize) -> (Problem<'_, crate::model::TaskModel>, 
     }
     let qe = p.extend(&guess);
     (p, qe)
+}
+
+/// The posture rows are in the checks: `√(h·w)·(q_{t+1} − q̄)` on every stage, and their
+/// gradient is what turning the term off removes.
+#[test]
+fn the_posture_rows_are_active_in_the_checks() {
+    let task = Task::new(TaskKind::Arm).unwrap();
+    let horizon = 6;
+    let (p, qe) = setup(&task, horizon);
+    let (n, m) = (p.dof(), p.residual_count());
+    let mut lin = Linearization::new(n, m, horizon);
+    p.linearize(&qe, true, &mut lin);
+    let lay = p.layout();
+    let reference = p.posture.clone().unwrap();
+    let s = (H * p.weights.posture).sqrt();
+    for t in 0..horizon {
+        for i in 0..n {
+            let want = (qe[(t + 2) * n + i] - reference[i]) * s;
+            assert!((lin.res[t * m + lay.posture + i] - want).abs() < 1e-15);
+        }
+    }
+    let mut free = p.clone();
+    free.posture = None;
+    assert_eq!(free.residual_count(), m - n, "no posture block when off");
 }
 
 #[test]
@@ -311,6 +337,7 @@ fn velocity_task_and_shifted_physics_derivatives_match_finite_differences() {
         terminal: 0.5,
         terminal_velocity: 0.0,
         position_limit: 0.0,
+        posture: 0.0,
         task_term: TaskTerm::Velocity,
     };
     let mut p = Problem {
@@ -323,6 +350,7 @@ fn velocity_task_and_shifted_physics_derivatives_match_finite_differences() {
         weights,
         admm: None,
         physics: super::Physics::of(&model),
+        posture: None,
     };
     p.physics.shift = (0..horizon)
         .map(|t| (0..n).map(|i| 0.05 * ((t + 2 * i) as f64).sin()).collect())
