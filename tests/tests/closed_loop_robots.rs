@@ -1,5 +1,5 @@
-//! The shipped real-robot policies (`policies/ur5.safetensors`; the Panda has none yet: README,
-//! the robots' table) end to end over zenoh on loopback, in lockstep: `sim_node` sets its robot up from the policy
+//! The shipped real-robot policies (`policies/ur5.safetensors`, `policies/panda.safetensors`, the
+//! Panda's with gravity compensation in the file) end to end over zenoh on loopback, in lockstep: `sim_node` sets its robot up from the policy
 //! file alone (`SimTask::for_policy`, as `sim_node --policy FILE` does: the compiled-in task file
 //! with the policy's hash, its locked joints), `policy_node`'s front end runs the policy, and the
 //! hand reaches four random jumps (2.5 s apart) within 5 cm.
@@ -24,6 +24,13 @@ struct Bounds {
 /// 0.34, 0.38, 0.52 s; final distances 6.7, 5.5, 3.2, 13.2 mm. Bounds about twice those.
 const UR5: Bounds = Bounds {
     reach_time: 1.0,
+    final_distance: 0.03,
+};
+
+/// Panda, measured: jumps reached in 0.36, 0.50, 0.54, 0.58 s; final distances 8.7, 5.4, 9.2,
+/// 11.5 mm. Bounds about twice those.
+const PANDA: Bounds = Bounds {
+    reach_time: 1.2,
     final_distance: 0.03,
 };
 
@@ -81,4 +88,9 @@ async fn reaches_jumps(name: &str, bounds: Bounds) {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn ur5_reaches_jumps_in_lockstep() {
     reaches_jumps("ur5", UR5).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn panda_reaches_jumps_in_lockstep() {
+    reaches_jumps("panda", PANDA).await;
 }

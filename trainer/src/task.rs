@@ -108,8 +108,8 @@ pub struct CostWeights {
     /// Weight of the squared distance of every joint from the task's posture reference (the
     /// middle of its trial range, [`Task::posture_reference`]), per second (1/(rad²·s)):
     /// `h·w·‖q_t − q̄‖²`. It gives a redundant arm's self-motion a restoring force (the Panda's
-    /// seventh joint turns its hand about the reach point and nothing else). Left out of the
-    /// JSON when zero.
+    /// 7 joints leave 4 directions the task point does not see). Left out of the JSON when
+    /// zero.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub posture: f64,
     /// What the task term measures: the task point's position against the target (the reaches)
