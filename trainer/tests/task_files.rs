@@ -152,15 +152,19 @@ fn a_locked_joint_is_the_full_robot_held_there() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
-/// A task file parses to the same `TaskFile` after a JSON round trip of its fields (the file
-/// format is the serde model, nothing else).
+/// A task file parses to the same `TaskFile` after a round trip through TOML written back by
+/// `toml` and through JSON (the file format is the serde model, nothing else).
 #[test]
 fn task_file_fields_round_trip() {
     for (name, text) in SHIPPED {
         let tf: TaskFile = toml::from_str(text).unwrap();
+        let written = toml::to_string(&tf).unwrap();
+        let back: TaskFile = toml::from_str(&written)
+            .unwrap_or_else(|e| panic!("{name}: the written TOML does not parse: {e}\n{written}"));
+        assert_eq!(tf, back, "{name}: TOML");
         let json = serde_json::to_string(&tf).unwrap();
         let back: TaskFile = serde_json::from_str(&json).unwrap();
-        assert_eq!(tf, back, "{name}");
+        assert_eq!(tf, back, "{name}: JSON");
     }
 }
 
@@ -197,6 +201,7 @@ fn every_refusal_is_one_line_naming_file_and_field() {
         ("box frame that moves", edit("kind = \"reachable\"", "kind = \"box\"\nframe = \"forearm\"\nmin = [0.0, 0.0, 0.0]\nmax = [0.1, 0.1, 0.1]"), "targets.frame", "not a link fixed"),
         ("unknown target kind", edit("kind = \"reachable\"", "kind = \"sphere\""), "line", "sphere"),
         ("negative weight", edit("effort = 1e-4", "effort = -1.0"), "cost.effort", "≥ 0"),
+        ("negative posture weight", edit("[horizon]", "posture = -0.1\n[horizon]"), "cost.posture", "≥ 0"),
         ("zero step", edit("h = 0.02", "h = 0.0"), "horizon.h", "positive"),
         ("zero width", edit("hidden = [40, 40]", "hidden = [40, 0]"), "network.hidden", "positive"),
         ("repeated feature", edit("hidden = [40, 40]", "hidden = [40, 40]\nfeatures = [\"target\", \"target\"]"), "network.features", "without repeats"),
