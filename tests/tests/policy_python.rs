@@ -68,16 +68,7 @@ fn python_evaluates_a_policy_for_the_rotated_arm_like_rust() {
 
 /// Trains a small policy for `task`, writes it, and has Python evaluate it on 200 cases.
 fn check(task: &Task, tag: &str) {
-    if !python_ready() {
-        assert!(
-            std::env::var_os("CI").is_none(),
-            "CI must install the Python packages numpy and safetensors"
-        );
-        // stdout, so `--nocapture` shows it; under CI (`CI` set) the assert above fails instead.
-        println!(
-            "SKIPPED python_evaluates_the_policy_file_like_rust: python3 with numpy and \
-             safetensors not found (pip install numpy safetensors)"
-        );
+    if !python_or_skip("python_evaluates_the_policy_file_like_rust") {
         return;
     }
     let opts = TrainOptions {
@@ -127,33 +118,51 @@ fn check(task: &Task, tag: &str) {
     std::fs::remove_dir_all(&dir).ok();
 }
 
-/// The swimmer's policy file: its features name joints (`sin_cos` of the heading, `positions`
-/// of the two joints), it has no kinematic chain, and it commands two of its five coordinates.
-/// A network with seeded initial weights and a made-up normalization, evaluated by Python from
-/// the file alone.
-#[test]
-fn python_evaluates_a_swimmer_policy_with_named_features_like_rust() {
+/// Whether Python can run the checker; without it, a test says it was skipped (and fails under
+/// CI, where nothing may be skipped).
+fn python_or_skip(test: &str) -> bool {
+    if python_ready() {
+        return true;
+    }
+    assert!(
+        std::env::var_os("CI").is_none(),
+        "CI must install the Python packages numpy and safetensors"
+    );
+    println!("SKIPPED {test}: python3 with numpy and safetensors not found");
+    false
+}
+
+/// A policy file for `task` with a seeded untrained network of `hidden` widths and the given
+/// output normalization (input normalization: `mean_step·k`, `0.5 + 0.1·k` for input `k`, or
+/// none with `mean_step` = 0), written into a fresh directory; returns both.
+fn untrained_policy(
+    task: &Task,
+    hidden: &[usize],
+    output_mean: Vec<f64>,
+    output_std: Vec<f64>,
+    mean_step: f64,
+    tag: &str,
+) -> (msgs::policy::Policy, std::path::PathBuf, std::path::PathBuf) {
     use msgs::policy::{Normalization, Provenance};
     use trainer::policy::{build_policy, feature_map};
     use trainer::regression::Architecture;
-    if !python_ready() {
-        assert!(
-            std::env::var_os("CI").is_none(),
-            "CI must install the Python packages numpy and safetensors"
-        );
-        println!("SKIPPED python_evaluates_a_swimmer_policy: python3 with numpy and safetensors not found");
-        return;
-    }
-    let task = Task::new(TaskKind::Swimmer).unwrap();
-    let fmap = feature_map(&task);
-    let arch = Architecture::new(fmap.width(), &[8, 6], 2);
+    let fmap = feature_map(task);
+    let arch = Architecture::new(fmap.width(), hidden, output_mean.len());
     let params = arch.initial_parameters(3);
     let w = fmap.width();
     let norm = Normalization {
-        input_mean: (0..w).map(|k| 0.05 * k as f64).collect(),
-        input_std: (0..w).map(|k| 0.5 + 0.1 * k as f64).collect(),
-        output_mean: vec![0.1, -0.2],
-        output_std: vec![1.5, 0.7],
+        input_mean: (0..w).map(|k| mean_step * k as f64).collect(),
+        input_std: (0..w)
+            .map(|k| {
+                if mean_step == 0.0 {
+                    1.0
+                } else {
+                    0.5 + 0.1 * k as f64
+                }
+            })
+            .collect(),
+        output_mean,
+        output_std,
     };
     let provenance = Provenance {
         method: "none".into(),
@@ -163,14 +172,35 @@ fn python_evaluates_a_swimmer_policy_with_named_features_like_rust() {
         seed: 3,
         results: serde_json::Value::Null,
     };
-    let policy = build_policy(&task, &arch, &params, norm, provenance).unwrap();
+    let policy = build_policy(task, &arch, &params, norm, provenance).unwrap();
+    let dir = std::env::temp_dir().join(format!("policy-python-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join(format!("{tag}.safetensors"));
+    policy.write(&file).unwrap();
+    (policy, dir, file)
+}
+
+/// The swimmer's policy file: its features name joints (`sin_cos` of the heading, `positions`
+/// of the two joints), it has no kinematic chain, and it commands two of its five coordinates.
+/// A network with seeded initial weights and a made-up normalization, evaluated by Python from
+/// the file alone.
+#[test]
+fn python_evaluates_a_swimmer_policy_with_named_features_like_rust() {
+    if !python_or_skip("python_evaluates_a_swimmer_policy") {
+        return;
+    }
+    let task = Task::new(TaskKind::Swimmer).unwrap();
+    let (policy, dir, file) = untrained_policy(
+        &task,
+        &[8, 6],
+        vec![0.1, -0.2],
+        vec![1.5, 0.7],
+        0.05,
+        "swimmer",
+    );
     let meta = policy.meta();
     assert!(meta.chain.is_none());
     assert_eq!(meta.command_names, meta.joint_names[3..].to_vec());
-    let dir = std::env::temp_dir().join(format!("policy-python-swimmer-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let file = dir.join("swimmer.safetensors");
-    policy.write(&file).unwrap();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
     let mut ev = policy.evaluator();
     let cases: Vec<serde_json::Value> = (0..200)
@@ -194,46 +224,20 @@ fn python_evaluates_a_swimmer_policy_with_named_features_like_rust() {
 /// evaluator to 1e-12 at random poses, where that torque is tens of newton-metres.
 #[test]
 fn python_adds_the_gravity_compensation_like_rust() {
-    use msgs::policy::{Normalization, Provenance};
-    use trainer::policy::{build_policy, feature_map};
-    use trainer::regression::Architecture;
-    if !python_ready() {
-        assert!(
-            std::env::var_os("CI").is_none(),
-            "CI must install the Python packages numpy and safetensors"
-        );
-        println!("SKIPPED python_adds_the_gravity_compensation: python3 with numpy and safetensors not found");
+    if !python_or_skip("python_adds_the_gravity_compensation") {
         return;
     }
     let spec = msgs::task_file::TaskSpec::shipped("panda")
         .unwrap()
         .unwrap();
-    let mut task = Task::from_spec(&spec).unwrap();
-    task.gravity_compensation = true;
-    let fmap = feature_map(&task);
-    let arch = Architecture::new(fmap.width(), &[8, 6], 7);
-    let params = arch.initial_parameters(3);
-    let w = fmap.width();
-    let norm = Normalization {
-        input_mean: vec![0.0; w],
-        input_std: vec![1.0; w],
-        output_mean: vec![0.0; 7],
-        output_std: vec![0.5; 7],
-    };
-    let provenance = Provenance {
-        method: "none".into(),
-        hyperparameters: serde_json::Value::Null,
-        trials: 0,
-        samples: 0,
-        seed: 3,
-        results: serde_json::Value::Null,
-    };
-    let policy = build_policy(&task, &arch, &params, norm, provenance).unwrap();
+    let task = Task::from_spec(&spec).unwrap();
+    assert!(
+        task.gravity_compensation,
+        "the shipped Panda task compensates gravity"
+    );
+    let (policy, dir, file) =
+        untrained_policy(&task, &[8, 6], vec![0.0; 7], vec![0.5; 7], 0.0, "panda");
     assert!(policy.meta().gravity_compensation.is_some());
-    let dir = std::env::temp_dir().join(format!("policy-python-gravity-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let file = dir.join("panda.safetensors");
-    policy.write(&file).unwrap();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
     let mut ev = policy.evaluator();
     let mut largest = 0.0f64;

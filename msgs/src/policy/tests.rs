@@ -289,20 +289,15 @@ fn policy_for_another_robot_is_refused() {
     assert!(matches!(p.check_robot(&other), Err(PolicyError::WrongRobot(m)) if m.contains("j2")));
 }
 
-#[test]
-fn evaluator_jacobian_matches_finite_differences() {
-    let p = sample_policy();
-    let mut ev = p.evaluator();
-    let q = [0.3, -0.2, 0.7];
-    let v = [0.5, 1.1, -0.4];
-    let target = [0.2, 0.4, -0.1];
-    let mut u = [0.0; 3];
-    let mut jac = [0.0; 18];
-    ev.control_and_jacobian(&q, &v, &target, &mut u, &mut jac)
-        .unwrap();
-    let mut u2 = [0.0; 3];
-    ev.control(&q, &v, &target, &mut u2).unwrap();
-    assert_eq!(u, u2);
+/// `jac` (row-major `3 × 6`) is `∂u/∂(q, v)` of a 3-joint, 3-command policy at `(q, v, target)`,
+/// against central differences of its control.
+fn assert_jacobian_matches_finite_differences(
+    ev: &mut Evaluator<&Policy>,
+    q: [f64; 3],
+    v: [f64; 3],
+    target: [f64; 3],
+    jac: &[f64; 18],
+) {
     let eps = 1e-6;
     for c in 0..6 {
         let (mut qp, mut vp, mut qm, mut vm) = (q, v, q, v);
@@ -325,6 +320,23 @@ fn evaluator_jacobian_matches_finite_differences() {
             );
         }
     }
+}
+
+#[test]
+fn evaluator_jacobian_matches_finite_differences() {
+    let p = sample_policy();
+    let mut ev = p.evaluator();
+    let q = [0.3, -0.2, 0.7];
+    let v = [0.5, 1.1, -0.4];
+    let target = [0.2, 0.4, -0.1];
+    let mut u = [0.0; 3];
+    let mut jac = [0.0; 18];
+    ev.control_and_jacobian(&q, &v, &target, &mut u, &mut jac)
+        .unwrap();
+    let mut u2 = [0.0; 3];
+    ev.control(&q, &v, &target, &mut u2).unwrap();
+    assert_eq!(u, u2);
+    assert_jacobian_matches_finite_differences(&mut ev, q, v, target, &jac);
 }
 
 /// `task_error` is the task point minus the target, with the task point's Jacobian.
@@ -720,28 +732,7 @@ fn gravity_compensation_adds_the_holding_torque_and_bad_models_are_refused() {
             tau[b]
         );
     }
-    let eps = 1e-6;
-    for c in 0..6 {
-        let (mut qp, mut vp, mut qm, mut vm) = (q, v, q, v);
-        if c < 3 {
-            qp[c] += eps;
-            qm[c] -= eps;
-        } else {
-            vp[c - 3] += eps;
-            vm[c - 3] -= eps;
-        }
-        let (mut up, mut um) = ([0.0; 3], [0.0; 3]);
-        ev.control(&qp, &vp, &target, &mut up).unwrap();
-        ev.control(&qm, &vm, &target, &mut um).unwrap();
-        for o in 0..3 {
-            let fd = (up[o] - um[o]) / (2.0 * eps);
-            assert!(
-                (jac[o * 6 + c] - fd).abs() < 1e-7 * (1.0 + fd.abs()),
-                "∂u{o}/∂x{c}: {} vs {fd}",
-                jac[o * 6 + c]
-            );
-        }
-    }
+    assert_jacobian_matches_finite_differences(&mut ev, q, v, target, &jac);
     let refused = |edit: &dyn Fn(&mut GravityModel), why: &str| {
         let mut m = meta.clone();
         let mut g = model.clone();
