@@ -603,14 +603,25 @@ fn shifted_gains(
 
 /// The dataset of the regression (5): inputs `X^R`, targets `U^R`, the gains of `X^L`, in
 /// units of `norm` and of the state deviations `state_std`, both fixed over the run (the
-/// initial trajectories'), so that the loss's weighting does not drift as `X^R` moves.
+/// initial trajectories'), so that the loss's weighting does not drift as `X^R` moves. Under
+/// the task's gravity compensation the targets are less `g` and `∂g/∂q`
+/// ([`crate::train::subtract_feedforward`]): the network is the policy's part after `g(q)`.
 pub fn regression_dataset(
+    task: &Task,
     states: &[TrialState],
     fmap: &msgs::policy::FeatureMap,
     norm: &msgs::policy::Normalization,
     state_std: &[f64],
 ) -> Dataset {
-    Dataset::build_with_state_std(&reconstruction_samples(states), fmap, norm, state_std)
+    Dataset::build_with_state_std(&network_samples(task, states), fmap, norm, state_std)
+}
+
+/// [`reconstruction_samples`] less the task's feedforward: what the network fits.
+fn network_samples(task: &Task, states: &[TrialState]) -> Vec<RawSample> {
+    let mut raw = reconstruction_samples(states);
+    let commands = crate::policy::command_indices(task);
+    crate::train::subtract_feedforward(task, &commands, &mut raw);
+    raw
 }
 
 /// `√(Σ ‖W_x(X^L − X^R)‖² + ‖W_u(U^L − U^R)‖²)` over the trials: the primal residual in the
@@ -755,12 +766,6 @@ pub fn train_admm_observed(
         "μ of residual balancing must be finite and ≥ 1"
     );
     anyhow::ensure!(
-        !task.gravity_compensation,
-        "ADMM does not yet support gravity compensation (task `{}` sets \
-         `network.gravity_compensation`): train it with regression or regression-gains",
-        task.name
-    );
-    anyhow::ensure!(
         task.model.actuated().iter().all(|&a| a),
         "ADMM is built for fully actuated tasks; `{}` has unactuated coordinates ({}): train it \
          with regression or regression-gains",
@@ -801,15 +806,21 @@ pub fn train_admm_observed(
     // Trials that failed (at most `Task::max_failed_fraction`) are left out of the whole run.
     let kept = states.len();
     let fmap = feature_map(task);
-    let raw = reconstruction_samples(&states);
-    // Every scale of the run comes from the initial trajectories and stays.
+    let raw = network_samples(task, &states);
+    // Every scale of the run comes from the initial trajectories and stays. The weights of (4)
+    // are in the controls' own spread, the network's normalization in its targets'
+    // (the same unless the policy compensates gravity).
     let norm = fit_normalization(&raw, &fmap);
     let sx = state_std(&raw);
-    let su = norm.output_std.clone();
+    let su = if task.gravity_compensation {
+        fit_normalization(&reconstruction_samples(&states), &fmap).output_std
+    } else {
+        norm.output_std.clone()
+    };
     let arch = Architecture::new(fmap.width(), &opts.hidden, n);
     let mut params = arch.initial_parameters(opts.seed);
     let fit_with = |params: &mut Vec<f64>, states: &[TrialState], iterations: usize| {
-        let data = regression_dataset(states, &fmap, &norm, &sx);
+        let data = regression_dataset(task, states, &fmap, &norm, &sx);
         let fo = FitOptions {
             alpha: opts.alpha,
             lbfgs: LbfgsOptions {

@@ -561,7 +561,7 @@ fn regression_dataset_keeps_the_initial_state_scaling() {
             *v *= 2.0;
         }
     }
-    let data = regression_dataset(std::slice::from_ref(&s), &fmap, &norm, &sx0);
+    let data = regression_dataset(&task, std::slice::from_ref(&s), &fmap, &norm, &sx0);
     let d = 4;
     let mut measured_anew = false;
     for i in 0..T {

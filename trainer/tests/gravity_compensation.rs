@@ -58,8 +58,8 @@ fn the_files_gravity_model_is_the_chains_inverse_dynamics_at_rest() {
 
 /// The samples the network learns under gravity compensation are the optimal controls and gains
 /// less `g(q)` and `∂g/∂q` (exactly: adding them back gives the optimum), the velocity columns
-/// untouched; a trained policy carries the chain's gravity model and commands `g(q)` plus its
-/// network; ADMM refuses the option.
+/// untouched; a trained policy (Regression+Gains and ADMM) carries the chain's gravity model and
+/// commands `g(q)` plus its network.
 #[test]
 fn training_under_gravity_compensation_learns_the_rest_of_the_control() {
     use trainer::policy::command_indices;
@@ -130,10 +130,22 @@ fn training_under_gravity_compensation_learns_the_rest_of_the_control() {
     for o in 0..n {
         assert!((u[o] - u_net[o] - g[o]).abs() < 1e-9, "command {o}");
     }
-    let admm = trainer::admm::train_admm(&task, &trainer::admm::AdmmOptions::default(), |_| {});
-    let Err(err) = admm else {
-        panic!("ADMM accepted gravity compensation")
+    // ADMM fits the same part of the control: its policy carries the model too, and its
+    // regression's targets are the reconstructed controls less g.
+    let admm_opts = trainer::admm::AdmmOptions {
+        trials: 3,
+        seed: 2,
+        hidden: vec![6, 6],
+        iterations: 1,
+        first_fit_iterations: 20,
+        fit_iterations: 10,
+        validation_trials: 3,
+        ..trainer::admm::AdmmOptions::default()
     };
-    let err = err.to_string();
-    assert!(err.contains("gravity compensation"), "{err}");
+    let (admm, report) = trainer::admm::train_admm(&task, &admm_opts, |_| {}).unwrap();
+    assert_eq!(
+        admm.meta().gravity_compensation.as_ref(),
+        Some(&gravity_model(chain))
+    );
+    assert!(!report.iterations.is_empty());
 }
