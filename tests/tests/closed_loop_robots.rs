@@ -20,8 +20,9 @@ struct Bounds {
     final_distance: f64,
 }
 
-/// UR5, measured (debug and release alike: lockstep is deterministic): jumps reached in 0.46,
-/// 0.34, 0.38, 0.52 s; final distances 6.7, 5.5, 3.2, 13.2 mm. Bounds about twice those.
+/// UR5, measured (debug and release alike: lockstep is deterministic): jumps reached in 0.42,
+/// 0.36, 0.38, 0.52 s; final distances 2.0, 3.0, 1.4, 10.2 mm. Bounds about twice those (kept
+/// from the policy before gravity compensation, which measured 0.34–0.52 s and 3.2–13.2 mm).
 const UR5: Bounds = Bounds {
     reach_time: 1.0,
     final_distance: 0.03,
