@@ -1,5 +1,5 @@
-//! The shipped real-robot policies (`policies/ur5.safetensors`, `policies/panda.safetensors`, the
-//! Panda's with gravity compensation in the file) end to end over zenoh on loopback, in lockstep: `sim_node` sets its robot up from the policy
+//! The shipped real-robot policies (`policies/ur5.safetensors`, `policies/panda.safetensors`, both
+//! with gravity compensation in the file) end to end over zenoh on loopback, in lockstep: `sim_node` sets its robot up from the policy
 //! file alone (`SimTask::for_policy`, as `sim_node --policy FILE` does: the compiled-in task file
 //! with the policy's hash, its locked joints), `policy_node`'s front end runs the policy, and the
 //! hand reaches four random jumps (2.5 s apart) within 5 cm.
