@@ -67,6 +67,9 @@ fn training_under_gravity_compensation_learns_the_rest_of_the_control() {
         samples, solve_trials, subtract_feedforward, train, Method, TrainOptions,
     };
     let mut task = shipped("ur5");
+    // The shipped UR5 compensates gravity: first without, then with.
+    assert!(task.gravity_compensation);
+    task.gravity_compensation = false;
     let n = task.model.dof();
     let trials = task.sample_trials(2, 3);
     let solved = solve_trials(&task, &trials, 2).unwrap();

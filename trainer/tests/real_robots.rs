@@ -9,8 +9,8 @@ mod common;
 
 use msgs::task_file::TaskSpec;
 use trainer::model::Model;
-use trainer::task::{Task, H, T};
-use trainer::trajopt::{feedback_gains, solve, Problem, SolverOptions};
+use trainer::task::Task;
+use trainer::trajopt::{feedback_gains, solve, SolverOptions};
 
 fn shipped(name: &str) -> Task {
     Task::from_spec(&TaskSpec::shipped(name).unwrap().unwrap()).unwrap()
@@ -37,7 +37,7 @@ fn optimizer_converges_on_20_trials_with_gains() {
         let mut dist = Vec::new();
         let mut its = 0;
         for (k, trial) in task.sample_trials(0, 20).iter().enumerate() {
-            let p = Problem::for_trial(&task.model, trial, task.weights, H, T);
+            let p = task.problem(trial);
             let s = solve(&p, None, &SolverOptions::default()).unwrap();
             assert!(
                 s.converged,
@@ -77,7 +77,7 @@ fn gains_predict_the_reoptimized_control() {
     for name in ["panda", "ur5"] {
         let task = shipped(name);
         let trial = task.sample_trials(2, 1).pop().unwrap();
-        let p = Problem::for_trial(&task.model, &trial, task.weights, H, T);
+        let p = task.problem(&trial);
         let s = solve(&p, None, &tight()).unwrap();
         assert!(s.converged, "{name}");
         let gains = feedback_gains(&p, &s).unwrap();

@@ -134,6 +134,19 @@ fn invalid_problems_are_refused_with_a_reason() {
     assert!(
         matches!(solve(&p, None, &o), Err(SolveError::Invalid(m)) if m.contains("physics shift"))
     );
+    let mut p = base.clone();
+    p.weights.posture = 0.1;
+    assert!(
+        matches!(solve(&p, None, &o), Err(SolveError::Invalid(m)) if m.contains("posture weight needs a reference"))
+    );
+    p.posture = Some(vec![0.0; 3]);
+    assert!(
+        matches!(solve(&p, None, &o), Err(SolveError::Invalid(m)) if m.contains("posture weight needs a reference"))
+    );
+    p.weights.posture = f64::NAN;
+    assert!(
+        matches!(solve(&p, None, &o), Err(SolveError::Invalid(m)) if m.contains("posture weight must be"))
+    );
     let p = base.clone();
     let bad = SolverOptions {
         physics_final_factor: 0.5,

@@ -151,7 +151,9 @@ fn is_zero(x: &f64) -> bool {
 }
 
 impl<'a, M: Model> Problem<'a, M> {
-    /// The problem of one trial with the task's weights, horizon and time step.
+    /// The problem of one trial with the task's weights, horizon and time step, and no posture
+    /// reference: a posture weight then makes the problem invalid (`Task::problem` sets the
+    /// reference).
     pub fn for_trial(
         model: &'a M,
         trial: &Trial,

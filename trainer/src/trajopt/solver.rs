@@ -131,6 +131,23 @@ impl<M: Model> Problem<'_, M> {
                 "weights must be finite and ≥ 0, effort > 0 (got {w:?})"
             ));
         }
+        if !(w.posture.is_finite() && w.posture >= 0.0) {
+            return bad(format!(
+                "the posture weight must be finite and ≥ 0 (got {})",
+                w.posture
+            ));
+        }
+        if w.posture > 0.0 {
+            match &self.posture {
+                Some(r) if r.len() == n && r.iter().all(|x| x.is_finite()) => {}
+                _ => {
+                    return bad(format!(
+                        "a posture weight needs a reference of {n} finite positions \
+                         (`Task::problem` sets the middle of the trial ranges)"
+                    ))
+                }
+            }
+        }
         let ph = &self.physics;
         if !(ph.weight > 0.0 && ph.weight.is_finite()) {
             return bad(format!(
