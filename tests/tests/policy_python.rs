@@ -132,15 +132,14 @@ fn python_or_skip(test: &str) -> bool {
     false
 }
 
-/// A policy file for `task` with a seeded untrained network of `hidden` widths and the given
-/// output normalization (input normalization: `mean_step·k`, `0.5 + 0.1·k` for input `k`, or
-/// none with `mean_step` = 0), written into a fresh directory; returns both.
+/// A policy file for `task` with a seeded untrained network of `hidden` widths, a made-up input
+/// normalization (`0.05·k`, `0.5 + 0.1·k` for input `k`) and the given output normalization,
+/// written into a fresh directory; returns the policy, the directory and the file.
 fn untrained_policy(
     task: &Task,
     hidden: &[usize],
     output_mean: Vec<f64>,
     output_std: Vec<f64>,
-    mean_step: f64,
     tag: &str,
 ) -> (msgs::policy::Policy, std::path::PathBuf, std::path::PathBuf) {
     use msgs::policy::{Normalization, Provenance};
@@ -151,16 +150,8 @@ fn untrained_policy(
     let params = arch.initial_parameters(3);
     let w = fmap.width();
     let norm = Normalization {
-        input_mean: (0..w).map(|k| mean_step * k as f64).collect(),
-        input_std: (0..w)
-            .map(|k| {
-                if mean_step == 0.0 {
-                    1.0
-                } else {
-                    0.5 + 0.1 * k as f64
-                }
-            })
-            .collect(),
+        input_mean: (0..w).map(|k| 0.05 * k as f64).collect(),
+        input_std: (0..w).map(|k| 0.5 + 0.1 * k as f64).collect(),
         output_mean,
         output_std,
     };
@@ -190,14 +181,8 @@ fn python_evaluates_a_swimmer_policy_with_named_features_like_rust() {
         return;
     }
     let task = Task::new(TaskKind::Swimmer).unwrap();
-    let (policy, dir, file) = untrained_policy(
-        &task,
-        &[8, 6],
-        vec![0.1, -0.2],
-        vec![1.5, 0.7],
-        0.05,
-        "swimmer",
-    );
+    let (policy, dir, file) =
+        untrained_policy(&task, &[8, 6], vec![0.1, -0.2], vec![1.5, 0.7], "swimmer");
     let meta = policy.meta();
     assert!(meta.chain.is_none());
     assert_eq!(meta.command_names, meta.joint_names[3..].to_vec());
@@ -235,8 +220,7 @@ fn python_adds_the_gravity_compensation_like_rust() {
         task.gravity_compensation,
         "the shipped Panda task compensates gravity"
     );
-    let (policy, dir, file) =
-        untrained_policy(&task, &[8, 6], vec![0.0; 7], vec![0.5; 7], 0.0, "panda");
+    let (policy, dir, file) = untrained_policy(&task, &[8, 6], vec![0.0; 7], vec![0.5; 7], "panda");
     assert!(policy.meta().gravity_compensation.is_some());
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
     let mut ev = policy.evaluator();

@@ -765,6 +765,7 @@ pub fn train_admm_observed(
         opts.balance_mu.is_finite() && opts.balance_mu >= 1.0,
         "μ of residual balancing must be finite and ≥ 1"
     );
+    crate::policy::task_gravity_model(task)?;
     anyhow::ensure!(
         task.model.actuated().iter().all(|&a| a),
         "ADMM is built for fully actuated tasks; `{}` has unactuated coordinates ({}): train it \
@@ -806,17 +807,13 @@ pub fn train_admm_observed(
     // Trials that failed (at most `Task::max_failed_fraction`) are left out of the whole run.
     let kept = states.len();
     let fmap = feature_map(task);
-    let raw = network_samples(task, &states);
     // Every scale of the run comes from the initial trajectories and stays. The weights of (4)
-    // are in the controls' own spread, the network's normalization in its targets'
-    // (the same unless the policy compensates gravity).
+    // are in the controls' own spread, the network's normalization in its targets' (the two
+    // differ only where the policy compensates gravity).
+    let su = fit_normalization(&reconstruction_samples(&states), &fmap).output_std;
+    let raw = network_samples(task, &states);
     let norm = fit_normalization(&raw, &fmap);
     let sx = state_std(&raw);
-    let su = if task.gravity_compensation {
-        fit_normalization(&reconstruction_samples(&states), &fmap).output_std
-    } else {
-        norm.output_std.clone()
-    };
     let arch = Architecture::new(fmap.width(), &opts.hidden, n);
     let mut params = arch.initial_parameters(opts.seed);
     let fit_with = |params: &mut Vec<f64>, states: &[TrialState], iterations: usize| {

@@ -212,13 +212,7 @@ fn regression_gains_same_time(
     let trials = task.sample_trials(opts.seed, opts.trials);
     let solved = crate::train::solve_trials(task, &trials, opts.seed)?;
     let commands = crate::policy::command_indices(task);
-    let mut raw = crate::train::samples_until(
-        &solved.trials,
-        &solved.solved,
-        &commands,
-        task.training.sample_steps.unwrap_or(usize::MAX),
-    );
-    crate::train::subtract_feedforward(task, &commands, &mut raw);
+    let raw = crate::train::task_samples(task, &solved.trials, &solved.solved);
     let fmap = feature_map(task);
     let norm = fit_normalization(&raw, &fmap);
     let data = Dataset::build(&raw, &fmap, &norm);

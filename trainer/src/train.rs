@@ -250,6 +250,18 @@ pub fn subtract_feedforward(task: &Task, commands: &[usize], raw: &mut [RawSampl
     }
 }
 
+/// What a task's network fits from solved trials: the [`samples_until`] of the task's commanded
+/// coordinates and its `training.sample_steps`, less the task's feedforward
+/// ([`subtract_feedforward`]). The one place every regression (training, its closed-loop rounds,
+/// compare) takes its samples from.
+pub fn task_samples(task: &Task, trials: &[Trial], solved: &[(Solution, Gains)]) -> Vec<RawSample> {
+    let commands = command_indices(task);
+    let steps = task.training.sample_steps.unwrap_or(usize::MAX);
+    let mut raw = samples_until(trials, solved, &commands, steps);
+    subtract_feedforward(task, &commands, &mut raw);
+    raw
+}
+
 /// Trains a policy with one of the regression methods.
 pub fn train(
     task: &Task,
@@ -268,6 +280,8 @@ pub fn train_on_trials(
 ) -> anyhow::Result<(msgs::policy::Policy, TrainReport)> {
     check_network_options(trials.len(), &opts.hidden, opts.alpha)?;
     opts.closed_loop.check()?;
+    // A task whose policy cannot be built fails before the trajectories are optimized.
+    crate::policy::task_gravity_model(task)?;
     let start = Instant::now();
     let SolvedTrials {
         trials,
@@ -281,11 +295,8 @@ pub fn train_on_trials(
         seconds = trajectory_seconds,
         "trajectories optimized"
     );
-    let sample_steps = task.training.sample_steps.unwrap_or(usize::MAX);
     let commands = command_indices(task);
-    crate::policy::task_gravity_model(task)?;
-    let mut raw = samples_until(&trials, &solved, &commands, sample_steps);
-    subtract_feedforward(task, &commands, &mut raw);
+    let mut raw = task_samples(task, &trials, &solved);
     let fmap = feature_map(task);
     let norm = fit_normalization(&raw, &fmap);
     // The gain loss's state deviations are the first data's, kept for every refit.
@@ -358,9 +369,7 @@ pub fn train_on_trials(
             );
             let seconds = t0.elapsed().as_secs_f64();
             trajectory_seconds += seconds;
-            let mut added = samples_until(&got.trials, &got.solved, &commands, sample_steps);
-            subtract_feedforward(task, &commands, &mut added);
-            raw.extend(added);
+            raw.extend(task_samples(task, &got.trials, &got.solved));
             let data = Dataset::build_with_state_std(&raw, &fmap, &norm, &sx);
             report = fit(&arch, &mut params, &data, &fit_opts(cl.fit_iterations));
             regression_seconds += report.seconds;

@@ -14,7 +14,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::kinematics::{axis_angle, mat_mul, mat_vec, JointType};
+use super::kinematics::{axis_angle, frame_error, mat_mul, mat_vec, JointType};
 
 /// The most bodies a gravity model may have.
 pub const MAX_GRAVITY_BODIES: usize = 1024;
@@ -104,21 +104,12 @@ impl GravityModel {
                     ));
                 }
             }
-            let n2 = dot(b.axis, b.axis);
-            if !n2.is_finite() || (n2 - 1.0).abs() > 1e-9 {
-                return Err(format!(
-                    "gravity compensation: joint `{name}` has a non-unit axis"
-                ));
+            if let Some(why) = frame_error(&b.axis, &b.translation, &b.rotation) {
+                return Err(format!("gravity compensation: joint `{name}` has {why}"));
             }
-            let finite = b
-                .translation
-                .iter()
-                .chain(b.rotation.iter().flatten())
-                .chain(&b.com)
-                .all(|x| x.is_finite());
-            if !finite {
+            if !b.com.iter().all(|x| x.is_finite()) {
                 return Err(format!(
-                    "gravity compensation: body of `{name}` has a non-finite frame or centre of mass"
+                    "gravity compensation: body of `{name}` has a non-finite centre of mass"
                 ));
             }
             if !(b.mass.is_finite() && b.mass >= 0.0) {

@@ -36,6 +36,28 @@ pub struct KinematicChain {
     pub offset: [f64; 3],
 }
 
+/// What makes a joint frame unusable, if anything: an axis that is not unit length, or a
+/// number of its placement that is not finite. Shared by the kinematic chain and the gravity
+/// model, which place their joints the same way.
+pub(crate) fn frame_error(
+    axis: &[f64; 3],
+    translation: &[f64; 3],
+    rotation: &[[f64; 3]; 3],
+) -> Option<&'static str> {
+    let n2: f64 = axis.iter().map(|x| x * x).sum();
+    if !n2.is_finite() || (n2 - 1.0).abs() > 1e-9 {
+        return Some("a non-unit axis");
+    }
+    if !translation
+        .iter()
+        .chain(rotation.iter().flatten())
+        .all(|x| x.is_finite())
+    {
+        return Some("a non-finite frame");
+    }
+    None
+}
+
 pub(crate) fn mat_mul(a: &[[f64; 3]; 3], b: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
     std::array::from_fn(|i| std::array::from_fn(|j| (0..3).map(|k| a[i][k] * b[k][j]).sum()))
 }
@@ -108,17 +130,8 @@ impl KinematicChain {
     /// Checks that axes are unit length and every number is finite.
     pub(crate) fn validate(&self) -> Result<(), String> {
         for j in &self.joints {
-            let n2: f64 = j.axis.iter().map(|x| x * x).sum();
-            if !n2.is_finite() || (n2 - 1.0).abs() > 1e-9 {
-                return Err(format!("chain joint `{}` has a non-unit axis", j.joint));
-            }
-            let finite = j
-                .translation
-                .iter()
-                .chain(j.rotation.iter().flatten())
-                .all(|x| x.is_finite());
-            if !finite {
-                return Err(format!("chain joint `{}` has a non-finite frame", j.joint));
+            if let Some(why) = frame_error(&j.axis, &j.translation, &j.rotation) {
+                return Err(format!("chain joint `{}` has {why}", j.joint));
             }
         }
         if !self.offset.iter().all(|x| x.is_finite()) {
