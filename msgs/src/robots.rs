@@ -21,9 +21,9 @@ pub const ARM_POSE_RANGES: [(f64, f64); 4] = [(-0.3, 1.5), (0.0, 1.0), (-0.6, 0.
 
 /// Per-joint pose range of an N-link arm, every joint alike: `±min(3/N, 1.2)` rad, so the whole
 /// arm stays within 3 rad of straight and the targets (tips of such poses) fill the same kind of
-/// sector whatever N. The base is not spread over the full circle: a 10×10 network cannot
-/// represent a reach from any heading to any target (mean final distance 457 mm on `nlink5`
-/// with the base over ±π, 26.6 mm over ±0.6; `docs/decisions/022-nlink-trial-distribution.md`).
+/// sector whatever N. The base is not spread over the full circle: a 10×10 network does not
+/// learn reaches to targets all around the arm (mean final distance 457 mm on `nlink5` with the
+/// base over ±π, 26.6 mm over ±0.6; `docs/decisions/022-nlink-trial-distribution.md`).
 pub fn nlink_pose_ranges(n: usize) -> Vec<(f64, f64)> {
     let spread = (3.0 / n as f64).min(1.2);
     vec![(-spread, spread); n]

@@ -725,10 +725,12 @@ impl TaskSpec {
                     "a non-empty list without repeats".into(),
                 ));
             }
-            if !f.contains(&Feature::Target) && !f.contains(&Feature::TaskError) {
+            if !f.iter().any(Feature::sees_target) {
                 return Err(err(
                     "network.features",
-                    "the policy must see the target: list `target` or `task_error`".into(),
+                    "the policy must see the target: list `target`, `task_error` or \
+                     `{ task_error_in = JOINT }`"
+                        .into(),
                 ));
             }
         }
@@ -764,6 +766,28 @@ impl TaskSpec {
         }
         crate::policy::named_indices(&actuated, &tf.network.features)
             .map_err(|why| err("network.features", why))?;
+        for f in &tf.network.features {
+            if let crate::policy::Feature::TaskErrorIn(name) = f {
+                // The frame must be one the task point's chain moves through: an actuated
+                // joint on the path from the root to the task link.
+                let mut at = tf.robot.task_link.as_str();
+                let mut on_path = false;
+                while let Some(j) = robot.joints.iter().find(|j| j.child == at) {
+                    on_path |= j.name == *name && j.is_actuated();
+                    at = j.parent.as_str();
+                }
+                if !on_path {
+                    return Err(err(
+                        "network.features",
+                        format!(
+                            "task_error_in names `{name}`, which is not an actuated joint between \
+                             the root and `{}`",
+                            tf.robot.task_link
+                        ),
+                    ));
+                }
+            }
+        }
         let mut initial_pose = Vec::new();
         for (jn, &(a, b)) in actuated.iter().zip(&ranges) {
             let q = match tf.sim.initial_pose.get(jn) {

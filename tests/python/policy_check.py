@@ -52,6 +52,18 @@ def task_point(chain, joint_names, q):
     return pos + rot @ np.array(chain["offset"])
 
 
+def frame_rotation(chain, joint_names, q, name):
+    """World rotation of the named chain joint's frame after it moves."""
+    rot = np.eye(3)
+    for j in chain["joints"]:
+        rot = rot @ np.array(j["rotation"])
+        if j["type"] == "revolute":
+            rot = rot @ axis_angle(np.array(j["axis"]), q[joint_names.index(j["joint"])])
+        if j["joint"] == name:
+            return rot
+    raise ValueError("task_error_in names " + name + ", not a chain joint")
+
+
 def holding_torque(model, joint_names, q):
     """g(q) of the file's gravity_compensation, by the potential energy's gradient written as in
     docs/policy-file.md: subtree masses and mass-weighted centres, then a x (C - M o) per joint.
@@ -148,6 +160,10 @@ def main():
                 for joint in feat["sin_cos"]:
                     angle = q[names.index(joint)]
                     parts.append(np.array([np.sin(angle), np.cos(angle)]))
+            elif isinstance(feat, dict) and list(feat) == ["task_error_in"]:
+                err = task_point(meta["chain"], names, q) - np.array(case["target"])
+                rot = frame_rotation(meta["chain"], names, q, feat["task_error_in"])
+                parts.append(rot.T @ err)
             elif isinstance(feat, dict) and list(feat) == ["positions"]:
                 parts.append(np.array([q[names.index(joint)] for joint in feat["positions"]]))
             else:

@@ -66,6 +66,23 @@ fn python_evaluates_a_policy_for_the_rotated_arm_like_rust() {
     check(&task, "arm-rotated");
 }
 
+/// The task error in joint frames (`task_error_in`), on the rotated arm: in the base joint's
+/// frame and in the frame after the third joint, with the base angle left out of the inputs.
+#[test]
+fn python_evaluates_the_task_error_in_joint_frames_like_rust() {
+    use msgs::policy::Feature;
+    let xml = include_str!("../data/arm_rotated.urdf");
+    let mut task = Task::with_urdf(TaskKind::Arm, xml).unwrap();
+    let names = trainer::model::Model::joint_names(&task.model).to_vec();
+    task.features = vec![
+        Feature::Positions(names[1..].to_vec()),
+        Feature::JointVelocities,
+        Feature::TaskErrorIn(names[0].clone()),
+        Feature::TaskErrorIn(names[2].clone()),
+    ];
+    check(&task, "arm-frames");
+}
+
 /// Trains a small policy for `task`, writes it, and has Python evaluate it on 200 cases.
 fn check(task: &Task, tag: &str) {
     if !python_or_skip("python_evaluates_the_policy_file_like_rust") {

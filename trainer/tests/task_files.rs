@@ -206,6 +206,7 @@ fn every_refusal_is_one_line_naming_file_and_field() {
         ("zero width", edit("hidden = [40, 40]", "hidden = [40, 0]"), "network.hidden", "positive"),
         ("repeated feature", edit("hidden = [40, 40]", "hidden = [40, 40]\nfeatures = [\"target\", \"target\"]"), "network.features", "without repeats"),
         ("no target feature", edit("hidden = [40, 40]", "hidden = [40, 40]\nfeatures = [\"joint_positions\", \"task_point\"]"), "network.features", "must see the target"),
+        ("task_error_in off the chain", edit("hidden = [40, 40]", "hidden = [40, 40]\nfeatures = [\"joint_positions\", { task_error_in = \"wrist\" }]"), "network.features", "`wrist`, which is not an actuated joint between the root and `hand_tip`"),
         ("negative terminal weight", edit("terminal = 1.0", "terminal = -1.0"), "cost.terminal", "≥ 0"),
         ("infinite terminal velocity weight", edit("terminal_velocity = 0.01", "terminal_velocity = inf"), "cost.terminal_velocity", "≥ 0"),
         ("unknown effort reference", edit("effort_reference = \"gravity\"", "effort_reference = \"payload\""), "line", "payload"),
@@ -242,6 +243,18 @@ fn every_refusal_is_one_line_naming_file_and_field() {
     std::fs::write(&path, edit("steps = 100", "steps = 50")).unwrap();
     let task = Task::from_spec(&TaskSpec::from_path(&path).unwrap()).unwrap();
     assert_eq!((task.h, task.horizon), (0.02, 50));
+    // The task error in a joint's frame is a feature a file can ask for (and then sees the
+    // target through it alone).
+    std::fs::write(
+        &path,
+        edit(
+            "hidden = [40, 40]",
+            "hidden = [40, 40]\nfeatures = [\"joint_velocities\", { task_error_in = \"shoulder_abduction\" }]",
+        ),
+    )
+    .unwrap();
+    let task = Task::from_spec(&TaskSpec::from_path(&path).unwrap()).unwrap();
+    assert_eq!(trainer::policy::feature_map(&task).width(), 4 + 3);
     // The good file itself is accepted.
     std::fs::write(&path, &good).unwrap();
     TaskSpec::from_path(&path).unwrap();

@@ -14,6 +14,9 @@ pub struct FeatureMap {
     /// For each joint the `sin_cos` and `positions` features name (in feature order), its index
     /// among the state joints ([`super::named_indices`]).
     named: Vec<usize>,
+    /// For each `task_error_in` feature (in feature order), the chain position of the joint
+    /// whose frame it is expressed in ([`super::frame_indices`]).
+    frames: Vec<usize>,
 }
 
 /// Buffers for [`FeatureMap::eval`].
@@ -21,6 +24,7 @@ pub struct FeatureMap {
 pub struct FeatureScratch {
     q: Vec<f64>,
     jac: Vec<[f64; 3]>,
+    axes: Vec<[f64; 3]>,
 }
 
 impl FeatureMap {
@@ -32,12 +36,17 @@ impl FeatureMap {
         chain: Option<KinematicChain>,
         chain_index: Vec<usize>,
     ) -> Self {
+        let frames = chain
+            .as_ref()
+            .and_then(|c| super::frame_indices(&features, c).ok())
+            .unwrap_or_default();
         FeatureMap {
             joints,
             features,
             chain,
             chain_index,
             named: Vec::new(),
+            frames,
         }
     }
 
@@ -67,6 +76,7 @@ impl FeatureMap {
         FeatureScratch {
             q: vec![0.0; nc],
             jac: vec![[0.0; 3]; nc],
+            axes: vec![[0.0; 3]; nc],
         }
     }
 
@@ -88,6 +98,7 @@ impl FeatureMap {
         }
         let mut k = 0;
         let mut named = self.named.iter();
+        let mut frames = self.frames.iter();
         for f in &self.features {
             match f {
                 Feature::JointPositions | Feature::JointVelocities => {
@@ -122,6 +133,47 @@ impl FeatureMap {
                         for c in 0..3 {
                             for (j, &i) in self.chain_index.iter().enumerate() {
                                 dz[(k + c) * d + i] += s.jac[j][c];
+                            }
+                        }
+                    }
+                }
+                Feature::TaskErrorIn(_) => {
+                    let chain = self
+                        .chain
+                        .as_ref()
+                        .expect("validated: task_error_in has a chain");
+                    let &kf = frames
+                        .next()
+                        .expect("validated: task_error_in names a chain joint");
+                    for (cq, &i) in s.q.iter_mut().zip(&self.chain_index) {
+                        *cq = q[i];
+                    }
+                    let p = chain.point_and_jacobian(&s.q, &mut s.jac);
+                    let e = [p[0] - target[0], p[1] - target[1], p[2] - target[2]];
+                    let r = chain.frame_rotation(&s.q, kf, &mut s.axes);
+                    // z = Rᵀ e; ∂z/∂q_j = Rᵀ (∂p/∂q_j − a_j × e) for a revolute j ≤ k (the
+                    // frame turns with it), Rᵀ ∂p/∂q_j otherwise.
+                    let rt = |x: [f64; 3]| -> [f64; 3] {
+                        std::array::from_fn(|c| (0..3).map(|m| r[m][c] * x[m]).sum())
+                    };
+                    z[k..k + 3].copy_from_slice(&rt(e));
+                    if let Some(dz) = dz.as_deref_mut() {
+                        for (j, &i) in self.chain_index.iter().enumerate() {
+                            let mut col = s.jac[j];
+                            if j <= kf && chain.joints[j].kind == super::JointType::Revolute {
+                                let a = s.axes[j];
+                                let ae = [
+                                    a[1] * e[2] - a[2] * e[1],
+                                    a[2] * e[0] - a[0] * e[2],
+                                    a[0] * e[1] - a[1] * e[0],
+                                ];
+                                for c in 0..3 {
+                                    col[c] -= ae[c];
+                                }
+                            }
+                            let col = rt(col);
+                            for c in 0..3 {
+                                dz[(k + c) * d + i] += col[c];
                             }
                         }
                     }

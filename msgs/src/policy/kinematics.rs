@@ -101,6 +101,22 @@ impl KinematicChain {
         p
     }
 
+    /// The world rotation of chain joint `k`'s frame after it moves (the frame of the link it
+    /// drives), and in `axes[j]`, for `j ≤ k`, joint `j`'s world axis: `∂R_k/∂q_j = [a_j]× R_k`
+    /// for a revolute joint `j ≤ k`, and `R_k` depends on no other joint. Allocation-free.
+    pub fn frame_rotation(&self, q: &[f64], k: usize, axes: &mut [[f64; 3]]) -> [[f64; 3]; 3] {
+        debug_assert!(k < self.joints.len() && axes.len() > k);
+        let mut rot = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+        for (j, joint) in self.joints[..=k].iter().enumerate() {
+            rot = mat_mul(&rot, &joint.rotation);
+            axes[j] = mat_vec(&rot, joint.axis);
+            if joint.kind == JointType::Revolute {
+                rot = mat_mul(&rot, &axis_angle(joint.axis, q[j]));
+            }
+        }
+        rot
+    }
+
     /// Walks the chain at `q`, calling `visit(j, world origin, world axis)` for each joint
     /// before it moves, and returns the world position of the point.
     fn walk(&self, q: &[f64], mut visit: impl FnMut(usize, [f64; 3], [f64; 3])) -> [f64; 3] {

@@ -60,12 +60,30 @@ pub enum Feature {
     /// The positions of the named joints, in order: for a task whose other coordinates do not
     /// matter (the swimmer's position in the water). Written `{ "positions": ["joint_a"] }`.
     Positions(Vec<String>),
+    /// The task error `p(q) − target` in the frame of the named chain joint after it moves
+    /// (the frame of the link it drives): `R_kᵀ (p − target)`, 3 values. With the base joint
+    /// named, and the base's own angle left out of the inputs, the network sees a reach the
+    /// same whatever the base's heading: a planar arm's controller is then the same for every
+    /// heading, and learning it for the full circle is no harder than for a narrow sector
+    /// (decision 022). Written `{ "task_error_in": "joint0" }`.
+    TaskErrorIn(String),
 }
 
 impl Feature {
     /// Whether the feature needs the forward kinematics of `chain`.
     pub fn needs_chain(&self) -> bool {
-        matches!(self, Feature::TaskPoint | Feature::TaskError)
+        matches!(
+            self,
+            Feature::TaskPoint | Feature::TaskError | Feature::TaskErrorIn(_)
+        )
+    }
+
+    /// Whether the policy sees the target through this feature.
+    pub fn sees_target(&self) -> bool {
+        matches!(
+            self,
+            Feature::Target | Feature::TaskError | Feature::TaskErrorIn(_)
+        )
     }
 }
 
@@ -74,7 +92,9 @@ impl Feature {
     pub fn width(&self, n: usize) -> usize {
         match self {
             Feature::JointPositions | Feature::JointVelocities => n,
-            Feature::TaskPoint | Feature::Target | Feature::TaskError => 3,
+            Feature::TaskPoint | Feature::Target | Feature::TaskError | Feature::TaskErrorIn(_) => {
+                3
+            }
             Feature::SinCos(joints) => 2 * joints.len(),
             Feature::Positions(joints) => joints.len(),
         }
@@ -448,6 +468,7 @@ pub fn chain_indices(
         )
     })?;
     chain.validate()?;
+    frame_indices(features, chain)?;
     chain
         .joints
         .iter()
@@ -456,6 +477,27 @@ pub fn chain_indices(
                 .iter()
                 .position(|x| *x == j.joint)
                 .ok_or_else(|| format!("chain joint `{}` is not an input joint", j.joint))
+        })
+        .collect()
+}
+
+/// For each `task_error_in` feature, in feature order, the position of the joint it names in
+/// the chain.
+pub fn frame_indices(features: &[Feature], chain: &KinematicChain) -> Result<Vec<usize>, String> {
+    features
+        .iter()
+        .filter_map(|f| match f {
+            Feature::TaskErrorIn(name) => Some(name),
+            _ => None,
+        })
+        .map(|name| {
+            chain
+                .joints
+                .iter()
+                .position(|j| j.joint == *name)
+                .ok_or_else(|| {
+                    format!("feature task_error_in names `{name}`, which is not a chain joint")
+                })
         })
         .collect()
 }

@@ -508,6 +508,79 @@ fn named_joint_features_evaluate_round_trip_and_refuse_unknown_joints() {
     }
 }
 
+/// `task_error_in`: the task error in a chain joint's frame after it moves. In the base's frame
+/// (a revolute z joint placed at `rot_z(0.3)`) it is `Rz(0.3 + q₀)ᵀ (p − target)` of the plain
+/// `task_error`; every frame keeps its length; the Jacobian matches finite differences for a
+/// frame after two revolute joints and one after a revolute and before a prismatic joint; the
+/// named form round-trips, and a joint off the chain is refused.
+#[test]
+fn task_error_in_a_joint_frame_is_the_rotated_error_with_its_jacobian() {
+    let features = vec![
+        Feature::TaskErrorIn("j2".into()),
+        Feature::TaskErrorIn("j0".into()),
+        Feature::TaskErrorIn("j1".into()),
+        Feature::TaskError,
+        Feature::JointVelocities,
+    ];
+    let p = named_feature_policy(features.clone()).unwrap();
+    let fmap = p.feature_map();
+    assert_eq!(fmap.width(), 15);
+    let mut s = fmap.scratch();
+    let (q, v, target) = ([0.3, -0.2, 0.7], [0.5, 1.1, -0.4], [0.2, 0.4, -0.1]);
+    let mut z = [0.0; 15];
+    let mut dz = [0.0; 15 * 6];
+    fmap.eval(&q, &v, &target, &mut z, Some(&mut dz), &mut s);
+    let e = [z[9], z[10], z[11]];
+    let norm = |x: &[f64]| x.iter().map(|a| a * a).sum::<f64>().sqrt();
+    for k in 0..3 {
+        let len = norm(&z[3 * k..3 * k + 3]);
+        assert!(
+            (len - norm(&e)).abs() < 1e-14,
+            "frame {k}: |z| {len} against |e| {}",
+            norm(&e)
+        );
+    }
+    let (sn, cs) = (0.3 + q[0]).sin_cos();
+    let base = [cs * e[0] + sn * e[1], -sn * e[0] + cs * e[1], e[2]];
+    for c in 0..3 {
+        assert!(
+            (z[3 + c] - base[c]).abs() < 1e-14,
+            "base frame {c}: {} against {}",
+            z[3 + c],
+            base[c]
+        );
+    }
+    let eps = 1e-6;
+    let mut worst: f64 = 0.0;
+    for c in 0..6 {
+        let (mut qp, mut vp, mut qm, mut vm) = (q, v, q, v);
+        if c < 3 {
+            qp[c] += eps;
+            qm[c] -= eps;
+        } else {
+            vp[c - 3] += eps;
+            vm[c - 3] -= eps;
+        }
+        let (mut za, mut zb) = ([0.0; 15], [0.0; 15]);
+        fmap.eval(&qp, &vp, &target, &mut za, None, &mut s);
+        fmap.eval(&qm, &vm, &target, &mut zb, None, &mut s);
+        for k in 0..15 {
+            worst = worst.max((dz[k * 6 + c] - (za[k] - zb[k]) / (2.0 * eps)).abs());
+        }
+    }
+    assert!(worst < 1e-8, "feature Jacobian off by {worst:e}");
+    let back = Policy::from_bytes(&p.to_bytes().unwrap()).unwrap();
+    assert_eq!(back.meta().features, features);
+    let text = serde_json::to_string(&back.meta().features).unwrap();
+    assert!(text.contains(r#"{"task_error_in":"j2"}"#), "{text}");
+    let e = named_feature_policy(vec![Feature::TaskErrorIn("elbow".into())]).unwrap_err();
+    assert!(
+        e.to_string()
+            .contains("`elbow`, which is not a chain joint"),
+        "{e}"
+    );
+}
+
 /// A branching tree: j0 (revolute, z) carries j2 (revolute, y) and, on a second branch, j1
 /// (prismatic); every body with a mass and an off-axis centre, gravity tilted off −z.
 fn sample_gravity() -> GravityModel {
