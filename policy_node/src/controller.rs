@@ -72,6 +72,11 @@ pub struct ControllerConfig {
     /// many publishers leave them zero); set it only when the publisher stamps with a clock
     /// synchronized to this one.
     pub max_stamp_skew: Option<Duration>,
+    /// The robot's torque interface adds the holding torque `g(q)` itself (a Franka's does):
+    /// the commands leave out the policy file's `gravity_compensation`. A policy without that
+    /// model is refused, at start and on reload: its network output carries the holding torque
+    /// it learned, and the robot would add it a second time.
+    pub robot_compensates_gravity: bool,
 }
 
 impl Default for ControllerConfig {
@@ -83,8 +88,30 @@ impl Default for ControllerConfig {
             command_order: None,
             hold_for: DEFAULT_HOLD,
             max_stamp_skew: None,
+            robot_compensates_gravity: false,
         }
     }
+}
+
+/// The refusal of a policy without a gravity model on a robot that compensates gravity itself.
+fn check_gravity_pairing(policy: &Policy, config: &ControllerConfig) -> Result<(), PolicyError> {
+    if config.robot_compensates_gravity && policy.meta().gravity_compensation.is_none() {
+        return Err(PolicyError::WrongRobot(
+            "the robot compensates gravity itself, but this policy has no gravity_compensation \
+             model: its commands include the holding torque it learned, which the robot would \
+             add again (train it with network.gravity_compensation = true, or run without \
+             --robot-compensates-gravity)"
+                .into(),
+        ));
+    }
+    Ok(())
+}
+
+/// The evaluator of `policy` under `config`.
+fn evaluator(policy: Policy, config: &ControllerConfig) -> Evaluator<Arc<Policy>> {
+    let mut eval = Evaluator::new(Arc::new(policy));
+    eval.leave_out_gravity(config.robot_compensates_gravity);
+    eval
 }
 
 /// How far (rad or m) a published position of a joint the policy assumes locked may be from
@@ -262,6 +289,7 @@ impl Controller {
     /// A controller running `policy`. Fails when `config.command_order` is not a permutation of
     /// the policy's commanded joints.
     pub fn new(policy: Policy, config: ControllerConfig) -> Result<Controller, PolicyError> {
+        check_gravity_pairing(&policy, &config)?;
         let out_index = output_order(&policy, config.command_order.as_deref())?;
         let timeout = match config.timeout {
             Some(t) => t,
@@ -274,7 +302,7 @@ impl Controller {
             .map(|&i| policy.meta().command_names[i].clone())
             .collect();
         Ok(Controller {
-            eval: Evaluator::new(Arc::new(policy)),
+            eval: evaluator(policy, &config),
             config,
             timeout,
             out_index,
@@ -669,6 +697,7 @@ impl Controller {
         if old != new {
             return Err(ReloadError::Commands { old, new });
         }
+        check_gravity_pairing(&policy, &self.config)?;
         let out_index = output_order(&policy, Some(&self.command_names))?;
         let n = policy.joints();
         let m = policy.outputs();
@@ -688,7 +717,7 @@ impl Controller {
             None => default_timeout(policy.meta().period)?,
         };
         self.timeout = timeout;
-        self.eval = Evaluator::new(Arc::new(policy));
+        self.eval = evaluator(policy, &self.config);
         self.out_index = out_index;
         let names = std::mem::take(&mut self.names);
         self.mapped = false;

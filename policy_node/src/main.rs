@@ -53,6 +53,12 @@ struct Cli {
     /// Accept joint states that also list joints the policy does not use.
     #[arg(long)]
     allow_extra_joints: bool,
+    /// The robot's torque interface adds the holding torque itself (a Franka's does): leave
+    /// the policy file's gravity compensation out of the commands. A policy without a gravity
+    /// model is refused with this flag (its network output carries the holding torque, which
+    /// the robot would add a second time).
+    #[arg(long)]
+    robot_compensates_gravity: bool,
     /// Joint order of the published command, comma-separated (the forward command
     /// controller's `joints`); default: the policy's order.
     #[arg(long, value_delimiter = ',', value_name = "JOINTS")]
@@ -99,9 +105,11 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
             .max_stamp_skew
             .map(|t| seconds("--max-stamp-skew", t))
             .transpose()?,
+        robot_compensates_gravity: cli.robot_compensates_gravity,
     };
     let meta = policy.meta().clone();
-    let controller = Controller::new(policy, config).context("--command-joints")?;
+    let controller = Controller::new(policy, config)
+        .with_context(|| format!("starting the controller on {}", cli.policy.display()))?;
     let keys = Keys {
         joint_states: cli.zenoh.key(msgs::topics::JOINT_STATES)?,
         target: cli.zenoh.key(msgs::topics::TARGET)?,

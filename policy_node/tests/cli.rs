@@ -87,6 +87,10 @@ fn bad_files_and_arguments_fail_with_one_clear_line() {
         ),
         (vec!["--policy", good, "--hold-for", "0"], "--hold-for"),
         (
+            vec!["--policy", good, "--robot-compensates-gravity"],
+            "this policy has no gravity_compensation model",
+        ),
+        (
             vec!["--policy", good, "--transport", "ros2", "--reload-query"],
             "--reload-query",
         ),

@@ -52,6 +52,9 @@ pub struct Evaluator<P: Deref<Target = Policy> + Clone> {
     tan: Vec<Vec<f64>>,
     fs: FeatureScratch,
     gravity: Option<GravityBuffers>,
+    /// Whether the file's holding torque is added to the commands (the default; see
+    /// [`Evaluator::leave_out_gravity`]).
+    add_gravity: bool,
 }
 
 /// The gravity model's positions, torques, Jacobian and scratch.
@@ -99,7 +102,17 @@ impl<P: Deref<Target = Policy> + Clone> Evaluator<P> {
             tan,
             fs,
             gravity,
+            add_gravity: true,
         }
+    }
+
+    /// With `true`, the commands leave out the holding torque of the file's
+    /// `gravity_compensation` (and its Jacobian): the network's output alone, for a robot whose
+    /// torque interface adds `g(q)` itself (a Franka's does). A policy without the model is
+    /// unaffected: its network output carries whatever holding torque it learned, which such a
+    /// robot would add a second time (`policy_node` refuses that pairing).
+    pub fn leave_out_gravity(&mut self, leave_out: bool) {
+        self.add_gravity = !leave_out;
     }
 
     /// The policy being evaluated.
@@ -240,7 +253,8 @@ impl<P: Deref<Target = Policy> + Clone> Evaluator<P> {
                 }
             }
         }
-        if let (Some(model), Some(map), Some(g)) = (
+        if let (true, Some(model), Some(map), Some(g)) = (
+            self.add_gravity,
             p.meta.gravity_compensation.as_ref(),
             p.gravity.as_ref(),
             self.gravity.as_mut(),

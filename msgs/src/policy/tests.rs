@@ -806,6 +806,21 @@ fn gravity_compensation_adds_the_holding_torque_and_bad_models_are_refused() {
         );
     }
     assert_jacobian_matches_finite_differences(&mut ev, q, v, target, &jac);
+    // Left out (a robot that compensates gravity itself): exactly the file without the model,
+    // control and Jacobian, and back in when asked.
+    let (mut u_plain, mut jac_plain, mut u_out, mut jac_out) =
+        ([0.0; 3], [0.0; 18], [0.0; 3], [0.0; 18]);
+    plain
+        .evaluator()
+        .control_and_jacobian(&q, &v, &target, &mut u_plain, &mut jac_plain)
+        .unwrap();
+    ev.leave_out_gravity(true);
+    ev.control_and_jacobian(&q, &v, &target, &mut u_out, &mut jac_out)
+        .unwrap();
+    assert_eq!((u_out, jac_out), (u_plain, jac_plain));
+    ev.leave_out_gravity(false);
+    ev.control(&q, &v, &target, &mut u_out).unwrap();
+    assert_eq!(u_out, u);
     let refused = |edit: &dyn Fn(&mut GravityModel), why: &str| {
         let mut m = meta.clone();
         let mut g = model.clone();
