@@ -289,6 +289,19 @@ fn policy_for_another_robot_is_refused() {
     assert!(matches!(p.check_robot(&other), Err(PolicyError::WrongRobot(m)) if m.contains("j2")));
 }
 
+/// `(q, v)` moved by `±eps` in coordinate `c` of `(q, v)`: `[q⁺, v⁺, q⁻, v⁻]`.
+fn perturbed(q: [f64; 3], v: [f64; 3], c: usize, eps: f64) -> [[f64; 3]; 4] {
+    let (mut qp, mut vp, mut qm, mut vm) = (q, v, q, v);
+    if c < 3 {
+        qp[c] += eps;
+        qm[c] -= eps;
+    } else {
+        vp[c - 3] += eps;
+        vm[c - 3] -= eps;
+    }
+    [qp, vp, qm, vm]
+}
+
 /// `jac` (row-major `3 × 6`) is `∂u/∂(q, v)` of a 3-joint, 3-command policy at `(q, v, target)`,
 /// against central differences of its control.
 fn assert_jacobian_matches_finite_differences(
@@ -300,14 +313,7 @@ fn assert_jacobian_matches_finite_differences(
 ) {
     let eps = 1e-6;
     for c in 0..6 {
-        let (mut qp, mut vp, mut qm, mut vm) = (q, v, q, v);
-        if c < 3 {
-            qp[c] += eps;
-            qm[c] -= eps;
-        } else {
-            vp[c - 3] += eps;
-            vm[c - 3] -= eps;
-        }
+        let [qp, vp, qm, vm] = perturbed(q, v, c, eps);
         let (mut up, mut um) = ([0.0; 3], [0.0; 3]);
         ev.control(&qp, &vp, &target, &mut up).unwrap();
         ev.control(&qm, &vm, &target, &mut um).unwrap();
@@ -446,6 +452,31 @@ fn named_feature_policy(features: Vec<Feature>) -> Result<Policy, PolicyError> {
     Policy::new(meta, layers, norm)
 }
 
+/// The largest difference between a feature map's Jacobian `dz` (row-major `width × 6`) at
+/// `(q, v)` and central finite differences, for the three-joint sample robot.
+fn feature_jacobian_error(
+    fmap: &FeatureMap,
+    q: [f64; 3],
+    v: [f64; 3],
+    target: [f64; 3],
+    dz: &[f64],
+    s: &mut FeatureScratch,
+) -> f64 {
+    let width = fmap.width();
+    let eps = 1e-6;
+    let mut worst: f64 = 0.0;
+    for c in 0..6 {
+        let [qp, vp, qm, vm] = perturbed(q, v, c, eps);
+        let (mut za, mut zb) = (vec![0.0; width], vec![0.0; width]);
+        fmap.eval(&qp, &vp, &target, &mut za, None, s);
+        fmap.eval(&qm, &vm, &target, &mut zb, None, s);
+        for k in 0..width {
+            worst = worst.max((dz[k * 6 + c] - (za[k] - zb[k]) / (2.0 * eps)).abs());
+        }
+    }
+    worst
+}
+
 /// `sin_cos` and `positions` name their joints: values, Jacobian against finite differences,
 /// a file round trip of the named form, and the refusals of unknown or missing joints.
 #[test]
@@ -470,24 +501,7 @@ fn named_joint_features_evaluate_round_trip_and_refuse_unknown_joints() {
         assert!((z[k] - w).abs() < 1e-15, "z[{k}] = {} against {w}", z[k]);
     }
     assert_eq!(&z[5..8], &v);
-    let eps = 1e-6;
-    let mut worst: f64 = 0.0;
-    for c in 0..6 {
-        let (mut qp, mut vp, mut qm, mut vm) = (q, v, q, v);
-        if c < 3 {
-            qp[c] += eps;
-            qm[c] -= eps;
-        } else {
-            vp[c - 3] += eps;
-            vm[c - 3] -= eps;
-        }
-        let (mut za, mut zb) = ([0.0; 11], [0.0; 11]);
-        fmap.eval(&qp, &vp, &target, &mut za, None, &mut s);
-        fmap.eval(&qm, &vm, &target, &mut zb, None, &mut s);
-        for k in 0..11 {
-            worst = worst.max((dz[k * 6 + c] - (za[k] - zb[k]) / (2.0 * eps)).abs());
-        }
-    }
+    let worst = feature_jacobian_error(fmap, q, v, target, &dz, &mut s);
     assert!(worst < 1e-8, "feature Jacobian off by {worst:e}");
     let back = Policy::from_bytes(&p.to_bytes().unwrap()).unwrap();
     assert_eq!(back.meta().features, features);
@@ -550,24 +564,7 @@ fn task_error_in_a_joint_frame_is_the_rotated_error_with_its_jacobian() {
             base[c]
         );
     }
-    let eps = 1e-6;
-    let mut worst: f64 = 0.0;
-    for c in 0..6 {
-        let (mut qp, mut vp, mut qm, mut vm) = (q, v, q, v);
-        if c < 3 {
-            qp[c] += eps;
-            qm[c] -= eps;
-        } else {
-            vp[c - 3] += eps;
-            vm[c - 3] -= eps;
-        }
-        let (mut za, mut zb) = ([0.0; 15], [0.0; 15]);
-        fmap.eval(&qp, &vp, &target, &mut za, None, &mut s);
-        fmap.eval(&qm, &vm, &target, &mut zb, None, &mut s);
-        for k in 0..15 {
-            worst = worst.max((dz[k * 6 + c] - (za[k] - zb[k]) / (2.0 * eps)).abs());
-        }
-    }
+    let worst = feature_jacobian_error(fmap, q, v, target, &dz, &mut s);
     assert!(worst < 1e-8, "feature Jacobian off by {worst:e}");
     let back = Policy::from_bytes(&p.to_bytes().unwrap()).unwrap();
     assert_eq!(back.meta().features, features);
