@@ -374,9 +374,7 @@ impl RobotDescription {
         self.link(link)?;
         let norm = |v: [f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
         let mut total = norm(offset);
-        let mut at = link;
-        while at != self.root {
-            let j = self.joints.iter().find(|j| j.child == at)?;
+        for j in self.joints_to_root(link) {
             total += norm(j.origin.xyz);
             if j.kind == JointType::Prismatic {
                 total += match j.locked {
@@ -387,21 +385,23 @@ impl RobotDescription {
                     }
                 };
             }
-            at = j.parent.as_str();
         }
         Some(total)
     }
 
     /// Whether `link` is rigidly attached to the root (through fixed or locked joints only).
     pub fn fixed_to_root(&self, link: &str) -> bool {
-        let mut at = link;
-        while at != self.root {
-            match self.joints.iter().find(|j| j.child == at) {
-                Some(j) if !j.is_actuated() => at = j.parent.as_str(),
-                _ => return false,
-            }
-        }
-        self.link(link).is_some()
+        self.link(link).is_some() && self.joints_to_root(link).all(|j| !j.is_actuated())
+    }
+
+    /// The joints on the path from `link` up to the root, nearest first (none for the root or
+    /// an unknown link). `from_urdf` admits one root only, so every other link has a parent
+    /// joint and the path ends there.
+    pub fn joints_to_root<'a>(&'a self, link: &str) -> impl Iterator<Item = &'a Joint> + 'a {
+        let first = self.joints.iter().find(|j| j.child == link);
+        std::iter::successors(first, move |j| {
+            self.joints.iter().find(|p| p.child == j.parent)
+        })
     }
 }
 

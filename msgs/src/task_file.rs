@@ -770,12 +770,9 @@ impl TaskSpec {
             if let crate::policy::Feature::TaskErrorIn(name) = f {
                 // The frame must be one the task point's chain moves through: an actuated
                 // joint on the path from the root to the task link.
-                let mut at = tf.robot.task_link.as_str();
-                let mut on_path = false;
-                while let Some(j) = robot.joints.iter().find(|j| j.child == at) {
-                    on_path |= j.name == *name && j.is_actuated();
-                    at = j.parent.as_str();
-                }
+                let on_path = robot
+                    .joints_to_root(&tf.robot.task_link)
+                    .any(|j| j.name == *name && j.is_actuated());
                 if !on_path {
                     return Err(err(
                         "network.features",
@@ -853,17 +850,7 @@ fn moving_names(robot: &RobotDescription) -> String {
 
 /// The pose of a link fixed to the root (through fixed and locked joints), in the root frame.
 fn frame_in_root(robot: &RobotDescription, link: &str) -> ([[f64; 3]; 3], [f64; 3]) {
-    let mut path = Vec::new();
-    let mut at = link;
-    while at != robot.root {
-        let j = robot
-            .joints
-            .iter()
-            .find(|j| j.child == at)
-            .expect("checked");
-        path.push(j);
-        at = j.parent.as_str();
-    }
+    let path: Vec<_> = robot.joints_to_root(link).collect();
     let mut rot = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
     let mut pos = [0.0; 3];
     let mul = |a: &[[f64; 3]; 3], b: &[[f64; 3]; 3]| -> [[f64; 3]; 3] {

@@ -29,30 +29,28 @@ pub struct FeatureScratch {
 
 impl FeatureMap {
     /// `chain_index[j]` is the state index of chain joint `j`; the chain must be present if a
-    /// feature needs it (checked by [`super::Policy::new`]).
+    /// feature needs it (checked by [`super::Policy::new`]). Features that name joints
+    /// (`sin_cos`, `positions`, `task_error_in`) need [`FeatureMap::for_joints`].
     pub fn new(
         joints: usize,
         features: Vec<Feature>,
         chain: Option<KinematicChain>,
         chain_index: Vec<usize>,
     ) -> Self {
-        let frames = chain
-            .as_ref()
-            .and_then(|c| super::frame_indices(&features, c).ok())
-            .unwrap_or_default();
         FeatureMap {
             joints,
             features,
             chain,
             chain_index,
             named: Vec::new(),
-            frames,
+            frames: Vec::new(),
         }
     }
 
     /// The map of `features` over the state joints `joints`, every index resolved by name: the
-    /// chain's joints ([`super::chain_indices`]) and those the `sin_cos` and `positions` features
-    /// name ([`super::named_indices`]). The one constructor for features that name joints.
+    /// chain's joints ([`super::chain_indices`]), those the `sin_cos` and `positions` features
+    /// name ([`super::named_indices`]) and the frames of `task_error_in`
+    /// ([`super::frame_indices`]). The one constructor for features that name joints.
     pub fn for_joints(
         joints: &[String],
         features: Vec<Feature>,
@@ -60,10 +58,37 @@ impl FeatureMap {
     ) -> Result<Self, String> {
         let chain_index = super::chain_indices(joints, &features, chain.as_ref())?;
         let named = super::named_indices(joints, &features)?;
+        let frames = match &chain {
+            Some(c) => super::frame_indices(&features, c)?,
+            None => Vec::new(),
+        };
         Ok(FeatureMap {
             named,
+            frames,
             ..FeatureMap::new(joints.len(), features, chain, chain_index)
         })
+    }
+
+    /// The task point at `q` by the chain's forward kinematics, its Jacobian in `s.jac`:
+    /// computed on the first call of an evaluation (`fk` empty) and reused by every other
+    /// feature that needs it.
+    fn task_point<'a>(
+        &'a self,
+        q: &[f64],
+        s: &mut FeatureScratch,
+        fk: &mut Option<[f64; 3]>,
+    ) -> (&'a KinematicChain, [f64; 3]) {
+        let chain = self
+            .chain
+            .as_ref()
+            .expect("validated: task_point, task_error and task_error_in have a chain");
+        let p = *fk.get_or_insert_with(|| {
+            for (cq, &i) in s.q.iter_mut().zip(&self.chain_index) {
+                *cq = q[i];
+            }
+            chain.point_and_jacobian(&s.q, &mut s.jac)
+        });
+        (chain, p)
     }
 
     /// Number of features.
@@ -99,6 +124,7 @@ impl FeatureMap {
         let mut k = 0;
         let mut named = self.named.iter();
         let mut frames = self.frames.iter();
+        let mut fk = None;
         for f in &self.features {
             match f {
                 Feature::JointPositions | Feature::JointVelocities => {
@@ -115,14 +141,7 @@ impl FeatureMap {
                     }
                 }
                 Feature::TaskPoint | Feature::TaskError => {
-                    let chain = self
-                        .chain
-                        .as_ref()
-                        .expect("validated: task_point and task_error have a chain");
-                    for (cq, &i) in s.q.iter_mut().zip(&self.chain_index) {
-                        *cq = q[i];
-                    }
-                    let p = chain.point_and_jacobian(&s.q, &mut s.jac);
+                    let (_, p) = self.task_point(q, s, &mut fk);
                     z[k..k + 3].copy_from_slice(&p);
                     if *f == Feature::TaskError {
                         for c in 0..3 {
@@ -138,18 +157,11 @@ impl FeatureMap {
                     }
                 }
                 Feature::TaskErrorIn(_) => {
-                    let chain = self
-                        .chain
-                        .as_ref()
-                        .expect("validated: task_error_in has a chain");
+                    let (chain, p) = self.task_point(q, s, &mut fk);
+                    let e = [p[0] - target[0], p[1] - target[1], p[2] - target[2]];
                     let &kf = frames
                         .next()
                         .expect("validated: task_error_in names a chain joint");
-                    for (cq, &i) in s.q.iter_mut().zip(&self.chain_index) {
-                        *cq = q[i];
-                    }
-                    let p = chain.point_and_jacobian(&s.q, &mut s.jac);
-                    let e = [p[0] - target[0], p[1] - target[1], p[2] - target[2]];
                     let r = chain.frame_rotation(&s.q, kf, &mut s.axes);
                     // z = Rᵀ e; ∂z/∂q_j = Rᵀ (∂p/∂q_j − a_j × e) for a revolute j ≤ k (the
                     // frame turns with it), Rᵀ ∂p/∂q_j otherwise.

@@ -468,7 +468,6 @@ pub fn chain_indices(
         )
     })?;
     chain.validate()?;
-    frame_indices(features, chain)?;
     chain
         .joints
         .iter()
