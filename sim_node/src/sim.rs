@@ -272,10 +272,20 @@ pub struct SegmentReport {
     /// until the next one (m; `NaN` for a jump shorter than that): drift, a limit cycle or a
     /// late arrival show here where the last distance may not.
     pub settled_max_distances: Vec<f64>,
+    /// Jumps: how far the hand still moved from [`HOLD_AFTER`] seconds after the jump until the
+    /// next one, the diagonal of the box its positions stayed in (m; `NaN` for a jump shorter
+    /// than that). A hand at rest has 0 whatever its offset from the target; a slow drift or a
+    /// limit cycle shows as its extent.
+    pub hold_motions: Vec<f64>,
 }
 
 /// When a jump's hold starts being judged (s after the jump): `settled_max_distances`.
 pub const SETTLED_AFTER: f64 = 1.5;
+
+/// When a jump's hand should be at rest (s after the jump): `hold_motions`. Past the 2 s
+/// horizon of the arm's training trajectories, so only jumps held longer than the default
+/// 2.5 s interval are judged.
+pub const HOLD_AFTER: f64 = 5.0;
 
 /// The whole run.
 #[derive(Debug, Clone, Serialize)]
@@ -337,6 +347,17 @@ impl Report {
                     "\n           worst distance from {SETTLED_AFTER} s after each jump to the next: {} mm",
                     held.join(", ")
                 );
+                if seg.hold_motions.iter().any(|m| m.is_finite()) {
+                    let moved: Vec<String> = seg
+                        .hold_motions
+                        .iter()
+                        .map(|m| format!("{:.2}", m * 1e3))
+                        .collect();
+                    s += &format!(
+                        "\n           hand motion from {HOLD_AFTER} s after each jump to the next (drift, limit cycle): {} mm",
+                        moved.join(", ")
+                    );
+                }
             }
             s.push('\n');
         }
@@ -378,6 +399,20 @@ struct JumpAcc {
     last: f64,
     /// The worst distance since `SETTLED_AFTER` (NaN before).
     settled_max: f64,
+    /// The box of the hand's positions since `HOLD_AFTER` (lower and upper corners; empty,
+    /// +∞ and −∞, before).
+    hold_box: [[f64; 3]; 2],
+}
+
+impl JumpAcc {
+    /// The diagonal of `hold_box`, `NaN` while it is empty.
+    fn hold_motion(&self) -> f64 {
+        let [lo, hi] = self.hold_box;
+        if lo[0] > hi[0] {
+            return f64::NAN;
+        }
+        (0..3).map(|i| (hi[i] - lo[i]).powi(2)).sum::<f64>().sqrt()
+    }
 }
 
 /// The simulator core.
@@ -903,6 +938,7 @@ impl Simulator {
                         reached: None,
                         last: d,
                         settled_max: f64::NAN,
+                        hold_box: [[f64::INFINITY; 3], [f64::NEG_INFINITY; 3]],
                     });
                     acc.current_jump = Some((k, t));
                 }
@@ -919,6 +955,13 @@ impl Simulator {
                     } else {
                         j.settled_max.max(d)
                     };
+                }
+                if t - since >= HOLD_AFTER - 1e-9 {
+                    let [lo, hi] = &mut j.hold_box;
+                    for ((l, u), x) in lo.iter_mut().zip(hi.iter_mut()).zip(hand) {
+                        *l = l.min(x);
+                        *u = u.max(x);
+                    }
                 }
             }
         }
@@ -952,6 +995,7 @@ impl Simulator {
                 reach_times: self.judged(&acc.jumps).map(|j| j.reached).collect(),
                 final_distances: self.judged(&acc.jumps).map(|j| j.last).collect(),
                 settled_max_distances: self.judged(&acc.jumps).map(|j| j.settled_max).collect(),
+                hold_motions: self.judged(&acc.jumps).map(JumpAcc::hold_motion).collect(),
             })
             .collect();
         Report {

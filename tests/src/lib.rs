@@ -51,13 +51,21 @@ pub fn target(p: [f64; 3]) -> msgs::wire::PointStamped {
 
 /// The arm simulator the closed-loop tests use: a slow drag (10 s a lap), a jump every 2.5 s.
 pub fn arm_sim(segments: Vec<(sim_node::targets::TargetKind, f64)>) -> Simulator {
+    arm_sim_jumping_every(segments, 2.5)
+}
+
+/// [`arm_sim`] with a jump every `interval` seconds.
+pub fn arm_sim_jumping_every(
+    segments: Vec<(sim_node::targets::TargetKind, f64)>,
+    interval: f64,
+) -> Simulator {
     Simulator::new(
         sim_node::sim::SimTask::arm(),
         sim_node::sim::SimConfig::default(),
         segments,
         sim_node::sim::DragOverrides {
             period: 10.0,
-            interval: 2.5,
+            interval,
             ..sim_node::sim::DragOverrides::default()
         },
     )

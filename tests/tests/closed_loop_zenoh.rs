@@ -13,8 +13,8 @@ use policy_node::controller::{ControllerConfig, Counters};
 use sim_node::sim::{DragOverrides, Report, SimConfig, SimTask, Simulator};
 use sim_node::targets::TargetKind;
 use tests::{
-    arm_sim, check_jumps, free_port, joint_state, keys, lockstep_config, run_sim_lockstep, session,
-    shipped_policy, start_policy, target, ARM_JOINTS,
+    arm_sim, arm_sim_jumping_every, check_jumps, free_port, joint_state, keys, lockstep_config,
+    run_sim_lockstep, session, shipped_policy, start_policy, target, ARM_JOINTS,
 };
 use transport::Seq;
 
@@ -65,6 +65,34 @@ async fn arm_follows_a_dragged_target_and_reaches_jumps_in_lockstep() {
     assert_eq!(report.commands.rejected(), 0);
     assert_eq!(counters.bad_states, 0);
     assert!(counters.states >= 1000);
+}
+
+/// Issue 17: at rest after each reach, with no drift and no limit cycle, through holds of 11.5 s,
+/// far past the 2 s horizon of the training trajectories. `hold_motions` is how far the hand
+/// still moved from 5 s after each jump to the next, whatever its offset from the target.
+/// Measured on the four jumps: reached in 0.20–0.34 s, motion 0.23–2.48 mm, final distances
+/// 0.4–6.2 mm (over eight jumps, `sim_node --task arm --target jumps:92 --jump-interval 11.5
+/// --lockstep`: motion up to 4.8 mm, final distances up to 7.1 mm). A policy that drifts or
+/// cycles by a centimetre in those 6.5 s fails.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn arm_holds_still_after_each_reach_in_lockstep() {
+    let sim = arm_sim_jumping_every(vec![(TargetKind::Jumps, 46.0)], 11.5);
+    let (report, _) = lockstep_loop("hold", sim, 46.0).await;
+    print!("{}", report.to_text());
+    let jumps = &report.segments[0];
+    assert_eq!(jumps.hold_motions.len(), 4, "{jumps:?}");
+    for k in 0..4 {
+        let t = jumps.reach_times[k].unwrap_or_else(|| panic!("jump {k} was not reached"));
+        assert!(t <= REACH_TIME, "jump {k} took {t:.2} s");
+        let (moved, last) = (jumps.hold_motions[k], jumps.final_distances[k]);
+        assert!(
+            moved.is_finite() && moved < 0.01,
+            "jump {k}: the hand moved {moved:.4} m while holding"
+        );
+        assert!(last < 0.01, "jump {k} ended {last:.4} m from its target");
+    }
+    assert_eq!(report.commands.accepted, 2300);
+    assert_eq!(report.commands.rejected(), 0);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

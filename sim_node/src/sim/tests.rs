@@ -289,6 +289,69 @@ fn reach_times_of_a_scripted_approach() {
     assert_eq!(jumps.reach_times[2], None);
 }
 
+/// A scripted hold: during the first jump the hand stays put, during the second it is
+/// elsewhere until just before `HOLD_AFTER`, then still, then moved once. The reported motion
+/// is the distance of that one move (the box of two points), zero for the still hand, and
+/// nothing before `HOLD_AFTER` counts.
+#[test]
+fn hold_motions_of_a_scripted_hold() {
+    let segments = vec![(TargetKind::Fixed, 1.0), (TargetKind::Jumps, 16.0)];
+    let overrides = DragOverrides {
+        interval: 8.0,
+        ..DragOverrides::default()
+    };
+    let mut sim =
+        Simulator::new(SimTask::nlink(2), SimConfig::default(), segments, overrides).unwrap();
+    let (first_jump, interval) = (1.0, 8.0);
+    let (still, away, before, after) = ([0.3, 0.2], [1.0, -0.5], [0.5, 0.1], [0.52, 0.1]);
+    let zero = [0.0; 2];
+    let mut hands = [[f64::NAN; 3]; 2];
+    for n in 1..=(17.0 / sim.period()).round() as u64 {
+        let t = n as f64 * sim.period();
+        let since = t - first_jump - interval;
+        let pose: &[f64] = if since < 0.0 || since >= interval {
+            &still
+        } else if since < HOLD_AFTER - 0.5 {
+            &away
+        } else if since < HOLD_AFTER + 1.0 {
+            &before
+        } else {
+            &after
+        };
+        sim.robot.set_state(pose, &zero).unwrap();
+        sim.advance();
+        if pose == before {
+            hands[0] = sim.hand();
+        } else if pose == after {
+            hands[1] = sim.hand();
+        }
+    }
+    let moved = (0..3)
+        .map(|i| (hands[1][i] - hands[0][i]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(moved > 1e-3, "the scripted move is {moved} m");
+    let report = sim.report();
+    let jumps = &report.segments[1];
+    // The jump at 17 s, the last state, is too recent to judge.
+    assert_eq!(jumps.hold_motions.len(), 2, "{:?}", jumps.hold_motions);
+    assert!(jumps.hold_motions[0] < 1e-12, "{:?}", jumps.hold_motions);
+    assert!(
+        (jumps.hold_motions[1] - moved).abs() < 1e-12,
+        "{:?}, moved {moved}",
+        jumps.hold_motions
+    );
+    assert!(report.to_text().contains("hand motion from 5 s"));
+    // Jumps shorter than HOLD_AFTER are not judged for it, and the text leaves the line out.
+    let mut short = nlink2(vec![(TargetKind::Jumps, 5.0)], SimConfig::default());
+    for _ in 0..(5.0 / short.period()).round() as usize {
+        short.advance();
+    }
+    let short = short.report();
+    assert!(short.segments[0].hold_motions.iter().all(|m| m.is_nan()));
+    assert!(!short.to_text().contains("hand motion"));
+}
+
 #[test]
 fn the_state_hash_is_the_physics() {
     let run = |u: f64| {
