@@ -57,6 +57,15 @@ pub enum SecondOrder {
     /// Newton, from [`SolverOptions::warm_damping`]. Gauss–
     /// Newton alone converges only linearly here (the effort residuals are not small at the
     /// optimum): on the arm, 21 iterations against 11.
+    ///
+    /// With unactuated coordinates (physics residuals), an exact Hessian that does not factor
+    /// at the current damping is replaced by that iteration's Gauss–Newton matrix at the same
+    /// damping before the damping is raised: the physics residuals' curvature makes the exact
+    /// Hessian indefinite over most of a swimmer solve, and raising the damping until it
+    /// factors, then lowering it after the step, cycled. On 12 swimmer trials (seed 1): 1.8× less
+    /// time, the same optimum on 10, a lower one on 1, and a converged one with gains where the
+    /// old rule stopped unconverged without (decision 020). A fully actuated model's solve is
+    /// unchanged.
     Adaptive,
 }
 
@@ -310,16 +319,38 @@ fn solve_penalized<M: Model>(
     };
     let m = problem.residual_count();
     let mut exact = options.second_order == SecondOrder::Exact;
-    let linearize = |qe: &[f64], lin: &mut Linearization, exact: bool| {
+    // The Gauss–Newton matrix of the last exact linearization, kept for an exact Hessian that
+    // does not factor (models with physics residuals only: see `SecondOrder::Adaptive`).
+    let fallback = options.second_order == SecondOrder::Adaptive
+        && problem.model.actuated().iter().any(|&a| !a);
+    let mut gauss_newton = fallback.then(|| Band::zeros((horizon + 2) * n, 3 * n - 1));
+    // Whether `gauss_newton` belongs to the current linearization.
+    let mut gauss_newton_valid = false;
+    let linearize = |qe: &[f64],
+                     lin: &mut Linearization,
+                     exact: bool,
+                     gn: &mut Option<Band>,
+                     valid: &mut bool| {
         problem.linearize(qe, true, lin);
+        *valid = false;
         if exact {
+            if let Some(gn) = gn {
+                gn.copy_from(&lin.hess);
+                *valid = true;
+            }
             problem.add_effort_newton_terms(qe, lin);
         }
     };
     let mut qe = problem.extend(&init);
     let mut lin = Linearization::new(n, m, horizon);
     let mut trial = Linearization::new(n, m, horizon);
-    linearize(&qe, &mut lin, exact);
+    linearize(
+        &qe,
+        &mut lin,
+        exact,
+        &mut gauss_newton,
+        &mut gauss_newton_valid,
+    );
     if !lin.objective().is_finite() {
         return Err(SolveError::NotFinite);
     }
@@ -354,7 +385,19 @@ fn solve_penalized<M: Model>(
         lin.hess.trailing_into(off, &mut hu);
         a.copy_from(&hu);
         a.damp(mu, 1e-12);
-        if a.cholesky().is_err() {
+        let mut factored = a.cholesky().is_ok();
+        if !factored && gauss_newton_valid {
+            // With physics residuals: the Gauss–Newton matrix of the same linearization at the
+            // same damping (`SecondOrder::Adaptive`); the step's predicted decrease is then that
+            // model's.
+            if let Some(gn) = &gauss_newton {
+                gn.trailing_into(off, &mut hu);
+                a.copy_from(&hu);
+                a.damp(mu, 1e-12);
+                factored = a.cholesky().is_ok();
+            }
+        }
+        if !factored {
             // Only possible with the exact Hessian away from a minimum: damp more.
             mu = (mu * nu).max(1e-12);
             nu *= 2.0;
@@ -399,7 +442,13 @@ fn solve_penalized<M: Model>(
                 converged = true;
                 break;
             }
-            linearize(&qe, &mut lin, exact);
+            linearize(
+                &qe,
+                &mut lin,
+                exact,
+                &mut gauss_newton,
+                &mut gauss_newton_valid,
+            );
         } else {
             mu = (mu * nu).max(1e-12);
             nu *= 2.0;
