@@ -319,38 +319,17 @@ fn solve_penalized<M: Model>(
     };
     let m = problem.residual_count();
     let mut exact = options.second_order == SecondOrder::Exact;
-    // The Gauss–Newton matrix of the last exact linearization, kept for an exact Hessian that
-    // does not factor (models with physics residuals only: see `SecondOrder::Adaptive`).
     let fallback = options.second_order == SecondOrder::Adaptive
         && problem.model.actuated().iter().any(|&a| !a);
-    let mut gauss_newton = fallback.then(|| Band::zeros((horizon + 2) * n, 3 * n - 1));
-    // Whether `gauss_newton` belongs to the current linearization.
-    let mut gauss_newton_valid = false;
-    let linearize = |qe: &[f64],
-                     lin: &mut Linearization,
-                     exact: bool,
-                     gn: &mut Option<Band>,
-                     valid: &mut bool| {
-        problem.linearize(qe, true, lin);
-        *valid = false;
-        if exact {
-            if let Some(gn) = gn {
-                gn.copy_from(&lin.hess);
-                *valid = true;
-            }
-            problem.add_effort_newton_terms(qe, lin);
-        }
+    let mut linearizer = Linearizer {
+        problem,
+        gauss_newton: fallback.then(|| Band::zeros((horizon + 2) * n, 3 * n - 1)),
+        gauss_newton_current: false,
     };
     let mut qe = problem.extend(&init);
     let mut lin = Linearization::new(n, m, horizon);
     let mut trial = Linearization::new(n, m, horizon);
-    linearize(
-        &qe,
-        &mut lin,
-        exact,
-        &mut gauss_newton,
-        &mut gauss_newton_valid,
-    );
+    linearizer.run(&qe, &mut lin, exact);
     if !lin.objective().is_finite() {
         return Err(SolveError::NotFinite);
     }
@@ -386,11 +365,11 @@ fn solve_penalized<M: Model>(
         a.copy_from(&hu);
         a.damp(mu, 1e-12);
         let mut factored = a.cholesky().is_ok();
-        if !factored && gauss_newton_valid {
+        if !factored {
             // With physics residuals: the Gauss–Newton matrix of the same linearization at the
             // same damping (`SecondOrder::Adaptive`); the step's predicted decrease is then that
             // model's.
-            if let Some(gn) = &gauss_newton {
+            if let Some(gn) = linearizer.gauss_newton() {
                 gn.trailing_into(off, &mut hu);
                 a.copy_from(&hu);
                 a.damp(mu, 1e-12);
@@ -442,13 +421,7 @@ fn solve_penalized<M: Model>(
                 converged = true;
                 break;
             }
-            linearize(
-                &qe,
-                &mut lin,
-                exact,
-                &mut gauss_newton,
-                &mut gauss_newton_valid,
-            );
+            linearizer.run(&qe, &mut lin, exact);
         } else {
             mu = (mu * nu).max(1e-12);
             nu *= 2.0;
@@ -460,6 +433,37 @@ fn solve_penalized<M: Model>(
         }
     }
     Ok(problem.solution_at(&qe, &lin, iterations, converged))
+}
+
+/// Full linearizations of one solve: Gauss–Newton, plus the exact Newton terms where asked.
+struct Linearizer<'p, 'a, M: Model> {
+    problem: &'p Problem<'a, M>,
+    /// The Gauss–Newton matrix of the last exact linearization, for an exact Hessian that does
+    /// not factor (models with physics residuals only: see [`SecondOrder::Adaptive`]).
+    gauss_newton: Option<Band>,
+    /// Whether `gauss_newton` belongs to the last linearization.
+    gauss_newton_current: bool,
+}
+
+impl<M: Model> Linearizer<'_, '_, M> {
+    fn run(&mut self, qe: &[f64], lin: &mut Linearization, exact: bool) {
+        self.problem.linearize(qe, true, lin);
+        self.gauss_newton_current = false;
+        if exact {
+            if let Some(gn) = &mut self.gauss_newton {
+                gn.copy_from(&lin.hess);
+                self.gauss_newton_current = true;
+            }
+            self.problem.add_effort_newton_terms(qe, lin);
+        }
+    }
+
+    /// The last linearization's Gauss–Newton matrix, if it was exact and one is kept.
+    fn gauss_newton(&self) -> Option<&Band> {
+        self.gauss_newton
+            .as_ref()
+            .filter(|_| self.gauss_newton_current)
+    }
 }
 
 /// One piece of a solver iteration, timed on its own by `trainer bench` (the profile of an
