@@ -448,11 +448,15 @@ async fn chromium_drags_the_target_and_the_arm_follows() {
             std::fs::write(artifacts().join("browser-view.png"), &png_bytes).unwrap();
             let census = pixel_census(&png_bytes);
             // The drag: grab the handle, move 80 px right and 50 px up in 2 s, hold 4 s,
-            // then 100 px left in 2 s, hold 4 s, release.
-            let (x0, y0) = (
-                start["s"][0].as_f64().unwrap(),
-                start["s"][1].as_f64().unwrap(),
-            );
+            // then 100 px left in 2 s, hold 4 s, release. The handle is grabbed where it is
+            // now, after the page has drawn and laid out (a CI run once read it while the
+            // canvas still had its default 300 × 150 size, pressed beside it and dragged the
+            // camera instead).
+            let grab = cdp
+                .eval("JSON.stringify(simView.screen(simView.frame.target))")
+                .await;
+            let grab: Value = serde_json::from_str(grab.as_str().unwrap()).unwrap();
+            let (x0, y0) = (grab[0].as_f64().unwrap(), grab[1].as_f64().unwrap());
             cdp.mouse("mousePressed", x0, y0).await;
             let mut path = Vec::new();
             let legs = [(80.0, -50.0), (-100.0, 0.0)];

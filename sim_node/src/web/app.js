@@ -42,10 +42,17 @@ function unproject(x, y, through, b = basis()) {
   const t = dot(sub(through, b.eye), b.f) / dot(dir, b.f);
   return addv(b.eye, dir, t);
 }
-// For tests and the curious: `screen(p)` is where a world point is in the window (CSS pixels).
+// The drawing buffer at the canvas's laid-out size (the projection works in its pixels).
+function fitCanvas() {
+  const w = canvas.clientWidth, h = canvas.clientHeight;
+  if (canvas.width !== w || canvas.height !== h) { canvas.width = w; canvas.height = h; }
+  return [w, h];
+}
+// For tests and the curious: `screen(p)` is where a world point is in the window (CSS pixels),
+// right even before the first drawing has sized the canvas (until then it is 300 × 150).
 window.simView = {
   project: (p) => project(p),
-  screen: (p) => { const q = project(p), r = canvas.getBoundingClientRect(); return q && [r.left + q[0], r.top + q[1]]; },
+  screen: (p) => { fitCanvas(); const q = project(p), r = canvas.getBoundingClientRect(); return q && [r.left + q[0], r.top + q[1]]; },
   cam, get frame() { return frame; }, get scene() { return scene; } };
 
 function setupScene(s) {
@@ -107,8 +114,7 @@ function dotAt(p, r, color) {
 }
 
 function draw() {
-  const w = canvas.clientWidth, h = canvas.clientHeight;
-  if (canvas.width !== w || canvas.height !== h) { canvas.width = w; canvas.height = h; }
+  const [w, h] = fitCanvas();
   ctx.fillStyle = "#f4f5f7"; ctx.fillRect(0, 0, w, h);
   if (scene) {
     const b = basis();
@@ -154,6 +160,7 @@ function drawPlot() {
 }
 
 canvas.addEventListener("mousedown", (e) => {
+  fitCanvas();
   const r = canvas.getBoundingClientRect(), x = e.clientX - r.left, y = e.clientY - r.top;
   const t = frame && project(frame.target);
   dragging = t && Math.hypot(t[0] - x, t[1] - y) < 16 ? "target" : "orbit";
