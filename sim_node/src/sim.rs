@@ -338,24 +338,22 @@ impl Report {
                     worst,
                     each.join(", ")
                 );
-                let held: Vec<String> = seg
-                    .settled_max_distances
-                    .iter()
-                    .map(|d| format!("{:.1}", d * 1e3))
-                    .collect();
+                // Metres as a list of millimetres.
+                let mm = |xs: &[f64], digits: usize| -> String {
+                    let each: Vec<String> = xs
+                        .iter()
+                        .map(|x| format!("{:.*}", digits, x * 1e3))
+                        .collect();
+                    each.join(", ")
+                };
                 s += &format!(
                     "\n           worst distance from {SETTLED_AFTER} s after each jump to the next: {} mm",
-                    held.join(", ")
+                    mm(&seg.settled_max_distances, 1)
                 );
                 if seg.hold_motions.iter().any(|m| m.is_finite()) {
-                    let moved: Vec<String> = seg
-                        .hold_motions
-                        .iter()
-                        .map(|m| format!("{:.2}", m * 1e3))
-                        .collect();
                     s += &format!(
                         "\n           hand motion from {HOLD_AFTER} s after each jump to the next (drift, limit cycle): {} mm",
-                        moved.join(", ")
+                        mm(&seg.hold_motions, 2)
                     );
                 }
             }
@@ -399,19 +397,17 @@ struct JumpAcc {
     last: f64,
     /// The worst distance since `SETTLED_AFTER` (NaN before).
     settled_max: f64,
-    /// The box of the hand's positions since `HOLD_AFTER` (lower and upper corners; empty,
-    /// +∞ and −∞, before).
-    hold_box: [[f64; 3]; 2],
+    /// The box of the hand's positions since `HOLD_AFTER` (lower and upper corners; `None`
+    /// before).
+    hold_box: Option<[[f64; 3]; 2]>,
 }
 
 impl JumpAcc {
-    /// The diagonal of `hold_box`, `NaN` while it is empty.
+    /// The diagonal of `hold_box`, `NaN` before `HOLD_AFTER`.
     fn hold_motion(&self) -> f64 {
-        let [lo, hi] = self.hold_box;
-        if lo[0] > hi[0] {
-            return f64::NAN;
-        }
-        (0..3).map(|i| (hi[i] - lo[i]).powi(2)).sum::<f64>().sqrt()
+        self.hold_box.map_or(f64::NAN, |[lo, hi]| {
+            (0..3).map(|i| (hi[i] - lo[i]).powi(2)).sum::<f64>().sqrt()
+        })
     }
 }
 
@@ -938,7 +934,7 @@ impl Simulator {
                         reached: None,
                         last: d,
                         settled_max: f64::NAN,
-                        hold_box: [[f64::INFINITY; 3], [f64::NEG_INFINITY; 3]],
+                        hold_box: None,
                     });
                     acc.current_jump = Some((k, t));
                 }
@@ -957,7 +953,7 @@ impl Simulator {
                     };
                 }
                 if t - since >= HOLD_AFTER - 1e-9 {
-                    let [lo, hi] = &mut j.hold_box;
+                    let [lo, hi] = j.hold_box.get_or_insert([hand, hand]);
                     for ((l, u), x) in lo.iter_mut().zip(hi.iter_mut()).zip(hand) {
                         *l = l.min(x);
                         *u = u.max(x);

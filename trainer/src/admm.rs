@@ -767,7 +767,7 @@ pub fn train_admm_observed(
     );
     crate::policy::task_gravity_model(task)?;
     anyhow::ensure!(
-        task.model.actuated().iter().all(|&a| a),
+        task.model.fully_actuated(),
         "ADMM is built for fully actuated tasks; `{}` has unactuated coordinates ({}): train it \
          with regression or regression-gains",
         task.name,

@@ -225,6 +225,11 @@ pub trait Model: Send + Sync {
         vec![true; self.dof()]
     }
 
+    /// Whether every coordinate has an actuator: no physics residuals, no multiplier updates.
+    fn fully_actuated(&self) -> bool {
+        self.actuated().iter().all(|&a| a)
+    }
+
     /// The weight `μ` of the squared generalized force on an unactuated coordinate, per step, in
     /// the optimizer's augmented Lagrangian ([`crate::trajopt::Physics`]). Default
     /// [`crate::trajopt::UNACTUATED_WEIGHT`]; a stiff contact wants less.

@@ -655,7 +655,7 @@ impl<M: Model> Problem<'_, M> {
             task_error,
             iterations,
             converged,
-            physics: (!self.model.actuated().iter().all(|&a| a)).then(|| self.physics.clone()),
+            physics: (!self.model.fully_actuated()).then(|| self.physics.clone()),
             physics_residual,
         }
     }

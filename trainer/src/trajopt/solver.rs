@@ -319,8 +319,7 @@ fn solve_penalized<M: Model>(
     };
     let m = problem.residual_count();
     let mut exact = options.second_order == SecondOrder::Exact;
-    let fallback = options.second_order == SecondOrder::Adaptive
-        && problem.model.actuated().iter().any(|&a| !a);
+    let fallback = options.second_order == SecondOrder::Adaptive && !problem.model.fully_actuated();
     let mut linearizer = Linearizer {
         problem,
         gauss_newton: fallback.then(|| Band::zeros((horizon + 2) * n, 3 * n - 1)),
@@ -361,19 +360,20 @@ fn solve_penalized<M: Model>(
             break;
         }
         iterations += 1;
-        lin.hess.trailing_into(off, &mut hu);
-        a.copy_from(&hu);
-        a.damp(mu, 1e-12);
-        let mut factored = a.cholesky().is_ok();
+        // `hu` and its damped factor `a` from a Hessian over all blocks.
+        let factor = |full: &Band, hu: &mut Band, a: &mut Band, mu: f64| {
+            full.trailing_into(off, hu);
+            a.copy_from(hu);
+            a.damp(mu, 1e-12);
+            a.cholesky().is_ok()
+        };
+        let mut factored = factor(&lin.hess, &mut hu, &mut a, mu);
         if !factored {
             // With physics residuals: the Gauss–Newton matrix of the same linearization at the
             // same damping (`SecondOrder::Adaptive`); the step's predicted decrease is then that
             // model's.
             if let Some(gn) = linearizer.gauss_newton() {
-                gn.trailing_into(off, &mut hu);
-                a.copy_from(&hu);
-                a.damp(mu, 1e-12);
-                factored = a.cholesky().is_ok();
+                factored = factor(gn, &mut hu, &mut a, mu);
             }
         }
         if !factored {
