@@ -30,6 +30,8 @@ pub struct TaskFile {
     #[serde(default)]
     pub targets: Targets,
     #[serde(default)]
+    pub target_motion: TargetMotionSection,
+    #[serde(default)]
     pub cost: CostSection,
     #[serde(default)]
     pub horizon: HorizonSection,
@@ -97,6 +99,34 @@ pub enum Targets {
         min: [f64; 3],
         max: [f64; 3],
     },
+}
+
+/// Targets that move during a trial, at a constant velocity: a policy that sees the target's
+/// velocity (the `target_velocity` feature) learns to follow a target a person drags instead of
+/// trailing it. Off by default (`speed = 0`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TargetMotionSection {
+    /// The largest target speed (m/s): a moving trial's velocity is uniform in the ball of this
+    /// radius. 0: every target is still.
+    #[serde(default)]
+    pub speed: f64,
+    /// The fraction of trials whose target moves; the others are still.
+    #[serde(default = "half")]
+    pub fraction: f64,
+}
+
+fn half() -> f64 {
+    0.5
+}
+
+impl Default for TargetMotionSection {
+    fn default() -> Self {
+        TargetMotionSection {
+            speed: 0.0,
+            fraction: half(),
+        }
+    }
 }
 
 /// The cost weights (`trainer::task` has the formula).
@@ -408,6 +438,7 @@ pub struct TaskSpec {
     /// Pose range per actuated joint, in `joints` order.
     pub ranges: Vec<(f64, f64)>,
     pub targets: TargetSpec,
+    pub target_motion: TargetMotionSection,
     pub cost: CostSection,
     pub horizon: HorizonSection,
     pub network: NetworkSection,
@@ -678,6 +709,19 @@ impl TaskSpec {
                 }
             }
         };
+        let m = &tf.target_motion;
+        if !(m.speed.is_finite() && m.speed >= 0.0) {
+            return Err(err(
+                "target_motion.speed",
+                format!("{} is not a speed (m/s, finite, ≥ 0)", m.speed),
+            ));
+        }
+        if !(0.0..=1.0).contains(&m.fraction) {
+            return Err(err(
+                "target_motion.fraction",
+                format!("{} is not a fraction in [0, 1]", m.fraction),
+            ));
+        }
         let c = &tf.cost;
         for (f, v) in [
             ("cost.task", c.task),
@@ -827,6 +871,7 @@ impl TaskSpec {
             joints: actuated,
             ranges,
             targets,
+            target_motion: tf.target_motion,
             cost: tf.cost,
             horizon: tf.horizon,
             network: tf.network.clone(),

@@ -14,7 +14,8 @@
 //!   restarted source takes over once the old one has gone stale). With
 //!   [`ControllerConfig::max_stamp_skew`], a state whose header stamp is further than that from
 //!   this node's clock is refused too (a state queued or replayed from long ago). A target must
-//!   be finite.
+//!   be finite. A policy that reads the target's velocity gets it estimated from the targets'
+//!   stamps ([`crate::target_velocity`]); a jump or a stalled target reads as a still one.
 //! - **Watchdog.** Until a valid state and a target have arrived, and whenever the last valid
 //!   state is older than the timeout, the command is the safe output (zero torque, or the last
 //!   command held for at most [`ControllerConfig::hold_for`], then zero) and says why. Good input
@@ -29,6 +30,8 @@ use std::time::{Duration, Instant, SystemTime};
 
 use msgs::policy::{Evaluator, Policy, PolicyError};
 use msgs::wire::{self, Float64MultiArray, JointState, PointStamped, Time};
+
+use crate::target_velocity::TargetVelocity;
 use serde::Serialize;
 
 /// The most joint names a state may carry: a robot's joint state lists its joints, tens at most;
@@ -257,6 +260,7 @@ pub struct Controller {
     raw_q: Vec<f64>,
     raw_v: Vec<f64>,
     target: Option<[f64; 3]>,
+    target_velocity: TargetVelocity,
     u: Vec<f64>,
     last: Vec<f64>,
     safe: Option<SafeReason>,
@@ -317,6 +321,7 @@ impl Controller {
             raw_q: Vec::new(),
             raw_v: Vec::new(),
             target: None,
+            target_velocity: TargetVelocity::default(),
             u: vec![0.0; m],
             last: vec![0.0; m],
             safe: Some(SafeReason::NoState),
@@ -572,7 +577,7 @@ impl Controller {
     /// Takes a serialized `PointStamped` target.
     pub fn on_target_bytes(&mut self, payload: &[u8]) -> Result<(), InputError> {
         match wire::decode::<PointStamped>(payload) {
-            Ok(msg) => self.on_target(msg.point.to_array()),
+            Ok(msg) => self.on_target_msg(&msg, Instant::now()),
             Err(error) => {
                 self.refuse_undecodable_target();
                 Err(InputError::Decode {
@@ -583,8 +588,18 @@ impl Controller {
         }
     }
 
-    /// Takes a target point.
+    /// Takes a decoded target that arrived at `now`: its point, and its stamp for the target's
+    /// velocity.
+    pub fn on_target_msg(&mut self, msg: &PointStamped, now: Instant) -> Result<(), InputError> {
+        self.take_target(msg.point.to_array(), msg.header.stamp.as_secs(), now)
+    }
+
+    /// Takes a target point without a stamp (its velocity reads as zero).
     pub fn on_target(&mut self, p: [f64; 3]) -> Result<(), InputError> {
+        self.take_target(p, 0.0, Instant::now())
+    }
+
+    fn take_target(&mut self, p: [f64; 3], stamp: f64, now: Instant) -> Result<(), InputError> {
         if let Some(i) = p.iter().position(|x| !x.is_finite()) {
             self.counters.bad_targets += 1;
             self.counters.non_finite += 1;
@@ -595,6 +610,7 @@ impl Controller {
         }
         self.counters.targets += 1;
         self.target = Some(p);
+        self.target_velocity.update(p, stamp, now);
         Ok(())
     }
 
@@ -621,6 +637,9 @@ impl Controller {
         let mut reason = self.check(now);
         if reason.is_none() {
             let target = self.target.expect("checked");
+            if self.eval.sees_target_velocity() {
+                self.eval.set_target_velocity(self.target_velocity.at(now));
+            }
             let ok = self
                 .eval
                 .control(&self.q, &self.v, &target, &mut self.u)

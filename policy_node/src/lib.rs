@@ -11,6 +11,7 @@ pub mod controller;
 pub mod output;
 pub mod reload;
 pub mod ros2_front;
+pub mod target_velocity;
 #[doc(hidden)]
 pub mod testing;
 pub mod watchdog;

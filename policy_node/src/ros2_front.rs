@@ -143,7 +143,7 @@ pub async fn run(
             item = targets.next() => match item {
                 Some(Ok((msg, _))) => {
                     let mut sh = lock(&shared);
-                    if let Err(e) = sh.on_target(msg.point.to_array()) {
+                    if let Err(e) = sh.on_target_msg(&msg, Instant::now()) {
                         bad_targets.bad(&e);
                     }
                 }

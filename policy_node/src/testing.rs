@@ -11,9 +11,28 @@ pub fn small_policy(names: &[&str], seed: u64) -> Policy {
 
 /// [`small_policy`] with a control period of `period` seconds.
 pub fn small_policy_with_period(names: &[&str], seed: u64, period: f64) -> Policy {
+    small_policy_reading(
+        names,
+        seed,
+        period,
+        vec![
+            Feature::JointPositions,
+            Feature::JointVelocities,
+            Feature::Target,
+        ],
+    )
+}
+
+/// [`small_policy_with_period`] reading `features` (which must need no kinematic chain).
+pub fn small_policy_reading(
+    names: &[&str],
+    seed: u64,
+    period: f64,
+    features: Vec<Feature>,
+) -> Policy {
     let joints: Vec<String> = names.iter().map(|s| s.to_string()).collect();
     let n = joints.len();
-    let n_in = 2 * n + 3;
+    let n_in: usize = features.iter().map(|f| f.width(n)).sum();
     let sizes = [n_in, 6, 6, n];
     let mut x = 0x2545_F491_4F6C_DD1D ^ seed.wrapping_mul(0x9E37_79B9_7F4A_7C15);
     let mut rnd = move || {
@@ -45,11 +64,7 @@ pub fn small_policy_with_period(names: &[&str], seed: u64, period: f64) -> Polic
         robot: "testbot".into(),
         joint_names: joints.clone(),
         command_names: joints,
-        features: vec![
-            Feature::JointPositions,
-            Feature::JointVelocities,
-            Feature::Target,
-        ],
+        features,
         activation: Activation::Softplus,
         control_limits: vec![1.5; n],
         period,

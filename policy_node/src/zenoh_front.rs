@@ -196,7 +196,7 @@ fn on_target_sample(shared: &Mutex<Shared>, sample: &Sample) {
     let mut sh = lock(shared);
     let sh = &mut *sh;
     let result = match decoded {
-        Some(Ok(msg)) => sh.controller.on_target(msg.point.to_array()),
+        Some(Ok(msg)) => sh.controller.on_target_msg(&msg, Instant::now()),
         Some(Err(error)) => {
             sh.controller.refuse_undecodable_target();
             Err(InputError::Decode {

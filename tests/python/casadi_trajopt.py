@@ -17,7 +17,7 @@ Prints one JSON line {"solver": "casadi-ipopt", "median_ms" (CPU time of the pro
 solve, which waiting for a core on a loaded machine does not inflate), "wall_ms", "iterations",
 "cost", "status", "reps"}. Exits 3 if casadi is not installed (the bench then says the part was skipped).
 
-Problem schema: {"h", "horizon", "q0", "v0", "target", "weights": {"task", "effort",
+Problem schema: {"h", "horizon", "q0", "v0", "target", "target_velocity" (optional, m/s), "weights": {"task", "effort",
 "velocity", "limit", "effort_reference", "terminal", "terminal_velocity", "position_limit"},
 "position_limits": [[lower or null, upper or null], …], "gravity", "task_point": {"body", "offset"}, "bodies": [{"parent",
 "kind": "revolute"|"prismatic", "axis", "rot_tree", "pos_tree", "mass", "com", "inertia",
@@ -129,6 +129,8 @@ def build(model):
     q0 = ca.DM(model["q0"])
     qm1 = q0 - h * ca.DM(model["v0"])
     target = ca.DM(model["target"])
+    # A moving target is at target + t·h·velocity when the robot is at q_t.
+    target_velocity = ca.DM(model.get("target_velocity", [0.0, 0.0, 0.0]))
     damping = ca.DM([b["damping"] for b in model["bodies"]])
     limit = ca.DM([b["effort"] for b in model["bodies"]])
     gravity_referenced = wt.get("effort_reference", "zero") == "gravity"
@@ -146,7 +148,7 @@ def build(model):
         a = (qp - 2 * q + qm) / (h * h)
         u = rnea(model, q, v, a) + damping * (qp - q) / h
         over = ca.fmax(u - limit, 0) + ca.fmin(u + limit, 0)
-        e = task_point(model, qp) - target
+        e = task_point(model, qp) - (target + (t + 1) * h * target_velocity)
         vel = (qp - q) / h
         hold = rnea(model, q, zero, zero) if gravity_referenced else zero
         cost += (

@@ -26,7 +26,7 @@ use std::time::Instant;
 use rayon::prelude::*;
 use serde::Serialize;
 
-use msgs::policy::Policy;
+use msgs::policy::{Policy, TargetState};
 
 use crate::model::Model;
 use crate::policy::{build_policy, feature_map};
@@ -244,11 +244,13 @@ fn clamped_control(
     ev: &mut msgs::policy::Evaluator<&Policy>,
     n: usize,
     x: &[f64],
-    target: &[f64; 3],
+    goal: &TargetState,
     pi: &mut [f64],
     jac: Option<&mut [f64]>,
     clamp: bool,
 ) -> bool {
+    ev.set_target_velocity(goal.velocity);
+    let target = &goal.position;
     let ok = match jac {
         Some(jac) => {
             if ev
@@ -281,7 +283,7 @@ impl Reconstruction<'_> {
     /// The objective of eq. (6) at `(x, u)`.
     pub fn objective(
         &self,
-        target: &[f64; 3],
+        goal: &TargetState,
         x: &[f64],
         u: &[f64],
         cx: &[f64],
@@ -290,7 +292,7 @@ impl Reconstruction<'_> {
         let n = self.su.len();
         let mut ev = self.policy.evaluator();
         let mut pi = vec![0.0; n];
-        if !clamped_control(&mut ev, n, x, target, &mut pi, None, true) {
+        if !clamped_control(&mut ev, n, x, goal, &mut pi, None, true) {
             return f64::INFINITY;
         }
         let mut f = 0.0;
@@ -308,11 +310,11 @@ impl Reconstruction<'_> {
     /// a descent from the centre `c_x` can stop on such a plateau; the descent is also run on
     /// the smooth, unclamped objective and continued on the clamped one from there, and the
     /// better of the two ends is returned.
-    pub fn solve(&self, target: &[f64; 3], cx: &[f64], cu: &[f64]) -> (Vec<f64>, Vec<f64>) {
+    pub fn solve(&self, goal: &TargetState, cx: &[f64], cu: &[f64]) -> (Vec<f64>, Vec<f64>) {
         let n = self.su.len();
-        let direct = self.descend(target, cx, cu, cx, true);
-        let smooth = self.descend(target, cx, cu, cx, false);
-        let polished = self.descend(target, cx, cu, &smooth.0, true);
+        let direct = self.descend(goal, cx, cu, cx, true);
+        let smooth = self.descend(goal, cx, cu, cx, false);
+        let polished = self.descend(goal, cx, cu, &smooth.0, true);
         let (x, _) = if polished.1 < direct.1 {
             polished
         } else {
@@ -320,7 +322,7 @@ impl Reconstruction<'_> {
         };
         let mut ev = self.policy.evaluator();
         let mut pi = vec![0.0; n];
-        if !clamped_control(&mut ev, n, &x, target, &mut pi, None, true) {
+        if !clamped_control(&mut ev, n, &x, goal, &mut pi, None, true) {
             return (cx.to_vec(), cu.to_vec());
         }
         let (kappa, rho_u) = (self.kappa, self.rho_u());
@@ -334,7 +336,7 @@ impl Reconstruction<'_> {
     /// clamped or not. Returns the end point and its reduced objective.
     fn descend(
         &self,
-        target: &[f64; 3],
+        goal: &TargetState,
         cx: &[f64],
         cu: &[f64],
         x0: &[f64],
@@ -355,7 +357,7 @@ impl Reconstruction<'_> {
                    x: &[f64],
                    pi: &mut [f64]|
          -> f64 {
-            if !clamped_control(ev, n, x, target, pi, None, clamp) {
+            if !clamped_control(ev, n, x, goal, pi, None, clamp) {
                 return f64::INFINITY;
             }
             let a: f64 = (0..n)
@@ -379,7 +381,7 @@ impl Reconstruction<'_> {
         // when no step is accepted there, one more try uses the unclamped Jacobian.
         let mut one_sided = clamp;
         for _ in 0..20000 {
-            if !clamped_control(&mut ev, n, &x, target, &mut pi, Some(&mut jac), one_sided) {
+            if !clamped_control(&mut ev, n, &x, goal, &mut pi, Some(&mut jac), one_sided) {
                 break;
             }
             let saturated =
@@ -444,7 +446,7 @@ impl Reconstruction<'_> {
             let mut ev = self.policy.evaluator();
             let fc = {
                 let mut pi = vec![0.0; n];
-                if clamped_control(&mut ev, n, &x, target, &mut pi, None, true) {
+                if clamped_control(&mut ev, n, &x, goal, &mut pi, None, true) {
                     let a: f64 = (0..n)
                         .map(|i| (k * (pi[i] - cu[i]) / self.su[i]).powi(2))
                         .sum();
@@ -498,13 +500,14 @@ pub fn trajectory_problem<'a>(
 
 /// Eq. (6) for every sample of one trial: `(X^R_t, U^R_t)` from the centres `X^L_t + X^λ_t`,
 /// `U^L_t + U^λ_t`; the final state, which has no control, is its centre exactly.
-pub fn reconstruct_trial(rec: &Reconstruction, s: &mut TrialState) {
+/// `h` is the task's step, which places a moving target.
+pub fn reconstruct_trial(rec: &Reconstruction, s: &mut TrialState, h: f64) {
     let plus = |a: &[f64], b: &[f64]| -> Vec<f64> { a.iter().zip(b).map(|(a, b)| a + b).collect() };
     let last = s.xr.len() - 1;
     for t in 0..s.ur.len() {
         let cx = plus(&s.xl[t], &s.lx[t]);
         let cu = plus(&s.ul[t], &s.lu[t]);
-        let (x, u) = rec.solve(&s.trial.target, &cx, &cu);
+        let (x, u) = rec.solve(&goal_at(&s.trial, h, t), &cx, &cu);
         s.xr[t] = x;
         s.ur[t] = u;
     }
@@ -618,7 +621,7 @@ pub fn regression_dataset(
 
 /// [`reconstruction_samples`] less the task's feedforward: what the network fits.
 fn network_samples(task: &Task, states: &[TrialState]) -> Vec<RawSample> {
-    let mut raw = reconstruction_samples(states);
+    let mut raw = reconstruction_samples(states, task.h);
     let commands = crate::policy::command_indices(task);
     crate::train::subtract_feedforward(task, &commands, &mut raw);
     raw
@@ -655,8 +658,17 @@ pub fn rescale_duals(s: &mut TrialState, old: f64, new: f64) {
     }
 }
 
-/// Samples from the trials' states: inputs `X^R`, targets `U^R`, gains of `X^L`.
-fn reconstruction_samples(states: &[TrialState]) -> Vec<RawSample> {
+/// Where a trial's target is at step `t` of `h` seconds, and its velocity.
+fn goal_at(trial: &Trial, h: f64, t: usize) -> TargetState {
+    TargetState {
+        position: trial.target_at(h, t),
+        velocity: trial.target_velocity,
+    }
+}
+
+/// Samples from the trials' states: inputs `X^R`, targets `U^R`, gains of `X^L`; `h` places a
+/// moving target.
+fn reconstruction_samples(states: &[TrialState], h: f64) -> Vec<RawSample> {
     let mut out = Vec::with_capacity(states.iter().map(|s| s.ur.len()).sum());
     for s in states {
         let n = s.trial.q0.len();
@@ -664,7 +676,8 @@ fn reconstruction_samples(states: &[TrialState]) -> Vec<RawSample> {
             out.push(RawSample {
                 q: s.xr[t][..n].to_vec(),
                 v: s.xr[t][n..].to_vec(),
-                target: s.trial.target,
+                target: s.trial.target_at(h, t),
+                target_velocity: s.trial.target_velocity,
                 u: s.ur[t].clone(),
                 gain: s.gains[t].iter().flatten().copied().collect(),
             });
@@ -810,7 +823,7 @@ pub fn train_admm_observed(
     // Every scale of the run comes from the initial trajectories and stays. The weights of (4)
     // are in the controls' own spread, the network's normalization in its targets' (the two
     // differ only where the policy compensates gravity).
-    let su = fit_normalization(&reconstruction_samples(&states), &fmap).output_std;
+    let su = fit_normalization(&reconstruction_samples(&states, task.h), &fmap).output_std;
     let raw = network_samples(task, &states);
     let norm = fit_normalization(&raw, &fmap);
     let sx = state_std(&raw);
@@ -949,7 +962,7 @@ pub fn train_admm_observed(
         };
         states
             .par_iter_mut()
-            .for_each(|s| reconstruct_trial(&rec, s));
+            .for_each(|s| reconstruct_trial(&rec, s, task.h));
         let reconstruction_seconds = t0.elapsed().as_secs_f64();
         let (mut rchange_num, mut rchange_den, mut dual) = (0.0, 0.0, 0.0);
         for (s, (xr, ur)) in states.iter().zip(&previous_r) {
@@ -965,7 +978,9 @@ pub fn train_admm_observed(
         let mut pi = vec![0.0; n];
         for s in states.iter_mut() {
             for t in 0..task.horizon {
-                ev.control(&s.xl[t][..n], &s.xl[t][n..], &s.trial.target, &mut pi)?;
+                ev.set_target_velocity(s.trial.target_velocity);
+                let target = s.trial.target_at(task.h, t);
+                ev.control(&s.xl[t][..n], &s.xl[t][n..], &target, &mut pi)?;
                 ev.clamp(&mut pi);
                 reconstruction_cost += (0..n)
                     .map(|i| 0.5 * ((pi[i] - s.ul[t][i]) / su[i]).powi(2))

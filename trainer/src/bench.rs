@@ -40,6 +40,10 @@ pub struct BenchArgs {
     /// nlink5 and nlink10.
     #[arg(long, value_delimiter = ',', value_name = "NAME|FILE.toml")]
     pub task: Vec<String>,
+    /// Move each timed trial's target at this velocity (m/s, `vx,vy,vz`): the trajectory
+    /// figures and the peer baseline of a moving target.
+    #[arg(long, value_delimiter = ',', value_name = "VX,VY,VZ")]
+    pub target_velocity: Option<Vec<f64>>,
 }
 
 /// The tasks `--task` names, or the default four.
@@ -165,6 +169,7 @@ fn regression(reps: usize) -> Result<()> {
         &solved.trials,
         &solved.solved,
         &crate::policy::command_indices(&task),
+        task.h,
     );
     let fmap = feature_map(&task);
     let norm = fit_normalization(&raw, &fmap);
@@ -223,7 +228,13 @@ fn trajopt(args: &BenchArgs) -> Result<()> {
     let mut arm_cost = None;
     let mut profiles = Vec::new();
     for task in tasks(args)? {
-        let trial = task.sample_trials(args.seed, 1).pop().expect("one trial");
+        let mut trial = task.sample_trials(args.seed, 1).pop().expect("one trial");
+        if let Some(v) = &args.target_velocity {
+            let &[x, y, z] = v.as_slice() else {
+                bail!("--target-velocity takes three values, vx,vy,vz (got {})", v.len());
+            };
+            trial.target_velocity = [x, y, z];
+        }
         let problem = task.problem(&trial);
         let options = SolverOptions::default();
         let solution = solve(&problem, None, &options)?;
@@ -427,6 +438,7 @@ fn peer_problem(
         "q0": trial.q0,
         "v0": trial.v0,
         "target": trial.target,
+        "target_velocity": trial.target_velocity,
         "weights": {
             "task": task.weights.task,
             "effort": task.weights.effort,

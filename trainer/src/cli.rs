@@ -295,6 +295,10 @@ pub struct OptimizeSummary {
     pub seconds: f64,
 }
 
+fn is_still(v: &[f64; 3]) -> bool {
+    *v == [0.0; 3]
+}
+
 /// The trajectory file written by `trainer optimize --out`.
 #[derive(Debug, Serialize)]
 pub struct TrajectoryFile {
@@ -306,6 +310,10 @@ pub struct TrajectoryFile {
     /// robot file, what an outside tool needs to rebuild the exact robot that was optimized.
     pub locked: std::collections::BTreeMap<String, f64>,
     pub target: [f64; 3],
+    /// The target's velocity (m/s; absent for a still target): at step `t` it is at
+    /// `target + t·h·target_velocity`.
+    #[serde(skip_serializing_if = "is_still")]
+    pub target_velocity: [f64; 3],
     /// `T+1` rows: joint positions then joint velocities.
     pub states: Vec<Vec<f64>>,
     /// `T` rows of joint torques.
@@ -661,6 +669,7 @@ fn optimize(args: OptimizeArgs) -> Result<()> {
             joint_names: task.model.joint_names().to_vec(),
             locked: task.locked.clone(),
             target: trial.target,
+            target_velocity: trial.target_velocity,
             states: sol.states.clone(),
             controls: sol.controls.clone(),
             gains,

@@ -138,9 +138,9 @@ pub fn rollout_states(
 ) -> anyhow::Result<Vec<(Vec<f64>, Vec<f64>)>> {
     let mut ctl = crate::policy::TaskController::new(task, policy)?;
     let mut states = Vec::with_capacity(steps);
-    rollout_cost_steps(task, trial, steps, |_, q, v, u| {
+    rollout_cost_steps(task, trial, steps, |t, q, v, u| {
         states.push((q.to_vec(), v.to_vec()));
-        ctl.control(q, v, &trial.target, u)?;
+        ctl.control_at(trial, task.h, t, q, v, u)?;
         Ok(())
     })?;
     states.retain(|(q, v)| q.iter().chain(v).all(|x| x.is_finite()));
@@ -172,13 +172,19 @@ pub fn round_trials(
             for _ in 0..opts.starts {
                 let t = rng.random_range(1..states.len());
                 let retarget = rng.random_bool(opts.retarget);
-                let target = if retarget {
-                    task.sample_trials(rng.random(), 1)[0].target
-                } else {
-                    trial.target
-                };
                 let (q0, v0) = states[t].clone();
-                out.push((Trial { q0, v0, target }, retarget));
+                let new = if retarget {
+                    let fresh = task.sample_trials(rng.random(), 1).remove(0);
+                    Trial { q0, v0, ..fresh }
+                } else {
+                    Trial {
+                        q0,
+                        v0,
+                        target: trial.target_at(task.h, t),
+                        target_velocity: trial.target_velocity,
+                    }
+                };
+                out.push((new, retarget));
             }
             Ok(out)
         })

@@ -53,8 +53,8 @@ pub struct TrialResult {
 /// Total cost and final distance of one rollout under the (clamped) policy.
 pub fn rollout_cost(task: &Task, policy: &Policy, trial: &Trial) -> anyhow::Result<(f64, f64)> {
     let mut ctl = TaskController::new(task, policy)?;
-    rollout_cost_with(task, trial, |_, q, v, u| {
-        ctl.control(q, v, &trial.target, u)?;
+    rollout_cost_with(task, trial, |t, q, v, u| {
+        ctl.control_at(trial, task.h, t, q, v, u)?;
         Ok(())
     })
 }
@@ -102,7 +102,8 @@ pub fn rollout_cost_steps(
             .ok_or_else(|| anyhow::anyhow!("singular mass matrix"))?;
         let q0 = std::mem::replace(&mut q, q1);
         v = v1;
-        let d2 = task_error_squared(model, w.task_term, h, &q0, &q, &trial.target);
+        let target = trial.target_at(h, t + 1);
+        let d2 = task_error_squared(model, w.task_term, h, &q0, &q, &target);
         if t + 1 == horizon {
             last = d2.sqrt();
         }

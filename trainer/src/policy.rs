@@ -8,7 +8,7 @@ use msgs::policy::{
 
 use crate::model::{Chain, JointKind, Model, TaskModel};
 use crate::regression::Architecture;
-use crate::task::Task;
+use crate::task::{Task, Trial};
 
 /// The serial chain from the base to the task point, in the file's form.
 pub fn kinematic_chain(chain: &Chain) -> KinematicChain {
@@ -219,5 +219,20 @@ impl<'p> TaskController<'p> {
             u[i] = c;
         }
         Ok(())
+    }
+
+    /// [`TaskController::control`] at step `step` of `trial`: for where its target is then, the
+    /// policy told the target's velocity.
+    pub fn control_at(
+        &mut self,
+        trial: &Trial,
+        h: f64,
+        step: usize,
+        q: &[f64],
+        v: &[f64],
+        u: &mut [f64],
+    ) -> Result<(), msgs::policy::EvalError> {
+        self.ev.set_target_velocity(trial.target_velocity);
+        self.control(q, v, &trial.target_at(h, step), u)
     }
 }

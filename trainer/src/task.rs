@@ -48,7 +48,9 @@ use std::collections::BTreeMap;
 
 use msgs::policy::Feature;
 pub use msgs::task_file::EffortReference;
-use msgs::task_file::{default_features, TargetSpec, TaskFileError, TaskSpec, TrainingSection};
+use msgs::task_file::{
+    default_features, TargetMotionSection, TargetSpec, TaskFileError, TaskSpec, TrainingSection,
+};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -146,12 +148,37 @@ impl CostWeights {
     }
 }
 
-/// One trial: an initial state and a target.
+/// One trial: an initial state and a target, still or moving at a constant velocity.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Trial {
     pub q0: Vec<f64>,
     pub v0: Vec<f64>,
+    /// Where the target is at the start.
     pub target: [f64; 3],
+    /// Its velocity (m/s; the task file's `targets.speed`), zero for a still target.
+    #[serde(default, skip_serializing_if = "is_still")]
+    pub target_velocity: [f64; 3],
+}
+
+fn is_still(v: &[f64; 3]) -> bool {
+    *v == [0.0; 3]
+}
+
+impl Trial {
+    /// A trial whose target stays at `target`.
+    pub fn still(q0: Vec<f64>, v0: Vec<f64>, target: [f64; 3]) -> Trial {
+        Trial {
+            q0,
+            v0,
+            target,
+            target_velocity: [0.0; 3],
+        }
+    }
+
+    /// Where the target is after `step` steps of `h` seconds.
+    pub fn target_at(&self, h: f64, step: usize) -> [f64; 3] {
+        crate::trajopt::moving_target(self.target, self.target_velocity, h, step)
+    }
 }
 
 /// Why a task could not be set up.
@@ -200,6 +227,8 @@ pub struct Task {
     pub task_link: String,
     /// Where trial targets come from.
     pub targets: TargetSpec,
+    /// How trial targets move (the task file's `target_motion`; still by default).
+    pub target_motion: TargetMotionSection,
     /// Joints held fixed at these positions (rad or m), not in the model's coordinates.
     pub locked: BTreeMap<String, f64>,
     /// The task file's hash (`msgs::task_file::TaskSpec::hash`); `None` for a built-in task.
@@ -309,6 +338,7 @@ impl Task {
             init_range,
             task_link: link.to_string(),
             targets: TargetSpec::Reachable,
+            target_motion: TargetMotionSection::default(),
             locked: BTreeMap::new(),
             file_hash: None,
             hidden,
@@ -348,6 +378,7 @@ impl Task {
             horizon: T,
             init_range: vec![(-1.0, 1.0), (-1.0, 1.0), (z, z), (-PI, PI), (0.0, 0.0)],
             task_link: "ball".into(),
+            target_motion: TargetMotionSection::default(),
             targets: TargetSpec::Box {
                 frame: "world".into(),
                 rot: identity,
@@ -404,6 +435,7 @@ impl Task {
             horizon: T,
             init_range: vec![(0.0, 0.0), (0.0, 0.0), (-PI, PI), (-1.0, 1.0), (-1.0, 1.0)],
             task_link: "swimmer".into(),
+            target_motion: TargetMotionSection::default(),
             targets: TargetSpec::Box {
                 frame: "world".into(),
                 rot: identity,
@@ -453,6 +485,7 @@ impl Task {
             init_range: spec.ranges.clone(),
             task_link: spec.task_link.clone(),
             targets: spec.targets.clone(),
+            target_motion: spec.target_motion,
             locked: spec.robot.locked(),
             file_hash: Some(spec.hash.clone()),
             hidden: spec.network.hidden.clone(),
@@ -491,28 +524,52 @@ impl Task {
         (0..count)
             .map(|_| {
                 let q0 = self.sample_pose(&mut rng);
-                let target = match &self.targets {
-                    TargetSpec::Reachable => {
-                        let qt = self.sample_pose(&mut rng);
-                        self.model.task_point(&qt)
+                let target = self.sample_target(&mut rng);
+                // Drawn only for a task whose targets move, so that a still task's trials are
+                // the same numbers as before the option existed.
+                let m = &self.target_motion;
+                let target_velocity = if m.speed > 0.0 && rng.random_bool(m.fraction) {
+                    // Towards a second target, drawn like the first, covering a uniform share
+                    // of the way in the horizon and no faster than the task's speed: the
+                    // target stays between two points of the target distribution.
+                    let towards = self.sample_target(&mut rng);
+                    let share = rng.random_range(0.0..=1.0);
+                    let time = self.horizon as f64 * self.h;
+                    let v: [f64; 3] =
+                        std::array::from_fn(|k| share * (towards[k] - target[k]) / time);
+                    let speed = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+                    if speed > m.speed {
+                        v.map(|x| x * m.speed / speed)
+                    } else {
+                        v
                     }
-                    TargetSpec::Box {
-                        rot, pos, min, max, ..
-                    } => {
-                        let local: [f64; 3] =
-                            std::array::from_fn(|k| rng.random_range(min[k]..=max[k]));
-                        std::array::from_fn(|r| {
-                            pos[r] + (0..3).map(|k| rot[r][k] * local[k]).sum::<f64>()
-                        })
-                    }
+                } else {
+                    [0.0; 3]
                 };
                 Trial {
                     v0: vec![0.0; q0.len()],
                     q0,
                     target,
+                    target_velocity,
                 }
             })
             .collect()
+    }
+
+    /// One target from the task's target distribution.
+    fn sample_target(&self, rng: &mut ChaCha8Rng) -> [f64; 3] {
+        match &self.targets {
+            TargetSpec::Reachable => {
+                let qt = self.sample_pose(rng);
+                self.model.task_point(&qt)
+            }
+            TargetSpec::Box {
+                rot, pos, min, max, ..
+            } => {
+                let local: [f64; 3] = std::array::from_fn(|k| rng.random_range(min[k]..=max[k]));
+                std::array::from_fn(|r| pos[r] + (0..3).map(|k| rot[r][k] * local[k]).sum::<f64>())
+            }
+        }
     }
 
     fn sample_pose(&self, rng: &mut ChaCha8Rng) -> Vec<f64> {

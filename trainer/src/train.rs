@@ -197,16 +197,18 @@ pub fn samples(
     trials: &[Trial],
     solved: &[(Solution, Gains)],
     commands: &[usize],
+    h: f64,
 ) -> Vec<RawSample> {
-    samples_until(trials, solved, commands, usize::MAX)
+    samples_until(trials, solved, commands, h, usize::MAX)
 }
 
 /// [`samples`] from the first `steps` steps of each trajectory only (the task file's
-/// `training.sample_steps`).
+/// `training.sample_steps`). `h` is the step, which places a moving target.
 pub fn samples_until(
     trials: &[Trial],
     solved: &[(Solution, Gains)],
     commands: &[usize],
+    h: f64,
     steps: usize,
 ) -> Vec<RawSample> {
     let mut out = Vec::new();
@@ -217,7 +219,8 @@ pub fn samples_until(
             out.push(RawSample {
                 q: x[..n].to_vec(),
                 v: x[n..].to_vec(),
-                target: trial.target,
+                target: trial.target_at(h, t),
+                target_velocity: trial.target_velocity,
                 u: commands.iter().map(|&i| s.controls[t][i]).collect(),
                 gain: commands
                     .iter()
@@ -257,7 +260,7 @@ pub fn subtract_feedforward(task: &Task, commands: &[usize], raw: &mut [RawSampl
 pub fn task_samples(task: &Task, trials: &[Trial], solved: &[(Solution, Gains)]) -> Vec<RawSample> {
     let commands = command_indices(task);
     let steps = task.training.sample_steps.unwrap_or(usize::MAX);
-    let mut raw = samples_until(trials, solved, &commands, steps);
+    let mut raw = samples_until(trials, solved, &commands, task.h, steps);
     subtract_feedforward(task, &commands, &mut raw);
     raw
 }

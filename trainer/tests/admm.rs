@@ -206,6 +206,8 @@ fn reconstruction_minimizes_eq_6(control_scale: f64) {
     let task = Task::new(TaskKind::Nlink { links: 2 }).unwrap();
     let policy = small_policy(&task);
     let mut s = made_up_state(&task);
+    // A moving target: each sample's reconstruction is against where the target is then.
+    s.trial.target_velocity = [0.05, -0.08, 0.0];
     let before = s.clone();
     let (sx, su) = ([0.7, 1.1, 2.3, 1.9], [0.9, 0.4]);
     let (rho, kappa) = (0.5, 2.0);
@@ -217,7 +219,7 @@ fn reconstruction_minimizes_eq_6(control_scale: f64) {
         sx: &sx,
         su: &su,
     };
-    reconstruct_trial(&rec, &mut s);
+    reconstruct_trial(&rec, &mut s, H);
     // The duals, X^L and U^L are inputs only.
     assert_eq!(
         (&s.xl, &s.ul, &s.lx, &s.lu),
@@ -233,7 +235,7 @@ fn reconstruction_minimizes_eq_6(control_scale: f64) {
             control_scale,
             sx: &sx,
             su: &su,
-            target: s.trial.target,
+            target: s.trial.target_at(H, t),
             xl: &s.xl[t],
             lx: &s.lx[t],
             ul: &s.ul[t],
@@ -244,7 +246,12 @@ fn reconstruction_minimizes_eq_6(control_scale: f64) {
         let mut raw = [0.0; 2];
         policy
             .evaluator()
-            .control(&s.xr[t][..2], &s.xr[t][2..], &s.trial.target, &mut raw)
+            .control(
+                &s.xr[t][..2],
+                &s.xr[t][2..],
+                &s.trial.target_at(H, t),
+                &mut raw,
+            )
             .unwrap();
         let limits = &policy.meta().control_limits;
         let near_kink = (0..2).any(|i| raw[i].abs() > limits[i] * (1.0 - 1e-3));
@@ -331,7 +338,7 @@ fn reconstruction_step_matches_brute_force_minimization() {
         let target = [0.3, 0.6, 0.0];
         let cx = [xl[0] + lx[0], xl[1] + lx[1]];
         let cu = [ul[0] + lu[0]];
-        let (x, u) = rec.solve(&target, &cx, &cu);
+        let (x, u) = rec.solve(&msgs::policy::TargetState::still(target), &cx, &cu);
         let eq6 = Eq6 {
             policy: &policy,
             rho,
@@ -480,7 +487,7 @@ fn reconstruction_uses_the_clamped_policy_as_rollouts_do() {
         raw[0] > 10.0 * limit,
         "the policy does not saturate: {raw:?}"
     );
-    let (x, u) = rec.solve(&target, &cx, &cu);
+    let (x, u) = rec.solve(&msgs::policy::TargetState::still(target), &cx, &cu);
     let rho_u = rho * control_scale * control_scale;
     let want = (kappa * limit + rho_u * cu[0]) / (kappa + rho_u);
     println!("clamped eq. (6): u {} (want {want}), x {x:?}", u[0]);
@@ -552,6 +559,7 @@ fn regression_dataset_keeps_the_initial_state_scaling() {
             s.gains.clone(),
         )],
         &trainer::policy::command_indices(&task),
+        H,
     );
     let norm = trainer::regression::fit_normalization(&raw0, &fmap);
     let sx0 = trainer::regression::state_std(&raw0);
@@ -578,6 +586,7 @@ fn regression_dataset_keeps_the_initial_state_scaling() {
             q: s.xr[t][..2].to_vec(),
             v: s.xr[t][2..].to_vec(),
             target: s.trial.target,
+            target_velocity: [0.0; 3],
             u: s.ur[t].clone(),
             gain: s.gains[t].iter().flatten().copied().collect(),
         })

@@ -83,6 +83,37 @@ fn round_trials_start_on_the_policys_own_rollout_and_retarget_as_asked() {
     }
 }
 
+/// A moving target: a start taken at step `t` of the rollout keeps the target's velocity and
+/// starts from where the target is at `t` (the rollout moved it as the optimizer would).
+#[test]
+fn round_trials_of_a_moving_target_start_where_it_has_gone() {
+    let task = Task::new(TaskKind::Arm).unwrap();
+    let (policy, _) = train(&task, &small(0, 0)).unwrap();
+    let mut trials = task.sample_trials(3, 4);
+    for (i, t) in trials.iter_mut().enumerate() {
+        t.target_velocity = [0.02 * i as f64, -0.05, 0.03];
+    }
+    let mut opts = small(1, 0).closed_loop;
+    opts.retarget = 0.0;
+    let (new, _) = round_trials(&task, &policy, &trials, &opts, 3, 1).unwrap();
+    assert_eq!(new.len(), 2 * trials.len());
+    for (k, t) in new.iter().enumerate() {
+        let trial = &trials[k / 2];
+        let states = rollout_states(&task, &policy, trial, opts.rollout_len(task.horizon)).unwrap();
+        let step = states
+            .iter()
+            .position(|(q, v)| same(q, &t.q0) && same(v, &t.v0))
+            .expect("a state of the rollout");
+        assert!(step > 0);
+        assert_eq!(t.target_velocity, trial.target_velocity);
+        assert_eq!(
+            t.target,
+            trial.target_at(task.h, step),
+            "start {k} at step {step}"
+        );
+    }
+}
+
 /// The gains of a trajectory that starts from a moving state of the policy's rollout, against
 /// the first control re-optimized from perturbed states (central differences).
 #[test]
@@ -102,11 +133,7 @@ fn gains_from_a_moving_start_predict_the_reoptimized_control() {
         .clone();
     let speed = v0.iter().map(|x| x * x).sum::<f64>().sqrt();
     assert!(speed > 0.1, "the rollout never moved ({speed} rad/s)");
-    let moving = Trial {
-        q0,
-        v0,
-        target: task.sample_trials(6, 1)[0].target,
-    };
+    let moving = Trial::still(q0, v0, task.sample_trials(6, 1)[0].target);
     let p = task.problem(&moving);
     let s = solve(&p, None, &common::tight()).unwrap();
     assert!(s.converged);

@@ -116,6 +116,7 @@ fn check(terms: Terms) {
         q0: vec![0.3, -0.4],
         v0: vec![0.5, 0.2],
         target: [0.2, -0.1, 0.0],
+        target_velocity: [0.0; 3],
         weights,
         admm,
         physics: Physics::of(&m),
@@ -240,6 +241,7 @@ fn the_holding_torque_changes_the_gains_here() {
             q0: vec![0.3, -0.4],
             v0: vec![0.5, 0.2],
             target: [0.2, -0.1, 0.0],
+            target_velocity: [0.0; 3],
             weights: CostWeights {
                 task: 3.0,
                 effort: 0.05,

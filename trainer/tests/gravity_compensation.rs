@@ -74,7 +74,7 @@ fn training_under_gravity_compensation_learns_the_rest_of_the_control() {
     let trials = task.sample_trials(2, 3);
     let solved = solve_trials(&task, &trials, 2).unwrap();
     let commands = command_indices(&task);
-    let raw = samples(&solved.trials, &solved.solved, &commands);
+    let raw = samples(&solved.trials, &solved.solved, &commands, task.h);
     let mut rest = raw.clone();
     subtract_feedforward(&task, &commands, &mut rest);
     assert_eq!(rest, raw, "nothing subtracted without the option");

@@ -210,6 +210,10 @@ fn every_refusal_is_one_line_naming_file_and_field() {
         ("negative terminal weight", edit("terminal = 1.0", "terminal = -1.0"), "cost.terminal", "≥ 0"),
         ("infinite terminal velocity weight", edit("terminal_velocity = 0.01", "terminal_velocity = inf"), "cost.terminal_velocity", "≥ 0"),
         ("unknown effort reference", edit("effort_reference = \"gravity\"", "effort_reference = \"payload\""), "line", "payload"),
+        ("negative target speed", edit("[cost]", "[target_motion]\nspeed = -0.1\n[cost]"), "target_motion.speed", "not a speed"),
+        ("infinite target speed", edit("[cost]", "[target_motion]\nspeed = inf\n[cost]"), "target_motion.speed", "not a speed"),
+        ("moving fraction over one", edit("[cost]", "[target_motion]\nspeed = 0.1\nfraction = 1.5\n[cost]"), "target_motion.fraction", "[0, 1]"),
+        ("unknown target motion field", edit("[cost]", "[target_motion]\nvelocity = 0.1\n[cost]"), "line", "unknown field `velocity`"),
         ("no trials", edit("trials = 400", "trials = 0"), "training.trials", "at least one"),
         ("sample steps past the horizon", edit("trials = 400", "trials = 400\nsample_steps = 101"), "training.sample_steps", "1..=100"),
         ("start pose outside limits", edit("[sim]", "[sim]\ninitial_pose.elbow_flexion = 7.0"), "sim.initial_pose.elbow_flexion", "outside"),
@@ -400,6 +404,57 @@ fn policy_files_carry_locked_joints_and_the_task_hash() {
             msgs::policy::Policy::new(meta, back.layers().to_vec(), back.normalization().clone())
                 .expect_err(what);
         println!("{what}: {err}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// `target_motion`: the share of moving trials, their speeds bounded by `speed`, each target
+/// heading for a second target of the distribution and never passing it in the horizon; a
+/// section with `speed = 0` leaves the trials what they were without it.
+#[test]
+fn moving_targets_are_drawn_as_the_section_says() {
+    let dir = common::tmp_dir("task-motion");
+    let urdf = tasks_dir().join("../robots/arm.urdf").display().to_string();
+    let good = std::fs::read_to_string(tasks_dir().join("arm.toml"))
+        .unwrap()
+        .replace("../robots/arm.urdf", &urdf);
+    let load = |section: &str| {
+        let path = dir.join("motion.toml");
+        std::fs::write(
+            &path,
+            good.replacen("[cost]", &format!("{section}\n[cost]"), 1),
+        )
+        .unwrap();
+        Task::from_spec(&TaskSpec::from_path(&path).unwrap()).unwrap()
+    };
+    let plain = Task::from_spec(&TaskSpec::from_path(&tasks_dir().join("arm.toml")).unwrap())
+        .unwrap()
+        .sample_trials(4, 200);
+    let off = load("[target_motion]\nspeed = 0.0\nfraction = 0.9").sample_trials(4, 200);
+    assert_eq!(plain, off, "a still section changes nothing");
+    let task = load("[target_motion]\nspeed = 0.12\nfraction = 0.25");
+    let trials = task.sample_trials(4, 2000);
+    let moving: Vec<_> = trials
+        .iter()
+        .filter(|t| t.target_velocity != [0.0; 3])
+        .collect();
+    let share = moving.len() as f64 / trials.len() as f64;
+    println!("moving share {share:.3}");
+    assert!((share - 0.25).abs() < 0.04, "share {share}");
+    let speeds: Vec<f64> = moving
+        .iter()
+        .map(|t| t.target_velocity.iter().map(|x| x * x).sum::<f64>().sqrt())
+        .collect();
+    let top = speeds.iter().cloned().fold(0.0, f64::max);
+    assert!(top <= 0.12 + 1e-12, "fastest {top}");
+    assert!(top > 0.11, "the bound is reached: {top}");
+    assert!(speeds.iter().any(|&s| s < 0.03), "slow ones too");
+    // Every target stays in the workspace the still targets span: the arm reaches its end.
+    let reach = 0.651;
+    for t in &moving {
+        let end = t.target_at(task.h, task.horizon);
+        let d = end.iter().map(|x| x * x).sum::<f64>().sqrt();
+        assert!(d <= reach, "{end:?} is {d} m from the shoulder");
     }
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -4,6 +4,7 @@
 
 mod common;
 
+use trainer::model::Model;
 use trainer::rollout::open_loop;
 use trainer::task::{Task, TaskKind, H, T};
 use trainer::trajopt::{feedback_gains, solve, Problem, SecondOrder, SolveError, SolverOptions};
@@ -219,4 +220,84 @@ fn default_solve_reaches_the_tight_optimum_and_its_gains() {
         // term it stopped with gains 1e-5 off, with the effort around the holding torque (the
         // residuals are small at an optimum that reaches) 1.1e-7 off on this trial.
     }
+}
+
+/// A target moving at a constant velocity: the optimum catches it and moves with it, a centimetre
+/// behind (the velocity and terminal-velocity terms price the motion: 9–12 mm on this trial at
+/// 7 cm/s; a reach to where the target started would end 14 cm away), the task's rollout of the optimal controls costs the
+/// optimum (the evaluation moves the target as the optimizer did), and the gains predict the
+/// re-optimized controls.
+#[test]
+fn a_moving_target_is_caught_and_followed() {
+    let task = Task::new(TaskKind::Arm).unwrap();
+    let mut trial = task.sample_trials(2, 1).pop().unwrap();
+    trial.target_velocity = [0.0, 0.06, -0.04];
+    let p = Problem::for_trial(&task.model, &trial, task.weights, H, T);
+    let s = solve(&p, None, &tight()).unwrap();
+    assert!(s.converged);
+    let end = trial.target_at(H, T);
+    assert_eq!(end, p.target_at(T));
+    let hand = |t: usize| task.model.task_point(&s.q[t]);
+    let d = (0..3)
+        .map(|k| (hand(T)[k] - end[k]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    let still = solve(
+        &Problem::for_trial(&task.model, &trial_still(&trial), task.weights, H, T),
+        None,
+        &tight(),
+    )
+    .unwrap();
+    let speed: [f64; 3] = std::array::from_fn(|k| (hand(T)[k] - hand(T - 10)[k]) / (10.0 * H));
+    for t in (40..=T).step_by(10) {
+        let e = trial.target_at(H, t);
+        let d = (0..3)
+            .map(|k| (hand(t)[k] - e[k]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        println!("step {t}: {:.2} mm", d * 1e3);
+    }
+    println!(
+        "moving target: final distance {:.2} mm (still target: {:.2} mm), hand velocity over the last 0.2 s {speed:.4?} m/s",
+        d * 1e3,
+        still.task_error * 1e3
+    );
+    assert!(
+        (s.task_error - d).abs() < 1e-12,
+        "task_error is measured at the moved target"
+    );
+    let travelled = (T as f64 * H)
+        * trial
+            .target_velocity
+            .iter()
+            .map(|x| x * x)
+            .sum::<f64>()
+            .sqrt();
+    assert!(d < 0.02 && d < 0.15 * travelled, "final distance {d} m");
+    for k in 0..3 {
+        assert!(
+            (speed[k] - trial.target_velocity[k]).abs() < 0.015,
+            "the hand moves at {speed:?}, the target at {:?}",
+            trial.target_velocity
+        );
+    }
+    let (cost, dist) = trainer::eval::rollout_cost_with(&task, &trial, |t, _, _, u| {
+        u.copy_from_slice(&s.controls[t]);
+        Ok(())
+    })
+    .unwrap();
+    assert!(
+        (cost - s.cost).abs() <= 1e-8 * s.cost,
+        "{cost} vs {}",
+        s.cost
+    );
+    assert!((dist - s.task_error).abs() < 1e-8);
+    let gains = feedback_gains(&p, &s).unwrap();
+    let worst = common::worst_gain_error(&p, &s, &gains, &[0, 40, 90]);
+    println!("moving target: gains vs re-optimized controls, worst relative error {worst:e}");
+    assert!(worst < 1e-3, "worst relative gain error {worst:e}");
+}
+
+fn trial_still(t: &trainer::task::Trial) -> trainer::task::Trial {
+    trainer::task::Trial::still(t.q0.clone(), t.v0.clone(), t.target)
 }

@@ -55,6 +55,8 @@ pub struct Evaluator<P: Deref<Target = Policy> + Clone> {
     /// Whether the file's holding torque is added to the commands (the default; see
     /// [`Evaluator::leave_out_gravity`]).
     add_gravity: bool,
+    /// The target's velocity the next evaluations see ([`Evaluator::set_target_velocity`]).
+    target_velocity: [f64; 3],
 }
 
 /// The gravity model's positions, torques, Jacobian and scratch.
@@ -103,7 +105,24 @@ impl<P: Deref<Target = Policy> + Clone> Evaluator<P> {
             fs,
             gravity,
             add_gravity: true,
+            target_velocity: [0.0; 3],
         }
+    }
+
+    /// The target's velocity (m/s, in the target's frame) that the following evaluations see,
+    /// until it is set again; zero at first: a still target. Only a policy with the
+    /// `target_velocity` feature reads it ([`Evaluator::sees_target_velocity`]); an evaluation
+    /// refuses a non-finite value.
+    pub fn set_target_velocity(&mut self, velocity: [f64; 3]) {
+        self.target_velocity = velocity;
+    }
+
+    /// Whether the policy reads the target's velocity (its `target_velocity` feature).
+    pub fn sees_target_velocity(&self) -> bool {
+        self.policy
+            .meta
+            .features
+            .contains(&super::Feature::TargetVelocity)
     }
 
     /// With `true`, the commands leave out the holding torque of the file's
@@ -189,6 +208,9 @@ impl<P: Deref<Target = Policy> + Clone> Evaluator<P> {
         if !target.iter().all(|x| x.is_finite()) {
             return Err(EvalError::NonFinite("the target"));
         }
+        if !self.target_velocity.iter().all(|x| x.is_finite()) {
+            return Err(EvalError::NonFinite("the target velocity"));
+        }
         let tangents = jac.is_some();
         let norm = &p.norm;
         let dz = if tangents {
@@ -196,7 +218,11 @@ impl<P: Deref<Target = Policy> + Clone> Evaluator<P> {
         } else {
             None
         };
-        p.features.eval(q, v, target, &mut self.z, dz, &mut self.fs);
+        let goal = super::TargetState {
+            position: *target,
+            velocity: self.target_velocity,
+        };
+        p.features.eval(q, v, &goal, &mut self.z, dz, &mut self.fs);
         for i in 0..self.z.len() {
             let s = norm.input_std[i];
             self.z[i] = (self.z[i] - norm.input_mean[i]) / s;

@@ -3,7 +3,8 @@
 
 use super::{Feature, KinematicChain};
 
-/// Computes the raw feature vector `z(q, v, target)` and its Jacobian `∂z/∂(q, v)`.
+/// Computes the raw feature vector `z(q, v, target, target velocity)` and its Jacobian
+/// `∂z/∂(q, v)`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FeatureMap {
     joints: usize,
@@ -17,6 +18,24 @@ pub struct FeatureMap {
     /// For each `task_error_in` feature (in feature order), the chain position of the joint
     /// whose frame it is expressed in ([`super::frame_indices`]).
     frames: Vec<usize>,
+}
+
+/// Where the target is and how fast it moves (m, m/s): what the `target`, `target_velocity`
+/// and task-error features read.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TargetState {
+    pub position: [f64; 3],
+    pub velocity: [f64; 3],
+}
+
+impl TargetState {
+    /// A target that stays at `position`.
+    pub fn still(position: [f64; 3]) -> TargetState {
+        TargetState {
+            position,
+            velocity: [0.0; 3],
+        }
+    }
 }
 
 /// Buffers for [`FeatureMap::eval`].
@@ -111,11 +130,12 @@ impl FeatureMap {
         &self,
         q: &[f64],
         v: &[f64],
-        target: &[f64; 3],
+        goal: &TargetState,
         z: &mut [f64],
         mut dz: Option<&mut [f64]>,
         s: &mut FeatureScratch,
     ) {
+        let (target, target_velocity) = (&goal.position, &goal.velocity);
         let n = self.joints;
         let d = 2 * n;
         if let Some(dz) = dz.as_deref_mut() {
@@ -191,6 +211,7 @@ impl FeatureMap {
                     }
                 }
                 Feature::Target => z[k..k + 3].copy_from_slice(target),
+                Feature::TargetVelocity => z[k..k + 3].copy_from_slice(target_velocity),
                 Feature::SinCos(joints) => {
                     for (j, &i) in named.by_ref().take(joints.len()).enumerate() {
                         let (sn, cs) = q[i].sin_cos();

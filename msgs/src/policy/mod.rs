@@ -17,7 +17,7 @@ pub mod gravity;
 pub mod kinematics;
 
 pub use evaluator::{sigmoid, softplus, EvalError, Evaluator};
-pub use features::{FeatureMap, FeatureScratch};
+pub use features::{FeatureMap, FeatureScratch, TargetState};
 pub use file::PolicyError;
 pub use gravity::{GravityBody, GravityModel, GravityScratch};
 pub use kinematics::{ChainJoint, JointType, KinematicChain};
@@ -49,6 +49,12 @@ pub enum Feature {
     TaskPoint,
     /// The task target: 3 values.
     Target,
+    /// The task target's velocity (m/s): 3 values. The trainer knows it (a trial's target moves
+    /// at a constant velocity, `targets.speed` in the task file); on the robot the caller gives
+    /// it ([`Evaluator::set_target_velocity`]; `policy_node` estimates it from the stamped
+    /// targets it receives). A policy that sees only the target's position treats a target
+    /// that moves as one that is still and trails it (decision 014).
+    TargetVelocity,
     /// The task point minus the target, `p(q) − target` (by forward kinematics of `chain`):
     /// 3 values. Normalized on its own, it resolves the last millimetres of a reach that the
     /// two points, each spread over the whole workspace, blur.
@@ -92,9 +98,11 @@ impl Feature {
     pub fn width(&self, n: usize) -> usize {
         match self {
             Feature::JointPositions | Feature::JointVelocities => n,
-            Feature::TaskPoint | Feature::Target | Feature::TaskError | Feature::TaskErrorIn(_) => {
-                3
-            }
+            Feature::TaskPoint
+            | Feature::Target
+            | Feature::TargetVelocity
+            | Feature::TaskError
+            | Feature::TaskErrorIn(_) => 3,
             Feature::SinCos(joints) => 2 * joints.len(),
             Feature::Positions(joints) => joints.len(),
         }

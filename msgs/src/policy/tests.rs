@@ -360,7 +360,14 @@ fn task_error_feature_is_the_task_point_minus_the_target() {
     let (q, v, target) = ([0.3, -0.2, 0.7], [0.5, 1.1, -0.4], [0.2, 0.4, -0.1]);
     let mut z = [0.0; 9];
     let mut dz = [0.0; 9 * 6];
-    fmap.eval(&q, &v, &target, &mut z, Some(&mut dz), &mut s);
+    fmap.eval(
+        &q,
+        &v,
+        &TargetState::still(target),
+        &mut z,
+        Some(&mut dz),
+        &mut s,
+    );
     for c in 0..3 {
         assert!((z[6 + c] - (z[c] - target[c])).abs() < 1e-15);
         assert_eq!(z[3 + c], target[c]);
@@ -424,6 +431,70 @@ fn evaluator_refuses_wrong_sizes_and_non_finite_inputs() {
     assert_eq!(c, [5.0, -6.0, 1.0]);
 }
 
+/// `target_velocity` is the velocity the evaluator was told, with no state Jacobian; it survives
+/// a file round trip; a policy without it ignores it; a non-finite one is refused.
+#[test]
+fn target_velocity_feature_reads_what_the_evaluator_is_told() {
+    let features = vec![
+        Feature::JointPositions,
+        Feature::JointVelocities,
+        Feature::TaskPoint,
+        Feature::Target,
+        Feature::TargetVelocity,
+    ];
+    let p = named_feature_policy(features.clone()).unwrap();
+    let back = Policy::from_bytes(&p.to_bytes().unwrap()).unwrap();
+    assert_eq!(back.meta().features, features);
+    let chain = p.meta().chain.clone().unwrap();
+    let fmap = FeatureMap::new(3, features, Some(chain), vec![0, 1, 2]);
+    let mut s = fmap.scratch();
+    let (q, v, target, tv) = (
+        [0.3, -0.2, 0.7],
+        [0.5, 1.1, -0.4],
+        [0.2, 0.4, -0.1],
+        [0.05, -0.1, 0.02],
+    );
+    let width = fmap.width();
+    assert_eq!(width, 15);
+    let mut z = vec![0.0; width];
+    let mut dz = vec![0.0; width * 6];
+    fmap.eval(
+        &q,
+        &v,
+        &TargetState {
+            position: target,
+            velocity: tv,
+        },
+        &mut z,
+        Some(&mut dz),
+        &mut s,
+    );
+    assert_eq!(z[12..15], tv);
+    assert!(dz[12 * 6..].iter().all(|x| *x == 0.0));
+    assert!(feature_jacobian_error(&fmap, q, v, target, &dz, &mut s) < 1e-7);
+
+    let mut ev = p.evaluator();
+    assert!(ev.sees_target_velocity());
+    let (mut still, mut moving) = ([0.0; 2], [0.0; 2]);
+    ev.control(&q, &v, &target, &mut still).unwrap();
+    ev.set_target_velocity(tv);
+    ev.control(&q, &v, &target, &mut moving).unwrap();
+    assert_ne!(still, moving, "the velocity reaches the network");
+    ev.set_target_velocity([0.0, f64::NAN, 0.0]);
+    assert_eq!(
+        ev.control(&q, &v, &target, &mut moving),
+        Err(EvalError::NonFinite("the target velocity"))
+    );
+    let plain = sample_policy();
+    let mut ev = plain.evaluator();
+    assert!(!ev.sees_target_velocity());
+    let (mut a, mut b) = ([0.0; 3], [0.0; 3]);
+    ev.control(&q, &v, &target, &mut a).unwrap();
+    ev.set_target_velocity(tv);
+    ev.control(&q, &v, &target, &mut b).unwrap();
+    assert_eq!(a, b);
+}
+
 /// A policy of the sample's network on other features and commands: `j1` unactuated.
 fn named_feature_policy(features: Vec<Feature>) -> Result<Policy, PolicyError> {
     let p = sample_policy();
@@ -468,8 +539,8 @@ fn feature_jacobian_error(
     for c in 0..6 {
         let [qp, vp, qm, vm] = perturbed(q, v, c, eps);
         let (mut za, mut zb) = (vec![0.0; width], vec![0.0; width]);
-        fmap.eval(&qp, &vp, &target, &mut za, None, s);
-        fmap.eval(&qm, &vm, &target, &mut zb, None, s);
+        fmap.eval(&qp, &vp, &TargetState::still(target), &mut za, None, s);
+        fmap.eval(&qm, &vm, &TargetState::still(target), &mut zb, None, s);
         for k in 0..width {
             worst = worst.max((dz[k * 6 + c] - (za[k] - zb[k]) / (2.0 * eps)).abs());
         }
@@ -495,7 +566,14 @@ fn named_joint_features_evaluate_round_trip_and_refuse_unknown_joints() {
     let (q, v, target) = ([0.3, -0.2, 0.7], [0.5, 1.1, -0.4], [0.2, 0.4, -0.1]);
     let mut z = [0.0; 11];
     let mut dz = [0.0; 11 * 6];
-    fmap.eval(&q, &v, &target, &mut z, Some(&mut dz), &mut s);
+    fmap.eval(
+        &q,
+        &v,
+        &TargetState::still(target),
+        &mut z,
+        Some(&mut dz),
+        &mut s,
+    );
     let want = [0.7f64.sin(), 0.7f64.cos(), 0.3f64.sin(), 0.3f64.cos(), -0.2];
     for (k, w) in want.iter().enumerate() {
         assert!((z[k] - w).abs() < 1e-15, "z[{k}] = {} against {w}", z[k]);
@@ -543,7 +621,14 @@ fn task_error_in_a_joint_frame_is_the_rotated_error_with_its_jacobian() {
     let (q, v, target) = ([0.3, -0.2, 0.7], [0.5, 1.1, -0.4], [0.2, 0.4, -0.1]);
     let mut z = [0.0; 15];
     let mut dz = [0.0; 15 * 6];
-    fmap.eval(&q, &v, &target, &mut z, Some(&mut dz), &mut s);
+    fmap.eval(
+        &q,
+        &v,
+        &TargetState::still(target),
+        &mut z,
+        Some(&mut dz),
+        &mut s,
+    );
     let e = [z[9], z[10], z[11]];
     let norm = |x: &[f64]| x.iter().map(|a| a * a).sum::<f64>().sqrt();
     for k in 0..3 {

@@ -529,3 +529,74 @@ fn a_locked_joint_at_another_position_is_refused() {
     )
     .unwrap();
 }
+
+/// A policy that reads the target's velocity gets the estimate from the targets' stamps: a
+/// target moving at a constant velocity is answered with the policy's output for that velocity,
+/// a jump with its output for a still target; a policy without the feature is unaffected.
+#[test]
+fn the_target_velocity_is_estimated_from_the_stamps() {
+    use crate::target_velocity::JUMP_SPEED;
+    let features = vec![
+        msgs::policy::Feature::JointPositions,
+        msgs::policy::Feature::JointVelocities,
+        msgs::policy::Feature::Target,
+        msgs::policy::Feature::TargetVelocity,
+    ];
+    let policy = crate::testing::small_policy_reading(&["a", "b", "c"], 3, 0.02, features);
+    let mut c = Controller::new(policy, ControllerConfig::default()).unwrap();
+    let (q, v) = ([0.1, 0.2, 0.3], [0.0; 3]);
+    let out = |c: &Controller, target: [f64; 3], vel: [f64; 3]| {
+        let mut e = c.policy().evaluator();
+        e.set_target_velocity(vel);
+        let mut u = vec![0.0; 3];
+        e.control(&q, &v, &target, &mut u).unwrap();
+        e.clamp(&mut u);
+        u
+    };
+    let vel = [0.08, -0.05, 0.02];
+    let t0 = Instant::now();
+    let mut p = [0.0; 3];
+    for k in 0..60 {
+        let stamp = 10.0 + 0.02 * k as f64;
+        p = std::array::from_fn(|i| 0.2 + vel[i] * stamp);
+        let msg = PointStamped {
+            header: Header {
+                stamp: Time::from_secs(stamp),
+                frame_id: "world".into(),
+            },
+            point: msgs::wire::Point::from_array(p),
+        };
+        c.on_target_msg(&msg, t0).unwrap();
+    }
+    c.on_state(&state(&["a", "b", "c"], &q, &v), t0, Some(1))
+        .unwrap();
+    let moving = c.command(t0);
+    assert_eq!(moving.safe, None);
+    let want = out(&c, p, vel);
+    for (a, b) in moving.data.iter().zip(&want) {
+        assert!((a - b).abs() < 1e-6, "{:?} vs {want:?}", moving.data);
+    }
+    let still = out(&c, p, [0.0; 3]);
+    assert!(
+        still.iter().zip(&want).any(|(a, b)| (a - b).abs() > 1e-3),
+        "the velocity must change the command for the test to show anything"
+    );
+    // A jump: a still target from then on.
+    let jump = [p[0] + JUMP_SPEED * 0.05, p[1], p[2]];
+    let msg = PointStamped {
+        header: Header {
+            stamp: Time::from_secs(10.0 + 0.02 * 60.0),
+            frame_id: "world".into(),
+        },
+        point: msgs::wire::Point::from_array(jump),
+    };
+    c.on_target_msg(&msg, t0).unwrap();
+    assert_eq!(c.command(t0).data, out(&c, jump, [0.0; 3]));
+    // The plain policy's command does not depend on it.
+    let mut plain = controller();
+    plain.on_target_msg(&msg, t0).unwrap();
+    plain
+        .on_state(&state(&["a", "b", "c"], &q, &v), t0, Some(1))
+        .unwrap();
+    assert_eq!(plain.command(t0).data, reference(&plain, &q, &v, jump));
+}

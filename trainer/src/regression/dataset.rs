@@ -17,10 +17,22 @@ pub struct RawSample {
     pub q: Vec<f64>,
     pub v: Vec<f64>,
     pub target: [f64; 3],
+    /// The target's velocity at this sample (zero for a still target).
+    pub target_velocity: [f64; 3],
     /// Optimal control.
     pub u: Vec<f64>,
     /// Optimal gain `∂u/∂(q, v)`, row-major `controls × 2n`.
     pub gain: Vec<f64>,
+}
+
+impl RawSample {
+    /// The target as the features read it.
+    pub fn goal(&self) -> msgs::policy::TargetState {
+        msgs::policy::TargetState {
+            position: self.target,
+            velocity: self.target_velocity,
+        }
+    }
 }
 
 /// Normalized samples, stored flat for the loss kernel.
@@ -54,7 +66,7 @@ pub fn fit_normalization(raw: &[RawSample], fmap: &FeatureMap) -> Normalization 
         fmap.eval(
             &r.q,
             &r.v,
-            &r.target,
+            &r.goal(),
             &mut z[i * w..(i + 1) * w],
             None,
             &mut s,
@@ -123,7 +135,7 @@ impl Dataset {
         let mut dz = vec![0.0; n_in * d];
         for (i, r) in raw.iter().enumerate() {
             let z = &mut ds.inputs[i * n_in..(i + 1) * n_in];
-            fmap.eval(&r.q, &r.v, &r.target, z, Some(&mut dz), &mut s);
+            fmap.eval(&r.q, &r.v, &r.goal(), z, Some(&mut dz), &mut s);
             for k in 0..n_in {
                 z[k] = (z[k] - norm.input_mean[k]) / norm.input_std[k];
             }

@@ -16,6 +16,7 @@ fn random_data(samples: usize, seed: u64) -> (Dataset, FeatureMap) {
             q: vec![r(), r()],
             v: vec![r(), r()],
             target: [r(), r(), r()],
+            target_velocity: [0.0; 3],
             u: vec![r(), r()],
             gain: (0..8).map(|_| r()).collect(),
         })
@@ -186,6 +187,7 @@ fn gains_that_are_a_networks_own_jacobian_cost_nothing() {
                 rng.random_range(-0.5..0.5),
                 rng.random_range(-0.6..0.0),
             ],
+            target_velocity: [0.0; 3],
             u: vec![0.0; 4],
             gain: vec![0.0; 32],
         })

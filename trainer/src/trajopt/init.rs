@@ -65,7 +65,8 @@ impl<M: Model> Problem<'_, M> {
         {
             return guess;
         }
-        let goal = inverse_kinematics(self.model, &self.q0, self.target);
+        // A moving target: reach for where it is at the end.
+        let goal = inverse_kinematics(self.model, &self.q0, self.target_at(self.horizon));
         let reach = (self.horizon as f64 * REACH_FRACTION).max(1.0);
         (1..=self.horizon)
             .map(|t| {

@@ -91,7 +91,11 @@ pub struct Problem<'a, M: Model> {
     pub horizon: usize,
     pub q0: Vec<f64>,
     pub v0: Vec<f64>,
+    /// Where the target is at time 0 (`q_0`'s).
     pub target: [f64; 3],
+    /// The target's constant velocity (m/s): at `q_t` it is at `target + t·h·target_velocity`
+    /// ([`Problem::target_at`]). Zero for a still target. Only the position task term moves it.
+    pub target_velocity: [f64; 3],
     pub weights: CostWeights,
     pub admm: Option<AdmmTerms>,
     /// The unactuated coordinates' physics residuals (unused by a fully actuated model).
@@ -111,6 +115,7 @@ impl<M: Model> Clone for Problem<'_, M> {
             q0: self.q0.clone(),
             v0: self.v0.clone(),
             target: self.target,
+            target_velocity: self.target_velocity,
             weights: self.weights,
             admm: self.admm.clone(),
             physics: self.physics.clone(),
@@ -168,6 +173,7 @@ impl<'a, M: Model> Problem<'a, M> {
             q0: trial.q0.clone(),
             v0: trial.v0.clone(),
             target: trial.target,
+            target_velocity: trial.target_velocity,
             weights,
             admm: None,
             physics: Physics::of(model),
@@ -177,6 +183,12 @@ impl<'a, M: Model> Problem<'a, M> {
 
     pub fn dof(&self) -> usize {
         self.model.dof()
+    }
+
+    /// Where the target is when the robot is at `q_step` ([`moving_target`]).
+    #[inline]
+    pub fn target_at(&self, step: usize) -> [f64; 3] {
+        moving_target(self.target, self.target_velocity, self.h, step)
     }
 
     /// Residuals of one stage.
@@ -291,8 +303,9 @@ impl<'a, M: Model> Problem<'a, M> {
         let st = self.task_scale(t);
         match self.weights.task_term {
             TaskTerm::Position => {
+                let target = self.target_at(t + 1);
                 for k in 0..3 {
-                    r[lay.task + k] = (p[k] - self.target[k]) * st;
+                    r[lay.task + k] = (p[k] - target[k]) * st;
                 }
             }
             TaskTerm::Velocity => {
@@ -395,7 +408,8 @@ impl<'a, M: Model> Problem<'a, M> {
         (self.h * self.weights.posture).sqrt()
     }
 
-    /// The task error of the last step `q_{T−1} → q_T`: the distance `‖p(q_T) − target‖` (m),
+    /// The task error of the last step `q_{T−1} → q_T`: the distance `‖p(q_T) − target‖` (m,
+    /// from where the target is then),
     /// or for a velocity task term the velocity error `‖(p(q_T) − p(q_{T−1}))/h − target‖`
     /// (m/s).
     pub fn task_error(&self, q_prev: &[f64], q: &[f64]) -> f64 {
@@ -405,7 +419,7 @@ impl<'a, M: Model> Problem<'a, M> {
             self.h,
             q_prev,
             q,
-            &self.target,
+            &self.target_at(self.horizon),
         )
         .sqrt()
     }
@@ -437,6 +451,18 @@ impl<'a, M: Model> Problem<'a, M> {
             rest += r[i] * r[i];
         }
         (task, rest)
+    }
+}
+
+/// Where a target that starts at `target` and moves at `velocity` is at step `step` of `h`
+/// seconds: `target + step·h·velocity`, exactly `target` when it is still.
+#[inline]
+pub fn moving_target(target: [f64; 3], velocity: [f64; 3], h: f64, step: usize) -> [f64; 3] {
+    if velocity == [0.0; 3] {
+        target
+    } else {
+        let t = step as f64 * h;
+        std::array::from_fn(|k| target[k] + t * velocity[k])
     }
 }
 

@@ -129,6 +129,7 @@ impl<M: Model> Problem<'_, M> {
             .iter()
             .chain(&self.v0)
             .chain(&self.target)
+            .chain(&self.target_velocity)
             .all(|x| x.is_finite());
         if !finite {
             return bad("initial state or target is not finite".into());

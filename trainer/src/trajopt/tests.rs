@@ -18,6 +18,8 @@ fn setup(task: &Task, horizon: usize) -> (Problem<'_, crate::model::TaskModel>, 
     p.weights.position_limit = 1e3;
     p.weights.posture = 0.7;
     p.posture = Some((0..n).map(|i| 0.3 - 0.2 * i as f64).collect());
+    // A target that moves (the task rows then differ per stage).
+    p.target_velocity = [0.04, -0.03, 0.05];
     p.admm = Some(AdmmTerms {
         rho: 0.3,
         x_weight: (0..2 * n).map(|i| 0.5 + 0.25 * i as f64).collect(),
@@ -69,6 +71,36 @@ fn the_posture_rows_are_active_in_the_checks() {
     let mut free = p.clone();
     free.posture = None;
     assert_eq!(free.residual_count(), m - n, "no posture block when off");
+}
+
+/// The task rows compare `p(q_{t+1})` with where the moving target is then,
+/// `target + (t+1)·h·velocity`, each scaled by the stage's task factor.
+#[test]
+fn the_task_rows_follow_the_moving_target() {
+    let task = Task::new(TaskKind::Arm).unwrap();
+    let horizon = 6;
+    let (p, qe) = setup(&task, horizon);
+    let (n, m) = (p.dof(), p.residual_count());
+    let mut lin = Linearization::new(n, m, horizon);
+    p.linearize(&qe, true, &mut lin);
+    let lay = p.layout();
+    for t in 0..horizon {
+        let hand = p.model.task_point(&qe[(t + 2) * n..(t + 3) * n]);
+        let s = p.task_scale(t);
+        for k in 0..3 {
+            let target = p.target[k] + (t + 1) as f64 * H * p.target_velocity[k];
+            let want = (hand[k] - target) * s;
+            assert!((lin.res[t * m + lay.task + k] - want).abs() < 1e-14);
+        }
+    }
+    let mut still = p.clone();
+    still.target_velocity = [0.0; 3];
+    let mut lin_still = Linearization::new(n, m, horizon);
+    still.linearize(&qe, true, &mut lin_still);
+    assert!(
+        (lin.res[(horizon - 1) * m + lay.task] - lin_still.res[(horizon - 1) * m + lay.task]).abs()
+            > 1e-3
+    );
 }
 
 #[test]
@@ -347,6 +379,7 @@ fn velocity_task_and_shifted_physics_derivatives_match_finite_differences() {
         q0: vec![0.1, -0.05, 0.4, 0.3, -0.5],
         v0: vec![0.05, 0.02, -0.3, 0.5, 0.2],
         target: [0.15, 0.0, 0.0],
+        target_velocity: [0.0; 3],
         weights,
         admm: None,
         physics: super::Physics::of(&model),

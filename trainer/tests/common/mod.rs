@@ -88,7 +88,7 @@ pub fn worst_gain_error_at<M: trainer::model::Model + Clone>(
 /// from step `t`, re-solved with `opts` (warm-started from `s`) from `x_t ± δ e_j` (δ =
 /// `scale`·1e-4 for positions, `scale`·1e-3 for velocities): the column `j` the gain `K_t` must
 /// match. With physics terms, the solution's multipliers `λ = −μ s` warm-start the tail too, at
-/// `base`'s weight.
+/// `base`'s weight. The tail's target starts where `base`'s is at step `t`.
 pub fn reoptimized_columns<M: trainer::model::Model + Clone>(
     base: &trainer::trajopt::Problem<'_, M>,
     s: &trainer::trajopt::Solution,
@@ -101,6 +101,8 @@ pub fn reoptimized_columns<M: trainer::model::Model + Clone>(
     let reopt = |dx: &[f64]| {
         let mut tail = base.clone();
         tail.horizon = base.horizon - t;
+        // A moving target has moved on by step t.
+        tail.target = base.target_at(t);
         tail.q0 = (0..n).map(|i| x[i] + dx[i]).collect();
         tail.v0 = (0..n).map(|i| x[n + i] + dx[n + i]).collect();
         if let Some(physics) = &s.physics {
