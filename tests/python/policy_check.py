@@ -2,7 +2,8 @@
 
 Usage: policy_check.py POLICY.safetensors CASES.json
 
-CASES.json is a list of {"q": [...], "v": [...], "target": [x, y, z], "u": [...], "p": [...]}
+CASES.json is a list of {"q": [...], "v": [...], "target": [x, y, z], "target_velocity": [vx, vy, vz]
+(optional, zero by default), "u": [...], "p": [...]}
 where "u" is what the Rust evaluator computed and "p" (optional) the task point the Rust
 kinematic chain computed. Prints one JSON line {"cases": N, "max_abs_error": e,
 "max_rel_error": r, "points": P, "max_point_error": d, "gravity_compensated": G} and exits 0 if every control matches to
@@ -154,6 +155,8 @@ def main():
                 parts.append(task_point(meta["chain"], names, q))
             elif feat == "target":
                 parts.append(np.array(case["target"]))
+            elif feat == "target_velocity":
+                parts.append(np.array(case.get("target_velocity", [0.0, 0.0, 0.0])))
             elif feat == "task_error":
                 parts.append(task_point(meta["chain"], names, q) - np.array(case["target"]))
             elif isinstance(feat, dict) and list(feat) == ["sin_cos"]:

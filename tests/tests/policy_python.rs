@@ -83,7 +83,19 @@ fn python_evaluates_the_task_error_in_joint_frames_like_rust() {
     check(&task, "arm-frames");
 }
 
-/// Trains a small policy for `task`, writes it, and has Python evaluate it on 200 cases.
+/// The target's velocity as an input (`target_velocity`), trained on moving targets.
+#[test]
+fn python_evaluates_a_policy_that_reads_the_target_velocity_like_rust() {
+    use msgs::policy::Feature;
+    let mut task = Task::new(TaskKind::Arm).unwrap();
+    task.target_motion.speed = 0.1;
+    task.target_motion.fraction = 0.5;
+    task.features.push(Feature::TargetVelocity);
+    check(&task, "arm-moving");
+}
+
+/// Trains a small policy for `task`, writes it, and has Python evaluate it on 200 cases (each
+/// with a target velocity, which a policy without the feature ignores).
 fn check(task: &Task, tag: &str) {
     if !python_or_skip("python_evaluates_the_policy_file_like_rust") {
         return;
@@ -119,13 +131,21 @@ fn check(task: &Task, tag: &str) {
             rng.random_range(-0.6..0.6),
             rng.random_range(-0.6..0.2),
         ];
+        let target_velocity = [
+            rng.random_range(-0.2..0.2),
+            rng.random_range(-0.2..0.2),
+            rng.random_range(-0.2..0.2),
+        ];
+        ev.set_target_velocity(target_velocity);
         let mut u = vec![0.0; 4];
         ev.control(&q, &v, &target, &mut u).unwrap();
         // The hand as the Rust chain puts it (the chain's joints are the policy's, in order).
         let p = chain.point_and_jacobian(&q, &mut jac);
         let p_trainer = trainer::model::Model::task_point(&task.model, &q);
         assert!((0..3).all(|k| (p[k] - p_trainer[k]).abs() < 1e-12));
-        cases.push(serde_json::json!({"q": q, "v": v, "target": target, "u": u, "p": p}));
+        cases.push(serde_json::json!({
+            "q": q, "v": v, "target": target, "target_velocity": target_velocity, "u": u, "p": p
+        }));
     }
     let report = python_report(&dir, &file, &cases);
     assert_eq!(report["cases"], 200);

@@ -231,7 +231,10 @@ fn trajopt(args: &BenchArgs) -> Result<()> {
         let mut trial = task.sample_trials(args.seed, 1).pop().expect("one trial");
         if let Some(v) = &args.target_velocity {
             let &[x, y, z] = v.as_slice() else {
-                bail!("--target-velocity takes three values, vx,vy,vz (got {})", v.len());
+                bail!(
+                    "--target-velocity takes three values, vx,vy,vz (got {})",
+                    v.len()
+                );
             };
             trial.target_velocity = [x, y, z];
         }
