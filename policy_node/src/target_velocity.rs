@@ -140,4 +140,28 @@ mod tests {
         assert!(e.at(t0 + MAX_GAP)[0] > 0.0);
         assert_eq!(e.at(t0 + MAX_GAP + Duration::from_millis(1)), [0.0; 3]);
     }
+
+    /// Whatever finite points and stamps a peer sends, the estimate stays finite and no faster
+    /// than a jump.
+    #[test]
+    fn extreme_inputs_give_a_bounded_estimate() {
+        let t0 = Instant::now();
+        let mut e = TargetVelocity::default();
+        let points = [
+            [1e308, -1e308, 0.0],
+            [-1e308, 1e308, 1e-300],
+            [0.0; 3],
+            [1e-3, 0.0, 0.0],
+        ];
+        let stamps = [1.0, 1.0 + 1e-9, 1.0 + 2e-9, 1.2, 1e12, 1e12 + 0.01];
+        for (k, &stamp) in stamps.iter().enumerate() {
+            e.update(points[k % points.len()], stamp, t0);
+            let v = e.at(t0);
+            assert!(v.iter().all(|x| x.is_finite()), "{v:?}");
+            assert!(
+                v.iter().map(|x| x * x).sum::<f64>().sqrt() <= JUMP_SPEED,
+                "{v:?}"
+            );
+        }
+    }
 }
