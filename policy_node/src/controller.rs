@@ -30,9 +30,9 @@ use std::time::{Duration, Instant, SystemTime};
 
 use msgs::policy::{Evaluator, Policy, PolicyError};
 use msgs::wire::{self, Float64MultiArray, JointState, PointStamped, Time};
+use serde::Serialize;
 
 use crate::target_velocity::TargetVelocity;
-use serde::Serialize;
 
 /// The most joint names a state may carry: a robot's joint state lists its joints, tens at most;
 /// anything longer is refused before any name is compared.

@@ -155,7 +155,7 @@ pub struct Trial {
     pub v0: Vec<f64>,
     /// Where the target is at the start.
     pub target: [f64; 3],
-    /// Its velocity (m/s; the task file's `targets.speed`), zero for a still target.
+    /// Its velocity (m/s; the task file's `target_motion`), zero for a still target.
     #[serde(default, skip_serializing_if = "is_still")]
     pub target_velocity: [f64; 3],
 }
