@@ -107,8 +107,9 @@ pub enum Targets {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TargetMotionSection {
-    /// The largest target speed (m/s): a moving trial's velocity is uniform in the ball of this
-    /// radius. 0: every target is still.
+    /// The largest target speed (m/s): a moving trial's target heads for a second target of
+    /// the distribution, covering a uniform share of the way in the horizon, no faster than
+    /// this. 0: every target is still.
     #[serde(default)]
     pub speed: f64,
     /// The fraction of trials whose target moves; the others are still.

@@ -637,9 +637,8 @@ impl Controller {
         let mut reason = self.check(now);
         if reason.is_none() {
             let target = self.target.expect("checked");
-            if self.eval.sees_target_velocity() {
-                self.eval.set_target_velocity(self.target_velocity.at(now));
-            }
+            // Read only by a policy with the `target_velocity` feature.
+            self.eval.set_target_velocity(self.target_velocity.at(now));
             let ok = self
                 .eval
                 .control(&self.q, &self.v, &target, &mut self.u)

@@ -507,7 +507,7 @@ pub fn reconstruct_trial(rec: &Reconstruction, s: &mut TrialState, h: f64) {
     for t in 0..s.ur.len() {
         let cx = plus(&s.xl[t], &s.lx[t]);
         let cu = plus(&s.ul[t], &s.lu[t]);
-        let (x, u) = rec.solve(&goal_at(&s.trial, h, t), &cx, &cu);
+        let (x, u) = rec.solve(&s.trial.goal_at(h, t), &cx, &cu);
         s.xr[t] = x;
         s.ur[t] = u;
     }
@@ -655,14 +655,6 @@ pub fn rescale_duals(s: &mut TrialState, old: f64, new: f64) {
     let f = old / new;
     for row in s.lx.iter_mut().chain(s.lu.iter_mut()) {
         row.iter_mut().for_each(|x| *x *= f);
-    }
-}
-
-/// Where a trial's target is at step `t` of `h` seconds, and its velocity.
-fn goal_at(trial: &Trial, h: f64, t: usize) -> TargetState {
-    TargetState {
-        position: trial.target_at(h, t),
-        velocity: trial.target_velocity,
     }
 }
 
@@ -978,9 +970,9 @@ pub fn train_admm_observed(
         let mut pi = vec![0.0; n];
         for s in states.iter_mut() {
             for t in 0..task.horizon {
-                ev.set_target_velocity(s.trial.target_velocity);
-                let target = s.trial.target_at(task.h, t);
-                ev.control(&s.xl[t][..n], &s.xl[t][n..], &target, &mut pi)?;
+                let goal = s.trial.goal_at(task.h, t);
+                ev.set_target_velocity(goal.velocity);
+                ev.control(&s.xl[t][..n], &s.xl[t][n..], &goal.position, &mut pi)?;
                 ev.clamp(&mut pi);
                 reconstruction_cost += (0..n)
                     .map(|i| 0.5 * ((pi[i] - s.ul[t][i]) / su[i]).powi(2))

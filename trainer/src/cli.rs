@@ -295,10 +295,6 @@ pub struct OptimizeSummary {
     pub seconds: f64,
 }
 
-fn is_still(v: &[f64; 3]) -> bool {
-    *v == [0.0; 3]
-}
-
 /// The trajectory file written by `trainer optimize --out`.
 #[derive(Debug, Serialize)]
 pub struct TrajectoryFile {
@@ -312,7 +308,7 @@ pub struct TrajectoryFile {
     pub target: [f64; 3],
     /// The target's velocity (m/s; absent for a still target): at step `t` it is at
     /// `target + t·h·target_velocity`.
-    #[serde(skip_serializing_if = "is_still")]
+    #[serde(skip_serializing_if = "crate::task::is_still")]
     pub target_velocity: [f64; 3],
     /// `T+1` rows: joint positions then joint velocities.
     pub states: Vec<Vec<f64>>,

@@ -586,9 +586,9 @@ fn fig7(
         (0..horizon)
             .map(|t| {
                 let x = &s.states[t];
-                ev.set_target_velocity(trial.target_velocity);
-                let target = trial.target_at(h, t);
-                ev.control_and_jacobian(&x[..n], &x[n..], &target, &mut u, &mut jac)?;
+                let goal = trial.goal_at(h, t);
+                ev.set_target_velocity(goal.velocity);
+                ev.control_and_jacobian(&x[..n], &x[n..], &goal.position, &mut u, &mut jac)?;
                 Ok((t as f64 * h, jac[0]))
             })
             .collect()

@@ -232,7 +232,8 @@ impl<'p> TaskController<'p> {
         v: &[f64],
         u: &mut [f64],
     ) -> Result<(), msgs::policy::EvalError> {
-        self.ev.set_target_velocity(trial.target_velocity);
-        self.control(q, v, &trial.target_at(h, step), u)
+        let goal = trial.goal_at(h, step);
+        self.ev.set_target_velocity(goal.velocity);
+        self.control(q, v, &goal.position, u)
     }
 }

@@ -160,7 +160,8 @@ pub struct Trial {
     pub target_velocity: [f64; 3],
 }
 
-fn is_still(v: &[f64; 3]) -> bool {
+/// Whether a target velocity is zero (serde leaves it out of files then).
+pub(crate) fn is_still(v: &[f64; 3]) -> bool {
     *v == [0.0; 3]
 }
 
@@ -178,6 +179,15 @@ impl Trial {
     /// Where the target is after `step` steps of `h` seconds.
     pub fn target_at(&self, h: f64, step: usize) -> [f64; 3] {
         crate::trajopt::moving_target(self.target, self.target_velocity, h, step)
+    }
+
+    /// Where the target is after `step` steps of `h` seconds, and its velocity: what a policy
+    /// reads there.
+    pub fn goal_at(&self, h: f64, step: usize) -> msgs::policy::TargetState {
+        msgs::policy::TargetState {
+            position: self.target_at(h, step),
+            velocity: self.target_velocity,
+        }
     }
 }
 

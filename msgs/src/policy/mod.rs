@@ -50,7 +50,7 @@ pub enum Feature {
     /// The task target: 3 values.
     Target,
     /// The task target's velocity (m/s): 3 values. The trainer knows it (a trial's target moves
-    /// at a constant velocity, `targets.speed` in the task file); on the robot the caller gives
+    /// at a constant velocity, the task file's `target_motion`); on the robot the caller gives
     /// it ([`Evaluator::set_target_velocity`]; `policy_node` estimates it from the stamped
     /// targets it receives). A policy that sees only the target's position treats a target
     /// that moves as one that is still and trails it (decision 014).

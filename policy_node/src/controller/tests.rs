@@ -530,6 +530,17 @@ fn a_locked_joint_at_another_position_is_refused() {
     .unwrap();
 }
 
+/// A target at `p` stamped `stamp` seconds.
+fn stamped(p: [f64; 3], stamp: f64) -> PointStamped {
+    PointStamped {
+        header: Header {
+            stamp: Time::from_secs(stamp),
+            frame_id: "world".into(),
+        },
+        point: msgs::wire::Point::from_array(p),
+    }
+}
+
 /// A policy that reads the target's velocity gets the estimate from the targets' stamps: a
 /// target moving at a constant velocity is answered with the policy's output for that velocity,
 /// a jump with its output for a still target; a policy without the feature is unaffected.
@@ -559,14 +570,7 @@ fn the_target_velocity_is_estimated_from_the_stamps() {
     for k in 0..60 {
         let stamp = 10.0 + 0.02 * k as f64;
         p = std::array::from_fn(|i| 0.2 + vel[i] * stamp);
-        let msg = PointStamped {
-            header: Header {
-                stamp: Time::from_secs(stamp),
-                frame_id: "world".into(),
-            },
-            point: msgs::wire::Point::from_array(p),
-        };
-        c.on_target_msg(&msg, t0).unwrap();
+        c.on_target_msg(&stamped(p, stamp), t0).unwrap();
     }
     c.on_state(&state(&["a", "b", "c"], &q, &v), t0, Some(1))
         .unwrap();
@@ -583,13 +587,7 @@ fn the_target_velocity_is_estimated_from_the_stamps() {
     );
     // A jump: a still target from then on.
     let jump = [p[0] + JUMP_SPEED * 0.05, p[1], p[2]];
-    let msg = PointStamped {
-        header: Header {
-            stamp: Time::from_secs(10.0 + 0.02 * 60.0),
-            frame_id: "world".into(),
-        },
-        point: msgs::wire::Point::from_array(jump),
-    };
+    let msg = stamped(jump, 10.0 + 0.02 * 60.0);
     c.on_target_msg(&msg, t0).unwrap();
     assert_eq!(c.command(t0).data, out(&c, jump, [0.0; 3]));
     // The plain policy's command does not depend on it.
