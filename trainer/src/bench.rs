@@ -555,25 +555,38 @@ fn peer(args: &BenchArgs, task: &Task, trial: &crate::task::Trial, our_cost: f64
 fn sweep(args: &BenchArgs, count: usize) -> Result<()> {
     println!("\ncold solve + gains over {count} trials (the first {count} of seed 0), one thread");
     println!(
-        "{:<8} {:>10} {:>10} {:>10} {:>10} {:>14} {:>14}",
-        "task", "median ms", "max ms", "mean its", "max its", "mean dist mm", "max dist mm"
+        "{:<8} {:>10} {:>10} {:>10} {:>10} {:>14} {:>14} {:>12} {:>9}",
+        "task",
+        "median ms",
+        "max ms",
+        "mean its",
+        "max its",
+        "mean dist mm",
+        "max dist mm",
+        "unconverged",
+        "no gains"
     );
     for task in tasks(args)? {
         let options = SolverOptions::default();
         let (mut ms, mut its, mut dist) = (Vec::new(), Vec::new(), Vec::new());
+        // Solves stopped at the iteration cap, and optima whose gains do not exist (their
+        // Hessian is not positive definite; training skips these): counted, not fatal.
+        let (mut unconverged, mut no_gains) = (0, 0);
         for (k, trial) in task.sample_trials(0, count).into_iter().enumerate() {
             let problem = task.problem(&trial);
             let start = Instant::now();
             let c0 = thread_cpu_ns();
             let s = solve(&problem, None, &options)?;
-            feedback_gains(&problem, &s).map_err(|e| {
-                anyhow::anyhow!(
+            unconverged += usize::from(!s.converged);
+            if let Err(e) = feedback_gains(&problem, &s) {
+                no_gains += 1;
+                tracing::warn!(
                     "{} sweep trial {k}: gains: {e} ({} iterations, converged {})",
                     task.name,
                     s.iterations,
                     s.converged
-                )
-            })?;
+                );
+            }
             let wall = start.elapsed().as_secs_f64() * 1e3;
             ms.push(match (c0, thread_cpu_ns()) {
                 (Some(a), Some(b)) => (b - a) as f64 * 1e-6,
@@ -591,14 +604,16 @@ fn sweep(args: &BenchArgs, count: usize) -> Result<()> {
         let max = |v: &[f64]| v.iter().copied().fold(f64::MIN, f64::max);
         let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
         println!(
-            "{:<8} {:>10.2} {:>10.2} {:>10.1} {:>10.0} {:>14.2} {:>14.2}",
+            "{:<8} {:>10.2} {:>10.2} {:>10.1} {:>10.0} {:>14.2} {:>14.2} {:>12} {:>9}",
             task.name,
             median(ms.clone()),
             max(&ms),
             mean(&its),
             max(&its),
             mean(&dist),
-            max(&dist)
+            max(&dist),
+            unconverged,
+            no_gains
         );
     }
     Ok(())
