@@ -570,10 +570,28 @@ fn fig7(
     path: &Path,
 ) -> Result<[f64; 4]> {
     use plotters::style::RGBColor;
-    let trial = task.sample_trials(seed, 1).pop().context("one trial")?;
-    let p = task.problem(&trial);
-    let s = solve(&p, None, &SolverOptions::default())?;
-    let gains = feedback_gains(&p, &s)?;
+    // The first of the seed's trials whose optimum converges and has gains (on the arm a few
+    // optima press a torque onto its limit and have neither: decision 014).
+    let mut found = None;
+    for (k, trial) in task.sample_trials(seed, 10).into_iter().enumerate() {
+        let p = task.problem(&trial);
+        let s = solve(&p, None, &SolverOptions::default())?;
+        if !s.converged {
+            continue;
+        }
+        if let Ok(gains) = feedback_gains(&p, &s) {
+            if k > 0 {
+                eprintln!("Fig. 7: trial {k} of seed {seed} (the earlier ones have no gains)");
+            }
+            found = Some((trial, s, gains));
+            break;
+        }
+    }
+    let (trial, s, gains) = found.with_context(|| {
+        format!(
+            "Fig. 7: none of the first 10 trials of seed {seed} has a converged optimum with gains"
+        )
+    })?;
     let n = task.model.dof();
     let (h, horizon) = (task.h, task.horizon);
     let optimal: Vec<(f64, f64)> = (0..horizon)
