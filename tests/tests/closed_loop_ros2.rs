@@ -16,8 +16,8 @@ use tests::{
 use transport::ros2::{self, Ros2Args};
 use transport::ros2_client::{Context, Node};
 
-const DRAG_MEAN: f64 = 0.04;
-const DRAG_WORST: f64 = 0.08;
+const DRAG_MEAN: f64 = 0.01;
+const DRAG_WORST: f64 = 0.03;
 const REACH_TIME: f64 = 2.0;
 
 fn args(domain: u16) -> Ros2Args {

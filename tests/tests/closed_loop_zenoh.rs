@@ -20,8 +20,8 @@ use transport::Seq;
 
 /// Hand–target distance bounds for the slow figure-eight (10 cm half-width, 10 s a lap, i.e.
 /// up to about 8 cm/s), and the time allowed to reach each jump (within 5 cm).
-const DRAG_MEAN: f64 = 0.04;
-const DRAG_WORST: f64 = 0.08;
+const DRAG_MEAN: f64 = 0.01;
+const DRAG_WORST: f64 = 0.03;
 const REACH_TIME: f64 = 2.0;
 
 /// The shipped policy and `sim` in lockstep for `seconds`, under namespace `ns`.
@@ -317,14 +317,34 @@ fn nudged(policy: &Policy, by: f64) -> Policy {
     .unwrap()
 }
 
-/// The policy's command for one state and target, as the node computes it: the evaluator's
-/// output clamped to the policy's control limits.
-fn evaluate(policy: &Policy, q: &[f64], v: &[f64], target: &[f64; 3]) -> Vec<f64> {
+/// The policy's command for one state, target and target velocity, as the node computes it:
+/// the evaluator's output clamped to the policy's control limits.
+fn evaluate(
+    policy: &Policy,
+    q: &[f64],
+    v: &[f64],
+    target: &[f64; 3],
+    target_velocity: [f64; 3],
+) -> Vec<f64> {
     let mut u = vec![0.0; policy.outputs()];
     let mut eval = policy.evaluator();
+    eval.set_target_velocity(target_velocity);
     eval.control(q, v, target, &mut u).expect("evaluates");
     eval.clamp(&mut u);
     u
+}
+
+/// Whether `u` is `policy`'s command for the state: with the target velocity the relay
+/// estimated as the node does (`policy_node::target_velocity`, from the same stamped targets in
+/// the same order), or with zero, which the node reads once its last target is older than
+/// `MAX_GAP` by its own clock (the relay holds answers back for up to 200 ms).
+/// `Some(true)` where it matched with a non-zero estimate.
+fn answers(policy: &Policy, u: &[f64], seen: &Seen) -> Option<bool> {
+    let (q, v, target, _, velocity) = seen;
+    [*velocity, [0.0; 3]]
+        .iter()
+        .position(|&w| u == evaluate(policy, q, v, target, w).as_slice())
+        .map(|k| k == 0 && *velocity != [0.0; 3])
 }
 
 /// Which policy a command came from.
@@ -350,8 +370,9 @@ enum Phase {
     AfterCorrupt,
 }
 
-/// A state as the relay saw it: position, velocity, the target of that state, simulated time.
-type Seen = (Vec<f64>, Vec<f64>, [f64; 3], f64);
+/// A state as the relay saw it: position, velocity, the target of that state, simulated time,
+/// and the target velocity estimated from the targets before it.
+type Seen = (Vec<f64>, Vec<f64>, [f64; 3], f64, [f64; 3]);
 
 /// What the relay saw and did.
 #[derive(Default)]
@@ -361,9 +382,13 @@ struct Relay {
     /// Per state: the torque the simulator reported applying while publishing it.
     efforts: std::collections::HashMap<u64, Vec<f64>>,
     target: [f64; 3],
+    /// The node's estimator, fed the targets the relay forwards.
+    target_velocity: policy_node::target_velocity::TargetVelocity,
     /// Every command forwarded to the simulator: the state it answers, where it came from.
     forwarded: Vec<(u64, Vec<f64>, Source)>,
     held_back: u64,
+    /// Commands that matched a policy with a non-zero target velocity estimate.
+    moving_answers: usize,
     switched_at: Option<f64>,
     corrupt_written: bool,
     errors: Vec<String>,
@@ -406,7 +431,13 @@ async fn hot_reload_swaps_mid_run_and_refuses_a_corrupt_file() {
         .callback(move |sample| {
             let bytes = sample.payload().to_bytes();
             if let Ok(p) = wire::decode::<PointStamped>(&bytes) {
-                r.lock().unwrap().0.target = p.point.to_array();
+                let relay = &mut r.lock().unwrap().0;
+                relay.target = p.point.to_array();
+                relay.target_velocity.update(
+                    relay.target,
+                    p.header.stamp.as_secs(),
+                    Instant::now(),
+                );
             }
             let _ = c.put(&key, bytes.into_owned()).wait();
         })
@@ -434,9 +465,10 @@ async fn hot_reload_swaps_mid_run_and_refuses_a_corrupt_file() {
                 let mut guard = r.lock().unwrap();
                 let (relay, phase) = &mut *guard;
                 let target = relay.target;
+                let velocity = relay.target_velocity.at(Instant::now());
                 relay
                     .states
-                    .insert(seq.0, (js.position, js.velocity, target, t));
+                    .insert(seq.0, (js.position, js.velocity, target, t, velocity));
                 relay.efforts.insert(seq.0, js.effort);
                 let tmp = dir_s.join("arm.tmp");
                 if *phase == Phase::Before && t >= SWAP_AT {
@@ -476,7 +508,7 @@ async fn hot_reload_swaps_mid_run_and_refuses_a_corrupt_file() {
             }
             let mut guard = r.lock().unwrap();
             let (relay, phase) = &mut *guard;
-            let Some((q, v, target, t)) = relay.states.get(&seq.0).cloned() else {
+            let Some(seen) = relay.states.get(&seq.0).cloned() else {
                 relay
                     .errors
                     .push(format!("a command for unknown state {}", seq.0));
@@ -489,9 +521,12 @@ async fn hot_reload_swaps_mid_run_and_refuses_a_corrupt_file() {
                     return;
                 }
             };
-            let source = if u == evaluate(&old_c, &q, &v, &target) {
+            let t = seen.3;
+            let (old_match, new_match) = (answers(&old_c, &u, &seen), answers(&new_c, &u, &seen));
+            relay.moving_answers += usize::from(old_match.or(new_match) == Some(true));
+            let source = if old_match.is_some() {
                 Source::Old
-            } else if u == evaluate(&new_c, &q, &v, &target) {
+            } else if new_match.is_some() {
                 Source::New
             } else {
                 Source::Neither
@@ -570,6 +605,9 @@ async fn hot_reload_swaps_mid_run_and_refuses_a_corrupt_file() {
         }
     }
     assert_eq!(next, 400, "every state answered");
+    // The figure-eight moves the target: the node's velocity estimate was in the commands.
+    println!("{} answers with the target moving", relay.moving_answers);
+    assert!(relay.moving_answers > 300, "{}", relay.moving_answers);
     assert_eq!(counters.reloads, 1, "the new file was swapped in once");
     assert_eq!(counters.refused_reloads, 1, "the corrupt file was refused");
     let drag = &report.segments[0];

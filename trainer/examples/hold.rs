@@ -38,6 +38,8 @@ fn main() -> anyhow::Result<()> {
     let steps = (seconds / h).round() as usize;
     let vmax = model.velocity_limits();
     let (mut at2, mut end, mut held) = (Vec::new(), Vec::new(), Vec::new());
+    // Holds of still targets: a moving trial's target is held where it starts (the policy's
+    // target velocity stays zero).
     for trial in task.sample_trials(1, trials) {
         let mut ev = policy.evaluator();
         let (mut q, mut v) = (trial.q0.clone(), trial.v0.clone());

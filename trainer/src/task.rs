@@ -294,11 +294,12 @@ impl Task {
         }
         let (hidden, training) = match kind {
             // Measured in decision 014: 40,40 sets the median final distance (3.2 mm against
-            // 36 mm for 10,10), 400 trials the tail; decision 019: two closed-loop rounds.
+            // 36 mm for 10,10), 400 trials the tail, and 100 more with moving targets the lag;
+            // decision 019: two closed-loop rounds.
             TaskKind::Arm => (
                 vec![40, 40],
                 TrainingSection {
-                    trials: 400,
+                    trials: 500,
                     closed_loop_rounds: 2,
                     ..TrainingSection::default()
                 },
@@ -309,7 +310,9 @@ impl Task {
         let (weights, init_range) = match kind {
             TaskKind::Arm => (
                 CostWeights {
-                    task: 1.0,
+                    // Twice the reach against effort and velocity: the optimum settles sooner
+                    // (decision 014).
+                    task: 2.0,
                     effort: 1e-4,
                     velocity: 3e-3,
                     limit: 1.0,
@@ -339,6 +342,19 @@ impl Task {
             ),
             TaskKind::Ball | TaskKind::Swimmer => unreachable!("returned above"),
         };
+        // The arm: one trial in five with a target that moves (decision 014), which the policy
+        // sees through the target's velocity, and the holding torque added to the network's
+        // output.
+        let (target_motion, features) = match kind {
+            TaskKind::Arm => (
+                TargetMotionSection {
+                    speed: 0.15,
+                    fraction: 0.2,
+                },
+                [default_features(), vec![Feature::TargetVelocity]].concat(),
+            ),
+            _ => (TargetMotionSection::default(), default_features()),
+        };
         Ok(Task {
             name: kind.name(),
             model: model.into(),
@@ -348,14 +364,14 @@ impl Task {
             init_range,
             task_link: link.to_string(),
             targets: TargetSpec::Reachable,
-            target_motion: TargetMotionSection::default(),
+            target_motion,
             locked: BTreeMap::new(),
             file_hash: None,
             hidden,
-            features: default_features(),
+            features,
             training,
             max_failed_fraction: crate::train::MAX_FAILED_FRACTION,
-            gravity_compensation: false,
+            gravity_compensation: kind == TaskKind::Arm,
         })
     }
 

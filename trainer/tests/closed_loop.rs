@@ -40,7 +40,12 @@ fn same(a: &[f64], b: &[f64]) -> bool {
 fn round_trials_start_on_the_policys_own_rollout_and_retarget_as_asked() {
     let task = Task::new(TaskKind::Arm).unwrap();
     let (policy, _) = train(&task, &small(0, 0)).unwrap();
-    let trials = task.sample_trials(3, 6);
+    // Still targets (a moving one starts where it has gone: the next test).
+    let trials: Vec<_> = task
+        .sample_trials(3, 6)
+        .into_iter()
+        .map(|t| Trial::still(t.q0, t.v0, t.target))
+        .collect();
     let steps = 2 * task.horizon;
     let rollouts: Vec<_> = trials
         .iter()

@@ -51,7 +51,7 @@ fn peer_line(lines: &[serde_json::Value], test: &str) -> Option<serde_json::Valu
 /// `target_velocity` (`target + (t+1)·h·v` against `p(q_{t+1})`), and both reach one optimum.
 #[test]
 fn ipopt_reaches_the_same_optimum_for_a_moving_target() {
-    let lines = bench(2, &["--task", "arm", "--target-velocity", "0.0,0.06,-0.04"]);
+    let lines = bench(1, &["--task", "arm", "--target-velocity", "0.0,0.06,-0.04"]);
     let Some(peer) = peer_line(&lines, "ipopt_reaches_the_same_optimum_for_a_moving_target") else {
         return;
     };
@@ -62,7 +62,10 @@ fn ipopt_reaches_the_same_optimum_for_a_moving_target() {
     println!("moving target: ours {ours:.12e}, IPOPT {theirs:.12e}, relative {rel:.1e}");
     assert!(rel < 1e-8, "ours {ours}, IPOPT {theirs}");
     // The still problem of the same trial costs something else: the motion reached both.
-    let still = bench(2, &["--task", "arm", "--no-peer"]);
+    let still = bench(
+        1,
+        &["--task", "arm", "--target-velocity", "0,0,0", "--no-peer"],
+    );
     let still_cost = still[0]["cost"].as_f64().expect("cost");
     assert!(
         (still_cost - ours).abs() > 1e-3 * ours,

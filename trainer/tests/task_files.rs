@@ -63,6 +63,12 @@ fn shipped_task_files_are_the_built_in_tasks() {
         // The training defaults the files state are the trainer's defaults.
         assert_eq!(file.hidden, built_in.hidden);
         assert_eq!(file.training, built_in.training);
+        assert_eq!(file.features, built_in.features, "{name}");
+        assert_eq!(file.target_motion, built_in.target_motion, "{name}");
+        assert_eq!(
+            file.gravity_compensation, built_in.gravity_compensation,
+            "{name}"
+        );
     }
 }
 
@@ -168,6 +174,9 @@ fn task_file_fields_round_trip() {
     }
 }
 
+/// The shipped arm task's input line, which the feature cases replace.
+const ARM_FEATURES: &str = "features = [\"joint_positions\", \"joint_velocities\", \"task_point\", \"target\", \"target_velocity\"]";
+
 /// Every refusal: one line, naming the file and the field.
 #[test]
 fn every_refusal_is_one_line_naming_file_and_field() {
@@ -204,18 +213,18 @@ fn every_refusal_is_one_line_naming_file_and_field() {
         ("negative posture weight", edit("[horizon]", "posture = -0.1\n[horizon]"), "cost.posture", "≥ 0"),
         ("zero step", edit("h = 0.02", "h = 0.0"), "horizon.h", "positive"),
         ("zero width", edit("hidden = [40, 40]", "hidden = [40, 0]"), "network.hidden", "positive"),
-        ("repeated feature", edit("hidden = [40, 40]", "hidden = [40, 40]\nfeatures = [\"target\", \"target\"]"), "network.features", "without repeats"),
-        ("no target feature", edit("hidden = [40, 40]", "hidden = [40, 40]\nfeatures = [\"joint_positions\", \"task_point\"]"), "network.features", "must see the target"),
-        ("task_error_in off the chain", edit("hidden = [40, 40]", "hidden = [40, 40]\nfeatures = [\"joint_positions\", { task_error_in = \"wrist\" }]"), "network.features", "`wrist`, which is not an actuated joint between the root and `hand_tip`"),
+        ("repeated feature", edit(ARM_FEATURES, "features = [\"target\", \"target\"]"), "network.features", "without repeats"),
+        ("no target feature", edit(ARM_FEATURES, "features = [\"joint_positions\", \"task_point\"]"), "network.features", "must see the target"),
+        ("task_error_in off the chain", edit(ARM_FEATURES, "features = [\"joint_positions\", { task_error_in = \"wrist\" }]"), "network.features", "`wrist`, which is not an actuated joint between the root and `hand_tip`"),
         ("negative terminal weight", edit("terminal = 1.0", "terminal = -1.0"), "cost.terminal", "≥ 0"),
         ("infinite terminal velocity weight", edit("terminal_velocity = 0.01", "terminal_velocity = inf"), "cost.terminal_velocity", "≥ 0"),
         ("unknown effort reference", edit("effort_reference = \"gravity\"", "effort_reference = \"payload\""), "line", "payload"),
-        ("negative target speed", edit("[cost]", "[target_motion]\nspeed = -0.1\n[cost]"), "target_motion.speed", "not a speed"),
-        ("infinite target speed", edit("[cost]", "[target_motion]\nspeed = inf\n[cost]"), "target_motion.speed", "not a speed"),
-        ("moving fraction over one", edit("[cost]", "[target_motion]\nspeed = 0.1\nfraction = 1.5\n[cost]"), "target_motion.fraction", "[0, 1]"),
-        ("unknown target motion field", edit("[cost]", "[target_motion]\nvelocity = 0.1\n[cost]"), "line", "unknown field `velocity`"),
-        ("no trials", edit("trials = 400", "trials = 0"), "training.trials", "at least one"),
-        ("sample steps past the horizon", edit("trials = 400", "trials = 400\nsample_steps = 101"), "training.sample_steps", "1..=100"),
+        ("negative target speed", edit("speed = 0.15", "speed = -0.1"), "target_motion.speed", "not a speed"),
+        ("infinite target speed", edit("speed = 0.15", "speed = inf"), "target_motion.speed", "not a speed"),
+        ("moving fraction over one", edit("fraction = 0.2", "fraction = 1.5"), "target_motion.fraction", "[0, 1]"),
+        ("unknown target motion field", edit("fraction = 0.2", "fraction = 0.2\nvelocity = 0.1"), "line", "unknown field `velocity`"),
+        ("no trials", edit("trials = 500", "trials = 0"), "training.trials", "at least one"),
+        ("sample steps past the horizon", edit("trials = 500", "trials = 500\nsample_steps = 101"), "training.sample_steps", "1..=100"),
         ("start pose outside limits", edit("[sim]", "[sim]\ninitial_pose.elbow_flexion = 7.0"), "sim.initial_pose.elbow_flexion", "outside"),
         ("drag plane not orthonormal", edit("[[0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]", "[[0.0, 1.0, 0.0], [0.0, 1.0, 0.0]]"), "sim.drag_plane", "orthonormal"),
         ("bad name", edit("name = \"arm\"", "name = \"a b\""), "name", "not a name"),
@@ -252,8 +261,8 @@ fn every_refusal_is_one_line_naming_file_and_field() {
     std::fs::write(
         &path,
         edit(
-            "hidden = [40, 40]",
-            "hidden = [40, 40]\nfeatures = [\"joint_velocities\", { task_error_in = \"shoulder_abduction\" }]",
+            ARM_FEATURES,
+            "features = [\"joint_velocities\", { task_error_in = \"shoulder_abduction\" }]",
         ),
     )
     .unwrap();
@@ -415,9 +424,17 @@ fn policy_files_carry_locked_joints_and_the_task_hash() {
 fn moving_targets_are_drawn_as_the_section_says() {
     let dir = common::tmp_dir("task-motion");
     let urdf = tasks_dir().join("../robots/arm.urdf").display().to_string();
-    let good = std::fs::read_to_string(tasks_dir().join("arm.toml"))
+    let shipped = std::fs::read_to_string(tasks_dir().join("arm.toml"))
         .unwrap()
         .replace("../robots/arm.urdf", &urdf);
+    // The arm task without its own `[target_motion]` section (up to the next section).
+    let start = shipped.find("[target_motion]").expect("the arm's section");
+    let end = start
+        + 1
+        + shipped[start + 1..]
+            .find("\n[")
+            .expect("a section after it");
+    let good = format!("{}{}", &shipped[..start], &shipped[end + 1..]);
     let load = |section: &str| {
         let path = dir.join("motion.toml");
         std::fs::write(
@@ -427,9 +444,8 @@ fn moving_targets_are_drawn_as_the_section_says() {
         .unwrap();
         Task::from_spec(&TaskSpec::from_path(&path).unwrap()).unwrap()
     };
-    let plain = Task::from_spec(&TaskSpec::from_path(&tasks_dir().join("arm.toml")).unwrap())
-        .unwrap()
-        .sample_trials(4, 200);
+    let plain = load("").sample_trials(4, 200);
+    assert!(plain.iter().all(|t| t.target_velocity == [0.0; 3]));
     let off = load("[target_motion]\nspeed = 0.0\nfraction = 0.9").sample_trials(4, 200);
     assert_eq!(plain, off, "a still section changes nothing");
     let task = load("[target_motion]\nspeed = 0.12\nfraction = 0.25");

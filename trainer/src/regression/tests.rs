@@ -171,7 +171,10 @@ fn gains_that_are_a_networks_own_jacobian_cost_nothing() {
     // the state and output deviations the dataset normalizes the gains with.
     use crate::task::{Task, TaskKind};
     use rand::{Rng, SeedableRng};
-    let task = Task::new(TaskKind::Arm).unwrap();
+    let mut task = Task::new(TaskKind::Arm).unwrap();
+    // The network alone: with the holding torque added, the policy's Jacobian is the network's
+    // plus ∂g/∂q, which the training samples carry only after `subtract_feedforward`.
+    task.gravity_compensation = false;
     let fmap = crate::policy::feature_map(&task);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(23);
     let mut raw: Vec<RawSample> = (0..80)
