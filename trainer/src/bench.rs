@@ -594,12 +594,15 @@ fn sweep(args: &BenchArgs, count: usize) -> Result<()> {
             });
             its.push(s.iterations as f64);
             dist.push(s.task_error * 1e3);
-            if std::env::var("K_DUMP").is_ok() {
-                eprintln!(
-                    "{} {k} {:e} {} {}",
-                    task.name, s.cost, s.iterations, s.task_error
-                );
-            }
+            tracing::debug!(
+                task = %task.name,
+                trial = k,
+                cost = s.cost,
+                iterations = s.iterations,
+                converged = s.converged,
+                task_error = s.task_error,
+                "sweep trial"
+            );
         }
         let max = |v: &[f64]| v.iter().copied().fold(f64::MIN, f64::max);
         let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
