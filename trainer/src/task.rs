@@ -292,87 +292,14 @@ impl Task {
                 want,
             });
         }
-        let (hidden, training) = match kind {
-            // Measured in decision 014: 40,40 sets the median final distance (3.2 mm against
-            // 36 mm for 10,10), 400 trials the tail, and 100 more with moving targets the lag;
-            // decision 019: two closed-loop rounds.
-            TaskKind::Arm => (
-                vec![40, 40],
-                TrainingSection {
-                    trials: 500,
-                    closed_loop_rounds: 2,
-                    ..TrainingSection::default()
-                },
-            ),
-            TaskKind::Nlink { .. } => (vec![10, 10], TrainingSection::default()),
-            TaskKind::Ball | TaskKind::Swimmer => unreachable!("returned above"),
-        };
-        let (weights, init_range) = match kind {
-            TaskKind::Arm => (
-                CostWeights {
-                    // Twice the reach against effort and velocity: the optimum settles sooner
-                    // (decision 014).
-                    task: 2.0,
-                    effort: 1e-4,
-                    velocity: 3e-3,
-                    limit: 1.0,
-                    effort_reference: EffortReference::Gravity,
-                    terminal: 1.0,
-                    terminal_velocity: 0.01,
-                    position_limit: msgs::task_file::DEFAULT_POSITION_LIMIT_WEIGHT,
-                    posture: 0.0,
-                    task_term: TaskTerm::Position,
-                },
-                robots::ARM_POSE_RANGES.to_vec(),
-            ),
-            TaskKind::Nlink { links } => (
-                CostWeights {
-                    task: 1.0,
-                    effort: 1e-3,
-                    velocity: 3e-3,
-                    limit: 0.0,
-                    effort_reference: EffortReference::Gravity,
-                    terminal: 0.0,
-                    terminal_velocity: 0.0,
-                    position_limit: msgs::task_file::DEFAULT_POSITION_LIMIT_WEIGHT,
-                    posture: 0.0,
-                    task_term: TaskTerm::Position,
-                },
-                robots::nlink_pose_ranges(links),
-            ),
-            TaskKind::Ball | TaskKind::Swimmer => unreachable!("returned above"),
-        };
-        // The arm: one trial in five with a target that moves (decision 014), which the policy
-        // sees through the target's velocity, and the holding torque added to the network's
-        // output.
-        let (target_motion, features) = match kind {
-            TaskKind::Arm => (
-                TargetMotionSection {
-                    speed: 0.15,
-                    fraction: 0.2,
-                },
-                [default_features(), vec![Feature::TargetVelocity]].concat(),
-            ),
-            _ => (TargetMotionSection::default(), default_features()),
-        };
-        Ok(Task {
-            name: kind.name(),
-            model: model.into(),
-            weights,
-            h: H,
-            horizon: T,
-            init_range,
-            task_link: link.to_string(),
-            targets: TargetSpec::Reachable,
-            target_motion,
-            locked: BTreeMap::new(),
-            file_hash: None,
-            hidden,
-            features,
-            training,
-            max_failed_fraction: crate::train::MAX_FAILED_FRACTION,
-            gravity_compensation: kind == TaskKind::Arm,
-        })
+        let mut task = Task::nlink_settings(kind.name(), model.into(), link);
+        match kind {
+            TaskKind::Nlink { links } => task.init_range = robots::nlink_pose_ranges(links),
+            // The arm's cost, trials, inputs and training are its shipped task file's
+            // (`tasks/arm.toml`; decisions 014 and 019 measure them), on this description of it.
+            _ => task.set_from_spec(&TaskSpec::shipped("arm").expect("compiled in")?),
+        }
+        Ok(task)
     }
 
     /// The rolling ball (paper section IV-A; every number in `docs/tasks.md`): roll the centre
@@ -490,36 +417,71 @@ impl Task {
     pub fn from_spec(spec: &TaskSpec) -> Result<Task, TaskError> {
         let model = chain_from_description(&spec.robot, &spec.task_link, spec.task_offset)?;
         debug_assert_eq!(model.joint_names(), spec.joints.as_slice());
-        let c = spec.cost;
-        Ok(Task {
-            name: spec.name.clone(),
-            model: model.into(),
+        let mut task = Task::nlink_settings(spec.name.clone(), model.into(), &spec.task_link);
+        task.locked = spec.robot.locked();
+        task.file_hash = Some(spec.hash.clone());
+        task.set_from_spec(spec);
+        Ok(task)
+    }
+
+    /// A task on `model` with the built-in N-link arm's cost, horizon, inputs and training, and
+    /// no trial ranges yet.
+    fn nlink_settings(name: String, model: TaskModel, task_link: &str) -> Task {
+        Task {
+            name,
+            model,
             weights: CostWeights {
-                task: c.task,
-                effort: c.effort,
-                velocity: c.velocity,
-                limit: c.limit,
-                effort_reference: c.effort_reference,
-                terminal: c.terminal,
-                terminal_velocity: c.terminal_velocity,
-                position_limit: c.position_limit,
-                posture: c.posture,
+                task: 1.0,
+                effort: 1e-3,
+                velocity: 3e-3,
+                limit: 0.0,
+                effort_reference: EffortReference::Gravity,
+                terminal: 0.0,
+                terminal_velocity: 0.0,
+                position_limit: msgs::task_file::DEFAULT_POSITION_LIMIT_WEIGHT,
+                posture: 0.0,
                 task_term: TaskTerm::Position,
             },
-            h: spec.horizon.h,
-            horizon: spec.horizon.steps,
-            init_range: spec.ranges.clone(),
-            task_link: spec.task_link.clone(),
-            targets: spec.targets.clone(),
-            target_motion: spec.target_motion,
-            locked: spec.robot.locked(),
-            file_hash: Some(spec.hash.clone()),
-            hidden: spec.network.hidden.clone(),
-            features: spec.network.features.clone(),
-            training: spec.training,
+            h: H,
+            horizon: T,
+            init_range: Vec::new(),
+            task_link: task_link.to_string(),
+            targets: TargetSpec::Reachable,
+            target_motion: TargetMotionSection::default(),
+            locked: BTreeMap::new(),
+            file_hash: None,
+            hidden: vec![10, 10],
+            features: default_features(),
+            training: TrainingSection::default(),
             max_failed_fraction: crate::train::MAX_FAILED_FRACTION,
-            gravity_compensation: spec.network.gravity_compensation,
-        })
+            gravity_compensation: false,
+        }
+    }
+
+    /// The cost, horizon, trial distributions, inputs and training of a task file.
+    fn set_from_spec(&mut self, spec: &TaskSpec) {
+        let c = spec.cost;
+        self.weights = CostWeights {
+            task: c.task,
+            effort: c.effort,
+            velocity: c.velocity,
+            limit: c.limit,
+            effort_reference: c.effort_reference,
+            terminal: c.terminal,
+            terminal_velocity: c.terminal_velocity,
+            position_limit: c.position_limit,
+            posture: c.posture,
+            task_term: TaskTerm::Position,
+        };
+        self.h = spec.horizon.h;
+        self.horizon = spec.horizon.steps;
+        self.init_range = spec.ranges.clone();
+        self.targets = spec.targets.clone();
+        self.target_motion = spec.target_motion;
+        self.hidden = spec.network.hidden.clone();
+        self.features = spec.network.features.clone();
+        self.training = spec.training;
+        self.gravity_compensation = spec.network.gravity_compensation;
     }
 
     /// The trajectory problem of one trial: this task's model, weights, time step and horizon.
