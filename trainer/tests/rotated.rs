@@ -186,7 +186,7 @@ fn trajectory_optimization_gives_the_arms_solution() {
     let ta = Task::new(TaskKind::Arm).unwrap();
     let tr = Task::with_urdf(TaskKind::Arm, ROTATED).unwrap();
     // The same trial for both (the rotated model's own draw has the target's last bits off).
-    let trial = &ta.sample_trials(3, 1)[0];
+    let trial = &ta.sample_trials(4, 1)[0];
     let sa = solve(
         &Problem::for_trial(&ta.model, trial, ta.weights, H, T),
         None,

@@ -6,7 +6,7 @@ mod common;
 
 use trainer::model::Model;
 use trainer::rollout::open_loop;
-use trainer::task::{CostWeights, Task, TaskKind, H, T};
+use trainer::task::{Task, TaskKind, H, T};
 use trainer::trajopt::{feedback_gains, solve, Problem, SecondOrder, SolveError, SolverOptions};
 
 use common::tight;
@@ -75,14 +75,7 @@ fn warm_start_from_the_solution_stops_at_once_and_a_nearby_problem_is_cheaper_wa
     // in total. (Per trial it need not: with the precise cost the cold start, IK and a
     // minimum-jerk reach, is close to an optimum that arrives, and on seed 1 a 1 cm move took
     // 11 iterations warm against 10 cold.)
-    //
-    // At the task weight of 1: at the shipped arm's 2, some optima press a torque onto its
-    // limit, where the limit penalty's kink makes the solver crawl and on one of these trials
-    // stop 1 % above the optimum (decision 014; issue 13).
-    let weights = CostWeights {
-        task: 1.0,
-        ..task.weights
-    };
+    let weights = task.weights;
     let (mut warm_its, mut cold_its) = (0, 0);
     for trial in task.sample_trials(1, 8) {
         let mut p = Problem::for_trial(&task.model, &trial, weights, H, T);
@@ -109,6 +102,56 @@ fn warm_start_from_the_solution_stops_at_once_and_a_nearby_problem_is_cheaper_wa
     }
     println!("after a 1 cm move, 8 trials: {warm_its} iterations warm, {cold_its} cold");
     assert!(warm_its < cold_its, "warm {warm_its} cold {cold_its}");
+}
+
+/// Optima that press a torque onto its effort limit, where the limit penalty `w·(|u| − ū)²` has
+/// its kink: arm seeds 2, 4 and 18 (the shoulder rotation at 30 N·m, the shoulder abduction or
+/// flexion at 60 N·m). With the step model that keeps each control on the side of its limit the
+/// linearization stands on (`limit_hinges: false`), all three stopped unconverged at the
+/// 200-iteration cap, 12 %, 5 % and 0.5 % above the optimum (seed 2 without positive definite
+/// gains); with the hinges in the model (`trajopt/hinge.rs`) they converge in 17, 15 and 11.
+#[test]
+fn optima_on_an_effort_limit_converge_with_gains() {
+    let task = Task::new(TaskKind::Arm).unwrap();
+    let limits = task.model.effort_limits().to_vec();
+    let plain_options = SolverOptions {
+        limit_hinges: false,
+        ..SolverOptions::default()
+    };
+    for seed in [2, 4, 18] {
+        let trial = task.sample_trials(seed, 1).pop().unwrap();
+        let p = task.problem(&trial);
+        let s = solve(&p, None, &SolverOptions::default()).unwrap();
+        assert!(
+            s.converged && s.iterations <= 40,
+            "seed {seed}: {} iterations, converged {}",
+            s.iterations,
+            s.converged
+        );
+        // The optimum is on a limit: the largest torque within 1e-3 of its limit, relative.
+        let pressed = s
+            .controls
+            .iter()
+            .flat_map(|u| u.iter().zip(&limits).map(|(u, l)| (u.abs() - l) / l))
+            .fold(f64::NEG_INFINITY, f64::max);
+        assert!(
+            pressed.abs() < 1e-3,
+            "seed {seed}: largest torque {pressed:+e} of its limit beyond it"
+        );
+        feedback_gains(&p, &s).unwrap_or_else(|e| panic!("seed {seed}: no gains: {e}"));
+        let plain = solve(&p, None, &plain_options).unwrap();
+        println!(
+            "seed {seed}: {} iterations, cost {:.10e}; without the hinges {} iterations, \
+             cost {:.10e}, converged {}",
+            s.iterations, s.cost, plain.iterations, plain.cost, plain.converged
+        );
+        assert!(
+            s.cost <= plain.cost * (1.0 + 1e-9),
+            "seed {seed}: {} against {} without the hinges",
+            s.cost,
+            plain.cost
+        );
+    }
 }
 
 #[test]

@@ -122,6 +122,20 @@ impl Band {
         }
     }
 
+    /// [`Band::damp`] relative to another matrix's diagonal `d` (`diagonal_into`).
+    pub fn damp_by(&mut self, mu: f64, d: &[f64], floor: f64) {
+        for (i, di) in d.iter().enumerate().take(self.n) {
+            self.data[i * (self.kd + 1)] += mu * di.max(floor);
+        }
+    }
+
+    /// The diagonal into `d`.
+    pub fn diagonal_into(&self, d: &mut [f64]) {
+        for (i, di) in d.iter_mut().enumerate().take(self.n) {
+            *di = self.data[i * (self.kd + 1)];
+        }
+    }
+
     /// In-place Cholesky `A = L Lᵀ`; afterwards the band holds `L`.
     ///
     /// Each entry is its sum of products in ascending `k`, one after the other (a chain of

@@ -24,6 +24,9 @@ pub(crate) struct Linearization {
     pub du: Vec<f64>,
     /// Stage residuals, `T` blocks of `m`.
     pub res: Vec<f64>,
+    /// The controls `u_t`, `T` blocks of `n` (the effort-limit hinges of the solver's step
+    /// model need them).
+    pub u: Vec<f64>,
     /// The task cost `L(X, U)` of the linearization point.
     pub task_cost: f64,
     /// The rest of the objective: the ADMM terms and the physics residuals.
@@ -95,6 +98,7 @@ impl Linearization {
             grad: vec![0.0; (horizon + 2) * n],
             du: vec![0.0; horizon * n * 3 * n],
             res: vec![0.0; horizon * m],
+            u: vec![0.0; horizon * n],
             task_cost: 0.0,
             admm_cost: 0.0,
         }
@@ -199,6 +203,7 @@ impl<M: Model> Problem<'_, M> {
             let z = &qe[t * n..t * n + nz];
             let r = &mut lin.res[t * m..(t + 1) * m];
             self.stage_residuals(t, z, &actuated, &mut u, r);
+            lin.u[t * n..(t + 1) * n].copy_from_slice(&u);
             if jac {
                 let du = &mut lin.du[t * n * nz..(t + 1) * n * nz];
                 self.control_jacobian(z, &mut work, du);

@@ -13,6 +13,7 @@
 
 pub mod band;
 mod gains;
+mod hinge;
 pub mod init;
 mod linearize;
 mod solver;

@@ -1,6 +1,7 @@
 //! Levenberg–Marquardt on the stacked residuals of a [`Problem`].
 
 use super::band::Band;
+use super::hinge::{Hinges, Refined};
 use super::linearize::Linearization;
 use super::{Problem, Solution, MAX_DOF};
 use crate::model::Model;
@@ -24,6 +25,11 @@ pub struct SolverOptions {
     pub warm_damping: f64,
     /// How the second-order term of the inverse-dynamics residuals is modelled.
     pub second_order: SecondOrder,
+    /// Whether each step's model follows a control across its effort limit (`true`, the
+    /// default: the limit penalty as the hinge it is, `trajopt/hinge.rs`) or keeps the side the
+    /// linearization point is on (`false`: the plain Levenberg–Marquardt model, which crawled
+    /// on optima that press a torque onto its limit).
+    pub limit_hinges: bool,
     /// The most multiplier updates of the physics residuals ([`super::Physics`]): after each
     /// Levenberg–Marquardt solve whose largest unactuated force exceeds
     /// [`SolverOptions::physics_tolerance`], the shift moves by the forces and the solve is
@@ -81,6 +87,7 @@ impl Default for SolverOptions {
             initial_damping: 1e-4,
             warm_damping: 1e-8,
             second_order: SecondOrder::Adaptive,
+            limit_hinges: true,
             physics_updates: 100,
             physics_tolerance: 1e-6,
             physics_iterations: 30,
@@ -352,6 +359,15 @@ fn solve_penalized<M: Model>(
     // The Hessian of the unknowns and its damped factor, reused by every iteration.
     let mut hu = Band::zeros(horizon * n, lin.hess.kd);
     let mut a = hu.clone();
+    let mut hinges = Hinges::new(
+        n,
+        horizon,
+        problem.weights.limit,
+        problem.model.effort_limits(),
+    )
+    .filter(|_| options.limit_hinges);
+    let mut gmod = vec![0.0; horizon * n];
+    let mut diag = vec![0.0; horizon * n];
     while iterations < options.max_iterations {
         let f = lin.objective();
         let grad = &lin.grad[off..];
@@ -369,12 +385,14 @@ fn solve_penalized<M: Model>(
             a.cholesky().is_ok()
         };
         let mut factored = factor(&lin.hess, &mut hu, &mut a, mu);
+        let mut used_gn = false;
         if !factored {
             // With physics residuals: the Gauss–Newton matrix of the same linearization at the
             // same damping (`SecondOrder::Adaptive`); the step's predicted decrease is then that
             // model's.
             if let Some(gn) = linearizer.gauss_newton() {
                 factored = factor(gn, &mut hu, &mut a, mu);
+                used_gn = true;
             }
         }
         if !factored {
@@ -387,10 +405,37 @@ fn solve_penalized<M: Model>(
             *s = -g;
         }
         a.solve(&mut step);
+        // The effort limits as hinges in the step's model (`hinge.rs`): where the step moves a
+        // control across its limit, the model follows it there and the step is solved again.
+        let mut moved = false;
+        let mut passes = 0;
+        if let Some(hg) = hinges.as_mut() {
+            match hg.refine(
+                &lin, grad, mu, &mut hu, &mut a, &mut step, &mut gmod, &mut diag,
+            ) {
+                Refined::Same => {}
+                Refined::Moved(k) => (moved, passes) = (true, k),
+                Refined::NotPositiveDefinite => {
+                    // Removing a hinge can leave the exact Hessian indefinite: the
+                    // linearization's own step instead.
+                    factor(model_band(&lin, &linearizer, used_gn), &mut hu, &mut a, mu);
+                    for (s, g) in step.iter_mut().zip(grad) {
+                        *s = -g;
+                    }
+                    a.solve(&mut step);
+                }
+            }
+        }
+        let g_model: &[f64] = if moved { &gmod } else { grad };
         hu.mul_vec(&step, &mut hstep);
-        let gs: f64 = step.iter().zip(grad).map(|(s, g)| s * g).sum();
+        let gs: f64 = step.iter().zip(g_model).map(|(s, g)| s * g).sum();
         let shs: f64 = step.iter().zip(&hstep).map(|(s, h)| s * h).sum();
-        let predicted = -(2.0 * gs + shs);
+        let mut predicted = -(2.0 * gs + shs);
+        if moved {
+            if let Some(hg) = hinges.as_mut() {
+                predicted -= hg.model_correction(&lin, &step);
+            }
+        }
         for (i, s) in step.iter().enumerate() {
             qn[off + i] = qe[off + i] + s;
         }
@@ -398,6 +443,17 @@ fn solve_penalized<M: Model>(
         // are computed only at an accepted point that is not the last.
         problem.linearize(&qn, false, &mut trial);
         let fnew = trial.objective();
+        tracing::trace!(
+            iterations,
+            mu,
+            exact,
+            f,
+            predicted,
+            fnew,
+            hinges_moved = moved,
+            hinge_passes = passes,
+            "trajectory solver step"
+        );
         if fnew.is_finite() && fnew < f {
             let gain = (f - fnew) / predicted.max(f64::MIN_POSITIVE);
             std::mem::swap(&mut qe, &mut qn);
@@ -434,6 +490,19 @@ fn solve_penalized<M: Model>(
         }
     }
     Ok(problem.solution_at(&qe, &lin, iterations, converged))
+}
+
+/// The band a step's model was factored from: the linearization's Hessian, or its Gauss–Newton
+/// matrix where the exact one did not factor.
+fn model_band<'b, M: Model>(
+    lin: &'b Linearization,
+    linearizer: &'b Linearizer<'_, '_, M>,
+    gauss_newton: bool,
+) -> &'b Band {
+    match linearizer.gauss_newton() {
+        Some(gn) if gauss_newton => gn,
+        _ => &lin.hess,
+    }
 }
 
 /// Full linearizations of one solve: Gauss–Newton, plus the exact Newton terms where asked.
