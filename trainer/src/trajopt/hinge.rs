@@ -6,7 +6,7 @@
 //! (Gauss–)Newton step runs through the limit as if it were not there, the trial point is far
 //! worse than predicted, and the damping climbs; from outside, the model holds `u` near `ū` from
 //! both sides. An optimum that presses a torque onto its limit then took hundreds of iterations
-//! (arm, task weight 2: 2 of 60 seeds at the 200-iteration cap).
+//! (arm, task weight 2: 3 of 60 seeds at the 200-iteration cap).
 //!
 //! [`Hinges`] keeps, for each control, the side of the limit the step's model puts it on. The
 //! model is the linearization's quadratic with the hinge of every control replaced by
@@ -46,7 +46,7 @@ pub(crate) struct Hinges {
 }
 
 /// The most active-set passes of one step; the last model's step is taken if the sides still
-/// move. On the arm's 100-trial sweep (`trainer bench --part trajopt --sweep 100`, 1090 steps)
+/// move. On the arm's 100-trial sweep (`trainer bench --part trajopt --sweep 100`, 951 steps)
 /// 36 steps needed any, at most 5.
 pub(crate) const MAX_PASSES: usize = 12;
 

@@ -28,7 +28,8 @@ pub struct SolverOptions {
     /// Whether each step's model follows a control across its effort limit (`true`, the
     /// default: the limit penalty as the hinge it is, `trajopt/hinge.rs`) or keeps the side the
     /// linearization point is on (`false`: the plain Levenberg–Marquardt model, which crawled
-    /// on optima that press a torque onto its limit).
+    /// on optima that press a torque onto its limit). Fully actuated models only; a model
+    /// with unactuated coordinates always has the plain model.
     pub limit_hinges: bool,
     /// The most multiplier updates of the physics residuals ([`super::Physics`]): after each
     /// Levenberg–Marquardt solve whose largest unactuated force exceeds
@@ -365,7 +366,11 @@ fn solve_penalized<M: Model>(
         problem.weights.limit,
         problem.model.effort_limits(),
     )
-    .filter(|_| options.limit_hinges);
+    // Fully actuated models only: with physics residuals (the swimmer) one constrained
+    // re-optimization of its gain test stalled at 3.7e-8 N of unactuated force against a
+    // tolerance of 1e-9 after 400 multiplier updates, its inner solves ending where no damped
+    // step descends; with the plain model it meets the tolerance (decision 009, fourth round).
+    .filter(|_| options.limit_hinges && problem.model.fully_actuated());
     let mut gmod = vec![0.0; horizon * n];
     let mut diag = vec![0.0; horizon * n];
     while iterations < options.max_iterations {
@@ -426,14 +431,21 @@ fn solve_penalized<M: Model>(
                 }
             }
         }
-        let g_model: &[f64] = if moved { &gmod } else { grad };
-        hu.mul_vec(&step, &mut hstep);
-        let gs: f64 = step.iter().zip(g_model).map(|(s, g)| s * g).sum();
-        let shs: f64 = step.iter().zip(&hstep).map(|(s, h)| s * h).sum();
-        let mut predicted = -(2.0 * gs + shs);
+        let mut predicted = predicted_decrease(&hu, if moved { &gmod } else { grad }, &step, &mut hstep);
         if moved {
             if let Some(hg) = hinges.as_mut() {
                 predicted -= hg.model_correction(&lin, &step);
+            }
+            if predicted.is_nan() || predicted <= 0.0 {
+                // The passes stopped at their cap on a step the piecewise model does not
+                // expect to descend (not seen on 300 arm trials): the plain step instead.
+                factor(model_band(&lin, &linearizer, used_gn), &mut hu, &mut a, mu);
+                for (s, g) in step.iter_mut().zip(grad) {
+                    *s = -g;
+                }
+                a.solve(&mut step);
+                predicted = predicted_decrease(&hu, grad, &step, &mut hstep);
+                moved = false;
             }
         }
         for (i, s) in step.iter().enumerate() {
@@ -490,6 +502,15 @@ fn solve_penalized<M: Model>(
         }
     }
     Ok(problem.solution_at(&qe, &lin, iterations, converged))
+}
+
+/// `−(2 gᵀδ + δᵀ H δ)`: the decrease of the quadratic model `f + 2 gᵀδ + δᵀ H δ` along `δ`
+/// (`hd` receives `H δ`).
+fn predicted_decrease(h: &Band, g: &[f64], step: &[f64], hd: &mut [f64]) -> f64 {
+    h.mul_vec(step, hd);
+    let gs: f64 = step.iter().zip(g).map(|(s, g)| s * g).sum();
+    let shs: f64 = step.iter().zip(hd.iter()).map(|(s, h)| s * h).sum();
+    -(2.0 * gs + shs)
 }
 
 /// The band a step's model was factored from: the linearization's Hessian, or its Gauss–Newton
