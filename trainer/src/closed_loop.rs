@@ -46,7 +46,10 @@ pub struct ClosedLoopOptions {
     pub rollout_steps: usize,
     /// Warm-started L-BFGS iterations of each round's refit.
     pub fit_iterations: usize,
-    /// Validation trials for choosing the best round (0: keep the last).
+    /// Validation trials for choosing the best round (0: keep the last). 1000 by default: on
+    /// 200 the shipped arm's rounds 1 and 2 differed by 0.3 % and round 1 was kept, which scores
+    /// 2.6 % worse on `trainer eval`'s 1000 test trials; on 1000 they differ by 5.5 % the other
+    /// way (decision 019). A rollout costs about 0.4 ms, so 1000 cost well under a second.
     pub validation_trials: usize,
 }
 
@@ -58,7 +61,7 @@ impl Default for ClosedLoopOptions {
             retarget: 0.5,
             rollout_steps: 0,
             fit_iterations: 300,
-            validation_trials: 200,
+            validation_trials: 1000,
         }
     }
 }

@@ -15,7 +15,7 @@
 //!
 //! | task | w_task | w_effort | effort from | w_velocity | w_limit | w_terminal | w_terminal_velocity | w_position_limit |
 //! |---|---|---|---|---|---|---|---|---|
-//! | arm | 1 | 1e-4 | g(q) | 3e-3 | 1 | 1 | 0.01 | 0 |
+//! | arm | 2 | 1e-4 | g(q) | 3e-3 | 1 | 1 | 0.01 | 0 |
 //! | nlink | 1 | 1e-3 | g(q) (zero: the arms move in the horizontal plane) | 3e-3 | 0 | 0 | 0 | 0 |
 //!
 //! The effort is measured around the holding torque so that holding the hand at the target

@@ -431,7 +431,8 @@ fn solve_penalized<M: Model>(
                 }
             }
         }
-        let mut predicted = predicted_decrease(&hu, if moved { &gmod } else { grad }, &step, &mut hstep);
+        let mut predicted =
+            predicted_decrease(&hu, if moved { &gmod } else { grad }, &step, &mut hstep);
         if moved {
             if let Some(hg) = hinges.as_mut() {
                 predicted -= hg.model_correction(&lin, &step);
