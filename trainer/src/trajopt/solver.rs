@@ -390,14 +390,12 @@ fn solve_penalized<M: Model>(
             a.cholesky().is_ok()
         };
         let mut factored = factor(&lin.hess, &mut hu, &mut a, mu);
-        let mut used_gn = false;
         if !factored {
             // With physics residuals: the Gauss–Newton matrix of the same linearization at the
             // same damping (`SecondOrder::Adaptive`); the step's predicted decrease is then that
             // model's.
             if let Some(gn) = linearizer.gauss_newton() {
                 factored = factor(gn, &mut hu, &mut a, mu);
-                used_gn = true;
             }
         }
         if !factored {
@@ -410,6 +408,15 @@ fn solve_penalized<M: Model>(
             *s = -g;
         }
         a.solve(&mut step);
+        // The linearization's own step again, from its Hessian (hinges are on for fully actuated
+        // models only, which never take the Gauss–Newton fallback above).
+        let plain_step = |hu: &mut Band, a: &mut Band, step: &mut [f64]| {
+            factor(&lin.hess, hu, a, mu);
+            for (s, g) in step.iter_mut().zip(grad) {
+                *s = -g;
+            }
+            a.solve(step);
+        };
         // The effort limits as hinges in the step's model (`hinge.rs`): where the step moves a
         // control across its limit, the model follows it there and the step is solved again.
         let mut moved = false;
@@ -423,11 +430,7 @@ fn solve_penalized<M: Model>(
                 Refined::NotPositiveDefinite => {
                     // Removing a hinge can leave the exact Hessian indefinite: the
                     // linearization's own step instead.
-                    factor(model_band(&lin, &linearizer, used_gn), &mut hu, &mut a, mu);
-                    for (s, g) in step.iter_mut().zip(grad) {
-                        *s = -g;
-                    }
-                    a.solve(&mut step);
+                    plain_step(&mut hu, &mut a, &mut step);
                 }
             }
         }
@@ -440,11 +443,7 @@ fn solve_penalized<M: Model>(
             if predicted.is_nan() || predicted <= 0.0 {
                 // The passes stopped at their cap on a step the piecewise model does not
                 // expect to descend (not seen on 300 arm trials): the plain step instead.
-                factor(model_band(&lin, &linearizer, used_gn), &mut hu, &mut a, mu);
-                for (s, g) in step.iter_mut().zip(grad) {
-                    *s = -g;
-                }
-                a.solve(&mut step);
+                plain_step(&mut hu, &mut a, &mut step);
                 predicted = predicted_decrease(&hu, grad, &step, &mut hstep);
                 moved = false;
             }
@@ -512,19 +511,6 @@ fn predicted_decrease(h: &Band, g: &[f64], step: &[f64], hd: &mut [f64]) -> f64 
     let gs: f64 = step.iter().zip(g).map(|(s, g)| s * g).sum();
     let shs: f64 = step.iter().zip(hd.iter()).map(|(s, h)| s * h).sum();
     -(2.0 * gs + shs)
-}
-
-/// The band a step's model was factored from: the linearization's Hessian, or its Gauss–Newton
-/// matrix where the exact one did not factor.
-fn model_band<'b, M: Model>(
-    lin: &'b Linearization,
-    linearizer: &'b Linearizer<'_, '_, M>,
-    gauss_newton: bool,
-) -> &'b Band {
-    match linearizer.gauss_newton() {
-        Some(gn) if gauss_newton => gn,
-        _ => &lin.hess,
-    }
 }
 
 /// Full linearizations of one solve: Gauss–Newton, plus the exact Newton terms where asked.
