@@ -122,6 +122,15 @@ impl Band {
         }
     }
 
+    /// `x = −A⁻¹ g` with the factor `L` this band holds after [`Band::cholesky`]: the Newton
+    /// step for the gradient `g`.
+    pub fn solve_negated(&self, g: &[f64], x: &mut [f64]) {
+        for (x, g) in x.iter_mut().zip(g) {
+            *x = -g;
+        }
+        self.solve(x);
+    }
+
     /// [`Band::damp`] relative to another matrix's diagonal `d` (`diagonal_into`).
     pub fn damp_by(&mut self, mu: f64, d: &[f64], floor: f64) {
         for (i, di) in d.iter().enumerate().take(self.n) {

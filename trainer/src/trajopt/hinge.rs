@@ -33,16 +33,20 @@ pub(crate) enum Refined {
 
 /// The sides of the effort limits in one solver iteration's step model.
 pub(crate) struct Hinges {
-    n: usize,
-    horizon: usize,
     /// `w_lim`, the limit residual's weight squared.
     weight: f64,
+    /// `ū` of each of the model's `n` coordinates.
     limits: Vec<f64>,
-    /// −1, 0, +1: below `−ū`, inside, above `ū`; at the linearization point and in the model.
+    /// −1, 0, +1 for each of the `T·n` controls: below `−ū`, inside, above `ū`; at the
+    /// linearization point and in the model.
     side_at_point: Vec<i8>,
     side: Vec<i8>,
     /// `∂u·δ` of every control for the last step.
     du_step: Vec<f64>,
+    /// The model's gradient over the unknowns, after [`Hinges::refine`] moved a side.
+    gradient: Vec<f64>,
+    /// The diagonal the damping is relative to: the linearization's own model's.
+    damping_diagonal: Vec<f64>,
 }
 
 /// The most active-set passes of one step; the last model's step is taken if the sides still
@@ -51,20 +55,33 @@ pub(crate) struct Hinges {
 pub(crate) const MAX_PASSES: usize = 12;
 
 impl Hinges {
-    /// `None` where no control has a finite limit with a positive weight (nothing to model).
-    pub(crate) fn new(n: usize, horizon: usize, weight: f64, limits: &[f64]) -> Option<Self> {
+    /// The hinges of `horizon` stages of controls with the effort limits `limits` (one per
+    /// coordinate). `None` where no control has a finite limit with a positive weight (nothing
+    /// to model).
+    pub(crate) fn new(horizon: usize, weight: f64, limits: &[f64]) -> Option<Self> {
         if weight.is_nan() || weight <= 0.0 || !limits.iter().any(|l| l.is_finite()) {
             return None;
         }
+        let count = horizon * limits.len();
         Some(Hinges {
-            n,
-            horizon,
             weight,
             limits: limits.to_vec(),
-            side_at_point: vec![0; horizon * n],
-            side: vec![0; horizon * n],
-            du_step: vec![0.0; horizon * n],
+            side_at_point: vec![0; count],
+            side: vec![0; count],
+            du_step: vec![0.0; count],
+            gradient: vec![0.0; count],
+            damping_diagonal: vec![0.0; count],
         })
+    }
+
+    /// The model's coordinates `n`.
+    fn dof(&self) -> usize {
+        self.limits.len()
+    }
+
+    /// The gradient of the model the last [`Hinges::refine`] ended with, where it moved a side.
+    pub(crate) fn gradient(&self) -> &[f64] {
+        &self.gradient
     }
 
     fn side_of(&self, i: usize, u: f64) -> i8 {
@@ -81,8 +98,9 @@ impl Hinges {
     /// Starts a step's model at the linearization point: each control on the side it is on
     /// (the linearization's own residuals, which hold exactly those hinges).
     pub(crate) fn start(&mut self, lin: &Linearization) {
-        for k in 0..self.horizon * self.n {
-            let s = self.side_of(k % self.n, lin.u[k]);
+        let n = self.dof();
+        for k in 0..self.side.len() {
+            let s = self.side_of(k % n, lin.u[k]);
             self.side_at_point[k] = s;
             self.side[k] = s;
         }
@@ -96,11 +114,10 @@ impl Hinges {
     /// From `step`, the linearization's own step (`a`, the factor of `hu` damped by `mu`, solved
     /// against the gradient `grad`), the minimizer of the model with the hinges: passes of
     /// [`Hinges::update`], each followed by a new factor and solve, until no side moves or
-    /// [`MAX_PASSES`]. The damping stays that of the linearization's own model (its diagonal,
-    /// kept in `diag`), so every pass minimizes one fixed piecewise quadratic: a damping that
-    /// followed the hinges' share of the diagonal pulled the controls back inside, and the sides
-    /// cycled. Where the sides moved, `hu` and `gmod` hold the last model's Hessian and gradient.
-    #[allow(clippy::too_many_arguments)]
+    /// [`MAX_PASSES`]. The damping stays that of the linearization's own model (its diagonal),
+    /// so every pass minimizes one fixed piecewise quadratic: a damping that followed the hinges'
+    /// share of the diagonal pulled the controls back inside, and the sides cycled. Where the
+    /// sides moved, `hu` and [`Hinges::gradient`] are the last model's Hessian and gradient.
     pub(crate) fn refine(
         &mut self,
         lin: &Linearization,
@@ -109,27 +126,28 @@ impl Hinges {
         hu: &mut Band,
         a: &mut Band,
         step: &mut [f64],
-        gmod: &mut [f64],
-        diag: &mut [f64],
     ) -> Refined {
         self.start(lin);
-        gmod.copy_from_slice(grad);
-        hu.diagonal_into(diag);
+        hu.diagonal_into(&mut self.damping_diagonal);
+        // Out of `self` while `update` changes it.
+        let mut gradient = std::mem::take(&mut self.gradient);
+        gradient.copy_from_slice(grad);
         let mut passes = 0;
-        while passes < MAX_PASSES && self.update(lin, step, hu, gmod) {
+        let mut factored = true;
+        while passes < MAX_PASSES && self.update(lin, step, hu, &mut gradient) {
             passes += 1;
             a.copy_from(hu);
-            a.damp_by(mu, diag, 1e-12);
+            a.damp_by(mu, &self.damping_diagonal, 1e-12);
             if a.cholesky().is_err() {
-                self.start(lin);
-                return Refined::NotPositiveDefinite;
+                factored = false;
+                break;
             }
-            for (s, g) in step.iter_mut().zip(gmod.iter()) {
-                *s = -g;
-            }
-            a.solve(step);
+            a.solve_negated(&gradient, step);
         }
-        if self.moved() {
+        self.gradient = gradient;
+        if !factored {
+            Refined::NotPositiveDefinite
+        } else if self.moved() {
             Refined::Moved(passes)
         } else {
             Refined::Same
@@ -138,9 +156,9 @@ impl Hinges {
 
     /// `∂u·δ` for the step `δ` of the unknowns `q_1 … q_T`.
     fn predict(&mut self, lin: &Linearization, step: &[f64]) {
-        let n = self.n;
+        let n = self.dof();
         let nz = 3 * n;
-        for t in 0..self.horizon {
+        for t in 0..self.side.len() / n {
             for i in 0..n {
                 let row = &lin.du[(t * n + i) * nz..(t * n + i + 1) * nz];
                 // z = (q_{t−1}, q_t, q_{t+1}) is extended blocks t, t+1, t+2; unknown index
@@ -167,10 +185,10 @@ impl Hinges {
         grad: &mut [f64],
     ) -> bool {
         self.predict(lin, step);
-        let n = self.n;
+        let n = self.dof();
         let nz = 3 * n;
         let mut moved = false;
-        for k in 0..self.horizon * n {
+        for k in 0..self.side.len() {
             let (t, i) = (k / n, k % n);
             let new = self.side_of(i, lin.u[k] + self.du_step[k]);
             let old = self.side[k];
@@ -212,9 +230,10 @@ impl Hinges {
     /// over every control. Zero (and not computed) where no side moved.
     pub(crate) fn model_correction(&mut self, lin: &Linearization, step: &[f64]) -> f64 {
         self.predict(lin, step);
+        let n = self.dof();
         let mut c = 0.0;
-        for k in 0..self.horizon * self.n {
-            let i = k % self.n;
+        for k in 0..self.side.len() {
+            let i = k % n;
             let (u, d) = (lin.u[k], self.du_step[k]);
             let quad = |side: i8, x: f64| {
                 if side == 0 {
@@ -332,7 +351,7 @@ mod tests {
     }
 
     fn hinges() -> Hinges {
-        Hinges::new(N, T, W, &LIMITS).unwrap()
+        Hinges::new(T, W, &LIMITS).unwrap()
     }
 
     /// The model the solver uses for a step — the quadratic of the sides `update` chose, plus
@@ -413,11 +432,11 @@ mod tests {
             };
             let plain = gradient(&DVector::from_column_slice(&step));
             let mut hg = hinges();
-            let (mut gmod, mut work) = (vec![0.0; nu], vec![0.0; nu]);
-            let end = hg.refine(
-                &s.lin, &grad, mu, &mut hu, &mut a, &mut step, &mut gmod, &mut work,
+            let end = hg.refine(&s.lin, &grad, mu, &mut hu, &mut a, &mut step);
+            assert_eq!(
+                hg.damping_diagonal, diag,
+                "the damping's diagonal is the linearization's"
             );
-            assert_eq!(work, diag, "the damping's diagonal is the linearization's");
             let refined = gradient(&DVector::from_column_slice(&step));
             match end {
                 Refined::Moved(passes) => {
@@ -441,8 +460,8 @@ mod tests {
 
     #[test]
     fn no_finite_limit_or_no_weight_means_no_hinges() {
-        assert!(Hinges::new(N, T, 0.0, &LIMITS).is_none());
-        assert!(Hinges::new(N, T, W, &[f64::INFINITY; N]).is_none());
-        assert!(Hinges::new(N, T, f64::NAN, &LIMITS).is_none());
+        assert!(Hinges::new(T, 0.0, &LIMITS).is_none());
+        assert!(Hinges::new(T, W, &[f64::INFINITY; N]).is_none());
+        assert!(Hinges::new(T, f64::NAN, &LIMITS).is_none());
     }
 }

@@ -361,7 +361,6 @@ fn solve_penalized<M: Model>(
     let mut hu = Band::zeros(horizon * n, lin.hess.kd);
     let mut a = hu.clone();
     let mut hinges = Hinges::new(
-        n,
         horizon,
         problem.weights.limit,
         problem.model.effort_limits(),
@@ -371,8 +370,6 @@ fn solve_penalized<M: Model>(
     // tolerance of 1e-9 after 400 multiplier updates, its inner solves ending where no damped
     // step descends; with the plain model it meets the tolerance (decision 009, fourth round).
     .filter(|_| options.limit_hinges && problem.model.fully_actuated());
-    let mut gmod = vec![0.0; horizon * n];
-    let mut diag = vec![0.0; horizon * n];
     while iterations < options.max_iterations {
         let f = lin.objective();
         let grad = &lin.grad[off..];
@@ -404,27 +401,19 @@ fn solve_penalized<M: Model>(
             nu *= 2.0;
             continue;
         }
-        for (s, g) in step.iter_mut().zip(grad) {
-            *s = -g;
-        }
-        a.solve(&mut step);
+        a.solve_negated(grad, &mut step);
         // The linearization's own step again, from its Hessian (hinges are on for fully actuated
         // models only, which never take the Gauss–Newton fallback above).
         let plain_step = |hu: &mut Band, a: &mut Band, step: &mut [f64]| {
             factor(&lin.hess, hu, a, mu);
-            for (s, g) in step.iter_mut().zip(grad) {
-                *s = -g;
-            }
-            a.solve(step);
+            a.solve_negated(grad, step);
         };
         // The effort limits as hinges in the step's model (`hinge.rs`): where the step moves a
         // control across its limit, the model follows it there and the step is solved again.
         let mut moved = false;
         let mut passes = 0;
         if let Some(hg) = hinges.as_mut() {
-            match hg.refine(
-                &lin, grad, mu, &mut hu, &mut a, &mut step, &mut gmod, &mut diag,
-            ) {
+            match hg.refine(&lin, grad, mu, &mut hu, &mut a, &mut step) {
                 Refined::Same => {}
                 Refined::Moved(k) => (moved, passes) = (true, k),
                 Refined::NotPositiveDefinite => {
@@ -434,8 +423,11 @@ fn solve_penalized<M: Model>(
                 }
             }
         }
-        let mut predicted =
-            predicted_decrease(&hu, if moved { &gmod } else { grad }, &step, &mut hstep);
+        let model_gradient = match &hinges {
+            Some(hg) if moved => hg.gradient(),
+            _ => grad,
+        };
+        let mut predicted = predicted_decrease(&hu, model_gradient, &step, &mut hstep);
         if moved {
             if let Some(hg) = hinges.as_mut() {
                 predicted -= hg.model_correction(&lin, &step);
