@@ -346,3 +346,62 @@ fn rotated_arm_in_rapier_is_the_arm_in_rapier() {
         "rapier on the rotated arm drifted {worst} rad from the arm"
     );
 }
+
+/// The joint stops of the trainer's evaluation step (`rollout::step_saturated`, what `trainer
+/// eval` and the closed-loop rounds roll out in) against rapier's joint limits: the arm's elbow
+/// driven into its lower stop (0 rad) for a second, then pulled off it, under the same torques
+/// (the trainer's holding torques plus the test torques) at the same 1 ms step. Without the stops
+/// the trainer's elbow hyperextends; with them both elbows rest on the stop and leave it
+/// together.
+#[test]
+fn a_joint_driven_into_its_stop_stops_where_rapier_stops_it() {
+    let task = Task::new(TaskKind::Arm).unwrap();
+    let model = &task.model;
+    let n = model.dof();
+    let mut robot = Robot::from_urdf(robots::ARM_URDF, SIM_DT, &RobotOptions::default()).unwrap();
+    let mut q0 = mid_pose();
+    q0[3] = 0.3;
+    robot.set_state(&q0, &[0.0; 4]).unwrap();
+    let bounds = model.position_limits().to_vec();
+    let free = vec![(f64::NEG_INFINITY, f64::INFINITY); n];
+    let vmax = vec![f64::INFINITY; n];
+    let (mut q, mut v) = (q0.clone(), vec![0.0; n]);
+    let (mut qf, mut vf) = (q0.clone(), vec![0.0; n]);
+    let (mut worst, mut lowest_free, mut at_stop) = (0.0f64, f64::INFINITY, (0.0, 0.0));
+    let steps = (1.5 / SIM_DT).round() as usize;
+    for k in 0..steps {
+        let t = k as f64 * SIM_DT;
+        let mut u = vec![0.0; n];
+        model.inverse_dynamics(&q, &vec![0.0; n], &vec![0.0; n], &mut u);
+        u[3] += if t < 1.0 { -3.0 } else { 3.0 };
+        robot.set_torques(&u).unwrap();
+        robot.step();
+        (q, v) = rollout::step_saturated(model, SIM_DT, &q, &v, &u, &vmax, &bounds).unwrap();
+        (qf, vf) = rollout::step_saturated(model, SIM_DT, &qf, &vf, &u, &vmax, &free).unwrap();
+        lowest_free = lowest_free.min(qf[3]);
+        let p = robot.positions();
+        worst = worst.max(max_abs_diff(&p, &q));
+        if k + 1 == (1.0 / SIM_DT).round() as usize {
+            at_stop = (p[3], q[3]);
+        }
+    }
+    let p = robot.positions();
+    println!(
+        "elbow into its stop: rapier {:.4} rad, trainer {:.4} rad after 1 s (without stops the \
+         trainer reaches {lowest_free:.2}); after 0.5 s pulled off: rapier {:.4}, trainer {:.4}; \
+         worst joint-angle difference {worst:.2e} rad",
+        at_stop.0, at_stop.1, p[3], q[3]
+    );
+    assert!(
+        lowest_free < -0.3,
+        "the test torque must drive the elbow well past its stop"
+    );
+    assert_eq!(at_stop.1, 0.0, "the trainer's elbow rests on its stop");
+    assert!(
+        at_stop.0.abs() < 5e-3,
+        "rapier's elbow at {} rad",
+        at_stop.0
+    );
+    assert!(p[3] > 0.1 && q[3] > 0.1, "both elbows leave the stop");
+    assert!(worst < 5e-3, "rapier and the trainer differ by {worst} rad");
+}

@@ -48,7 +48,7 @@ fn main() -> anyhow::Result<()> {
         for k in 1..=steps {
             ev.control(&q, &v, &trial.target, &mut u)?;
             ev.clamp(&mut u);
-            (q, v) = step_saturated(model, h, &q, &v, &u, &vmax)
+            (q, v) = step_saturated(model, h, &q, &v, &u, &vmax, model.position_limits())
                 .ok_or_else(|| anyhow::anyhow!("singular mass matrix"))?;
             let p = model.task_point(&q);
             let d = (0..3)

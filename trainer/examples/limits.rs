@@ -1,7 +1,8 @@
-//! How far optimal trajectories and policy rollouts leave the URDF position limits, in the
-//! trainer's model (which, like the optimizer, has no hard stops; rapier has): over the
-//! evaluation trials (seed 1), how many optima and how many rollouts of `POLICY` pass a limit by
-//! more than a milliradian, and by how much at worst.
+//! How far optimal trajectories and policy rollouts leave the URDF position limits: over the
+//! evaluation trials (seed 1), how many optima (the optimizer has no hard stops, only the
+//! `cost.position_limit` term) and how many rollouts of `POLICY` without stops pass a limit by
+//! more than a milliradian, and by how much at worst; and how many rollouts with the stops of
+//! `trainer eval` (and rapier) end a step on one.
 //!
 //! `cargo run --release -p trainer --example limits -- POLICY [TASK] [--trials N]`
 
@@ -39,7 +40,9 @@ fn main() -> anyhow::Result<()> {
             .map(|i| (bounds[i].0 - q[i]).max(q[i] - bounds[i].1).max(0.0))
             .fold(0.0, f64::max)
     };
+    let free = vec![(f64::NEG_INFINITY, f64::INFINITY); n];
     let (mut opt_worst, mut pol_worst, mut opt_count, mut pol_count) = (0.0f64, 0.0f64, 0, 0);
+    let mut stopped = 0;
     for trial in task.sample_trials(1, trials) {
         let p = task.problem(&trial);
         let s = solve(&p, None, &SolverOptions::default())?;
@@ -50,24 +53,32 @@ fn main() -> anyhow::Result<()> {
             .fold(0.0, f64::max);
         opt_count += usize::from(o > 1e-3);
         opt_worst = opt_worst.max(o);
-        let mut ev = policy.evaluator();
-        let (mut q, mut v) = (trial.q0.clone(), trial.v0.clone());
-        let mut u = vec![0.0; n];
         let mut worst: f64 = 0.0;
-        for _ in 0..p.horizon {
-            ev.control(&q, &v, &trial.target, &mut u)?;
-            ev.clamp(&mut u);
-            (q, v) = step_saturated(model, p.h, &q, &v, &u, &vmax)
-                .ok_or_else(|| anyhow::anyhow!("singular mass matrix"))?;
-            worst = worst.max(outside(&q));
+        let mut on_stop = false;
+        for (stops, bounds) in [(false, &free[..]), (true, bounds)] {
+            let mut ev = policy.evaluator();
+            let (mut q, mut v) = (trial.q0.clone(), trial.v0.clone());
+            let mut u = vec![0.0; n];
+            for _ in 0..p.horizon {
+                ev.control(&q, &v, &trial.target, &mut u)?;
+                ev.clamp(&mut u);
+                (q, v) = step_saturated(model, p.h, &q, &v, &u, &vmax, bounds)
+                    .ok_or_else(|| anyhow::anyhow!("singular mass matrix"))?;
+                if stops {
+                    on_stop |= (0..n).any(|i| q[i] == bounds[i].0 || q[i] == bounds[i].1);
+                } else {
+                    worst = worst.max(outside(&q));
+                }
+            }
         }
+        stopped += usize::from(on_stop);
         pol_count += usize::from(worst > 1e-3);
         pol_worst = pol_worst.max(worst);
     }
     println!(
         "{trials} trials of {} (position-limit weight {}): optima past a limit by over 1 mrad: \
-         {opt_count}, worst {opt_worst:.3} rad; policy rollouts: {pol_count}, worst \
-         {pol_worst:.3} rad",
+         {opt_count}, worst {opt_worst:.3} rad; policy rollouts without stops: \
+         {pol_count}, worst {pol_worst:.3} rad; with stops, rollouts that reach one: {stopped}",
         task.name, task.weights.position_limit
     );
     Ok(())

@@ -2,10 +2,14 @@
 //! fresh random initial states and targets; the expected total cost is the mean of the task
 //! cost `L(X, U)` over the trials.
 //!
-//! The rollout clamps the commands to the effort limits and saturates the joint speeds at the
-//! URDF velocity limits, as the drives of a real arm would. Without the speed limit, a policy
-//! that goes unstable would drive the explicit integrator to infinity and make the expected cost
-//! meaningless; with it, instability shows as a large but finite cost.
+//! The rollout clamps the commands to the effort limits, saturates the joint speeds at the URDF
+//! velocity limits, as the drives of a real arm would, and stops the joints at their URDF
+//! position limits, as rapier's joint limits and a real arm's mechanical stops do
+//! ([`step_saturated`]). Without the speed limit, a policy that goes unstable would drive the
+//! explicit integrator to infinity and make the expected cost meaningless; with it, instability
+//! shows as a large but finite cost. Without the stops, a policy could score on a reach no robot
+//! can make: the arm's worst test trial ended with the elbow hyperextended by 1.25 rad
+//! (decision 018).
 
 use rayon::prelude::*;
 use serde::Serialize;
@@ -59,9 +63,11 @@ pub fn rollout_cost(task: &Task, policy: &Policy, trial: &Trial) -> anyhow::Resu
     })
 }
 
-/// Total cost and final distance of one rollout of the task's `T` steps of `h` whose control at step `t` and
-/// state `(q, v)` is `control(t, q, v, u)`: the task cost of [`crate::task`] (the same terms the
-/// optimizer minimizes, so the optimal controls played open loop cost the optimum).
+/// Total cost and final distance of one rollout of the task's `T` steps of `h` whose control at
+/// step `t` and state `(q, v)` is `control(t, q, v, u)`: the task cost of [`crate::task`] (the
+/// same terms the optimizer minimizes, so the optimal controls played open loop cost the optimum
+/// where it stays inside the position limits; the position-limit term is zero here, since the
+/// stops keep every joint inside).
 pub fn rollout_cost_with(
     task: &Task,
     trial: &Trial,
@@ -98,7 +104,7 @@ pub fn rollout_cost_steps(
         if w.gravity_referenced() {
             model.inverse_dynamics(&q, &zero, &zero, &mut hold);
         }
-        let (q1, v1) = step_saturated(model, h, &q, &v, &u, &vmax)
+        let (q1, v1) = step_saturated(model, h, &q, &v, &u, &vmax, bounds)
             .ok_or_else(|| anyhow::anyhow!("singular mass matrix"))?;
         let q0 = std::mem::replace(&mut q, q1);
         v = v1;
@@ -109,12 +115,7 @@ pub fn rollout_cost_steps(
         }
         let u2: f64 = u.iter().zip(&hold).map(|(x, g)| (x - g).powi(2)).sum();
         let v2: f64 = v.iter().map(|x| x * x).sum();
-        let l2: f64 = q
-            .iter()
-            .zip(bounds)
-            .map(|(x, (lo, hi))| (lo - x).max(x - hi).max(0.0).powi(2))
-            .sum();
-        let mut step = w.task * d2 + w.effort * u2 + w.velocity * v2 + w.position_limit * l2;
+        let mut step = w.task * d2 + w.effort * u2 + w.velocity * v2;
         if w.posture > 0.0 {
             let p2: f64 = q.iter().zip(&posture).map(|(x, r)| (x - r).powi(2)).sum();
             step += w.posture * p2;
