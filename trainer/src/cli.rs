@@ -97,6 +97,13 @@ pub struct TrainArgs {
     /// training included, is chosen (0: keep the last round).
     #[arg(long, default_value_t = crate::closed_loop::ClosedLoopOptions::default().validation_trials)]
     pub closed_loop_validation: usize,
+    /// Closed loop, failure mining: also take start states from the K rollouts, of
+    /// --closed-loop-mine-pool fresh trials, that end farthest from their targets (0: off).
+    #[arg(long, value_name = "K", default_value_t = 0)]
+    pub closed_loop_mine: usize,
+    /// Closed loop, failure mining: the fresh trials rolled out and ranked each round.
+    #[arg(long, value_name = "N", default_value_t = 10000)]
+    pub closed_loop_mine_pool: usize,
     /// ADMM: ρ of eqs. (4)–(6), in units of the standard deviations of states and controls
     /// [default: the task's, 0.01].
     #[arg(long)]
@@ -368,6 +375,12 @@ fn train(args: TrainArgs) -> Result<()> {
             rollout_steps: args.closed_loop_rollout_steps.unwrap_or(0),
             fit_iterations: args.closed_loop_fit_iterations,
             validation_trials: args.closed_loop_validation,
+            mine: args.closed_loop_mine,
+            mine_pool: if args.closed_loop_mine > 0 {
+                args.closed_loop_mine_pool
+            } else {
+                0
+            },
         },
     };
     let (policy, report) = crate::train::train(&task, &opts)?;

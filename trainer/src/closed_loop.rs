@@ -51,6 +51,20 @@ pub struct ClosedLoopOptions {
     /// 2.6 % worse on `trainer eval`'s 1000 test trials; on 1000 they differ by 5.5 % the other
     /// way (decision 019). A rollout costs about 0.4 ms, so 1000 cost well under a second.
     pub validation_trials: usize,
+    /// Failure mining (0: off): each round also rolls the policy out from `mine_pool` fresh
+    /// trials, ranks them by the hand–target distance at the end of the rollout, and takes
+    /// `starts` states from each of the `mine` worst, with their own targets. The policy's rare
+    /// failures (one trial in about 1500 on the arm, decision 023) are too rare for the training
+    /// trials' own rollouts to visit.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub mine: usize,
+    /// Rollouts ranked for [`ClosedLoopOptions::mine`].
+    #[serde(skip_serializing_if = "is_zero")]
+    pub mine_pool: usize,
+}
+
+fn is_zero(k: &usize) -> bool {
+    *k == 0
 }
 
 impl Default for ClosedLoopOptions {
@@ -62,6 +76,8 @@ impl Default for ClosedLoopOptions {
             rollout_steps: 0,
             fit_iterations: 300,
             validation_trials: 1000,
+            mine: 0,
+            mine_pool: 0,
         }
     }
 }
@@ -84,6 +100,13 @@ impl ClosedLoopOptions {
         anyhow::ensure!(
             self.fit_iterations > 0,
             "closed-loop rounds need at least one L-BFGS iteration per refit"
+        );
+        anyhow::ensure!(
+            self.mine <= self.mine_pool,
+            "closed-loop failure mining takes the {} worst of {} rollouts: the pool must be at \
+             least as large",
+            self.mine,
+            self.mine_pool
         );
         Ok(())
     }
@@ -108,6 +131,9 @@ pub struct RoundRecord {
     pub failed: usize,
     /// Of those, the trials with a fresh target.
     pub retargeted: usize,
+    /// Of those, the trials from the worst rollouts of the mining pool.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub mined: usize,
     /// Samples in the data after this round.
     pub samples: usize,
     pub trajectory_seconds: f64,
@@ -201,4 +227,73 @@ pub fn round_trials(
         }
     }
     Ok((new, retargeted))
+}
+
+/// Round `round`'s mining pool for a run with seed `seed`: `opts.mine_pool` trials drawn with
+/// seed `2⁶³ + 2¹⁶·seed + round`, apart from the training trials (seed), `trainer eval`'s test
+/// sets (small seeds) and the validation trials (`u64::MAX − seed`).
+pub fn mining_pool(task: &Task, opts: &ClosedLoopOptions, seed: u64, round: usize) -> Vec<Trial> {
+    let s = (1u64 << 63)
+        .wrapping_add(seed.wrapping_mul(1 << 16))
+        .wrapping_add(round as u64);
+    task.sample_trials(s, opts.mine_pool)
+}
+
+/// The mined trials of a round ([`ClosedLoopOptions::mine`]): `opts.starts` states at random
+/// steps of each of the `opts.mine` rollouts of the pool that end farthest from their targets,
+/// each with its own target. Deterministic for `(seed, round)`.
+pub fn mined_trials(
+    task: &Task,
+    policy: &Policy,
+    opts: &ClosedLoopOptions,
+    seed: u64,
+    round: usize,
+) -> anyhow::Result<Vec<Trial>> {
+    if opts.mine == 0 {
+        return Ok(Vec::new());
+    }
+    let steps = opts.rollout_len(task.horizon);
+    let pool = mining_pool(task, opts, seed, round);
+    let ends: Vec<f64> = pool
+        .par_iter()
+        .map(|trial| {
+            let mut ctl = crate::policy::TaskController::new(task, policy)?;
+            let (_, end) = rollout_cost_steps(task, trial, steps, |t, q, v, u| {
+                ctl.control_at(trial, task.h, t, q, v, u)?;
+                Ok(())
+            })?;
+            // A rollout that blew up is the worst of all.
+            Ok(if end.is_finite() { end } else { f64::INFINITY })
+        })
+        .collect::<anyhow::Result<_>>()?;
+    let mut order: Vec<usize> = (0..pool.len()).collect();
+    order.sort_by(|&a, &b| ends[b].total_cmp(&ends[a]).then(a.cmp(&b)));
+    let per_trial: Vec<anyhow::Result<Vec<Trial>>> = order[..opts.mine]
+        .par_iter()
+        .map(|&i| {
+            let trial = &pool[i];
+            let states = rollout_states(task, policy, trial, steps)?;
+            let mut rng = ChaCha8Rng::seed_from_u64(stream(!seed, round, i));
+            if states.len() < 2 {
+                return Ok(Vec::new());
+            }
+            Ok((0..opts.starts)
+                .map(|_| {
+                    let t = rng.random_range(1..states.len());
+                    let (q0, v0) = states[t].clone();
+                    Trial {
+                        q0,
+                        v0,
+                        target: trial.target_at(task.h, t),
+                        target_velocity: trial.target_velocity,
+                    }
+                })
+                .collect())
+        })
+        .collect();
+    let mut out = Vec::new();
+    for r in per_trial {
+        out.extend(r?);
+    }
+    Ok(out)
 }

@@ -6,7 +6,7 @@ use std::time::Instant;
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::closed_loop::{round_trials, ClosedLoopOptions, RoundRecord};
+use crate::closed_loop::{mined_trials, round_trials, ClosedLoopOptions, RoundRecord};
 use crate::eval::{validation_cost, validation_trials};
 use crate::model::Model;
 use crate::policy::{build_policy, command_indices, feature_map};
@@ -362,7 +362,10 @@ pub fn train_on_trials(
         let mut best = plain_validation_cost.map(|c| (c, 0, params.clone(), report.terms));
         for round in 1..=cl.rounds {
             let t0 = std::time::Instant::now();
-            let (new, retargeted) = round_trials(task, &policy, &trials, cl, opts.seed, round)?;
+            let (mut new, retargeted) = round_trials(task, &policy, &trials, cl, opts.seed, round)?;
+            let mined = mined_trials(task, &policy, cl, opts.seed, round)?;
+            let mined_count = mined.len();
+            new.extend(mined);
             let got = solve_all(task, &new, opts.seed);
             anyhow::ensure!(
                 !got.solved.is_empty() || new.is_empty(),
@@ -391,6 +394,7 @@ pub fn train_on_trials(
                 new_trials: new.len(),
                 failed: got.failed.len(),
                 retargeted,
+                mined: mined_count,
                 samples,
                 trajectory_seconds: seconds,
                 regression_seconds: report.seconds,

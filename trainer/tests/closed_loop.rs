@@ -6,7 +6,9 @@ mod common;
 
 use common::{run_ok, tmp_dir, trainer};
 
-use trainer::closed_loop::{rollout_states, round_trials, ClosedLoopOptions};
+use trainer::closed_loop::{
+    mined_trials, mining_pool, rollout_states, round_trials, ClosedLoopOptions,
+};
 use trainer::eval::mean_cost;
 use trainer::task::{Task, TaskKind, Trial};
 use trainer::train::{train, Method, TrainOptions};
@@ -28,6 +30,8 @@ fn small(rounds: usize, validation_trials: usize) -> TrainOptions {
             rollout_steps: 0,
             fit_iterations: 15,
             validation_trials,
+            mine: 0,
+            mine_pool: 0,
         },
     }
 }
@@ -86,6 +90,64 @@ fn round_trials_start_on_the_policys_own_rollout_and_retarget_as_asked() {
             .iter()
             .any(|t| t.v0.iter().map(|x| x.abs()).sum::<f64>() > 1e-3));
     }
+}
+
+/// Failure mining: the mined starts are states of the pool rollouts that end farthest from their
+/// targets, `starts` from each of the `mine` worst, with their own targets; off, there are none.
+#[test]
+fn mined_trials_start_on_the_worst_rollouts_of_the_pool() {
+    let task = Task::new(TaskKind::Arm).unwrap();
+    let (policy, _) = train(&task, &small(0, 0)).unwrap();
+    let mut opts = small(1, 0).closed_loop;
+    assert!(mined_trials(&task, &policy, &opts, 3, 1)
+        .unwrap()
+        .is_empty());
+    opts.mine = 3;
+    opts.mine_pool = 2;
+    assert!(opts.check().is_err(), "more mined than the pool holds");
+    opts.mine_pool = 12;
+    opts.check().unwrap();
+    let steps = opts.rollout_len(task.horizon);
+    let pool = mining_pool(&task, &opts, 3, 1);
+    assert_eq!(pool.len(), 12);
+    assert!(
+        !task.sample_trials(3, 12).contains(&pool[0]),
+        "the pool is apart from the training trials"
+    );
+    let rollouts: Vec<_> = pool
+        .iter()
+        .map(|t| rollout_states(&task, &policy, t, steps).unwrap())
+        .collect();
+    // The end distance of each pool rollout, from its last state after its last control.
+    let ends: Vec<f64> = pool
+        .iter()
+        .map(|t| {
+            let mut ctl = trainer::policy::TaskController::new(&task, &policy).unwrap();
+            trainer::eval::rollout_cost_steps(&task, t, steps, |k, q, v, u| {
+                ctl.control_at(t, task.h, k, q, v, u)?;
+                Ok(())
+            })
+            .unwrap()
+            .1
+        })
+        .collect();
+    let mut order: Vec<usize> = (0..pool.len()).collect();
+    order.sort_by(|&a, &b| ends[b].total_cmp(&ends[a]).then(a.cmp(&b)));
+    let worst = &order[..3];
+    let mined = mined_trials(&task, &policy, &opts, 3, 1).unwrap();
+    assert_eq!(mined.len(), 3 * opts.starts);
+    assert_eq!(mined, mined_trials(&task, &policy, &opts, 3, 1).unwrap());
+    for (k, t) in mined.iter().enumerate() {
+        let i = worst[k / opts.starts];
+        let step = rollouts[i]
+            .iter()
+            .position(|(q, v)| same(q, &t.q0) && same(v, &t.v0))
+            .unwrap_or_else(|| panic!("mined start {k} is not on pool rollout {i}"));
+        assert!(step > 0);
+        assert_eq!(t.target, pool[i].target_at(task.h, step));
+        assert_eq!(t.target_velocity, pool[i].target_velocity);
+    }
+    println!("pool end distances {ends:?}, the worst three {worst:?}");
 }
 
 /// A moving target: a start taken at step `t` of the rollout keeps the target's velocity and
