@@ -7,10 +7,12 @@
 //! while the arm moves, and the hold after the horizon `T` ends, where nothing in the training
 //! data was charged. Each round here
 //! 1. rolls the current policy out from every training trial for `rollout_steps` steps (by
-//!    default 2T, so the hold past the horizon is visited), in the same clamped, speed-saturated
-//!    model `trainer eval` uses;
+//!    default 2T, so the hold past the horizon is visited), in the same model `trainer eval`
+//!    uses (clamped torques, saturated speeds, joints stopped at their limits);
 //! 2. takes `starts` states of each rollout at random steps, and for a fraction `retarget` of
-//!    them draws a fresh target from the task's distribution (a target jump);
+//!    them draws a fresh target from the task's distribution (a target jump); with failure
+//!    mining (`mine > 0`, off by default), also `starts` states of each of the `mine` worst of
+//!    `mine_pool` rollouts from fresh trials (decision 023);
 //! 3. optimizes a full-horizon trajectory from each such state (moving: `v0 ≠ 0`) with its
 //!    gains, the same problem every other trial gets;
 //! 4. adds their samples to the data and refits the network, warm-started, for

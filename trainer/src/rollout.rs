@@ -57,7 +57,7 @@ pub fn open_loop<M: Model>(
 /// Continuous joints have infinite bounds and never stop. A step that meets no stop is [`step`]
 /// bit for bit.
 ///
-/// A stop is an inelastic constraint of the step ([`stop_at_limits`]): the joints that the free
+/// A stop is an inelastic constraint of the step (`stop_at_limits`): the joints that the free
 /// step would carry past a limit land on it, through constraint torques that act through the
 /// mass matrix on every joint, as a rigid-body simulator's joint limit does. Zeroing the stopped
 /// joint's speed alone would not conserve the momentum the other joints share with it: driven
