@@ -32,7 +32,7 @@ use serde::Serialize;
 
 use msgs::policy::Policy;
 
-use crate::eval::rollout_cost_steps;
+use crate::eval::{policy_rollout_cost, rollout_cost_steps};
 use crate::task::{Task, Trial};
 
 /// Options of the closed-loop rounds (`rounds = 0`: none, plain training).
@@ -178,6 +178,17 @@ pub fn rollout_states(
     Ok(states)
 }
 
+/// `trial` continued from step `t` of a rollout, at its state `(q0, v0)` there: the same target,
+/// where it has moved to by then.
+fn continued(task: &Task, trial: &Trial, t: usize, q0: Vec<f64>, v0: Vec<f64>) -> Trial {
+    Trial {
+        q0,
+        v0,
+        target: trial.target_at(task.h, t),
+        target_velocity: trial.target_velocity,
+    }
+}
+
 /// The new trials of a round: `opts.starts` states of each training trial's rollout under
 /// `policy`, at uniformly drawn steps `1 … rollout_len − 1`, each with the trial's target or,
 /// with probability `opts.retarget`, a fresh one. Deterministic for `(seed, round)`.
@@ -208,12 +219,7 @@ pub fn round_trials(
                     let fresh = task.sample_trials(rng.random(), 1).remove(0);
                     Trial { q0, v0, ..fresh }
                 } else {
-                    Trial {
-                        q0,
-                        v0,
-                        target: trial.target_at(task.h, t),
-                        target_velocity: trial.target_velocity,
-                    }
+                    continued(task, trial, t, q0, v0)
                 };
                 out.push((new, retarget));
             }
@@ -259,11 +265,7 @@ pub fn mined_trials(
     let ends: Vec<f64> = pool
         .par_iter()
         .map(|trial| {
-            let mut ctl = crate::policy::TaskController::new(task, policy)?;
-            let (_, end) = rollout_cost_steps(task, trial, steps, |t, q, v, u| {
-                ctl.control_at(trial, task.h, t, q, v, u)?;
-                Ok(())
-            })?;
+            let (_, end) = policy_rollout_cost(task, policy, trial, steps)?;
             // A rollout that blew up is the worst of all.
             Ok(if end.is_finite() { end } else { f64::INFINITY })
         })
@@ -283,12 +285,7 @@ pub fn mined_trials(
                 .map(|_| {
                     let t = rng.random_range(1..states.len());
                     let (q0, v0) = states[t].clone();
-                    Trial {
-                        q0,
-                        v0,
-                        target: trial.target_at(task.h, t),
-                        target_velocity: trial.target_velocity,
-                    }
+                    continued(task, trial, t, q0, v0)
                 })
                 .collect())
         })

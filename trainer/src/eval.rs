@@ -56,8 +56,19 @@ pub struct TrialResult {
 
 /// Total cost and final distance of one rollout under the (clamped) policy.
 pub fn rollout_cost(task: &Task, policy: &Policy, trial: &Trial) -> anyhow::Result<(f64, f64)> {
+    policy_rollout_cost(task, policy, trial, task.horizon)
+}
+
+/// [`rollout_cost`] for `horizon` steps instead of the task's `T` (as the closed-loop rounds'
+/// rollouts past the horizon).
+pub fn policy_rollout_cost(
+    task: &Task,
+    policy: &Policy,
+    trial: &Trial,
+    horizon: usize,
+) -> anyhow::Result<(f64, f64)> {
     let mut ctl = TaskController::new(task, policy)?;
-    rollout_cost_with(task, trial, |t, q, v, u| {
+    rollout_cost_steps(task, trial, horizon, |t, q, v, u| {
         ctl.control_at(trial, task.h, t, q, v, u)?;
         Ok(())
     })

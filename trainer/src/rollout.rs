@@ -92,7 +92,7 @@ enum Stop {
 /// The stops as constraints of one semi-implicit step from `q` whose free result is
 /// `(q1, v1)`: joints in the active set `A` end exactly on their limit `b`,
 /// `v1_A = (b_A − q_A)/h`, through a constraint impulse `Eλ` in the step's own metric
-/// `M + hD` (the matrix [`Model::forward_dynamics_implicit`] solves with), so that
+/// `M + hD` ([`Model::implicit_mass_matrix`]), so that
 /// `v1 = v1_free + (M + hD)⁻¹ E λ`. A stop only pushes (λ ≥ 0 on a lower stop, ≤ 0 on an upper):
 /// a joint whose impulse would pull is released, a joint the corrected step carries past its own
 /// limit is added, and the small system is solved again (at most `n + 1` times; the positions are
@@ -122,11 +122,7 @@ fn stop_at_limits<M: Model>(
     if active.is_empty() {
         return Some(());
     }
-    let mut m = model.mass_matrix(q);
-    for i in 0..n {
-        m[(i, i)] += h * model.joint_damping(i);
-    }
-    let metric = m.cholesky()?;
+    let metric = model.implicit_mass_matrix(q, h).cholesky()?;
     let free = v1.to_vec();
     let mut v = free.clone();
     for _ in 0..=n {

@@ -278,6 +278,17 @@ pub trait Model: Send + Sync {
         self.forward_dynamics_implicit(q, v, tau, 0.0)
     }
 
+    /// `M(q) + h D`: the matrix of one semi-implicit step of length `h` with the damping taken at
+    /// the end velocity (what [`Model::forward_dynamics_implicit`] solves with, and the metric of
+    /// the joint stops' impulse in `rollout::step_saturated`).
+    fn implicit_mass_matrix(&self, q: &[f64], h: f64) -> DMatrix<f64> {
+        let mut m = self.mass_matrix(q);
+        for i in 0..self.dof() {
+            m[(i, i)] += h * self.joint_damping(i);
+        }
+        m
+    }
+
     /// The acceleration of one semi-implicit step of length `h` with the damping taken at the
     /// end velocity: `(M + h D) q̈ = τ − ID(q, v, 0) − D v`. With `h = 0` it is
     /// [`Model::forward_dynamics`].
@@ -292,10 +303,7 @@ pub trait Model: Send + Sync {
         let zero = vec![0.0; n];
         let mut bias = vec![0.0; n];
         self.inverse_dynamics(q, v, &zero, &mut bias);
-        let mut m = self.mass_matrix(q);
-        for i in 0..n {
-            m[(i, i)] += h * self.joint_damping(i);
-        }
+        let m = self.implicit_mass_matrix(q, h);
         let rhs = DVector::from_iterator(
             n,
             (0..n).map(|i| tau[i] - bias[i] - self.joint_damping(i) * v[i]),
