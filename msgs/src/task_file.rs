@@ -321,10 +321,21 @@ pub struct TrainingSection {
     /// data, the network refitted (the trainer's `closed_loop` module). 0: none.
     #[serde(default, skip_serializing_if = "is_zero_usize")]
     pub closed_loop_rounds: usize,
+    /// The training trials' pose ranges (their initial poses, and the poses whose task points
+    /// are reachable targets) are the `trials.ranges` widened on both sides by this fraction of
+    /// each range's width, inside the joint's limits; the test trials (`trainer eval`,
+    /// validation) keep the ranges themselves. So the data cover the edge of the test
+    /// distribution, where a reach may end past the range. 0 (the default): the same ranges.
+    #[serde(default, skip_serializing_if = "is_zero_f64")]
+    pub widen_ranges: f64,
 }
 
 fn is_zero_usize(n: &usize) -> bool {
     *n == 0
+}
+
+fn is_zero_f64(x: &f64) -> bool {
+    *x == 0.0
 }
 
 fn default_trials() -> usize {
@@ -360,6 +371,7 @@ impl Default for TrainingSection {
             fit_iterations: default_fit_iterations(),
             sample_steps: None,
             closed_loop_rounds: 0,
+            widen_ranges: 0.0,
         }
     }
 }
@@ -790,6 +802,12 @@ impl TaskSpec {
         }
         if t.trials == 0 {
             return Err(err("training.trials", "at least one trial".into()));
+        }
+        if !(t.widen_ranges.is_finite() && (0.0..=1.0).contains(&t.widen_ranges)) {
+            return Err(err(
+                "training.widen_ranges",
+                format!("{} is not in [0, 1]", t.widen_ranges),
+            ));
         }
         for (f, v) in [
             ("training.alpha", t.alpha),

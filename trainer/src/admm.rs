@@ -787,7 +787,7 @@ pub fn train_admm_observed(
     );
     let start = Instant::now();
     let n = task.model.dof();
-    let trials = task.sample_trials(opts.seed, opts.trials);
+    let trials = task.sample_training_trials(opts.seed, opts.trials);
     // Line 2: X^R, U^R from plain trajectory optimization.
     let t0 = Instant::now();
     let solved = solve_trials(task, &trials, opts.seed)?;

@@ -216,7 +216,7 @@ pub fn round_trials(
                 let retarget = rng.random_bool(opts.retarget);
                 let (q0, v0) = states[t].clone();
                 let new = if retarget {
-                    let fresh = task.sample_trials(rng.random(), 1).remove(0);
+                    let fresh = task.sample_training_trials(rng.random(), 1).remove(0);
                     Trial { q0, v0, ..fresh }
                 } else {
                     continued(task, trial, t, q0, v0)
@@ -244,7 +244,7 @@ pub fn mining_pool(task: &Task, opts: &ClosedLoopOptions, seed: u64, round: usiz
     let s = (1u64 << 63)
         .wrapping_add(seed.wrapping_mul(1 << 16))
         .wrapping_add(round as u64);
-    task.sample_trials(s, opts.mine_pool)
+    task.sample_training_trials(s, opts.mine_pool)
 }
 
 /// The mined trials of a round ([`ClosedLoopOptions::mine`]): `opts.starts` states at random

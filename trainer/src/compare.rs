@@ -209,7 +209,7 @@ fn regression_gains_same_time(
     use crate::regression::{
         fit, fit_normalization, Architecture, Dataset, FitOptions, LbfgsOptions,
     };
-    let trials = task.sample_trials(opts.seed, opts.trials);
+    let trials = task.sample_training_trials(opts.seed, opts.trials);
     let solved = crate::train::solve_trials(task, &trials, opts.seed)?;
     let commands = crate::policy::command_indices(task);
     let raw = crate::train::task_samples(task, &solved.trials, &solved.solved);

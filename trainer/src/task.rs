@@ -508,11 +508,40 @@ impl Task {
 
     /// `count` trials drawn from the task's distributions; the same seed gives the same trials.
     pub fn sample_trials(&self, seed: u64, count: usize) -> Vec<Trial> {
+        self.sample_trials_in(&self.init_range, seed, count)
+    }
+
+    /// `count` training trials: as [`Task::sample_trials`], with the pose ranges of
+    /// [`Task::training_ranges`]. The same as the test trials where the task has no
+    /// `training.widen_ranges`.
+    pub fn sample_training_trials(&self, seed: u64, count: usize) -> Vec<Trial> {
+        self.sample_trials_in(&self.training_ranges(), seed, count)
+    }
+
+    /// The pose ranges of the training trials: each trial range widened on both sides by
+    /// `training.widen_ranges` times its width, clipped to the joint's position limits.
+    pub fn training_ranges(&self) -> Vec<(f64, f64)> {
+        let m = self.training.widen_ranges;
+        if m == 0.0 {
+            return self.init_range.clone();
+        }
+        let limits = self.model.position_limits();
+        self.init_range
+            .iter()
+            .zip(limits)
+            .map(|(&(lo, hi), &(a, b))| {
+                let w = m * (hi - lo);
+                ((lo - w).max(a), (hi + w).min(b))
+            })
+            .collect()
+    }
+
+    fn sample_trials_in(&self, ranges: &[(f64, f64)], seed: u64, count: usize) -> Vec<Trial> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         (0..count)
             .map(|_| {
-                let q0 = self.sample_pose(&mut rng);
-                let target = self.sample_target(&mut rng);
+                let q0 = Self::sample_pose(ranges, &mut rng);
+                let target = self.sample_target(ranges, &mut rng);
                 // Drawn only for a task whose targets move, so that a still task's trials are
                 // the same numbers as before the option existed.
                 let m = &self.target_motion;
@@ -520,7 +549,7 @@ impl Task {
                     // Towards a second target, drawn like the first, covering a uniform share
                     // of the way in the horizon and no faster than the task's speed: the
                     // target stays between two points of the target distribution.
-                    let towards = self.sample_target(&mut rng);
+                    let towards = self.sample_target(ranges, &mut rng);
                     let share = rng.random_range(0.0..=1.0);
                     let time = self.horizon as f64 * self.h;
                     let v: [f64; 3] =
@@ -545,10 +574,10 @@ impl Task {
     }
 
     /// One target from the task's target distribution.
-    fn sample_target(&self, rng: &mut ChaCha8Rng) -> [f64; 3] {
+    fn sample_target(&self, ranges: &[(f64, f64)], rng: &mut ChaCha8Rng) -> [f64; 3] {
         match &self.targets {
             TargetSpec::Reachable => {
-                let qt = self.sample_pose(rng);
+                let qt = Self::sample_pose(ranges, rng);
                 self.model.task_point(&qt)
             }
             TargetSpec::Box {
@@ -560,8 +589,8 @@ impl Task {
         }
     }
 
-    fn sample_pose(&self, rng: &mut ChaCha8Rng) -> Vec<f64> {
-        self.init_range
+    fn sample_pose(ranges: &[(f64, f64)], rng: &mut ChaCha8Rng) -> Vec<f64> {
+        ranges
             .iter()
             .map(|&(lo, hi)| rng.random_range(lo..=hi))
             .collect()

@@ -270,7 +270,7 @@ pub fn train(
     task: &Task,
     opts: &TrainOptions,
 ) -> anyhow::Result<(msgs::policy::Policy, TrainReport)> {
-    let trials = task.sample_trials(opts.seed, opts.trials);
+    let trials = task.sample_training_trials(opts.seed, opts.trials);
     train_on_trials(task, opts, &trials)
 }
 
@@ -450,6 +450,9 @@ pub fn train_on_trials(
     });
     if let Some(k) = task.training.sample_steps {
         hyperparameters["sample_steps"] = k.into();
+    }
+    if task.training.widen_ranges > 0.0 {
+        hyperparameters["widen_ranges"] = task.training.widen_ranges.into();
     }
     if cl.rounds > 0 {
         hyperparameters["closed_loop"] = serde_json::to_value(cl)?;

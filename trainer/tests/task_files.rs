@@ -174,6 +174,88 @@ fn task_file_fields_round_trip() {
     }
 }
 
+/// The shipped arm task file with its URDF path made absolute and without its
+/// `training.widen_ranges` line, so that a case can set one.
+fn arm_file_without_widening(urdf: &str) -> String {
+    std::fs::read_to_string(tasks_dir().join("arm.toml"))
+        .unwrap()
+        .replace("../robots/arm.urdf", urdf)
+        .lines()
+        .filter(|l| !l.starts_with("widen_ranges"))
+        .map(|l| format!("{l}\n"))
+        .collect()
+}
+
+/// `training.widen_ranges`: the training trials come from the trial ranges widened by that
+/// fraction of their width on each side, clipped to the URDF limits; the test trials keep the
+/// ranges; without it both are the same trials.
+#[test]
+fn training_trials_come_from_the_widened_ranges() {
+    let dir = common::tmp_dir("task-widen");
+    let urdf = tasks_dir().join("../robots/arm.urdf").display().to_string();
+    let path = dir.join("wide.toml");
+    let text = arm_file_without_widening(&urdf);
+    std::fs::write(
+        &path,
+        text.replacen("trials = 500", "trials = 500\nwiden_ranges = 0.25", 1),
+    )
+    .unwrap();
+    let wide = Task::from_spec(&TaskSpec::from_path(&path).unwrap()).unwrap();
+    std::fs::write(&path, &text).unwrap();
+    let plain = Task::from_spec(&TaskSpec::from_path(&path).unwrap()).unwrap();
+    // The arm's ranges and URDF limits (rad), widened by hand: the elbow's lower end is
+    // clipped at its limit 0.
+    let ranges = [(-0.3, 1.5), (0.0, 1.0), (-0.6, 0.6), (0.2, 1.8)];
+    let limits = [(-1.0, 3.0), (-0.5, 2.5), (-1.5, 1.5), (0.0, 2.6)];
+    assert_eq!(wide.init_range, ranges.to_vec());
+    assert_eq!(wide.model.position_limits(), limits.as_slice());
+    let expected = [(-0.75, 1.95), (-0.25, 1.25), (-0.9, 0.9), (0.0, 2.2)];
+    let got = wide.training_ranges();
+    for (k, (g, e)) in got.iter().zip(&expected).enumerate() {
+        assert!(
+            (g.0 - e.0).abs() < 1e-12 && (g.1 - e.1).abs() < 1e-12,
+            "joint {k}: {g:?} against {e:?}"
+        );
+    }
+    assert_eq!(plain.training_ranges(), plain.init_range);
+    // Without widening the training trials are the test trials of the same seed.
+    assert_eq!(
+        plain.sample_training_trials(4, 50),
+        plain.sample_trials(4, 50)
+    );
+    assert_eq!(wide.sample_trials(4, 50), plain.sample_trials(4, 50));
+    let inside =
+        |q: &[f64], r: &[(f64, f64)]| q.iter().zip(r).all(|(x, (lo, hi))| lo <= x && x <= hi);
+    let train = wide.sample_training_trials(4, 2000);
+    assert!(train.iter().all(|t| inside(&t.q0, &got)));
+    // Each joint's widened share is about half its width over the whole (0.25 + 0.25 of
+    // 1.5; the elbow's 0.125 + 0.25 of 1.375): most trials have a joint outside the ranges.
+    let outside = train.iter().filter(|t| !inside(&t.q0, &ranges)).count();
+    assert!(
+        outside > 1000,
+        "{outside} of 2000 training poses outside the trial ranges"
+    );
+    assert!(wide
+        .sample_trials(4, 2000)
+        .iter()
+        .all(|t| inside(&t.q0, &ranges)));
+    // Reachable targets come from widened poses too: some lie farther from the shoulder than
+    // any test target of the same count (the arm reaches farther with a straighter elbow).
+    let reach = |ts: &[trainer::task::Trial]| {
+        ts.iter()
+            .map(|t| t.target.iter().map(|x| x * x).sum::<f64>().sqrt())
+            .fold(0.0, f64::max)
+    };
+    let test = wide.sample_trials(4, 2000);
+    assert!(
+        reach(&train) > reach(&test),
+        "farthest training target {} against test {}",
+        reach(&train),
+        reach(&test)
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 /// The shipped arm task's input line, which the feature cases replace.
 const ARM_FEATURES: &str = "features = [\"joint_positions\", \"joint_velocities\", \"task_point\", \"target\", \"target_velocity\"]";
 
@@ -182,9 +264,7 @@ const ARM_FEATURES: &str = "features = [\"joint_positions\", \"joint_velocities\
 fn every_refusal_is_one_line_naming_file_and_field() {
     let dir = common::tmp_dir("task-refusals");
     let urdf = tasks_dir().join("../robots/arm.urdf").display().to_string();
-    let good = std::fs::read_to_string(tasks_dir().join("arm.toml"))
-        .unwrap()
-        .replace("../robots/arm.urdf", &urdf);
+    let good = arm_file_without_widening(&urdf);
     let edit = |from: &str, to: &str| {
         assert!(good.contains(from), "{from}");
         good.replacen(from, to, 1)
@@ -224,6 +304,8 @@ fn every_refusal_is_one_line_naming_file_and_field() {
         ("moving fraction over one", edit("fraction = 0.2", "fraction = 1.5"), "target_motion.fraction", "[0, 1]"),
         ("unknown target motion field", edit("fraction = 0.2", "fraction = 0.2\nvelocity = 0.1"), "line", "unknown field `velocity`"),
         ("no trials", edit("trials = 500", "trials = 0"), "training.trials", "at least one"),
+        ("widening over one", edit("trials = 500", "trials = 500\nwiden_ranges = 1.5"), "training.widen_ranges", "[0, 1]"),
+        ("negative widening", edit("trials = 500", "trials = 500\nwiden_ranges = -0.1"), "training.widen_ranges", "[0, 1]"),
         ("sample steps past the horizon", edit("trials = 500", "trials = 500\nsample_steps = 101"), "training.sample_steps", "1..=100"),
         ("start pose outside limits", edit("[sim]", "[sim]\ninitial_pose.elbow_flexion = 7.0"), "sim.initial_pose.elbow_flexion", "outside"),
         ("drag plane not orthonormal", edit("[[0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]", "[[0.0, 1.0, 0.0], [0.0, 1.0, 0.0]]"), "sim.drag_plane", "orthonormal"),
