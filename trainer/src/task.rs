@@ -519,7 +519,8 @@ impl Task {
     }
 
     /// The pose ranges of the training trials: each trial range widened on both sides by
-    /// `training.widen_ranges` times its width, clipped to the joint's position limits.
+    /// `training.widen_ranges` times its width, clipped to the joint's position limits (never
+    /// narrower than the range itself, should a range pass its limits).
     pub fn training_ranges(&self) -> Vec<(f64, f64)> {
         let m = self.training.widen_ranges;
         if m == 0.0 {
@@ -531,7 +532,7 @@ impl Task {
             .zip(limits)
             .map(|(&(lo, hi), &(a, b))| {
                 let w = m * (hi - lo);
-                ((lo - w).max(a), (hi + w).min(b))
+                ((lo - w).max(a).min(lo), (hi + w).min(b).max(hi))
             })
             .collect()
     }
