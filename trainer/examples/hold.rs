@@ -5,32 +5,23 @@
 //!
 //! `cargo run --release -p trainer --example hold -- POLICY [TASK] [--trials N] [--seconds S]`
 
+mod common;
+
 use msgs::policy::Policy;
 use trainer::model::Model;
 use trainer::rollout::step_saturated;
 
 fn main() -> anyhow::Result<()> {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let flag = |name: &str, default: f64| {
-        args.iter()
-            .position(|a| a == name)
-            .and_then(|k| args.get(k + 1))
-            .map_or(Ok(default), |v| v.parse::<f64>())
-    };
-    let positional: Vec<&String> = args
-        .iter()
-        .enumerate()
-        .filter(|(k, a)| !a.starts_with("--") && (*k == 0 || !args[k - 1].starts_with("--")))
-        .map(|(_, a)| a)
-        .collect();
+    let args = common::args();
+    let positional = common::positional(&args);
     let policy_path = positional
         .first()
         .ok_or_else(|| anyhow::anyhow!("usage: hold POLICY [TASK] [--trials N] [--seconds S]"))?;
-    let task_name = positional.get(1).map_or("arm", |s| s.as_str());
-    let trials = flag("--trials", 200.0)? as usize;
-    let seconds = flag("--seconds", 11.5)?;
+    let task_name = positional.get(1).copied().unwrap_or("arm");
+    let trials = common::flag(&args, "--trials", 200.0)? as usize;
+    let seconds = common::flag(&args, "--seconds", 11.5)?;
     let task = trainer::cli::task_named(task_name)?;
-    let policy = Policy::read(std::path::Path::new(policy_path.as_str()))?;
+    let policy = Policy::read(std::path::Path::new(policy_path))?;
     let model = &task.model;
     let n = model.dof();
     // The task's time step, which is the policy's control period.

@@ -6,31 +6,22 @@
 //!
 //! `cargo run --release -p trainer --example limits -- POLICY [TASK] [--trials N]`
 
+mod common;
+
 use msgs::policy::Policy;
 use trainer::model::Model;
 use trainer::rollout::step_saturated;
 use trainer::trajopt::{solve, SolverOptions};
 
 fn main() -> anyhow::Result<()> {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let trials = match args.iter().position(|a| a == "--trials") {
-        Some(k) => args
-            .get(k + 1)
-            .ok_or_else(|| anyhow::anyhow!("--trials needs a count"))?
-            .parse()?,
-        None => 300,
-    };
-    let positional: Vec<&String> = args
-        .iter()
-        .enumerate()
-        .filter(|(k, a)| !a.starts_with("--") && (*k == 0 || args[k - 1] != "--trials"))
-        .map(|(_, a)| a)
-        .collect();
+    let args = common::args();
+    let trials = common::flag(&args, "--trials", 300.0)? as usize;
+    let positional = common::positional(&args);
     let policy_path = positional
         .first()
         .ok_or_else(|| anyhow::anyhow!("usage: limits POLICY [TASK] [--trials N]"))?;
-    let task = trainer::cli::task_named(positional.get(1).map_or("arm", |s| s.as_str()))?;
-    let policy = Policy::read(std::path::Path::new(policy_path.as_str()))?;
+    let task = trainer::cli::task_named(positional.get(1).copied().unwrap_or("arm"))?;
+    let policy = Policy::read(std::path::Path::new(policy_path))?;
     let model = &task.model;
     let n = model.dof();
     let bounds = model.position_limits();

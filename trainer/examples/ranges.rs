@@ -8,33 +8,22 @@
 //! `cargo run --release -p trainer --example ranges -- POLICY [TASK] [--seed S] [--trials N]
 //! [--far MM] [--outside RAD]`
 
+mod common;
+
 use msgs::policy::Policy;
 use trainer::trajopt::{solve, SolverOptions};
 
 fn main() -> anyhow::Result<()> {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let flag = |name: &str, default: f64| -> anyhow::Result<f64> {
-        match args.iter().position(|a| a == name) {
-            Some(k) => Ok(args
-                .get(k + 1)
-                .ok_or_else(|| anyhow::anyhow!("{name} needs a value"))?
-                .parse()?),
-            None => Ok(default),
-        }
-    };
-    let positional: Vec<&String> = args
-        .iter()
-        .enumerate()
-        .filter(|(k, a)| !a.starts_with("--") && (*k == 0 || !args[k - 1].starts_with("--")))
-        .map(|(_, a)| a)
-        .collect();
+    let args = common::args();
+    let flag = |name: &str, default: f64| common::flag(&args, name, default);
+    let positional = common::positional(&args);
     let policy_path = positional.first().ok_or_else(|| {
         anyhow::anyhow!(
             "usage: ranges POLICY [TASK] [--seed S] [--trials N] [--far MM] [--outside RAD]"
         )
     })?;
-    let task = trainer::cli::task_named(positional.get(1).map_or("arm", |s| s.as_str()))?;
-    let policy = Policy::read(std::path::Path::new(policy_path.as_str()))?;
+    let task = trainer::cli::task_named(positional.get(1).copied().unwrap_or("arm"))?;
+    let policy = Policy::read(std::path::Path::new(policy_path))?;
     let seed = flag("--seed", 1.0)? as u64;
     let trials = flag("--trials", 1000.0)? as usize;
     let far = flag("--far", 20.0)? * 1e-3;

@@ -5,24 +5,17 @@
 //!
 //! `cargo run --release -p trainer --example settle -- [TASK] [--trials N] [--from S]`
 
+mod common;
+
 use trainer::model::Model;
 use trainer::trajopt::{solve, SolverOptions};
 
 fn main() -> anyhow::Result<()> {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let flag = |name: &str, default: f64| {
-        args.iter()
-            .position(|a| a == name)
-            .and_then(|k| args.get(k + 1))
-            .map_or(Ok(default), |v| v.parse::<f64>())
-    };
-    let task_name = args
-        .first()
-        .filter(|a| !a.starts_with("--"))
-        .map_or("arm", |s| s.as_str());
+    let args = common::args();
+    let task_name = common::positional(&args).first().copied().unwrap_or("arm");
     let task = trainer::cli::task_named(task_name)?;
-    let trials = flag("--trials", 200.0)? as usize;
-    let from = flag("--from", 1.5)?;
+    let trials = common::flag(&args, "--trials", 200.0)? as usize;
+    let from = common::flag(&args, "--from", 1.5)?;
     let first = (from / task.h).round() as usize;
     let mut worst = Vec::new();
     for trial in task.sample_trials(1, trials) {
