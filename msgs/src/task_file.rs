@@ -319,23 +319,20 @@ pub struct TrainingSection {
     /// Closed-loop rounds after the regression (Regression, Regression+Gains): the policy is
     /// rolled out, trajectories are re-optimized from the states it visits and added to the
     /// data, the network refitted (the trainer's `closed_loop` module). 0: none.
-    #[serde(default, skip_serializing_if = "is_zero_usize")]
+    #[serde(default, skip_serializing_if = "is_default")]
     pub closed_loop_rounds: usize,
     /// The training trials' pose ranges (their initial poses, and the poses whose task points
     /// are reachable targets) are the `trials.ranges` widened on both sides by this fraction of
     /// each range's width, inside the joint's limits; the test trials (`trainer eval`,
     /// validation) keep the ranges themselves. So the data cover the edge of the test
     /// distribution, where a reach may end past the range. 0 (the default): the same ranges.
-    #[serde(default, skip_serializing_if = "is_zero_f64")]
+    #[serde(default, skip_serializing_if = "is_default")]
     pub widen_ranges: f64,
 }
 
-fn is_zero_usize(n: &usize) -> bool {
-    *n == 0
-}
-
-fn is_zero_f64(x: &f64) -> bool {
-    *x == 0.0
+/// A field left out of a written file where it has its default (zero).
+fn is_default<T: Default + PartialEq>(x: &T) -> bool {
+    *x == T::default()
 }
 
 fn default_trials() -> usize {
@@ -553,6 +550,13 @@ impl TaskSpec {
             field: field.to_string(),
             message,
         };
+        let fraction = |field: &str, v: f64| {
+            if (0.0..=1.0).contains(&v) {
+                Ok(())
+            } else {
+                Err(err(field, format!("{v} is not a fraction in [0, 1]")))
+            }
+        };
         let tf: TaskFile = toml::from_str(text).map_err(|e| {
             let line = e
                 .span()
@@ -729,12 +733,7 @@ impl TaskSpec {
                 format!("{} is not a speed (m/s, finite, ≥ 0)", m.speed),
             ));
         }
-        if !(0.0..=1.0).contains(&m.fraction) {
-            return Err(err(
-                "target_motion.fraction",
-                format!("{} is not a fraction in [0, 1]", m.fraction),
-            ));
-        }
+        fraction("target_motion.fraction", m.fraction)?;
         let c = &tf.cost;
         for (f, v) in [
             ("cost.task", c.task),
@@ -803,12 +802,7 @@ impl TaskSpec {
         if t.trials == 0 {
             return Err(err("training.trials", "at least one trial".into()));
         }
-        if !(t.widen_ranges.is_finite() && (0.0..=1.0).contains(&t.widen_ranges)) {
-            return Err(err(
-                "training.widen_ranges",
-                format!("{} is not in [0, 1]", t.widen_ranges),
-            ));
-        }
+        fraction("training.widen_ranges", t.widen_ranges)?;
         for (f, v) in [
             ("training.alpha", t.alpha),
             ("training.rho", t.rho),

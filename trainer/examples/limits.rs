@@ -26,11 +26,7 @@ fn main() -> anyhow::Result<()> {
     let n = model.dof();
     let bounds = model.position_limits();
     let vmax = model.velocity_limits();
-    let outside = |q: &[f64]| {
-        (0..n)
-            .map(|i| (bounds[i].0 - q[i]).max(q[i] - bounds[i].1).max(0.0))
-            .fold(0.0, f64::max)
-    };
+    let outside = |q: &[f64]| common::outside(q, bounds);
     let free = vec![(f64::NEG_INFINITY, f64::INFINITY); n];
     let (mut opt_worst, mut pol_worst, mut opt_count, mut pol_count) = (0.0f64, 0.0f64, 0, 0);
     let mut stopped = 0;

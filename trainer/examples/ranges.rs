@@ -15,7 +15,6 @@ use trainer::trajopt::{solve, SolverOptions};
 
 fn main() -> anyhow::Result<()> {
     let args = common::args();
-    let flag = |name: &str, default: f64| common::flag(&args, name, default);
     let positional = common::positional(&args);
     let policy_path = positional.first().ok_or_else(|| {
         anyhow::anyhow!(
@@ -24,10 +23,10 @@ fn main() -> anyhow::Result<()> {
     })?;
     let task = trainer::cli::task_named(positional.get(1).copied().unwrap_or("arm"))?;
     let policy = Policy::read(std::path::Path::new(policy_path))?;
-    let seed = flag("--seed", 1.0)? as u64;
-    let trials = flag("--trials", 1000.0)? as usize;
-    let far = flag("--far", 20.0)? * 1e-3;
-    let margin = flag("--outside", 0.05)?;
+    let seed = common::flag(&args, "--seed", 1.0)? as u64;
+    let trials = common::flag(&args, "--trials", 1000.0)? as usize;
+    let far = common::flag(&args, "--far", 20.0)? * 1e-3;
+    let margin = common::flag(&args, "--outside", 0.05)?;
     let ranges = &task.init_range;
     let n = ranges.len();
     // (trials, misses) with the optimum's end outside the ranges, and inside.
@@ -36,9 +35,7 @@ fn main() -> anyhow::Result<()> {
     for (k, trial) in task.sample_trials(seed, trials).into_iter().enumerate() {
         let s = solve(&task.problem(&trial), None, &SolverOptions::default())?;
         let end = &s.states.last().expect("a solved trajectory has states")[..n];
-        let past = (0..n)
-            .map(|i| (ranges[i].0 - end[i]).max(end[i] - ranges[i].1).max(0.0))
-            .fold(0.0, f64::max);
+        let past = common::outside(end, ranges);
         let (_, distance) = trainer::eval::rollout_cost(&task, &policy, &trial)?;
         let missed = distance > far;
         let group = if past > margin {

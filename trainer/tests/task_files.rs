@@ -174,16 +174,12 @@ fn task_file_fields_round_trip() {
     }
 }
 
-/// The shipped arm task file with its URDF path made absolute and without its
-/// `training.widen_ranges` line, so that a case can set one.
-fn arm_file_without_widening(urdf: &str) -> String {
+/// The shipped arm task file with its URDF path made absolute (it sets no
+/// `training.widen_ranges`, so a case can add one).
+fn arm_file(urdf: &str) -> String {
     std::fs::read_to_string(tasks_dir().join("arm.toml"))
         .unwrap()
         .replace("../robots/arm.urdf", urdf)
-        .lines()
-        .filter(|l| !l.starts_with("widen_ranges"))
-        .map(|l| format!("{l}\n"))
-        .collect()
 }
 
 /// `training.widen_ranges`: the training trials come from the trial ranges widened by that
@@ -194,7 +190,7 @@ fn training_trials_come_from_the_widened_ranges() {
     let dir = common::tmp_dir("task-widen");
     let urdf = tasks_dir().join("../robots/arm.urdf").display().to_string();
     let path = dir.join("wide.toml");
-    let text = arm_file_without_widening(&urdf);
+    let text = arm_file(&urdf);
     std::fs::write(
         &path,
         text.replacen("trials = 500", "trials = 500\nwiden_ranges = 0.25", 1),
@@ -264,7 +260,7 @@ const ARM_FEATURES: &str = "features = [\"joint_positions\", \"joint_velocities\
 fn every_refusal_is_one_line_naming_file_and_field() {
     let dir = common::tmp_dir("task-refusals");
     let urdf = tasks_dir().join("../robots/arm.urdf").display().to_string();
-    let good = arm_file_without_widening(&urdf);
+    let good = arm_file(&urdf);
     let edit = |from: &str, to: &str| {
         assert!(good.contains(from), "{from}");
         good.replacen(from, to, 1)

@@ -30,3 +30,12 @@ pub fn positional(args: &[String]) -> Vec<&str> {
         .map(|(_, a)| a.as_str())
         .collect()
 }
+
+/// How far `q` lies outside the box `bounds` (per coordinate `[low, high]`), the largest
+/// coordinate's excess; 0 inside.
+pub fn outside(q: &[f64], bounds: &[(f64, f64)]) -> f64 {
+    q.iter()
+        .zip(bounds)
+        .map(|(&x, &(lo, hi))| (lo - x).max(x - hi).max(0.0))
+        .fold(0.0, f64::max)
+}
