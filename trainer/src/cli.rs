@@ -136,6 +136,12 @@ pub struct TrainArgs {
     /// Print the training report as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Keep every training trial's optimal trajectory and gains in this directory, and take
+    /// them from it when a later run solves the same problem (same task, model, cost, solver
+    /// options and trial): another network, features or α then skips the trajectory
+    /// optimization. Keyed by the problem, not the optimizer's code (docs/decisions/025).
+    #[arg(long, value_name = "DIR")]
+    pub trajectories: Option<PathBuf>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -351,6 +357,7 @@ fn train(args: TrainArgs) -> Result<()> {
         bail!("--closed-loop-rollout-steps must be at least 1");
     }
     let mut task = args.task.task()?;
+    task.trajectory_cache = open_cache(args.trajectories.as_deref())?;
     if let Some(k) = args.sample_steps {
         if !(1..=task.horizon).contains(&k) {
             bail!("--sample-steps {k}: must be in 1..={}", task.horizon);
@@ -440,6 +447,9 @@ fn train(args: TrainArgs) -> Result<()> {
             );
         }
     }
+    if !args.json {
+        print_cache(&task);
+    }
     if args.eval_trials > 0 {
         let eval = crate::eval::evaluate(&task, &policy, 1, args.eval_trials)?;
         print_eval(&task, &policy, &eval, args.json)?;
@@ -447,11 +457,32 @@ fn train(args: TrainArgs) -> Result<()> {
     Ok(())
 }
 
+fn open_cache(
+    dir: Option<&std::path::Path>,
+) -> Result<Option<crate::trajectory_cache::TrajectoryCache>> {
+    dir.map(crate::trajectory_cache::TrajectoryCache::open)
+        .transpose()
+}
+
+/// The line that says how many trials a trajectory cache answered.
+fn print_cache(task: &Task) {
+    if let Some(c) = &task.trajectory_cache {
+        let n = c.counts();
+        println!(
+            "trajectory cache {}: {} trials from it, {} solved and stored",
+            c.dir().display(),
+            n.hits,
+            n.misses
+        );
+    }
+}
+
 fn train_admm(args: TrainArgs) -> Result<()> {
     if args.closed_loop_rounds.is_some_and(|k| k > 0) {
         bail!("--closed-loop-rounds applies to --method regression and regression-gains (ADMM has its own iterations)");
     }
-    let task = args.task.task()?;
+    let mut task = args.task.task()?;
+    task.trajectory_cache = open_cache(args.trajectories.as_deref())?;
     let opts = match &args.config {
         Some(path) => {
             let text = std::fs::read_to_string(path)
@@ -523,6 +554,9 @@ fn train_admm(args: TrainArgs) -> Result<()> {
             report.total_seconds,
             args.out.display()
         );
+    }
+    if !args.json {
+        print_cache(&task);
     }
     if args.eval_trials > 0 {
         let eval = crate::eval::evaluate(&task, &policy, 1, args.eval_trials)?;

@@ -19,4 +19,5 @@ pub use msgs::robots;
 pub mod rollout;
 pub mod task;
 pub mod train;
+pub mod trajectory_cache;
 pub mod trajopt;

@@ -255,6 +255,9 @@ pub struct Task {
     /// The largest fraction of a run's training trials that may fail and be skipped
     /// ([`crate::train::MAX_FAILED_FRACTION`], the swimmer's more: decision 020).
     pub max_failed_fraction: f64,
+    /// Where training trials' solutions are kept between runs (`trainer train|compare
+    /// --trajectories DIR`; [`crate::trajectory_cache`]); `None`: every trial is solved.
+    pub trajectory_cache: Option<crate::trajectory_cache::TrajectoryCache>,
 }
 
 impl Task {
@@ -351,6 +354,7 @@ impl Task {
             max_failed_fraction: crate::train::MAX_FAILED_FRACTION,
             gravity_compensation: false,
             model: TaskModel::Ball(ball),
+            trajectory_cache: None,
         })
     }
 
@@ -410,6 +414,7 @@ impl Task {
             max_failed_fraction: 0.3,
             gravity_compensation: false,
             model: TaskModel::Swimmer(swimmer),
+            trajectory_cache: None,
         })
     }
 
@@ -455,6 +460,7 @@ impl Task {
             training: TrainingSection::default(),
             max_failed_fraction: crate::train::MAX_FAILED_FRACTION,
             gravity_compensation: false,
+            trajectory_cache: None,
         }
     }
 

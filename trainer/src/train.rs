@@ -82,6 +82,11 @@ pub struct TrainReport {
     /// With closed-loop validation: the plain-trained network's validation cost.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub plain_validation_cost: Option<f64>,
+    /// With `--trajectories DIR`: how many trials (closed-loop rounds' included) came from the
+    /// cache and how many were solved; `trajectory_seconds` then counts only the lookups and
+    /// the solves. Absent without a cache.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub trajectory_cache: Option<crate::trajectory_cache::CacheCounts>,
 }
 
 /// The checks every training method shares: some trials, positive layer widths, α ≥ 0.
@@ -127,8 +132,15 @@ pub struct SolvedTrials {
     pub failed: Vec<FailedTrial>,
 }
 
-/// Solves one trial and computes its gains.
+/// Solves one trial and computes its gains, or takes both from the task's trajectory cache.
 fn solve_one(task: &Task, trial: &Trial) -> Result<(Solution, Gains), String> {
+    match &task.trajectory_cache {
+        Some(cache) => cache.get_or_solve(task, trial, || solve_fresh(task, trial)),
+        None => solve_fresh(task, trial),
+    }
+}
+
+fn solve_fresh(task: &Task, trial: &Trial) -> Result<(Solution, Gains), String> {
     let p = task.problem(trial);
     let s = solve(&p, None, &SolverOptions::default()).map_err(|e| format!("solver: {e}"))?;
     let g = feedback_gains(&p, &s).map_err(|e| format!("gains: {e}"))?;
@@ -439,6 +451,7 @@ pub fn train_on_trials(
         closed_loop: rounds,
         chosen_round,
         plain_validation_cost,
+        trajectory_cache: task.trajectory_cache.as_ref().map(|c| c.counts()),
     };
     let mut hyperparameters = serde_json::json!({
         "alpha": alpha,

@@ -414,3 +414,49 @@ fn fifty_links_work_and_fifty_one_are_refused() {
     );
     assert!(!err.contains("panicked"), "{err}");
 }
+
+/// `train --trajectories DIR` twice: the second run solves nothing, says so, and trains the
+/// same network (same losses, same evaluation to the last digit).
+#[test]
+fn train_with_a_trajectory_cache_solves_each_trial_once() {
+    let dir = tmp_dir("cli-cache");
+    let cache = dir.join("trajectories");
+    let train = |out: &str, json: bool| {
+        let mut cmd = trainer();
+        cmd.args([
+            "train",
+            "--task",
+            "nlink2",
+            "--trials",
+            "5",
+            "--max-iterations",
+            "40",
+            "--trajectories",
+        ])
+        .arg(&cache)
+        .arg("--out")
+        .arg(dir.join(out));
+        if json {
+            cmd.arg("--json");
+        }
+        String::from_utf8(run_ok(&mut cmd).stdout).unwrap()
+    };
+    let first = train("a.safetensors", false);
+    assert!(
+        first.contains("0 trials from it, 5 solved and stored"),
+        "{first}"
+    );
+    let second: serde_json::Value = serde_json::from_str(&train("b.safetensors", true)).unwrap();
+    assert_eq!(second["trajectory_cache"]["hits"], 5, "{second}");
+    assert_eq!(second["trajectory_cache"]["misses"], 0, "{second}");
+    let eval = |p: &str| {
+        run_ok(
+            trainer()
+                .args(["eval", "--trials", "10", "--json", "--policy"])
+                .arg(dir.join(p)),
+        )
+        .stdout
+    };
+    assert_eq!(eval("a.safetensors"), eval("b.safetensors"));
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -211,3 +211,81 @@ fn a_failed_training_trial_is_skipped_and_counted_up_to_five_percent() {
         "{err}"
     );
 }
+
+/// `--trajectories DIR`: the second run takes every trial from the directory and gets the same
+/// trajectories and gains, bit for bit, as solving them; a changed problem, a corrupt entry or
+/// an entry of the wrong shape is solved again.
+#[test]
+fn the_trajectory_cache_returns_exactly_what_solving_gives() {
+    use trainer::train::solve_all;
+    use trainer::trajectory_cache::{CacheCounts, TrajectoryCache};
+    let dir = tmp_dir("traj-cache").join("cache");
+    std::fs::remove_dir_all(&dir).ok();
+    let plain = Task::new(TaskKind::Nlink { links: 2 }).unwrap();
+    let trials = plain.sample_training_trials(5, 4);
+    let solved = solve_all(&plain, &trials, 5);
+    assert_eq!(solved.solved.len(), 4);
+    let cached_task = |task: &Task| {
+        let mut t = task.clone();
+        t.trajectory_cache = Some(TrajectoryCache::open(&dir).unwrap());
+        t
+    };
+    let counts = |t: &Task| t.trajectory_cache.as_ref().unwrap().counts();
+
+    let first = cached_task(&plain);
+    assert_eq!(solve_all(&first, &trials, 5).solved, solved.solved);
+    assert_eq!(counts(&first), CacheCounts { hits: 0, misses: 4 });
+    let files = || {
+        let mut f: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .collect();
+        f.sort();
+        f
+    };
+    assert_eq!(files().len(), 4, "one file per trial, no temporary left");
+
+    let second = cached_task(&plain);
+    assert_eq!(solve_all(&second, &trials, 5).solved, solved.solved);
+    assert_eq!(counts(&second), CacheCounts { hits: 4, misses: 0 });
+
+    // Another cost weight is another problem: solved (and stored beside the first).
+    let mut heavier = plain.clone();
+    heavier.weights.effort *= 2.0;
+    let heavier = cached_task(&heavier);
+    let other = solve_all(&heavier, &trials[..1], 5);
+    assert_eq!(counts(&heavier), CacheCounts { hits: 0, misses: 1 });
+    assert_ne!(other.solved[0].0.cost, solved.solved[0].0.cost);
+    assert_eq!(files().len(), 5);
+
+    // A corrupt entry and one with a state row missing: warned about, solved again, repaired.
+    let entries = files();
+    std::fs::write(&entries[0], "{\"context\": ").unwrap();
+    let text = std::fs::read_to_string(&entries[1]).unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let states = v["result"]["Ok"][0]["states"].as_array_mut().unwrap();
+    states.pop();
+    std::fs::write(&entries[1], v.to_string()).unwrap();
+    let third = cached_task(&plain);
+    assert_eq!(solve_all(&third, &trials, 5).solved, solved.solved);
+    let n = counts(&third);
+    assert_eq!(n.hits + n.misses, 4);
+    assert!(n.misses >= 1 && n.misses <= 2, "{n:?}");
+    let fourth = cached_task(&plain);
+    assert_eq!(solve_all(&fourth, &trials, 5).solved, solved.solved);
+    assert_eq!(counts(&fourth), CacheCounts { hits: 4, misses: 0 });
+
+    // A failure is kept as one, and a trial the JSON cannot hold (NaN) bypasses the cache.
+    let cache = TrajectoryCache::open(&dir).unwrap();
+    let mut odd = trials[0].clone();
+    odd.q0[0] += 0.25;
+    cache.put(&plain, &odd, &Err("solver: test".into()));
+    assert_eq!(cache.get(&plain, &odd), Some(Err("solver: test".into())));
+    let mut bad = trials[0].clone();
+    bad.target[0] = f64::NAN;
+    let nan = cached_task(&plain);
+    let got = solve_all(&nan, &[bad], 5);
+    assert_eq!(got.failed.len(), 1);
+    assert_eq!(counts(&nan), CacheCounts { hits: 0, misses: 0 });
+    std::fs::remove_dir_all(&dir).ok();
+}
