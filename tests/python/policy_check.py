@@ -169,6 +169,14 @@ def main():
                 parts.append(rot.T @ err)
             elif isinstance(feat, dict) and list(feat) == ["positions"]:
                 parts.append(np.array([q[names.index(joint)] for joint in feat["positions"]]))
+            elif isinstance(feat, dict) and list(feat) == ["velocities"]:
+                parts.append(np.array([v[names.index(joint)] for joint in feat["velocities"]]))
+            elif isinstance(feat, dict) and list(feat) == ["planar_velocity_in"]:
+                ix, iy, ih = (names.index(joint) for joint in feat["planar_velocity_in"])
+                c, s = np.cos(q[ih]), np.sin(q[ih])
+                # R(heading)^T (xdot, ydot): the base's velocity in its own frame.
+                rot = np.array([[c, -s], [s, c]])
+                parts.append(rot.T @ np.array([v[ix], v[iy]]))
             else:
                 raise ValueError("unknown feature " + json.dumps(feat))
         z = (np.concatenate(parts) - tensors["input_mean"]) / tensors["input_std"]

@@ -12,7 +12,8 @@ pub struct FeatureMap {
     chain: Option<KinematicChain>,
     /// For each chain joint, its index among the state joints.
     chain_index: Vec<usize>,
-    /// For each joint the `sin_cos` and `positions` features name (in feature order), its index
+    /// For each joint the `sin_cos`, `positions`, `velocities` and `planar_velocity_in`
+    /// features name (in feature order), its index
     /// among the state joints ([`super::named_indices`]).
     named: Vec<usize>,
     /// For each `task_error_in` feature (in feature order), the chain position of the joint
@@ -223,12 +224,37 @@ impl FeatureMap {
                         }
                     }
                 }
-                Feature::Positions(joints) => {
+                Feature::Positions(joints) | Feature::Velocities(joints) => {
+                    let (src, col0) = if matches!(f, Feature::Positions(_)) {
+                        (q, 0)
+                    } else {
+                        (v, n)
+                    };
                     for (j, &i) in named.by_ref().take(joints.len()).enumerate() {
-                        z[k + j] = q[i];
+                        z[k + j] = src[i];
                         if let Some(dz) = dz.as_deref_mut() {
-                            dz[(k + j) * d + i] = 1.0;
+                            dz[(k + j) * d + col0 + i] = 1.0;
                         }
+                    }
+                }
+                Feature::PlanarVelocityIn(_) => {
+                    let ix = *named.next().expect("validated: three joints");
+                    let iy = *named.next().expect("validated: three joints");
+                    let ih = *named.next().expect("validated: three joints");
+                    let (sn, cs) = q[ih].sin_cos();
+                    let (vx, vy) = (v[ix], v[iy]);
+                    // z = R(θ)ᵀ (ẋ, ẏ); ∂z/∂θ = (z₁, −z₀).
+                    let forward = cs * vx + sn * vy;
+                    let side = -sn * vx + cs * vy;
+                    z[k] = forward;
+                    z[k + 1] = side;
+                    if let Some(dz) = dz.as_deref_mut() {
+                        dz[k * d + ih] += side;
+                        dz[k * d + n + ix] += cs;
+                        dz[k * d + n + iy] += sn;
+                        dz[(k + 1) * d + ih] -= forward;
+                        dz[(k + 1) * d + n + ix] -= sn;
+                        dz[(k + 1) * d + n + iy] += cs;
                     }
                 }
             }

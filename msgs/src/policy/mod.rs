@@ -73,6 +73,16 @@ pub enum Feature {
     /// heading, and learning it for the full circle is no harder than for a narrow sector
     /// (decision 022). Written `{ "task_error_in": "joint0" }`.
     TaskErrorIn(String),
+    /// The velocities of the named joints, in order: a subset, as `positions` (the swimmer's
+    /// heading rate and joint rates, its base's translation rates being seen in its own frame
+    /// through `planar_velocity_in`). Written `{ "velocities": ["joint_a"] }`.
+    Velocities(Vec<String>),
+    /// A planar base's velocity in its own frame: three joints named `[x, y, heading]` (two
+    /// prismatic joints along the world's `x` and `y`, a revolute one about `z`) give
+    /// `(cos θ ẋ + sin θ ẏ, −sin θ ẋ + cos θ ẏ)`, 2 values: forward and sideways speed. A
+    /// swimmer's stroke looks the same to the network whatever its heading. Written
+    /// `{ "planar_velocity_in": ["x", "y", "heading"] }`.
+    PlanarVelocityIn(Vec<String>),
 }
 
 impl Feature {
@@ -104,7 +114,8 @@ impl Feature {
             | Feature::TaskError
             | Feature::TaskErrorIn(_) => 3,
             Feature::SinCos(joints) => 2 * joints.len(),
-            Feature::Positions(joints) => joints.len(),
+            Feature::Positions(joints) | Feature::Velocities(joints) => joints.len(),
+            Feature::PlanarVelocityIn(_) => 2,
         }
     }
 }
@@ -442,11 +453,22 @@ impl Policy {
 pub fn named_indices(joints: &[String], features: &[Feature]) -> Result<Vec<usize>, String> {
     let mut out = Vec::new();
     for f in features {
-        if let Feature::SinCos(names) | Feature::Positions(names) = f {
+        if let Feature::SinCos(names)
+        | Feature::Positions(names)
+        | Feature::Velocities(names)
+        | Feature::PlanarVelocityIn(names) = f
+        {
             if names.is_empty() {
                 return Err(format!(
                     "feature {} names no joint",
                     serde_json::to_string(f).unwrap_or_default()
+                ));
+            }
+            if matches!(f, Feature::PlanarVelocityIn(_)) && names.len() != 3 {
+                return Err(format!(
+                    "feature {} names {} joints, not 3 (x, y, heading)",
+                    serde_json::to_string(f).unwrap_or_default(),
+                    names.len()
                 ));
             }
             for name in names {

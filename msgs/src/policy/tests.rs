@@ -600,6 +600,57 @@ fn named_joint_features_evaluate_round_trip_and_refuse_unknown_joints() {
     }
 }
 
+/// `velocities` and `planar_velocity_in`: the named joints' rates, and the velocity of the
+/// joints named `[x, y, heading]` in the heading's frame, `R(θ)ᵀ (ẋ, ẏ)` (here j0, j2 as the
+/// translations and j1 as the heading, whatever the sample robot's own joints are): values
+/// against the rotation written out, the Jacobian against finite differences, the speed kept,
+/// the named form round-trips, and a list of two joints is refused.
+#[test]
+fn planar_velocity_in_its_heading_frame_and_named_velocities() {
+    let features = vec![
+        Feature::PlanarVelocityIn(vec!["j0".into(), "j2".into(), "j1".into()]),
+        Feature::Velocities(vec!["j1".into()]),
+        Feature::Target,
+    ];
+    let p = named_feature_policy(features.clone()).unwrap();
+    let fmap = p.feature_map();
+    assert_eq!(fmap.width(), 2 + 1 + 3);
+    let mut s = fmap.scratch();
+    let (q, v, target) = ([0.3, 2.4, 0.7], [0.5, 1.1, -0.4], [0.2, 0.4, -0.1]);
+    let mut z = [0.0; 6];
+    let mut dz = [0.0; 6 * 6];
+    fmap.eval(
+        &q,
+        &v,
+        &TargetState::still(target),
+        &mut z,
+        Some(&mut dz),
+        &mut s,
+    );
+    let th: f64 = 2.4;
+    let forward = th.cos() * 0.5 + th.sin() * -0.4;
+    let side = -th.sin() * 0.5 + th.cos() * -0.4;
+    assert!((z[0] - forward).abs() < 1e-15 && (z[1] - side).abs() < 1e-15, "{z:?}");
+    assert!((z[0].hypot(z[1]) - 0.5f64.hypot(-0.4)).abs() < 1e-15);
+    assert_eq!(z[2], 1.1);
+    let worst = feature_jacobian_error(fmap, q, v, target, &dz, &mut s);
+    assert!(worst < 1e-8, "feature Jacobian off by {worst:e}");
+    let back = Policy::from_bytes(&p.to_bytes().unwrap()).unwrap();
+    assert_eq!(back.meta().features, features);
+    let text = serde_json::to_string(&back.meta().features).unwrap();
+    assert!(
+        text.contains(r#"{"planar_velocity_in":["j0","j2","j1"]}"#)
+            && text.contains(r#"{"velocities":["j1"]}"#),
+        "{text}"
+    );
+    let e = named_feature_policy(vec![
+        Feature::PlanarVelocityIn(vec!["j0".into(), "j1".into()]),
+        Feature::Target,
+    ])
+    .unwrap_err();
+    assert!(e.to_string().contains("not 3 (x, y, heading)"), "{e}");
+}
+
 /// `task_error_in`: the task error in a chain joint's frame after it moves. In the base's frame
 /// (a revolute z joint placed at `rot_z(0.3)`) it is `Rz(0.3 + q₀)ᵀ (p − target)` of the plain
 /// `task_error`; every frame keeps its length; the Jacobian matches finite differences for a
