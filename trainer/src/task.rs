@@ -364,7 +364,10 @@ impl Task {
     /// velocity weight of 1 and effort 0.01 (the ball's), a 0.1 m/s error cost as much as 1 N·m
     /// of stroke and the optimum often did not swim; with effort 0.01 against 100, every optimum
     /// pressed its torques onto the 2 N·m limit, whose penalty's kink then broke the gains
-    /// (decision 020). Trials
+    /// (decision 020). The joints' ±1.75 rad range is in the cost (`position_limit` 1000):
+    /// without it most optima folded a joint to 2–4 rad, which the evaluation rollout's stops
+    /// (and a real swimmer's body) do not allow, so no policy could follow them (decision 026).
+    /// Trials
     /// start at rest at the origin, heading uniform in ±π, joints uniform in ±1 rad; the target
     /// velocity `v*` (a task parameter the network sees) is uniform in 0–0.15 m/s along `+x`.
     /// The network sees the target, the heading as `sin, cos`, the joint angles and every
@@ -384,7 +387,7 @@ impl Task {
                 effort_reference: EffortReference::Zero,
                 terminal: 0.0,
                 terminal_velocity: 0.0,
-                position_limit: 0.0,
+                position_limit: 1000.0,
                 posture: 0.0,
                 task_term: TaskTerm::Velocity,
             },
@@ -402,14 +405,19 @@ impl Task {
             },
             locked: BTreeMap::new(),
             file_hash: None,
-            hidden: vec![20, 20],
+            // 64×64 and α = 0.1: the optima's impulsive strokes are fitted far better than by
+            // 20×20 at α = 1 (control loss 0.63 against 1.53; decision 026).
+            hidden: vec![64, 64],
             features: vec![
                 Feature::Target,
                 Feature::SinCos(vec![names[2].clone()]),
                 Feature::Positions(names[3..].to_vec()),
                 Feature::JointVelocities,
             ],
-            training: TrainingSection::default(),
+            training: TrainingSection {
+                alpha: 0.1,
+                ..TrainingSection::default()
+            },
             // About one trial in five ends on the torque limit without gains (decision 020).
             max_failed_fraction: 0.3,
             gravity_compensation: false,

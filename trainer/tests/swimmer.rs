@@ -8,10 +8,15 @@ use trainer::model::Model;
 use trainer::task::{Task, TaskKind};
 use trainer::trajopt::{feedback_gains, gains_problem, solve, Problem, Solution, SolverOptions};
 
-/// A short swimmer problem (0.6 s) of one trial: a stroke starts within it.
+/// A short swimmer problem (0.6 s) of one trial: a stroke starts within it. Without the
+/// joint-range term (decision 026): these tests check the physics constraints and their gains,
+/// and the range term's kink at ±1.75 rad stalled the constrained re-optimization of the gain
+/// check (1319 iterations, 2.6e-8 N left against its 1e-9 tolerance); the range is checked by
+/// its own test below.
 fn short_task() -> Task {
     let mut task = Task::new(TaskKind::Swimmer).unwrap();
     task.horizon = 30;
+    task.weights.position_limit = 0.0;
     task
 }
 
@@ -176,4 +181,48 @@ fn swimmer_policy_commands_its_joints_and_evaluates() {
         eval.expected_cost, eval.task_error
     );
     assert!(eval.expected_cost.is_finite() && eval.task_error.is_finite());
+}
+
+/// The swimmer's optima keep its joints inside their ±1.75 rad range (the position-limit term
+/// of its cost), so the rollout of `trainer eval`, which stops the joints there as rapier's
+/// limits would, replays them: the optimal controls played open loop through the eval rollout
+/// cost what the optimizer says they cost. Without the term, 57 of 95 training optima bent a
+/// joint past the range, to over 3 rad (the links folded over each other), and the replay of
+/// training trial 2 of seed 0 fell from +0.115 to −0.05 m/s within 0.5 s: no policy could
+/// follow such data (decision 026); trial 1's optimum cost 0.105 and its replay 0.369, with a
+/// joint at 3.0 rad. The penalty is soft: an optimum may end a few milliradians past the range
+/// (1.7509 and 1.7548 rad for these two), where the stop then takes the joint's speed, so the
+/// replay matches in cost (within 1.4 % and 10.6 % here), not to rounding.
+#[test]
+fn swimmer_optima_stay_in_the_joint_range_and_replay_in_the_eval_rollout() {
+    let task = Task::new(TaskKind::Swimmer).unwrap();
+    assert!(task.weights.position_limit > 0.0);
+    let n = task.model.dof();
+    // Training trials 1 and 2 of seed 0: both bent the front joint to 2.8–3.1 rad before.
+    for trial in &task.sample_training_trials(0, 3)[1..] {
+        let p = task.problem(trial);
+        let s = solve(&p, None, &SolverOptions::default()).unwrap();
+        assert!(s.converged);
+        let worst = s
+            .states
+            .iter()
+            .flat_map(|x| x[3..n].iter())
+            .fold(0.0f64, |m, q| m.max(q.abs()));
+        let (replayed, _) = trainer::eval::rollout_cost_with(&task, trial, |t, _, _, u| {
+            u.copy_from_slice(&s.controls[t]);
+            Ok(())
+        })
+        .unwrap();
+        println!(
+            "cost {:.4e}, replayed {replayed:.4e}, final velocity error {:.4} m/s, largest joint \
+             angle {worst:.4} rad",
+            s.cost, s.task_error
+        );
+        assert!(worst <= 1.76, "a joint at {worst} rad");
+        assert!(
+            (replayed - s.cost).abs() <= 0.15 * s.cost,
+            "the replay costs {replayed}, the optimum {}",
+            s.cost
+        );
+    }
 }

@@ -630,7 +630,10 @@ fn planar_velocity_in_its_heading_frame_and_named_velocities() {
     let th: f64 = 2.4;
     let forward = th.cos() * 0.5 + th.sin() * -0.4;
     let side = -th.sin() * 0.5 + th.cos() * -0.4;
-    assert!((z[0] - forward).abs() < 1e-15 && (z[1] - side).abs() < 1e-15, "{z:?}");
+    assert!(
+        (z[0] - forward).abs() < 1e-15 && (z[1] - side).abs() < 1e-15,
+        "{z:?}"
+    );
     assert!((z[0].hypot(z[1]) - 0.5f64.hypot(-0.4)).abs() < 1e-15);
     assert_eq!(z[2], 1.1);
     let worst = feature_jacobian_error(fmap, q, v, target, &dz, &mut s);
