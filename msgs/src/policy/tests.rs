@@ -356,18 +356,8 @@ fn task_error_feature_is_the_task_point_minus_the_target() {
         Some(chain),
         vec![0, 1, 2],
     );
-    let mut s = fmap.scratch();
     let (q, v, target) = ([0.3, -0.2, 0.7], [0.5, 1.1, -0.4], [0.2, 0.4, -0.1]);
-    let mut z = [0.0; 9];
-    let mut dz = [0.0; 9 * 6];
-    fmap.eval(
-        &q,
-        &v,
-        &TargetState::still(target),
-        &mut z,
-        Some(&mut dz),
-        &mut s,
-    );
+    let (z, dz) = eval_at(&fmap, q, v, target);
     for c in 0..3 {
         assert!((z[6 + c] - (z[c] - target[c])).abs() < 1e-15);
         assert_eq!(z[3 + c], target[c]);
@@ -523,6 +513,23 @@ fn named_feature_policy(features: Vec<Feature>) -> Result<Policy, PolicyError> {
     Policy::new(meta, layers, norm)
 }
 
+/// The features `z` and their Jacobian `dz` (row-major `width × 6`) of the three-joint sample
+/// robot at `(q, v)` with a still target.
+fn eval_at(fmap: &FeatureMap, q: [f64; 3], v: [f64; 3], target: [f64; 3]) -> (Vec<f64>, Vec<f64>) {
+    let width = fmap.width();
+    let (mut z, mut dz) = (vec![0.0; width], vec![0.0; width * 6]);
+    let mut s = fmap.scratch();
+    fmap.eval(
+        &q,
+        &v,
+        &TargetState::still(target),
+        &mut z,
+        Some(&mut dz),
+        &mut s,
+    );
+    (z, dz)
+}
+
 /// The largest difference between a feature map's Jacobian `dz` (row-major `width × 6`) at
 /// `(q, v)` and central finite differences, for the three-joint sample robot.
 fn feature_jacobian_error(
@@ -548,6 +555,24 @@ fn feature_jacobian_error(
     worst
 }
 
+/// Checks a named-feature policy's Jacobian `dz` at `(q, v)` against finite differences and
+/// that its features survive a file round trip; returns them as the file's JSON.
+fn jacobian_ok_and_round_trip(
+    p: &Policy,
+    q: [f64; 3],
+    v: [f64; 3],
+    target: [f64; 3],
+    dz: &[f64],
+    features: &[Feature],
+) -> String {
+    let fmap = p.feature_map();
+    let worst = feature_jacobian_error(fmap, q, v, target, dz, &mut fmap.scratch());
+    assert!(worst < 1e-8, "feature Jacobian off by {worst:e}");
+    let back = Policy::from_bytes(&p.to_bytes().unwrap()).unwrap();
+    assert_eq!(back.meta().features, features);
+    serde_json::to_string(&back.meta().features).unwrap()
+}
+
 /// `sin_cos` and `positions` name their joints: values, Jacobian against finite differences,
 /// a file round trip of the named form, and the refusals of unknown or missing joints.
 #[test]
@@ -562,28 +587,14 @@ fn named_joint_features_evaluate_round_trip_and_refuse_unknown_joints() {
     assert_eq!(p.outputs(), 2);
     let fmap = p.feature_map();
     assert_eq!(fmap.width(), 4 + 1 + 3 + 3);
-    let mut s = fmap.scratch();
     let (q, v, target) = ([0.3, -0.2, 0.7], [0.5, 1.1, -0.4], [0.2, 0.4, -0.1]);
-    let mut z = [0.0; 11];
-    let mut dz = [0.0; 11 * 6];
-    fmap.eval(
-        &q,
-        &v,
-        &TargetState::still(target),
-        &mut z,
-        Some(&mut dz),
-        &mut s,
-    );
+    let (z, dz) = eval_at(fmap, q, v, target);
     let want = [0.7f64.sin(), 0.7f64.cos(), 0.3f64.sin(), 0.3f64.cos(), -0.2];
     for (k, w) in want.iter().enumerate() {
         assert!((z[k] - w).abs() < 1e-15, "z[{k}] = {} against {w}", z[k]);
     }
     assert_eq!(&z[5..8], &v);
-    let worst = feature_jacobian_error(fmap, q, v, target, &dz, &mut s);
-    assert!(worst < 1e-8, "feature Jacobian off by {worst:e}");
-    let back = Policy::from_bytes(&p.to_bytes().unwrap()).unwrap();
-    assert_eq!(back.meta().features, features);
-    let text = serde_json::to_string(&back.meta().features).unwrap();
+    let text = jacobian_ok_and_round_trip(&p, q, v, target, &dz, &features);
     assert!(
         text.contains(r#"{"sin_cos":["j2","j0"]}"#) && text.contains(r#"{"positions":["j1"]}"#),
         "{text}"
@@ -615,18 +626,8 @@ fn planar_velocity_in_its_heading_frame_and_named_velocities() {
     let p = named_feature_policy(features.clone()).unwrap();
     let fmap = p.feature_map();
     assert_eq!(fmap.width(), 2 + 1 + 3);
-    let mut s = fmap.scratch();
     let (q, v, target) = ([0.3, 2.4, 0.7], [0.5, 1.1, -0.4], [0.2, 0.4, -0.1]);
-    let mut z = [0.0; 6];
-    let mut dz = [0.0; 6 * 6];
-    fmap.eval(
-        &q,
-        &v,
-        &TargetState::still(target),
-        &mut z,
-        Some(&mut dz),
-        &mut s,
-    );
+    let (z, dz) = eval_at(fmap, q, v, target);
     let th: f64 = 2.4;
     let forward = th.cos() * 0.5 + th.sin() * -0.4;
     let side = -th.sin() * 0.5 + th.cos() * -0.4;
@@ -636,11 +637,7 @@ fn planar_velocity_in_its_heading_frame_and_named_velocities() {
     );
     assert!((z[0].hypot(z[1]) - 0.5f64.hypot(-0.4)).abs() < 1e-15);
     assert_eq!(z[2], 1.1);
-    let worst = feature_jacobian_error(fmap, q, v, target, &dz, &mut s);
-    assert!(worst < 1e-8, "feature Jacobian off by {worst:e}");
-    let back = Policy::from_bytes(&p.to_bytes().unwrap()).unwrap();
-    assert_eq!(back.meta().features, features);
-    let text = serde_json::to_string(&back.meta().features).unwrap();
+    let text = jacobian_ok_and_round_trip(&p, q, v, target, &dz, &features);
     assert!(
         text.contains(r#"{"planar_velocity_in":["j0","j2","j1"]}"#)
             && text.contains(r#"{"velocities":["j1"]}"#),
@@ -671,18 +668,8 @@ fn task_error_in_a_joint_frame_is_the_rotated_error_with_its_jacobian() {
     let p = named_feature_policy(features.clone()).unwrap();
     let fmap = p.feature_map();
     assert_eq!(fmap.width(), 15);
-    let mut s = fmap.scratch();
     let (q, v, target) = ([0.3, -0.2, 0.7], [0.5, 1.1, -0.4], [0.2, 0.4, -0.1]);
-    let mut z = [0.0; 15];
-    let mut dz = [0.0; 15 * 6];
-    fmap.eval(
-        &q,
-        &v,
-        &TargetState::still(target),
-        &mut z,
-        Some(&mut dz),
-        &mut s,
-    );
+    let (z, dz) = eval_at(fmap, q, v, target);
     let e = [z[9], z[10], z[11]];
     let norm = |x: &[f64]| x.iter().map(|a| a * a).sum::<f64>().sqrt();
     for k in 0..3 {
@@ -703,11 +690,7 @@ fn task_error_in_a_joint_frame_is_the_rotated_error_with_its_jacobian() {
             base[c]
         );
     }
-    let worst = feature_jacobian_error(fmap, q, v, target, &dz, &mut s);
-    assert!(worst < 1e-8, "feature Jacobian off by {worst:e}");
-    let back = Policy::from_bytes(&p.to_bytes().unwrap()).unwrap();
-    assert_eq!(back.meta().features, features);
-    let text = serde_json::to_string(&back.meta().features).unwrap();
+    let text = jacobian_ok_and_round_trip(&p, q, v, target, &dz, &features);
     assert!(text.contains(r#"{"task_error_in":"j2"}"#), "{text}");
     let e = named_feature_policy(vec![Feature::TaskErrorIn("elbow".into())]).unwrap_err();
     assert!(
