@@ -176,6 +176,16 @@ impl Trial {
         }
     }
 
+    /// Whether every number of the trial is finite (the solver refuses one that is not).
+    pub fn is_finite(&self) -> bool {
+        self.q0
+            .iter()
+            .chain(&self.v0)
+            .chain(&self.target)
+            .chain(&self.target_velocity)
+            .all(|x| x.is_finite())
+    }
+
     /// Where the target is after `step` steps of `h` seconds.
     pub fn target_at(&self, h: f64, step: usize) -> [f64; 3] {
         crate::trajopt::moving_target(self.target, self.target_velocity, h, step)
@@ -255,8 +265,8 @@ pub struct Task {
     /// The largest fraction of a run's training trials that may fail and be skipped
     /// ([`crate::train::MAX_FAILED_FRACTION`], the swimmer's more: decision 020).
     pub max_failed_fraction: f64,
-    /// Where training trials' solutions are kept between runs (`trainer train|compare
-    /// --trajectories DIR`; [`crate::trajectory_cache`]); `None`: every trial is solved.
+    /// Where training trials' solutions are kept between runs (`trainer train --trajectories
+    /// DIR`; [`crate::trajectory_cache`]); `None`: every trial is solved.
     pub trajectory_cache: Option<crate::trajectory_cache::TrajectoryCache>,
 }
 

@@ -13,6 +13,7 @@
 //! again; writes go to a temporary file renamed into place, so an interrupted run leaves no
 //! half-written entry. Decision 025 says why this exists and what it is keyed on.
 
+use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
@@ -63,11 +64,13 @@ struct Context<'a> {
     solver: String,
 }
 
+/// One file: the key (the task's part and the trial) and the result. Borrowed when written,
+/// owned when read.
 #[derive(Serialize, Deserialize)]
-struct Entry {
-    context: String,
-    trial: Trial,
-    result: TrialResult,
+struct Entry<'a> {
+    context: Cow<'a, str>,
+    trial: Cow<'a, Trial>,
+    result: Cow<'a, TrialResult>,
 }
 
 impl TrajectoryCache {
@@ -114,18 +117,24 @@ impl TrajectoryCache {
         }
     }
 
-    fn path(&self, context: &str, trial: &Trial) -> anyhow::Result<PathBuf> {
-        let trial = serde_json::to_string(trial)?;
-        let name = msgs::task_file::fnv1a_hex(&[context.as_bytes(), b"\n", trial.as_bytes()]);
-        Ok(self.dir.join(format!("{name}.json")))
+    /// The task's part of the key and the file of `trial`.
+    fn key(&self, task: &Task, trial: &Trial) -> anyhow::Result<(String, PathBuf)> {
+        let context = Self::context(task)?;
+        let json = serde_json::to_string(trial)?;
+        let name = msgs::task_file::fnv1a_hex(&[context.as_bytes(), b"\n", json.as_bytes()]);
+        let path = self.dir.join(format!("{name}.json"));
+        Ok((context, path))
     }
 
     /// The stored result of `task`'s `trial`, if the directory holds one for exactly this
     /// problem.
     pub fn get(&self, task: &Task, trial: &Trial) -> Option<TrialResult> {
-        let context = Self::context(task).ok()?;
-        let path = self.path(&context, trial).ok()?;
-        let text = match std::fs::read_to_string(&path) {
+        let (context, path) = self.key(task, trial).ok()?;
+        Self::read(&context, &path, trial, task.horizon)
+    }
+
+    fn read(context: &str, path: &Path, trial: &Trial, horizon: usize) -> Option<TrialResult> {
+        let text = match std::fs::read_to_string(path) {
             Ok(t) => t,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return None,
             Err(e) => {
@@ -137,16 +146,18 @@ impl TrajectoryCache {
             }
         };
         match serde_json::from_str::<Entry>(&text) {
-            Ok(entry) if entry.context == context && &entry.trial == trial => match &entry.result {
-                Ok((s, g)) if !consistent(s, g, trial, task.horizon) => {
-                    tracing::warn!(
-                        "trajectory cache: {} has a trajectory of the wrong size; solving again",
-                        path.display()
-                    );
-                    None
+            Ok(entry) if entry.context == context && *entry.trial == *trial => {
+                match entry.result.into_owned() {
+                    Ok((s, g)) if !consistent(&s, &g, trial, horizon) => {
+                        tracing::warn!(
+                            "trajectory cache: {} has a trajectory of the wrong size; solving again",
+                            path.display()
+                        );
+                        None
+                    }
+                    result => Some(result),
                 }
-                _ => Some(entry.result),
-            },
+            }
             // Another problem under the same hash: not this trial's entry.
             Ok(_) => None,
             Err(e) => {
@@ -161,32 +172,33 @@ impl TrajectoryCache {
 
     /// Stores `task`'s `trial`'s result (a failure to write is a warning: the run goes on).
     pub fn put(&self, task: &Task, trial: &Trial, result: &TrialResult) {
-        if let Err(e) = self.try_put(task, trial, result) {
-            tracing::warn!(
-                "trajectory cache: cannot store a trial in {}: {e}",
-                self.dir.display()
-            );
+        match self.key(task, trial) {
+            Ok((context, path)) => self.write(&context, &path, trial, result),
+            Err(e) => self.warn_unstored(&e),
         }
     }
 
-    fn try_put(&self, task: &Task, trial: &Trial, result: &TrialResult) -> anyhow::Result<()> {
-        #[derive(Serialize)]
-        struct EntryRef<'a> {
-            context: &'a str,
-            trial: &'a Trial,
-            result: &'a TrialResult,
-        }
-        let context = Self::context(task)?;
-        let path = self.path(&context, trial)?;
-        let text = serde_json::to_string(&EntryRef {
-            context: &context,
-            trial,
-            result,
-        })?;
+    fn write(&self, context: &str, path: &Path, trial: &Trial, result: &TrialResult) {
+        let entry = Entry {
+            context: Cow::Borrowed(context),
+            trial: Cow::Borrowed(trial),
+            result: Cow::Borrowed(result),
+        };
         let tmp = path.with_extension(format!("tmp{}", std::process::id()));
-        std::fs::write(&tmp, text)?;
-        std::fs::rename(&tmp, &path)?;
-        Ok(())
+        let written = serde_json::to_string(&entry)
+            .map_err(anyhow::Error::from)
+            .and_then(|text| Ok(std::fs::write(&tmp, text)?))
+            .and_then(|()| Ok(std::fs::rename(&tmp, path)?));
+        if let Err(e) = written {
+            self.warn_unstored(&e);
+        }
+    }
+
+    fn warn_unstored(&self, e: &anyhow::Error) {
+        tracing::warn!(
+            "trajectory cache: cannot store a trial in {}: {e}",
+            self.dir.display()
+        );
     }
 
     /// `task`'s `trial`'s result from the directory, or from `solve` (then stored).
@@ -196,18 +208,23 @@ impl TrajectoryCache {
         trial: &Trial,
         solve: impl FnOnce() -> TrialResult,
     ) -> TrialResult {
-        if !finite(trial) {
-            // JSON has no NaN: such a trial could be stored but never read back. The solver
-            // refuses it anyway.
+        // JSON has no NaN: such a trial could be stored but never read back. The solver
+        // refuses it anyway.
+        let key = if trial.is_finite() {
+            self.key(task, trial).ok()
+        } else {
+            None
+        };
+        let Some((context, path)) = key else {
             return solve();
-        }
-        if let Some(r) = self.get(task, trial) {
+        };
+        if let Some(r) = Self::read(&context, &path, trial, task.horizon) {
             self.counts.hits.fetch_add(1, Ordering::Relaxed);
             return r;
         }
         self.counts.misses.fetch_add(1, Ordering::Relaxed);
         let r = solve();
-        self.put(task, trial, &r);
+        self.write(&context, &path, trial, &r);
         r
     }
 }
@@ -226,14 +243,4 @@ fn consistent(s: &Solution, g: &Gains, trial: &Trial, horizon: usize) -> bool {
         && g.len() == t
         && g.iter()
             .all(|k| k.len() == n && k.iter().all(|r| r.len() == 2 * n))
-}
-
-fn finite(trial: &Trial) -> bool {
-    trial
-        .q0
-        .iter()
-        .chain(&trial.v0)
-        .chain(&trial.target)
-        .chain(&trial.target_velocity)
-        .all(|x| x.is_finite())
 }

@@ -238,9 +238,8 @@ impl FeatureMap {
                     }
                 }
                 Feature::PlanarVelocityIn(_) => {
-                    let ix = *named.next().expect("validated: three joints");
-                    let iy = *named.next().expect("validated: three joints");
-                    let ih = *named.next().expect("validated: three joints");
+                    let [ix, iy, ih] =
+                        [(); 3].map(|()| *named.next().expect("validated: three joints"));
                     let (sn, cs) = q[ih].sin_cos();
                     let (vx, vy) = (v[ix], v[iy]);
                     // z = R(θ)ᵀ (ẋ, ẏ); ∂z/∂θ = (z₁, −z₀).
