@@ -6,6 +6,9 @@
 pub const JOINT_STATES: &str = "joint_states";
 /// Task parameter: `geometry_msgs/msg/PointStamped` (the reach target).
 pub const TARGET: &str = "target";
+/// Task parameter: `geometry_msgs/msg/TwistStamped` (a target velocity, its linear part: the
+/// swimmer's).
+pub const TARGET_VELOCITY: &str = "target_velocity";
 
 /// The controller name the nodes use unless told otherwise: ros2_control's usual name for a
 /// forward command controller of joint efforts.

@@ -28,8 +28,9 @@ use std::collections::HashSet;
 use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime};
 
+use msgs::policy::TaskInput;
 use msgs::policy::{Evaluator, Policy, PolicyError};
-use msgs::wire::{self, Float64MultiArray, JointState, PointStamped, Time};
+use msgs::wire::{self, Float64MultiArray, JointState, PointStamped, TargetMessage, Time};
 use serde::Serialize;
 
 use crate::target_velocity::TargetVelocity;
@@ -235,6 +236,13 @@ pub enum ReloadError {
     Policy(#[from] PolicyError),
     #[error("new policy commands joints {new:?}, the running one {old:?}: the robot's controller cannot change")]
     Commands { old: Vec<String>, new: Vec<String> },
+    #[error("new policy takes its target as {new_message} on `{new_topic}`, the running one as {old_message} on `{old_topic}`: the node's subscription cannot change (restart it)")]
+    TaskInput {
+        old_topic: String,
+        old_message: TargetMessage,
+        new_topic: String,
+        new_message: TargetMessage,
+    },
 }
 
 /// The controller.
@@ -574,10 +582,17 @@ impl Controller {
         Ok(())
     }
 
-    /// Takes a serialized `PointStamped` target.
+    /// The topic and message the running policy takes its target from (fixed for the node's
+    /// life: a reload that changes it is refused).
+    pub fn task_input(&self) -> &TaskInput {
+        &self.policy().meta().task_input
+    }
+
+    /// Takes a serialized target, of the message the policy declares ([`Controller::task_input`]:
+    /// a `PointStamped`'s point or a `TwistStamped`'s linear velocity).
     pub fn on_target_bytes(&mut self, payload: &[u8]) -> Result<(), InputError> {
-        match wire::decode::<PointStamped>(payload) {
-            Ok(msg) => self.on_target_msg(&msg, Instant::now()),
+        match self.task_input().message.decode(payload) {
+            Ok((p, stamp)) => self.take_target(p, stamp, Instant::now()),
             Err(error) => {
                 self.refuse_undecodable_target();
                 Err(InputError::Decode {
@@ -592,6 +607,17 @@ impl Controller {
     /// velocity.
     pub fn on_target_msg(&mut self, msg: &PointStamped, now: Instant) -> Result<(), InputError> {
         self.take_target(msg.point.to_array(), msg.header.stamp.as_secs(), now)
+    }
+
+    /// Takes the three numbers of a decoded target (the point, or the linear velocity of a
+    /// velocity target) and its stamp (s), arrived at `now`.
+    pub fn on_target_value(
+        &mut self,
+        p: [f64; 3],
+        stamp: f64,
+        now: Instant,
+    ) -> Result<(), InputError> {
+        self.take_target(p, stamp, now)
     }
 
     /// Takes a target point without a stamp (its velocity reads as zero).
@@ -714,6 +740,15 @@ impl Controller {
         new.sort();
         if old != new {
             return Err(ReloadError::Commands { old, new });
+        }
+        let (was, is) = (self.task_input(), &policy.meta().task_input);
+        if was != is {
+            return Err(ReloadError::TaskInput {
+                old_topic: was.topic.clone(),
+                old_message: was.message,
+                new_topic: is.topic.clone(),
+                new_message: is.message,
+            });
         }
         check_gravity_pairing(&policy, &self.config)?;
         let out_index = output_order(&policy, Some(&self.command_names))?;

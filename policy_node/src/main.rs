@@ -15,8 +15,10 @@ use transport::ros2::Ros2Args;
 use transport::{ZenohArgs, DEFAULT_POLICY_ENDPOINT};
 
 /// Runs a trained policy as a feedback controller: reads sensor_msgs/JointState on joint_states
-/// and geometry_msgs/PointStamped on target, publishes std_msgs/Float64MultiArray torques on
-/// <controller>/commands (what a ros2_control forward command controller takes).
+/// and the target on the topic and message the policy file declares (geometry_msgs/PointStamped
+/// on target for a reach, geometry_msgs/TwistStamped on target_velocity for a velocity target),
+/// publishes std_msgs/Float64MultiArray torques on <controller>/commands (what a ros2_control
+/// forward command controller takes).
 ///
 /// By default it runs embedded zenoh in peer mode, listening on tcp/127.0.0.1:7447, with no
 /// router and no discovery beyond loopback.
@@ -110,15 +112,9 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
     let meta = policy.meta().clone();
     let controller = Controller::new(policy, config)
         .with_context(|| format!("starting the controller on {}", cli.policy.display()))?;
-    let keys = Keys {
-        joint_states: cli.zenoh.key(msgs::topics::JOINT_STATES)?,
-        target: cli.zenoh.key(msgs::topics::TARGET)?,
-        commands: cli
-            .zenoh
-            .key(&msgs::topics::commands(&cli.controller))
-            .context("--controller")?,
-        reload: cli.zenoh.key(msgs::topics::RELOAD)?,
-    };
+    msgs::topics::check_name(&cli.zenoh.namespace).context("--namespace")?;
+    let keys = Keys::for_policy(&cli.zenoh.namespace, &cli.controller, controller.policy())
+        .context("--controller")?;
     let options = RunOptions {
         watch: (cli.watch != 0.0)
             .then(|| seconds("--watch", cli.watch))
@@ -141,11 +137,13 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         }
     };
     tracing::info!(
-        "policy_node: {} policy for {} ({} method), joints {}, state timeout {:?}, over {}",
+        "policy_node: {} policy for {} ({} method), joints {}, target {} on {}, state timeout {:?}, over {}",
         meta.task,
         meta.robot,
         meta.training.method,
         controller.command_names().join(", "),
+        meta.task_input.message,
+        meta.task_input.topic,
         controller.timeout(),
         cli.transport
     );
@@ -154,7 +152,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         let mut node = cli
             .ros2
             .node(&context, &cli.zenoh.namespace, "policy_node")?;
-        let topics = transport::ros2::TopicNames::new(&cli.controller);
+        let topics = policy_node::ros2_front::topics_for(&cli.controller, controller.policy());
         let endpoints = policy_node::ros2_front::Endpoints::new(&mut node, &cli.ros2, &topics)?;
         tracing::info!(
             "ROS 2 domain {}, node {}",

@@ -28,7 +28,7 @@ use transport::ros2::{self, Ros2Args};
 use transport::ros2_client::{Gid, Node, Publisher, ReadError, Subscription};
 use transport::BurstLog;
 
-use msgs::wire::{Float64MultiArray, JointState, PointStamped};
+use msgs::wire::{Float64MultiArray, JointState, PointStamped, TargetMessage, TwistStamped};
 
 use crate::controller::{Command, Controller, Counters};
 use crate::output::{lock, SendGate};
@@ -37,10 +37,42 @@ use crate::watchdog::{Dedicated, SafeSchedule};
 
 pub use transport::ros2::TopicNames as Topics;
 
+/// The topics of `policy_node` for `policy` with controller `controller`: `joint_states`,
+/// `<controller>/commands`, and the target on the topic and message the policy file declares.
+pub fn topics_for(controller: &str, policy: &msgs::policy::Policy) -> Topics {
+    let input = &policy.meta().task_input;
+    Topics::new(controller).with_target(&input.topic, input.message)
+}
+
+/// The target subscription, of the message the policy declares.
+enum Targets {
+    Point(Subscription<PointStamped>),
+    Twist(Subscription<TwistStamped>),
+}
+
+/// A target as the controller takes it: the three numbers and the stamp (s).
+type TargetItem = Result<([f64; 3], f64), ReadError>;
+
+impl Targets {
+    /// The targets as they arrive, each message reduced to what the policy reads.
+    fn stream(&self) -> std::pin::Pin<Box<dyn futures::Stream<Item = TargetItem> + Send + '_>> {
+        match self {
+            Targets::Point(s) => Box::pin(
+                s.async_stream()
+                    .map(|r| r.map(|(m, _)| (m.point.to_array(), m.header.stamp.as_secs()))),
+            ),
+            Targets::Twist(s) => Box::pin(
+                s.async_stream()
+                    .map(|r| r.map(|(m, _)| (m.twist.linear.to_array(), m.header.stamp.as_secs()))),
+            ),
+        }
+    }
+}
+
 /// The node's DDS endpoints.
 pub struct Endpoints {
     states: Subscription<JointState>,
-    targets: Subscription<PointStamped>,
+    targets: Targets,
     commands: Publisher<Float64MultiArray>,
 }
 
@@ -53,9 +85,16 @@ impl Endpoints {
             states: node
                 .create_subscription(&t.joint_states, None)
                 .map_err(|e| err("joint state subscription", e))?,
-            targets: node
-                .create_subscription(&t.target, None)
-                .map_err(|e| err("target subscription", e))?,
+            targets: match topics.target_message {
+                TargetMessage::PointStamped => Targets::Point(
+                    node.create_subscription(&t.target, None)
+                        .map_err(|e| err("target subscription", e))?,
+                ),
+                TargetMessage::TwistStamped => Targets::Twist(
+                    node.create_subscription(&t.target, None)
+                        .map_err(|e| err("target subscription", e))?,
+                ),
+            },
             commands: node
                 .create_publisher(&t.commands, None)
                 .map_err(|e| err("command publisher", e))?,
@@ -124,7 +163,7 @@ pub async fn run(
     let (s, o) = (shared.clone(), output.clone());
     let mut dog = Dedicated::spawn("policy-watchdog", move || watchdog(s, o))?;
     let mut states = std::pin::pin!(states.async_stream());
-    let mut targets = std::pin::pin!(targets.async_stream());
+    let mut targets = targets.stream();
     let mut file_watch = tokio::time::interval(watch.unwrap_or(Duration::from_secs(3600)));
     file_watch.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     tokio::pin!(stop);
@@ -141,9 +180,9 @@ pub async fn run(
                 Err(_) => Err(anyhow::anyhow!("the watchdog's thread failed")),
             },
             item = targets.next() => match item {
-                Some(Ok((msg, _))) => {
+                Some(Ok((p, stamp))) => {
                     let mut sh = lock(&shared);
-                    if let Err(e) = sh.on_target_msg(&msg, Instant::now()) {
+                    if let Err(e) = sh.on_target_value(p, stamp, Instant::now()) {
                         bad_targets.bad(&e);
                     }
                 }

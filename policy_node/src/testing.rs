@@ -1,6 +1,8 @@
 //! Small policies for tests (not for control): random weights, the real file format.
 
-use msgs::policy::{Activation, Feature, Layer, Normalization, Policy, PolicyMeta, Provenance};
+use msgs::policy::{
+    Activation, Feature, Layer, Normalization, Policy, PolicyMeta, Provenance, TaskInput,
+};
 
 /// A policy over joints `names` (reads q, v and the target; commands the same joints), two
 /// hidden layers of 6, weights from a fixed pseudo-random stream offset by `seed`; a control
@@ -58,6 +60,7 @@ pub fn small_policy_reading(
     };
     let meta = PolicyMeta {
         locked: Default::default(),
+        task_input: Default::default(),
         task_hash: None,
         gravity_compensation: None,
         task: "test".into(),
@@ -79,4 +82,16 @@ pub fn small_policy_reading(
         },
     };
     Policy::new(meta, layers, norm).expect("a valid test policy")
+}
+
+/// `policy` with its target taken from `input` (a policy file's `task_input`).
+pub fn with_task_input(policy: &Policy, input: TaskInput) -> Policy {
+    let mut meta = policy.meta().clone();
+    meta.task_input = input;
+    Policy::new(
+        meta,
+        policy.layers().to_vec(),
+        policy.normalization().clone(),
+    )
+    .expect("a valid test policy")
 }

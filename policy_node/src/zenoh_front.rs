@@ -1,4 +1,5 @@
-//! The zenoh front end: `joint_states` and `target` in, `<controller>/commands` out, a watchdog
+//! The zenoh front end: `joint_states` and the target (`target`, or the topic and message the
+//! policy file's `task_input` declares) in, `<controller>/commands` out, a watchdog
 //! task, the policy file watched for changes, and (opt-in) a `policy_node/reload` queryable.
 //!
 //! States and targets are handled in zenoh's sample callbacks, in arrival order: the payload's
@@ -39,7 +40,7 @@ use transport::zenoh::{Session, Wait};
 use transport::{BurstLog, Origin, Seq};
 
 use msgs::policy::{Policy, PolicyError};
-use msgs::wire::{self, JointState, PointStamped};
+use msgs::wire::{self, JointState, TargetMessage};
 
 use crate::controller::{Command, Controller, Counters, InputError, SafeReason};
 use crate::output::{lock, SendGate};
@@ -67,6 +68,25 @@ pub struct Keys {
     pub target: String,
     pub commands: String,
     pub reload: String,
+}
+
+impl Keys {
+    /// The keys of `policy_node` for `policy` in `namespace` with controller `controller`:
+    /// `joint_states`, the target on the topic the policy file declares (`target`, or
+    /// `target_velocity` for a velocity target), `<controller>/commands` and the reload key.
+    pub fn for_policy(
+        namespace: &str,
+        controller: &str,
+        policy: &Policy,
+    ) -> Result<Keys, msgs::topics::NameError> {
+        let k = |t: &str| msgs::topics::key_expr(namespace, t);
+        Ok(Keys {
+            joint_states: k(msgs::topics::JOINT_STATES)?,
+            target: k(&policy.meta().task_input.topic)?,
+            commands: k(&msgs::topics::commands(controller))?,
+            reload: k(msgs::topics::RELOAD)?,
+        })
+    }
 }
 
 /// Front-end settings.
@@ -189,14 +209,15 @@ fn on_state_sample(shared: &Mutex<Shared>, output: &Output, sample: &Sample) {
     }
 }
 
-fn on_target_sample(shared: &Mutex<Shared>, sample: &Sample) {
+/// A target, decoded (outside the lock) as `message`, the running policy's: the node's life
+/// long, since a reload that changes it is refused.
+fn on_target_sample(shared: &Mutex<Shared>, message: TargetMessage, sample: &Sample) {
     let payload = sample.payload();
-    let decoded = (payload.len() <= MAX_TARGET_BYTES)
-        .then(|| wire::decode::<PointStamped>(&payload.to_bytes()));
+    let decoded = (payload.len() <= MAX_TARGET_BYTES).then(|| message.decode(&payload.to_bytes()));
     let mut sh = lock(shared);
     let sh = &mut *sh;
     let result = match decoded {
-        Some(Ok(msg)) => sh.controller.on_target_msg(&msg, Instant::now()),
+        Some(Ok((p, stamp))) => sh.controller.on_target_value(p, stamp, Instant::now()),
         Some(Err(error)) => {
             sh.controller.refuse_undecodable_target();
             Err(InputError::Decode {
@@ -275,9 +296,10 @@ pub async fn run(
         .await
         .map_err(|e| anyhow::anyhow!("subscribing to {}: {e}", keys.joint_states))?;
     let s = shared.clone();
+    let message = lock(&shared).controller.task_input().message;
     let _targets = session
         .declare_subscriber(keys.target.clone())
-        .callback(move |sample: Sample| on_target_sample(&s, &sample))
+        .callback(move |sample: Sample| on_target_sample(&s, message, &sample))
         .await
         .map_err(|e| anyhow::anyhow!("subscribing to {}: {e}", keys.target))?;
     let reloads = if options.reload_query {

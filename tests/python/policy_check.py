@@ -128,6 +128,13 @@ def main():
     if "task_hash" in meta:
         h = meta["task_hash"]
         assert len(h) == 16 and all(c in "0123456789abcdef" for c in h), h
+    # Where the target comes from: absent means a PointStamped on `target`; a TwistStamped
+    # carries a velocity target (its linear part is the `target` feature's three numbers).
+    task_input = meta.get("task_input", {"topic": "target",
+                                         "message": "geometry_msgs/msg/PointStamped"})
+    assert task_input["message"] in ("geometry_msgs/msg/PointStamped",
+                                     "geometry_msgs/msg/TwistStamped"), task_input
+    assert task_input["topic"] and not task_input["topic"].startswith("/"), task_input
     count = sum(1 for k in tensors if k.endswith(".weight"))
     layers = [(tensors[f"layer{i}.weight"], tensors[f"layer{i}.bias"]) for i in range(count)]
     for w, b in layers:
@@ -202,6 +209,7 @@ def main():
                 "points": points,
                 "max_point_error": max_point,
                 "gravity_compensated": compensated,
+                "task_input": task_input,
             }
         )
     )

@@ -12,6 +12,8 @@ Modes (each prints one JSON object on stdout at the end; progress goes to stderr
 
   robot       publish a target and joint states, one at a time, and record the command that
               answers each (ping-pong); the test evaluates the policy on the same states.
+              With --target-velocity the target is a velocity: geometry_msgs/TwistStamped
+              (its linear part) on `target_velocity`, as a swimmer policy declares.
   controller  answer each joint state of a simulator with a command that is a function of the
               state's stamp, recording the states (names, positions, velocities, efforts).
   bad         publish malformed joint states (NaN, unknown joints, wrong lengths), then good
@@ -102,6 +104,28 @@ class Point(IdlStruct, typename="geometry_msgs::msg::dds_::Point_"):
 class PointStamped(IdlStruct, typename="geometry_msgs::msg::dds_::PointStamped_"):
     header: Header = field(default_factory=Header)
     point: Point = field(default_factory=Point)
+
+
+@dataclass
+@annotate.final
+class Vector3(IdlStruct, typename="geometry_msgs::msg::dds_::Vector3_"):
+    x: float64 = 0.0
+    y: float64 = 0.0
+    z: float64 = 0.0
+
+
+@dataclass
+@annotate.final
+class Twist(IdlStruct, typename="geometry_msgs::msg::dds_::Twist_"):
+    linear: Vector3 = field(default_factory=Vector3)
+    angular: Vector3 = field(default_factory=Vector3)
+
+
+@dataclass
+@annotate.final
+class TwistStamped(IdlStruct, typename="geometry_msgs::msg::dds_::TwistStamped_"):
+    header: Header = field(default_factory=Header)
+    twist: Twist = field(default_factory=Twist)
 
 
 @dataclass
@@ -200,13 +224,15 @@ class Loop:
     def __init__(self, args, states_out, commands_out):
         self.dp = DomainParticipant(args.domain)
         ns = args.namespace
+        self.velocity = getattr(args, "target_velocity", False)
         self.names = {
             "joint_states": dds_topic(ns, "joint_states"),
-            "target": dds_topic(ns, "target"),
+            "target": dds_topic(ns, "target_velocity" if self.velocity else "target"),
             "commands": dds_topic(ns, f"{args.controller}/commands"),
         }
         self.t_states = Topic(self.dp, self.names["joint_states"], JointState)
-        self.t_target = Topic(self.dp, self.names["target"], PointStamped)
+        self.t_target = Topic(self.dp, self.names["target"],
+                              TwistStamped if self.velocity else PointStamped)
         self.t_commands = Topic(self.dp, self.names["commands"], Float64MultiArray)
         state_qos = qos_reliable(10) if args.reliability == "reliable" else qos_best_effort(5)
         if states_out:
@@ -228,6 +254,12 @@ class Loop:
                 return True
             time.sleep(0.01)
         return False
+
+    def target_msg(self, p):
+        if self.velocity:
+            return TwistStamped(header=Header(frame_id="world"),
+                                twist=Twist(linear=Vector3(x=p[0], y=p[1], z=p[2])))
+        return target_msg(p)
 
     def take_commands(self):
         return [list(s.data) for s in take(self.commands, 100)]
@@ -292,7 +324,7 @@ def start_robot(args):
     q, v = test_state(0)
     live = False
     for _ in range(200):
-        loop.target.write(target_msg(TARGET))
+        loop.target.write(loop.target_msg(TARGET))
         u, _ = answer(loop, state_msg(q, v), 0.05)
         if u is not None and any(x != 0.0 for x in u):
             live = True
@@ -495,6 +527,8 @@ def main():
     p.add_argument("--reliability", choices=["reliable", "best_effort"], default="best_effort",
                    help="QoS of the joint state writer (robot, bad, bench)")
     p.add_argument("--count", type=int, default=200)
+    p.add_argument("--target-velocity", action="store_true",
+                   help="robot: the target as a TwistStamped on target_velocity")
     p.add_argument("--rate", type=float, default=500.0, help="bench: states per second at most")
     p.add_argument("--seconds", type=float, default=30.0)
     p.add_argument("--discovery-timeout", type=float, default=20.0)

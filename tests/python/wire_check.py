@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """Serializes the RViz messages sim_node publishes (tf2_msgs/TFMessage,
-geometry_msgs/TransformStamped, std_msgs/String, visualization_msgs/Marker) with Eclipse Cyclone
+geometry_msgs/TransformStamped, std_msgs/String, visualization_msgs/Marker) and the velocity
+target policy_node reads (geometry_msgs/TwistStamped) with Eclipse Cyclone
 DDS's own CDR encoder (the `cyclonedds` Python package), from IDL structs declared here from the
 ROS 2 .msg files, and prints one JSON object {name: hex}. tests/tests/wire_python.rs builds the
 same values in Rust and compares the bytes: an encoder independent of cdr-encoding."""
@@ -110,6 +111,20 @@ class TFMessage(IdlStruct, typename="tf2_msgs::msg::dds_::TFMessage_"):
 
 @dataclass
 @annotate.final
+class Twist(IdlStruct, typename="geometry_msgs::msg::dds_::Twist_"):
+    linear: Vector3 = field(default_factory=Vector3)
+    angular: Vector3 = field(default_factory=Vector3)
+
+
+@dataclass
+@annotate.final
+class TwistStamped(IdlStruct, typename="geometry_msgs::msg::dds_::TwistStamped_"):
+    header: Header = field(default_factory=Header)
+    twist: Twist = field(default_factory=Twist)
+
+
+@dataclass
+@annotate.final
 class CompressedImage(IdlStruct, typename="sensor_msgs::msg::dds_::CompressedImage_"):
     header: Header = field(default_factory=Header)
     format: str = ""
@@ -181,6 +196,9 @@ def main():
         "tf_message": hx(TFMessage(transforms=[tf, tf2])),
         "string": hx(String(data="<robot name=\"arm\"/>")),
         "marker": hx(marker),
+        "twist_stamped": hx(TwistStamped(
+            header=Header(stamp=stamp, frame_id="odom"),
+            twist=Twist(linear=Vector3(0.12, -0.03, 0.0), angular=Vector3(0.0, 0.0, 0.4)))),
     }
     print(json.dumps(out))
 

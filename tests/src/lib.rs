@@ -248,10 +248,12 @@ impl Ros2PolicyTask {
         let mut node = args
             .node(&context, namespace, "policy_node")
             .expect("ROS 2 node");
-        let endpoints = policy_node::ros2_front::Endpoints::new(&mut node, args, &ros2_topics())
-            .expect("policy node endpoints");
         let mut watcher = PolicyWatcher::new(policy_file);
         let policy = watcher.load().expect("policy loads");
+        // The target's topic and message are the policy's, as in `main`.
+        let topics = policy_node::ros2_front::topics_for(msgs::topics::DEFAULT_CONTROLLER, &policy);
+        let endpoints = policy_node::ros2_front::Endpoints::new(&mut node, args, &topics)
+            .expect("policy node endpoints");
         let controller = Controller::new(policy, config).expect("controller");
         let (tx, rx) = tokio::sync::oneshot::channel::<()>();
         let handle = tokio::spawn(async move {

@@ -860,3 +860,87 @@ async fn real_time_mode_holds_commands_and_counts() {
     );
     assert!(held <= c.missing + 1, "held {held}, {c:?}");
 }
+
+/// A velocity target over zenoh: a policy that declares `geometry_msgs/msg/TwistStamped` on
+/// `target_velocity` (as a swimmer policy does) listens there and not on `target`, and its
+/// commands are the policy evaluated on the twist's linear part.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_velocity_target_arrives_as_a_twist_on_its_own_topic() {
+    use msgs::policy::TaskInput;
+    use msgs::wire::{Header, TargetMessage};
+    let dir = std::env::temp_dir().join(format!("zenoh-twist-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("twist.safetensors");
+    let policy = policy_node::testing::with_task_input(
+        &policy_node::testing::small_policy(&ARM_JOINTS, 7),
+        TaskInput::target_velocity(),
+    );
+    policy.write(&file).unwrap();
+    let keys = policy_node::zenoh_front::Keys::for_policy(
+        "twist",
+        msgs::topics::DEFAULT_CONTROLLER,
+        &policy,
+    )
+    .unwrap();
+    assert_eq!(keys.target, "twist/target_velocity");
+    let port = free_port();
+    let config = ControllerConfig {
+        timeout: Some(Duration::from_secs(600)),
+        ..ControllerConfig::default()
+    };
+    let node = start_policy(&file, config, port, keys.clone(), None).await;
+    let robot = session(None, Some(port)).await;
+    let commands = robot.declare_subscriber(&keys.commands).await.unwrap();
+    let velocity = [0.1, 0.0, 0.0];
+    let twist = TargetMessage::TwistStamped
+        .encode(Header::default(), velocity)
+        .unwrap();
+    // A point on the reach topic: a velocity policy must not hear it.
+    let point = TargetMessage::PointStamped
+        .encode(Header::default(), [1.0, 1.0, 1.0])
+        .unwrap();
+    let (q, v) = ([0.6, 0.5, 0.0, 1.0], [0.1, -0.2, 0.0, 0.3]);
+    let state = wire::encode(&joint_state(&ARM_JOINTS, &q, &v)).unwrap();
+    let (mut seq, mut twists) = (0u64, 0u64);
+    let answer = loop {
+        robot.put("twist/target", point.clone()).await.unwrap();
+        robot.put(&keys.target, twist.clone()).await.unwrap();
+        twists += 1;
+        robot
+            .put(&keys.joint_states, state.clone())
+            .attachment(Seq(seq).to_attachment())
+            .await
+            .unwrap();
+        seq += 1;
+        tokio::time::sleep(Duration::from_millis(20)).await;
+        let mut got = None;
+        while let Ok(Some(s)) = commands.try_recv() {
+            if Seq::from_attachment(s.attachment()).is_some_and(|s| s.0 < seq) {
+                got = Some(
+                    wire::decode::<Float64MultiArray>(&s.payload().to_bytes())
+                        .unwrap()
+                        .data,
+                );
+            }
+        }
+        if let Some(u) = got {
+            break u;
+        }
+        assert!(seq < 500, "policy_node never answered");
+    };
+    let counters = node.stop().await;
+    robot.close().await.ok();
+    std::fs::remove_dir_all(&dir).ok();
+    let eval = |target: [f64; 3]| {
+        let mut ev = policy.evaluator();
+        let mut u = vec![0.0; 4];
+        ev.control(&q, &v, &target, &mut u).unwrap();
+        ev.clamp(&mut u);
+        u
+    };
+    println!("velocity target over zenoh: command {answer:?}; counters {counters:?}");
+    assert_eq!(answer, eval(velocity));
+    assert_ne!(answer, eval([1.0, 1.0, 1.0]), "the point must not be read");
+    assert!((1..=twists).contains(&counters.targets), "{counters:?}");
+    assert_eq!(counters.bad_targets, 0);
+}

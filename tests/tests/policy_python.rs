@@ -238,6 +238,11 @@ fn python_evaluates_a_swimmer_policy_with_named_features_like_rust() {
     let report = python_report(&dir, &file, &cases);
     assert_eq!(report["cases"], 200);
     assert!(report["max_rel_error"].as_f64().unwrap() <= 1e-12);
+    // Its target is a velocity: the twist on `target_velocity`, as read from the file by Python.
+    assert_eq!(
+        report["task_input"],
+        serde_json::json!({"topic": "target_velocity", "message": "geometry_msgs/msg/TwistStamped"})
+    );
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -101,18 +101,17 @@ fn strings(v: &[&str]) -> Vec<String> {
 /// its `main`). The watchdog must not interleave safe commands with the answers being compared:
 /// the peer sends one state at a time and waits for its answer, possibly slowly under load.
 fn start_policy(line: &[&str]) -> Ros2PolicyTask {
+    start_policy_file(line, &shipped_policy())
+}
+
+/// [`start_policy`] running the policy file `file`.
+fn start_policy_file(line: &[&str], file: &Path) -> Ros2PolicyTask {
     let cli = cli(line);
     let config = ControllerConfig {
         timeout: Some(Duration::from_secs(600)),
         ..ControllerConfig::default()
     };
-    Ros2PolicyTask::start(
-        &cli.ros2,
-        &cli.zenoh.namespace,
-        &shipped_policy(),
-        config,
-        None,
-    )
+    Ros2PolicyTask::start(&cli.ros2, &cli.zenoh.namespace, file, config, None)
 }
 
 #[derive(Deserialize)]
@@ -127,12 +126,19 @@ struct RobotRun {
     target: [f64; 3],
     pairs: Vec<Pair>,
     #[serde(default)]
+    topics: std::collections::BTreeMap<String, String>,
+    #[serde(default)]
     answered_bad: std::collections::BTreeMap<String, u64>,
 }
 
 /// Answered pairs, and the largest difference from the Rust evaluator over them.
 fn agreement(run: &RobotRun) -> (usize, f64) {
-    let policy = msgs::policy::Policy::read(&shipped_policy()).unwrap();
+    agreement_with(run, &shipped_policy())
+}
+
+/// [`agreement`] with the policy file `file`.
+fn agreement_with(run: &RobotRun, file: &Path) -> (usize, f64) {
+    let policy = msgs::policy::Policy::read(file).unwrap();
     let mut ev = policy.evaluator();
     let (mut answered, mut worst) = (0, 0.0f64);
     for p in &run.pairs {
@@ -184,6 +190,71 @@ async fn robot_case(domain: u16, namespace: &str, reliability: &str) {
         "commands differ from the policy by {worst:e}"
     );
     assert_eq!(counters.bad_states, 0);
+    assert!(counters.targets >= 1);
+}
+
+/// A velocity target from Cyclone: a policy declaring `geometry_msgs/msg/TwistStamped` on
+/// `target_velocity` (as a swimmer policy does) subscribes there under rmw's type name, and its
+/// commands are the policy evaluated on the twist's linear part.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cyclone_robot_velocity_target() {
+    if !peer_ready() {
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("ros2-twist-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("twist.safetensors");
+    let policy = policy_node::testing::with_task_input(
+        &policy_node::testing::small_policy(&ARM_JOINTS, 5),
+        msgs::policy::TaskInput::target_velocity(),
+    );
+    policy.write(&file).unwrap();
+    let node = start_policy_file(&["--ros-domain-id", "70"], &file);
+    let run: RobotRun = peer(
+        "robot",
+        strings(&["--domain", "70", "--target-velocity", "--count", "50"]),
+    )
+    .await;
+    let counters = node.stop().await;
+    let (answered, worst) = agreement_with(&run, &file);
+    // Read as anything else (a zero target, the twist's angular part), the commands differ.
+    let zero = RobotRun {
+        target: [0.0; 3],
+        pairs: run
+            .pairs
+            .iter()
+            .map(|p| Pair {
+                q: p.q.clone(),
+                v: p.v.clone(),
+                u: p.u.clone(),
+            })
+            .collect(),
+        topics: Default::default(),
+        answered_bad: Default::default(),
+    };
+    let (_, off) = agreement_with(&zero, &file);
+    assert!(
+        off > 1e-3,
+        "the target changes the commands by only {off:e}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+    println!(
+        "velocity target from Cyclone DDS on {:?}: {answered}/{} answered, max |u - msgs::policy| \
+         = {worst:.1e}; counters {counters:?}",
+        run.topics.get("target"),
+        run.pairs.len()
+    );
+    assert_eq!(
+        run.topics.get("target").map(String::as_str),
+        Some("rt/target_velocity")
+    );
+    assert_eq!(run.pairs.len(), 50);
+    assert!(answered >= 45, "only {answered}/50 states answered");
+    assert!(
+        worst <= 1e-12,
+        "commands differ from the policy by {worst:e}"
+    );
+    assert_eq!((counters.bad_states, counters.bad_targets), (0, 0));
     assert!(counters.targets >= 1);
 }
 

@@ -1,5 +1,6 @@
 //! The RViz messages (`tf2_msgs/TFMessage`, `geometry_msgs/TransformStamped`,
-//! `std_msgs/String`, `visualization_msgs/Marker`) encode to the same bytes as Eclipse Cyclone
+//! `std_msgs/String`, `visualization_msgs/Marker`) and the velocity target
+//! (`geometry_msgs/TwistStamped`) encode to the same bytes as Eclipse Cyclone
 //! DDS's CDR encoder gives for the same values (`tests/python/wire_check.py`, IDL declared from
 //! the `.msg` files, independent of `cdr-encoding`), and decode back.
 //!
@@ -164,6 +165,39 @@ fn rviz_messages_match_cyclone_dds_bytes() {
         mesh_use_embedded_materials: true,
     };
     round_trip(&marker, &want["marker"]);
+    let twist = TwistStamped {
+        header: Header {
+            stamp,
+            frame_id: "odom".into(),
+        },
+        twist: Twist {
+            linear: Vector3 {
+                x: 0.12,
+                y: -0.03,
+                z: 0.0,
+            },
+            angular: Vector3 {
+                x: 0.0,
+                y: 0.0,
+                z: 0.4,
+            },
+        },
+    };
+    round_trip(&twist, &want["twist_stamped"]);
+    // What policy_node reads from Cyclone's bytes: the linear part and the stamp.
+    let bytes: Vec<u8> = (0..want["twist_stamped"].as_str().unwrap().len() / 2)
+        .map(|i| {
+            u8::from_str_radix(
+                &want["twist_stamped"].as_str().unwrap()[2 * i..2 * i + 2],
+                16,
+            )
+            .unwrap()
+        })
+        .collect();
+    assert_eq!(
+        TargetMessage::TwistStamped.decode(&bytes).unwrap(),
+        ([0.12, -0.03, 0.0], 7.25)
+    );
     assert_eq!(
         Marker::dds_type_name(),
         "visualization_msgs::msg::dds_::Marker_"

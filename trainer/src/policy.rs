@@ -154,6 +154,7 @@ pub fn build_policy(
         task_hash: task.file_hash.clone(),
         gravity_compensation: task_gravity_model(task)
             .map_err(|e| PolicyError::Invalid(e.to_string()))?,
+        task_input: task.task_input(),
     };
     Policy::new(meta, layers, norm)
 }

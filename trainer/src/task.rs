@@ -535,6 +535,16 @@ impl Task {
         self.sample_trials_in(&self.init_range, seed, count)
     }
 
+    /// Where a policy of this task gets its target on the robot: a position target as a
+    /// `PointStamped` on `target`, a velocity target (the swimmer's, [`TaskTerm::Velocity`]) as
+    /// the linear part of a `TwistStamped` on `target_velocity`. Written into the policy file.
+    pub fn task_input(&self) -> msgs::policy::TaskInput {
+        match self.weights.task_term {
+            TaskTerm::Position => msgs::policy::TaskInput::default(),
+            TaskTerm::Velocity => msgs::policy::TaskInput::target_velocity(),
+        }
+    }
+
     /// `count` training trials: as [`Task::sample_trials`], with the pose ranges of
     /// [`Task::training_ranges`]. The same as the test trials where the task has no
     /// `training.widen_ranges`.

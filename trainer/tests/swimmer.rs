@@ -146,6 +146,8 @@ fn swimmer_policy_commands_its_joints_and_evaluates() {
     let meta = policy.meta();
     assert_eq!(meta.command_names, task.model.joint_names()[3..].to_vec());
     assert_eq!(meta.control_limits, vec![2.0, 2.0]);
+    // Its target is a velocity, read on the robot from a TwistStamped on `target_velocity`.
+    assert_eq!(meta.task_input, msgs::policy::TaskInput::target_velocity());
     let back = msgs::policy::Policy::from_bytes(&policy.to_bytes().unwrap()).unwrap();
     assert_eq!(back.meta().features, task.features);
     // Commands are matched to the task by name: a command on the base is refused.

@@ -17,7 +17,9 @@ use std::time::Duration;
 
 use anyhow::{bail, Context as _};
 use msgs::topics::{NodeScope, RemapRule};
-use msgs::wire::{Float64MultiArray, JointState, PointStamped, RosMessage};
+use msgs::wire::{
+    Float64MultiArray, JointState, PointStamped, RosMessage, TargetMessage, TwistStamped,
+};
 use ros2_client::dds::rustdds::{DomainParticipantBuilder, Topic, TopicDescription as _};
 use ros2_client::qos::{Durability, History, QosProfile, Reliability, WhenFull};
 use ros2_client::{Context, MessageTypeName, Name, Node, NodeName, NodeOptions};
@@ -139,22 +141,32 @@ pub fn node_scope(node: &Node) -> anyhow::Result<NodeScope> {
     NodeScope::new(node.namespace(), base).with_context(|| format!("node name {fqn:?}"))
 }
 
-/// The loop's three topic names (relative ones resolve in the node's namespace).
+/// The loop's three topic names (relative ones resolve in the node's namespace) and the
+/// target's message type.
 #[derive(Debug, Clone)]
 pub struct TopicNames {
     pub joint_states: String,
     pub target: String,
+    pub target_message: TargetMessage,
     pub commands: String,
 }
 
 impl TopicNames {
-    /// `joint_states`, `target`, `<controller>/commands`.
+    /// `joint_states`, `target` (a `PointStamped`), `<controller>/commands`.
     pub fn new(controller: &str) -> TopicNames {
         TopicNames {
             joint_states: msgs::topics::JOINT_STATES.into(),
             target: msgs::topics::TARGET.into(),
+            target_message: TargetMessage::PointStamped,
             commands: msgs::topics::commands(controller),
         }
+    }
+
+    /// The target on `topic` as `message` (a policy file's `task_input`).
+    pub fn with_target(mut self, topic: &str, message: TargetMessage) -> TopicNames {
+        self.target = topic.into();
+        self.target_message = message;
+        self
     }
 }
 
@@ -179,7 +191,7 @@ impl LoopTopics {
                 node,
                 args,
                 &names.target,
-                type_name::<PointStamped>(),
+                target_type_name(names.target_message),
                 target(),
             )?,
             commands: create_topic(
@@ -236,6 +248,14 @@ pub fn type_name<T: RosMessage>() -> MessageTypeName {
     MessageTypeName::new(package, name)
 }
 
+/// The ROS 2 type name of a target message.
+pub fn target_type_name(message: TargetMessage) -> MessageTypeName {
+    match message {
+        TargetMessage::PointStamped => type_name::<PointStamped>(),
+        TargetMessage::TwistStamped => type_name::<TwistStamped>(),
+    }
+}
+
 /// Joint states: the sensor-data profile ROS 2 uses for sensors (`rmw_qos_profile_sensor_data`:
 /// best effort, volatile, keep last 5). A late state is worth nothing; the next one replaces it.
 /// It also matches joint_state_broadcaster's reliable publisher (a best-effort reader matches a
@@ -282,6 +302,14 @@ mod tests {
         assert_eq!(
             type_name::<Float64MultiArray>().dds_msg_type(),
             "std_msgs::msg::dds_::Float64MultiArray_"
+        );
+        assert_eq!(
+            target_type_name(TargetMessage::TwistStamped).dds_msg_type(),
+            "geometry_msgs::msg::dds_::TwistStamped_"
+        );
+        assert_eq!(
+            target_type_name(TargetMessage::PointStamped).dds_msg_type(),
+            TargetMessage::PointStamped.dds_type_name()
         );
     }
 

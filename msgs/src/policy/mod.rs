@@ -24,6 +24,8 @@ pub use kinematics::{ChainJoint, JointType, KinematicChain};
 
 use serde::{Deserialize, Serialize};
 
+use crate::wire::TargetMessage;
+
 /// The `format` metadata value of every policy file.
 pub const FORMAT: &str = "lfc-policy";
 /// The file format version this code reads and writes.
@@ -144,6 +146,62 @@ pub struct Provenance {
     pub results: serde_json::Value,
 }
 
+/// Where a policy's target comes from: the topic (relative, resolved in the node's namespace)
+/// and the standard message that carries it. The three numbers the `target` feature reads are
+/// the point of a `geometry_msgs/msg/PointStamped` (a reach target, the ball's goal) or the linear
+/// velocity of a `geometry_msgs/msg/TwistStamped` (the swimmer's target velocity). Written
+/// `{"topic": "target_velocity", "message": "geometry_msgs/msg/TwistStamped"}`; absent means
+/// [`TaskInput::default`], `PointStamped` on `target` (every older file).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TaskInput {
+    pub topic: String,
+    pub message: TargetMessage,
+}
+
+impl Default for TaskInput {
+    fn default() -> Self {
+        TaskInput {
+            topic: crate::topics::TARGET.into(),
+            message: TargetMessage::PointStamped,
+        }
+    }
+}
+
+impl TaskInput {
+    /// A target velocity, `TwistStamped` on `target_velocity`.
+    pub fn target_velocity() -> TaskInput {
+        TaskInput {
+            topic: crate::topics::TARGET_VELOCITY.into(),
+            message: TargetMessage::TwistStamped,
+        }
+    }
+
+    pub fn is_default(&self) -> bool {
+        *self == TaskInput::default()
+    }
+
+    /// A relative, valid, non-empty topic; a velocity target not read as a moving point.
+    fn check(&self, features: &[Feature]) -> Result<(), String> {
+        let t = &self.topic;
+        if t.is_empty() || t.starts_with('/') || t.ends_with('/') {
+            return Err(format!(
+                "task_input topic {t:?} must be a non-empty relative name (no leading or trailing `/`)"
+            ));
+        }
+        crate::topics::check_name(t).map_err(|e| format!("task_input: {e}"))?;
+        if self.message == TargetMessage::TwistStamped
+            && features.contains(&Feature::TargetVelocity)
+        {
+            return Err(
+                "task_input: a target carried as a velocity (TwistStamped) has no motion for the \
+                 target_velocity feature to estimate"
+                    .into(),
+            );
+        }
+        Ok(())
+    }
+}
+
 /// The metadata of a policy file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PolicyMeta {
@@ -178,6 +236,10 @@ pub struct PolicyMeta {
     /// learns only the part of the control that moves the robot. Absent in older files.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gravity_compensation: Option<GravityModel>,
+    /// The topic and message the target arrives in ([`TaskInput`]); absent: `PointStamped` on
+    /// `target`.
+    #[serde(default, skip_serializing_if = "TaskInput::is_default")]
+    pub task_input: TaskInput,
 }
 
 /// One fully connected layer: `y = W x + b`.
@@ -303,6 +365,9 @@ impl Policy {
         if meta.features.is_empty() {
             return bad("no input features".into());
         }
+        meta.task_input
+            .check(&meta.features)
+            .map_err(PolicyError::Invalid)?;
         let n_in: usize = meta.features.iter().map(|f| f.width(n)).sum();
         let n_out = meta.command_names.len();
         if n_out == 0 {

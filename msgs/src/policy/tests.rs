@@ -68,6 +68,7 @@ pub(crate) fn sample_policy() -> Policy {
     };
     let meta = PolicyMeta {
         locked: Default::default(),
+        task_input: Default::default(),
         task_hash: None,
         gravity_compensation: None,
         task: "test".into(),
@@ -137,6 +138,83 @@ fn round_trip_is_exact() {
     assert_eq!(Policy::from_bytes(&bytes).unwrap(), p);
     // The writer's own bytes go through the raw path unchanged too.
     assert_eq!(Policy::from_bytes(&raw_file(&p, |_, _| {})).unwrap(), p);
+}
+
+/// `p` with its metadata edited, rebuilt through [`Policy::new`].
+fn with_meta(p: &Policy, edit: impl FnOnce(&mut PolicyMeta)) -> Result<Policy, PolicyError> {
+    let mut meta = p.meta().clone();
+    edit(&mut meta);
+    Policy::new(meta, p.layers().to_vec(), p.normalization().clone())
+}
+
+#[test]
+fn task_input_defaults_to_a_point_target_and_a_velocity_target_round_trips() {
+    let p = sample_policy();
+    // The default is not written: files without the field are read as before, and read the
+    // same after.
+    assert!(p.meta().task_input.is_default());
+    let json = serde_json::to_string(p.meta()).unwrap();
+    assert!(!json.contains("task_input"), "{json}");
+    assert_eq!(p.meta().task_input.topic, "target");
+    assert_eq!(p.meta().task_input.message, TargetMessage::PointStamped);
+
+    let v = with_meta(&p, |m| m.task_input = TaskInput::target_velocity()).unwrap();
+    let json = serde_json::to_string(v.meta()).unwrap();
+    assert!(
+        json.contains(
+            r#""task_input":{"topic":"target_velocity","message":"geometry_msgs/msg/TwistStamped"}"#
+        ),
+        "{json}"
+    );
+    let back = Policy::from_bytes(&v.to_bytes().unwrap()).unwrap();
+    assert_eq!(back, v);
+    assert_eq!(back.meta().task_input, TaskInput::target_velocity());
+}
+
+#[test]
+fn bad_task_inputs_are_refused_by_name() {
+    let p = sample_policy();
+    let input = |topic: &str, message| TaskInput {
+        topic: topic.into(),
+        message,
+    };
+    for (topic, why) in [
+        ("", "non-empty relative"),
+        ("/target", "non-empty relative"),
+        ("goal/", "non-empty relative"),
+        ("my target", "only ASCII"),
+        ("a//b", "empty token"),
+        ("9lives", "start with a digit"),
+    ] {
+        let e = with_meta(&p, |m| {
+            m.task_input = input(topic, TargetMessage::PointStamped)
+        })
+        .unwrap_err();
+        assert!(e.to_string().contains(why), "{topic:?}: {e}");
+    }
+    // A namespaced relative topic is fine.
+    with_meta(&p, |m| {
+        m.task_input = input("goals/left", TargetMessage::PointStamped)
+    })
+    .unwrap();
+    // A velocity target has no motion to estimate a velocity of.
+    let e = with_meta(&p, |m| {
+        m.task_input = TaskInput::target_velocity();
+        m.features.push(Feature::TargetVelocity);
+    })
+    .unwrap_err();
+    assert!(e.to_string().contains("target_velocity feature"), "{e}");
+    // An unknown message type in a file is refused when the metadata is read.
+    let bytes = raw_file(&p, |info, _| {
+        let meta = info["meta"].replacen(
+            "\"features\"",
+            r#""task_input":{"topic":"target","message":"geometry_msgs/msg/PoseStamped"},"features""#,
+            1,
+        );
+        info.insert("meta".into(), meta);
+    });
+    let e = Policy::from_bytes(&bytes).unwrap_err();
+    assert!(e.to_string().contains("PoseStamped"), "{e}");
 }
 
 #[test]

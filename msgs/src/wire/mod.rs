@@ -219,6 +219,134 @@ pub struct Vector3 {
     pub z: f64,
 }
 
+impl Vector3 {
+    pub fn to_array(self) -> [f64; 3] {
+        [self.x, self.y, self.z]
+    }
+
+    pub fn from_array(v: [f64; 3]) -> Vector3 {
+        Vector3 {
+            x: v[0],
+            y: v[1],
+            z: v[2],
+        }
+    }
+}
+
+/// `geometry_msgs/msg/Twist`: linear (m/s) and angular (rad/s) velocity.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Twist {
+    pub linear: Vector3,
+    pub angular: Vector3,
+}
+
+/// `geometry_msgs/msg/TwistStamped`: a velocity target (the swimmer's, its linear part).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct TwistStamped {
+    pub header: Header,
+    pub twist: Twist,
+}
+
+impl RosMessage for TwistStamped {
+    const TYPE_NAME: &'static str = "geometry_msgs/msg/TwistStamped";
+}
+
+/// The standard message a task input (a policy's target) travels in, and the three numbers
+/// the policy reads from it. Serialized as its type name, `geometry_msgs/msg/PointStamped`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub enum TargetMessage {
+    /// `geometry_msgs/msg/PointStamped`: its point (a reach target, the ball's goal).
+    #[default]
+    PointStamped,
+    /// `geometry_msgs/msg/TwistStamped`: its linear velocity (the swimmer's target velocity);
+    /// the angular part is not read.
+    TwistStamped,
+}
+
+impl TargetMessage {
+    /// Every supported message, for error messages.
+    pub const ALL: [TargetMessage; 2] = [TargetMessage::PointStamped, TargetMessage::TwistStamped];
+
+    /// `package/msg/Type`.
+    pub fn type_name(self) -> &'static str {
+        match self {
+            TargetMessage::PointStamped => PointStamped::TYPE_NAME,
+            TargetMessage::TwistStamped => TwistStamped::TYPE_NAME,
+        }
+    }
+
+    /// The DDS type name.
+    pub fn dds_type_name(self) -> String {
+        match self {
+            TargetMessage::PointStamped => PointStamped::dds_type_name(),
+            TargetMessage::TwistStamped => TwistStamped::dds_type_name(),
+        }
+    }
+
+    /// The message type named `name` (`package/msg/Type`), if supported.
+    pub fn from_type_name(name: &str) -> Option<TargetMessage> {
+        Self::ALL.into_iter().find(|m| m.type_name() == name)
+    }
+
+    /// Decodes a payload of this message: the three numbers the policy reads and the stamp (s).
+    /// Values are not checked (the receiver refuses non-finite ones).
+    pub fn decode(self, payload: &[u8]) -> Result<([f64; 3], f64), WireError> {
+        match self {
+            TargetMessage::PointStamped => {
+                let m: PointStamped = decode(payload)?;
+                Ok((m.point.to_array(), m.header.stamp.as_secs()))
+            }
+            TargetMessage::TwistStamped => {
+                let m: TwistStamped = decode(payload)?;
+                Ok((m.twist.linear.to_array(), m.header.stamp.as_secs()))
+            }
+        }
+    }
+
+    /// Encodes `value` as this message, stamped `header` (the twist's angular part zero).
+    pub fn encode(self, header: Header, value: [f64; 3]) -> Result<Vec<u8>, WireError> {
+        match self {
+            TargetMessage::PointStamped => encode(&PointStamped {
+                header,
+                point: Point::from_array(value),
+            }),
+            TargetMessage::TwistStamped => encode(&TwistStamped {
+                header,
+                twist: Twist {
+                    linear: Vector3::from_array(value),
+                    angular: Vector3::default(),
+                },
+            }),
+        }
+    }
+}
+
+impl TryFrom<String> for TargetMessage {
+    type Error = String;
+
+    fn try_from(name: String) -> Result<Self, String> {
+        TargetMessage::from_type_name(&name).ok_or_else(|| {
+            format!(
+                "target message {name:?} is not supported (supported: {})",
+                TargetMessage::ALL.map(TargetMessage::type_name).join(", ")
+            )
+        })
+    }
+}
+
+impl From<TargetMessage> for String {
+    fn from(m: TargetMessage) -> String {
+        m.type_name().into()
+    }
+}
+
+impl std::fmt::Display for TargetMessage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.type_name())
+    }
+}
+
 /// `geometry_msgs/msg/Quaternion` (x, y, z, w; the identity is w = 1).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Quaternion {

@@ -69,6 +69,71 @@ fn point_stamped_matches_hand_derived_bytes() {
 }
 
 #[test]
+fn twist_stamped_matches_hand_derived_bytes_and_targets_decode_by_message() {
+    let msg = TwistStamped {
+        header: Header {
+            stamp: Time { sec: 3, nanosec: 0 },
+            frame_id: "odom".into(),
+        },
+        twist: Twist {
+            linear: Vector3 {
+                x: 0.1,
+                y: -0.02,
+                z: 0.0,
+            },
+            angular: Vector3 {
+                x: 0.0,
+                y: 0.0,
+                z: 0.5,
+            },
+        },
+    };
+    let mut want = CDR_LE.to_vec();
+    want.extend([3, 0, 0, 0, 0, 0, 0, 0]); // 0: stamp
+    want.extend([5, 0, 0, 0]); // 8: "odom" + NUL = 5
+    want.extend(b"odom\0"); // 12..17
+    want.extend([0; 7]); // 17: pad to 24 for the f64s
+    for x in [0.1, -0.02, 0.0, 0.0, 0.0, 0.5] {
+        want.extend(le_f64(x));
+    }
+    assert_eq!(encode(&msg).unwrap(), want);
+    assert_eq!(decode::<TwistStamped>(&want).unwrap(), msg);
+    assert_eq!(TwistStamped::TYPE_NAME, "geometry_msgs/msg/TwistStamped");
+    assert_eq!(
+        TwistStamped::dds_type_name(),
+        "geometry_msgs::msg::dds_::TwistStamped_"
+    );
+
+    // A velocity target is the twist's linear part; the angular part is not read.
+    let m = TargetMessage::TwistStamped;
+    assert_eq!(m.decode(&want).unwrap(), ([0.1, -0.02, 0.0], 3.0));
+    let header = msg.header.clone();
+    let round = m.encode(header.clone(), [0.1, -0.02, 0.0]).unwrap();
+    assert_eq!(
+        decode::<TwistStamped>(&round).unwrap().twist.angular,
+        Vector3::default()
+    );
+    let p = TargetMessage::PointStamped;
+    let point = p.encode(header, [1.0, 2.0, 3.0]).unwrap();
+    assert_eq!(p.decode(&point).unwrap(), ([1.0, 2.0, 3.0], 3.0));
+    // A point is 24 bytes short of a twist: refused, not misread.
+    assert!(matches!(m.decode(&point), Err(WireError::Body(_))));
+    for t in [0, 4, 20, want.len() - 1] {
+        assert!(m.decode(&want[..t]).is_err(), "truncated at {t}");
+    }
+
+    // Named by type, in policy files and on the command line.
+    for m in TargetMessage::ALL {
+        assert_eq!(TargetMessage::from_type_name(m.type_name()), Some(m));
+        let json = serde_json::to_string(&m).unwrap();
+        assert_eq!(json, format!("\"{}\"", m.type_name()));
+        assert_eq!(serde_json::from_str::<TargetMessage>(&json).unwrap(), m);
+    }
+    let e = serde_json::from_str::<TargetMessage>("\"geometry_msgs/msg/Twist\"").unwrap_err();
+    assert!(e.to_string().contains("not supported"), "{e}");
+}
+
+#[test]
 fn float64_multi_array_matches_hand_derived_bytes() {
     let msg = Float64MultiArray::vector("joints", vec![0.5, -2.0]);
     let mut want = CDR_LE.to_vec();

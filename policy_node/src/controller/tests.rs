@@ -598,3 +598,77 @@ fn the_target_velocity_is_estimated_from_the_stamps() {
         .unwrap();
     assert_eq!(plain.command(t0).data, reference(&plain, &q, &v, jump));
 }
+
+/// A velocity target (a `TwistStamped` on `target_velocity`, the swimmer's): the policy reads
+/// the twist's linear part; a `PointStamped`, garbage or a non-finite velocity is refused and
+/// counted; a reload that would move the target to another topic or message is refused.
+#[test]
+fn a_velocity_target_is_read_from_its_twist_and_only_from_it() {
+    use crate::testing::with_task_input;
+    use msgs::policy::TaskInput;
+    use msgs::wire::TargetMessage;
+    let twist_policy = |seed| {
+        with_task_input(
+            &small_policy(&["a", "b", "c"], seed),
+            TaskInput::target_velocity(),
+        )
+    };
+    let mut c = Controller::new(twist_policy(1), ControllerConfig::default()).unwrap();
+    assert_eq!(c.task_input(), &TaskInput::target_velocity());
+    let header = Header {
+        stamp: Time::from_secs(2.0),
+        frame_id: "world".into(),
+    };
+    let twist = TargetMessage::TwistStamped
+        .encode(header.clone(), [0.12, -0.01, 0.0])
+        .unwrap();
+    c.on_target_bytes(&twist).unwrap();
+    let t0 = Instant::now();
+    c.on_state(
+        &state(&["a", "b", "c"], &[0.1, 0.2, 0.3], &[0.0; 3]),
+        t0,
+        Some(1),
+    )
+    .unwrap();
+    let cmd = c.command(t0);
+    assert_eq!(cmd.safe, None);
+    let want = reference(&c, &[0.1, 0.2, 0.3], &[0.0; 3], [0.12, -0.01, 0.0]);
+    assert_eq!(cmd.data, want);
+    assert_ne!(
+        want,
+        reference(&c, &[0.1, 0.2, 0.3], &[0.0; 3], [0.0; 3]),
+        "the target must change the command for this test to mean anything"
+    );
+
+    // A point on the velocity topic does not decode as a twist: refused, the velocity held.
+    let point = TargetMessage::PointStamped
+        .encode(header.clone(), [1.0, 1.0, 1.0])
+        .unwrap();
+    let e = c.on_target_bytes(&point).unwrap_err();
+    assert!(matches!(e, InputError::Decode { .. }), "{e}");
+    let e = c
+        .on_target_bytes(
+            &TargetMessage::TwistStamped
+                .encode(header, [f64::NAN, 0.0, 0.0])
+                .unwrap(),
+        )
+        .unwrap_err();
+    assert!(
+        matches!(e, InputError::NonFiniteTarget { axis: 'x', .. }),
+        "{e}"
+    );
+    assert_eq!(c.command(t0).data, want);
+    assert_eq!((c.counters().targets, c.counters().bad_targets), (1, 2));
+
+    // The same policy reading a point is refused on reload, and the running one goes on.
+    let err = c
+        .swap_policy(small_policy(&["a", "b", "c"], 2))
+        .unwrap_err();
+    assert!(matches!(err, ReloadError::TaskInput { .. }), "{err}");
+    assert!(err.to_string().contains("target_velocity"), "{err}");
+    c.swap_policy(twist_policy(2)).unwrap();
+    assert_eq!(
+        c.command(t0).data,
+        reference(&c, &[0.1, 0.2, 0.3], &[0.0; 3], [0.12, -0.01, 0.0])
+    );
+}
