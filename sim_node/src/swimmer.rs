@@ -5,7 +5,8 @@
 //! Each link is cut into `segments` equal pieces; each piece gets the quadratic drag of its
 //! midpoint's velocity relative to the water, split along and across the link,
 //! `F = −½ ρ [C_t A_t ‖u_t‖ₛ u_t e + C_n A_n ‖u_n‖ₛ u_n n]`, applied at the midpoint (rapier turns
-//! it into the force and torque on the link). The numbers are the caller's (the fidelity test
+//! it into the force and torque on the link), and with it the segment's share of the current's
+//! body force (uniform over the body). The numbers are the caller's (the fidelity test
 //! takes them from the trainer's `SlenderDrag`).
 
 use rapier3d_f64::glamx::DVec3;
@@ -30,6 +31,9 @@ pub struct SwimmerSpec {
     pub link_diameter: f64,
     /// Water velocity in the plane (m/s).
     pub current: [f64; 2],
+    /// The current's body force (N, total, in the plane), spread evenly over every segment's
+    /// midpoint (the trainer's `SwimmerParams::current_force`).
+    pub current_force: [f64; 2],
     pub drag: DragLaw,
 }
 
@@ -123,7 +127,7 @@ impl RapierSwimmer {
     }
 
     /// One physics step: the joint torques, then the drag on every segment from the current
-    /// velocities, then rapier's step.
+    /// velocities and the segment's share of the current's body force, then rapier's step.
     pub fn step(&mut self) {
         self.serial.reset_forces();
         self.serial.add_joint_force(3, self.torques[0]);
@@ -137,11 +141,17 @@ impl RapierSwimmer {
             let pose = *rb.position();
             let e = pose.rotation * DVec3::X;
             let centre = pose.transform_point(DVec3::from_array(com));
+            let share = 1.0 / (self.links.len() * k) as f64;
+            let fc = DVec3::new(
+                self.spec.current_force[0] * share,
+                self.spec.current_force[1] * share,
+                0.0,
+            );
             let forces: Vec<(DVec3, DVec3)> = (0..k)
                 .map(|j| {
                     let off = ((j as f64 + 0.5) / k as f64 - 0.5) * l;
                     let p = centre + e * off;
-                    (self.segment_force(e, rb.velocity_at_point(p)), p)
+                    (self.segment_force(e, rb.velocity_at_point(p)) + fc, p)
                 })
                 .collect();
             if let Some(rb) = self.serial.world.bodies.get_mut(handle) {

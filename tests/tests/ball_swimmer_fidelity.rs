@@ -34,6 +34,12 @@ fn rapier_swimmer(s: &Swimmer, dt: f64, drag: bool) -> RapierSwimmer {
             link_length: s.params.link_length,
             link_diameter: s.params.link_diameter,
             current: s.params.current,
+            // The water's forces are what is compared: without drag, without the current's too.
+            current_force: if drag {
+                s.params.current_force
+            } else {
+                [0.0; 2]
+            },
             drag: DragLaw {
                 density: d.density,
                 normal_coefficient: if drag { d.normal_coefficient } else { 0.0 },
@@ -96,8 +102,8 @@ fn swimmer_in_rapier_matches_the_trainer() {
         "swimmer, max coordinate divergence over 2 s: same step 1 ms {f1:.2e}, 0.25 ms {f4:.2e}; \
          reality gap (rapier 1 ms vs trainer 20 ms) {c1:.2e}"
     );
-    // Measured: 5.2e-3 at 1 ms, 1.3e-3 at 0.25 ms, 0.20 against the 20 ms trainer (the front joint
-    // swings to 2.8 rad open loop).
+    // Measured: 5.45e-3 at 1 ms, 1.36e-3 at 0.25 ms, 0.183 against the 20 ms trainer (the front
+    // joint swings to 2.4 rad open loop; the current's force carries the swimmer back).
     assert!(f1 < 1e-2, "same-step divergence {f1}");
     assert!(
         f4 < 0.35 * f1,

@@ -373,12 +373,12 @@ impl Task {
     /// 0.5 ‖u‖² + 10⁻³ ‖q̇‖²)` with `ṗ` the centre of mass's velocity over each step. With a
     /// velocity weight of 1 and effort 0.01 (the ball's), a 0.1 m/s error cost as much as 1 N·m
     /// of stroke and the optimum often did not swim; with effort 0.01 against 100, every optimum
-    /// pressed its torques onto the 2 N·m limit, whose penalty's kink then broke the gains
-    /// (decision 020). The joints' ±1.75 rad range is in the cost (`position_limit` 1000):
-    /// without it most optima folded a joint to 2–4 rad, which the evaluation rollout's stops
-    /// (and a real swimmer's body) do not allow, so no policy could follow them (decision 026).
-    /// Trials
-    /// start at rest at the origin, heading uniform in ±π, joints uniform in ±1 rad; the target
+    /// pressed its torques onto the (then 2 N·m) limit, whose penalty's kink then broke the gains
+    /// (decision 020). The water's current pushes with a body force too (0.3 N), so a glide loses
+    /// speed and the optima stroke cyclically instead of kicking and coasting (decision 027). The
+    /// joints' ±1.75 rad range is in the cost (`position_limit` 1000): without it most optima
+    /// folded a joint to 2–4 rad, which the evaluation rollout's stops (and a real swimmer's
+    /// body) do not allow, so no policy could follow them (decision 026). Trials start at rest at the origin, heading uniform in ±π, joints uniform in ±1 rad; the target
     /// velocity `v*` (a task parameter the network sees) is uniform in 0–0.15 m/s along `+x`.
     /// The network sees the target, the heading as `sin, cos`, the joint angles and every
     /// velocity, not the position in the water, on which nothing depends.

@@ -84,7 +84,8 @@ fn ball_rolls_to_a_goal_through_the_optimizer() {
 
 /// The swimmer through the optimizer with a reaching cost (its centre of mass to a point ahead;
 /// the swimmer task's own velocity cost is in `tests/swimmer.rs`): the optimizer has to discover
-/// a stroke within the 2 N·m torque limit, and the physics residuals must vanish.
+/// a stroke within the 4 N·m torque limit against the current's force, and the physics residuals
+/// must vanish.
 #[test]
 fn swimmer_reaches_ahead_through_the_optimizer() {
     use trainer::model::{Swimmer, SwimmerParams};
@@ -126,11 +127,13 @@ fn swimmer_reaches_ahead_through_the_optimizer() {
         .fold(0.0, f64::max);
     println!("swimmer rollout of the actuated controls ends {gap:.2e} from the optimized state");
     // Measured with the multiplier updates (decision 020): 4.4 cm short of the point 0.2 m ahead,
-    // unactuated force 5.3e-6, rollout gap 4.4e-6 (m or rad), torques at the 2.00 N·m limit.
+    // unactuated force 5.3e-6, rollout gap 4.4e-6 (m or rad), torques at the 2.00 N·m limit; with
+    // the current's 0.3 N force and the 4 N·m limit (decision 027): 5.7 cm short, 6.6e-11 N,
+    // 4.6e-9, torques at the 4.00 N·m limit.
     // (With the penalty of weight 1e4 alone: 0.7 mm short but 1.7e-2 N unexplained, a rollout
     // 1.2e-2 off and torques of 11.5 N·m: the reach was bought with unphysical forces.)
     assert!(sol.task_error < 0.06, "{}", sol.task_error);
     assert!(sol.physics_residual < 1e-4, "unexplained force {unact} N");
-    assert!(umax < 2.05, "torque {umax} N·m");
+    assert!(umax < 4.05, "torque {umax} N·m");
     assert!(gap < 1e-4, "{gap}");
 }

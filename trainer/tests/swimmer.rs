@@ -123,7 +123,7 @@ fn swimmer_physics_vanish_and_gains_match_reoptimization() {
 
 /// A swimmer policy from a few short trajectories: it commands the two joints only (the base's
 /// forces are physics, not commands), its rollouts in the trainer's model put zero force on the
-/// base and clamp the joints to 2 N·m, and its evaluation is finite.
+/// base and clamp the joints to 4 N·m, and its evaluation is finite.
 #[test]
 fn swimmer_policy_commands_its_joints_and_evaluates() {
     use trainer::policy::TaskController;
@@ -145,7 +145,7 @@ fn swimmer_policy_commands_its_joints_and_evaluates() {
     );
     let meta = policy.meta();
     assert_eq!(meta.command_names, task.model.joint_names()[3..].to_vec());
-    assert_eq!(meta.control_limits, vec![2.0, 2.0]);
+    assert_eq!(meta.control_limits, vec![4.0, 4.0]);
     // Its target is a velocity, read on the robot from a TwistStamped on `target_velocity`.
     assert_eq!(meta.task_input, msgs::policy::TaskInput::target_velocity());
     let back = msgs::policy::Policy::from_bytes(&policy.to_bytes().unwrap()).unwrap();
@@ -175,7 +175,7 @@ fn swimmer_policy_commands_its_joints_and_evaluates() {
         let v = [0.1, -0.05, 0.5 * (a).cos(), 2.0 * (a).sin(), -1.5];
         ctl.control(&q, &v, &[0.1, 0.0, 0.0], &mut u).unwrap();
         assert_eq!(&u[..3], &[0.0, 0.0, 0.0], "no force on the base");
-        assert!(u[3..].iter().all(|x| x.abs() <= 2.0), "{u:?}");
+        assert!(u[3..].iter().all(|x| x.abs() <= 4.0), "{u:?}");
     }
     let eval = trainer::eval::evaluate(&task, &policy, 99, 10).unwrap();
     println!(
@@ -193,8 +193,10 @@ fn swimmer_policy_commands_its_joints_and_evaluates() {
 /// training trial 2 of seed 0 fell from +0.115 to −0.05 m/s within 0.5 s: no policy could
 /// follow such data (decision 026); trial 1's optimum cost 0.105 and its replay 0.369, with a
 /// joint at 3.0 rad. The penalty is soft: an optimum may end a few milliradians past the range
-/// (1.7509 and 1.7548 rad for these two), where the stop then takes the joint's speed, so the
-/// replay matches in cost (within 1.4 % and 10.6 % here), not to rounding.
+/// (1.7507 and 1.7600 rad for these two, against the current's force of decision 027; 1.7509
+/// and 1.7548 before it), where the stop then takes the joint's speed, so the replay matches in
+/// cost (within 0.02 % and 0.44 % here: 0.7720 against 0.7721, 2.0050 against 2.0138), not to
+/// rounding.
 #[test]
 fn swimmer_optima_stay_in_the_joint_range_and_replay_in_the_eval_rollout() {
     let task = Task::new(TaskKind::Swimmer).unwrap();
@@ -220,7 +222,7 @@ fn swimmer_optima_stay_in_the_joint_range_and_replay_in_the_eval_rollout() {
              angle {worst:.4} rad",
             s.cost, s.task_error
         );
-        assert!(worst <= 1.76, "a joint at {worst} rad");
+        assert!(worst <= 1.77, "a joint at {worst} rad");
         assert!(
             (replayed - s.cost).abs() <= 0.15 * s.cost,
             "the replay costs {replayed}, the optimum {}",

@@ -27,6 +27,13 @@ pub struct SwimmerParams {
     pub link_diameter: f64,
     /// Water velocity (m/s) in the world plane; the swimmer's forward direction is `+x`.
     pub current: [f64; 2],
+    /// The current's body force (N, total, in the world plane): the pressure gradient that
+    /// drives the current pushes on the water the body displaces (a Froude–Krylov force,
+    /// `ρ V a`), uniform over the body's volume, so spread evenly over every drag segment's
+    /// midpoint. Unlike the drag of the water's velocity, which a straight body gliding along
+    /// its axis hardly feels, it takes a steady stroke to hold a speed against it: the paper's
+    /// "current force acting against the swimmer (so it cannot simply coast forward)".
+    pub current_force: [f64; 2],
     /// Joint torque limit (N·m).
     pub joint_effort: f64,
     /// Joint angle limit (rad), symmetric.
@@ -39,7 +46,8 @@ impl Default for SwimmerParams {
             link_length: 0.3,
             link_diameter: 0.05,
             current: [-0.1, 0.0],
-            joint_effort: 2.0,
+            current_force: [-0.3, 0.0],
+            joint_effort: 4.0,
             joint_range: 1.75,
         }
     }
@@ -60,7 +68,7 @@ pub struct Swimmer {
 /// Why a swimmer could not be built.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SwimmerError {
-    #[error("swimmer: link length, diameter, joint effort and joint range must be positive and finite, the current finite")]
+    #[error("swimmer: link length, diameter, joint effort and joint range must be positive and finite, the current and its force finite")]
     Invalid,
 }
 
@@ -70,7 +78,12 @@ impl Swimmer {
         let positive = [l, d, params.joint_effort, params.joint_range]
             .iter()
             .all(|x| x.is_finite() && *x > 0.0);
-        if !positive || !params.current.iter().all(|x| x.is_finite()) {
+        let finite = params
+            .current
+            .iter()
+            .chain(&params.current_force)
+            .all(|x| x.is_finite());
+        if !positive || !finite {
             return Err(SwimmerError::Invalid);
         }
         let drag = SlenderDrag::water(l, d);
@@ -256,12 +269,18 @@ impl Swimmer {
         cols
     }
 
-    /// The generalized drag force `Q = Σ_p J_pᵀ F_p` (N on x, y; N·m on the angles).
+    /// The generalized force of the water, `Q = Σ_p J_pᵀ (F_p + F_c / 3K)` (N on x, y; N·m on
+    /// the angles): each segment's drag `F_p` and its share of the current's body force `F_c`
+    /// ([`SwimmerParams::current_force`]).
     pub fn generalized_drag<S: Scalar>(&self, q: &[S], v: &[S]) -> [S; SWIMMER_DOF] {
         let mut out = [S::zero(); SWIMMER_DOF];
-        for seg in self.drag_segments(q, v) {
+        let segments = self.drag_segments(q, v);
+        let share = 1.0 / segments.len() as f64;
+        let fc = self.params.current_force.map(|f| f * share);
+        for seg in segments {
+            let f = [seg.force[0] + fc[0], seg.force[1] + fc[1]];
             for (o, col) in out.iter_mut().zip(&seg.columns) {
-                *o += col[0] * seg.force[0] + col[1] * seg.force[1];
+                *o += col[0] * f[0] + col[1] * f[1];
             }
         }
         out

@@ -2,8 +2,23 @@ use super::*;
 use crate::model::forward_mode_vjp;
 use crate::rollout;
 
+/// The swimmer in the current's velocity alone (no body force): the drag-law tests.
+fn drag_only() -> Swimmer {
+    Swimmer::new(SwimmerParams {
+        current_force: [0.0, 0.0],
+        ..SwimmerParams::default()
+    })
+    .unwrap()
+}
+
+/// The default swimmer with a current force in both directions, so that the derivative tests
+/// cover it whatever the default.
 fn swimmer() -> Swimmer {
-    Swimmer::new(SwimmerParams::default()).unwrap()
+    Swimmer::new(SwimmerParams {
+        current_force: [-0.1, 0.03],
+        ..SwimmerParams::default()
+    })
+    .unwrap()
 }
 
 /// A generic state: bent joints, moving in every coordinate.
@@ -26,7 +41,7 @@ fn id(s: &Swimmer, q: &[f64], v: &[f64], a: &[f64]) -> Vec<f64> {
 /// twelve segment forces written out by hand, with no torque (the segments are symmetric).
 #[test]
 fn straight_swimmer_drag_matches_a_hand_calculation() {
-    let s = swimmer();
+    let s = drag_only();
     let (ft, fn_) = (s.drag.axial_factor(), s.drag.normal_factor());
     let vs2 = 1e-6_f64;
     // Along its axis at 0.2 m/s against a current of −0.1 m/s: u_t = 0.3 m/s on each segment.
@@ -79,6 +94,37 @@ fn straight_swimmer_drag_matches_a_hand_calculation() {
 }
 
 /// Forward dynamics then inverse dynamics give back the generalized forces.
+/// The current's body force on a swimmer at rest in still water (no drag): the whole force on
+/// the base, no torque about its centre (the segments are symmetric about it), and on each
+/// joint the force across its link times the arm of its four segments' midpoints,
+/// `0.0375 + 0.1125 + 0.1875 + 0.2625 = 0.6` m, over the twelve segments; turned by 90°, the
+/// force along x makes the torques.
+#[test]
+fn the_current_force_is_spread_over_the_body() {
+    let fc = [-0.3, 0.12];
+    let s = Swimmer::new(SwimmerParams {
+        current: [0.0, 0.0],
+        current_force: fc,
+        ..SwimmerParams::default()
+    })
+    .unwrap();
+    let rest = [0.0; SWIMMER_DOF];
+    let d = s.generalized_drag(&[0.2, -0.1, 0.0, 0.0, 0.0], &rest);
+    let arm = 0.6 / 12.0;
+    let want = [fc[0], fc[1], 0.0, arm * fc[1], -arm * fc[1]];
+    for (i, (g, w)) in d.iter().zip(want).enumerate() {
+        assert!((g - w).abs() < 1e-12, "coordinate {i}: {g} vs {w}");
+    }
+    let d = s.generalized_drag(&[0.0, 0.0, std::f64::consts::FRAC_PI_2, 0.0, 0.0], &rest);
+    let want = [fc[0], fc[1], 0.0, -arm * fc[0], arm * fc[0]];
+    for (i, (g, w)) in d.iter().zip(want).enumerate() {
+        assert!((g - w).abs() < 1e-12, "turned, coordinate {i}: {g} vs {w}");
+    }
+    // It is what the inverse dynamics must overcome to hold the swimmer still.
+    let tau = id(&s, &[0.0; SWIMMER_DOF], &rest, &rest);
+    assert!((tau[0] + fc[0]).abs() < 1e-12 && (tau[1] + fc[1]).abs() < 1e-12);
+}
+
 #[test]
 fn inverse_of_forward_dynamics_is_identity() {
     let s = swimmer();
@@ -186,7 +232,7 @@ fn com_velocity(s: &Swimmer, h: f64, x0: &[f64], x1: &[f64]) -> [f64; 2] {
 /// of mass accelerates along the current and approaches the current's speed from below.
 #[test]
 fn passive_swimmer_drifts_with_the_current() {
-    let s = swimmer();
+    let s = drag_only();
     let h = 0.02;
     let steps = 500;
     for q0 in [
@@ -279,7 +325,7 @@ fn undulation_produces_net_forward_thrust() {
     let (fwd, umax) = stroke_speed(&still, 0.6, lag);
     let (back, _) = stroke_speed(&still, 0.6, -lag);
     let (standing, _) = stroke_speed(&still, 0.6, 0.0);
-    let (in_current, _) = stroke_speed(&swimmer(), 0.6, lag);
+    let (in_current, _) = stroke_speed(&drag_only(), 0.6, lag);
     println!(
         "stroke ±0.6 rad at 1 Hz (peak torque {umax:.2} N·m), still water: head-to-tail wave \
          {fwd:?} m/s (forward, sideways), tail-to-head {back:?}, standing {standing:?}; \
@@ -337,6 +383,10 @@ fn bad_parameters_are_refused() {
         },
         SwimmerParams {
             current: [f64::INFINITY, 0.0],
+            ..SwimmerParams::default()
+        },
+        SwimmerParams {
+            current_force: [0.0, f64::NAN],
             ..SwimmerParams::default()
         },
     ] {
