@@ -54,6 +54,13 @@ enum Targets {
 type TargetItem = Result<([f64; 3], f64), ReadError>;
 
 impl Targets {
+    fn message(&self) -> TargetMessage {
+        match self {
+            Targets::Point(_) => TargetMessage::PointStamped,
+            Targets::Twist(_) => TargetMessage::TwistStamped,
+        }
+    }
+
     /// The targets as they arrive, each message reduced to what the policy reads.
     fn stream(&self) -> std::pin::Pin<Box<dyn futures::Stream<Item = TargetItem> + Send + '_>> {
         match self {
@@ -155,6 +162,15 @@ pub async fn run(
         targets,
         commands,
     } = endpoints;
+    // Values, not bytes, reach the controller: a subscription of another message than the
+    // policy's would be read as if it were the policy's.
+    let want = controller.task_input().message;
+    anyhow::ensure!(
+        targets.message() == want,
+        "the target subscription carries {}, the policy takes its target as {want} \
+         (endpoints made with `topics_for` the policy)",
+        targets.message()
+    );
     let shared = Arc::new(Mutex::new(controller));
     let output = Arc::new(Output {
         publisher: commands,
