@@ -156,6 +156,11 @@ pub enum InputError {
     ForeignSource,
     #[error("joint state payload of {0} bytes is larger than any joint state the node reads")]
     TooLarge(usize),
+    #[error("a {got} target for a policy that takes its target as {want}")]
+    TargetMessage {
+        got: TargetMessage,
+        want: TargetMessage,
+    },
     #[error("{what} of joint {joint:?} is {value} (not finite)")]
     NonFinite {
         what: &'static str,
@@ -605,7 +610,16 @@ impl Controller {
 
     /// Takes a decoded target that arrived at `now`: its point, and its stamp for the target's
     /// velocity.
+    /// A policy whose target is not a `PointStamped` refuses it (counted as a bad target).
     pub fn on_target_msg(&mut self, msg: &PointStamped, now: Instant) -> Result<(), InputError> {
+        let want = self.task_input().message;
+        if want != TargetMessage::PointStamped {
+            self.counters.bad_targets += 1;
+            return Err(InputError::TargetMessage {
+                got: TargetMessage::PointStamped,
+                want,
+            });
+        }
         self.take_target(msg.point.to_array(), msg.header.stamp.as_secs(), now)
     }
 

@@ -113,8 +113,9 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
     let controller = Controller::new(policy, config)
         .with_context(|| format!("starting the controller on {}", cli.policy.display()))?;
     msgs::topics::check_name(&cli.zenoh.namespace).context("--namespace")?;
-    let keys = Keys::for_policy(&cli.zenoh.namespace, &cli.controller, controller.policy())
-        .context("--controller")?;
+    msgs::topics::check_name(&msgs::topics::commands(&cli.controller)).context("--controller")?;
+    // The policy's target topic was checked when the file was read.
+    let keys = Keys::for_policy(&cli.zenoh.namespace, &cli.controller, controller.policy())?;
     let options = RunOptions {
         watch: (cli.watch != 0.0)
             .then(|| seconds("--watch", cli.watch))

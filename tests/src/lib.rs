@@ -225,8 +225,8 @@ pub fn ros2_topics() -> transport::ros2::TopicNames {
 }
 
 /// A policy node over ROS 2 in this process, through the same calls as `policy_node
-/// --transport ros2`'s `main`: its own DDS participant and node, the default topics. Stop it to
-/// get its counters.
+/// --transport ros2`'s `main`: its own DDS participant and node, the default topics but the
+/// target's, which are the policy file's (`ros2_front::topics_for`). Stop it to get its counters.
 pub struct Ros2PolicyTask {
     stop: tokio::sync::oneshot::Sender<()>,
     handle: tokio::task::JoinHandle<anyhow::Result<Counters>>,

@@ -657,8 +657,19 @@ fn a_velocity_target_is_read_from_its_twist_and_only_from_it() {
         matches!(e, InputError::NonFiniteTarget { axis: 'x', .. }),
         "{e}"
     );
+    // A decoded point is refused by its type too.
+    let e = c
+        .on_target_msg(
+            &PointStamped {
+                header: Header::default(),
+                point: msgs::wire::Point::from_array([1.0; 3]),
+            },
+            t0,
+        )
+        .unwrap_err();
+    assert!(matches!(e, InputError::TargetMessage { .. }), "{e}");
     assert_eq!(c.command(t0).data, want);
-    assert_eq!((c.counters().targets, c.counters().bad_targets), (1, 2));
+    assert_eq!((c.counters().targets, c.counters().bad_targets), (1, 3));
 
     // The same policy reading a point is refused on reload, and the running one goes on.
     let err = c
