@@ -78,6 +78,7 @@ fn straight_swimmer_drag_matches_a_hand_calculation() {
     // moves at r across its link; torque −Σ n_f r |r|ₛ r.
     let still = Swimmer::new(SwimmerParams {
         current: [0.0, 0.0],
+        current_force: [0.0, 0.0],
         ..SwimmerParams::default()
     })
     .unwrap();
@@ -318,6 +319,7 @@ fn stroke_speed(s: &Swimmer, amplitude: f64, tail_lag: f64) -> ([f64; 2], f64) {
 fn undulation_produces_net_forward_thrust() {
     let still = Swimmer::new(SwimmerParams {
         current: [0.0, 0.0],
+        current_force: [0.0, 0.0],
         ..SwimmerParams::default()
     })
     .unwrap();
@@ -354,6 +356,7 @@ fn drag_segments_resolve_the_stroke() {
     let speed = |k: usize| {
         let mut s = Swimmer::new(SwimmerParams {
             current: [0.0, 0.0],
+            current_force: [0.0, 0.0],
             ..SwimmerParams::default()
         })
         .unwrap();
