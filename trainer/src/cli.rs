@@ -618,7 +618,7 @@ fn print_eval(
         println!("{}", serde_json::to_string(report)?);
         return Ok(());
     }
-    let (what, unit, over) = if task.weights.task_term == crate::task::TaskTerm::Velocity {
+    let (what, unit, mut over) = if task.weights.task_term == crate::task::TaskTerm::Velocity {
         ("final velocity error", "mm/s", String::new())
     } else {
         (
@@ -627,6 +627,12 @@ fn print_eval(
             format!("; {} over 5 cm", report.over_5cm),
         )
     };
+    if report.diverged > 0 {
+        over += &format!(
+            "; {} of {} rollouts diverged (their state is not finite)",
+            report.diverged, report.trials
+        );
+    }
     println!(
         "{} ({}): expected cost {:.4e} over {} test trials, mean {what} {:.2} {unit} (median {:.2}, 99th percentile {:.2}, worst {:.2} {unit}{over})",
         policy.meta().task,

@@ -41,6 +41,9 @@ pub struct EvalReport {
     pub over_5cm: usize,
     /// The five trials that end farthest from their targets, worst first: where to look.
     pub worst_trials: Vec<TrialResult>,
+    /// Rollouts whose cost or final error is not finite: the state blew up (the expected cost is
+    /// then infinite).
+    pub diverged: usize,
 }
 
 /// One evaluation trial's outcome.
@@ -192,6 +195,14 @@ pub fn evaluate(
         .par_iter()
         .map(|t| rollout_cost(task, policy, t))
         .collect::<anyhow::Result<_>>()?;
+    Ok(summarize(&trials, &results))
+}
+
+/// The report of rollouts `results` (cost, final task error) of `trials`. A rollout whose cost
+/// or error is not finite (its state blew up) counts in [`EvalReport::diverged`] and makes the
+/// expected cost infinite: a policy that can diverge has no finite expected cost.
+fn summarize(trials: &[Trial], results: &[(f64, f64)]) -> EvalReport {
+    let count = results.len();
     let k = results.len() as f64;
     let mut order: Vec<usize> = (0..results.len()).collect();
     order.sort_by(|&a, &b| results[b].1.total_cmp(&results[a].1));
@@ -209,7 +220,7 @@ pub fn evaluate(
     dist.sort_by(f64::total_cmp);
     let quantile =
         |p: f64| dist[((p * (dist.len() - 1) as f64).round() as usize).min(dist.len() - 1)];
-    Ok(EvalReport {
+    EvalReport {
         median_task_error: quantile(0.5),
         p99_task_error: quantile(0.99),
         over_5cm: dist.iter().filter(|d| **d > 0.05).count(),
@@ -218,5 +229,46 @@ pub fn evaluate(
         expected_cost: results.iter().map(|r| r.0).sum::<f64>() / k,
         task_error: results.iter().map(|r| r.1).sum::<f64>() / k,
         worst_task_error: results.iter().map(|r| r.1).fold(0.0, f64::max),
-    })
+        diverged: results
+            .iter()
+            .filter(|r| !(r.0.is_finite() && r.1.is_finite()))
+            .count(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A rollout that blew up is counted, listed first among the worst, and makes the expected
+    /// cost infinite; without one the report is the plain mean.
+    #[test]
+    fn a_diverged_rollout_is_counted_and_the_expected_cost_is_infinite() {
+        let trial = Trial {
+            q0: vec![0.0],
+            v0: vec![0.0],
+            target: [0.0; 3],
+            target_velocity: [0.0; 3],
+        };
+        let trials = vec![trial; 4];
+        let r = summarize(
+            &trials,
+            &[
+                (1.0, 0.01),
+                (f64::INFINITY, f64::NAN),
+                (2.0, 0.03),
+                (3.0, 0.02),
+            ],
+        );
+        assert_eq!((r.trials, r.diverged), (4, 1));
+        assert_eq!(r.expected_cost, f64::INFINITY);
+        assert_eq!(r.worst_trials[0].index, 1);
+        let ok = summarize(
+            &trials,
+            &[(1.0, 0.01), (2.0, 0.03), (3.0, 0.02), (4.0, 0.06)],
+        );
+        assert_eq!(ok.diverged, 0);
+        assert!((ok.expected_cost - 2.5).abs() < 1e-12);
+        assert_eq!((ok.over_5cm, ok.worst_trials[0].index), (1, 3));
+    }
 }
