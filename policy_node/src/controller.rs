@@ -597,7 +597,7 @@ impl Controller {
     /// a `PointStamped`'s point or a `TwistStamped`'s linear velocity).
     pub fn on_target_bytes(&mut self, payload: &[u8]) -> Result<(), InputError> {
         match self.task_input().message.decode(payload) {
-            Ok((p, stamp)) => self.take_target(p, stamp, Instant::now()),
+            Ok((p, stamp)) => self.on_target_value(p, stamp, Instant::now()),
             Err(error) => {
                 self.refuse_undecodable_target();
                 Err(InputError::Decode {
@@ -609,8 +609,8 @@ impl Controller {
     }
 
     /// Takes a decoded target that arrived at `now`: its point, and its stamp for the target's
-    /// velocity.
-    /// A policy whose target is not a `PointStamped` refuses it (counted as a bad target).
+    /// velocity. A policy whose target is not a `PointStamped` refuses it (counted as a bad
+    /// target).
     pub fn on_target_msg(&mut self, msg: &PointStamped, now: Instant) -> Result<(), InputError> {
         let want = self.task_input().message;
         if want != TargetMessage::PointStamped {
@@ -620,7 +620,13 @@ impl Controller {
                 want,
             });
         }
-        self.take_target(msg.point.to_array(), msg.header.stamp.as_secs(), now)
+        let (p, stamp) = msg.target_value();
+        self.on_target_value(p, stamp, now)
+    }
+
+    /// Takes a target point without a stamp (its velocity reads as zero).
+    pub fn on_target(&mut self, p: [f64; 3]) -> Result<(), InputError> {
+        self.on_target_value(p, 0.0, Instant::now())
     }
 
     /// Takes the three numbers of a decoded target (the point, or the linear velocity of a
@@ -631,15 +637,6 @@ impl Controller {
         stamp: f64,
         now: Instant,
     ) -> Result<(), InputError> {
-        self.take_target(p, stamp, now)
-    }
-
-    /// Takes a target point without a stamp (its velocity reads as zero).
-    pub fn on_target(&mut self, p: [f64; 3]) -> Result<(), InputError> {
-        self.take_target(p, 0.0, Instant::now())
-    }
-
-    fn take_target(&mut self, p: [f64; 3], stamp: f64, now: Instant) -> Result<(), InputError> {
         if let Some(i) = p.iter().position(|x| !x.is_finite()) {
             self.counters.bad_targets += 1;
             self.counters.non_finite += 1;

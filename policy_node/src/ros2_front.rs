@@ -64,14 +64,12 @@ impl Targets {
     /// The targets as they arrive, each message reduced to what the policy reads.
     fn stream(&self) -> std::pin::Pin<Box<dyn futures::Stream<Item = TargetItem> + Send + '_>> {
         match self {
-            Targets::Point(s) => Box::pin(
-                s.async_stream()
-                    .map(|r| r.map(|(m, _)| (m.point.to_array(), m.header.stamp.as_secs()))),
-            ),
-            Targets::Twist(s) => Box::pin(
-                s.async_stream()
-                    .map(|r| r.map(|(m, _)| (m.twist.linear.to_array(), m.header.stamp.as_secs()))),
-            ),
+            Targets::Point(s) => {
+                Box::pin(s.async_stream().map(|r| r.map(|(m, _)| m.target_value())))
+            }
+            Targets::Twist(s) => {
+                Box::pin(s.async_stream().map(|r| r.map(|(m, _)| m.target_value())))
+            }
         }
     }
 }

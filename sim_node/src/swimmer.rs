@@ -134,6 +134,10 @@ impl RapierSwimmer {
         self.serial.add_joint_force(4, self.torques[1]);
         let k = self.spec.drag.segments;
         let l = self.spec.link_length;
+        // Each segment's share of the current's body force.
+        let share = 1.0 / (self.links.len() * k) as f64;
+        let [fx, fy] = self.spec.current_force;
+        let fc = DVec3::new(fx * share, fy * share, 0.0);
         for &(handle, com) in &self.links {
             let Some(rb) = self.serial.world.bodies.get(handle) else {
                 continue;
@@ -141,12 +145,6 @@ impl RapierSwimmer {
             let pose = *rb.position();
             let e = pose.rotation * DVec3::X;
             let centre = pose.transform_point(DVec3::from_array(com));
-            let share = 1.0 / (self.links.len() * k) as f64;
-            let fc = DVec3::new(
-                self.spec.current_force[0] * share,
-                self.spec.current_force[1] * share,
-                0.0,
-            );
             let forces: Vec<(DVec3, DVec3)> = (0..k)
                 .map(|j| {
                     let off = ((j as f64 + 0.5) / k as f64 - 0.5) * l;

@@ -378,9 +378,9 @@ impl Task {
     /// speed and the optima stroke cyclically instead of kicking and coasting (decision 027). The
     /// joints' ±1.75 rad range is in the cost (`position_limit` 1000): without it most optima
     /// folded a joint to 2–4 rad, which the evaluation rollout's stops (and a real swimmer's
-    /// body) do not allow, so no policy could follow them (decision 026). Trials start at rest at the origin, heading uniform in ±π, joints uniform in ±1 rad; the target
-    /// velocity `v*` (a task parameter the network sees) is uniform in 0–0.15 m/s along `+x`.
-    /// The network sees the target, the heading as `sin, cos`, the joint angles and every
+    /// body) do not allow, so no policy could follow them (decision 026). Trials start at rest
+    /// at the origin, heading uniform in ±π, joints uniform in ±1 rad; the target velocity `v*`
+    /// (a task parameter the network sees) is uniform in 0–0.15 m/s along `+x`. The network sees the target, the heading as `sin, cos`, the joint angles and every
     /// velocity, not the position in the water, on which nothing depends.
     pub fn swimmer() -> Result<Task, TaskError> {
         use std::f64::consts::PI;

@@ -309,7 +309,7 @@ mod tests {
         );
         assert_eq!(
             target_type_name(TargetMessage::PointStamped).dds_msg_type(),
-            TargetMessage::PointStamped.dds_type_name()
+            "geometry_msgs::msg::dds_::PointStamped_"
         );
     }
 

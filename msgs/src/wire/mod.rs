@@ -165,6 +165,13 @@ impl RosMessage for PointStamped {
     const TYPE_NAME: &'static str = "geometry_msgs/msg/PointStamped";
 }
 
+impl PointStamped {
+    /// What a policy reads from it as its target ([`TargetMessage`]): the point and the stamp (s).
+    pub fn target_value(&self) -> ([f64; 3], f64) {
+        (self.point.to_array(), self.header.stamp.as_secs())
+    }
+}
+
 /// `std_msgs/msg/MultiArrayDimension`.
 #[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct MultiArrayDimension {
@@ -251,6 +258,14 @@ impl RosMessage for TwistStamped {
     const TYPE_NAME: &'static str = "geometry_msgs/msg/TwistStamped";
 }
 
+impl TwistStamped {
+    /// What a policy reads from it as its target ([`TargetMessage`]): the linear velocity and the
+    /// stamp (s).
+    pub fn target_value(&self) -> ([f64; 3], f64) {
+        (self.twist.linear.to_array(), self.header.stamp.as_secs())
+    }
+}
+
 /// The standard message a task input (a policy's target) travels in, and the three numbers
 /// the policy reads from it. Serialized as its type name, `geometry_msgs/msg/PointStamped`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -276,14 +291,6 @@ impl TargetMessage {
         }
     }
 
-    /// The DDS type name.
-    pub fn dds_type_name(self) -> String {
-        match self {
-            TargetMessage::PointStamped => PointStamped::dds_type_name(),
-            TargetMessage::TwistStamped => TwistStamped::dds_type_name(),
-        }
-    }
-
     /// The message type named `name` (`package/msg/Type`), if supported.
     pub fn from_type_name(name: &str) -> Option<TargetMessage> {
         Self::ALL.into_iter().find(|m| m.type_name() == name)
@@ -292,16 +299,10 @@ impl TargetMessage {
     /// Decodes a payload of this message: the three numbers the policy reads and the stamp (s).
     /// Values are not checked (the receiver refuses non-finite ones).
     pub fn decode(self, payload: &[u8]) -> Result<([f64; 3], f64), WireError> {
-        match self {
-            TargetMessage::PointStamped => {
-                let m: PointStamped = decode(payload)?;
-                Ok((m.point.to_array(), m.header.stamp.as_secs()))
-            }
-            TargetMessage::TwistStamped => {
-                let m: TwistStamped = decode(payload)?;
-                Ok((m.twist.linear.to_array(), m.header.stamp.as_secs()))
-            }
-        }
+        Ok(match self {
+            TargetMessage::PointStamped => decode::<PointStamped>(payload)?.target_value(),
+            TargetMessage::TwistStamped => decode::<TwistStamped>(payload)?.target_value(),
+        })
     }
 
     /// Encodes `value` as this message, stamped `header` (the twist's angular part zero).
