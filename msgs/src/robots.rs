@@ -102,3 +102,54 @@ pub fn nlink_urdf_text(n: usize) -> String {
         .map(|(_, s)| s.to_string())
         .unwrap_or_else(|| nlink_urdf(n))
 }
+
+/// The paper's swimmer (section IV-B), which has no URDF: the numbers the trainer's model and
+/// sim_node's rapier swimmer are both built from (`docs/tasks.md`, "Swimmer", gives each one's
+/// reason). Three equal slender links, neutrally buoyant, on a free planar base.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SwimmerNumbers {
+    /// Length of each link (m).
+    pub link_length: f64,
+    /// Diameter of each link (m).
+    pub link_diameter: f64,
+    /// Water velocity in the plane (m/s); the swimmer's forward direction is `+x`.
+    pub current: [f64; 2],
+    /// The current's body force (N, total, in the plane; decision 027).
+    pub current_force: [f64; 2],
+    /// Joint torque limit (N·m).
+    pub joint_effort: f64,
+    /// Joint angle range (rad), symmetric.
+    pub joint_range: f64,
+    /// Fluid density (kg/m³): water at about 20 °C.
+    pub density: f64,
+    /// Normal (cross-flow) drag coefficient on the projected area.
+    pub normal_coefficient: f64,
+    /// Axial (skin-friction) drag coefficient on the wetted area.
+    pub axial_coefficient: f64,
+    /// Drag segments per link.
+    pub segments: usize,
+    /// Smoothing speed of the drag's `|x|` (m/s).
+    pub smoothing_speed: f64,
+}
+
+/// The shipped swimmer.
+pub const SWIMMER: SwimmerNumbers = SwimmerNumbers {
+    link_length: 0.3,
+    link_diameter: 0.05,
+    current: [-0.1, 0.0],
+    current_force: [-0.3, 0.0],
+    joint_effort: 4.0,
+    joint_range: 1.75,
+    density: 1000.0,
+    normal_coefficient: 1.2,
+    axial_coefficient: 0.0054,
+    segments: 4,
+    smoothing_speed: 1e-3,
+};
+
+/// The swimmer's coordinates, in order: the middle link's centre and heading (the unactuated
+/// base), then the front and rear joints (the two actuated ones).
+pub const SWIMMER_JOINTS: [&str; 5] = ["base_x", "base_y", "base_yaw", "front_joint", "rear_joint"];
+
+/// How many of [`SWIMMER_JOINTS`] lead unactuated (the base).
+pub const SWIMMER_BASE_DOF: usize = 3;

@@ -23,7 +23,7 @@
 use super::scalar::Scalar;
 
 /// Density of water (kg/m³) at about 20 °C.
-pub const WATER_DENSITY: f64 = 1000.0;
+pub const WATER_DENSITY: f64 = msgs::robots::SWIMMER.density;
 
 /// The drag law of one slender link (every segment of it).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -45,16 +45,18 @@ pub struct SlenderDrag {
 }
 
 impl SlenderDrag {
-    /// Water, the coefficients of the module documentation, four segments.
+    /// Water, the coefficients of the module documentation, four segments (the shipped
+    /// swimmer's, `msgs::robots::SWIMMER`, which sim_node's rapier swimmer reads too).
     pub fn water(length: f64, diameter: f64) -> Self {
+        let n = msgs::robots::SWIMMER;
         SlenderDrag {
-            density: WATER_DENSITY,
+            density: n.density,
             length,
             diameter,
-            normal_coefficient: 1.2,
-            axial_coefficient: 0.0054,
-            segments: 4,
-            smoothing_speed: 1e-3,
+            normal_coefficient: n.normal_coefficient,
+            axial_coefficient: n.axial_coefficient,
+            segments: n.segments,
+            smoothing_speed: n.smoothing_speed,
         }
     }
 

@@ -40,15 +40,18 @@ pub struct SwimmerParams {
     pub joint_range: f64,
 }
 
+/// The shipped swimmer (`msgs::robots::SWIMMER`, the numbers sim_node builds its rapier
+/// swimmer from).
 impl Default for SwimmerParams {
     fn default() -> Self {
+        let n = msgs::robots::SWIMMER;
         SwimmerParams {
-            link_length: 0.3,
-            link_diameter: 0.05,
-            current: [-0.1, 0.0],
-            current_force: [-0.3, 0.0],
-            joint_effort: 4.0,
-            joint_range: 1.75,
+            link_length: n.link_length,
+            link_diameter: n.link_diameter,
+            current: n.current,
+            current_force: n.current_force,
+            joint_effort: n.joint_effort,
+            joint_range: n.joint_range,
         }
     }
 }
@@ -114,9 +117,10 @@ impl Swimmer {
         let inf = f64::INFINITY;
         let (x, y, z) = ([1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]);
         let e = params.joint_effort;
+        let names = msgs::robots::SWIMMER_JOINTS;
         let bodies = vec![
             body(
-                "base_x",
+                names[0],
                 None,
                 JointKind::Prismatic,
                 x,
@@ -128,7 +132,7 @@ impl Swimmer {
                 free,
             ),
             body(
-                "base_y",
+                names[1],
                 Some(0),
                 JointKind::Prismatic,
                 y,
@@ -140,7 +144,7 @@ impl Swimmer {
                 free,
             ),
             body(
-                "base_yaw",
+                names[2],
                 Some(1),
                 JointKind::Revolute,
                 z,
@@ -152,7 +156,7 @@ impl Swimmer {
                 free,
             ),
             body(
-                "front_joint",
+                names[3],
                 Some(2),
                 JointKind::Revolute,
                 z,
@@ -164,7 +168,7 @@ impl Swimmer {
                 joint,
             ),
             body(
-                "rear_joint",
+                names[4],
                 Some(2),
                 JointKind::Revolute,
                 z,
