@@ -9,11 +9,14 @@
 //! - [`zenoh_front`], [`ros2_front`]: the zenoh and ROS 2 front ends;
 //! - [`web`]: the browser view (`--web`), added to either front end;
 //! - [`rviz`]: `/tf`, `robot_description` and the target marker the ROS 2 front end publishes;
+//! - [`plant`]: what the core drives, a URDF robot or the swimmer;
 //! - [`ball`], [`swimmer`] (on [`serial`]): the paper's rolling ball and swimmer in rapier, with
-//!   the trainer's coordinates (not yet wired to the nodes).
+//!   the trainer's coordinates; the swimmer runs in the nodes over zenoh (`--task swimmer`), the
+//!   ball is not wired to them yet.
 
 pub mod ball;
 pub mod clock;
+pub mod plant;
 pub mod robot;
 pub mod ros2_front;
 pub mod rviz;

@@ -25,9 +25,10 @@ use transport::{ZenohArgs, DEFAULT_POLICY_ENDPOINT};
 #[derive(Parser, Debug)]
 #[command(version, about, long_about)]
 struct Cli {
-    /// The robot and task: arm (3D arm, 4 joints), nlink (planar arm of --links joints), another
-    /// shipped task (nlink5, …: tasks/*.toml, compiled in) or a task file FILE.toml
-    /// (docs/task-file.md).
+    /// The robot and task: arm (3D arm, 4 joints), nlink (planar arm of --links joints),
+    /// swimmer (the paper's three-link swimmer in water against a current; its target is a
+    /// forward velocity, a TwistStamped on target_velocity; zenoh only), another shipped task
+    /// (nlink5, …: tasks/*.toml, compiled in) or a task file FILE.toml (docs/task-file.md).
     #[arg(long, value_name = "NAME|FILE.toml")]
     task: Option<String>,
     /// Set up the robot the policy file was trained for (a built-in task or a shipped task
@@ -43,9 +44,11 @@ struct Cli {
     /// Target motion: fixed, circle, figure8, jumps, topic (follow the `target` topic) or drag
     /// (held until dragged in the browser, --web), or a
     /// comma-separated sequence such as figure8,jumps or figure8:20,jumps:30 (seconds each;
-    /// without seconds the segments share --duration, or run 30 s each).
-    #[arg(long, default_value = "figure8")]
-    target: String,
+    /// without seconds the segments share --duration, or run 30 s each). The swimmer's target is
+    /// a velocity: fixed (--center VX,0,0), jumps (random forward velocities) or topic. Default:
+    /// figure8, jumps for the swimmer.
+    #[arg(long)]
+    target: Option<String>,
     /// Step only when the command for the current state has arrived (deterministic).
     #[arg(long)]
     lockstep: bool,
@@ -73,13 +76,14 @@ struct Cli {
     /// Seconds per lap of a circle or figure-eight (the drag speed).
     #[arg(long, default_value_t = 10.0)]
     period: f64,
-    /// Seconds between random jumps.
-    #[arg(long, default_value_t = 2.5)]
-    jump_interval: f64,
+    /// Seconds between random jumps (default 2.5; 5 for the swimmer, whose start-up from rest
+    /// takes about 2 s).
+    #[arg(long)]
+    jump_interval: Option<f64>,
     /// Seed of the random jump targets.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// A jump counts as reached within this distance (m).
+    /// A jump counts as reached within this distance (m; for the swimmer, m/s).
     #[arg(long, default_value_t = 0.05)]
     reach_radius: f64,
     /// What a rejected command leaves in force.
@@ -151,6 +155,7 @@ fn task(cli: &Cli, policy: Option<&msgs::policy::Policy>) -> anyhow::Result<SimT
                 .map_err(|e| anyhow::anyhow!("--policy {}: {e}", path.display()))?
         }
         "arm" => SimTask::arm(),
+        "swimmer" => SimTask::swimmer(),
         "nlink" => {
             if !(1..=50).contains(&cli.links) {
                 anyhow::bail!("--links must be between 1 and 50, got {}", cli.links);
@@ -179,6 +184,9 @@ fn task(cli: &Cli, policy: Option<&msgs::policy::Policy>) -> anyhow::Result<SimT
         task.initial_pose = q.clone();
     }
     if let Some(path) = &cli.urdf {
+        if task.tracks_velocity() {
+            anyhow::bail!("--urdf: task `{}` is not built from a URDF", task.name);
+        }
         task.urdf = std::fs::read_to_string(path)
             .with_context(|| format!("reading URDF {}", path.display()))?;
     }
@@ -186,11 +194,28 @@ fn task(cli: &Cli, policy: Option<&msgs::policy::Policy>) -> anyhow::Result<SimT
 }
 
 async fn run(cli: Cli) -> anyhow::Result<()> {
-    let explicit = cli.target.contains(':');
+    let policy = read_policy(&cli)?;
+    let task = task(&cli, policy.as_ref())?;
+    let swimmer = task.tracks_velocity();
+    if swimmer && cli.transport == "ros2" {
+        anyhow::bail!(
+            "sim_node --task swimmer runs over zenoh only (its ROS 2 front end publishes /tf and \
+             robot_description from a URDF, which the swimmer has none of); policy_node serves a \
+             swimmer policy over either"
+        );
+    }
+    if swimmer && cli.web.is_some() {
+        anyhow::bail!("--web: the browser view draws URDF robots; the swimmer has no URDF");
+    }
+    let target = cli
+        .target
+        .clone()
+        .unwrap_or_else(|| if swimmer { "jumps" } else { "figure8" }.into());
+    let explicit = target.contains(':');
     let share = cli
         .duration
-        .unwrap_or(30.0 * cli.target.split(',').count() as f64);
-    let segments = parse_segments(&cli.target, share).map_err(anyhow::Error::msg)?;
+        .unwrap_or(30.0 * target.split(',').count() as f64);
+    let segments = parse_segments(&target, share).map_err(anyhow::Error::msg)?;
     let single_open_ended = cli.duration.is_none() && !explicit && segments.len() == 1;
     let duration = match cli.duration {
         Some(d) if d.is_finite() && d > 0.0 => Some(d),
@@ -198,7 +223,6 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         None if single_open_ended => None,
         None => Some(segments.iter().map(|(_, d)| d).sum()),
     };
-    let policy = read_policy(&cli)?;
     let rate = control_rate(cli.rate, policy.as_ref().map(|p| p.meta().period));
     let config = SimConfig {
         rate,
@@ -206,6 +230,8 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         on_bad_command: cli.on_bad_command,
         limits: !cli.no_limits,
         reach_radius: cli.reach_radius,
+        // The swimmer's start-up: the trainer's 2 s horizon from rest.
+        settle: if swimmer { 2.0 } else { 1.0 },
         model_error: ModelError {
             stiffness: match &cli.joint_stiffness {
                 Some(s) => ModelError::parse_stiffness(s)
@@ -215,19 +241,20 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
             mass_scale: cli.mass_scale,
             damping_scale: cli.damping_scale,
         },
-        ..SimConfig::default()
     };
     let drag = DragOverrides {
         center: cli.center,
         radius: cli.radius,
         period: cli.period,
-        interval: cli.jump_interval,
+        interval: cli.jump_interval.unwrap_or(if swimmer { 5.0 } else { 2.5 }),
         seed: cli.seed,
     };
-    let sim = Simulator::new(task(&cli, policy.as_ref())?, config, segments, drag)?;
+    // The task's target topic: `target`, or the swimmer's `target_velocity`.
+    let target_key = cli.zenoh.key(&task.task_input.topic)?;
+    let sim = Simulator::new(task, config, segments, drag)?;
     let keys = Keys {
         joint_states: cli.zenoh.key(msgs::topics::JOINT_STATES)?,
-        target: cli.zenoh.key(msgs::topics::TARGET)?,
+        target: target_key,
         commands: cli
             .zenoh
             .key(&msgs::topics::commands(&cli.controller))

@@ -8,7 +8,9 @@ use serde::Serialize;
 use msgs::robots;
 use msgs::wire::{self, Float64MultiArray, Header, JointState, Point, PointStamped, Time};
 
+use crate::plant::{Plant, PlantKind};
 use crate::robot::{Robot, RobotError, RobotOptions};
+use crate::swimmer::{RapierSwimmer, SwimmerSpec};
 use crate::targets::{DragParams, TargetKind, TargetSample, TargetScript};
 
 /// The robot and task the simulator stands in for.
@@ -31,6 +33,12 @@ pub struct SimTask {
     pub drag_plane: [[f64; 3]; 2],
     /// Default drag radius (m).
     pub drag_radius: f64,
+    /// The system: the URDF robot (`urdf`, `locked`, `task_link`, `task_offset`) or the
+    /// swimmer, which has no URDF (those fields are empty).
+    pub plant: PlantKind,
+    /// Where the target travels and in which message: a `PointStamped` on `target` (a reach
+    /// target), or the swimmer's target velocity, a `TwistStamped` on `target_velocity`.
+    pub task_input: msgs::policy::TaskInput,
 }
 
 impl SimTask {
@@ -48,6 +56,8 @@ impl SimTask {
             pose_ranges: ranges,
             drag_plane: [[0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
             drag_radius: 0.1,
+            plant: PlantKind::Urdf,
+            task_input: Default::default(),
         }
     }
 
@@ -69,7 +79,37 @@ impl SimTask {
             initial_pose: initial,
             drag_plane: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
             drag_radius: 0.1,
+            plant: PlantKind::Urdf,
+            task_input: Default::default(),
         }
+    }
+
+    /// The paper's swimmer (`msgs::robots::SWIMMER`): starts straight along x at the origin, at
+    /// rest; its target is a forward velocity (m/s, a `TwistStamped` on `target_velocity`),
+    /// random ones drawn from the trainer's training targets, 0 to 0.15 m/s.
+    pub fn swimmer() -> SimTask {
+        let n = msgs::robots::SWIMMER_JOINTS.len();
+        SimTask {
+            name: "swimmer".into(),
+            urdf: String::new(),
+            locked: Default::default(),
+            task_link: String::new(),
+            task_offset: [0.0; 3],
+            pose_ranges: Vec::new(),
+            initial_pose: vec![0.0; n],
+            drag_plane: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
+            drag_radius: 0.05,
+            plant: PlantKind::Swimmer {
+                spec: SwimmerSpec::shipped(),
+                speeds: (0.0, 0.15),
+            },
+            task_input: msgs::policy::TaskInput::target_velocity(),
+        }
+    }
+
+    /// Is the tracked quantity a velocity (the swimmer) rather than a point?
+    pub fn tracks_velocity(&self) -> bool {
+        matches!(self.plant, PlantKind::Swimmer { .. })
     }
 
     /// The task a task file describes (`msgs::task_file`): robot, locked joints, task point,
@@ -85,6 +125,8 @@ impl SimTask {
             initial_pose: spec.initial_pose.clone(),
             drag_plane: spec.drag_plane,
             drag_radius: spec.drag_radius,
+            plant: PlantKind::Urdf,
+            task_input: Default::default(),
         }
     }
 
@@ -95,6 +137,7 @@ impl SimTask {
         let name = meta.task.as_str();
         let task = match &meta.task_hash {
             None if name == "arm" => SimTask::arm(),
+            None if name == "swimmer" => SimTask::swimmer(),
             None => match name.strip_prefix("nlink").and_then(|n| n.parse::<usize>().ok()) {
                 Some(n) if (1..=50).contains(&n) => SimTask::nlink(n),
                 _ => return Err(format!("the policy names task `{name}`, which is not built in: pass its task file with --task FILE.toml")),
@@ -104,6 +147,15 @@ impl SimTask {
                 _ => return Err(format!("the policy was trained on task file `{name}` (hash {hash}), which is not a shipped task file with that hash: pass it with --task FILE.toml")),
             },
         };
+        if task.task_input != meta.task_input {
+            return Err(format!(
+                "the policy reads its target as {} on `{}`, task `{name}` publishes {} on `{}`",
+                meta.task_input.message.type_name(),
+                meta.task_input.topic,
+                task.task_input.message.type_name(),
+                task.task_input.topic
+            ));
+        }
         if !task.locked.iter().eq(meta.locked.iter()) {
             return Err(format!(
                 "the policy assumes locked joints {:?}, task `{name}` locks {:?}",
@@ -118,6 +170,16 @@ impl SimTask {
         let mut desc = msgs::robot::RobotDescription::from_urdf(&self.urdf)?;
         desc.lock(&self.locked)?;
         Robot::from_description(&desc, dt, options)
+    }
+
+    /// The simulated system: the rapier robot, or the rapier swimmer.
+    pub(crate) fn plant(&self, dt: f64, options: &RobotOptions) -> Result<Plant, RobotError> {
+        match &self.plant {
+            PlantKind::Urdf => self.robot(dt, options).map(Plant::Robot),
+            PlantKind::Swimmer { spec, .. } => RapierSwimmer::new(spec.clone(), dt)
+                .map(Plant::Swimmer)
+                .ok_or_else(|| RobotError::Rapier("the swimmer's joints".into())),
+        }
     }
 }
 
@@ -272,6 +334,9 @@ pub struct SegmentReport {
     /// until the next one (m; `NaN` for a jump shorter than that): drift, a limit cycle or a
     /// late arrival show here where the last distance may not.
     pub settled_max_distances: Vec<f64>,
+    /// Jumps: the mean hand–target distance over the same time (m; `NaN` likewise): for the
+    /// swimmer, whose speed swings within each stroke, the velocity error after start-up.
+    pub settled_mean_distances: Vec<f64>,
     /// Jumps: how far the hand still moved from [`HOLD_AFTER`] seconds after the jump until the
     /// next one, the diagonal of the box its positions stayed in (m; `NaN` for a jump shorter
     /// than that). A hand at rest has 0 whatever its offset from the target; a slow drift or a
@@ -296,7 +361,12 @@ pub struct Report {
     pub reach_radius: f64,
     pub segments: Vec<SegmentReport>,
     pub commands: CommandStats,
-    /// Where the hand and the target were at the end (m).
+    /// What is compared with the target: `hand position (m)`, or the swimmer's `velocity
+    /// (m/s)`, its centre of mass's over each control period. Every distance of the report is
+    /// in this quantity's unit: for the swimmer, a velocity error.
+    pub tracked: String,
+    /// The tracked quantity and the target at the end (the hand, m; the swimmer's velocity,
+    /// m/s).
     pub final_hand: [f64; 3],
     pub final_target: [f64; 3],
     /// The physics of the whole run in 16 hex digits: a hash chained over every control step's
@@ -305,6 +375,63 @@ pub struct Report {
     pub state_hash: String,
     /// The model error the run had (none: stiffness empty, scales 1).
     pub model_error: ModelError,
+    /// The swimmer's stroke (none for a robot).
+    pub strokes: Option<StrokeReport>,
+}
+
+/// The swimmer's strokes, counted on the front joint: a stroke starts each time the joint's
+/// rate turns from below `−STROKE_RATE` to above `+STROKE_RATE` (a hysteresis, so that a joint
+/// at rest, or jittering about a pose, counts none).
+#[derive(Debug, Clone, Serialize)]
+pub struct StrokeReport {
+    /// Start-up left out (s): `SimConfig::settle`.
+    pub settle: f64,
+    /// Strokes started after the settle time (`SimConfig::settle`, the start-up).
+    pub count: usize,
+    /// The median time between two of them (s); `None` below two.
+    pub median_period: Option<f64>,
+    /// The shortest and the longest time between two (s).
+    pub min_period: Option<f64>,
+    pub max_period: Option<f64>,
+}
+
+/// The joint rate a stroke must swing through, both ways (rad/s).
+pub const STROKE_RATE: f64 = 2.0;
+
+#[derive(Debug, Clone, Default)]
+struct StrokeDetector {
+    /// The rate has been below `−STROKE_RATE` since the last stroke started.
+    armed: bool,
+    starts: Vec<f64>,
+}
+
+impl StrokeDetector {
+    fn add(&mut self, t: f64, rate: f64) {
+        if rate < -STROKE_RATE {
+            self.armed = true;
+        } else if rate > STROKE_RATE && self.armed {
+            self.armed = false;
+            self.starts.push(t);
+        }
+    }
+
+    fn report(&self, settle: f64) -> StrokeReport {
+        let starts: Vec<f64> = self
+            .starts
+            .iter()
+            .copied()
+            .filter(|&t| t >= settle)
+            .collect();
+        let mut periods: Vec<f64> = starts.windows(2).map(|w| w[1] - w[0]).collect();
+        periods.sort_by(f64::total_cmp);
+        StrokeReport {
+            settle,
+            count: starts.len(),
+            median_period: (!periods.is_empty()).then(|| periods[periods.len() / 2]),
+            min_period: periods.first().copied(),
+            max_period: periods.last().copied(),
+        }
+    }
 }
 
 impl Report {
@@ -314,12 +441,34 @@ impl Report {
             "{}: {:.1} s simulated, {} control steps\n",
             self.task, self.seconds, self.steps
         );
+        // The swimmer tracks a velocity: its distances are velocity errors.
+        let velocity = self.strokes.is_some();
+        let (what, unit, milli) = if velocity {
+            ("velocity error", "m/s", "mm/s")
+        } else {
+            ("hand-target distance", "m", "mm")
+        };
         for seg in &self.segments {
             s += &format!(
-                "  {:<8} {:5.1} s  hand-target distance mean {:.3} m, worst {:.3} m",
+                "  {:<8} {:5.1} s  {what} mean {:.3} {unit}, worst {:.3} {unit}",
                 seg.kind, seg.seconds, seg.mean_distance, seg.max_distance
             );
-            if !seg.reach_times.is_empty() {
+            if velocity && !seg.reach_times.is_empty() {
+                let mm = |xs: &[f64]| -> String {
+                    let each: Vec<String> = xs.iter().map(|x| format!("{:.0}", x * 1e3)).collect();
+                    each.join(", ")
+                };
+                let reached = seg.reach_times.iter().flatten().count();
+                s += &format!(
+                    "\n           within {:.0} mm/s of {}/{} target velocities; from {SETTLED_AFTER} s \
+                     after each change, mean error: {} mm/s; worst: {} mm/s",
+                    self.reach_radius * 1e3,
+                    reached,
+                    seg.reach_times.len(),
+                    mm(&seg.settled_mean_distances),
+                    mm(&seg.settled_max_distances)
+                );
+            } else if !seg.reach_times.is_empty() {
                 let reached: Vec<f64> = seg.reach_times.iter().flatten().copied().collect();
                 let mean = reached.iter().sum::<f64>() / reached.len().max(1) as f64;
                 let worst = reached.iter().copied().fold(0.0, f64::max);
@@ -347,7 +496,7 @@ impl Report {
                     each.join(", ")
                 };
                 s += &format!(
-                    "\n           worst distance from {SETTLED_AFTER} s after each jump to the next: {} mm",
+                    "\n           worst distance from {SETTLED_AFTER} s after each jump to the next: {} {milli}",
                     mm(&seg.settled_max_distances, 1)
                 );
                 if seg.hold_motions.iter().any(|m| m.is_finite()) {
@@ -358,6 +507,17 @@ impl Report {
                 }
             }
             s.push('\n');
+        }
+        if let Some(st) = &self.strokes {
+            let secs = |x: Option<f64>| x.map_or("-".to_string(), |x| format!("{x:.2}"));
+            s += &format!(
+                "  strokes (front joint, after {:.1} s): {}, period median {} s (shortest {}, longest {})\n",
+                st.settle,
+                st.count,
+                secs(st.median_period),
+                secs(st.min_period),
+                secs(st.max_period)
+            );
         }
         let c = &self.commands;
         s += &format!(
@@ -397,6 +557,9 @@ struct JumpAcc {
     last: f64,
     /// The worst distance since `SETTLED_AFTER` (NaN before).
     settled_max: f64,
+    /// The sum and count of the distances since `SETTLED_AFTER`.
+    settled_sum: f64,
+    settled_count: u64,
     /// The box of the hand's positions since `HOLD_AFTER` (lower and upper corners; `None`
     /// before).
     hold_box: Option<[[f64; 3]; 2]>,
@@ -415,10 +578,21 @@ impl JumpAcc {
 pub struct Simulator {
     task: SimTask,
     config: SimConfig,
-    robot: Robot,
+    plant: Plant,
+    /// The published coordinates.
     names: Vec<String>,
+    /// The commanded joints (all of a robot's), and where each is among `names`.
+    command_names: Vec<String>,
+    actuated: Vec<usize>,
     efforts: Vec<f64>,
     command: Vec<f64>,
+    physics_dt: f64,
+    /// What the target is compared with: the hand (m), or the swimmer's velocity (m/s) over
+    /// the last control period; and the task point at that period's start.
+    tracked: [f64; 3],
+    last_point: [f64; 3],
+    /// The swimmer's strokes: when the front joint turned from falling to rising.
+    strokes: StrokeDetector,
     substeps: usize,
     substep_in_period: usize,
     period: f64,
@@ -514,29 +688,61 @@ impl Simulator {
             ..RobotOptions::default()
         };
         // The physics step is adjusted so that a whole number of them make one period.
-        let mut robot = task.robot(period / substeps as f64, &options)?;
-        let n = robot.joints().len();
-        robot.set_state(&task.initial_pose, &vec![0.0; n])?;
-        let start = robot.point(&task.task_link, task.task_offset)?;
+        let physics_dt = period / substeps as f64;
+        let mut plant = task.plant(physics_dt, &options)?;
+        let names = plant.state_names();
+        let actuated = plant.actuated();
+        let n = names.len();
+        plant.set_state(&task.initial_pose, &vec![0.0; n])?;
+        let start = plant.point(&task.task_link, task.task_offset)?;
 
-        // Jump targets: the hand at random poses, through a scratch copy of the robot.
-        let mut fk_robot = task.robot(config.physics_dt, &options)?;
-        let (link, offset) = (task.task_link.clone(), task.task_offset);
-        let zeros = vec![0.0; n];
-        let jumps = TargetScript::random_jumps(drag.seed, 64, &task.pose_ranges, |q| {
-            fk_robot
-                .set_state(q, &zeros)
-                .and_then(|_| fk_robot.point(&link, offset))
-                .unwrap_or(start)
-        });
-        let workspace = workspace_box(&task.pose_ranges, |q| {
-            fk_robot
-                .set_state(q, &zeros)
-                .and_then(|_| fk_robot.point(&link, [0.0; 3]))
-                .unwrap_or(start)
-        });
+        let (jumps, workspace, default_center) = match &task.plant {
+            PlantKind::Urdf => {
+                // Jump targets: the hand at random poses, through a scratch copy of the robot.
+                let mut fk_robot = task.robot(config.physics_dt, &options)?;
+                let (link, offset) = (task.task_link.clone(), task.task_offset);
+                let zeros = vec![0.0; n];
+                let jumps = TargetScript::random_jumps(drag.seed, 64, &task.pose_ranges, |q| {
+                    fk_robot
+                        .set_state(q, &zeros)
+                        .and_then(|_| fk_robot.point(&link, offset))
+                        .unwrap_or(start)
+                });
+                let workspace = workspace_box(&task.pose_ranges, |q| {
+                    fk_robot
+                        .set_state(q, &zeros)
+                        .and_then(|_| fk_robot.point(&link, [0.0; 3]))
+                        .unwrap_or(start)
+                });
+                (jumps, workspace, start)
+            }
+            PlantKind::Swimmer { speeds, .. } => {
+                let &(lo, hi) = speeds;
+                if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
+                    return Err(SimError::Target(format!(
+                        "the swimmer's target speeds must be finite, lowest first: {lo}..{hi}"
+                    )));
+                }
+                // Forward velocities, uniform over the training targets' speeds.
+                let jumps =
+                    TargetScript::random_jumps(drag.seed, 64, &[(lo, hi)], |v| [v[0], 0.0, 0.0]);
+                let mid = 0.5 * (lo + hi);
+                if segments.iter().any(|(k, _)| {
+                    matches!(
+                        k,
+                        TargetKind::Circle | TargetKind::Figure8 | TargetKind::Drag
+                    )
+                }) {
+                    return Err(SimError::Target(
+                        "the swimmer's target is a velocity: give fixed (--center VX,0,0), jumps                          (random velocities) or topic (a TwistStamped on target_velocity)"
+                            .into(),
+                    ));
+                }
+                (jumps, ([lo, 0.0, 0.0], [hi, 0.0, 0.0]), [mid, 0.0, 0.0])
+            }
+        };
         let params = DragParams {
-            center: drag.center.unwrap_or(start),
+            center: drag.center.unwrap_or(default_center),
             plane: task.drag_plane,
             radius: drag.radius.unwrap_or(task.drag_radius),
             period: drag.period,
@@ -545,18 +751,19 @@ impl Simulator {
         };
         let script = TargetScript::new(segments, params, jumps).map_err(SimError::Target)?;
         let target = script.at(0.0);
-        let names = robot.joint_names();
-        let efforts = robot.joints().iter().map(|j| j.effort).collect();
+        let command_names: Vec<String> = actuated.iter().map(|&i| names[i].clone()).collect();
+        let efforts = plant.efforts();
+        let m = actuated.len();
         let segments = vec![SegmentAcc::default(); script.segments().len()];
         let model_error = config.model_error.clone();
         ModelError::check_scale("mass scale", model_error.mass_scale)?;
         ModelError::check_scale("damping scale", model_error.damping_scale)?;
-        let mut stiffness = vec![0.0; n];
+        let mut stiffness = vec![0.0; m];
         for (name, k) in &model_error.stiffness {
-            let Some(i) = names.iter().position(|j| j == name) else {
+            let Some(i) = command_names.iter().position(|j| j == name) else {
                 return Err(SimError::ModelError(format!(
                     "--joint-stiffness: {name:?} is not an actuated joint of this robot ({})",
-                    names.join(", ")
+                    command_names.join(", ")
                 )));
             };
             if !(k.is_finite() && *k >= 0.0) {
@@ -566,16 +773,38 @@ impl Simulator {
             }
             stiffness[i] = *k;
         }
-        robot.scale_mass(model_error.mass_scale);
-        robot.scale_damping(model_error.damping_scale);
-        let rest = task.initial_pose.clone();
+        match plant.robot_mut() {
+            Some(robot) => {
+                robot.scale_mass(model_error.mass_scale);
+                robot.scale_damping(model_error.damping_scale);
+            }
+            None if model_error.mass_scale != 1.0 || model_error.damping_scale != 1.0 => {
+                return Err(SimError::ModelError(format!(
+                    "task `{}` has no URDF masses or joint damping to scale",
+                    task.name
+                )))
+            }
+            None => {}
+        }
+        let rest = actuated.iter().map(|&i| task.initial_pose[i]).collect();
+        let tracked = if task.tracks_velocity() {
+            [0.0; 3]
+        } else {
+            start
+        };
         Ok(Simulator {
             task,
             config,
-            robot,
+            plant,
             names,
+            command_names,
+            actuated,
             efforts,
-            command: vec![0.0; n],
+            command: vec![0.0; m],
+            physics_dt,
+            tracked,
+            last_point: start,
+            strokes: StrokeDetector::default(),
             substeps,
             substep_in_period: 0,
             period,
@@ -588,7 +817,7 @@ impl Simulator {
             stiffness,
             rest,
             model_error,
-            applied: vec![0.0; n],
+            applied: vec![0.0; m],
             workspace,
             paused: false,
         })
@@ -638,14 +867,18 @@ impl Simulator {
     /// Puts the robot back in its initial pose, at rest.
     pub fn reset_pose(&mut self) {
         let zeros = vec![0.0; self.names.len()];
-        self.robot
+        self.plant
             .set_state(&self.task.initial_pose, &zeros)
             .expect("the initial pose was checked at construction");
+        self.last_point = self.task_point();
     }
 
     /// World pose of a URDF link frame (translation, quaternion x, y, z, w).
     pub fn frame_pose(&self, link: &str) -> Result<([f64; 3], [f64; 4]), RobotError> {
-        self.robot.frame_pose(link)
+        match self.plant.robot() {
+            Some(robot) => robot.frame_pose(link),
+            None => Err(RobotError::UnknownFrame(link.to_string())),
+        }
     }
 
     pub fn task(&self) -> &SimTask {
@@ -662,10 +895,10 @@ impl Simulator {
     pub fn set_model_error(&mut self, error: ModelError) -> Result<(), SimError> {
         ModelError::check_scale("mass scale", error.mass_scale)?;
         ModelError::check_scale("damping scale", error.damping_scale)?;
-        let mut stiffness = vec![0.0; self.names.len()];
+        let mut stiffness = vec![0.0; self.command_names.len()];
         for (name, k) in &error.stiffness {
             let i = self
-                .names
+                .command_names
                 .iter()
                 .position(|j| j == name)
                 .ok_or_else(|| SimError::ModelError(format!("{name:?} is not a joint")))?;
@@ -676,17 +909,32 @@ impl Simulator {
             }
             stiffness[i] = *k;
         }
-        self.robot
-            .scale_mass(error.mass_scale / self.model_error.mass_scale);
-        self.robot
-            .scale_damping(error.damping_scale / self.model_error.damping_scale);
+        match self.plant.robot_mut() {
+            Some(robot) => {
+                robot.scale_mass(error.mass_scale / self.model_error.mass_scale);
+                robot.scale_damping(error.damping_scale / self.model_error.damping_scale);
+            }
+            None if error.mass_scale != 1.0 || error.damping_scale != 1.0 => {
+                return Err(SimError::ModelError(format!(
+                    "task `{}` has no URDF masses or joint damping to scale",
+                    self.task.name
+                )))
+            }
+            None => {}
+        }
         self.stiffness = stiffness;
         self.model_error = error;
         Ok(())
     }
 
+    /// The published coordinates (every joint of a robot; the swimmer's base and joints).
     pub fn joint_names(&self) -> &[String] {
         &self.names
+    }
+
+    /// The joints a command drives, in its order (a robot's every joint; the swimmer's two).
+    pub fn command_names(&self) -> &[String] {
+        &self.command_names
     }
 
     /// Physics steps per control period.
@@ -696,7 +944,7 @@ impl Simulator {
 
     /// Seconds per physics step.
     pub fn physics_dt(&self) -> f64 {
-        self.robot.dt()
+        self.physics_dt
     }
 
     /// Seconds per control step.
@@ -750,18 +998,28 @@ impl Simulator {
     }
 
     pub fn positions(&self) -> Vec<f64> {
-        self.robot.positions()
+        self.plant.positions()
     }
 
     pub fn velocities(&self) -> Vec<f64> {
-        self.robot.velocities()
+        self.plant.velocities()
     }
 
-    /// World position of the task point (the hand).
+    /// World position of the task point (the hand; the swimmer's centre of mass).
     pub fn hand(&self) -> [f64; 3] {
-        self.robot
+        self.task_point()
+    }
+
+    fn task_point(&self) -> [f64; 3] {
+        self.plant
             .point(&self.task.task_link, self.task.task_offset)
             .expect("the task link was checked at construction")
+    }
+
+    /// What the target is compared with: the hand (m) or, for the swimmer, its centre of
+    /// mass's velocity over the last control period (m/s, as the trainer's task term).
+    pub fn tracked(&self) -> [f64; 3] {
+        self.tracked
     }
 
     /// The current target.
@@ -770,28 +1028,46 @@ impl Simulator {
     }
 
     /// The state to publish now, stamped with simulated time.
+    /// The effort field: the command on the commanded joints, zero on the others.
     pub fn joint_state(&self) -> JointState {
+        let mut effort = vec![0.0; self.names.len()];
+        for (&i, &u) in self.actuated.iter().zip(&self.command) {
+            effort[i] = u;
+        }
         JointState {
             header: Header {
                 stamp: Time::from_secs(self.time()),
                 frame_id: String::new(),
             },
             name: self.names.clone(),
-            position: self.robot.positions(),
-            velocity: self.robot.velocities(),
-            effort: self.command.clone(),
+            position: self.plant.positions(),
+            velocity: self.plant.velocities(),
+            effort,
         }
     }
 
-    /// The target to publish now.
+    /// The target to publish now, as a `PointStamped` (for a velocity target, its point is the
+    /// velocity: [`Simulator::target_bytes`] sends the task's own message).
     pub fn target(&self) -> PointStamped {
         PointStamped {
-            header: Header {
-                stamp: Time::from_secs(self.time()),
-                frame_id: "world".into(),
-            },
+            header: self.target_header(),
             point: Point::from_array(self.target.point),
         }
+    }
+
+    fn target_header(&self) -> Header {
+        Header {
+            stamp: Time::from_secs(self.time()),
+            frame_id: "world".into(),
+        }
+    }
+
+    /// The target to publish now in the task's message (`task_input`), serialized.
+    pub fn target_bytes(&self) -> Result<Vec<u8>, wire::WireError> {
+        self.task
+            .task_input
+            .message
+            .encode(self.target_header(), self.target.point)
     }
 
     /// A target dragged by a client, from the `target` topic. Non-finite points are refused.
@@ -822,11 +1098,11 @@ impl Simulator {
     /// Takes a command vector: checked, clamped to the effort limits, held until the next one.
     /// A rejected command leaves the last valid one (or zero, per configuration) in force.
     pub fn command_values(&mut self, data: &[f64]) -> Result<(), CommandError> {
-        if data.len() != self.names.len() {
+        if data.len() != self.command_names.len() {
             self.stats.wrong_length += 1;
             self.reject();
             return Err(CommandError::WrongLength {
-                want: self.names.len(),
+                want: self.command_names.len(),
                 got: data.len(),
             });
         }
@@ -866,16 +1142,16 @@ impl Simulator {
     pub fn substep(&mut self) -> bool {
         self.applied.copy_from_slice(&self.command);
         if self.stiffness.iter().any(|&k| k != 0.0) {
-            let q = self.robot.positions();
+            let q = self.plant.positions();
             for (i, tau) in self.applied.iter_mut().enumerate() {
-                *tau -= self.stiffness[i] * (q[i] - self.rest[i]);
+                *tau -= self.stiffness[i] * (q[self.actuated[i]] - self.rest[i]);
             }
         }
-        self.robot
+        self.plant
             .set_torques(&self.applied)
             .expect("command length is checked on arrival");
         if !self.paused {
-            self.robot.step();
+            self.plant.step();
         }
         self.substep_in_period += 1;
         if self.substep_in_period < self.substeps {
@@ -884,6 +1160,18 @@ impl Simulator {
         self.substep_in_period = 0;
         self.steps += 1;
         let t = self.time();
+        let point = self.task_point();
+        self.tracked = if self.task.tracks_velocity() {
+            std::array::from_fn(|k| (point[k] - self.last_point[k]) / self.period)
+        } else {
+            point
+        };
+        self.last_point = point;
+        if self.task.tracks_velocity() && !self.paused {
+            // The front joint's rate: the first commanded joint.
+            let rate = self.plant.velocities()[self.actuated[0]];
+            self.strokes.add(t, rate);
+        }
         self.target = self.script.at(t);
         if !self.paused {
             self.record(t);
@@ -895,8 +1183,8 @@ impl Simulator {
     fn hash_step(&mut self) {
         let h = &mut self.state_hash;
         h.add(self.steps);
-        h.add_all(&self.robot.positions());
-        h.add_all(&self.robot.velocities());
+        h.add_all(&self.plant.positions());
+        h.add_all(&self.plant.velocities());
         h.add_all(&self.command);
         h.add_all(&self.target.point);
     }
@@ -907,7 +1195,7 @@ impl Simulator {
     }
 
     fn record(&mut self, t: f64) {
-        let hand = self.hand();
+        let hand = self.tracked;
         let target = self.target;
         let d = (0..3)
             .map(|i| (hand[i] - target.point[i]).powi(2))
@@ -934,6 +1222,8 @@ impl Simulator {
                         reached: None,
                         last: d,
                         settled_max: f64::NAN,
+                        settled_sum: 0.0,
+                        settled_count: 0,
                         hold_box: None,
                     });
                     acc.current_jump = Some((k, t));
@@ -951,6 +1241,8 @@ impl Simulator {
                     } else {
                         j.settled_max.max(d)
                     };
+                    j.settled_sum += d;
+                    j.settled_count += 1;
                 }
                 if t - since >= HOLD_AFTER - 1e-9 {
                     let [lo, hi] = j.hold_box.get_or_insert([hand, hand]);
@@ -991,6 +1283,10 @@ impl Simulator {
                 reach_times: self.judged(&acc.jumps).map(|j| j.reached).collect(),
                 final_distances: self.judged(&acc.jumps).map(|j| j.last).collect(),
                 settled_max_distances: self.judged(&acc.jumps).map(|j| j.settled_max).collect(),
+                settled_mean_distances: self
+                    .judged(&acc.jumps)
+                    .map(|j| j.settled_sum / j.settled_count as f64)
+                    .collect(),
                 hold_motions: self.judged(&acc.jumps).map(JumpAcc::hold_motion).collect(),
             })
             .collect();
@@ -1001,7 +1297,17 @@ impl Simulator {
             reach_radius: self.config.reach_radius,
             segments,
             commands: self.stats.clone(),
-            final_hand: self.hand(),
+            tracked: if self.task.tracks_velocity() {
+                "velocity (m/s)"
+            } else {
+                "hand position (m)"
+            }
+            .into(),
+            final_hand: self.tracked,
+            strokes: self
+                .task
+                .tracks_velocity()
+                .then(|| self.strokes.report(self.config.settle)),
             final_target: self.target.point,
             state_hash: self.state_hash.to_hex(),
             model_error: self.model_error.clone(),

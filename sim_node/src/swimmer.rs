@@ -37,6 +37,27 @@ pub struct SwimmerSpec {
     pub drag: DragLaw,
 }
 
+impl SwimmerSpec {
+    /// The shipped swimmer (`msgs::robots::SWIMMER`, the numbers the trainer's model is built
+    /// from).
+    pub fn shipped() -> SwimmerSpec {
+        let n = msgs::robots::SWIMMER;
+        SwimmerSpec {
+            link_length: n.link_length,
+            link_diameter: n.link_diameter,
+            current: n.current,
+            current_force: n.current_force,
+            drag: DragLaw {
+                density: n.density,
+                normal_coefficient: n.normal_coefficient,
+                axial_coefficient: n.axial_coefficient,
+                segments: n.segments,
+                smoothing_speed: n.smoothing_speed,
+            },
+        }
+    }
+}
+
 /// The swimmer's rapier world.
 pub struct RapierSwimmer {
     spec: SwimmerSpec,
@@ -104,6 +125,20 @@ impl RapierSwimmer {
 
     pub fn set_state(&mut self, q: &[f64], v: &[f64]) -> Option<()> {
         self.serial.set_state(q, v)
+    }
+
+    /// The centre of mass in the plane (z = 0): the links are equal, so the mean of their
+    /// centres (the trainer's task point).
+    pub fn centre_of_mass(&self) -> [f64; 3] {
+        let mut c = [0.0; 3];
+        for &(handle, com) in &self.links {
+            if let Some(rb) = self.serial.world.bodies.get(handle) {
+                let p = rb.position().transform_point(DVec3::from_array(com));
+                c[0] += p.x / 3.0;
+                c[1] += p.y / 3.0;
+            }
+        }
+        c
     }
 
     /// The two joint torques held until the next call (N·m).

@@ -1,6 +1,8 @@
-//! The zenoh front end: publishes `target` and `joint_states` (with the state's sequence number
-//! in the zenoh attachment), takes `<controller>/commands` (whose attachment says which state
-//! each answers) and, in `topic` segments, the `target` a client drags. The clocks are in
+//! The zenoh front end: publishes the target (a `PointStamped` on `target`, or the swimmer's
+//! `TwistStamped` on `target_velocity`: the task's `task_input`) and `joint_states` (with the
+//! state's sequence number in the zenoh attachment), takes `<controller>/commands` (whose
+//! attachment says which state each answers) and, in `topic` segments, the target a client
+//! drags. The clocks are in
 //! [`crate::clock`]. Everything arriving from the network goes through the simulator core's
 //! checks; a bad sample is counted and logged once per burst, never fatal.
 
@@ -13,7 +15,7 @@ use transport::zenoh::sample::{Locality, Sample};
 use transport::zenoh::{Session, Wait};
 use transport::{BurstLog, Origin, Seq};
 
-use msgs::wire::{self, PointStamped};
+use msgs::wire;
 
 use crate::clock::{now_nanos, Answer, Incoming, Payload, SimIo};
 use crate::sim::{CommandError, Report, Simulator};
@@ -99,7 +101,7 @@ impl SimIo for Io {
     fn publish(&mut self, sim: &Simulator) -> anyhow::Result<i64> {
         // The target first: a controller then has it when the state arrives.
         if sim.script().at(sim.time()).kind != TargetKind::Topic {
-            let target = wire::encode(&sim.target())?;
+            let target = sim.target_bytes()?;
             self.target_pub
                 .put(target)
                 .wait()
@@ -117,14 +119,14 @@ impl SimIo for Io {
 
     fn drain_targets(&mut self, sim: &mut Simulator) {
         let Some(sub) = &self.targets else { return };
+        // The task's own message: a PointStamped, or the swimmer's TwistStamped.
+        let message = sim.task().task_input.message;
         while let Ok(Some(sample)) = sub.try_recv() {
             let payload = sample.payload().to_bytes();
-            let result = wire::decode::<PointStamped>(&payload)
+            let result = message
+                .decode(&payload)
                 .map_err(|e| e.to_string())
-                .and_then(|m| {
-                    sim.external_target(m.point.to_array())
-                        .map_err(|e| e.to_string())
-                });
+                .and_then(|(value, _)| sim.external_target(value).map_err(|e| e.to_string()));
             if let Err(e) = result {
                 self.bad_targets.bad(&e);
             }

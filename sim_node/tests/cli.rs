@@ -51,6 +51,20 @@ fn bad_arguments_fail_with_one_clear_line() {
         (&["--connect", "nonsense"], "invalid zenoh endpoint"),
         (&["--duration=-1"], "--duration"),
         (&["--initial-pose", "0.1,0.2"], "--initial-pose"),
+        (
+            &["--task", "swimmer", "--target", "figure8"],
+            "target is a velocity",
+        ),
+        (&["--task", "swimmer", "--transport", "ros2"], "zenoh only"),
+        (&["--task", "swimmer", "--web", "127.0.0.1:0"], "no URDF"),
+        (
+            &["--task", "swimmer", "--urdf", "robots/arm.urdf"],
+            "not built from a URDF",
+        ),
+        (
+            &["--task", "swimmer", "--mass-scale", "2"],
+            "no URDF masses",
+        ),
     ];
     for (args, needle) in cases {
         let (ok, _, err) = sim_node(args);

@@ -93,3 +93,22 @@ fn a_policy_file_names_its_robot() {
         .unwrap_err()
         .contains("--task FILE.toml"));
 }
+
+/// The shipped swimmer policy sets up the swimmer (no URDF, a velocity target); the same policy
+/// claiming a point target does not match what the swimmer publishes.
+#[test]
+fn a_swimmer_policy_sets_up_the_swimmer() {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../policies/swimmer.safetensors");
+    let policy = msgs::policy::Policy::read(&path).unwrap();
+    let task = SimTask::for_policy(policy.meta()).unwrap();
+    assert!(task.tracks_velocity());
+    assert_eq!(format!("{task:?}"), format!("{:?}", SimTask::swimmer()));
+    let mut wrong = policy.meta().clone();
+    wrong.task_input = msgs::policy::TaskInput::default();
+    let e = SimTask::for_policy(&wrong).unwrap_err();
+    assert!(
+        e.contains("TwistStamped") && e.contains("PointStamped"),
+        "{e}"
+    );
+}

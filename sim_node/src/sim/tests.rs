@@ -263,7 +263,7 @@ fn reach_times_of_a_scripted_approach() {
         } else {
             &away[k]
         };
-        sim.robot.set_state(pose, &zero).unwrap();
+        sim.plant.set_state(pose, &zero).unwrap();
         if pose == &away[k] {
             hand_away[k] = sim.hand();
         }
@@ -318,7 +318,7 @@ fn hold_motions_of_a_scripted_hold() {
         } else {
             &after
         };
-        sim.robot.set_state(pose, &zero).unwrap();
+        sim.plant.set_state(pose, &zero).unwrap();
         sim.advance();
         if pose == before {
             hands[0] = sim.hand();
@@ -570,4 +570,159 @@ fn model_error_refusals_and_live_changes() {
     assert_eq!(a.positions(), b.positions());
     assert_eq!(a.report().state_hash, b.report().state_hash);
     assert_eq!(b.report().model_error, error);
+}
+
+fn swimmer(segments: Vec<(TargetKind, f64)>) -> Result<Simulator, SimError> {
+    let drag = DragOverrides {
+        center: Some([0.08, 0.0, 0.0]),
+        interval: 5.0,
+        ..DragOverrides::default()
+    };
+    Simulator::new(SimTask::swimmer(), SimConfig::default(), segments, drag)
+}
+
+#[test]
+fn the_swimmer_publishes_five_coordinates_and_takes_two_torques() {
+    let mut sim = swimmer(fixed()).unwrap();
+    assert_eq!(sim.joint_names(), msgs::robots::SWIMMER_JOINTS);
+    assert_eq!(sim.command_names(), ["front_joint", "rear_joint"]);
+    // A command for every coordinate would push the free base: refused.
+    assert_eq!(
+        sim.command_values(&[0.0; 5]),
+        Err(CommandError::WrongLength { want: 2, got: 5 })
+    );
+    sim.command_values(&[9.0, -1.0]).unwrap();
+    assert_eq!(sim.command(), [4.0, -1.0], "clamped to the 4 N·m limit");
+    assert_eq!(sim.stats().saturated, 1);
+    let state = sim.joint_state();
+    assert_eq!(state.effort, [0.0, 0.0, 0.0, 4.0, -1.0]);
+    assert_eq!(state.position, [0.0; 5]);
+    // The target travels as the swimmer's policy reads it: a TwistStamped's linear velocity.
+    let (value, stamp) = msgs::wire::TargetMessage::TwistStamped
+        .decode(&sim.target_bytes().unwrap())
+        .unwrap();
+    assert_eq!((value, stamp), ([0.08, 0.0, 0.0], 0.0));
+    // The front joint's torque turns the front link one way, the middle one the other.
+    for _ in 0..10 {
+        sim.advance();
+    }
+    let q = sim.positions();
+    assert!(q[3] > 0.01 && q[2] < 0.0, "{q:?}");
+    assert!(q.iter().all(|x| x.is_finite()));
+}
+
+#[test]
+fn the_swimmer_tracks_its_centre_of_mass_velocity_over_each_period() {
+    let mut sim = swimmer(fixed()).unwrap();
+    assert!(sim.task().tracks_velocity());
+    assert_eq!(sim.tracked(), [0.0; 3], "at rest");
+    // No torque: the current's force pushes it back along −x, straight.
+    let mut last = sim.hand();
+    for _ in 0..100 {
+        sim.advance();
+        let now = sim.hand();
+        let v = sim.tracked();
+        for k in 0..3 {
+            assert!((v[k] - (now[k] - last[k]) / sim.period()).abs() < 1e-12);
+        }
+        last = now;
+    }
+    let v = sim.tracked();
+    assert!(v[0] < -0.2 && v[1].abs() < 1e-9, "{v:?}");
+    let report = sim.report();
+    assert_eq!(report.tracked, "velocity (m/s)");
+    assert_eq!(report.final_hand, v);
+    // The error from the 2 s settle time on: the target 0.08 m/s against a backward drift.
+    let seg = &report.segments[0];
+    assert!(seg.mean_distance > 0.28, "{seg:?}");
+    let strokes = report
+        .strokes
+        .as_ref()
+        .expect("a swimmer's report has strokes");
+    assert_eq!(strokes.count, 0, "no torque, no stroke");
+    assert!(report.to_text().contains("velocity error mean"));
+}
+
+#[test]
+fn the_swimmer_refuses_what_a_velocity_target_or_its_body_cannot_do() {
+    for kind in [TargetKind::Circle, TargetKind::Figure8, TargetKind::Drag] {
+        let e = swimmer(vec![(kind, 10.0)]).err().expect("refused");
+        assert!(e.to_string().contains("velocity"), "{e}");
+    }
+    assert!(swimmer(vec![(TargetKind::Jumps, 10.0)]).is_ok());
+    let config = SimConfig {
+        model_error: ModelError {
+            mass_scale: 1.1,
+            ..ModelError::default()
+        },
+        ..SimConfig::default()
+    };
+    let e = Simulator::new(
+        SimTask::swimmer(),
+        config,
+        fixed(),
+        DragOverrides::default(),
+    )
+    .err()
+    .expect("no URDF masses to scale");
+    assert!(e.to_string().contains("no URDF"), "{e}");
+    // A spring on a commanded joint is a model error it can take.
+    let config = SimConfig {
+        model_error: ModelError {
+            stiffness: vec![("front_joint".into(), 1.0)],
+            ..ModelError::default()
+        },
+        ..SimConfig::default()
+    };
+    assert!(Simulator::new(
+        SimTask::swimmer(),
+        config,
+        fixed(),
+        DragOverrides::default()
+    )
+    .is_ok());
+}
+
+#[test]
+fn random_velocity_jumps_stay_within_the_training_speeds() {
+    let mut sim = swimmer(vec![(TargetKind::Jumps, 30.0)]).unwrap();
+    let mut seen = Vec::new();
+    for _ in 0..1500 {
+        let t = sim.target_point();
+        assert!(
+            (0.0..=0.15).contains(&t[0]) && t[1] == 0.0 && t[2] == 0.0,
+            "{t:?}"
+        );
+        if seen.last() != Some(&t[0]) {
+            seen.push(t[0]);
+        }
+        sim.advance();
+    }
+    assert_eq!(seen.len(), 6, "a new velocity every 5 s: {seen:?}");
+}
+
+#[test]
+fn strokes_are_counted_through_the_hysteresis() {
+    let mut d = StrokeDetector::default();
+    // A front joint swinging at 3 rad/s amplitude with a 0.5 s period, for 10 s at 50 Hz, with
+    // a jitter of ±1 rad/s added on the upswing that must not count as more strokes.
+    for k in 0..500 {
+        let t = k as f64 * 0.02;
+        let jitter = if k % 3 == 0 { 1.0 } else { -1.0 };
+        d.add(
+            t,
+            3.0 * (std::f64::consts::TAU * t / 0.5).sin() + jitter * 0.9,
+        );
+    }
+    let r = d.report(2.0);
+    assert!((15..=17).contains(&r.count), "{r:?}");
+    let p = r.median_period.unwrap();
+    assert!((p - 0.5).abs() < 0.03, "{r:?}");
+    // A joint that never swings through both thresholds: no stroke.
+    let mut still = StrokeDetector::default();
+    for k in 0..500 {
+        still.add(k as f64 * 0.02, 1.9 * (k as f64).sin());
+    }
+    assert_eq!(still.report(0.0).count, 0);
+    assert_eq!(still.report(0.0).median_period, None);
 }
