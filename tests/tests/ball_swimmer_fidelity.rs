@@ -15,7 +15,7 @@
 
 use sim_node::ball::{BallSpec, RapierBall};
 use sim_node::swimmer::{DragLaw, RapierSwimmer, SwimmerSpec};
-use trainer::model::{Ball, BallParams, Swimmer, SwimmerParams};
+use trainer::model::{Ball, BallParams, Model, Swimmer, SwimmerParams};
 use trainer::rollout;
 
 const CONTROL_H: f64 = 0.02;
@@ -88,6 +88,35 @@ fn swimmer_divergence(dt: f64, rapier_drag: bool) -> (f64, f64) {
     let travelled = max_abs_diff(&qf[..2], &q0[..2]);
     println!("swimmer at {dt} s: moved {travelled:.3} m; final q {qf:?}");
     (fine, coarse)
+}
+
+/// sim_node's shipped swimmer (what `sim_node --task swimmer` simulates) is the trainer's, number
+/// for number: both read `msgs::robots::SWIMMER`, and the fidelity runs below build rapier's from
+/// the trainer's model.
+#[test]
+fn sim_nodes_shipped_swimmer_is_the_trainers() {
+    let trainer = Swimmer::new(SwimmerParams::default()).unwrap();
+    let d = &trainer.drag;
+    let from_trainer = SwimmerSpec {
+        link_length: trainer.params.link_length,
+        link_diameter: trainer.params.link_diameter,
+        current: trainer.params.current,
+        current_force: trainer.params.current_force,
+        drag: DragLaw {
+            density: d.density,
+            normal_coefficient: d.normal_coefficient,
+            axial_coefficient: d.axial_coefficient,
+            segments: d.segments,
+            smoothing_speed: d.smoothing_speed,
+        },
+    };
+    assert_eq!(SwimmerSpec::shipped(), from_trainer);
+    assert_eq!(
+        trainer.params.joint_effort,
+        msgs::robots::SWIMMER.joint_effort
+    );
+    let names: Vec<&str> = trainer.joint_names().iter().map(String::as_str).collect();
+    assert_eq!(names, msgs::robots::SWIMMER_JOINTS);
 }
 
 #[test]
