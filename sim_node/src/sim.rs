@@ -337,6 +337,12 @@ pub struct SegmentReport {
     /// Jumps: the mean hand–target distance over the same time (m; `NaN` likewise): for the
     /// swimmer, whose speed swings within each stroke, the velocity error after start-up.
     pub settled_mean_distances: Vec<f64>,
+    /// The swimmer only (empty for a robot): the error of the mean velocity over the segment's
+    /// recorded time (after the settle time for a fixed target), against the mean target, and
+    /// the same per jump from [`SETTLED_AFTER`] on (m/s). The speed swings within each stroke;
+    /// these leave the swing out.
+    pub mean_velocity_error: Option<f64>,
+    pub settled_mean_velocity_errors: Vec<f64>,
     /// Jumps: how far the hand still moved from [`HOLD_AFTER`] seconds after the jump until the
     /// next one, the diagonal of the box its positions stayed in (m; `NaN` for a jump shorter
     /// than that). A hand at rest has 0 whatever its offset from the target; a slow drift or a
@@ -453,18 +459,18 @@ impl Report {
                 "  {:<8} {:5.1} s  {what} mean {:.3} {unit}, worst {:.3} {unit}",
                 seg.kind, seg.seconds, seg.mean_distance, seg.max_distance
             );
+            if let Some(e) = seg.mean_velocity_error {
+                s += &format!("; mean velocity {:.3} m/s from the target", e);
+            }
             if velocity && !seg.reach_times.is_empty() {
                 let mm = |xs: &[f64]| -> String {
                     let each: Vec<String> = xs.iter().map(|x| format!("{:.0}", x * 1e3)).collect();
                     each.join(", ")
                 };
-                let reached = seg.reach_times.iter().flatten().count();
                 s += &format!(
-                    "\n           within {:.0} mm/s of {}/{} target velocities; from {SETTLED_AFTER} s \
-                     after each change, mean error: {} mm/s; worst: {} mm/s",
-                    self.reach_radius * 1e3,
-                    reached,
-                    seg.reach_times.len(),
+                    "\n           from {SETTLED_AFTER} s after each change of target: mean velocity {} mm/s \
+                     from it; error mean {} mm/s, worst {} mm/s",
+                    mm(&seg.settled_mean_velocity_errors),
                     mm(&seg.settled_mean_distances),
                     mm(&seg.settled_max_distances)
                 );
@@ -542,8 +548,54 @@ struct SegmentAcc {
     sum: f64,
     count: u64,
     max: f64,
+    /// The task point's travel over the recorded samples and the targets' sum over them (the
+    /// swimmer's mean velocity against the mean target).
+    travel: Travel,
     jumps: Vec<JumpAcc>,
     current_jump: Option<(usize, f64)>,
+}
+
+/// Where the task point was at the first and the latest of some samples, and the sum of the
+/// targets over them: `(p_last − p_first)/(t_last − t_first)` is the mean velocity over that
+/// time, which for the swimmer leaves out the swing within each stroke.
+#[derive(Debug, Clone, Copy, Default)]
+struct Travel {
+    first: Option<([f64; 3], f64)>,
+    last: ([f64; 3], f64),
+    target_sum: [f64; 3],
+    count: u64,
+}
+
+impl Travel {
+    fn add(&mut self, p: [f64; 3], t: f64, target: [f64; 3]) {
+        if self.first.is_none() {
+            self.first = Some((p, t));
+        } else {
+            // The first sample only starts the clock: the targets of the periods travelled.
+            for k in 0..3 {
+                self.target_sum[k] += target[k];
+            }
+            self.count += 1;
+        }
+        self.last = (p, t);
+    }
+
+    /// `|mean velocity − mean target|` (m/s), `NaN` before two samples.
+    fn velocity_error(&self) -> f64 {
+        match self.first {
+            Some((p0, t0)) if self.count > 0 => {
+                let (p1, t1) = self.last;
+                (0..3)
+                    .map(|k| {
+                        let v = (p1[k] - p0[k]) / (t1 - t0);
+                        (v - self.target_sum[k] / self.count as f64).powi(2)
+                    })
+                    .sum::<f64>()
+                    .sqrt()
+            }
+            _ => f64::NAN,
+        }
+    }
 }
 
 /// One jump as it goes.
@@ -560,6 +612,8 @@ struct JumpAcc {
     /// The sum and count of the distances since `SETTLED_AFTER`.
     settled_sum: f64,
     settled_count: u64,
+    /// The task point's travel since `SETTLED_AFTER`.
+    settled_travel: Travel,
     /// The box of the hand's positions since `HOLD_AFTER` (lower and upper corners; `None`
     /// before).
     hold_box: Option<[[f64; 3]; 2]>,
@@ -1196,6 +1250,7 @@ impl Simulator {
 
     fn record(&mut self, t: f64) {
         let hand = self.tracked;
+        let point = self.last_point;
         let target = self.target;
         let d = (0..3)
             .map(|i| (hand[i] - target.point[i]).powi(2))
@@ -1211,6 +1266,7 @@ impl Simulator {
             acc.sum += d;
             acc.count += 1;
             acc.max = acc.max.max(d);
+            acc.travel.add(point, t, target.point);
         }
         if let Some(k) = target.jump {
             match acc.current_jump {
@@ -1224,6 +1280,7 @@ impl Simulator {
                         settled_max: f64::NAN,
                         settled_sum: 0.0,
                         settled_count: 0,
+                        settled_travel: Travel::default(),
                         hold_box: None,
                     });
                     acc.current_jump = Some((k, t));
@@ -1243,6 +1300,7 @@ impl Simulator {
                     };
                     j.settled_sum += d;
                     j.settled_count += 1;
+                    j.settled_travel.add(point, t, target.point);
                 }
                 if t - since >= HOLD_AFTER - 1e-9 {
                     let [lo, hi] = j.hold_box.get_or_insert([hand, hand]);
@@ -1266,6 +1324,7 @@ impl Simulator {
 
     /// Tracking and command statistics so far.
     pub fn report(&self) -> Report {
+        let velocity = self.task.tracks_velocity();
         let segments = self
             .script
             .segments()
@@ -1287,6 +1346,14 @@ impl Simulator {
                     .judged(&acc.jumps)
                     .map(|j| j.settled_sum / j.settled_count as f64)
                     .collect(),
+                mean_velocity_error: velocity.then(|| acc.travel.velocity_error()),
+                settled_mean_velocity_errors: if velocity {
+                    self.judged(&acc.jumps)
+                        .map(|j| j.settled_travel.velocity_error())
+                        .collect()
+                } else {
+                    Vec::new()
+                },
                 hold_motions: self.judged(&acc.jumps).map(JumpAcc::hold_motion).collect(),
             })
             .collect();

@@ -202,6 +202,16 @@ async fn the_swimmer_holds_target_velocities_over_zenoh_in_lockstep() {
     assert_eq!(report.tracked, "velocity (m/s)");
 
     let (policy_error, still_error) = (settled_error(&report), settled_error(&still));
+    let mean_velocity = |r: &Report| r.segments[0].mean_velocity_error.unwrap();
+    println!(
+        "mean velocity's error from the mean target after start-up: policy {:.3} m/s, no control \
+         {:.3} m/s",
+        mean_velocity(&report),
+        mean_velocity(&still)
+    );
+    // Measured: 0.107 against 0.919. The swimmer holds its place against the current far
+    // better than it makes the target speed (docs/tasks.md, "Swimmer").
+    assert!(mean_velocity(&report) < 0.3 * mean_velocity(&still));
     println!(
         "velocity error after start-up, mean over the target velocities: policy {:.3} m/s, no \
          control {:.3} m/s",
@@ -225,4 +235,73 @@ async fn the_swimmer_holds_target_velocities_over_zenoh_in_lockstep() {
         strokes.count >= 20 && (0.1..2.0).contains(&period),
         "{strokes:?}"
     );
+}
+
+/// A client sets the swimmer's target velocity: a `TwistStamped` on `target_velocity`, heard by
+/// both the simulator (which measures against it) and policy_node (which swims to it). Replayed
+/// on each state's stamp so the run is deterministic: 0 m/s for the first 3 s, then 0.12 m/s.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_client_sets_the_swimmers_target_velocity() {
+    use msgs::wire::{JointState, TargetMessage};
+    let policy = Policy::read(&swimmer_policy()).unwrap();
+    let keys = policy_node::zenoh_front::Keys::for_policy(
+        "swimset",
+        msgs::topics::DEFAULT_CONTROLLER,
+        &policy,
+    )
+    .unwrap();
+    let sim_keys = sim_node::zenoh_front::Keys {
+        joint_states: keys.joint_states.clone(),
+        target: keys.target.clone(),
+        commands: keys.commands.clone(),
+    };
+    let port = free_port();
+    let node = start_policy(
+        &swimmer_policy(),
+        lockstep_config(),
+        port,
+        keys.clone(),
+        None,
+    )
+    .await;
+    let client = tests::session(None, Some(port)).await;
+    let (c, key) = (client.clone(), keys.target.clone());
+    let _setter = client
+        .declare_subscriber(&keys.joint_states)
+        .callback(move |sample| {
+            let Ok(js) = msgs::wire::decode::<JointState>(&sample.payload().to_bytes()) else {
+                return;
+            };
+            let v = if js.header.stamp.as_secs() < 3.0 {
+                0.0
+            } else {
+                0.12
+            };
+            let twist = TargetMessage::TwistStamped
+                .encode(js.header.clone(), [v, 0.0, 0.0])
+                .unwrap();
+            use transport::zenoh::Wait;
+            let _ = c.put(&key, twist).wait();
+        })
+        .await
+        .unwrap();
+    let sim = swimmer_sim(vec![(TargetKind::Topic, 10.0)], 5.0, [0.0; 3], &[0.0; 5]);
+    let report = run_sim_lockstep(sim, port, sim_keys, 10.0, Duration::from_secs(120))
+        .await
+        .unwrap();
+    let counters = node.stop().await;
+    client.close().await.ok();
+    print!("{}", report.to_text());
+    println!("policy_node counters: {counters:?}");
+    assert_eq!(
+        report.final_target,
+        [0.12, 0.0, 0.0],
+        "the client's velocity reached the simulator"
+    );
+    assert_eq!(counters.bad_targets, 0);
+    assert!(counters.targets > 0);
+    assert_eq!(report.commands.accepted, 500);
+    // It swims forward against the current instead of drifting back at about 1 m/s.
+    let v = report.segments[0].mean_velocity_error.unwrap();
+    assert!(v < 0.3, "mean velocity {v} m/s from the client's targets");
 }

@@ -726,3 +726,29 @@ fn strokes_are_counted_through_the_hysteresis() {
     assert_eq!(still.report(0.0).count, 0);
     assert_eq!(still.report(0.0).median_period, None);
 }
+
+#[test]
+fn the_mean_velocity_leaves_the_swing_within_a_stroke_out() {
+    let mut travel = Travel::default();
+    assert!(travel.velocity_error().is_nan());
+    // 0.1 m/s forward with a ±0.3 m/s swing of period 0.5 s, sampled at 50 Hz for 2 s.
+    let w = std::f64::consts::TAU / 0.5;
+    for k in 0..=100 {
+        let t = k as f64 * 0.02;
+        let x = 0.1 * t + 0.3 / w * (w * t).sin();
+        travel.add([x, 0.0, 0.0], t, [0.1, 0.0, 0.0]);
+    }
+    assert!(
+        travel.velocity_error() < 1e-12,
+        "{}",
+        travel.velocity_error()
+    );
+    // Against a target of 0.2 m/s, and off the axis: the distance of the mean velocity.
+    let mut off = Travel::default();
+    for k in 0..=10 {
+        let t = 1.0 + k as f64 * 0.1;
+        off.add([0.1 * t, 0.05 * t, 0.0], t, [0.2, 0.0, 0.0]);
+    }
+    let want = (0.1f64.powi(2) + 0.05f64.powi(2)).sqrt();
+    assert!((off.velocity_error() - want).abs() < 1e-12);
+}
