@@ -572,8 +572,8 @@ impl Travel {
             self.first = Some((p, t));
         } else {
             // The first sample only starts the clock: the targets of the periods travelled.
-            for k in 0..3 {
-                self.target_sum[k] += target[k];
+            for (sum, x) in self.target_sum.iter_mut().zip(target) {
+                *sum += x;
             }
             self.count += 1;
         }
