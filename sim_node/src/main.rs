@@ -27,7 +27,7 @@ use transport::{ZenohArgs, DEFAULT_POLICY_ENDPOINT};
 struct Cli {
     /// The robot and task: arm (3D arm, 4 joints), nlink (planar arm of --links joints),
     /// swimmer (the paper's three-link swimmer in water against a current; its target is a
-    /// forward velocity, a TwistStamped on target_velocity; zenoh only), another shipped task
+    /// forward velocity, a TwistStamped on target_velocity), another shipped task
     /// (nlink5, …: tasks/*.toml, compiled in) or a task file FILE.toml (docs/task-file.md).
     #[arg(long, value_name = "NAME|FILE.toml")]
     task: Option<String>,
@@ -197,13 +197,6 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
     let policy = read_policy(&cli)?;
     let task = task(&cli, policy.as_ref())?;
     let swimmer = task.tracks_velocity();
-    if swimmer && cli.transport == "ros2" {
-        anyhow::bail!(
-            "sim_node --task swimmer runs over zenoh only (its ROS 2 front end publishes /tf and \
-             robot_description from a URDF, which the swimmer has none of); policy_node serves a \
-             swimmer policy over either"
-        );
-    }
     if swimmer && cli.web.is_some() {
         anyhow::bail!("--web: the browser view draws URDF robots; the swimmer has no URDF");
     }
@@ -251,6 +244,8 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
     };
     // The task's target topic: `target`, or the swimmer's `target_velocity`.
     let target_key = cli.zenoh.key(&task.task_input.topic)?;
+    let ros2_topics = transport::ros2::TopicNames::new(&cli.controller)
+        .with_target(&task.task_input.topic, task.task_input.message);
     let sim = Simulator::new(task, config, segments, drag)?;
     let keys = Keys {
         joint_states: cli.zenoh.key(msgs::topics::JOINT_STATES)?,
@@ -295,8 +290,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
     let result = if cli.transport == "ros2" {
         let context = cli.ros2.context()?;
         let mut node = cli.ros2.node(&context, &cli.zenoh.namespace, "sim_node")?;
-        let topics = transport::ros2::TopicNames::new(&cli.controller);
-        let mut io = sim_node::ros2_front::Io::new(&mut node, &cli.ros2, &topics, &sim)?;
+        let mut io = sim_node::ros2_front::Io::new(&mut node, &cli.ros2, &ros2_topics, &sim)?;
         tracing::info!(
             "ROS 2 domain {}, node {}",
             cli.ros2.domain()?,

@@ -1,12 +1,15 @@
 //! The ROS 2 front end (ros2-client, pure-Rust DDS): publishes `joint_states`
-//! (`sensor_msgs/msg/JointState`, sensor-data QoS) and `target` (`geometry_msgs/msg/PointStamped`),
-//! takes `<controller>/commands` (`std_msgs/msg/Float64MultiArray`, reliable) and, in `topic`
-//! segments, the target a client drags. The clocks are in [`crate::clock`].
+//! (`sensor_msgs/msg/JointState`, sensor-data QoS) and the target (`target`, a
+//! `geometry_msgs/msg/PointStamped`; the swimmer's `target_velocity`, a
+//! `geometry_msgs/msg/TwistStamped`: the task's `task_input`), takes `<controller>/commands`
+//! (`std_msgs/msg/Float64MultiArray`, reliable) and, in `topic` segments, the target a client
+//! sets. The clocks are in [`crate::clock`].
 //!
-//! For RViz it also publishes `/tf` (every link, from the simulator's forward kinematics, with
-//! each state), `robot_description` (the URDF, transient local: a late subscriber still gets
-//! it) and `target_marker` (the target as a `visualization_msgs/msg/Marker`); see
-//! [`crate::rviz`].
+//! For RViz a URDF robot also publishes `/tf` (every link, from the simulator's forward
+//! kinematics, with each state), `robot_description` (the URDF, transient local: a late
+//! subscriber still gets it) and `target_marker` (the target as a
+//! `visualization_msgs/msg/Marker`); see [`crate::rviz`]. The swimmer, which has no URDF,
+//! publishes none of them.
 //!
 //! DDS carries no per-sample attachment, so a lockstep command is matched to its state by the
 //! time it was written (the DDS source timestamp): one written before the state was published
@@ -19,7 +22,10 @@ use transport::ros2::{self, Ros2Args};
 use transport::ros2_client::{Node, Publisher, Subscription};
 use transport::BurstLog;
 
-use msgs::wire::{Float64MultiArray, JointState, Marker, PointStamped, StringMsg, TFMessage};
+use msgs::wire::{
+    Float64MultiArray, JointState, Marker, PointStamped, StringMsg, TFMessage, TargetMessage,
+    TwistStamped,
+};
 use transport::ros2_client::qos::{Durability, History, QosProfile, WhenFull};
 
 use crate::rviz::{self, TfTree};
@@ -33,16 +39,34 @@ pub use transport::ros2::TopicNames as Topics;
 /// The simulator's DDS endpoints.
 pub struct Io {
     states: Publisher<JointState>,
-    targets_out: Publisher<PointStamped>,
-    targets_in: Option<Subscription<PointStamped>>,
+    targets_out: TargetOut,
+    targets_in: Option<TargetIn>,
     commands: Subscription<Float64MultiArray>,
+    /// `/tf`, `robot_description` and the marker, for a URDF robot.
+    viewers: Option<Viewers>,
+    bad_commands: BurstLog,
+    bad_targets: BurstLog,
+}
+
+/// The target's writer, in the task's message.
+enum TargetOut {
+    Point(Publisher<PointStamped>),
+    Twist(Publisher<TwistStamped>),
+}
+
+/// A client's targets, in the task's message.
+enum TargetIn {
+    Point(Subscription<PointStamped>),
+    Twist(Subscription<TwistStamped>),
+}
+
+/// What RViz reads of a URDF robot.
+struct Viewers {
     tf: Publisher<TFMessage>,
     tree: TfTree,
     marker: Publisher<Marker>,
     /// Kept alive: its transient-local history answers late subscribers.
     _description: Publisher<StringMsg>,
-    bad_commands: BurstLog,
-    bad_targets: BurstLog,
 }
 
 impl Io {
@@ -53,16 +77,65 @@ impl Io {
         topics: &Topics,
         sim: &Simulator,
     ) -> anyhow::Result<Io> {
+        let message = sim.task().task_input.message;
+        if topics.target_message != message {
+            anyhow::bail!(
+                "task `{}` publishes its target as {}, the topics name {}",
+                sim.task().name,
+                message.type_name(),
+                topics.target_message.type_name()
+            );
+        }
         let t = ros2::LoopTopics::new(node, args, topics)?;
         let err = ros2::create_error;
         let targets_in = if sim.script().uses_topic() {
-            Some(
-                node.create_subscription(&t.target, None)
-                    .map_err(|e| err("target subscription", e))?,
-            )
+            Some(match message {
+                TargetMessage::PointStamped => TargetIn::Point(
+                    node.create_subscription(&t.target, None)
+                        .map_err(|e| err("target subscription", e))?,
+                ),
+                TargetMessage::TwistStamped => TargetIn::Twist(
+                    node.create_subscription(&t.target, None)
+                        .map_err(|e| err("target subscription", e))?,
+                ),
+            })
         } else {
             None
         };
+        let targets_out = match message {
+            TargetMessage::PointStamped => TargetOut::Point(
+                node.create_publisher(&t.target, None)
+                    .map_err(|e| err("target publisher", e))?,
+            ),
+            TargetMessage::TwistStamped => TargetOut::Twist(
+                node.create_publisher(&t.target, None)
+                    .map_err(|e| err("target publisher", e))?,
+            ),
+        };
+        let viewers = if sim.task().tracks_velocity() {
+            None
+        } else {
+            Some(Viewers::new(node, args, sim)?)
+        };
+        Ok(Io {
+            viewers,
+            states: node
+                .create_publisher(&t.joint_states, None)
+                .map_err(|e| err("state publisher", e))?,
+            targets_out,
+            targets_in,
+            commands: node
+                .create_subscription(&t.commands, None)
+                .map_err(|e| err("command subscription", e))?,
+            bad_commands: BurstLog::new("bad command", Duration::from_secs(2)),
+            bad_targets: BurstLog::new("bad target", Duration::from_secs(2)),
+        })
+    }
+}
+
+impl Viewers {
+    fn new(node: &mut Node, args: &Ros2Args, sim: &Simulator) -> anyhow::Result<Viewers> {
+        let err = ros2::create_error;
         let reliable = |depth, durability| {
             QosProfile::default()
                 .reliability_reliable(WhenFull::Wait(Duration::from_millis(10)))
@@ -97,7 +170,7 @@ impl Io {
         description
             .publish(tree.description())
             .map_err(|e| anyhow::anyhow!("publishing robot_description: {e:?}"))?;
-        Ok(Io {
+        Ok(Viewers {
             tf: node
                 .create_publisher(&tf_topic, None)
                 .map_err(|e| err("tf publisher", e))?,
@@ -106,18 +179,6 @@ impl Io {
                 .map_err(|e| err("marker publisher", e))?,
             tree,
             _description: description,
-            states: node
-                .create_publisher(&t.joint_states, None)
-                .map_err(|e| err("state publisher", e))?,
-            targets_out: node
-                .create_publisher(&t.target, None)
-                .map_err(|e| err("target publisher", e))?,
-            targets_in,
-            commands: node
-                .create_subscription(&t.commands, None)
-                .map_err(|e| err("command subscription", e))?,
-            bad_commands: BurstLog::new("bad command", Duration::from_secs(2)),
-            bad_targets: BurstLog::new("bad target", Duration::from_secs(2)),
         })
     }
 }
@@ -154,30 +215,47 @@ fn checked(e: transport::ros2_client::ReadError) -> anyhow::Result<Incoming> {
 impl SimIo for Io {
     fn publish(&mut self, sim: &Simulator) -> anyhow::Result<i64> {
         if sim.script().at(sim.time()).kind != TargetKind::Topic {
-            self.targets_out
-                .publish(sim.target())
-                .map_err(|e| anyhow::anyhow!("publishing the target: {e:?}"))?;
+            let point = sim.target();
+            let failed = |e: &dyn std::fmt::Debug| anyhow::anyhow!("publishing the target: {e:?}");
+            match &self.targets_out {
+                TargetOut::Point(p) => p.publish(point).map_err(|e| failed(&e))?,
+                TargetOut::Twist(p) => p
+                    .publish(TwistStamped {
+                        header: point.header,
+                        twist: msgs::wire::Twist {
+                            linear: msgs::wire::Vector3::from_array(point.point.to_array()),
+                            angular: Default::default(),
+                        },
+                    })
+                    .map_err(|e| failed(&e))?,
+            }
         }
         let at = now_nanos();
         self.states
             .publish(sim.joint_state())
             .map_err(|e| anyhow::anyhow!("publishing the joint state: {e:?}"))?;
         // For viewers, after the state: a slow RViz never delays the loop's own messages.
-        self.tf
-            .publish(self.tree.transforms(sim))
-            .map_err(|e| anyhow::anyhow!("publishing /tf: {e:?}"))?;
-        self.marker
-            .publish(rviz::target_marker(sim))
-            .map_err(|e| anyhow::anyhow!("publishing the target marker: {e:?}"))?;
+        if let Some(v) = &self.viewers {
+            v.tf.publish(v.tree.transforms(sim))
+                .map_err(|e| anyhow::anyhow!("publishing /tf: {e:?}"))?;
+            v.marker
+                .publish(rviz::target_marker(sim))
+                .map_err(|e| anyhow::anyhow!("publishing the target marker: {e:?}"))?;
+        }
         Ok(at)
     }
 
     fn drain_targets(&mut self, sim: &mut Simulator) {
         let Some(sub) = &self.targets_in else { return };
         loop {
-            match sub.take() {
-                Ok(Some((msg, _))) => {
-                    if let Err(e) = sim.external_target(msg.point.to_array()) {
+            // Both as the three numbers the task reads (`target_value`), the stamp unused.
+            let taken = match sub {
+                TargetIn::Point(s) => s.take().map(|m| m.map(|(m, _)| m.target_value().0)),
+                TargetIn::Twist(s) => s.take().map(|m| m.map(|(m, _)| m.target_value().0)),
+            };
+            match taken {
+                Ok(Some(value)) => {
+                    if let Err(e) = sim.external_target(value) {
                         self.bad_targets.bad(&e);
                     }
                 }

@@ -55,7 +55,6 @@ fn bad_arguments_fail_with_one_clear_line() {
             &["--task", "swimmer", "--target", "figure8"],
             "target is a velocity",
         ),
-        (&["--task", "swimmer", "--transport", "ros2"], "zenoh only"),
         (&["--task", "swimmer", "--web", "127.0.0.1:0"], "no URDF"),
         (
             &["--task", "swimmer", "--urdf", "robots/arm.urdf"],

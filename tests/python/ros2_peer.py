@@ -16,6 +16,8 @@ Modes (each prints one JSON object on stdout at the end; progress goes to stderr
               (its linear part) on `target_velocity`, as a swimmer policy declares.
   controller  answer each joint state of a simulator with a command that is a function of the
               state's stamp, recording the states (names, positions, velocities, efforts).
+              With --target-velocity: a swimmer's simulator, two torques per command, and the
+              TwistStamped targets it publishes on `target_velocity` recorded too.
   bad         publish malformed joint states (NaN, unknown joints, wrong lengths), then good
               ones, recording the answers.
   graph       read `ros_discovery_info` (rmw_dds_common/msg/ParticipantEntitiesInfo) and the DDS
@@ -246,6 +248,8 @@ class Loop:
         if commands_out:
             self.states_in = DataReader(self.dp, self.t_states, qos_best_effort(5))
             self.commands_out = DataWriter(self.dp, self.t_commands, qos_reliable(10))
+            if self.velocity:
+                self.targets_in = DataReader(self.dp, self.t_target, qos_reliable(10))
 
     def wait_matched(self, entities, timeout):
         end = time.monotonic() + timeout
@@ -404,6 +408,7 @@ def mode_controller(args):
     seen = {}
     order = []
     bad_sent = 0
+    targets = []
     end = time.monotonic() + args.seconds
     idle_since = time.monotonic()
     while time.monotonic() < end:
@@ -415,9 +420,15 @@ def mode_controller(args):
             time.sleep(0.0005)
             continue
         idle_since = time.monotonic()
+        if loop.velocity:
+            for t in take(loop.targets_in, 100):
+                v = t.twist.linear
+                targets.append([v.x, v.y, v.z])
         for s in got:
             key = (s.header.stamp.sec, s.header.stamp.nanosec)
             u = controller_command(*key)
+            if loop.velocity:
+                u = u[:2]
             if key not in seen:
                 seen[key] = {"stamp": [key[0], key[1]], "name": list(s.name),
                              "position": list(s.position), "velocity": list(s.velocity),
@@ -431,7 +442,7 @@ def mode_controller(args):
                     bad_sent += 2
             loop.commands_out.write(command_msg(u))
     print(json.dumps({"states": [seen[k] for k in order], "bad_sent": bad_sent,
-                      "topics": loop.names}))
+                      "targets": targets, "topics": loop.names}))
 
 
 def gid_hex(g):

@@ -27,7 +27,7 @@ use clap::Parser;
 use policy_node::controller::ControllerConfig;
 use serde::Deserialize;
 use sim_node::clock::RunOptions;
-use sim_node::sim::Report;
+use sim_node::sim::{Report, Simulator};
 use sim_node::targets::TargetKind;
 use tests::{arm_sim, shipped_policy, with_limit, Ros2PolicyTask, ARM_JOINTS};
 use transport::ros2::{self, Ros2Args};
@@ -357,20 +357,72 @@ struct SeenState {
 struct ControllerRun {
     states: Vec<SeenState>,
     bad_sent: u64,
+    /// The swimmer's case: the target velocities the peer decoded.
+    targets: Vec<[f64; 3]>,
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn cyclone_controller_drives_sim_node() {
-    let Some((report, run)) = controller_case(67, 0).await else {
+    let Some((report, run)) = controller_case(67, 0, false).await else {
         return;
     };
     assert_eq!(run.bad_sent, 0);
     assert_eq!(report.commands.rejected(), 0);
 }
 
+/// sim_node's swimmer over ROS 2 with the Cyclone peer as its controller: the peer decodes the
+/// five coordinates and the `TwistStamped` target velocities on `target_velocity`, and its
+/// two-torque commands drive the swimmer.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cyclone_controller_drives_sim_nodes_swimmer() {
+    let Some((report, run)) = controller_case(71, 0, true).await else {
+        return;
+    };
+    assert_eq!(report.commands.rejected(), 0);
+    // Jumps every 0.5 s over 2 s: four target velocities, each decoded by Cyclone as published.
+    let mut script = swimmer_sim(2.0);
+    let mut want: Vec<[f64; 3]> = Vec::new();
+    for _ in 0..100 {
+        let t = script.target_point();
+        if want.last() != Some(&t) {
+            want.push(t);
+        }
+        script.advance();
+    }
+    assert_eq!(want.len(), 4, "{want:?}");
+    let mut seen: Vec<[f64; 3]> = Vec::new();
+    for t in &run.targets {
+        if seen.last() != Some(t) {
+            seen.push(*t);
+        }
+    }
+    println!("target velocities decoded by Cyclone: {seen:?}; published: {want:?}");
+    assert!(!seen.is_empty());
+    assert!(
+        seen.iter().all(|t| want.contains(t)),
+        "Cyclone decoded {seen:?}, sim_node published {want:?}"
+    );
+    assert!(seen.len() >= 3, "{seen:?}");
+}
+
+/// The swimmer in sim_node, random target velocities every 0.5 s for `seconds`.
+fn swimmer_sim(seconds: f64) -> Simulator {
+    let drag = sim_node::sim::DragOverrides {
+        interval: 0.5,
+        ..Default::default()
+    };
+    Simulator::new(
+        sim_node::sim::SimTask::swimmer(),
+        sim_node::sim::SimConfig::default(),
+        vec![(TargetKind::Jumps, seconds)],
+        drag,
+    )
+    .unwrap()
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn cyclone_controller_bad_commands_are_counted_and_the_loop_goes_on() {
-    let Some((report, run)) = controller_case(69, 10).await else {
+    let Some((report, run)) = controller_case(69, 10, false).await else {
         return;
     };
     // Every tenth state: a NaN command and a short one before the good one.
@@ -381,33 +433,47 @@ async fn cyclone_controller_bad_commands_are_counted_and_the_loop_goes_on() {
     assert_eq!(report.commands.rejected(), 20);
 }
 
-/// sim_node in lockstep with the Cyclone peer as its controller; checks what the peer decoded
-/// against a replay of the peer's commands, and returns the report (None: skipped).
-async fn controller_case(domain: u16, bad_every: u32) -> Option<(Report, ControllerRun)> {
+/// sim_node in lockstep with the Cyclone peer as its controller (the arm, or with `swimmer` the
+/// swimmer and its velocity targets); checks what the peer decoded against a replay of the
+/// peer's commands, and returns the report (None: skipped).
+async fn controller_case(
+    domain: u16,
+    bad_every: u32,
+    swimmer: bool,
+) -> Option<(Report, ControllerRun)> {
     if !peer_ready() {
         return None;
     }
     let seconds = 2.0;
     let d = domain.to_string();
-    let peer_run = tokio::spawn(peer::<ControllerRun>(
-        "controller",
-        strings(&[
-            "--domain",
-            &d,
-            "--seconds",
-            "60",
-            "--bad-every",
-            &bad_every.to_string(),
-        ]),
-    ));
+    let every = bad_every.to_string();
+    let mut peer_args = vec!["--domain", &d, "--seconds", "60", "--bad-every", &every];
+    if swimmer {
+        peer_args.push("--target-velocity");
+    }
+    let peer_run = tokio::spawn(peer::<ControllerRun>("controller", strings(&peer_args)));
+    let new_sim = || {
+        if swimmer {
+            swimmer_sim(seconds)
+        } else {
+            arm_sim(vec![(TargetKind::Fixed, seconds)])
+        }
+    };
+    let (names, n_commands): (Vec<&str>, usize) = if swimmer {
+        (msgs::robots::SWIMMER_JOINTS.to_vec(), 2)
+    } else {
+        (ARM_JOINTS.to_vec(), 4)
+    };
     let cli = cli(&["--ros-domain-id", &d]);
     let context = cli.ros2.context().unwrap();
     let mut node = cli
         .ros2
         .node(&context, &cli.zenoh.namespace, "sim_node")
         .unwrap();
-    let sim = arm_sim(vec![(TargetKind::Fixed, seconds)]);
-    let topics = ros2::TopicNames::new(msgs::topics::DEFAULT_CONTROLLER);
+    let sim = new_sim();
+    let input = &sim.task().task_input;
+    let topics = ros2::TopicNames::new(msgs::topics::DEFAULT_CONTROLLER)
+        .with_target(&input.topic, input.message);
     let io = sim_node::ros2_front::Io::new(&mut node, &cli.ros2, &topics, &sim).unwrap();
     let options = RunOptions {
         lockstep: true,
@@ -426,8 +492,8 @@ async fn controller_case(domain: u16, bad_every: u32) -> Option<(Report, Control
 
     // Replay the peer's commands on a second simulator: every state the peer decoded must be
     // the simulator's state at that step, and each state's efforts the previous command.
-    let mut replay = arm_sim(vec![(TargetKind::Fixed, seconds)]);
-    let mut still = arm_sim(vec![(TargetKind::Fixed, seconds)]);
+    let mut replay = new_sim();
+    let mut still = new_sim();
     let steps = report.steps as usize;
     assert!(
         run.states.len() >= steps,
@@ -446,7 +512,7 @@ async fn controller_case(domain: u16, bad_every: u32) -> Option<(Report, Control
             s.stamp,
             "state {k}: stamps"
         );
-        assert_eq!(s.name, ARM_JOINTS, "state {k}: joint names");
+        assert_eq!(s.name, names, "state {k}: joint names");
         for (a, b) in s
             .position
             .iter()
@@ -464,7 +530,7 @@ async fn controller_case(domain: u16, bad_every: u32) -> Option<(Report, Control
         replay.command_values(&s.u).unwrap();
         previous = Some(replay.joint_state().effort);
         replay.advance();
-        still.command_values(&[0.0; 4]).unwrap();
+        still.command_values(&vec![0.0; n_commands]).unwrap();
         still.advance();
     }
     let moved = replay
@@ -474,9 +540,10 @@ async fn controller_case(domain: u16, bad_every: u32) -> Option<(Report, Control
         .map(|(a, b)| (a - b).abs())
         .fold(0.0, f64::max);
     println!(
-        "Cyclone controller drove sim_node: {steps} steps, {} states decoded, max |state - \
-         replay| = {worst:.1e}, arm {moved:.3} rad away from the uncommanded arm; commands \
+        "Cyclone controller drove sim_node ({}): {steps} steps, {} states decoded, max |state - \
+         replay| = {worst:.1e}, {moved:.3} (rad or m) away from the uncommanded one; commands \
          {:?}",
+        sim_name(swimmer),
         run.states.len(),
         report.commands
     );
@@ -487,9 +554,17 @@ async fn controller_case(domain: u16, bad_every: u32) -> Option<(Report, Control
     );
     assert!(
         moved > 0.05,
-        "the arm did not move as commanded ({moved} rad)"
+        "the robot did not move as commanded ({moved})"
     );
     Some((report, run))
+}
+
+fn sim_name(swimmer: bool) -> &'static str {
+    if swimmer {
+        "swimmer"
+    } else {
+        "arm"
+    }
 }
 
 #[derive(Deserialize, Debug)]
