@@ -151,5 +151,9 @@ pub const SWIMMER: SwimmerNumbers = SwimmerNumbers {
 /// base), then the front and rear joints (the two actuated ones).
 pub const SWIMMER_JOINTS: [&str; 5] = ["base_x", "base_y", "base_yaw", "front_joint", "rear_joint"];
 
+/// The forward speeds (m/s) the swimmer's training targets are drawn from, and sim_node's random
+/// target velocities.
+pub const SWIMMER_TARGET_SPEEDS: (f64, f64) = (0.0, 0.15);
+
 /// How many of [`SWIMMER_JOINTS`] lead unactuated (the base).
 pub const SWIMMER_BASE_DOF: usize = 3;

@@ -223,8 +223,8 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         on_bad_command: cli.on_bad_command,
         limits: !cli.no_limits,
         reach_radius: cli.reach_radius,
-        // The swimmer's start-up: the trainer's 2 s horizon from rest.
-        settle: if swimmer { 2.0 } else { 1.0 },
+        // The task's start-up (the swimmer's: the trainer's 2 s horizon from rest).
+        settle: None,
         model_error: ModelError {
             stiffness: match &cli.joint_stiffness {
                 Some(s) => ModelError::parse_stiffness(s)

@@ -39,6 +39,10 @@ pub struct SimTask {
     /// Where the target travels and in which message: a `PointStamped` on `target` (a reach
     /// target), or the swimmer's target velocity, a `TwistStamped` on `target_velocity`.
     pub task_input: msgs::policy::TaskInput,
+    /// Seconds at the start of each segment that its statistics leave out (unless
+    /// `SimConfig::settle` says otherwise): 1 s for a robot's drags, 2 s for the swimmer (the
+    /// start-up from rest over the trainer's horizon; for it every kind of segment, jumps too).
+    pub start_up: f64,
 }
 
 impl SimTask {
@@ -58,6 +62,7 @@ impl SimTask {
             drag_radius: 0.1,
             plant: PlantKind::Urdf,
             task_input: Default::default(),
+            start_up: 1.0,
         }
     }
 
@@ -81,6 +86,7 @@ impl SimTask {
             drag_radius: 0.1,
             plant: PlantKind::Urdf,
             task_input: Default::default(),
+            start_up: 1.0,
         }
     }
 
@@ -101,9 +107,10 @@ impl SimTask {
             drag_radius: 0.05,
             plant: PlantKind::Swimmer {
                 spec: SwimmerSpec::shipped(),
-                speeds: (0.0, 0.15),
+                speeds: msgs::robots::SWIMMER_TARGET_SPEEDS,
             },
             task_input: msgs::policy::TaskInput::target_velocity(),
+            start_up: 2.0,
         }
     }
 
@@ -127,6 +134,7 @@ impl SimTask {
             drag_radius: spec.drag_radius,
             plant: PlantKind::Urdf,
             task_input: Default::default(),
+            start_up: 1.0,
         }
     }
 
@@ -204,8 +212,9 @@ pub struct SimConfig {
     pub limits: bool,
     /// A jump target counts as reached once the hand is this close (m).
     pub reach_radius: f64,
-    /// Drag statistics leave out this many seconds at the start of each drag segment.
-    pub settle: f64,
+    /// Statistics leave out this many seconds at the start of each segment (a robot's drag
+    /// segments; every segment of the swimmer's); `None`: the task's `start_up`.
+    pub settle: Option<f64>,
     /// Model error the policy does not know about.
     pub model_error: ModelError,
 }
@@ -274,7 +283,7 @@ impl Default for SimConfig {
             on_bad_command: OnBadCommand::Hold,
             limits: true,
             reach_radius: 0.05,
-            settle: 1.0,
+            settle: None,
             model_error: ModelError::default(),
         }
     }
@@ -321,7 +330,8 @@ impl CommandStats {
 pub struct SegmentReport {
     pub kind: String,
     pub seconds: f64,
-    /// Hand–target distance, mean and worst, after the settle time for drags (m).
+    /// Hand–target distance, mean and worst (m), after the settle time for drags and for every
+    /// segment of the swimmer (for it, velocity errors, m/s).
     pub mean_distance: f64,
     pub max_distance: f64,
     /// Jumps: seconds from the first state published with each new target until the hand was
@@ -338,7 +348,7 @@ pub struct SegmentReport {
     /// swimmer, whose speed swings within each stroke, the velocity error after start-up.
     pub settled_mean_distances: Vec<f64>,
     /// The swimmer only (empty for a robot): the error of the mean velocity over the segment's
-    /// recorded time (after the settle time for a fixed target), against the mean target, and
+    /// recorded time (after the settle time), against the mean target, and
     /// the same per jump from [`SETTLED_AFTER`] on (m/s). The speed swings within each stroke;
     /// these leave the swing out.
     pub mean_velocity_error: Option<f64>,
@@ -390,9 +400,9 @@ pub struct Report {
 /// at rest, or jittering about a pose, counts none).
 #[derive(Debug, Clone, Serialize)]
 pub struct StrokeReport {
-    /// Start-up left out (s): `SimConfig::settle`.
+    /// Start-up left out (s): `SimConfig::settle`, else the task's `start_up`.
     pub settle: f64,
-    /// Strokes started after the settle time (`SimConfig::settle`, the start-up).
+    /// Strokes started after the settle time.
     pub count: usize,
     /// The median time between two of them (s); `None` below two.
     pub median_period: Option<f64>,
@@ -430,10 +440,11 @@ impl StrokeDetector {
             .collect();
         let mut periods: Vec<f64> = starts.windows(2).map(|w| w[1] - w[0]).collect();
         periods.sort_by(f64::total_cmp);
+        let k = periods.len();
         StrokeReport {
             settle,
             count: starts.len(),
-            median_period: (!periods.is_empty()).then(|| periods[periods.len() / 2]),
+            median_period: (k > 0).then(|| 0.5 * (periods[(k - 1) / 2] + periods[k / 2])),
             min_period: periods.first().copied(),
             max_period: periods.last().copied(),
         }
@@ -548,53 +559,40 @@ struct SegmentAcc {
     sum: f64,
     count: u64,
     max: f64,
-    /// The task point's travel over the recorded samples and the targets' sum over them (the
-    /// swimmer's mean velocity against the mean target).
+    /// The tracked velocity's and the targets' sums over the recorded periods (the swimmer's
+    /// mean velocity against the mean target).
     travel: Travel,
     jumps: Vec<JumpAcc>,
     current_jump: Option<(usize, f64)>,
 }
 
-/// Where the task point was at the first and the latest of some samples, and the sum of the
-/// targets over them: `(p_last − p_first)/(t_last − t_first)` is the mean velocity over that
-/// time, which for the swimmer leaves out the swing within each stroke.
+/// The sums of the tracked velocity and of the target over some control periods: their
+/// difference of means is the error of the mean velocity, which for the swimmer leaves out the
+/// swing within each stroke (a pause or a reset, whose periods are not recorded, changes
+/// nothing).
 #[derive(Debug, Clone, Copy, Default)]
 struct Travel {
-    first: Option<([f64; 3], f64)>,
-    last: ([f64; 3], f64),
+    velocity_sum: [f64; 3],
     target_sum: [f64; 3],
     count: u64,
 }
 
 impl Travel {
-    fn add(&mut self, p: [f64; 3], t: f64, target: [f64; 3]) {
-        if self.first.is_none() {
-            self.first = Some((p, t));
-        } else {
-            // The first sample only starts the clock: the targets of the periods travelled.
-            for (sum, x) in self.target_sum.iter_mut().zip(target) {
-                *sum += x;
-            }
-            self.count += 1;
+    fn add(&mut self, velocity: [f64; 3], target: [f64; 3]) {
+        for k in 0..3 {
+            self.velocity_sum[k] += velocity[k];
+            self.target_sum[k] += target[k];
         }
-        self.last = (p, t);
+        self.count += 1;
     }
 
-    /// `|mean velocity − mean target|` (m/s), `NaN` before two samples.
+    /// `‖mean velocity − mean target‖` (m/s), `NaN` before a sample.
     fn velocity_error(&self) -> f64 {
-        match self.first {
-            Some((p0, t0)) if self.count > 0 => {
-                let (p1, t1) = self.last;
-                (0..3)
-                    .map(|k| {
-                        let v = (p1[k] - p0[k]) / (t1 - t0);
-                        (v - self.target_sum[k] / self.count as f64).powi(2)
-                    })
-                    .sum::<f64>()
-                    .sqrt()
-            }
-            _ => f64::NAN,
-        }
+        let n = self.count as f64;
+        (0..3)
+            .map(|k| ((self.velocity_sum[k] - self.target_sum[k]) / n).powi(2))
+            .sum::<f64>()
+            .sqrt()
     }
 }
 
@@ -612,7 +610,7 @@ struct JumpAcc {
     /// The sum and count of the distances since `SETTLED_AFTER`.
     settled_sum: f64,
     settled_count: u64,
-    /// The task point's travel since `SETTLED_AFTER`.
+    /// The same since `SETTLED_AFTER`.
     settled_travel: Travel,
     /// The box of the hand's positions since `HOLD_AFTER` (lower and upper corners; `None`
     /// before).
@@ -788,7 +786,8 @@ impl Simulator {
                     )
                 }) {
                     return Err(SimError::Target(
-                        "the swimmer's target is a velocity: give fixed (--center VX,0,0), jumps                          (random velocities) or topic (a TwistStamped on target_velocity)"
+                        "the swimmer's target is a velocity: give fixed (--center VX,0,0), jumps \
+                         (random velocities) or topic (a TwistStamped on target_velocity)"
                             .into(),
                     ));
                 }
@@ -1243,6 +1242,11 @@ impl Simulator {
         h.add_all(&self.target.point);
     }
 
+    /// Seconds left out at each segment's start: `SimConfig::settle`, else the task's.
+    fn settle(&self) -> f64 {
+        self.config.settle.unwrap_or(self.task.start_up)
+    }
+
     /// The hash of the physics so far (see [`Report::state_hash`]).
     pub fn state_hash(&self) -> StateHash {
         self.state_hash
@@ -1250,7 +1254,6 @@ impl Simulator {
 
     fn record(&mut self, t: f64) {
         let hand = self.tracked;
-        let point = self.last_point;
         let target = self.target;
         let d = (0..3)
             .map(|i| (hand[i] - target.point[i]).powi(2))
@@ -1260,13 +1263,16 @@ impl Simulator {
             .iter()
             .map(|(_, d)| d)
             .sum();
+        let settle = self.settle();
         let acc = &mut self.segments[target.segment];
-        let drag = !matches!(target.kind, TargetKind::Jumps);
-        if !drag || t - seg_start >= self.config.settle {
+        // A robot's jumps are judged from the jump on (reach times); the swimmer's start-up
+        // from rest is left out of every segment.
+        let from_start = matches!(target.kind, TargetKind::Jumps) && !self.task.tracks_velocity();
+        if from_start || t - seg_start >= settle {
             acc.sum += d;
             acc.count += 1;
             acc.max = acc.max.max(d);
-            acc.travel.add(point, t, target.point);
+            acc.travel.add(hand, target.point);
         }
         if let Some(k) = target.jump {
             match acc.current_jump {
@@ -1300,7 +1306,7 @@ impl Simulator {
                     };
                     j.settled_sum += d;
                     j.settled_count += 1;
-                    j.settled_travel.add(point, t, target.point);
+                    j.settled_travel.add(hand, target.point);
                 }
                 if t - since >= HOLD_AFTER - 1e-9 {
                     let [lo, hi] = j.hold_box.get_or_insert([hand, hand]);
@@ -1370,11 +1376,11 @@ impl Simulator {
                 "hand position (m)"
             }
             .into(),
-            final_hand: self.tracked,
+            final_hand: if velocity { self.tracked } else { self.hand() },
             strokes: self
                 .task
                 .tracks_velocity()
-                .then(|| self.strokes.report(self.config.settle)),
+                .then(|| self.strokes.report(self.settle())),
             final_target: self.target.point,
             state_hash: self.state_hash.to_hex(),
             model_error: self.model_error.clone(),

@@ -437,8 +437,8 @@ def mode_controller(args):
                 if args.bad_every and (len(order) - 1) % args.bad_every == 0:
                     # Bad commands first (the simulator must refuse and count them), then the
                     # good one; the writer is reliable, so they arrive in this order.
-                    loop.commands_out.write(command_msg([u[0], float("nan"), u[2], u[3]]))
-                    loop.commands_out.write(command_msg(u[:3]))
+                    loop.commands_out.write(command_msg([u[0], float("nan")] + u[2:]))
+                    loop.commands_out.write(command_msg(u[:-1]))
                     bad_sent += 2
             loop.commands_out.write(command_msg(u))
     print(json.dumps({"states": [seen[k] for k in order], "bad_sent": bad_sent,

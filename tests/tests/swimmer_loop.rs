@@ -33,7 +33,6 @@ fn swimmer_sim(
     task.initial_pose = pose.to_vec();
     let config = SimConfig {
         rate: 50.0,
-        settle: 2.0,
         ..SimConfig::default()
     };
     let drag = DragOverrides {
@@ -215,7 +214,7 @@ async fn the_swimmer_holds_target_velocities_over_zenoh_in_lockstep() {
         mean_velocity(&report),
         mean_velocity(&still)
     );
-    // Measured: 0.107 against 0.919. The swimmer holds its place against the current far
+    // Measured: 0.113 against 0.967. The swimmer holds its place against the current far
     // better than it makes the target speed (docs/tasks.md, "Swimmer").
     assert!(mean_velocity(&report) < 0.3 * mean_velocity(&still));
     println!(
@@ -244,8 +243,10 @@ async fn the_swimmer_holds_target_velocities_over_zenoh_in_lockstep() {
 }
 
 /// A client sets the swimmer's target velocity: a `TwistStamped` on `target_velocity`, heard by
-/// both the simulator (which measures against it) and policy_node (which swims to it). Replayed
-/// on each state's stamp so the run is deterministic: 0 m/s for the first 3 s, then 0.12 m/s.
+/// both the simulator (which measures against it) and policy_node (which swims to it). The
+/// client answers each state with the velocity for its stamp, 0 m/s for the first 3 s, then
+/// 0.12 m/s, so what it sends does not depend on timing (whether policy_node has it before the
+/// same state may; the bounds allow for that).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_client_sets_the_swimmers_target_velocity() {
     use msgs::wire::{JointState, TargetMessage};
@@ -302,8 +303,8 @@ async fn a_client_sets_the_swimmers_target_velocity() {
 }
 
 /// The same loop over ROS 2 (each node its own DDS participant on loopback, domain 80): sim_node
-/// publishes the target velocity as a `TwistStamped` on `target_velocity` and no `/tf` (the
-/// swimmer has no URDF), policy_node reads it there. Bounds, not the zenoh run's state hash:
+/// publishes the target velocity as a `TwistStamped` on `target_velocity`, policy_node reads it
+/// there. Bounds, not the zenoh run's state hash:
 /// lockstep over DDS pairs commands with states by write time and is not bit-reproducible
 /// with a changing target (decision 008).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -340,7 +341,7 @@ async fn the_swimmer_holds_target_velocities_over_ros2() {
     assert_eq!(counters.bad_targets, 0);
     assert!(counters.targets >= 500, "{counters:?}");
 
-    // Measured: 0.081 m/s, as over zenoh; no control drifts back at about 1 m/s.
+    // Measured: 0.099 m/s, as over zenoh; no control drifts back at about 1 m/s.
     let v = over_ros2.segments[0].mean_velocity_error.unwrap();
     assert!(v < 0.3, "mean velocity {v} m/s from the targets");
     assert!(over_ros2.strokes.as_ref().unwrap().count >= 5);

@@ -632,7 +632,8 @@ fn the_swimmer_tracks_its_centre_of_mass_velocity_over_each_period() {
     let report = sim.report();
     assert_eq!(report.tracked, "velocity (m/s)");
     assert_eq!(report.final_hand, v);
-    // The error from the 2 s settle time on: the target 0.08 m/s against a backward drift.
+    // The error from the swimmer's 2 s start-up on: the target 0.08 m/s against a backward
+    // drift.
     let seg = &report.segments[0];
     assert!(seg.mean_distance > 0.28, "{seg:?}");
     let strokes = report
@@ -704,8 +705,8 @@ fn random_velocity_jumps_stay_within_the_training_speeds() {
 #[test]
 fn strokes_are_counted_through_the_hysteresis() {
     let mut d = StrokeDetector::default();
-    // A front joint swinging at 3 rad/s amplitude with a 0.5 s period, for 10 s at 50 Hz, with
-    // a jitter of ±1 rad/s added on the upswing that must not count as more strokes.
+    // A front joint's rate swinging at 3 rad/s amplitude with a 0.5 s period, for 10 s at
+    // 50 Hz, with a jitter of ±0.9 rad/s on every sample that must not count as more strokes.
     for k in 0..500 {
         let t = k as f64 * 0.02;
         let jitter = if k % 3 == 0 { 1.0 } else { -1.0 };
@@ -731,24 +732,66 @@ fn strokes_are_counted_through_the_hysteresis() {
 fn the_mean_velocity_leaves_the_swing_within_a_stroke_out() {
     let mut travel = Travel::default();
     assert!(travel.velocity_error().is_nan());
-    // 0.1 m/s forward with a ±0.3 m/s swing of period 0.5 s, sampled at 50 Hz for 2 s.
+    // 0.1 m/s forward with a ±0.3 m/s swing of period 0.5 s, sampled at 50 Hz over 2 s (four
+    // whole swings).
     let w = std::f64::consts::TAU / 0.5;
-    for k in 0..=100 {
+    for k in 0..100 {
         let t = k as f64 * 0.02;
-        let x = 0.1 * t + 0.3 / w * (w * t).sin();
-        travel.add([x, 0.0, 0.0], t, [0.1, 0.0, 0.0]);
+        travel.add([0.1 + 0.3 * (w * t).cos(), 0.0, 0.0], [0.1, 0.0, 0.0]);
     }
     assert!(
         travel.velocity_error() < 1e-12,
         "{}",
         travel.velocity_error()
     );
-    // Against a target of 0.2 m/s, and off the axis: the distance of the mean velocity.
+    // Against targets of 0.2 then 0.3 m/s (mean 0.25), and off the axis: the distance of the
+    // mean velocity from the mean target.
     let mut off = Travel::default();
-    for k in 0..=10 {
-        let t = 1.0 + k as f64 * 0.1;
-        off.add([0.1 * t, 0.05 * t, 0.0], t, [0.2, 0.0, 0.0]);
-    }
-    let want = (0.1f64.powi(2) + 0.05f64.powi(2)).sqrt();
+    off.add([0.1, 0.05, 0.0], [0.2, 0.0, 0.0]);
+    off.add([0.1, 0.05, 0.0], [0.3, 0.0, 0.0]);
+    let want = (0.15f64.powi(2) + 0.05f64.powi(2)).sqrt();
     assert!((off.velocity_error() - want).abs() < 1e-12);
+}
+
+#[test]
+fn a_spring_on_the_swimmers_front_joint_holds_it_back() {
+    // The front joint starts at 0.3 rad with a spring of 2 N·m/rad toward that angle. Pushed by
+    // 0.4 N·m, it deflects less than without the spring: the spring acts on the front joint's
+    // own deflection (measured on the base's coordinate, q[0] = base_x, it would not).
+    let config = SimConfig {
+        model_error: ModelError {
+            stiffness: vec![("front_joint".into(), 2.0)],
+            ..ModelError::default()
+        },
+        ..SimConfig::default()
+    };
+    let mut task = SimTask::swimmer();
+    task.initial_pose = vec![0.0, 0.0, 0.0, 0.3, 0.0];
+    let mut sprung =
+        Simulator::new(task.clone(), config, fixed(), DragOverrides::default()).unwrap();
+    let mut free = Simulator::new(
+        task,
+        SimConfig::default(),
+        fixed(),
+        DragOverrides::default(),
+    )
+    .unwrap();
+    for sim in [&mut sprung, &mut free] {
+        sim.command_values(&[0.4, 0.0]).unwrap();
+        for _ in 0..150 {
+            sim.advance();
+        }
+    }
+    let (with, without) = (sprung.positions()[3] - 0.3, free.positions()[3] - 0.3);
+    println!(
+        "front joint deflection after 3 s: {with:.3} rad with the spring, {without:.3} without"
+    );
+    assert!(
+        with > 0.0 && with < 0.3,
+        "deflection with the spring {with} rad"
+    );
+    assert!(
+        without > with + 0.1,
+        "the spring holds it back: {with} against {without} rad"
+    );
 }
