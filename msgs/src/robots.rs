@@ -114,7 +114,12 @@ pub struct SwimmerNumbers {
     pub link_diameter: f64,
     /// Water velocity in the plane (m/s); the swimmer's forward direction is `+x`.
     pub current: [f64; 2],
-    /// The current's body force (N, total, in the plane; decision 027).
+    /// The current's body force (N, total, in the plane): the pressure gradient that drives
+    /// the current pushes on the water the body displaces (a Froude–Krylov force, `ρ V a`),
+    /// uniform over the body's volume, so spread evenly over every drag segment's midpoint.
+    /// Unlike the drag of the water's velocity, which a straight body gliding along its axis
+    /// hardly feels, it takes a steady stroke to hold a speed against it: the paper's "current
+    /// force acting against the swimmer (so it cannot simply coast forward)" (decision 027).
     pub current_force: [f64; 2],
     /// Joint torque limit (N·m).
     pub joint_effort: f64,
@@ -146,6 +151,13 @@ pub const SWIMMER: SwimmerNumbers = SwimmerNumbers {
     segments: 4,
     smoothing_speed: 1e-3,
 };
+
+impl Default for SwimmerNumbers {
+    /// [`SWIMMER`].
+    fn default() -> Self {
+        SWIMMER
+    }
+}
 
 /// The swimmer's coordinates, in order: the middle link's centre and heading (the unactuated
 /// base), then the front and rear joints (the two actuated ones).

@@ -215,18 +215,14 @@ fn checked(e: transport::ros2_client::ReadError) -> anyhow::Result<Incoming> {
 impl SimIo for Io {
     fn publish(&mut self, sim: &Simulator) -> anyhow::Result<i64> {
         if sim.script().at(sim.time()).kind != TargetKind::Topic {
-            let point = sim.target();
             let failed = |e: &dyn std::fmt::Debug| anyhow::anyhow!("publishing the target: {e:?}");
             match &self.targets_out {
-                TargetOut::Point(p) => p.publish(point).map_err(|e| failed(&e))?,
+                TargetOut::Point(p) => p.publish(sim.target()).map_err(|e| failed(&e))?,
                 TargetOut::Twist(p) => p
-                    .publish(TwistStamped {
-                        header: point.header,
-                        twist: msgs::wire::Twist {
-                            linear: msgs::wire::Vector3::from_array(point.point.to_array()),
-                            angular: Default::default(),
-                        },
-                    })
+                    .publish(TwistStamped::from_target(
+                        sim.target_header(),
+                        sim.target_point(),
+                    ))
                     .map_err(|e| failed(&e))?,
             }
         }

@@ -6,7 +6,7 @@
 use serde::Serialize;
 
 use msgs::robots;
-use msgs::wire::{self, Float64MultiArray, Header, JointState, Point, PointStamped, Time};
+use msgs::wire::{self, Float64MultiArray, Header, JointState, PointStamped, Time};
 
 use crate::plant::{Plant, PlantKind};
 use crate::robot::{Robot, RobotError, RobotOptions};
@@ -607,10 +607,9 @@ struct JumpAcc {
     last: f64,
     /// The worst distance since `SETTLED_AFTER` (NaN before).
     settled_max: f64,
-    /// The sum and count of the distances since `SETTLED_AFTER`.
+    /// The sum of the distances since `SETTLED_AFTER`, and the tracked quantity's and targets'
+    /// sums over the same periods (their count too).
     settled_sum: f64,
-    settled_count: u64,
-    /// The same since `SETTLED_AFTER`.
     settled_travel: Travel,
     /// The box of the hand's positions since `HOLD_AFTER` (lower and upper corners; `None`
     /// before).
@@ -923,7 +922,7 @@ impl Simulator {
         self.plant
             .set_state(&self.task.initial_pose, &zeros)
             .expect("the initial pose was checked at construction");
-        self.last_point = self.task_point();
+        self.last_point = self.hand();
     }
 
     /// World pose of a URDF link frame (translation, quaternion x, y, z, w).
@@ -1060,10 +1059,6 @@ impl Simulator {
 
     /// World position of the task point (the hand; the swimmer's centre of mass).
     pub fn hand(&self) -> [f64; 3] {
-        self.task_point()
-    }
-
-    fn task_point(&self) -> [f64; 3] {
         self.plant
             .point(&self.task.task_link, self.task.task_offset)
             .expect("the task link was checked at construction")
@@ -1102,13 +1097,11 @@ impl Simulator {
     /// The target to publish now, as a `PointStamped` (for a velocity target, its point is the
     /// velocity: [`Simulator::target_bytes`] sends the task's own message).
     pub fn target(&self) -> PointStamped {
-        PointStamped {
-            header: self.target_header(),
-            point: Point::from_array(self.target.point),
-        }
+        PointStamped::from_target(self.target_header(), self.target.point)
     }
 
-    fn target_header(&self) -> Header {
+    /// The header the target is published with: simulated time, frame `world`.
+    pub fn target_header(&self) -> Header {
         Header {
             stamp: Time::from_secs(self.time()),
             frame_id: "world".into(),
@@ -1213,7 +1206,7 @@ impl Simulator {
         self.substep_in_period = 0;
         self.steps += 1;
         let t = self.time();
-        let point = self.task_point();
+        let point = self.hand();
         self.tracked = if self.task.tracks_velocity() {
             std::array::from_fn(|k| (point[k] - self.last_point[k]) / self.period)
         } else {
@@ -1285,7 +1278,6 @@ impl Simulator {
                         last: d,
                         settled_max: f64::NAN,
                         settled_sum: 0.0,
-                        settled_count: 0,
                         settled_travel: Travel::default(),
                         hold_box: None,
                     });
@@ -1305,7 +1297,6 @@ impl Simulator {
                         j.settled_max.max(d)
                     };
                     j.settled_sum += d;
-                    j.settled_count += 1;
                     j.settled_travel.add(hand, target.point);
                 }
                 if t - since >= HOLD_AFTER - 1e-9 {
@@ -1350,7 +1341,7 @@ impl Simulator {
                 settled_max_distances: self.judged(&acc.jumps).map(|j| j.settled_max).collect(),
                 settled_mean_distances: self
                     .judged(&acc.jumps)
-                    .map(|j| j.settled_sum / j.settled_count as f64)
+                    .map(|j| j.settled_sum / j.settled_travel.count as f64)
                     .collect(),
                 mean_velocity_error: velocity.then(|| acc.travel.velocity_error()),
                 settled_mean_velocity_errors: if velocity {

@@ -170,6 +170,14 @@ impl PointStamped {
     pub fn target_value(&self) -> ([f64; 3], f64) {
         (self.point.to_array(), self.header.stamp.as_secs())
     }
+
+    /// The message carrying target `value`, stamped `header` (the inverse of `target_value`).
+    pub fn from_target(header: Header, value: [f64; 3]) -> PointStamped {
+        PointStamped {
+            header,
+            point: Point::from_array(value),
+        }
+    }
 }
 
 /// `std_msgs/msg/MultiArrayDimension`.
@@ -264,6 +272,18 @@ impl TwistStamped {
     pub fn target_value(&self) -> ([f64; 3], f64) {
         (self.twist.linear.to_array(), self.header.stamp.as_secs())
     }
+
+    /// The message carrying target velocity `value`, stamped `header`, its angular part zero
+    /// (the inverse of `target_value`).
+    pub fn from_target(header: Header, value: [f64; 3]) -> TwistStamped {
+        TwistStamped {
+            header,
+            twist: Twist {
+                linear: Vector3::from_array(value),
+                angular: Vector3::default(),
+            },
+        }
+    }
 }
 
 /// The standard message a task input (a policy's target) travels in, and the three numbers
@@ -308,17 +328,8 @@ impl TargetMessage {
     /// Encodes `value` as this message, stamped `header` (the twist's angular part zero).
     pub fn encode(self, header: Header, value: [f64; 3]) -> Result<Vec<u8>, WireError> {
         match self {
-            TargetMessage::PointStamped => encode(&PointStamped {
-                header,
-                point: Point::from_array(value),
-            }),
-            TargetMessage::TwistStamped => encode(&TwistStamped {
-                header,
-                twist: Twist {
-                    linear: Vector3::from_array(value),
-                    angular: Vector3::default(),
-                },
-            }),
+            TargetMessage::PointStamped => encode(&PointStamped::from_target(header, value)),
+            TargetMessage::TwistStamped => encode(&TwistStamped::from_target(header, value)),
         }
     }
 }

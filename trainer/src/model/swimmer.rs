@@ -10,7 +10,7 @@
 //! so gravity does no work. Every number and its reason: `docs/tasks.md`.
 
 use super::chain::{Body, Chain, JointKind, TaskPoint};
-use super::drag::{SlenderDrag, WATER_DENSITY};
+use super::drag::SlenderDrag;
 use super::scalar::Scalar;
 use super::Model;
 use nalgebra::DMatrix;
@@ -18,43 +18,10 @@ use nalgebra::DMatrix;
 /// Number of coordinates.
 pub const SWIMMER_DOF: usize = 5;
 
-/// The swimmer's parameters (`docs/tasks.md`).
-#[derive(Debug, Clone, PartialEq)]
-pub struct SwimmerParams {
-    /// Length of each link (m).
-    pub link_length: f64,
-    /// Diameter of each link (m).
-    pub link_diameter: f64,
-    /// Water velocity (m/s) in the world plane; the swimmer's forward direction is `+x`.
-    pub current: [f64; 2],
-    /// The current's body force (N, total, in the world plane): the pressure gradient that
-    /// drives the current pushes on the water the body displaces (a Froude–Krylov force,
-    /// `ρ V a`), uniform over the body's volume, so spread evenly over every drag segment's
-    /// midpoint. Unlike the drag of the water's velocity, which a straight body gliding along
-    /// its axis hardly feels, it takes a steady stroke to hold a speed against it: the paper's
-    /// "current force acting against the swimmer (so it cannot simply coast forward)".
-    pub current_force: [f64; 2],
-    /// Joint torque limit (N·m).
-    pub joint_effort: f64,
-    /// Joint angle limit (rad), symmetric.
-    pub joint_range: f64,
-}
-
-/// The shipped swimmer (`msgs::robots::SWIMMER`, the numbers sim_node builds its rapier
-/// swimmer from).
-impl Default for SwimmerParams {
-    fn default() -> Self {
-        let n = msgs::robots::SWIMMER;
-        SwimmerParams {
-            link_length: n.link_length,
-            link_diameter: n.link_diameter,
-            current: n.current,
-            current_force: n.current_force,
-            joint_effort: n.joint_effort,
-            joint_range: n.joint_range,
-        }
-    }
-}
+/// The swimmer's parameters (`docs/tasks.md`): geometry, water, current, actuation and drag
+/// law, the same type sim_node's rapier swimmer is built from; `SwimmerParams::default()` is
+/// the shipped swimmer, `msgs::robots::SWIMMER`.
+pub type SwimmerParams = msgs::robots::SwimmerNumbers;
 
 /// The swimmer model.
 #[derive(Debug, Clone)]
@@ -71,26 +38,44 @@ pub struct Swimmer {
 /// Why a swimmer could not be built.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SwimmerError {
-    #[error("swimmer: link length, diameter, joint effort and joint range must be positive and finite, the current and its force finite")]
+    #[error("swimmer: link length, diameter, joint effort, joint range, density and drag smoothing speed must be positive and finite, the drag coefficients finite and >= 0, at least one drag segment, the current and its force finite")]
     Invalid,
 }
 
 impl Swimmer {
     pub fn new(params: SwimmerParams) -> Result<Self, SwimmerError> {
         let (l, d) = (params.link_length, params.link_diameter);
-        let positive = [l, d, params.joint_effort, params.joint_range]
+        let positive = [
+            l,
+            d,
+            params.joint_effort,
+            params.joint_range,
+            params.density,
+            params.smoothing_speed,
+        ]
+        .iter()
+        .all(|x| x.is_finite() && *x > 0.0);
+        let coefficients = [params.normal_coefficient, params.axial_coefficient]
             .iter()
-            .all(|x| x.is_finite() && *x > 0.0);
+            .all(|x| x.is_finite() && *x >= 0.0);
         let finite = params
             .current
             .iter()
             .chain(&params.current_force)
             .all(|x| x.is_finite());
-        if !positive || !finite {
+        if !positive || !coefficients || !finite || params.segments == 0 {
             return Err(SwimmerError::Invalid);
         }
-        let drag = SlenderDrag::water(l, d);
-        let m = WATER_DENSITY * std::f64::consts::PI * d * d / 4.0 * l;
+        let drag = SlenderDrag {
+            density: params.density,
+            length: l,
+            diameter: d,
+            normal_coefficient: params.normal_coefficient,
+            axial_coefficient: params.axial_coefficient,
+            segments: params.segments,
+            smoothing_speed: params.smoothing_speed,
+        };
+        let m = params.density * std::f64::consts::PI * d * d / 4.0 * l;
         // Solid cylinder about its centre: axial m d²/8, transverse m (L²/12 + d²/16).
         let it = m * (l * l / 12.0 + d * d / 16.0);
         let inertia = [[m * d * d / 8.0, 0.0, 0.0], [0.0, it, 0.0], [0.0, 0.0, it]];
