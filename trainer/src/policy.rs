@@ -84,23 +84,30 @@ pub fn task_gravity_model(task: &Task) -> anyhow::Result<Option<GravityModel>> {
 }
 
 /// The task point's chain of a task's model, in the file's form: a URDF chain's path to its
-/// task link; the ball's centre behind its three prismatic coordinates; none for the swimmer,
+/// task link; the ball's centre behind its three prismatic coordinates and its heading; none
+/// for the swimmer,
 /// whose task point (the centre of mass) is no point of one body.
 pub fn model_chain(model: &TaskModel) -> Option<KinematicChain> {
     match model {
         TaskModel::Chain(c) => Some(kinematic_chain(c)),
         TaskModel::Ball(b) => {
             let identity = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+            // The heading last, about the vertical and at the centre: it does not move the task
+            // point, but it gives the centre a frame that turns with the ball, in which the
+            // network sees the goal (`task_error_in`).
+            let joint = |k: usize, kind, axis| ChainJoint {
+                joint: b.joint_names()[k].clone(),
+                kind,
+                axis,
+                translation: [0.0; 3],
+                rotation: identity,
+            };
+            let mut joints: Vec<ChainJoint> = (0..3)
+                .map(|k| joint(k, JointType::Prismatic, identity[k]))
+                .collect();
+            joints.push(joint(3, JointType::Revolute, identity[2]));
             Some(KinematicChain {
-                joints: (0..3)
-                    .map(|k| ChainJoint {
-                        joint: b.joint_names()[k].clone(),
-                        kind: JointType::Prismatic,
-                        axis: identity[k],
-                        translation: [0.0; 3],
-                        rotation: identity,
-                    })
-                    .collect(),
+                joints,
                 offset: [0.0; 3],
             })
         }

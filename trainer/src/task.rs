@@ -318,13 +318,19 @@ impl Task {
     /// The rolling ball (paper section IV-A; every number in `docs/tasks.md`): roll the centre
     /// to a goal on the ground, `L = Σ h (‖p − goal‖² + 0.01 ‖u‖² + 10⁻³ ‖q̇‖²)`. Trials start at
     /// rest on the ground, `x, y` uniform in ±1 m, heading uniform in ±π, spin 0; the goal (a task
-    /// parameter the network sees, as `task_error`) is uniform in ±0.5 m at the rest height. The
-    /// network sees the goal error, the heading as `sin, cos` (it wraps) and the velocities, not
-    /// the position or the spin angle, which the cost and the dynamics do not depend on.
+    /// parameter the network sees) is uniform in ±0.5 m at the rest height. The contact is the
+    /// rigid law ([`crate::model::ContactLaw::Rigid`], decision 029) at the task's step. The
+    /// network sees what the cost and the dynamics depend on, in the ball's own frame (turned
+    /// by its heading): the goal error, the forward and sideways speed, and the heading and
+    /// spin rates; so a reach looks the same whatever the heading and wherever the ball is.
     pub fn ball() -> Result<Task, TaskError> {
         use std::f64::consts::PI;
-        let ball = crate::model::Ball::new(crate::model::BallParams::default())?;
+        let ball = crate::model::Ball::new(crate::model::BallParams {
+            law: crate::model::ContactLaw::Rigid { time_step: H },
+            ..crate::model::BallParams::default()
+        })?;
         let z = ball.rest_height();
+        let names = ball.joint_names().to_vec();
         let identity = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
         Ok(Task {
             name: TaskKind::Ball.name(),
@@ -356,9 +362,9 @@ impl Task {
             file_hash: None,
             hidden: vec![20, 20],
             features: vec![
-                Feature::TaskError,
-                Feature::SinCos(vec![ball.joint_names()[3].clone()]),
-                Feature::JointVelocities,
+                Feature::TaskErrorIn(names[3].clone()),
+                Feature::PlanarVelocityIn(names[..2].iter().chain(&names[3..4]).cloned().collect()),
+                Feature::Velocities(names[3..].to_vec()),
             ],
             training: TrainingSection::default(),
             max_failed_fraction: crate::train::MAX_FAILED_FRACTION,

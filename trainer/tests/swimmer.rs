@@ -6,7 +6,7 @@ mod common;
 
 use trainer::model::Model;
 use trainer::task::{Task, TaskKind};
-use trainer::trajopt::{feedback_gains, gains_problem, solve, Problem, Solution, SolverOptions};
+use trainer::trajopt::{solve, SolverOptions};
 
 /// A short swimmer problem (0.6 s) of one trial: a stroke starts within it. Without the
 /// joint-range term (decision 026): these tests check the physics constraints and their gains,
@@ -18,57 +18,6 @@ fn short_task() -> Task {
     task.horizon = 30;
     task.weights.position_limit = 0.0;
     task
-}
-
-/// The gains at step `t` against central differences of the first control of the tail problem
-/// of `p` re-solved from perturbed states, with the physics shift of the gains' objective held
-/// (`held`: no multiplier updates, so the gains' own derivative) or with the constraints met
-/// (multiplier updates): the worst column's error relative to the largest column.
-fn worst_against(
-    p: &Problem<'_, impl Model + Clone>,
-    s: &Solution,
-    t: usize,
-    scale_delta: f64,
-    held: bool,
-) -> f64 {
-    let gains = feedback_gains(p, s).unwrap();
-    let g = gains_problem(p, s);
-    let (base, opts) = if held {
-        // The shift held: no multiplier update, and no force tolerance in the convergence test.
-        let opts = SolverOptions {
-            physics_updates: 0,
-            physics_tolerance: f64::INFINITY,
-            physics_final_factor: 1.0,
-            ..common::tight()
-        };
-        (&g, opts)
-    } else {
-        // The constraints met: multiplier updates at the problem's own weight.
-        let opts = SolverOptions {
-            physics_final_factor: 1.0,
-            ..common::tight()
-        };
-        (p, opts)
-    };
-    let columns = common::reoptimized_columns(base, s, t, scale_delta, &opts);
-    // Columns of the translations are zero (nothing depends on where the swimmer is): the
-    // errors are relative to the largest column's norm, not each column's.
-    let scale = columns
-        .iter()
-        .map(|fd| fd.iter().map(|x| x * x).sum::<f64>().sqrt())
-        .fold(0.0, f64::max);
-    let worst = columns
-        .iter()
-        .enumerate()
-        .map(|(j, fd)| {
-            fd.iter()
-                .enumerate()
-                .map(|(i, f)| (gains[t][i][j] - f).powi(2))
-                .sum::<f64>()
-                .sqrt()
-        })
-        .fold(0.0, f64::max);
-    worst / scale
 }
 
 #[test]
@@ -109,13 +58,13 @@ fn swimmer_physics_vanish_and_gains_match_reoptimization() {
     assert!(penalty.physics_residual > 1e4 * s.physics_residual.max(1e-12));
     // The gains are the exact derivative of their objective's minimizer...
     for t in [0, 10, 20] {
-        let e = worst_against(&p, &s, t, 1.0, true);
+        let e = common::worst_against(&p, &s, t, 1.0, true);
         println!("step {t}: gains against re-optimization with the multipliers held: {e:.2e}");
         assert!(e < 1e-3, "step {t}: {e}");
     }
     // ...and near the constrained one's, by O(1/μ') (decision 020).
     for t in [0, 10, 20] {
-        let e = worst_against(&p, &s, t, 1.0, false);
+        let e = common::worst_against(&p, &s, t, 1.0, false);
         println!("step {t}: gains against constrained re-optimization: {e:.2e}");
         assert!(e < 5e-3, "step {t}: {e}");
     }

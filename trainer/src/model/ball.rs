@@ -47,6 +47,26 @@ pub struct BallParams {
     pub turn_effort: f64,
     /// Torque limit of the spin actuator (about the rolling axis, N·m).
     pub spin_effort: f64,
+    /// Which contact law the dynamics use, both ways.
+    pub law: ContactLaw,
+}
+
+/// The ball's contact law. Both are inverted in closed form and run forward as a small convex
+/// problem with the same optimality conditions, so the optimizer and the rollouts share one law.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ContactLaw {
+    /// MuJoCo's soft convex law ([`SoftContact`], scaled by [`Ball::activation`]): the force is
+    /// a function of the contact point's motion, stiff in the slip (`1/R_t`). Its optima cannot
+    /// be factored for gains in double precision (decision 020).
+    Soft,
+    /// A rigid contact with Coulomb friction, stepped at the velocity level with step
+    /// `time_step` (s): the force is what the unactuated equations need, and the contact
+    /// conditions (no penetration at the step's end, no slip inside the cone, slip against the
+    /// force on its surface) are the residuals (module `rigid`, decision 029).
+    Rigid {
+        /// The step the inverse dynamics' end velocity `v + h q̈` is taken over: the optimizer's.
+        time_step: f64,
+    },
 }
 
 impl Default for BallParams {
@@ -68,6 +88,7 @@ impl Default for BallParams {
             activation_width: 0.005,
             turn_effort: 0.1,
             spin_effort: 0.5,
+            law: ContactLaw::Soft,
         }
     }
 }
@@ -83,6 +104,8 @@ pub enum BallError {
     GroundNormal([f64; 3]),
     #[error("ball: contact needs 0 < impedance < 1, positive timeconst, dampratio and impratio, and friction ≥ 0")]
     Contact,
+    #[error("ball: the rigid contact's time step must be positive and finite, not {0}")]
+    TimeStep(f64),
 }
 
 /// The rolling ball.
@@ -140,6 +163,11 @@ impl Ball {
             && c.friction >= 0.0;
         if !valid {
             return Err(BallError::Contact);
+        }
+        if let ContactLaw::Rigid { time_step } = params.law {
+            if !(time_step > 0.0 && time_step.is_finite()) {
+                return Err(BallError::TimeStep(time_step));
+            }
         }
         let contact = SoftContact {
             inv_mass: 1.0 / params.mass,
@@ -232,8 +260,12 @@ impl Ball {
         )
     }
 
-    /// Height of the centre above a flat ground at rest (the soft contact's rest depth).
+    /// Height of the centre above a flat ground at rest: the soft contact's rest depth below the
+    /// radius; the radius for the rigid contact.
     pub fn rest_height(&self) -> f64 {
+        if let ContactLaw::Rigid { .. } = self.params.law {
+            return self.params.radius;
+        }
         let g = v_dot(self.params.gravity, self.frame[0]).abs();
         self.params.radius + self.contact.rest_distance(self.params.mass * g)
     }
@@ -339,8 +371,12 @@ impl Model for Ball {
         Some(self.no_slip_guess(q0, [target[0], target[1]], horizon))
     }
 
-    /// `τ = M q̈ − m g_gen − Jᵀ F(q, q̇, q̈)`.
+    /// `τ = M q̈ − m g_gen − Jᵀ F(q, q̇, q̈)` for the soft law; for the rigid one
+    /// [`Ball::rigid_inverse_dynamics`].
     fn inverse_dynamics<S: Scalar>(&self, q: &[S], v: &[S], a: &[S], tau: &mut [S]) {
+        if let ContactLaw::Rigid { time_step } = self.params.law {
+            return self.rigid_inverse_dynamics(time_step, q, v, a, tau);
+        }
         let m = self.params.mass;
         let g = self.params.gravity;
         let k = self.contact_kinematics(q, v, a);
@@ -357,6 +393,33 @@ impl Model for Ball {
         }
         tau[3] = a[3] * self.inertia - v_dot(fw, k.columns[0]);
         tau[4] = a[4] * self.inertia - v_dot(fw, k.columns[1]);
+    }
+
+    /// For the soft law the trait's default (the acceleration part `(∂τ/∂q̈) w` by one pass is
+    /// `wᵀ ∂τ/∂q̈`, since that matrix is symmetric there); the rigid law's `∂τ/∂q̈` is not
+    /// symmetric, so all `3n` directions are passed.
+    fn inverse_dynamics_vjp<S: Scalar>(
+        &self,
+        q: &[S],
+        v: &[S],
+        a: &[S],
+        w: &[S],
+        tau: &mut [S],
+        grad: &mut [S],
+    ) {
+        match self.params.law {
+            ContactLaw::Soft => super::forward_mode_vjp(self, q, v, a, w, tau, grad),
+            ContactLaw::Rigid { .. } => super::full_forward_mode_vjp(self, q, v, a, w, tau, grad),
+        }
+    }
+
+    /// The weight of the physics residuals: the default for the soft law; 1 for the rigid law,
+    /// whose residuals are forces of the order of the weight (decision 029).
+    fn physics_weight(&self) -> f64 {
+        match self.params.law {
+            ContactLaw::Soft => crate::trajopt::UNACTUATED_WEIGHT,
+            ContactLaw::Rigid { .. } => RIGID_PHYSICS_WEIGHT,
+        }
     }
 
     /// The full Hessian: unlike a rigid-body model, the inverse contact dynamics are not affine
@@ -408,18 +471,24 @@ impl Model for Ball {
 
     /// The soft-contact forward dynamics: the acceleration with `ID(q, v, q̈) = τ`, by Newton's
     /// method with a backtracking line search on the strictly convex objective whose gradient
-    /// is `ID − τ` (the ball has no joint damping, so `h` does not enter). `None` if it does not
+    /// is `ID − τ` (the ball has no joint damping, so `h` does not enter). The rigid law: one
+    /// velocity-level step of length `h` ([`Ball::rigid_forward_dynamics`]). `None` if it does not
     /// converge in 100 iterations or the input is not finite.
     fn forward_dynamics_implicit(
         &self,
         q: &[f64],
         v: &[f64],
         tau: &[f64],
-        _h: f64,
+        h: f64,
     ) -> Option<Vec<f64>> {
         let n = BALL_DOF;
         if !q.iter().chain(v).chain(tau).all(|x| x.is_finite()) {
             return None;
+        }
+        if let ContactLaw::Rigid { time_step } = self.params.law {
+            // A continuous-time call (h = 0) takes the law's own step.
+            let h = if h > 0.0 { h } else { time_step };
+            return self.rigid_forward_dynamics(q, v, tau, h);
         }
         // Start from the free acceleration (no contact force).
         let m = self.params.mass;
@@ -472,6 +541,9 @@ impl Model for Ball {
         [q[0], q[1], q[2]]
     }
 }
+
+mod rigid;
+pub use rigid::RIGID_PHYSICS_WEIGHT;
 
 #[cfg(test)]
 mod tests;

@@ -26,7 +26,7 @@ pub mod swimmer;
 mod task_model;
 pub mod urdf;
 
-pub use ball::{Ball, BallError, BallParams};
+pub use ball::{Ball, BallError, BallParams, ContactLaw};
 pub use chain::{Body, Chain, JointKind, TaskPoint};
 pub use linear::LinearModel;
 pub use scalar::Scalar;
@@ -353,6 +353,34 @@ pub fn forward_mode_vjp<M: Model + ?Sized, S: Scalar>(
     // The moving accelerations give M w in the dual parts.
     for i in 0..n {
         grad[2 * n + i] = td[i].eps;
+    }
+}
+
+/// [`forward_mode_vjp`] for inverse dynamics whose `∂τ/∂q̈` is not symmetric: the acceleration
+/// entries by `n` more dual passes (`3n` in all) instead of one along `w`.
+pub fn full_forward_mode_vjp<M: Model + ?Sized, S: Scalar>(
+    model: &M,
+    q: &[S],
+    v: &[S],
+    a: &[S],
+    w: &[S],
+    tau: &mut [S],
+    grad: &mut [S],
+) {
+    use num_dual::Dual;
+    let n = model.dof();
+    model.inverse_dynamics(q, v, a, tau);
+    let lift = |x: &[S]| -> Vec<Dual<S>> { x.iter().map(|&x| Dual::from_re(x)).collect() };
+    let mut y: Vec<Dual<S>> = [lift(q), lift(v), lift(a)].concat();
+    let mut td = vec![Dual::from_re(S::zero()); n];
+    for d in 0..3 * n {
+        y[d].eps = S::one();
+        model.inverse_dynamics(&y[..n], &y[n..2 * n], &y[2 * n..], &mut td);
+        y[d].eps = S::zero();
+        grad[d] = td
+            .iter()
+            .zip(w)
+            .fold(S::zero(), |acc, (t, &wi)| acc + t.eps * wi);
     }
 }
 

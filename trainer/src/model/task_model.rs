@@ -50,6 +50,14 @@ impl TaskModel {
             _ => None,
         }
     }
+
+    /// The ball, where the task's system is the ball.
+    pub fn as_ball(&self) -> Option<&Ball> {
+        match self {
+            TaskModel::Ball(b) => Some(b),
+            _ => None,
+        }
+    }
 }
 
 impl Model for TaskModel {

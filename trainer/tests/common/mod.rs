@@ -131,3 +131,55 @@ pub fn reoptimized_columns<M: trainer::model::Model + Clone>(
         })
         .collect()
 }
+
+/// The gains at step `t` against central differences of the first control of the tail problem
+/// of `p` re-solved from perturbed states, with the physics shift of the gains' objective held
+/// (`held`: no multiplier updates, so the gains' own derivative) or with the constraints met
+/// (multiplier updates): the worst column's error relative to the largest column.
+pub fn worst_against(
+    p: &trainer::trajopt::Problem<'_, impl trainer::model::Model + Clone>,
+    s: &trainer::trajopt::Solution,
+    t: usize,
+    scale_delta: f64,
+    held: bool,
+) -> f64 {
+    let gains = trainer::trajopt::feedback_gains(p, s).unwrap();
+    let g = trainer::trajopt::gains_problem(p, s);
+    let (base, opts) = if held {
+        // The shift held: no multiplier update, and no force tolerance in the convergence test.
+        let opts = trainer::trajopt::SolverOptions {
+            physics_updates: 0,
+            physics_tolerance: f64::INFINITY,
+            physics_final_factor: 1.0,
+            ..tight()
+        };
+        (&g, opts)
+    } else {
+        // The constraints met: multiplier updates at the problem's own weight.
+        let opts = trainer::trajopt::SolverOptions {
+            physics_final_factor: 1.0,
+            ..tight()
+        };
+        (p, opts)
+    };
+    let columns = reoptimized_columns(base, s, t, scale_delta, &opts);
+    // Columns of a floating base's translations are zero where nothing depends on where it is
+    // (the swimmer, the ball): the errors are relative to the largest column's norm, not each
+    // column's.
+    let scale = columns
+        .iter()
+        .map(|fd| fd.iter().map(|x| x * x).sum::<f64>().sqrt())
+        .fold(0.0, f64::max);
+    let worst = columns
+        .iter()
+        .enumerate()
+        .map(|(j, fd)| {
+            fd.iter()
+                .enumerate()
+                .map(|(i, f)| (gains[t][i][j] - f).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        })
+        .fold(0.0, f64::max);
+    worst / scale
+}
