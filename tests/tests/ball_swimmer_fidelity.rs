@@ -15,7 +15,7 @@
 
 use sim_node::ball::{BallSpec, RapierBall};
 use sim_node::swimmer::{DragLaw, RapierSwimmer, SwimmerSpec};
-use trainer::model::{Ball, BallParams, Model, Swimmer, SwimmerParams};
+use trainer::model::{Ball, BallParams, ContactLaw, Model, Swimmer, SwimmerParams};
 use trainer::rollout;
 
 const CONTROL_H: f64 = 0.02;
@@ -169,12 +169,22 @@ fn ball_torque(k: usize) -> [f64; 2] {
 /// at `dt` (first) and at 20 ms (second), from rest; `ground: false` is free flight. Also the
 /// trainer's final state at `dt`.
 fn ball_divergence(dt: f64, ground: bool) -> ([f64; 5], [f64; 5], Vec<f64>) {
-    let b = Ball::new(BallParams::default()).unwrap();
+    ball_divergence_with(dt, ground, ContactLaw::Soft)
+}
+
+/// [`ball_divergence`] with the trainer's ball on contact law `law`.
+fn ball_divergence_with(dt: f64, ground: bool, law: ContactLaw) -> ([f64; 5], [f64; 5], Vec<f64>) {
+    let b = Ball::new(BallParams {
+        law,
+        ..BallParams::default()
+    })
+    .unwrap();
     let mut r = RapierBall::new(&ball_spec(&b, ground), dt).expect("the ball builds in rapier");
     let z0 = if ground { b.rest_height() } else { 50.0 };
     let q0 = vec![0.2, -0.1, z0, 0.4, 0.0];
     let v0 = vec![0.0; 5];
-    // rapier's rigid contact rests at (about) zero depth, the trainer's soft one 1.4 mm deep.
+    // rapier's rigid contact rests at (about) zero depth, the trainer's soft one 1.4 mm deep
+    // (its rigid one at zero).
     let rz = if ground { b.params.radius } else { z0 };
     r.set_state(&[q0[0], q0[1], rz, q0[3], q0[4]], &v0).unwrap();
     let substeps = (CONTROL_H / dt).round() as usize;
@@ -235,6 +245,36 @@ fn ball_on_the_ground_matches_the_trainer() {
     // 0.135 rad (of 17.9 rad rolled).
     assert!(
         f1[0].max(f1[1]) < 3e-3 && c1[0].max(c1[1]) < 0.03,
+        "position gap {f1:?} {c1:?}"
+    );
+    assert!(f1[3] < 2e-3 && c1[3] < 0.02, "heading gap {f1:?} {c1:?}");
+    assert!(f1[4] < 0.02 && c1[4] < 0.3, "spin gap {f1:?} {c1:?}");
+}
+
+/// The same roll against the trainer's rigid law (the ball task's, decision 029), stepped at
+/// the same 1 ms as rapier and at the task's 20 ms: both are rigid contacts with Coulomb
+/// friction, so the height agrees too.
+#[test]
+fn rigid_ball_on_the_ground_matches_rapier() {
+    let law = |h| ContactLaw::Rigid { time_step: h };
+    let (f1, _, qt) = ball_divergence_with(1e-3, true, law(1e-3));
+    let (_, c1, _) = ball_divergence_with(1e-3, true, law(CONTROL_H));
+    let (soft, _, _) = ball_divergence(1e-3, true);
+    println!(
+        "rigid ball on the ground, largest divergence over 2 s of (x, y, z, heading, spin), \
+         rapier at 1 ms against the trainer's rigid law at 1 ms {f1:.6?}, at 20 ms {c1:.5?} \
+         (the soft law at 1 ms: {soft:.5?}); trainer ends at {qt:.3?}"
+    );
+    assert!(max_abs_diff(&qt[..2], &[0.2, -0.1]) > 1.0, "{qt:?}");
+    // Measured at 1 ms: x, y 0.59 / 0.61 mm (the soft law 0.41 / 0.76), height 0.07 mm (the
+    // soft law's rest depth: 1.4 mm), heading 0.23 mrad, spin 5.5 mrad; at 20 ms x, y 12 mm,
+    // spin 0.127 rad of 17.9.
+    assert!(
+        f1[2] < 2e-4 && f1[2] < 0.2 * soft[2],
+        "height gap {f1:?}, soft {soft:?}"
+    );
+    assert!(
+        f1[0].max(f1[1]) < 1e-3 && c1[0].max(c1[1]) < 0.03,
         "position gap {f1:?} {c1:?}"
     );
     assert!(f1[3] < 2e-3 && c1[3] < 0.02, "heading gap {f1:?} {c1:?}");

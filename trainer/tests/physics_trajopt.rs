@@ -6,8 +6,9 @@
 //! vanish and the actuated controls alone, rolled forward through the soft contact's forward
 //! dynamics, reproduce the optimized states. (From the generic cold start, which slides the centre
 //! to the goal without spinning, it stopped at an unphysical point with about 10 N unexplained.)
-//! The ball's trajectories are physical but their Hessians cannot be factored for gains
-//! (decision 020), so the ball is not trained yet.
+//! With this soft law the ball's trajectories are physical but their Hessians cannot be factored
+//! for gains (decision 020); the ball task uses the rigid law instead (decision 029,
+//! `tests/ball.rs`). This test keeps the soft law's path through the optimizer honest.
 
 use trainer::model::{Ball, BallParams};
 use trainer::rollout;
