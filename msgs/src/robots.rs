@@ -169,3 +169,40 @@ pub const SWIMMER_TARGET_SPEEDS: (f64, f64) = (0.0, 0.15);
 
 /// How many of [`SWIMMER_JOINTS`] lead unactuated (the base).
 pub const SWIMMER_BASE_DOF: usize = 3;
+
+/// The paper's rolling ball (section IV-A), which has no URDF: the numbers the trainer's model
+/// and sim_node's rapier ball are both built from (`docs/tasks.md`, "Rolling ball", gives each
+/// one's reason). A solid sphere on flat ground, turned about the vertical and spun about its
+/// rolling axis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BallNumbers {
+    /// Radius (m).
+    pub radius: f64,
+    /// Mass (kg).
+    pub mass: f64,
+    /// Coefficient of friction with the ground.
+    pub friction: f64,
+    /// Torque limit of the turn actuator, about the vertical (N·m).
+    pub turn_effort: f64,
+    /// Torque limit of the spin actuator, about the rolling axis (N·m).
+    pub spin_effort: f64,
+    /// Goals are drawn uniformly in `±goal_range` (m) along x and y, on the ground.
+    pub goal_range: f64,
+}
+
+/// The shipped ball.
+pub const BALL: BallNumbers = BallNumbers {
+    radius: 0.1,
+    mass: 1.0,
+    friction: 1.0,
+    turn_effort: 0.1,
+    spin_effort: 0.5,
+    goal_range: 0.5,
+};
+
+/// The ball's coordinates, in order: its centre (unactuated), then its heading and spin (the two
+/// actuated ones).
+pub const BALL_JOINTS: [&str; 5] = ["ball_x", "ball_y", "ball_z", "ball_heading", "ball_spin"];
+
+/// How many of [`BALL_JOINTS`] lead unactuated (the centre).
+pub const BALL_BASE_DOF: usize = 3;

@@ -26,6 +26,20 @@ pub struct BallSpec {
     pub ground: bool,
 }
 
+impl BallSpec {
+    /// The shipped ball (`msgs::robots::BALL`, the trainer's too) on the ground.
+    pub fn shipped() -> BallSpec {
+        let b = msgs::robots::BALL;
+        BallSpec {
+            radius: b.radius,
+            mass: b.mass,
+            friction: b.friction,
+            gravity: [0.0, 0.0, -9.81],
+            ground: true,
+        }
+    }
+}
+
 /// The ball's rapier world.
 pub struct RapierBall {
     serial: Serial,

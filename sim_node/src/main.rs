@@ -9,6 +9,7 @@ use clap::Parser;
 
 use msgs::task_file::TaskSpec;
 use sim_node::clock::{self, SimIo};
+use sim_node::plant::PlantKind;
 use sim_node::sim::Report;
 use sim_node::sim::{DragOverrides, ModelError, OnBadCommand, SimConfig, SimTask, Simulator};
 use sim_node::targets::parse_segments;
@@ -27,7 +28,8 @@ use transport::{ZenohArgs, DEFAULT_POLICY_ENDPOINT};
 struct Cli {
     /// The robot and task: arm (3D arm, 4 joints), nlink (planar arm of --links joints),
     /// swimmer (the paper's three-link swimmer in water against a current; its target is a
-    /// forward velocity, a TwistStamped on target_velocity), another shipped task
+    /// forward velocity, a TwistStamped on target_velocity), ball (the paper's rolling ball; its
+    /// target is a goal on the ground, a PointStamped on target), another shipped task
     /// (nlink5, …: tasks/*.toml, compiled in) or a task file FILE.toml (docs/task-file.md).
     #[arg(long, value_name = "NAME|FILE.toml")]
     task: Option<String>,
@@ -45,8 +47,9 @@ struct Cli {
     /// (held until dragged in the browser, --web), or a
     /// comma-separated sequence such as figure8,jumps or figure8:20,jumps:30 (seconds each;
     /// without seconds the segments share --duration, or run 30 s each). The swimmer's target is
-    /// a velocity: fixed (--center VX,0,0), jumps (random forward velocities) or topic. Default:
-    /// figure8, jumps for the swimmer.
+    /// a velocity: fixed (--center VX,0,0), jumps (random forward velocities) or topic. The
+    /// ball's goal is on the ground (no drag: the browser view draws URDF robots). Default:
+    /// figure8, jumps for the swimmer and the ball.
     #[arg(long)]
     target: Option<String>,
     /// Step only when the command for the current state has arrived (deterministic).
@@ -77,7 +80,7 @@ struct Cli {
     #[arg(long, default_value_t = 10.0)]
     period: f64,
     /// Seconds between random jumps (default 2.5; 5 for the swimmer, whose start-up from rest
-    /// takes about 2 s).
+    /// takes about 2 s, and 4 for the ball, whose reaches from rest take about 2 s).
     #[arg(long)]
     jump_interval: Option<f64>,
     /// Seed of the random jump targets.
@@ -156,6 +159,7 @@ fn task(cli: &Cli, policy: Option<&msgs::policy::Policy>) -> anyhow::Result<SimT
         }
         "arm" => SimTask::arm(),
         "swimmer" => SimTask::swimmer(),
+        "ball" => SimTask::ball(),
         "nlink" => {
             if !(1..=50).contains(&cli.links) {
                 anyhow::bail!("--links must be between 1 and 50, got {}", cli.links);
@@ -184,7 +188,7 @@ fn task(cli: &Cli, policy: Option<&msgs::policy::Policy>) -> anyhow::Result<SimT
         task.initial_pose = q.clone();
     }
     if let Some(path) = &cli.urdf {
-        if task.tracks_velocity() {
+        if !task.has_urdf() {
             anyhow::bail!("--urdf: task `{}` is not built from a URDF", task.name);
         }
         task.urdf = std::fs::read_to_string(path)
@@ -196,14 +200,16 @@ fn task(cli: &Cli, policy: Option<&msgs::policy::Policy>) -> anyhow::Result<SimT
 async fn run(cli: Cli) -> anyhow::Result<()> {
     let policy = read_policy(&cli)?;
     let task = task(&cli, policy.as_ref())?;
-    let swimmer = task.tracks_velocity();
-    if swimmer && cli.web.is_some() {
-        anyhow::bail!("--web: the browser view draws URDF robots; the swimmer has no URDF");
+    if !task.has_urdf() && cli.web.is_some() {
+        anyhow::bail!(
+            "--web: the browser view draws URDF robots; task `{}` has no URDF",
+            task.name
+        );
     }
     let target = cli
         .target
         .clone()
-        .unwrap_or_else(|| if swimmer { "jumps" } else { "figure8" }.into());
+        .unwrap_or_else(|| if task.has_urdf() { "figure8" } else { "jumps" }.into());
     let explicit = target.contains(':');
     let share = cli
         .duration
@@ -239,7 +245,11 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         center: cli.center,
         radius: cli.radius,
         period: cli.period,
-        interval: cli.jump_interval.unwrap_or(if swimmer { 5.0 } else { 2.5 }),
+        interval: cli.jump_interval.unwrap_or(match task.plant {
+            PlantKind::Swimmer { .. } => 5.0,
+            PlantKind::Ball { .. } => 4.0,
+            PlantKind::Urdf => 2.5,
+        }),
         seed: cli.seed,
     };
     // The task's target topic: `target`, or the swimmer's `target_velocity`.

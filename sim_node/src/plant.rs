@@ -1,11 +1,14 @@
-//! What the simulator core drives: a URDF robot ([`crate::robot`]) or the paper's swimmer
-//! ([`crate::swimmer`]), behind one type. The core sees the same few things of either: the
-//! coordinates it publishes, the joints it commands (all of a robot's; the swimmer's two, not
-//! its free base), their effort limits, one physics step, and the task point (the hand, or the
-//! swimmer's centre of mass).
+//! What the simulator core drives: a URDF robot ([`crate::robot`]), the paper's swimmer
+//! ([`crate::swimmer`]) or its rolling ball ([`crate::ball`]), behind one type. The core sees the
+//! same few things of each: the coordinates it publishes, the joints it commands (all of a
+//! robot's; the swimmer's two joints and the ball's heading and spin, not their free bases),
+//! their effort limits, one physics step, and the task point (the hand, the swimmer's centre of
+//! mass, the ball's centre).
 
+use crate::ball::{BallSpec, RapierBall};
 use crate::robot::{Robot, RobotError};
 use crate::swimmer::{RapierSwimmer, SwimmerSpec};
+use msgs::robots::{BALL, BALL_BASE_DOF, BALL_JOINTS};
 
 /// Which system a task simulates.
 #[derive(Debug, Clone, PartialEq)]
@@ -20,12 +23,22 @@ pub enum PlantKind {
         /// targets.
         speeds: (f64, f64),
     },
+    /// The rolling ball on flat ground (no URDF): its coordinates are
+    /// `msgs::robots::BALL_JOINTS`, its heading and spin are commanded, and its task is a goal
+    /// on the ground.
+    Ball {
+        spec: BallSpec,
+        /// Random goals are drawn uniformly in `±goal_range` (m) along x and y, at the radius's
+        /// height: the policy's training goals.
+        goal_range: f64,
+    },
 }
 
 /// The system being simulated.
 pub(crate) enum Plant {
     Robot(Robot),
     Swimmer(RapierSwimmer),
+    Ball(RapierBall),
 }
 
 impl Plant {
@@ -34,6 +47,7 @@ impl Plant {
         match self {
             Plant::Robot(r) => r.joint_names(),
             Plant::Swimmer(_) => msgs::robots::SWIMMER_JOINTS.map(String::from).to_vec(),
+            Plant::Ball(_) => BALL_JOINTS.map(String::from).to_vec(),
         }
     }
 
@@ -44,6 +58,7 @@ impl Plant {
             Plant::Swimmer(_) => {
                 (msgs::robots::SWIMMER_BASE_DOF..msgs::robots::SWIMMER_JOINTS.len()).collect()
             }
+            Plant::Ball(_) => (BALL_BASE_DOF..BALL_JOINTS.len()).collect(),
         }
     }
 
@@ -52,6 +67,7 @@ impl Plant {
         match self {
             Plant::Robot(r) => r.joints().iter().map(|j| j.effort).collect(),
             Plant::Swimmer(_) => vec![msgs::robots::SWIMMER.joint_effort; 2],
+            Plant::Ball(_) => vec![BALL.turn_effort, BALL.spin_effort],
         }
     }
 
@@ -59,6 +75,7 @@ impl Plant {
         match self {
             Plant::Robot(r) => r.positions(),
             Plant::Swimmer(s) => s.positions(),
+            Plant::Ball(b) => b.positions(),
         }
     }
 
@@ -66,6 +83,7 @@ impl Plant {
         match self {
             Plant::Robot(r) => r.velocities(),
             Plant::Swimmer(s) => s.velocities(),
+            Plant::Ball(b) => b.velocities(),
         }
     }
 
@@ -74,6 +92,10 @@ impl Plant {
             Plant::Robot(r) => r.set_state(q, v),
             Plant::Swimmer(s) => s.set_state(q, v).ok_or(RobotError::WrongLength {
                 want: msgs::robots::SWIMMER_JOINTS.len(),
+                got: q.len().min(v.len()),
+            }),
+            Plant::Ball(b) => b.set_state(q, v).ok_or(RobotError::WrongLength {
+                want: BALL_JOINTS.len(),
                 got: q.len().min(v.len()),
             }),
         }
@@ -93,6 +115,16 @@ impl Plant {
                     got: tau.len(),
                 }),
             },
+            Plant::Ball(b) => match tau {
+                [turn, spin] => {
+                    b.set_torques(*turn, *spin);
+                    Ok(())
+                }
+                _ => Err(RobotError::WrongLength {
+                    want: 2,
+                    got: tau.len(),
+                }),
+            },
         }
     }
 
@@ -100,14 +132,20 @@ impl Plant {
         match self {
             Plant::Robot(r) => r.step(),
             Plant::Swimmer(s) => s.step(),
+            Plant::Ball(b) => b.step(),
         }
     }
 
-    /// The task point (m): a point fixed to a robot link, or the swimmer's centre of mass.
+    /// The task point (m): a point fixed to a robot link, the swimmer's centre of mass, or the
+    /// ball's centre.
     pub fn point(&self, link: &str, offset: [f64; 3]) -> Result<[f64; 3], RobotError> {
         match self {
             Plant::Robot(r) => r.point(link, offset),
             Plant::Swimmer(s) => Ok(s.centre_of_mass()),
+            Plant::Ball(b) => {
+                let q = b.positions();
+                Ok([q[0], q[1], q[2]])
+            }
         }
     }
 
@@ -115,14 +153,14 @@ impl Plant {
     pub fn robot(&self) -> Option<&Robot> {
         match self {
             Plant::Robot(r) => Some(r),
-            Plant::Swimmer(_) => None,
+            Plant::Swimmer(_) | Plant::Ball(_) => None,
         }
     }
 
     pub fn robot_mut(&mut self) -> Option<&mut Robot> {
         match self {
             Plant::Robot(r) => Some(r),
-            Plant::Swimmer(_) => None,
+            Plant::Swimmer(_) | Plant::Ball(_) => None,
         }
     }
 }

@@ -112,7 +112,7 @@ impl Io {
                     .map_err(|e| err("target publisher", e))?,
             ),
         };
-        let viewers = if sim.task().tracks_velocity() {
+        let viewers = if !sim.task().has_urdf() {
             None
         } else {
             Some(Viewers::new(node, args, sim)?)

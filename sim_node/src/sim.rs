@@ -8,6 +8,7 @@ use serde::Serialize;
 use msgs::robots;
 use msgs::wire::{self, Float64MultiArray, Header, JointState, PointStamped, Time};
 
+use crate::ball::{BallSpec, RapierBall};
 use crate::plant::{Plant, PlantKind};
 use crate::robot::{Robot, RobotError, RobotOptions};
 use crate::swimmer::{RapierSwimmer, SwimmerSpec};
@@ -114,6 +115,39 @@ impl SimTask {
         }
     }
 
+    /// The paper's rolling ball (`msgs::robots::BALL`) on flat ground: starts at the origin,
+    /// heading along x, at rest; its target is a goal on the ground (a `PointStamped` on
+    /// `target`, as a robot's), random ones drawn from the trainer's training goals, ±0.5 m
+    /// along x and y. Drags (circle, figure-eight) lie on the ground around the start.
+    pub fn ball() -> SimTask {
+        let spec = BallSpec::shipped();
+        let mut initial = vec![0.0; msgs::robots::BALL_JOINTS.len()];
+        initial[2] = spec.radius;
+        SimTask {
+            name: "ball".into(),
+            urdf: String::new(),
+            locked: Default::default(),
+            task_link: String::new(),
+            task_offset: [0.0; 3],
+            pose_ranges: Vec::new(),
+            initial_pose: initial,
+            drag_plane: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
+            drag_radius: 0.3,
+            plant: PlantKind::Ball {
+                spec,
+                goal_range: msgs::robots::BALL.goal_range,
+            },
+            task_input: Default::default(),
+            // The trainer's 2 s horizon: a reach from rest takes most of it.
+            start_up: 2.0,
+        }
+    }
+
+    /// Whether the system is built from a URDF (a robot; not the swimmer or the ball).
+    pub fn has_urdf(&self) -> bool {
+        matches!(self.plant, PlantKind::Urdf)
+    }
+
     /// Is the tracked quantity a velocity (the swimmer) rather than a point?
     pub fn tracks_velocity(&self) -> bool {
         matches!(self.plant, PlantKind::Swimmer { .. })
@@ -146,6 +180,7 @@ impl SimTask {
         let task = match &meta.task_hash {
             None if name == "arm" => SimTask::arm(),
             None if name == "swimmer" => SimTask::swimmer(),
+            None if name == "ball" => SimTask::ball(),
             None => match name.strip_prefix("nlink").and_then(|n| n.parse::<usize>().ok()) {
                 Some(n) if (1..=50).contains(&n) => SimTask::nlink(n),
                 _ => return Err(format!("the policy names task `{name}`, which is not built in: pass its task file with --task FILE.toml")),
@@ -187,6 +222,9 @@ impl SimTask {
             PlantKind::Swimmer { spec, .. } => RapierSwimmer::new(spec.clone(), dt)
                 .map(Plant::Swimmer)
                 .ok_or_else(|| RobotError::Rapier("the swimmer's joints".into())),
+            PlantKind::Ball { spec, .. } => RapierBall::new(spec, dt)
+                .map(Plant::Ball)
+                .ok_or_else(|| RobotError::Rapier("the ball's joints".into())),
         }
     }
 }
@@ -791,6 +829,28 @@ impl Simulator {
                     ));
                 }
                 (jumps, ([lo, 0.0, 0.0], [hi, 0.0, 0.0]), [mid, 0.0, 0.0])
+            }
+            PlantKind::Ball { spec, goal_range } => {
+                let g = *goal_range;
+                if !(g.is_finite() && g > 0.0) {
+                    return Err(SimError::Target(format!(
+                        "the ball's goal range must be positive and finite, not {g}"
+                    )));
+                }
+                if segments.iter().any(|(k, _)| matches!(k, TargetKind::Drag)) {
+                    return Err(SimError::Target(
+                        "the ball's goals are not dragged in the browser view (it draws URDF \
+                         robots): give fixed, jumps, circle, figure8 or topic (a PointStamped \
+                         on target)"
+                            .into(),
+                    ));
+                }
+                // Goals on the ground, uniform over the training goals.
+                let r = spec.radius;
+                let jumps = TargetScript::random_jumps(drag.seed, 64, &[(-g, g), (-g, g)], |p| {
+                    [p[0], p[1], r]
+                });
+                (jumps, ([-g, -g, r], [g, g, r]), start)
             }
         };
         let params = DragParams {

@@ -64,6 +64,16 @@ fn bad_arguments_fail_with_one_clear_line() {
             &["--task", "swimmer", "--mass-scale", "2"],
             "no URDF masses",
         ),
+        (&["--task", "ball", "--target", "drag"], "browser"),
+        (&["--task", "ball", "--web", "127.0.0.1:0"], "no URDF"),
+        (
+            &["--task", "ball", "--urdf", "robots/arm.urdf"],
+            "not built from a URDF",
+        ),
+        (
+            &["--task", "ball", "--initial-pose", "0,0"],
+            "--initial-pose",
+        ),
     ];
     for (args, needle) in cases {
         let (ok, _, err) = sim_node(args);

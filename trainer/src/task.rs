@@ -355,8 +355,16 @@ impl Task {
                 frame: "world".into(),
                 rot: identity,
                 pos: [0.0; 3],
-                min: [-0.5, -0.5, z],
-                max: [0.5, 0.5, z],
+                min: [
+                    -msgs::robots::BALL.goal_range,
+                    -msgs::robots::BALL.goal_range,
+                    z,
+                ],
+                max: [
+                    msgs::robots::BALL.goal_range,
+                    msgs::robots::BALL.goal_range,
+                    z,
+                ],
             },
             locked: BTreeMap::new(),
             file_hash: None,

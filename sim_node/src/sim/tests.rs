@@ -795,3 +795,87 @@ fn a_spring_on_the_swimmers_front_joint_holds_it_back() {
         "the spring holds it back: {with} against {without} rad"
     );
 }
+
+fn ball(segments: Vec<(TargetKind, f64)>) -> Result<Simulator, SimError> {
+    let drag = DragOverrides {
+        center: Some([0.3, -0.2, msgs::robots::BALL.radius]),
+        interval: 4.0,
+        ..DragOverrides::default()
+    };
+    Simulator::new(SimTask::ball(), SimConfig::default(), segments, drag)
+}
+
+#[test]
+fn the_ball_publishes_five_coordinates_and_takes_two_torques() {
+    let mut sim = ball(fixed()).unwrap();
+    assert_eq!(sim.joint_names(), msgs::robots::BALL_JOINTS);
+    assert_eq!(sim.command_names(), ["ball_heading", "ball_spin"]);
+    assert!(!sim.task().tracks_velocity() && !sim.task().has_urdf());
+    assert_eq!(
+        sim.command_values(&[0.0; 5]),
+        Err(CommandError::WrongLength { want: 2, got: 5 })
+    );
+    // At rest on the ground, the centre at the radius.
+    let r = msgs::robots::BALL.radius;
+    assert_eq!(sim.hand(), [0.0, 0.0, r]);
+    sim.command_values(&[1.0, -0.2]).unwrap();
+    assert_eq!(
+        sim.command(),
+        [0.1, -0.2],
+        "turn clamped to its 0.1 N·m limit"
+    );
+    // The goal travels as a reach target does: a PointStamped.
+    let (value, _) = msgs::wire::TargetMessage::PointStamped
+        .decode(&sim.target_bytes().unwrap())
+        .unwrap();
+    assert_eq!(value, [0.3, -0.2, r]);
+    // Spinning backwards rolls the ball back along its heading (+x at the start), turning it
+    // slowly left; it stays on the ground.
+    sim.command_values(&[0.01, -0.2]).unwrap();
+    for _ in 0..25 {
+        sim.advance();
+    }
+    let q = sim.positions();
+    assert!(q[0] < -0.01 && q[3] > 0.1, "{q:?}");
+    assert!((q[2] - r).abs() < 1e-3, "off the ground: {q:?}");
+    let report = sim.report();
+    assert_eq!(report.tracked, "hand position (m)");
+    assert!(report.strokes.is_none());
+}
+
+#[test]
+fn the_ball_refuses_what_its_body_cannot_do_and_draws_goals_on_the_ground() {
+    let e = ball(vec![(TargetKind::Drag, 10.0)]).err().expect("refused");
+    assert!(e.to_string().contains("browser"), "{e}");
+    let config = SimConfig {
+        model_error: ModelError {
+            damping_scale: 2.0,
+            ..ModelError::default()
+        },
+        ..SimConfig::default()
+    };
+    let e = Simulator::new(SimTask::ball(), config, fixed(), DragOverrides::default())
+        .err()
+        .expect("no URDF damping to scale");
+    assert!(e.to_string().contains("no URDF"), "{e}");
+    let mut sim = ball(vec![(TargetKind::Jumps, 40.0)]).unwrap();
+    let r = msgs::robots::BALL.radius;
+    let mut seen: Vec<[f64; 3]> = Vec::new();
+    for _ in 0..2000 {
+        let t = sim.target_point();
+        assert!(t[0].abs() <= 0.5 && t[1].abs() <= 0.5 && t[2] == r, "{t:?}");
+        if seen.last() != Some(&t) {
+            seen.push(t);
+        }
+        sim.advance();
+    }
+    assert_eq!(seen.len(), 10, "a new goal every 4 s: {seen:?}");
+    // A circle lies on the ground around its centre.
+    let mut sim = ball(vec![(TargetKind::Circle, 20.0)]).unwrap();
+    for _ in 0..300 {
+        let t = sim.target_point();
+        let d = (t[0] - 0.3).hypot(t[1] + 0.2);
+        assert!((d - 0.3).abs() < 1e-9 && t[2] == r, "{t:?}");
+        sim.advance();
+    }
+}

@@ -70,15 +70,18 @@ pub enum ContactLaw {
 }
 
 impl Default for BallParams {
+    /// The shipped ball's body and actuators (`msgs::robots::BALL`, which sim_node builds
+    /// its rapier ball from too) on the soft law.
     fn default() -> Self {
+        let b = msgs::robots::BALL;
         BallParams {
-            radius: 0.1,
-            mass: 1.0,
+            radius: b.radius,
+            mass: b.mass,
             gravity: [0.0, 0.0, -9.81],
             ground_normal: [0.0, 0.0, 1.0],
             ground_point: [0.0; 3],
             contact: SoftContact {
-                friction: 1.0,
+                friction: b.friction,
                 timeconst: 0.04,
                 dampratio: 1.0,
                 impedance: 0.9,
@@ -86,8 +89,8 @@ impl Default for BallParams {
                 inv_mass: 1.0,
             },
             activation_width: 0.005,
-            turn_effort: 0.1,
-            spin_effort: 0.5,
+            turn_effort: b.turn_effort,
+            spin_effort: b.spin_effort,
             law: ContactLaw::Soft,
         }
     }
@@ -188,10 +191,7 @@ impl Ball {
         Ok(Ball {
             inertia: 0.4 * params.mass * params.radius * params.radius,
             frame: [n, t1, t2],
-            names: ["ball_x", "ball_y", "ball_z", "ball_heading", "ball_spin"]
-                .iter()
-                .map(|s| s.to_string())
-                .collect(),
+            names: msgs::robots::BALL_JOINTS.map(String::from).to_vec(),
             efforts: vec![inf, inf, inf, params.turn_effort, params.spin_effort],
             limits: vec![(f64::NEG_INFINITY, inf); BALL_DOF],
             contact,
