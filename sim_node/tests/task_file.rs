@@ -112,3 +112,19 @@ fn a_swimmer_policy_sets_up_the_swimmer() {
         "{e}"
     );
 }
+
+/// The shipped ball policy sets up the ball (no URDF, a goal on the ground as a point target).
+#[test]
+fn a_ball_policy_sets_up_the_ball() {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../policies/ball.safetensors");
+    let policy = msgs::policy::Policy::read(&path).unwrap();
+    let task = SimTask::for_policy(policy.meta()).unwrap();
+    assert!(!task.tracks_velocity() && !task.has_urdf());
+    assert_eq!(format!("{task:?}"), format!("{:?}", SimTask::ball()));
+    assert_eq!(policy.meta().command_names, ["ball_heading", "ball_spin"]);
+    let mut wrong = policy.meta().clone();
+    wrong.task_input = msgs::policy::TaskInput::target_velocity();
+    let e = SimTask::for_policy(&wrong).unwrap_err();
+    assert!(e.contains("TwistStamped"), "{e}");
+}
