@@ -121,11 +121,14 @@ fn rapier_rolls_the_policy_about_as_well_as_the_trainer() {
         ra * 1e3,
         start * 1e3
     );
+    // Measured: trainer 6.4 mm, rapier 11.2 mm, from 782 mm. The Regression policy of the
+    // same trajectories, 4.4 mm in the trainer, is 28.9 mm in rapier (decision 029): the gains
+    // are what carries the policy across the two simulators.
     assert!(
         ra < 0.1 * start && tr < 0.1 * start,
         "trainer {tr}, rapier {ra}, start {start}"
     );
-    assert!((ra - tr).abs() < 0.03, "trainer {tr} m, rapier {ra} m");
+    assert!((ra - tr).abs() < 0.015, "trainer {tr} m, rapier {ra} m");
 }
 
 /// Both nodes' zenoh keys under `namespace`.
