@@ -8,7 +8,8 @@
 //! `½ m ‖ẋ‖² + ½ I (ψ̇² + φ̇²)`. Rotation about the heading direction does not exist, as in the
 //! paper's 5-DOF ball: sideways motion can only slip, and friction stops it (nonholonomic).
 //! Contact is rapier's own (rigid contact with Coulomb friction and its default softness), not
-//! the trainer's soft law: the fidelity test measures how far the two are apart.
+//! the trainer's: the fidelity test measures how far it is from the trainer's soft law and from
+//! its rigid one (the ball task's, decision 029).
 
 use rapier3d_f64::glamx::DVec3;
 use rapier3d_f64::prelude::*;

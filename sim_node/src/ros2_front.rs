@@ -8,8 +8,8 @@
 //! For RViz a URDF robot also publishes `/tf` (every link, from the simulator's forward
 //! kinematics, with each state), `robot_description` (the URDF, transient local: a late
 //! subscriber still gets it) and `target_marker` (the target as a
-//! `visualization_msgs/msg/Marker`); see [`crate::rviz`]. The swimmer, which has no URDF,
-//! publishes none of them.
+//! `visualization_msgs/msg/Marker`); see [`crate::rviz`]. The swimmer and the ball, which have
+//! no URDF, publish none of them.
 //!
 //! DDS carries no per-sample attachment, so a lockstep command is matched to its state by the
 //! time it was written (the DDS source timestamp): one written before the state was published

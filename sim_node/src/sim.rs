@@ -398,6 +398,9 @@ pub struct SegmentReport {
     pub hold_motions: Vec<f64>,
 }
 
+/// [`Report::tracked`] of the ball: its centre, against a goal on the ground.
+pub const BALL_TRACKED: &str = "ball centre position (m)";
+
 /// When a jump's hold starts being judged (s after the jump): `settled_max_distances`.
 pub const SETTLED_AFTER: f64 = 1.5;
 
@@ -415,7 +418,8 @@ pub struct Report {
     pub reach_radius: f64,
     pub segments: Vec<SegmentReport>,
     pub commands: CommandStats,
-    /// What is compared with the target: `hand position (m)`, or the swimmer's `velocity
+    /// What is compared with the target: `hand position (m)`, the ball's centre
+    /// ([`BALL_TRACKED`]), or the swimmer's `velocity
     /// (m/s)`, its centre of mass's over each control period. Every distance of the report is
     /// in this quantity's unit: for the swimmer, a velocity error.
     pub tracked: String,
@@ -500,6 +504,8 @@ impl Report {
         let velocity = self.strokes.is_some();
         let (what, unit, milli) = if velocity {
             ("velocity error", "m/s", "mm/s")
+        } else if self.tracked == BALL_TRACKED {
+            ("centre-goal distance", "m", "mm")
         } else {
             ("hand-target distance", "m", "mm")
         };
@@ -1421,10 +1427,10 @@ impl Simulator {
             reach_radius: self.config.reach_radius,
             segments,
             commands: self.stats.clone(),
-            tracked: if self.task.tracks_velocity() {
-                "velocity (m/s)"
-            } else {
-                "hand position (m)"
+            tracked: match self.task.plant {
+                PlantKind::Swimmer { .. } => "velocity (m/s)",
+                PlantKind::Ball { .. } => BALL_TRACKED,
+                PlantKind::Urdf => "hand position (m)",
             }
             .into(),
             final_hand: if velocity { self.tracked } else { self.hand() },

@@ -322,6 +322,46 @@ pub fn physics(report: &Report) -> serde_json::Value {
 }
 
 /// `fut`, or an error after `limit`.
+/// A policy file's loop over ROS 2 in lockstep: policy_node (its own DDS participant on
+/// loopback, domain `domain`) and sim_node's ROS 2 front end with `sim`, on the policy's topics,
+/// for `seconds`; the report and policy_node's counters. Bounds, not a state hash: lockstep
+/// over DDS pairs commands with states by write time (decision 008).
+pub async fn run_ros2_lockstep(
+    domain: u16,
+    policy_file: &Path,
+    sim: Simulator,
+    seconds: f64,
+) -> (Report, Counters) {
+    let args = ros2_args(domain);
+    let node = Ros2PolicyTask::start(&args, "", policy_file, lockstep_config(), None);
+    let context = args.context().unwrap();
+    let mut sim_ros = args.node(&context, "", "sim_node").unwrap();
+    let policy = msgs::policy::Policy::read(policy_file).unwrap();
+    let topics = policy_node::ros2_front::topics_for(msgs::topics::DEFAULT_CONTROLLER, &policy);
+    assert_eq!(
+        topics.target,
+        policy.meta().task_input.topic,
+        "the target on the policy's topic"
+    );
+    let io = sim_node::ros2_front::Io::new(&mut sim_ros, &args, &topics, &sim).unwrap();
+    let options = sim_node::clock::RunOptions {
+        lockstep: true,
+        duration: Some(seconds),
+        timeout: Duration::from_secs(20),
+        republish: Duration::from_millis(50),
+    };
+    let report = with_limit(
+        Duration::from_secs(120),
+        sim_node::ros2_front::run(sim, io, &options),
+    )
+    .await
+    .expect("the loop over ROS 2 runs to the end");
+    let counters = node.stop().await;
+    print!("over ROS 2:\n{}", report.to_text());
+    println!("policy_node counters: {counters:?}");
+    (report, counters)
+}
+
 pub async fn with_limit<T>(
     limit: Duration,
     fut: impl Future<Output = anyhow::Result<T>>,

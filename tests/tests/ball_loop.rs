@@ -59,9 +59,9 @@ fn median(mut x: Vec<f64>) -> f64 {
 }
 
 /// The same policy from the same trials in rapier (sim_node's core) and in the trainer's model
-/// (`trainer eval`'s rollout). The closed loop amplifies the simulators' small differences (the
-/// same torques roll the ball alike to 0.6 mm over 2 s, `ball_swimmer_fidelity`), so single
-/// paths may part; what must agree is how close the policy gets: the median final distance
+/// (`trainer eval`'s rollout, 20 ms steps). The closed loop amplifies the simulators' small
+/// differences (the same torques roll the ball alike to 12 mm over 2 s at those steps,
+/// `ball_swimmer_fidelity`), so single paths may part; what must agree is how close the policy gets: the median final distance
 /// after the 2 s horizon, against the initial one.
 #[test]
 fn rapier_rolls_the_policy_about_as_well_as_the_trainer() {
@@ -235,35 +235,21 @@ async fn the_ball_reaches_random_goals_over_ros2() {
     let (seconds, interval) = (12.0, 4.0);
     let r = msgs::robots::BALL.radius;
     let pose = [0.0, 0.0, r, 0.0, 0.0];
-    let args = tests::ros2_args(81);
-    let node = tests::Ros2PolicyTask::start(&args, "", &ball_policy(), lockstep_config(), None);
-    let context = args.context().unwrap();
-    let mut sim_ros = args.node(&context, "", "sim_node").unwrap();
-    let policy = Policy::read(&ball_policy()).unwrap();
-    let topics = policy_node::ros2_front::topics_for(msgs::topics::DEFAULT_CONTROLLER, &policy);
-    assert_eq!(topics.target, "target");
     let sim = ball_sim(
         vec![(TargetKind::Jumps, seconds)],
         interval,
         [0.0, 0.0, r],
         &pose,
     );
-    let io = sim_node::ros2_front::Io::new(&mut sim_ros, &args, &topics, &sim).unwrap();
-    let options = sim_node::clock::RunOptions {
-        lockstep: true,
-        duration: Some(seconds),
-        timeout: Duration::from_secs(20),
-        republish: Duration::from_millis(50),
-    };
-    let over_ros2 = tests::with_limit(
-        Duration::from_secs(120),
-        sim_node::ros2_front::run(sim, io, &options),
-    )
-    .await
-    .expect("the ball's loop over ROS 2 runs to the end");
-    let counters = node.stop().await;
-    print!("over ROS 2:\n{}", over_ros2.to_text());
-    println!("policy_node counters: {counters:?}");
+    let (over_ros2, counters) = tests::run_ros2_lockstep(81, &ball_policy(), sim, seconds).await;
+    assert_eq!(
+        Policy::read(&ball_policy())
+            .unwrap()
+            .meta()
+            .task_input
+            .topic,
+        "target"
+    );
     assert_eq!(over_ros2.commands.accepted, 600, "{:?}", over_ros2.commands);
     assert_eq!(counters.bad_targets, 0);
     assert!(counters.targets >= 600, "{counters:?}");

@@ -256,9 +256,11 @@ fn ball_on_the_ground_matches_the_trainer() {
 /// friction, so the height agrees too.
 #[test]
 fn rigid_ball_on_the_ground_matches_rapier() {
-    let law = |h| ContactLaw::Rigid { time_step: h };
-    let (f1, _, qt) = ball_divergence_with(1e-3, true, law(1e-3));
-    let (_, c1, _) = ball_divergence_with(1e-3, true, law(CONTROL_H));
+    // The forward step takes its length from the rollout; the law's own step is the inverse's.
+    let law = ContactLaw::Rigid {
+        time_step: CONTROL_H,
+    };
+    let (f1, c1, qt) = ball_divergence_with(1e-3, true, law);
     let (soft, _, _) = ball_divergence(1e-3, true);
     println!(
         "rigid ball on the ground, largest divergence over 2 s of (x, y, z, heading, spin), \

@@ -313,30 +313,16 @@ async fn the_swimmer_holds_target_velocities_over_ros2() {
     let segments = || vec![(TargetKind::Jumps, seconds)];
     let (pose, center) = ([0.0; 5], [0.1, 0.0, 0.0]);
 
-    let args = tests::ros2_args(80);
-    let node = tests::Ros2PolicyTask::start(&args, "", &swimmer_policy(), lockstep_config(), None);
-    let context = args.context().unwrap();
-    let mut sim_ros = args.node(&context, "", "sim_node").unwrap();
-    let policy = Policy::read(&swimmer_policy()).unwrap();
-    let topics = policy_node::ros2_front::topics_for(msgs::topics::DEFAULT_CONTROLLER, &policy);
-    assert_eq!(topics.target, "target_velocity");
     let sim = swimmer_sim(segments(), 5.0, center, &pose);
-    let io = sim_node::ros2_front::Io::new(&mut sim_ros, &args, &topics, &sim).unwrap();
-    let options = sim_node::clock::RunOptions {
-        lockstep: true,
-        duration: Some(seconds),
-        timeout: Duration::from_secs(20),
-        republish: Duration::from_millis(50),
-    };
-    let over_ros2 = tests::with_limit(
-        Duration::from_secs(120),
-        sim_node::ros2_front::run(sim, io, &options),
-    )
-    .await
-    .expect("the swimmer's loop over ROS 2 runs to the end");
-    let counters = node.stop().await;
-    print!("over ROS 2:\n{}", over_ros2.to_text());
-    println!("policy_node counters: {counters:?}");
+    let (over_ros2, counters) = tests::run_ros2_lockstep(80, &swimmer_policy(), sim, seconds).await;
+    assert_eq!(
+        msgs::policy::Policy::read(&swimmer_policy())
+            .unwrap()
+            .meta()
+            .task_input
+            .topic,
+        "target_velocity"
+    );
     assert_eq!(over_ros2.commands.accepted, 500, "{:?}", over_ros2.commands);
     assert_eq!(counters.bad_targets, 0);
     assert!(counters.targets >= 500, "{counters:?}");

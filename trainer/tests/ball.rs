@@ -14,6 +14,12 @@ fn ball_contact_conditions_vanish_and_gains_match_reoptimization() {
     // The task's own 2 s horizon: in 0.6 or 1 s the reach is out of the torque limits' range,
     // the optimum slides, and its solve did not converge (cost 165 and 35 against 0.21).
     let task = Task::new(TaskKind::Ball).unwrap();
+    // The rigid law's inverse steps over the optimizer's step.
+    let b = task.model.as_ball().expect("the ball task's model");
+    assert_eq!(
+        b.params.law,
+        trainer::model::ContactLaw::Rigid { time_step: task.h }
+    );
     let trial = task.sample_trials(2, 1).pop().unwrap();
     let p = task.problem(&trial);
     let opts = common::tight();
@@ -24,7 +30,8 @@ fn ball_contact_conditions_vanish_and_gains_match_reoptimization() {
         s.cost, s.task_error, s.iterations, s.converged, s.physics_residual,
     );
     assert!(s.converged);
-    assert!(s.physics_residual <= 1e-9, "{}", s.physics_residual);
+    // Measured 1.65e-12 N.
+    assert!(s.physics_residual <= 1e-10, "{}", s.physics_residual);
     // The ball moved (not a trivial optimum at rest).
     let moved = (0..2)
         .map(|i| (s.states[100][i] - s.states[0][i]).powi(2))
@@ -34,7 +41,6 @@ fn ball_contact_conditions_vanish_and_gains_match_reoptimization() {
     // The forward step from the actuated torques alone, nothing on the centre, reproduces the
     // optimized motion; the force stays inside the friction cone with the normal force the
     // weight (the rolling ball neither slides nor lifts off).
-    let b = task.model.as_ball().expect("the ball task's model");
     let controls: Vec<Vec<f64>> = s
         .controls
         .iter()
@@ -55,18 +61,21 @@ fn ball_contact_conditions_vanish_and_gains_match_reoptimization() {
         ratio = ratio.max(f[1].hypot(f[2]) / (b.params.contact.friction * f[0]));
     }
     println!("rollout of the actuated torques: {gap:.2e} from the optimum; friction at most {ratio:.3} of the cone");
-    assert!(gap < 1e-6, "{gap}");
-    assert!(ratio < 1.0);
+    // Measured: 3.0e-13, and 0.384 of the cone.
+    assert!(gap < 1e-9, "{gap}");
+    assert!(ratio < 0.5, "{ratio}");
     // The gains are the exact derivative of their objective's minimizer...
     for t in [0, 40, 80] {
         let e = common::worst_against(&p, &s, t, 1.0, true);
         println!("step {t}: gains against re-optimization with the multipliers held: {e:.2e}");
-        assert!(e < 1e-3, "step {t}: {e}");
+        // Measured 3.6e-6, 5.9e-6, 8.6e-6.
+        assert!(e < 1e-4, "step {t}: {e}");
     }
     // ...and near the constrained one's, by O(1/μ') (decision 020).
     for t in [0, 40, 80] {
         let e = common::worst_against(&p, &s, t, 1.0, false);
         println!("step {t}: gains against constrained re-optimization: {e:.2e}");
+        // Measured 7.7e-4, 9.8e-6, 8.7e-6.
         assert!(e < 5e-3, "step {t}: {e}");
     }
 }
@@ -90,7 +99,12 @@ fn ball_optima_converge_with_gains() {
             s.physics_residual,
             gains.is_ok()
         );
-        assert!(s.converged && s.physics_residual <= 1e-6);
+        // Measured at most 2.7e-11 N.
+        assert!(
+            s.converged && s.physics_residual <= 1e-9,
+            "{}",
+            s.physics_residual
+        );
         assert!(gains.is_ok(), "{:?}", gains.err());
         worst = worst.max(s.task_error);
     }

@@ -839,7 +839,8 @@ fn the_ball_publishes_five_coordinates_and_takes_two_torques() {
     assert!(q[0] < -0.01 && q[3] > 0.1, "{q:?}");
     assert!((q[2] - r).abs() < 1e-3, "off the ground: {q:?}");
     let report = sim.report();
-    assert_eq!(report.tracked, "hand position (m)");
+    assert_eq!(report.tracked, BALL_TRACKED);
+    assert!(report.to_text().contains("centre-goal distance"));
     assert!(report.strokes.is_none());
 }
 

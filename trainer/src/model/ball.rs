@@ -105,7 +105,7 @@ pub enum BallError {
     NotFinite,
     #[error("ball: ground normal {0:?} is not a unit vector")]
     GroundNormal([f64; 3]),
-    #[error("ball: contact needs 0 < impedance < 1, positive timeconst, dampratio and impratio, and friction ≥ 0")]
+    #[error("ball: contact needs 0 < impedance < 1, positive timeconst, dampratio and impratio, and a finite friction ≥ 0")]
     Contact,
     #[error("ball: the rigid contact's time step must be positive and finite, not {0}")]
     TimeStep(f64),
@@ -163,7 +163,8 @@ impl Ball {
             && c.timeconst > 0.0
             && c.dampratio > 0.0
             && c.impratio > 0.0
-            && c.friction >= 0.0;
+            && c.friction >= 0.0
+            && c.friction.is_finite();
         if !valid {
             return Err(BallError::Contact);
         }
@@ -241,8 +242,9 @@ impl Ball {
         }
     }
 
-    /// The contact force in the contact frame `(f_n, f_t₁, f_t₂)` and the zone of the cone
-    /// projection it came from.
+    /// The soft law's contact force in the contact frame `(f_n, f_t₁, f_t₂)` and the zone of
+    /// the cone projection it came from, whatever the ball's law (the rigid law's force is
+    /// [`Ball::rigid_contact_force`], of a step).
     pub fn contact_force<S: Scalar>(&self, q: &[S], v: &[S], a: &[S]) -> ([S; 3], Zone) {
         let k = self.contact_kinematics(q, v, a);
         let (f, zone) = self.contact.force_zone(k.dist, k.vel, k.acc);
@@ -250,7 +252,7 @@ impl Ball {
         ([f[0] * w, f[1] * w, f[2] * w], zone)
     }
 
-    /// The contact force in world coordinates (N).
+    /// The soft law's contact force in world coordinates (N), as [`Ball::contact_force`].
     pub fn contact_force_world<S: Scalar>(&self, q: &[S], v: &[S], a: &[S]) -> [S; 3] {
         let (f, _) = self.contact_force(q, v, a);
         let [n, t1, t2] = self.frame;

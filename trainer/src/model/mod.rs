@@ -324,32 +324,16 @@ pub fn forward_mode_vjp<M: Model + ?Sized, S: Scalar>(
     tau: &mut [S],
     grad: &mut [S],
 ) {
-    use num_dual::Dual;
     let n = model.dof();
     model.inverse_dynamics(q, v, a, tau);
-    let lift = |x: &[S]| -> Vec<Dual<S>> { x.iter().map(|&x| Dual::from_re(x)).collect() };
-    let (mut qd, mut vd, mut ad) = (lift(q), lift(v), lift(a));
-    let mut td = vec![Dual::from_re(S::zero()); n];
-    let wsum = |td: &[Dual<S>]| -> S {
-        td.iter()
-            .zip(w)
-            .fold(S::zero(), |acc, (t, &wi)| acc + t.eps * wi)
-    };
-    for d in 0..n {
-        qd[d].eps = S::one();
-        model.inverse_dynamics(&qd, &vd, &ad, &mut td);
-        qd[d].eps = S::zero();
-        grad[d] = wsum(&td);
-        vd[d].eps = S::one();
-        model.inverse_dynamics(&qd, &vd, &ad, &mut td);
-        vd[d].eps = S::zero();
-        grad[n + d] = wsum(&td);
-    }
+    let mut y = lift_duals(q, v, a);
+    dual_directions(model, &mut y, w, 0..2 * n, grad);
     // ∂(wᵀτ)/∂a = M(q) w: one pass with the accelerations moving along w.
-    for (x, &wi) in ad.iter_mut().zip(w) {
+    for (x, &wi) in y[2 * n..].iter_mut().zip(w) {
         x.eps = wi;
     }
-    model.inverse_dynamics(&qd, &vd, &ad, &mut td);
+    let mut td = vec![num_dual::Dual::from_re(S::zero()); n];
+    model.inverse_dynamics(&y[..n], &y[n..2 * n], &y[2 * n..], &mut td);
     // The moving accelerations give M w in the dual parts.
     for i in 0..n {
         grad[2 * n + i] = td[i].eps;
@@ -367,13 +351,32 @@ pub fn full_forward_mode_vjp<M: Model + ?Sized, S: Scalar>(
     tau: &mut [S],
     grad: &mut [S],
 ) {
-    use num_dual::Dual;
     let n = model.dof();
     model.inverse_dynamics(q, v, a, tau);
-    let lift = |x: &[S]| -> Vec<Dual<S>> { x.iter().map(|&x| Dual::from_re(x)).collect() };
-    let mut y: Vec<Dual<S>> = [lift(q), lift(v), lift(a)].concat();
-    let mut td = vec![Dual::from_re(S::zero()); n];
-    for d in 0..3 * n {
+    let mut y = lift_duals(q, v, a);
+    dual_directions(model, &mut y, w, 0..3 * n, grad);
+}
+
+/// `(q, v, a)` as dual numbers with zero dual parts, one vector.
+fn lift_duals<S: Scalar>(q: &[S], v: &[S], a: &[S]) -> Vec<num_dual::Dual<S>> {
+    q.iter()
+        .chain(v)
+        .chain(a)
+        .map(|&x| num_dual::Dual::from_re(x))
+        .collect()
+}
+
+/// `grad[d] = ∂(wᵀ ID)/∂y_d` for each `d` of `dirs`, one dual pass each (`y = (q, v, a)`).
+fn dual_directions<M: Model + ?Sized, S: Scalar>(
+    model: &M,
+    y: &mut [num_dual::Dual<S>],
+    w: &[S],
+    dirs: std::ops::Range<usize>,
+    grad: &mut [S],
+) {
+    let n = model.dof();
+    let mut td = vec![num_dual::Dual::from_re(S::zero()); n];
+    for d in dirs {
         y[d].eps = S::one();
         model.inverse_dynamics(&y[..n], &y[n..2 * n], &y[2 * n..], &mut td);
         y[d].eps = S::zero();

@@ -55,7 +55,7 @@ impl Ball {
 
     /// The rigid law's inverse dynamics (module docs): the three contact residuals on the
     /// centre's coordinates (world axes, N), the actuated torques on the heading and spin.
-    pub(crate) fn rigid_inverse_dynamics<S: Scalar>(
+    pub fn rigid_inverse_dynamics<S: Scalar>(
         &self,
         h: f64,
         q: &[S],
@@ -139,7 +139,7 @@ impl Ball {
 
     /// One rigid step's acceleration `(v⁺ − v)/h` (module docs). `None` if the input is not
     /// finite.
-    pub(crate) fn rigid_forward_dynamics(
+    pub fn rigid_forward_dynamics(
         &self,
         q: &[f64],
         v: &[f64],

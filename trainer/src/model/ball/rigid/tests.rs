@@ -66,8 +66,8 @@ fn resting_ball_normal_force_is_the_weight() {
     }
 }
 
-/// Rolling at constant speed along the heading, turning at a constant rate: no friction beyond
-/// what keeps the path curved, the speed unchanged, and the contact point at rest.
+/// Rolling at constant speed along the heading: no friction, the speed unchanged, and the
+/// contact point at rest.
 #[test]
 fn rolling_at_constant_speed_needs_no_friction() {
     let b = flat();
@@ -405,9 +405,12 @@ fn disc_minimizer_is_the_constrained_minimum() {
     );
 }
 
-/// A bad time step is refused.
+/// A bad time step, or an infinite friction, is refused.
 #[test]
 fn bad_time_step_is_refused() {
+    let mut p = BallParams::default();
+    p.contact.friction = f64::INFINITY;
+    assert_eq!(Ball::new(p).unwrap_err(), BallError::Contact);
     for h in [0.0, -0.02, f64::NAN, f64::INFINITY] {
         let e = Ball::new(BallParams {
             law: ContactLaw::Rigid { time_step: h },
