@@ -144,6 +144,18 @@ async fn tf_robot_description_and_marker_for_rviz() {
     let (report, sim_io, sim_node, sim_ctx) = sim_task.await.unwrap();
     let report = report.expect("the loop ran");
     policy.stop().await;
+    // A lockstep run can end within the first 300 ms on an idle machine, before the late
+    // subscriber above joined: it joins now, after the description was published, which is
+    // what it is to check (the writer is still there).
+    if late_sub.is_none() {
+        let t = topic(
+            &mut viewer,
+            "robot_description",
+            ros2::type_name::<StringMsg>(),
+            reliable(1, Durability::TransientLocal),
+        );
+        late_sub = Some(viewer.create_subscription::<StringMsg>(&t, None).unwrap());
+    }
     // A late-joining subscriber may need a moment more for the transient-local history (up to
     // 10 s, for a loaded machine; the writer is still there).
     for _ in 0..500 {
