@@ -322,6 +322,27 @@ pub fn physics(report: &Report) -> serde_json::Value {
 }
 
 /// `fut`, or an error after `limit`.
+/// Both nodes' zenoh keys under `namespace` for a policy file: policy_node's from the policy
+/// (its target on the topic the file declares), sim_node's the same.
+pub fn zenoh_keys_for(
+    namespace: &str,
+    policy_file: &Path,
+) -> (policy_node::zenoh_front::Keys, sim_node::zenoh_front::Keys) {
+    let policy = msgs::policy::Policy::read(policy_file).unwrap();
+    let keys = policy_node::zenoh_front::Keys::for_policy(
+        namespace,
+        msgs::topics::DEFAULT_CONTROLLER,
+        &policy,
+    )
+    .unwrap();
+    let sim_keys = sim_node::zenoh_front::Keys {
+        joint_states: keys.joint_states.clone(),
+        target: keys.target.clone(),
+        commands: keys.commands.clone(),
+    };
+    (keys, sim_keys)
+}
+
 /// A policy file's loop over ROS 2 in lockstep: policy_node (its own DDS participant on
 /// loopback, domain `domain`) and sim_node's ROS 2 front end with `sim`, on the policy's topics,
 /// for `seconds`; the report and policy_node's counters. Bounds, not a state hash: lockstep

@@ -131,27 +131,22 @@ fn rapier_rolls_the_policy_about_as_well_as_the_trainer() {
     assert!((ra - tr).abs() < 0.015, "trainer {tr} m, rapier {ra} m");
 }
 
-/// Both nodes' zenoh keys under `namespace`.
-fn ball_keys(namespace: &str) -> (policy_node::zenoh_front::Keys, sim_node::zenoh_front::Keys) {
-    let policy = Policy::read(&ball_policy()).unwrap();
-    let keys = policy_node::zenoh_front::Keys::for_policy(
-        namespace,
-        msgs::topics::DEFAULT_CONTROLLER,
-        &policy,
+/// The ball at rest at the origin, random goals every `interval` seconds for `seconds`.
+fn random_goals(seconds: f64, interval: f64) -> Simulator {
+    let r = msgs::robots::BALL.radius;
+    let pose = [0.0, 0.0, r, 0.0, 0.0];
+    ball_sim(
+        vec![(TargetKind::Jumps, seconds)],
+        interval,
+        [0.0, 0.0, r],
+        &pose,
     )
-    .unwrap();
-    let sim_keys = sim_node::zenoh_front::Keys {
-        joint_states: keys.joint_states.clone(),
-        target: keys.target.clone(),
-        commands: keys.commands.clone(),
-    };
-    (keys, sim_keys)
 }
 
 /// Runs `sim` over zenoh in lockstep against policy_node for `seconds`, checks that every
 /// command was accepted and every goal heard, and returns the report.
 async fn over_zenoh(namespace: &str, sim: Simulator, seconds: f64) -> Report {
-    let (keys, sim_keys) = ball_keys(namespace);
+    let (keys, sim_keys) = tests::zenoh_keys_for(namespace, &ball_policy());
     assert_eq!(keys.target, format!("{namespace}/target"));
     let port = free_port();
     let node = start_policy(&ball_policy(), lockstep_config(), port, keys, None).await;
@@ -173,14 +168,7 @@ async fn over_zenoh(namespace: &str, sim: Simulator, seconds: f64) -> Report {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_ball_reaches_random_goals_over_zenoh_in_lockstep() {
     let (seconds, interval) = (40.0, 4.0);
-    let r = msgs::robots::BALL.radius;
-    let pose = [0.0, 0.0, r, 0.0, 0.0];
-    let sim = ball_sim(
-        vec![(TargetKind::Jumps, seconds)],
-        interval,
-        [0.0, 0.0, r],
-        &pose,
-    );
+    let sim = random_goals(seconds, interval);
     let report = over_zenoh("roll", sim, seconds).await;
     let seg = &report.segments[0];
     let reached = seg.reach_times.iter().filter(|t| t.is_some()).count();
@@ -233,14 +221,7 @@ async fn the_ball_follows_a_dragged_goal_over_zenoh() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_ball_reaches_random_goals_over_ros2() {
     let (seconds, interval) = (12.0, 4.0);
-    let r = msgs::robots::BALL.radius;
-    let pose = [0.0, 0.0, r, 0.0, 0.0];
-    let sim = ball_sim(
-        vec![(TargetKind::Jumps, seconds)],
-        interval,
-        [0.0, 0.0, r],
-        &pose,
-    );
+    let sim = random_goals(seconds, interval);
     let (over_ros2, counters) = tests::run_ros2_lockstep(81, &ball_policy(), sim, seconds).await;
     assert_eq!(
         Policy::read(&ball_policy())

@@ -141,23 +141,6 @@ fn rapier_swims_the_policy_about_as_well_as_the_trainer() {
     );
 }
 
-/// Both nodes' zenoh keys under `namespace`, the target's from the swimmer policy's file.
-fn swimmer_keys(namespace: &str) -> (policy_node::zenoh_front::Keys, sim_node::zenoh_front::Keys) {
-    let policy = Policy::read(&swimmer_policy()).unwrap();
-    let keys = policy_node::zenoh_front::Keys::for_policy(
-        namespace,
-        msgs::topics::DEFAULT_CONTROLLER,
-        &policy,
-    )
-    .unwrap();
-    let sim_keys = sim_node::zenoh_front::Keys {
-        joint_states: keys.joint_states.clone(),
-        target: keys.target.clone(),
-        commands: keys.commands.clone(),
-    };
-    (keys, sim_keys)
-}
-
 /// The mean velocity error after start-up in a `report`'s only segment.
 fn settled_error(report: &Report) -> f64 {
     let seg = &report.segments[0];
@@ -186,7 +169,7 @@ async fn the_swimmer_holds_target_velocities_over_zenoh_in_lockstep() {
     let still = still.report();
     print!("no control:\n{}", still.to_text());
 
-    let (keys, sim_keys) = swimmer_keys("swim");
+    let (keys, sim_keys) = tests::zenoh_keys_for("swim", &swimmer_policy());
     assert_eq!(keys.target, "swim/target_velocity");
     let port = free_port();
     let node = start_policy(&swimmer_policy(), lockstep_config(), port, keys, None).await;
@@ -250,7 +233,7 @@ async fn the_swimmer_holds_target_velocities_over_zenoh_in_lockstep() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_client_sets_the_swimmers_target_velocity() {
     use msgs::wire::{JointState, TargetMessage};
-    let (keys, sim_keys) = swimmer_keys("swimset");
+    let (keys, sim_keys) = tests::zenoh_keys_for("swimset", &swimmer_policy());
     let port = free_port();
     let node = start_policy(
         &swimmer_policy(),
