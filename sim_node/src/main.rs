@@ -9,7 +9,6 @@ use clap::Parser;
 
 use msgs::task_file::TaskSpec;
 use sim_node::clock::{self, SimIo};
-use sim_node::plant::PlantKind;
 use sim_node::sim::Report;
 use sim_node::sim::{DragOverrides, ModelError, OnBadCommand, SimConfig, SimTask, Simulator};
 use sim_node::targets::parse_segments;
@@ -245,11 +244,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         center: cli.center,
         radius: cli.radius,
         period: cli.period,
-        interval: cli.jump_interval.unwrap_or(match task.plant {
-            PlantKind::Swimmer { .. } => 5.0,
-            PlantKind::Ball { .. } => 4.0,
-            PlantKind::Urdf => 2.5,
-        }),
+        interval: cli.jump_interval.unwrap_or(task.jump_interval),
         seed: cli.seed,
     };
     // The task's target topic: `target`, or the swimmer's `target_velocity`.

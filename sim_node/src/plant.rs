@@ -105,26 +105,16 @@ impl Plant {
     pub fn set_torques(&mut self, tau: &[f64]) -> Result<(), RobotError> {
         match self {
             Plant::Robot(r) => r.set_torques(tau),
-            Plant::Swimmer(s) => match tau {
-                [front, rear] => {
-                    s.set_torques(*front, *rear);
-                    Ok(())
-                }
-                _ => Err(RobotError::WrongLength {
-                    want: 2,
-                    got: tau.len(),
-                }),
-            },
-            Plant::Ball(b) => match tau {
-                [turn, spin] => {
-                    b.set_torques(*turn, *spin);
-                    Ok(())
-                }
-                _ => Err(RobotError::WrongLength {
-                    want: 2,
-                    got: tau.len(),
-                }),
-            },
+            Plant::Swimmer(s) => {
+                let [front, rear] = two_torques(tau)?;
+                s.set_torques(front, rear);
+                Ok(())
+            }
+            Plant::Ball(b) => {
+                let [turn, spin] = two_torques(tau)?;
+                b.set_torques(turn, spin);
+                Ok(())
+            }
         }
     }
 
@@ -163,4 +153,12 @@ impl Plant {
             Plant::Swimmer(_) | Plant::Ball(_) => None,
         }
     }
+}
+
+/// The two torques of a plant with two commanded joints (the swimmer's, the ball's).
+fn two_torques(tau: &[f64]) -> Result<[f64; 2], RobotError> {
+    <[f64; 2]>::try_from(tau).map_err(|_| RobotError::WrongLength {
+        want: 2,
+        got: tau.len(),
+    })
 }

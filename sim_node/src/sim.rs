@@ -44,6 +44,10 @@ pub struct SimTask {
     /// `SimConfig::settle` says otherwise): 1 s for a robot's drags, 2 s for the swimmer (the
     /// start-up from rest over the trainer's horizon; for it every kind of segment, jumps too).
     pub start_up: f64,
+    /// Seconds between random jumps unless the caller says otherwise: 2.5 for a robot, 5 for
+    /// the swimmer (its start-up from rest takes about 2 s), 4 for the ball (its reaches from
+    /// rest take about 2 s).
+    pub jump_interval: f64,
 }
 
 impl SimTask {
@@ -64,6 +68,7 @@ impl SimTask {
             plant: PlantKind::Urdf,
             task_input: Default::default(),
             start_up: 1.0,
+            jump_interval: 2.5,
         }
     }
 
@@ -88,6 +93,7 @@ impl SimTask {
             plant: PlantKind::Urdf,
             task_input: Default::default(),
             start_up: 1.0,
+            jump_interval: 2.5,
         }
     }
 
@@ -112,6 +118,7 @@ impl SimTask {
             },
             task_input: msgs::policy::TaskInput::target_velocity(),
             start_up: 2.0,
+            jump_interval: 5.0,
         }
     }
 
@@ -140,6 +147,7 @@ impl SimTask {
             task_input: Default::default(),
             // The trainer's 2 s horizon: a reach from rest takes most of it.
             start_up: 2.0,
+            jump_interval: 4.0,
         }
     }
 
@@ -169,6 +177,7 @@ impl SimTask {
             plant: PlantKind::Urdf,
             task_input: Default::default(),
             start_up: 1.0,
+            jump_interval: 2.5,
         }
     }
 
@@ -398,6 +407,10 @@ pub struct SegmentReport {
     pub hold_motions: Vec<f64>,
 }
 
+/// [`Report::tracked`] of a URDF robot: its hand (the task point).
+pub const HAND_TRACKED: &str = "hand position (m)";
+/// [`Report::tracked`] of the swimmer: its centre of mass's velocity over each control period.
+pub const VELOCITY_TRACKED: &str = "velocity (m/s)";
 /// [`Report::tracked`] of the ball: its centre, against a goal on the ground.
 pub const BALL_TRACKED: &str = "ball centre position (m)";
 
@@ -418,9 +431,9 @@ pub struct Report {
     pub reach_radius: f64,
     pub segments: Vec<SegmentReport>,
     pub commands: CommandStats,
-    /// What is compared with the target: `hand position (m)`, the ball's centre
-    /// ([`BALL_TRACKED`]), or the swimmer's `velocity
-    /// (m/s)`, its centre of mass's over each control period. Every distance of the report is
+    /// What is compared with the target: the hand ([`HAND_TRACKED`]), the ball's centre
+    /// ([`BALL_TRACKED`]), or the swimmer's velocity ([`VELOCITY_TRACKED`]), its centre of
+    /// mass's over each control period. Every distance of the report is
     /// in this quantity's unit: for the swimmer, a velocity error.
     pub tracked: String,
     /// The tracked quantity and the target at the end (the hand, m; the swimmer's velocity,
@@ -501,13 +514,11 @@ impl Report {
             self.task, self.seconds, self.steps
         );
         // The swimmer tracks a velocity: its distances are velocity errors.
-        let velocity = self.strokes.is_some();
-        let (what, unit, milli) = if velocity {
-            ("velocity error", "m/s", "mm/s")
-        } else if self.tracked == BALL_TRACKED {
-            ("centre-goal distance", "m", "mm")
-        } else {
-            ("hand-target distance", "m", "mm")
+        let velocity = self.tracked == VELOCITY_TRACKED;
+        let (what, unit, milli) = match self.tracked.as_str() {
+            VELOCITY_TRACKED => ("velocity error", "m/s", "mm/s"),
+            BALL_TRACKED => ("centre-goal distance", "m", "mm"),
+            _ => ("hand-target distance", "m", "mm"),
         };
         for seg in &self.segments {
             s += &format!(
@@ -1428,9 +1439,9 @@ impl Simulator {
             segments,
             commands: self.stats.clone(),
             tracked: match self.task.plant {
-                PlantKind::Swimmer { .. } => "velocity (m/s)",
+                PlantKind::Swimmer { .. } => VELOCITY_TRACKED,
                 PlantKind::Ball { .. } => BALL_TRACKED,
-                PlantKind::Urdf => "hand position (m)",
+                PlantKind::Urdf => HAND_TRACKED,
             }
             .into(),
             final_hand: if velocity { self.tracked } else { self.hand() },

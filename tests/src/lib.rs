@@ -54,6 +54,22 @@ pub fn arm_sim(segments: Vec<(sim_node::targets::TargetKind, f64)>) -> Simulator
     arm_sim_jumping_every(segments, 2.5)
 }
 
+/// `task`'s simulator at 50 Hz (the shipped policies' period) starting at rest in `pose`, with
+/// `segments` and the drag settings `drag`.
+pub fn sim_at_50hz(
+    mut task: sim_node::sim::SimTask,
+    pose: &[f64],
+    segments: Vec<(sim_node::targets::TargetKind, f64)>,
+    drag: sim_node::sim::DragOverrides,
+) -> Simulator {
+    task.initial_pose = pose.to_vec();
+    let config = sim_node::sim::SimConfig {
+        rate: 50.0,
+        ..sim_node::sim::SimConfig::default()
+    };
+    Simulator::new(task, config, segments, drag).expect("the simulator builds")
+}
+
 /// [`arm_sim`] with a jump every `interval` seconds.
 pub fn arm_sim_jumping_every(
     segments: Vec<(sim_node::targets::TargetKind, f64)>,

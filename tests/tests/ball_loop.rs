@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use msgs::policy::Policy;
-use sim_node::sim::{DragOverrides, Report, SimConfig, SimTask, Simulator};
+use sim_node::sim::{DragOverrides, Report, SimTask, Simulator};
 use sim_node::targets::TargetKind;
 use tests::{free_port, lockstep_config, run_sim_lockstep, start_policy};
 use trainer::model::Model;
@@ -34,18 +34,7 @@ fn ball_sim(
         interval,
         ..DragOverrides::default()
     };
-    ball_sim_with(segments, drag, pose)
-}
-
-/// [`ball_sim`] with the drag's settings given whole.
-fn ball_sim_with(segments: Vec<(TargetKind, f64)>, drag: DragOverrides, pose: &[f64]) -> Simulator {
-    let mut task = SimTask::ball();
-    task.initial_pose = pose.to_vec();
-    let config = SimConfig {
-        rate: 50.0,
-        ..SimConfig::default()
-    };
-    Simulator::new(task, config, segments, drag).expect("the ball simulator builds")
+    tests::sim_at_50hz(SimTask::ball(), pose, segments, drag)
 }
 
 fn distance(a: [f64; 3], b: [f64; 3]) -> f64 {
@@ -199,7 +188,12 @@ async fn the_ball_follows_a_dragged_goal_over_zenoh() {
         period: 20.0,
         ..DragOverrides::default()
     };
-    let sim = ball_sim_with(vec![(TargetKind::Circle, seconds)], drag, &pose);
+    let sim = tests::sim_at_50hz(
+        SimTask::ball(),
+        &pose,
+        vec![(TargetKind::Circle, seconds)],
+        drag,
+    );
     let report = over_zenoh("drag", sim, seconds).await;
     let seg = &report.segments[0];
     println!(

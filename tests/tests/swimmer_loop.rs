@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use msgs::policy::Policy;
-use sim_node::sim::{DragOverrides, Report, SimConfig, SimTask, Simulator};
+use sim_node::sim::{DragOverrides, Report, SimTask, Simulator};
 use sim_node::targets::TargetKind;
 use tests::{free_port, lockstep_config, run_sim_lockstep, start_policy};
 use trainer::model::Model;
@@ -29,18 +29,12 @@ fn swimmer_sim(
     center: [f64; 3],
     pose: &[f64],
 ) -> Simulator {
-    let mut task = SimTask::swimmer();
-    task.initial_pose = pose.to_vec();
-    let config = SimConfig {
-        rate: 50.0,
-        ..SimConfig::default()
-    };
     let drag = DragOverrides {
         center: Some(center),
         interval,
         ..DragOverrides::default()
     };
-    Simulator::new(task, config, segments, drag).expect("the swimmer simulator builds")
+    tests::sim_at_50hz(SimTask::swimmer(), pose, segments, drag)
 }
 
 /// Runs `sim` for `steps` control periods with the commands of `control(q, v, target)`.
@@ -187,7 +181,7 @@ async fn the_swimmer_holds_target_velocities_over_zenoh_in_lockstep() {
     assert_eq!(report.commands.rejected(), 0);
     assert_eq!(counters.bad_targets, 0, "{counters:?}");
     assert!(counters.targets >= steps, "{counters:?}");
-    assert_eq!(report.tracked, "velocity (m/s)");
+    assert_eq!(report.tracked, sim_node::sim::VELOCITY_TRACKED);
 
     let (policy_error, still_error) = (settled_error(&report), settled_error(&still));
     let mean_velocity = |r: &Report| r.segments[0].mean_velocity_error.unwrap();

@@ -630,7 +630,7 @@ fn the_swimmer_tracks_its_centre_of_mass_velocity_over_each_period() {
     let v = sim.tracked();
     assert!(v[0] < -0.2 && v[1].abs() < 1e-9, "{v:?}");
     let report = sim.report();
-    assert_eq!(report.tracked, "velocity (m/s)");
+    assert_eq!(report.tracked, VELOCITY_TRACKED);
     assert_eq!(report.final_hand, v);
     // The error from the swimmer's 2 s start-up on: the target 0.08 m/s against a backward
     // drift.

@@ -254,7 +254,11 @@ impl Ball {
 
     /// The soft law's contact force in world coordinates (N), as [`Ball::contact_force`].
     pub fn contact_force_world<S: Scalar>(&self, q: &[S], v: &[S], a: &[S]) -> [S; 3] {
-        let (f, _) = self.contact_force(q, v, a);
+        self.to_world(self.contact_force(q, v, a).0)
+    }
+
+    /// A vector given in the contact frame `(n, t₁, t₂)`, in world coordinates.
+    pub fn to_world<S: Scalar>(&self, f: [S; 3]) -> V3<S> {
         let [n, t1, t2] = self.frame;
         v_add(
             c_scale(n, f[0]),
@@ -384,12 +388,7 @@ impl Model for Ball {
         let k = self.contact_kinematics(q, v, a);
         let f = self.contact.force(k.dist, k.vel, k.acc);
         let w = self.activation(k.dist);
-        let f = [f[0] * w, f[1] * w, f[2] * w];
-        let [n, t1, t2] = self.frame;
-        let fw = v_add(
-            c_scale(n, f[0]),
-            v_add(c_scale(t1, f[1]), c_scale(t2, f[2])),
-        );
+        let fw = self.to_world([f[0] * w, f[1] * w, f[2] * w]);
         for i in 0..3 {
             tau[i] = (a[i] - g[i]) * m - fw[i];
         }

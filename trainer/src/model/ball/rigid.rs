@@ -44,15 +44,6 @@ use super::*;
 pub const RIGID_PHYSICS_WEIGHT: f64 = 1.0;
 
 impl Ball {
-    /// The rows of the contact Jacobian at `q` in the contact frame, `3 × 5`.
-    fn rigid_rows(&self, q: &[f64]) -> [[f64; BALL_DOF]; 3] {
-        let zero = [0.0; BALL_DOF];
-        let k = self.contact_kinematics(q, &zero, &zero);
-        let [c_psi, c_phi] = k.columns;
-        self.frame
-            .map(|d| [d[0], d[1], d[2], v_dot(d, c_psi), v_dot(d, c_phi)])
-    }
-
     /// The rigid law's inverse dynamics (module docs): the three contact residuals on the
     /// centre's coordinates (world axes, N), the actuated torques on the heading and spin.
     pub fn rigid_inverse_dynamics<S: Scalar>(
@@ -90,11 +81,7 @@ impl Ball {
             [z[0] * s, z[1] * s]
         };
         let rt = [f[1] - p[0], f[2] - p[1]];
-        let rw = v_add(
-            c_scale(n, rn),
-            v_add(c_scale(t1, rt[0]), c_scale(t2, rt[1])),
-        );
-        tau[..3].copy_from_slice(&rw);
+        tau[..3].copy_from_slice(&self.to_world([rn, rt[0], rt[1]]));
         tau[3] = a[3] * self.inertia - v_dot(fw, k.columns[0]);
         tau[4] = a[4] * self.inertia - v_dot(fw, k.columns[1]);
     }
@@ -102,6 +89,19 @@ impl Ball {
     /// The contact force in the contact frame `(f_n, f_t₁, f_t₂)` of one rigid step of length `h`
     /// from `(q, v)` under `tau` (module docs).
     pub fn rigid_contact_force(&self, q: &[f64], v: &[f64], tau: &[f64], h: f64) -> [f64; 3] {
+        let zero = [0.0; BALL_DOF];
+        self.rigid_step_force(&self.contact_kinematics(q, &zero, &zero), v, tau, h)
+    }
+
+    /// [`Ball::rigid_contact_force`] from the contact's kinematics at `q` (its distance and the
+    /// Jacobian's angular columns; no velocity), which the step's acceleration needs too.
+    fn rigid_step_force(
+        &self,
+        k: &ContactKinematics<f64>,
+        v: &[f64],
+        tau: &[f64],
+        h: f64,
+    ) -> [f64; 3] {
         let m = self.params.mass;
         let g = self.params.gravity;
         let inv_m = [
@@ -111,22 +111,22 @@ impl Ball {
             1.0 / self.inertia,
             1.0 / self.inertia,
         ];
-        let free: Vec<f64> = (0..BALL_DOF)
-            .map(|i| {
-                let gravity = if i < 3 { m * g[i] } else { 0.0 };
-                v[i] + h * inv_m[i] * (tau[i] + gravity)
-            })
-            .collect();
-        let rows = self.rigid_rows(q);
+        let free: [f64; BALL_DOF] = std::array::from_fn(|i| {
+            let gravity = if i < 3 { m * g[i] } else { 0.0 };
+            v[i] + h * inv_m[i] * (tau[i] + gravity)
+        });
+        // The rows of the contact Jacobian in the contact frame, 3 × 5.
+        let [c_psi, c_phi] = k.columns;
+        let rows = self
+            .frame
+            .map(|d| [d[0], d[1], d[2], v_dot(d, c_psi), v_dot(d, c_phi)]);
         let s: [f64; 3] = rows.map(|r| (0..BALL_DOF).map(|i| r[i] * free[i]).sum());
         let gmat = |a: usize, b: usize| -> f64 {
             (0..BALL_DOF)
                 .map(|i| rows[a][i] * inv_m[i] * rows[b][i])
                 .sum()
         };
-        let zero = [0.0; BALL_DOF];
-        let dist = self.contact_kinematics(q, &zero, &zero).dist;
-        let fn_ = (-(dist / h + s[0]) / (h * gmat(0, 0))).max(0.0);
+        let fn_ = (-(k.dist / h + s[0]) / (h * gmat(0, 0))).max(0.0);
         // The normal force's share of the tangential slip (zero for a plane, kept general).
         let st = [s[1] + h * gmat(1, 0) * fn_, s[2] + h * gmat(2, 0) * fn_];
         let a = [
@@ -146,14 +146,9 @@ impl Ball {
         tau: &[f64],
         h: f64,
     ) -> Option<Vec<f64>> {
-        let f = self.rigid_contact_force(q, v, tau, h);
-        let [n, t1, t2] = self.frame;
-        let fw = v_add(
-            v_scale(n, f[0]),
-            v_add(v_scale(t1, f[1]), v_scale(t2, f[2])),
-        );
         let zero = [0.0; BALL_DOF];
         let k = self.contact_kinematics(q, &zero, &zero);
+        let fw = self.to_world(self.rigid_step_force(&k, v, tau, h));
         let m = self.params.mass;
         let g = self.params.gravity;
         let mut a: Vec<f64> = (0..3).map(|i| (tau[i] + fw[i]) / m + g[i]).collect();

@@ -33,14 +33,6 @@ fn id(b: &Ball, q: &[f64], v: &[f64], a: &[f64]) -> Vec<f64> {
     tau
 }
 
-fn world(b: &Ball, f: [f64; 3]) -> [f64; 3] {
-    let [n, t1, t2] = b.frame;
-    v_add(
-        v_scale(n, f[0]),
-        v_add(v_scale(t1, f[1]), v_scale(t2, f[2])),
-    )
-}
-
 /// At rest on flat ground: the normal force is the weight, no friction, no acceleration, and
 /// the inverse needs no force anywhere. Dropped from 1 cm it lands and stays, at the radius.
 #[test]
@@ -107,7 +99,7 @@ fn on_an_incline_friction_is_the_gravity_component() {
         "holding torque {}",
         tau[4]
     );
-    let fw = world(&b, b.rigid_contact_force(&q, &zero, &tau, H));
+    let fw = b.to_world(b.rigid_contact_force(&q, &zero, &tau, H));
     println!(
         "rigid incline {alpha} rad: friction {:.12} N (m g sin α = {f_t:.12}), normal {:.12} N \
          (m g cos α = {f_n:.12})",
