@@ -199,13 +199,17 @@ pub struct AdmmReport {
 #[derive(Debug, Clone)]
 pub struct TrialState {
     pub trial: Trial,
-    /// `X^L` (T+1 × 2n), `U^L` (T × n), gains of `X^L`, and the positions for warm starts.
+    /// `X^L` (T+1 × 2n), `U^L` (T × m), gains of `X^L` (T of m × 2n), and the positions for
+    /// warm starts. The controls and gains are the policy's commands only
+    /// ([`crate::policy::command_indices`]: every coordinate of an arm, the actuated ones of the
+    /// ball and the swimmer): the unactuated coordinates' forces are physics residuals, zero at
+    /// every solution, which the network neither outputs nor is asked to match.
     pub xl: Vec<Vec<f64>>,
     pub ul: Vec<Vec<f64>>,
     pub gains: Gains,
     pub q: Vec<Vec<f64>>,
     pub cost: f64,
-    /// `X^R`, `U^R`.
+    /// `X^R` (T+1 × 2n), `U^R` (T × m).
     pub xr: Vec<Vec<f64>>,
     pub ur: Vec<Vec<f64>>,
     /// Scaled duals `X^λ`, `U^λ`.
@@ -242,7 +246,6 @@ pub struct Reconstruction<'a> {
 /// saturated controls zero.
 fn clamped_control(
     ev: &mut msgs::policy::Evaluator<&Policy>,
-    n: usize,
     x: &[f64],
     goal: &TargetState,
     pi: &mut [f64],
@@ -251,6 +254,7 @@ fn clamped_control(
 ) -> bool {
     ev.set_target_velocity(goal.velocity);
     let target = &goal.position;
+    let n = x.len() / 2;
     let ok = match jac {
         Some(jac) => {
             if ev
@@ -260,7 +264,7 @@ fn clamped_control(
                 return false;
             }
             let limits = &ev.policy().meta().control_limits;
-            for i in 0..n {
+            for i in 0..pi.len() {
                 if clamp && pi[i].abs() > limits[i] {
                     jac[i * 2 * n..(i + 1) * 2 * n].fill(0.0);
                 }
@@ -289,18 +293,18 @@ impl Reconstruction<'_> {
         cx: &[f64],
         cu: &[f64],
     ) -> f64 {
-        let n = self.su.len();
+        let m = self.su.len();
         let mut ev = self.policy.evaluator();
-        let mut pi = vec![0.0; n];
-        if !clamped_control(&mut ev, n, x, goal, &mut pi, None, true) {
+        let mut pi = vec![0.0; m];
+        if !clamped_control(&mut ev, x, goal, &mut pi, None, true) {
             return f64::INFINITY;
         }
         let mut f = 0.0;
-        for i in 0..n {
+        for i in 0..m {
             f += 0.5 * self.kappa * ((pi[i] - u[i]) / self.su[i]).powi(2)
                 + 0.5 * self.rho_u() * ((cu[i] - u[i]) / self.su[i]).powi(2);
         }
-        for k in 0..2 * n {
+        for k in 0..self.sx.len() {
             f += 0.5 * self.rho * ((cx[k] - x[k]) / self.sx[k]).powi(2);
         }
         f
@@ -311,7 +315,7 @@ impl Reconstruction<'_> {
     /// the smooth, unclamped objective and continued on the clamped one from there, and the
     /// better of the two ends is returned.
     pub fn solve(&self, goal: &TargetState, cx: &[f64], cu: &[f64]) -> (Vec<f64>, Vec<f64>) {
-        let n = self.su.len();
+        let m = self.su.len();
         let direct = self.descend(goal, cx, cu, cx, true);
         let smooth = self.descend(goal, cx, cu, cx, false);
         let polished = self.descend(goal, cx, cu, &smooth.0, true);
@@ -321,12 +325,12 @@ impl Reconstruction<'_> {
             direct
         };
         let mut ev = self.policy.evaluator();
-        let mut pi = vec![0.0; n];
-        if !clamped_control(&mut ev, n, &x, goal, &mut pi, None, true) {
+        let mut pi = vec![0.0; m];
+        if !clamped_control(&mut ev, &x, goal, &mut pi, None, true) {
             return (cx.to_vec(), cu.to_vec());
         }
         let (kappa, rho_u) = (self.kappa, self.rho_u());
-        let u = (0..n)
+        let u = (0..m)
             .map(|i| (kappa * pi[i] + rho_u * cu[i]) / (kappa + rho_u))
             .collect();
         (x, u)
@@ -342,25 +346,26 @@ impl Reconstruction<'_> {
         x0: &[f64],
         clamp: bool,
     ) -> (Vec<f64>, f64) {
-        let n = self.su.len();
-        let d = 2 * n;
+        // `m` controls (the policy's commands), `d = 2n` state coordinates.
+        let m = self.su.len();
+        let d = self.sx.len();
         let rho_u = self.rho_u();
         let kappa = self.kappa;
         let k = (kappa * rho_u / (kappa + rho_u)).sqrt();
         let sr = self.rho.sqrt();
         let mut ev = self.policy.evaluator();
-        let mut pi = vec![0.0; n];
-        let mut jac = vec![0.0; n * d];
+        let mut pi = vec![0.0; m];
+        let mut jac = vec![0.0; m * d];
         // Reduced objective ψ(x) = ½‖k(π̄(x) − c_u)/σ_u‖² + ½‖√ρ (x − c_x)/σ_x‖²,
         // k² = κρ_u/(κ+ρ_u).
         let psi = |ev: &mut msgs::policy::Evaluator<&msgs::policy::Policy>,
                    x: &[f64],
                    pi: &mut [f64]|
          -> f64 {
-            if !clamped_control(ev, n, x, goal, pi, None, clamp) {
+            if !clamped_control(ev, x, goal, pi, None, clamp) {
                 return f64::INFINITY;
             }
-            let a: f64 = (0..n)
+            let a: f64 = (0..m)
                 .map(|i| (k * (pi[i] - cu[i]) / self.su[i]).powi(2))
                 .sum();
             let b: f64 = (0..d)
@@ -381,18 +386,18 @@ impl Reconstruction<'_> {
         // when no step is accepted there, one more try uses the unclamped Jacobian.
         let mut one_sided = clamp;
         for _ in 0..20000 {
-            if !clamped_control(&mut ev, n, &x, goal, &mut pi, Some(&mut jac), one_sided) {
+            if !clamped_control(&mut ev, &x, goal, &mut pi, Some(&mut jac), one_sided) {
                 break;
             }
             let saturated =
-                clamp && (0..n).any(|i| pi[i].abs() >= ev.policy().meta().control_limits[i]);
+                clamp && (0..m).any(|i| pi[i].abs() >= ev.policy().meta().control_limits[i]);
             if clamp && !one_sided {
                 ev.clamp(&mut pi);
             }
             // Normal equations of the two residual blocks, in x's own units.
             let mut a = nalgebra::DMatrix::<f64>::zeros(d, d);
             let mut g = nalgebra::DVector::<f64>::zeros(d);
-            for i in 0..n {
+            for i in 0..m {
                 let r = k * (pi[i] - cu[i]) / self.su[i];
                 for p in 0..d {
                     let jp = k * jac[i * d + p] / self.su[i];
@@ -445,9 +450,9 @@ impl Reconstruction<'_> {
             // The unclamped end's value, measured clamped.
             let mut ev = self.policy.evaluator();
             let fc = {
-                let mut pi = vec![0.0; n];
-                if clamped_control(&mut ev, n, &x, goal, &mut pi, None, true) {
-                    let a: f64 = (0..n)
+                let mut pi = vec![0.0; m];
+                if clamped_control(&mut ev, &x, goal, &mut pi, None, true) {
+                    let a: f64 = (0..m)
                         .map(|i| (k * (pi[i] - cu[i]) / self.su[i]).powi(2))
                         .sum();
                     let b: f64 = (0..d)
@@ -473,7 +478,9 @@ pub fn admm_weights(sx: &[f64], su: &[f64], control_scale: f64) -> (Vec<f64>, Ve
 }
 
 /// Eq. (4) for one trial: its trajectory problem with the terms
-/// `ρ/2‖W_x(x_t − X^R_t + X^λ_t)‖² + ρ/2‖W_u(u_t − U^R_t + U^λ_t)‖²`.
+/// `ρ/2‖W_x(x_t − X^R_t + X^λ_t)‖² + ρ/2‖W_u(u_t − U^R_t + U^λ_t)‖²`. `u_weight` and the
+/// control rows of `s` are the policy's commands; the problem's terms span every coordinate,
+/// with weight zero on an unactuated one (its force is a physics residual, not a command).
 pub fn trajectory_problem<'a>(
     task: &'a Task,
     s: &TrialState,
@@ -487,15 +494,48 @@ pub fn trajectory_problem<'a>(
             .map(|(a, b)| a.iter().zip(b).map(|(p, q)| p - q).collect())
             .collect()
     };
+    let commands = crate::policy::command_indices(task);
+    let n = task.model.dof();
     let mut p = task.problem(&s.trial);
     p.admm = Some(AdmmTerms {
         rho,
         x_weight: x_weight.to_vec(),
-        u_weight: u_weight.to_vec(),
+        u_weight: scatter(&commands, u_weight, n),
         x_ref: minus(&s.xr, &s.lx),
-        u_ref: minus(&s.ur, &s.lu),
+        u_ref: minus(&s.ur, &s.lu)
+            .iter()
+            .map(|u| scatter(&commands, u, n))
+            .collect(),
     });
     p
+}
+
+/// A row of `n` coordinates, `values[k]` at `commands[k]` and zero elsewhere.
+fn scatter(commands: &[usize], values: &[f64], n: usize) -> Vec<f64> {
+    let mut out = vec![0.0; n];
+    for (&i, &v) in commands.iter().zip(values) {
+        out[i] = v;
+    }
+    out
+}
+
+/// The commanded entries of each row of controls.
+fn commanded(commands: &[usize], controls: &[Vec<f64>]) -> Rows {
+    controls
+        .iter()
+        .map(|u| commands.iter().map(|&i| u[i]).collect())
+        .collect()
+}
+
+/// The commanded rows of each step's gains.
+fn commanded_gains(commands: &[usize], gains: Gains) -> Gains {
+    if commands.len() == gains.first().map_or(0, |k| k.len()) {
+        return gains;
+    }
+    gains
+        .into_iter()
+        .map(|k| commands.iter().map(|&i| k[i].clone()).collect())
+        .collect()
 }
 
 /// Eq. (6) for every sample of one trial: `(X^R_t, U^R_t)` from the centres `X^L_t + X^λ_t`,
@@ -548,7 +588,7 @@ fn sum_q0(g: &Gains, n: usize) -> Vec<f64> {
 pub type GainChoice = (Gains, bool, Vec<f64>, Option<Vec<f64>>);
 
 /// The gains the regression (5) is taught for one solved trajectory problem `p` (eq. 4) of
-/// state `s`, with the figures of [`IterationRecord`].
+/// state `s`, with the figures of [`IterationRecord`]: the rows of the policy's commands.
 pub fn gain_targets(
     task: &Task,
     s: &TrialState,
@@ -557,9 +597,12 @@ pub fn gain_targets(
     opts: &AdmmOptions,
 ) -> anyhow::Result<GainChoice> {
     let n = task.model.dof();
-    let admm = feedback_gains(p, sol)?;
+    let commands = crate::policy::command_indices(task);
+    let admm = commanded_gains(&commands, feedback_gains(p, sol)?);
     let plain = task.problem(&s.trial);
-    let task_gains = feedback_gains(&plain, sol).ok();
+    let task_gains = feedback_gains(&plain, sol)
+        .ok()
+        .map(|g| commanded_gains(&commands, g));
     let (admm_q0, task_q0) = (sum_q0(&admm, n), task_gains.as_ref().map(|g| sum_q0(g, n)));
     let (gains, fell_back) = match (opts.gains, task_gains) {
         (GainTargets::AdmmProblem, _) => (admm, false),
@@ -568,7 +611,9 @@ pub fn gain_targets(
             let g = match opts.gain_fallback {
                 GainFallback::Previous => s.gains.clone(),
                 GainFallback::AdmmProblem => admm,
-                GainFallback::Shifted => shifted_gains(task, s, sol, p).unwrap_or(admm),
+                GainFallback::Shifted => shifted_gains(task, s, sol, p)
+                    .map(|g| commanded_gains(&commands, g))
+                    .unwrap_or(admm),
             };
             (g, true)
         }
@@ -771,22 +816,10 @@ pub fn train_admm_observed(
         "μ of residual balancing must be finite and ≥ 1"
     );
     crate::policy::task_gravity_model(task)?;
-    anyhow::ensure!(
-        task.model.fully_actuated(),
-        "ADMM is built for fully actuated tasks; `{}` has unactuated coordinates ({}): train it \
-         with regression or regression-gains",
-        task.name,
-        task.model
-            .joint_names()
-            .iter()
-            .zip(task.model.actuated())
-            .filter(|(_, a)| !a)
-            .map(|(n, _)| n.as_str())
-            .collect::<Vec<_>>()
-            .join(", ")
-    );
     let start = Instant::now();
     let n = task.model.dof();
+    let commands = crate::policy::command_indices(task);
+    let m = commands.len();
     let trials = task.sample_training_trials(opts.seed, opts.trials);
     // Line 2: X^R, U^R from plain trajectory optimization.
     let t0 = Instant::now();
@@ -799,12 +832,12 @@ pub fn train_admm_observed(
         .map(|(trial, (s, g))| TrialState {
             trial: trial.clone(),
             xr: s.states.clone(),
-            ur: s.controls.clone(),
+            ur: commanded(&commands, &s.controls),
             lx: vec![vec![0.0; 2 * n]; task.horizon + 1],
-            lu: vec![vec![0.0; n]; task.horizon],
+            lu: vec![vec![0.0; m]; task.horizon],
             xl: s.states,
-            ul: s.controls,
-            gains: g,
+            ul: commanded(&commands, &s.controls),
+            gains: commanded_gains(&commands, g),
             q: s.q,
             cost: s.cost,
         })
@@ -819,7 +852,7 @@ pub fn train_admm_observed(
     let raw = network_samples(task, &states);
     let norm = fit_normalization(&raw, &fmap);
     let sx = state_std(&raw);
-    let arch = Architecture::new(fmap.width(), &opts.hidden, n);
+    let arch = Architecture::new(fmap.width(), &opts.hidden, m);
     let mut params = arch.initial_parameters(opts.seed);
     let fit_with = |params: &mut Vec<f64>, states: &[TrialState], iterations: usize| {
         let data = regression_dataset(task, states, &fmap, &norm, &sx);
@@ -874,8 +907,8 @@ pub fn train_admm_observed(
                 let sol = solve(&p, Some(&s.q[1..]), &SolverOptions::default())?;
                 let (gains, fell_back, admm_q0, task_q0) = gain_targets(task, s, &p, &sol, opts)?;
                 Ok(Solved {
+                    ul: commanded(&commands, &sol.controls),
                     xl: sol.states,
-                    ul: sol.controls,
                     q: sol.q,
                     gains,
                     cost: sol.cost,
@@ -967,14 +1000,14 @@ pub fn train_admm_observed(
         // Line 7, eq. (7): the dual update, and the figures of this iteration.
         let mut reconstruction_cost = 0.0;
         let mut ev = policy.evaluator();
-        let mut pi = vec![0.0; n];
+        let mut pi = vec![0.0; m];
         for s in states.iter_mut() {
             for t in 0..task.horizon {
                 let goal = s.trial.goal_at(task.h, t);
                 ev.set_target_velocity(goal.velocity);
                 ev.control(&s.xl[t][..n], &s.xl[t][n..], &goal.position, &mut pi)?;
                 ev.clamp(&mut pi);
-                reconstruction_cost += (0..n)
+                reconstruction_cost += (0..m)
                     .map(|i| 0.5 * ((pi[i] - s.ul[t][i]) / su[i]).powi(2))
                     .sum::<f64>();
             }

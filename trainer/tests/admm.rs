@@ -19,6 +19,8 @@ use trainer::admm::{
     regression_dataset, rescale_duals, train_admm, trajectory_problem, AdmmOptions, GainTargets,
     Reconstruction, RhoSchedule, TrialState,
 };
+use trainer::model::Model;
+use trainer::policy::command_indices;
 use trainer::task::{Task, TaskKind, H, T};
 use trainer::train::{train, Method, TrainOptions};
 use trainer::trajopt::{feedback_gains, solve, Problem, SolverOptions};
@@ -41,16 +43,17 @@ struct Eq6<'a> {
 }
 
 impl Eq6<'_> {
+    /// `x` the state (`2n`), `u` the policy's commands (`m`, fewer on an underactuated task).
     fn value(&self, x: &[f64], u: &[f64]) -> f64 {
-        let n = u.len();
-        let mut pi = vec![0.0; n];
+        let (n, m) = (x.len() / 2, u.len());
+        let mut pi = vec![0.0; m];
         self.policy
             .evaluator()
             .control(&x[..n], &x[n..], &self.target, &mut pi)
             .unwrap();
         let limits = &self.policy.meta().control_limits;
         let mut f = 0.0;
-        for i in 0..n {
+        for i in 0..m {
             let pi = pi[i].clamp(-limits[i], limits[i]);
             let s = self.control_scale;
             f += 0.5 * self.kappa * ((pi - u[i]) / self.su[i]).powi(2);
@@ -110,14 +113,26 @@ fn eq4_terms(
     f
 }
 
-/// A two-link trial in the middle of an ADMM run: `X^L, U^L` the plain optimum, and made-up
-/// `X^R, U^R` near it and duals `X^λ, U^λ`, all different, so that a swapped or sign-flipped
-/// term gives another answer.
+/// A trial in the middle of an ADMM run: `X^L, U^L` the plain optimum, and made-up `X^R, U^R`
+/// near it and duals `X^λ, U^λ`, all different, so that a swapped or sign-flipped term gives
+/// another answer. The controls and gains are the policy's commands (all of a two-link arm's
+/// coordinates, the ball's turn and spin).
 fn made_up_state(task: &Task) -> TrialState {
     let trial = task.sample_trials(8, 1).remove(0);
-    let p = Problem::for_trial(&task.model, &trial, task.weights, H, T);
+    let p = task.problem(&trial);
     let sol = solve(&p, None, &SolverOptions::default()).unwrap();
-    let gains = feedback_gains(&p, &sol).unwrap();
+    assert!(sol.converged);
+    let commands = command_indices(task);
+    let gains: Vec<Vec<Vec<f64>>> = feedback_gains(&p, &sol)
+        .unwrap()
+        .into_iter()
+        .map(|k| commands.iter().map(|&i| k[i].clone()).collect())
+        .collect();
+    let controls: Vec<Vec<f64>> = sol
+        .controls
+        .iter()
+        .map(|u| commands.iter().map(|&i| u[i]).collect())
+        .collect();
     let wave = |rows: &[Vec<f64>], a: f64, f: f64| -> Vec<Vec<f64>> {
         rows.iter()
             .enumerate()
@@ -135,19 +150,31 @@ fn made_up_state(task: &Task) -> TrialState {
             .collect()
     };
     let xr = add(&sol.states, &wave(&sol.states, 0.08, 0.21));
-    let ur = add(&sol.controls, &wave(&sol.controls, 0.3, 0.17));
+    let ur = add(&controls, &wave(&controls, 0.3, 0.17));
     TrialState {
         lx: wave(&sol.states, 0.05, 0.33),
-        lu: wave(&sol.controls, 0.2, 0.29),
+        lu: wave(&controls, 0.2, 0.29),
         xr,
         ur,
         xl: sol.states,
-        ul: sol.controls,
+        ul: controls,
         gains,
         q: sol.q,
         cost: sol.cost,
         trial,
     }
+}
+
+/// The two-link arm's deviations (`σ_x`, `σ_u`) for the tests of one trial.
+const NLINK2_SX: [f64; 4] = [0.7, 1.1, 2.3, 1.9];
+const NLINK2_SU: [f64; 2] = [0.9, 0.4];
+
+/// Deviations for the ball's 10 state coordinates and 2 commands.
+fn ball_deviations() -> (Vec<f64>, Vec<f64>) {
+    (
+        (0..10).map(|k| 0.3 + 0.13 * k as f64).collect(),
+        vec![0.8, 1.3],
+    )
 }
 
 fn small_policy(task: &Task) -> Policy {
@@ -167,7 +194,7 @@ fn small_policy(task: &Task) -> Policy {
 fn trajectory_step_adds_the_terms_of_eq_4() {
     let task = Task::new(TaskKind::Nlink { links: 2 }).unwrap();
     let s = made_up_state(&task);
-    let (sx, su) = ([0.7, 1.1, 2.3, 1.9], [0.9, 0.4]);
+    let (sx, su) = (NLINK2_SX, NLINK2_SU);
     let (rho, control_scale) = (0.3, 0.6);
     let (xw, uw) = admm_weights(&sx, &su, control_scale);
     let p = trajectory_problem(&task, &s, rho, &xw, &uw);
@@ -204,20 +231,33 @@ fn reconstruction_step_weighs_controls_by_the_control_scale_of_eq_4() {
 
 fn reconstruction_minimizes_eq_6(control_scale: f64) {
     let task = Task::new(TaskKind::Nlink { links: 2 }).unwrap();
-    let policy = small_policy(&task);
-    let mut s = made_up_state(&task);
+    reconstruction_minimizes_eq_6_on(&task, &NLINK2_SX, &NLINK2_SU, control_scale, T / 2);
+}
+
+/// Eq. (6) at every sample of a made-up trial of `task`; the gradient is checked at the samples
+/// where no command saturates, at least `smooth` of them.
+fn reconstruction_minimizes_eq_6_on(
+    task: &Task,
+    sx: &[f64],
+    su: &[f64],
+    control_scale: f64,
+    smooth: usize,
+) {
+    // `d` state coordinates, `m` commands.
+    let (d, m) = (sx.len(), su.len());
+    let policy = small_policy(task);
+    let mut s = made_up_state(task);
     // A moving target: each sample's reconstruction is against where the target is then.
     s.trial.target_velocity = [0.05, -0.08, 0.0];
     let before = s.clone();
-    let (sx, su) = ([0.7, 1.1, 2.3, 1.9], [0.9, 0.4]);
     let (rho, kappa) = (0.5, 2.0);
     let rec = Reconstruction {
         policy: &policy,
         rho,
         kappa,
         control_scale,
-        sx: &sx,
-        su: &su,
+        sx,
+        su,
     };
     reconstruct_trial(&rec, &mut s, H);
     // The duals, X^L and U^L are inputs only.
@@ -233,8 +273,8 @@ fn reconstruction_minimizes_eq_6(control_scale: f64) {
             rho,
             kappa,
             control_scale,
-            sx: &sx,
-            su: &su,
+            sx,
+            su,
             target: s.trial.target_at(H, t),
             xl: &s.xl[t],
             lx: &s.lx[t],
@@ -243,26 +283,26 @@ fn reconstruction_minimizes_eq_6(control_scale: f64) {
         };
         // Where the clamp is active the objective has a kink (the minimum may sit on it), and
         // a difference quotient is no gradient: those samples get the minimum check only.
-        let mut raw = [0.0; 2];
+        let mut raw = vec![0.0; m];
         policy
             .evaluator()
             .control(
-                &s.xr[t][..2],
-                &s.xr[t][2..],
+                &s.xr[t][..d / 2],
+                &s.xr[t][d / 2..],
                 &s.trial.target_at(H, t),
                 &mut raw,
             )
             .unwrap();
         let limits = &policy.meta().control_limits;
-        let near_kink = (0..2).any(|i| raw[i].abs() > limits[i] * (1.0 - 1e-3));
+        let near_kink = (0..m).any(|i| raw[i].abs() > limits[i] * (1.0 - 1e-3));
         saturated += usize::from(near_kink);
         if !near_kink {
             let g = eq6.scaled_gradient(&s.xr[t], &s.ur[t]);
             worst = worst.max(g.iter().fold(0.0, |m: f64, x| m.max(x.abs())));
         }
         // For scale: the gradient at the centre, where the solver starts.
-        let cx: Vec<f64> = (0..4).map(|k| s.xl[t][k] + s.lx[t][k]).collect();
-        let cu: Vec<f64> = (0..2).map(|i| s.ul[t][i] + s.lu[t][i]).collect();
+        let cx: Vec<f64> = (0..d).map(|k| s.xl[t][k] + s.lx[t][k]).collect();
+        let cu: Vec<f64> = (0..m).map(|i| s.ul[t][i] + s.lu[t][i]).collect();
         let g0 = eq6.scaled_gradient(&cx, &cu);
         start = start.max(g0.iter().fold(0.0, |m: f64, x| m.max(x.abs())));
         // A minimum, not a saddle: small moves in any of a few directions raise it. On a kink
@@ -271,10 +311,12 @@ fn reconstruction_minimizes_eq_6(control_scale: f64) {
         // the check allows 1e-4 of the objective; off the kinks it is strict.
         let f = eq6.value(&s.xr[t], &s.ur[t]);
         let slack = if near_kink { 1e-4 * f } else { 0.0 };
-        for d in 0..6 {
-            let dir: Vec<f64> = (0..6).map(|k| 1e-3 * ((d * 7 + k) as f64).sin()).collect();
-            let x: Vec<f64> = (0..4).map(|k| s.xr[t][k] + dir[k] * sx[k]).collect();
-            let u: Vec<f64> = (0..2).map(|i| s.ur[t][i] + dir[4 + i] * su[i]).collect();
+        for e in 0..6 {
+            let dir: Vec<f64> = (0..d + m)
+                .map(|k| 1e-3 * ((e * 7 + k) as f64).sin())
+                .collect();
+            let x: Vec<f64> = (0..d).map(|k| s.xr[t][k] + dir[k] * sx[k]).collect();
+            let u: Vec<f64> = (0..m).map(|i| s.ur[t][i] + dir[d + i] * su[i]).collect();
             let moved = eq6.value(&x, &u);
             assert!(moved > f - slack, "t = {t}: not a minimum ({moved} vs {f})");
         }
@@ -283,7 +325,10 @@ fn reconstruction_minimizes_eq_6(control_scale: f64) {
         "eq. (6): largest scaled gradient at the reconstruction {worst:.2e}, at the centres \
          {start:.2e}; {saturated} of {T} samples at a saturated control"
     );
-    assert!(saturated < T / 2, "too few smooth samples: {saturated}");
+    assert!(
+        T - saturated >= smooth,
+        "too few smooth samples: {saturated}"
+    );
     // (With the solver capped at 30 Levenberg–Marquardt iterations, as it first was, sample 14
     // was left at a gradient of 0.11; at 200, of 3.7e-3.)
     assert!(
@@ -295,8 +340,117 @@ fn reconstruction_minimizes_eq_6(control_scale: f64) {
         "eq. (6) is not stationary at the reconstruction: {worst:e}"
     );
     // The final state has no control: the minimum of its state term alone, X^L_T + X^λ_T.
-    let want: Vec<f64> = (0..4).map(|k| s.xl[T][k] + s.lx[T][k]).collect();
+    let want: Vec<f64> = (0..d).map(|k| s.xl[T][k] + s.lx[T][k]).collect();
     assert_eq!(s.xr[T], want);
+}
+
+#[test]
+fn trajectory_step_on_the_ball_penalizes_its_commands_only() {
+    // The ball's centre (x, y, z) is unactuated: problem (4)'s control terms are the turn's
+    // and the spin's; the centre's generalized forces stay physics residuals, met at the
+    // solution. Its objective is then the task cost, the paper's terms over the commands, and
+    // the augmented Lagrangian's physics terms `μ‖F_t − s_t‖²` of the unactuated coordinates.
+    let task = Task::ball().unwrap();
+    let s = made_up_state(&task);
+    let commands = command_indices(&task);
+    assert_eq!(commands, [3, 4]);
+    assert_eq!(s.ul[0].len(), 2);
+    let (sx, su) = ball_deviations();
+    let (rho, control_scale) = (0.3, 0.6);
+    let (xw, uw) = admm_weights(&sx, &su, control_scale);
+    let p = trajectory_problem(&task, &s, rho, &xw, &uw);
+    let terms = p.admm.as_ref().unwrap();
+    assert_eq!(terms.u_weight, [0.0, 0.0, 0.0, uw[0], uw[1]]);
+    let sol = solve(&p, Some(&s.q[1..]), &SolverOptions::default()).unwrap();
+    assert!(sol.converged);
+    assert!(
+        sol.physics_residual < 1e-6,
+        "unactuated force {} N left",
+        sol.physics_residual
+    );
+    let physics = sol.physics.as_ref().expect("an underactuated solve");
+    let actuated = task.model.actuated();
+    let mut penalty = 0.0;
+    for (t, u) in sol.controls.iter().enumerate() {
+        for i in (0..5).filter(|&i| !actuated[i]) {
+            let shift = physics.shift.get(t).map_or(0.0, |r| r[i]);
+            penalty += physics.weight * (u[i] - shift).powi(2);
+        }
+    }
+    let commanded: Vec<Vec<f64>> = sol
+        .controls
+        .iter()
+        .map(|u| commands.iter().map(|&i| u[i]).collect())
+        .collect();
+    let want = eq4_terms(&s, &sol.states, &commanded, rho, &sx, &su, control_scale);
+    let got = sol.objective - sol.cost - penalty;
+    println!("eq. (4) terms on the ball: solver {got:.12e}, paper {want:.12e}");
+    assert!(
+        (got - want).abs() < 1e-9 * want,
+        "ADMM terms {got} vs eq. (4) {want}"
+    );
+    // The terms pulled the trajectory towards X^R − X^λ, though the contact holds the height
+    // and ties the velocities to the rolling, so less than on the free arm: measured 2.56
+    // against 2.67 at X^L.
+    let at_plain = eq4_terms(&s, &s.xl, &s.ul, rho, &sx, &su, control_scale);
+    assert!(want < 0.99 * at_plain, "{want} vs {at_plain} at X^L");
+    assert!(sol.cost > s.cost);
+    // The gains taught are the commands' rows of the gains at the solution: those of problem
+    // (4) here (the task cost's Hessian alone is not positive definite at a solution pulled
+    // this far, ρ = 0.3, towards made-up references).
+    let opts = AdmmOptions {
+        gains: GainTargets::AdmmProblem,
+        ..AdmmOptions::default()
+    };
+    let (taught, _, _, _) = gain_targets(&task, &s, &p, &sol, &opts).unwrap();
+    let full = feedback_gains(&p, &sol).unwrap();
+    assert_eq!(taught.len(), T);
+    for (k, f) in taught.iter().zip(&full) {
+        assert_eq!(k.len(), 2);
+        assert_eq!(k[0], f[3]);
+        assert_eq!(k[1], f[4]);
+    }
+}
+
+#[test]
+fn reconstruction_on_the_ball_minimizes_eq_6_over_its_commands() {
+    // Two commands against ten state coordinates: (6)'s control terms are the policy's outputs.
+    // The ball's torques are small (the turn's limit 0.1 N·m), and this small policy saturates
+    // one at 66 of the 100 samples: the gradient is checked at the other 34.
+    let (sx, su) = ball_deviations();
+    reconstruction_minimizes_eq_6_on(&Task::ball().unwrap(), &sx, &su, 0.7, T / 4);
+}
+
+#[test]
+fn admm_trains_the_ball() {
+    // ADMM end to end on an underactuated task with contact: the policy commands the turn and
+    // the spin, every problem (4) converges with its physics residuals met, and the run is
+    // reproducible bit for bit.
+    let task = Task::ball().unwrap();
+    let opts = AdmmOptions {
+        trials: 3,
+        seed: 5,
+        hidden: vec![6],
+        iterations: 2,
+        tolerance: 0.0,
+        first_fit_iterations: 100,
+        fit_iterations: 30,
+        validation_trials: 0,
+        ..AdmmOptions::default()
+    };
+    let (policy, report) = train_admm(&task, &opts, |_| {}).unwrap();
+    assert_eq!(report.iterations.len(), 2);
+    for it in &report.iterations {
+        assert_eq!(it.unconverged, 0, "{it:?}");
+        assert!(it.primal_residual.is_finite() && it.primal_residual > 0.0);
+        assert!(it.reconstruction_cost.is_finite());
+        assert_eq!(it.task_gain_q0.len(), 5);
+    }
+    assert_eq!(policy.meta().command_names, msgs::robots::BALL_JOINTS[3..]);
+    let e = trainer::eval::evaluate(&task, &policy, 1, 4).unwrap();
+    assert!(e.expected_cost.is_finite());
+    let (again, _) = train_admm(&task, &opts, |_| {}).unwrap();
+    assert_eq!(policy.layers(), again.layers());
 }
 
 #[test]
@@ -506,7 +660,7 @@ fn gain_targets_are_the_task_cost_gains_at_x_l() {
     // curvature that weakens the re-optimized feedback. (Before, (5) was taught problem (4)'s.)
     let task = Task::new(TaskKind::Nlink { links: 2 }).unwrap();
     let s = made_up_state(&task);
-    let (sx, su) = ([0.7, 1.1, 2.3, 1.9], [0.9, 0.4]);
+    let (sx, su) = (NLINK2_SX, NLINK2_SU);
     let (xw, uw) = admm_weights(&sx, &su, 1.0);
     let p = trajectory_problem(&task, &s, 0.01, &xw, &uw);
     let sol = solve(&p, Some(&s.q[1..]), &SolverOptions::default()).unwrap();
@@ -604,7 +758,7 @@ fn primal_residual_is_the_two_norm_in_the_weights_of_eq_4() {
     // it ignored the control scale, and the documentation said ‖ΔX‖ + ‖ΔU‖.)
     let task = Task::new(TaskKind::Nlink { links: 2 }).unwrap();
     let s = made_up_state(&task);
-    let (sx, su) = ([0.7, 1.1, 2.3, 1.9], [0.9, 0.4]);
+    let (sx, su) = (NLINK2_SX, NLINK2_SU);
     let control_scale = 0.6;
     let (xw, uw) = admm_weights(&sx, &su, control_scale);
     let (mut dx, mut du) = (0.0, 0.0);
