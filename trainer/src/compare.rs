@@ -61,10 +61,25 @@ pub struct CompareReport {
     pub regression_gains_same_time: Vec<(f64, f64)>,
     /// That Regression+Gains policy's result, beside ADMM's in the same time.
     pub regression_gains_same_time_result: MethodResult,
+    /// The joint of Fig. 7's gain: the policy's first command, whose gain on its own position
+    /// the figure shows.
+    pub fig7_joint: String,
     /// Fig. 7's figure: the mean `∂u₀/∂q₀` along the test trajectory, optimal, then of the
     /// Regression, Regression+Gains and ADMM networks.
     pub fig7_mean_gain: [f64; 4],
+    /// The task's own figures beside Fig. 5 and 7, as written (`fig6`: the ball's paths;
+    /// `fig2`: the swimmer's actuation), each with its caption.
+    #[serde(default)]
+    pub task_figures: Vec<TaskFigure>,
     pub claims: Vec<String>,
+}
+
+/// A figure only some tasks have.
+#[derive(Debug, Clone, Serialize)]
+pub struct TaskFigure {
+    /// The file's stem (`fig6`), written as `.svg` and `.png`.
+    pub name: String,
+    pub caption: String,
 }
 
 /// Options of a comparison.
@@ -81,6 +96,9 @@ pub struct CompareOptions {
     /// ADMM's `fit_iterations`); 0 leaves the row out.
     pub closed_loop_rounds: usize,
 }
+
+/// Rows of states or controls.
+type Rows = Vec<Vec<f64>>;
 
 /// A named, coloured line of a chart.
 type Series<'a> = (&'a str, Vec<(f64, f64)>, plotters::style::RGBColor);
@@ -317,7 +335,9 @@ pub fn compare_task(task: &Task, opts: &CompareOptions, dir: &Path) -> Result<Co
         admm_iterations,
         regression_gains_same_time: rg_curve,
         regression_gains_same_time_result: regression_gains_same_time,
+        fig7_joint: task.model.joint_names()[crate::policy::command_indices(task)[0]].clone(),
         fig7_mean_gain: [0.0; 4],
+        task_figures: Vec::new(),
         claims,
     };
     eprintln!("[4/4] {}: plots", task.name);
@@ -330,6 +350,24 @@ pub fn compare_task(task: &Task, opts: &CompareOptions, dir: &Path) -> Result<Co
         opts.seed + 1,
         &dir.join("fig7.svg"),
     )?;
+    let methods = [
+        ("Regression", &policies[0], RGB_REGRESSION),
+        ("Regression+Gains", &policies[1], RGB_REGRESSION_GAINS),
+        ("ADMM", &policies[2], RGB_ADMM),
+    ];
+    if task.model.as_ball().is_some() {
+        report
+            .task_figures
+            .push(fig6(task, &methods, opts.seed + 1, &dir.join("fig6.svg"))?);
+    }
+    if task.weights.task_term == crate::task::TaskTerm::Velocity {
+        report.task_figures.push(fig2(
+            task,
+            &policies[1],
+            opts.seed + 1,
+            &dir.join("fig2.svg"),
+        )?);
+    }
     std::fs::write(
         dir.join("report.json"),
         serde_json::to_string_pretty(&report)?,
@@ -416,8 +454,11 @@ fn markdown(r: &CompareReport) -> String {
     for c in &r.claims {
         let _ = writeln!(s, "- {c}");
     }
+    for f in &r.task_figures {
+        let _ = writeln!(s, "\n## {}\n\n![{}]({}.png)", f.caption, f.name, f.name);
+    }
     let g = r.fig7_mean_gain;
-    let _ = writeln!(s, "\n## Gains (Fig. 7)\n\nOptimal gains of one test trajectory beside the network's ∂π/∂x for Regression and ADMM. Mean ∂u₀/∂q₀ along it: optimal {:.2}, Regression {:.2}, Regression+Gains {:.2}, ADMM {:.2} (ADMM / optimal {:.3}).\n\n![Fig. 7](fig7.png)", g[0], g[1], g[2], g[3], g[3] / g[0]);
+    let _ = writeln!(s, "\n## Gains (Fig. 7)\n\nOptimal gains of one test trajectory beside the network's ∂π/∂x for Regression and ADMM. Mean ∂u/∂q of `{}` along it: optimal {:.2}, Regression {:.2}, Regression+Gains {:.2}, ADMM {:.2} (ADMM / optimal {:.3}).\n\n![Fig. 7](fig7.png)", r.fig7_joint, g[0], g[1], g[2], g[3], g[3] / g[0]);
     s
 }
 
@@ -498,12 +539,16 @@ fn draw_chart(
         .x_desc(x_label)
         .y_desc(y_label)
         .draw()?;
+    // A series without a name (another trial's path of a method already named) has no
+    // legend entry.
     for (name, pts, color) in series {
         let c = *color;
-        chart
-            .draw_series(LineSeries::new(pts.iter().copied(), c.stroke_width(2)))?
-            .label(*name)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+        let drawn = chart.draw_series(LineSeries::new(pts.iter().copied(), c.stroke_width(2)))?;
+        if !name.is_empty() {
+            drawn.label(*name).legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+            });
+        }
     }
     chart
         .configure_series_labels()
@@ -559,8 +604,9 @@ fn fig5(r: &CompareReport, path: &Path) -> Result<()> {
     )
 }
 
-/// Fig. 7: one test trajectory's optimal gain ∂u₀/∂q₀ over time beside the networks'. Returns
-/// the mean gain along it: optimal, Regression, Regression+Gains, ADMM.
+/// Fig. 7: one test trajectory's optimal gain of the policy's first command on its own joint's
+/// position over time (∂u₀/∂q₀ on an arm; the turn's on the heading on the ball) beside the
+/// networks'. Returns the mean gain along it: optimal, Regression, Regression+Gains, ADMM.
 fn fig7(
     task: &Task,
     regression: &Policy,
@@ -569,7 +615,6 @@ fn fig7(
     seed: u64,
     path: &Path,
 ) -> Result<[f64; 4]> {
-    use plotters::style::RGBColor;
     // The first of the seed's trials whose optimum converges and has gains (on the arm a few
     // optima press a torque onto its limit and have neither: decision 014).
     let mut found = None;
@@ -593,25 +638,27 @@ fn fig7(
         )
     })?;
     let n = task.model.dof();
+    let commands = crate::policy::command_indices(task);
+    let c = commands[0];
     let (h, horizon) = (task.h, task.horizon);
     let optimal: Vec<(f64, f64)> = (0..horizon)
-        .map(|t| (t as f64 * h, gains[t][0][0]))
+        .map(|t| (t as f64 * h, gains[t][c][c]))
         .collect();
     let net = |policy: &Policy| -> Result<Vec<(f64, f64)>> {
         let mut ev = policy.evaluator();
-        let mut u = vec![0.0; n];
-        let mut jac = vec![0.0; n * 2 * n];
+        let mut u = vec![0.0; commands.len()];
+        let mut jac = vec![0.0; commands.len() * 2 * n];
         (0..horizon)
             .map(|t| {
                 let x = &s.states[t];
                 let goal = trial.goal_at(h, t);
                 ev.set_target_velocity(goal.velocity);
                 ev.control_and_jacobian(&x[..n], &x[n..], &goal.position, &mut u, &mut jac)?;
-                Ok((t as f64 * h, jac[0]))
+                Ok((t as f64 * h, jac[c]))
             })
             .collect()
     };
-    let name = &task.model.joint_names()[0];
+    let name = &task.model.joint_names()[c];
     let (reg, rg, ad) = (net(regression)?, net(regression_gains)?, net(admm)?);
     let mean = |v: &[(f64, f64)]| v.iter().map(|p| p.1).sum::<f64>() / v.len() as f64;
     let means = [mean(&optimal), mean(&reg), mean(&rg), mean(&ad)];
@@ -621,12 +668,120 @@ fn fig7(
         "time (s)",
         "gain (N·m/rad)",
         &[
-            ("optimal (KKT)", optimal, RGBColor(0, 150, 0)),
-            ("Regression ∂π/∂x", reg, RGBColor(200, 0, 0)),
-            ("ADMM ∂π/∂x", ad, RGBColor(0, 0, 200)),
+            ("optimal (KKT)", optimal, RGB_OPTIMAL),
+            ("Regression ∂π/∂x", reg, RGB_REGRESSION),
+            ("ADMM ∂π/∂x", ad, RGB_ADMM),
         ],
     )?;
     Ok(means)
+}
+
+/// The colours of the methods' lines.
+const RGB_OPTIMAL: plotters::style::RGBColor = plotters::style::RGBColor(0, 150, 0);
+const RGB_REGRESSION: plotters::style::RGBColor = plotters::style::RGBColor(200, 0, 0);
+const RGB_REGRESSION_GAINS: plotters::style::RGBColor = plotters::style::RGBColor(230, 140, 0);
+const RGB_ADMM: plotters::style::RGBColor = plotters::style::RGBColor(0, 0, 200);
+const BLACK_RGB: plotters::style::RGBColor = plotters::style::RGBColor(0, 0, 0);
+
+/// The states `x_0 … x_{steps−1}` of a policy's rollout of one trial in the trainer's model (as
+/// `trainer eval` rolls it out), and the commands it applied at each.
+fn policy_rollout(
+    task: &Task,
+    policy: &Policy,
+    trial: &crate::task::Trial,
+    steps: usize,
+) -> Result<(Rows, Rows)> {
+    let mut ctl = crate::policy::TaskController::new(task, policy)?;
+    let commands = crate::policy::command_indices(task);
+    let (mut states, mut applied) = (Vec::new(), Vec::new());
+    crate::eval::rollout_cost_steps(task, trial, steps, |t, q, v, u| {
+        ctl.control_at(trial, task.h, t, q, v, u)?;
+        states.push(q.iter().chain(v).copied().collect());
+        applied.push(commands.iter().map(|&i| u[i]).collect());
+        Ok(())
+    })?;
+    Ok((states, applied))
+}
+
+/// Fig. 6 (the ball): the centre's path on the ground from the first four test trials' starts
+/// to their goals, optimal and under each method's policy, over the horizon.
+fn fig6(
+    task: &Task,
+    methods: &[(&str, &Policy, plotters::style::RGBColor)],
+    seed: u64,
+    path: &Path,
+) -> Result<TaskFigure> {
+    let mut series: Vec<Series<'_>> = Vec::new();
+    for (k, trial) in task.sample_trials(seed, 4).into_iter().enumerate() {
+        let named = |name| if k == 0 { name } else { "" };
+        let s = solve(&task.problem(&trial), None, &SolverOptions::default())?;
+        let xy = |rows: &[Vec<f64>]| rows.iter().map(|x| (x[0], x[1])).collect::<Vec<_>>();
+        series.push((named("optimal"), xy(&s.states), RGB_OPTIMAL));
+        for &(name, policy, colour) in methods {
+            let (states, _) = policy_rollout(task, policy, &trial, task.horizon)?;
+            series.push((named(name), xy(&states), colour));
+        }
+        let g = trial.target;
+        // The goal, as a small cross.
+        let c = 0.02;
+        series.push(("", vec![(g[0] - c, g[1]), (g[0] + c, g[1])], BLACK_RGB));
+        series.push(("", vec![(g[0], g[1] - c), (g[0], g[1] + c)], BLACK_RGB));
+    }
+    line_chart(
+        path,
+        &format!(
+            "{}: centre paths from four test starts to their goals (+), {:.0} s",
+            task.name,
+            task.horizon as f64 * task.h
+        ),
+        "x (m)",
+        "y (m)",
+        &series,
+    )?;
+    Ok(TaskFigure {
+        name: "fig6".into(),
+        caption: "Ball paths (Fig. 6)".into(),
+    })
+}
+
+/// Fig. 2 (the swimmer): the joint torques of the Regression+Gains policy's rollout of the first
+/// test trial, from rest, over twice the horizon: the start-up and then the cyclic stroke.
+fn fig2(task: &Task, policy: &Policy, seed: u64, path: &Path) -> Result<TaskFigure> {
+    use plotters::style::RGBColor;
+    let trial = task.sample_trials(seed, 1).remove(0);
+    let (_, applied) = policy_rollout(task, policy, &trial, 2 * task.horizon)?;
+    let names = &policy.meta().command_names;
+    let colours = [
+        RGBColor(200, 0, 0),
+        RGBColor(0, 0, 200),
+        RGBColor(0, 150, 0),
+    ];
+    let series: Vec<Series<'_>> = names
+        .iter()
+        .enumerate()
+        .map(|(i, name)| {
+            let pts = applied
+                .iter()
+                .enumerate()
+                .map(|(t, u)| (t as f64 * task.h, u[i]))
+                .collect();
+            (name.as_str(), pts, colours[i % colours.len()])
+        })
+        .collect();
+    line_chart(
+        path,
+        &format!(
+            "{}: Regression+Gains torques from rest, target {:.2} m/s",
+            task.name, trial.target[0]
+        ),
+        "time (s)",
+        "torque (N·m)",
+        &series,
+    )?;
+    Ok(TaskFigure {
+        name: "fig2".into(),
+        caption: "Swimmer actuation (Fig. 2)".into(),
+    })
 }
 
 /// The N-link scaling table (paper section V-D): the three methods (and the closed-loop teacher) on N = 2, 5, 10, with the
