@@ -105,8 +105,10 @@ pub fn nlink_urdf_text(n: usize) -> String {
 
 /// The paper's swimmer (section IV-B), which has no URDF: the numbers the trainer's model and
 /// sim_node's rapier swimmer are both built from (`docs/tasks.md`, "Swimmer", gives each one's
-/// reason). Three equal slender links, neutrally buoyant, on a free planar base.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// reason). Three equal slender links, neutrally buoyant, on a free planar base. A task file's
+/// `[model]` section (`kind = "swimmer"`) may give any of them; the others are these.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct SwimmerNumbers {
     /// Length of each link (m).
     pub link_length: f64,
@@ -173,8 +175,10 @@ pub const SWIMMER_BASE_DOF: usize = 3;
 /// The paper's rolling ball (section IV-A), which has no URDF: the numbers the trainer's model
 /// and sim_node's rapier ball are both built from (`docs/tasks.md`, "Rolling ball", gives each
 /// one's reason). A solid sphere on flat ground, turned about the vertical and spun about its
-/// rolling axis.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// rolling axis. A task file's `[model]` section (`kind = "ball"`) may give any of them but
+/// `goal_range` (there the goals are the file's `targets` box); the others are these.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct BallNumbers {
     /// Radius (m).
     pub radius: f64,
@@ -186,8 +190,17 @@ pub struct BallNumbers {
     pub turn_effort: f64,
     /// Torque limit of the spin actuator, about the rolling axis (N·m).
     pub spin_effort: f64,
-    /// Goals are drawn uniformly in `±goal_range` (m) along x and y, on the ground.
+    /// Goals are drawn uniformly in `±goal_range` (m) along x and y, on the ground (sim_node's
+    /// random goals, and the shipped task's `targets` box).
+    #[serde(skip)]
     pub goal_range: f64,
+}
+
+impl Default for BallNumbers {
+    /// [`BALL`].
+    fn default() -> Self {
+        BALL
+    }
 }
 
 /// The shipped ball.

@@ -24,7 +24,13 @@ pub struct TaskFile {
     /// Task name (policy files and reports carry it); default: the file's stem.
     #[serde(default)]
     pub name: Option<String>,
-    pub robot: RobotSection,
+    /// The robot, from a URDF; or else `model`.
+    #[serde(default)]
+    pub robot: Option<RobotSection>,
+    /// One of the trainer's own models, which have no URDF (the paper's ball and swimmer):
+    /// exactly one of `robot` and `model`.
+    #[serde(default)]
+    pub model: Option<ModelSection>,
     #[serde(default)]
     pub trials: TrialsSection,
     #[serde(default)]
@@ -41,6 +47,38 @@ pub struct TaskFile {
     pub training: TrainingSection,
     #[serde(default)]
     pub sim: SimSection,
+}
+
+/// The trainer's own models (`docs/tasks.md`), by `kind`, with any of their numbers; the
+/// others are the shipped ones ([`crate::robots::BALL`], [`crate::robots::SWIMMER`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase")]
+pub enum ModelSection {
+    /// The rolling ball of paper section IV-A: coordinates [`crate::robots::BALL_JOINTS`].
+    Ball(crate::robots::BallNumbers),
+    /// The swimmer of paper section IV-B: coordinates [`crate::robots::SWIMMER_JOINTS`].
+    Swimmer(crate::robots::SwimmerNumbers),
+}
+
+impl ModelSection {
+    /// `ball` or `swimmer`.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            ModelSection::Ball(_) => "ball",
+            ModelSection::Swimmer(_) => "swimmer",
+        }
+    }
+
+    /// The model's coordinates, in order, and how many of them lead unactuated (the base).
+    pub fn coordinates(&self) -> (&'static [&'static str], usize) {
+        match self {
+            ModelSection::Ball(_) => (&crate::robots::BALL_JOINTS, crate::robots::BALL_BASE_DOF),
+            ModelSection::Swimmer(_) => (
+                &crate::robots::SWIMMER_JOINTS,
+                crate::robots::SWIMMER_BASE_DOF,
+            ),
+        }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -169,6 +207,28 @@ pub struct CostSection {
     /// the task term does not see. Off by default.
     #[serde(default)]
     pub posture: f64,
+    /// What the task term compares with the target: the task point's `position` (the reaches,
+    /// the default) or its `velocity` over each step (m/s; the swimmer's forward speed).
+    #[serde(default)]
+    pub task_term: TaskTerm,
+}
+
+/// The quantity the task term compares with the target (`cost.task_term`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TaskTerm {
+    /// `p(q_{t+1}) − target` (m).
+    #[default]
+    Position,
+    /// `(p(q_{t+1}) − p(q_t))/h − target` (m/s).
+    Velocity,
+}
+
+impl TaskTerm {
+    /// Whether it is [`TaskTerm::Position`] (the default, left out of written metadata).
+    pub fn is_position(&self) -> bool {
+        *self == TaskTerm::Position
+    }
 }
 
 /// The default `cost.position_limit`: off.
@@ -212,6 +272,7 @@ impl Default for CostSection {
             terminal_velocity: 0.0,
             position_limit: DEFAULT_POSITION_LIMIT_WEIGHT,
             posture: 0.0,
+            task_term: TaskTerm::Position,
         }
     }
 }
@@ -328,6 +389,11 @@ pub struct TrainingSection {
     /// distribution, where a reach may end past the range. 0 (the default): the same ranges.
     #[serde(default, skip_serializing_if = "is_default")]
     pub widen_ranges: f64,
+    /// The largest fraction of the training trials whose optimization may fail (no converged
+    /// optimum with gains) and be left out of a run; default: the trainer's (5 %). A task whose
+    /// optima often press a torque onto its limit may allow more (the swimmer: decision 020).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_failed_fraction: Option<f64>,
 }
 
 /// A field left out of a written file where it has its default (zero).
@@ -369,6 +435,7 @@ impl Default for TrainingSection {
             sample_steps: None,
             closed_loop_rounds: 0,
             widen_ranges: 0.0,
+            max_failed_fraction: None,
         }
     }
 }
@@ -469,6 +536,234 @@ pub const SHIPPED: [(&str, &str); 6] = [
     ("ur5", include_str!("../../tasks/ur5.toml")),
 ];
 
+/// The shipped tasks on the trainer's own models (`[model]`): name and task file text.
+pub const SHIPPED_MODELS: [(&str, &str); 2] = [
+    ("ball", include_str!("../../tasks/ball.toml")),
+    ("swimmer", include_str!("../../tasks/swimmer.toml")),
+];
+
+/// A checked task file on one of the trainer's own models (`[model]`, no URDF): the ball or the
+/// swimmer. Its coordinates are the model's ([`ModelSection::coordinates`]), the unactuated base
+/// first; everything the file gives is checked against them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelTaskSpec {
+    pub name: String,
+    /// Where it came from (a path, or `shipped:NAME`).
+    pub source: String,
+    /// FNV-1a 64 (hex) of the task file's bytes.
+    pub hash: String,
+    /// The model and its numbers.
+    pub model: ModelSection,
+    /// Every coordinate, in the model's order.
+    pub coordinates: Vec<String>,
+    /// The range each coordinate's initial value (and, for positions, each trial's) is drawn
+    /// from, in `coordinates` order; `[0, 0]` where the file gives none. The ball's height is
+    /// measured from its rest height on the ground, and is always 0.
+    pub ranges: Vec<(f64, f64)>,
+    /// The box the targets are drawn from, in the world frame (`min`, `max`). For the ball, the
+    /// goal for its centre with `z` above the rest height (0: on the ground); for the swimmer, its
+    /// target velocity (m/s, with `cost.task_term = "velocity"`).
+    pub targets: ([f64; 3], [f64; 3]),
+    pub target_motion: TargetMotionSection,
+    pub cost: CostSection,
+    pub horizon: HorizonSection,
+    pub network: NetworkSection,
+    pub training: TrainingSection,
+}
+
+impl ModelTaskSpec {
+    /// Reads a task file with a `[model]`.
+    pub fn from_path(path: &Path) -> Result<ModelTaskSpec, TaskFileError> {
+        let (file, text, stem) = read_path(path)?;
+        ModelTaskSpec::parse(&text, &file, &stem)
+    }
+
+    /// A shipped model task by name (`ball`, `swimmer`).
+    pub fn shipped(name: &str) -> Option<Result<ModelTaskSpec, TaskFileError>> {
+        let (_, text) = SHIPPED_MODELS.iter().find(|(n, _)| *n == name)?;
+        Some(
+            ModelTaskSpec::parse(text, &format!("tasks/{name}.toml"), name).map(|mut s| {
+                s.source = format!("shipped:{name}");
+                s
+            }),
+        )
+    }
+
+    /// Parses task-file text with a `[model]`; `file` names it in errors, `stem` is the default
+    /// name.
+    pub fn parse(text: &str, file: &str, stem: &str) -> Result<ModelTaskSpec, TaskFileError> {
+        let err = field_error(file);
+        let (tf, name) = read_file(text, file, stem)?;
+        let model = match (&tf.model, &tf.robot) {
+            (Some(m), None) => m.clone(),
+            (Some(_), Some(_)) => {
+                return Err(err("model", "give `[robot]` or `[model]`, not both".into()))
+            }
+            (None, _) => {
+                return Err(err(
+                    "model",
+                    "missing: this reader takes the trainer's own models (`[model] kind = \
+                     \"ball\"` or `\"swimmer\"`); a robot's task is read with its URDF"
+                        .into(),
+                ))
+            }
+        };
+        check_common(&tf, &err)?;
+        let (names, base) = model.coordinates();
+        let coordinates: Vec<String> = names.iter().map(|n| n.to_string()).collect();
+        if tf.trials.range_margin != default_margin() {
+            return Err(err(
+                "trials.range_margin",
+                "a margin inside URDF limits: a model task gives `trials.ranges`".into(),
+            ));
+        }
+        let mut ranges = vec![(0.0, 0.0); names.len()];
+        for (j, &[a, b]) in &tf.trials.ranges {
+            let f = format!("trials.ranges.{j}");
+            let Some(k) = names.iter().position(|n| n == j) else {
+                return Err(err(
+                    &f,
+                    format!(
+                        "`{j}` is not a coordinate of the {} (those are: {})",
+                        model.kind(),
+                        names.join(", ")
+                    ),
+                ));
+            };
+            if !(a.is_finite() && b.is_finite()) || a > b {
+                return Err(err(&f, format!("empty or non-finite range [{a}, {b}]")));
+            }
+            match &model {
+                ModelSection::Ball(_) if k == 2 => {
+                    return Err(err(
+                        &f,
+                        "the ball starts on the ground: its height is its rest height".into(),
+                    ))
+                }
+                ModelSection::Swimmer(n)
+                    if k >= base && (a < -n.joint_range || b > n.joint_range) =>
+                {
+                    return Err(err(
+                        &f,
+                        format!(
+                            "[{a}, {b}] leaves the joint's range ±{} (`model.joint_range`)",
+                            n.joint_range
+                        ),
+                    ))
+                }
+                _ => {}
+            }
+            ranges[k] = (a, b);
+        }
+        let targets = match &tf.targets {
+            Targets::Box { frame, min, max } => {
+                if frame.as_deref().is_some_and(|f| f != "world") {
+                    return Err(err(
+                        "targets.frame",
+                        "a model task's targets are in the world frame (`world`, or leave it out)"
+                            .into(),
+                    ));
+                }
+                for k in 0..3 {
+                    if !(min[k].is_finite() && max[k].is_finite()) || min[k] > max[k] {
+                        return Err(err(
+                            "targets.min",
+                            format!("empty box: min {min:?}, max {max:?}"),
+                        ));
+                    }
+                }
+                if matches!(model, ModelSection::Ball(_)) && (min[2] != 0.0 || max[2] != 0.0) {
+                    return Err(err(
+                        "targets.min",
+                        "the ball's goals are on the ground: z (above the rest height) is 0".into(),
+                    ));
+                }
+                (*min, *max)
+            }
+            Targets::Reachable => {
+                return Err(err(
+                    "targets.kind",
+                    "a model task's targets are a `box` (`reachable` poses need an arm)".into(),
+                ))
+            }
+        };
+        if tf.sim != SimSection::default() {
+            return Err(err(
+                "sim",
+                format!(
+                    "sim_node does not read a model task: it runs the shipped one (`--task {}`)",
+                    model.kind()
+                ),
+            ));
+        }
+        crate::policy::named_indices(&coordinates, &tf.network.features)
+            .map_err(|why| err("network.features", why))?;
+        Ok(ModelTaskSpec {
+            name,
+            source: file.to_string(),
+            hash: fnv1a_hex(&[text.as_bytes()]),
+            model,
+            coordinates,
+            ranges,
+            targets,
+            target_motion: tf.target_motion,
+            cost: tf.cost,
+            horizon: tf.horizon,
+            network: tf.network.clone(),
+            training: tf.training,
+        })
+    }
+}
+
+/// A task file of either kind.
+#[derive(Debug, Clone, PartialEq)]
+pub enum AnyTaskSpec {
+    /// A robot from its URDF (`[robot]`).
+    Robot(Box<TaskSpec>),
+    /// One of the trainer's own models (`[model]`).
+    Model(Box<ModelTaskSpec>),
+}
+
+impl AnyTaskSpec {
+    /// Reads a task file of either kind (and the robot it names, if any).
+    pub fn from_path(path: &Path) -> Result<AnyTaskSpec, TaskFileError> {
+        let (file, text, stem) = read_path(path)?;
+        if describes_model(&text) {
+            ModelTaskSpec::parse(&text, &file, &stem).map(|s| AnyTaskSpec::Model(Box::new(s)))
+        } else {
+            TaskSpec::from_path(path).map(|s| AnyTaskSpec::Robot(Box::new(s)))
+        }
+    }
+
+    /// A shipped task of either kind by name.
+    pub fn shipped(name: &str) -> Option<Result<AnyTaskSpec, TaskFileError>> {
+        if let Some(r) = ModelTaskSpec::shipped(name) {
+            return Some(r.map(|s| AnyTaskSpec::Model(Box::new(s))));
+        }
+        TaskSpec::shipped(name).map(|r| r.map(|s| AnyTaskSpec::Robot(Box::new(s))))
+    }
+}
+
+/// Whether task-file text has a `[model]` section (a TOML error is left to the parser).
+fn describes_model(text: &str) -> bool {
+    toml::from_str::<toml::Table>(text).is_ok_and(|t| t.contains_key("model"))
+}
+
+/// A file's name for errors, its text and its stem.
+fn read_path(path: &Path) -> Result<(String, String, String), TaskFileError> {
+    let file = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|e| TaskFileError {
+        file: file.clone(),
+        field: "(file)".into(),
+        message: format!("cannot read: {e}"),
+    })?;
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    Ok((file, text, stem))
+}
+
 /// The robot files the shipped tasks name, by the path they are named with.
 pub const SHIPPED_ROBOTS: [(&str, &str); 6] = [
     ("../robots/arm.urdf", crate::robots::ARM_URDF),
@@ -497,17 +792,8 @@ pub fn fnv1a_hex(chunks: &[&[u8]]) -> String {
 impl TaskSpec {
     /// Reads a task file and the robot it names.
     pub fn from_path(path: &Path) -> Result<TaskSpec, TaskFileError> {
-        let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| TaskFileError {
-            file: file.clone(),
-            field: "(file)".into(),
-            message: format!("cannot read: {e}"),
-        })?;
+        let (file, text, stem) = read_path(path)?;
         let dir = path.parent().unwrap_or(Path::new("."));
-        let stem = path
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_default();
         TaskSpec::parse(&text, &file, &stem, |p| {
             std::fs::read_to_string(dir.join(p))
                 .map_err(|e| format!("cannot read {}: {e}", dir.join(p).display()))
@@ -538,59 +824,58 @@ impl TaskSpec {
     }
 
     /// Parses task-file text; `file` names it in errors, `stem` is the default name, and
-    /// `read_robot` returns the text of the URDF path the file gives.
+    /// `read_robot` returns the text of the URDF path the file gives. A file with a `[model]`
+    /// (the trainer's ball or swimmer) is refused: [`ModelTaskSpec`] reads those.
     pub fn parse(
         text: &str,
         file: &str,
         stem: &str,
         read_robot: impl Fn(&str) -> Result<String, String>,
     ) -> Result<TaskSpec, TaskFileError> {
-        let err = |field: &str, message: String| TaskFileError {
-            file: file.to_string(),
-            field: field.to_string(),
-            message,
-        };
-        let fraction = |field: &str, v: f64| {
-            if (0.0..=1.0).contains(&v) {
-                Ok(())
-            } else {
-                Err(err(field, format!("{v} is not a fraction in [0, 1]")))
+        let err = field_error(file);
+        let (tf, name) = read_file(text, file, stem)?;
+        let rs = match (&tf.robot, &tf.model) {
+            (Some(rs), None) => rs,
+            (None, Some(m)) => {
+                return Err(err(
+                    "model",
+                    format!(
+                        "this task is the trainer's own `{k}` model, which has no robot \
+                         description: the trainer reads it (`--task FILE`); sim_node runs the \
+                         shipped one (`--task {k}`)",
+                        k = m.kind()
+                    ),
+                ))
+            }
+            (Some(_), Some(_)) => {
+                return Err(err("model", "give `[robot]` or `[model]`, not both".into()))
+            }
+            (None, None) => {
+                return Err(err(
+                    "robot",
+                    "missing: give `[robot]` (a URDF) or `[model]` (the trainer's ball or \
+                     swimmer)"
+                        .into(),
+                ))
             }
         };
-        let tf: TaskFile = toml::from_str(text).map_err(|e| {
-            let line = e
-                .span()
-                .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1)
-                .map_or_else(|| "(file)".to_string(), |l| format!("line {l}"));
-            err(&line, e.message().replace('\n', " "))
-        })?;
-        let name = tf.name.clone().unwrap_or_else(|| stem.to_string());
-        if name.is_empty()
-            || !name
-                .chars()
-                .all(|c| c.is_ascii_alphanumeric() || "_-".contains(c))
-        {
-            return Err(err(
-                "name",
-                format!("`{name}` is not a name (letters, digits, `_`, `-`)"),
-            ));
-        }
-        let urdf = read_robot(&tf.robot.urdf).map_err(|m| err("robot.urdf", m))?;
+        check_common(&tf, &err)?;
+        let urdf = read_robot(&rs.urdf).map_err(|m| err("robot.urdf", m))?;
         let mut robot =
             RobotDescription::from_urdf(&urdf).map_err(|e| err("robot.urdf", e.to_string()))?;
-        for (j, &v) in &tf.robot.locked {
+        for (j, &v) in &rs.locked {
             let f = format!("robot.locked.{j}");
             robot.lock(&BTreeMap::from([(j.clone(), v)])).map_err(|e| {
                 let known = moving_names(&robot);
                 err(&f, format!("{e} (moving joints: {known})"))
             })?;
         }
-        if robot.link(&tf.robot.task_link).is_none() {
+        if robot.link(&rs.task_link).is_none() {
             return Err(err(
                 "robot.task_link",
                 format!(
                     "`{}` is not a link of robot `{}` (links: {})",
-                    tf.robot.task_link,
+                    rs.task_link,
                     robot.name,
                     robot
                         .links
@@ -601,7 +886,7 @@ impl TaskSpec {
                 ),
             ));
         }
-        if tf.robot.task_offset.iter().any(|v| !v.is_finite()) {
+        if rs.task_offset.iter().any(|v| !v.is_finite()) {
             return Err(err("robot.task_offset", "must be finite".into()));
         }
         let actuated: Vec<String> = robot
@@ -615,7 +900,7 @@ impl TaskSpec {
                 "no actuated joint is left (every moving joint is locked or fixed)".into(),
             ));
         }
-        if let Some(list) = &tf.robot.actuated {
+        if let Some(list) = &rs.actuated {
             for j in list {
                 if !actuated.contains(j) {
                     return Err(err(
@@ -680,7 +965,7 @@ impl TaskSpec {
             ranges.push(r);
         }
         let reach = robot
-            .reach_bound(&tf.robot.task_link, tf.robot.task_offset)
+            .reach_bound(&rs.task_link, rs.task_offset)
             .unwrap_or(f64::INFINITY);
         let targets = match &tf.targets {
             Targets::Reachable => TargetSpec::Reachable,
@@ -726,93 +1011,6 @@ impl TaskSpec {
                 }
             }
         };
-        let m = &tf.target_motion;
-        if !(m.speed.is_finite() && m.speed >= 0.0) {
-            return Err(err(
-                "target_motion.speed",
-                format!("{} is not a speed (m/s, finite, ≥ 0)", m.speed),
-            ));
-        }
-        fraction("target_motion.fraction", m.fraction)?;
-        let c = &tf.cost;
-        for (f, v) in [
-            ("cost.task", c.task),
-            ("cost.effort", c.effort),
-            ("cost.velocity", c.velocity),
-            ("cost.limit", c.limit),
-            ("cost.terminal", c.terminal),
-            ("cost.terminal_velocity", c.terminal_velocity),
-            ("cost.position_limit", c.position_limit),
-            ("cost.posture", c.posture),
-        ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(err(f, format!("{v} is not a finite weight ≥ 0")));
-            }
-        }
-        if c.task <= 0.0 {
-            return Err(err("cost.task", "must be positive".into()));
-        }
-        let h = tf.horizon;
-        if !(h.h.is_finite() && h.h > 0.0) {
-            return Err(err(
-                "horizon.h",
-                format!("{} is not a positive step (s)", h.h),
-            ));
-        }
-        if !(1..=10_000).contains(&h.steps) {
-            return Err(err(
-                "horizon.steps",
-                format!("{} is not in 1..=10000", h.steps),
-            ));
-        }
-        if tf.network.hidden.contains(&0) {
-            return Err(err(
-                "network.hidden",
-                "layer widths must be positive".into(),
-            ));
-        }
-        {
-            use crate::policy::Feature;
-            let f = &tf.network.features;
-            let dup = f.iter().enumerate().any(|(i, x)| f[..i].contains(x));
-            if f.is_empty() || dup {
-                return Err(err(
-                    "network.features",
-                    "a non-empty list without repeats".into(),
-                ));
-            }
-            if !f.iter().any(Feature::sees_target) {
-                return Err(err(
-                    "network.features",
-                    "the policy must see the target: list `target`, `task_error` or \
-                     `{ task_error_in = JOINT }`"
-                        .into(),
-                ));
-            }
-        }
-        let t = &tf.training;
-        if let Some(k) = t.sample_steps {
-            if k == 0 || k > tf.horizon.steps {
-                return Err(err(
-                    "training.sample_steps",
-                    format!("{k} is not in 1..={} (horizon.steps)", tf.horizon.steps),
-                ));
-            }
-        }
-        if t.trials == 0 {
-            return Err(err("training.trials", "at least one trial".into()));
-        }
-        fraction("training.widen_ranges", t.widen_ranges)?;
-        for (f, v) in [
-            ("training.alpha", t.alpha),
-            ("training.rho", t.rho),
-            ("training.kappa", t.kappa),
-            ("training.control_scale", t.control_scale),
-        ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(err(f, format!("{v} is not finite and ≥ 0")));
-            }
-        }
         for j in tf.sim.initial_pose.keys() {
             if !actuated.contains(j) {
                 return Err(err(
@@ -828,7 +1026,7 @@ impl TaskSpec {
                 // The frame must be one the task point's chain moves through: an actuated
                 // joint on the path from the root to the task link.
                 let on_path = robot
-                    .joints_to_root(&tf.robot.task_link)
+                    .joints_to_root(&rs.task_link)
                     .any(|j| j.name == *name && j.is_actuated());
                 if !on_path {
                     return Err(err(
@@ -836,7 +1034,7 @@ impl TaskSpec {
                         format!(
                             "task_error_in names `{name}`, which is not an actuated joint between \
                              the root and `{}`",
-                            tf.robot.task_link
+                            rs.task_link
                         ),
                     ));
                 }
@@ -879,8 +1077,8 @@ impl TaskSpec {
             hash: fnv1a_hex(&[text.as_bytes(), urdf.as_bytes()]),
             urdf,
             robot,
-            task_link: tf.robot.task_link.clone(),
-            task_offset: tf.robot.task_offset,
+            task_link: rs.task_link.clone(),
+            task_offset: rs.task_offset,
             joints: actuated,
             ranges,
             targets,
@@ -894,6 +1092,157 @@ impl TaskSpec {
             drag_radius: tf.sim.drag_radius,
         })
     }
+}
+
+/// The error constructor of a file's refusals.
+fn field_error(file: &str) -> impl Fn(&str, String) -> TaskFileError + '_ {
+    move |field: &str, message: String| TaskFileError {
+        file: file.to_string(),
+        field: field.to_string(),
+        message,
+    }
+}
+
+/// The TOML of a task file and its name (the `name` field, else `stem`), checked.
+fn read_file(text: &str, file: &str, stem: &str) -> Result<(TaskFile, String), TaskFileError> {
+    let err = field_error(file);
+    let tf: TaskFile = toml::from_str(text).map_err(|e| {
+        let line = e
+            .span()
+            .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1)
+            .map_or_else(|| "(file)".to_string(), |l| format!("line {l}"));
+        err(&line, e.message().replace('\n', " "))
+    })?;
+    let name = tf.name.clone().unwrap_or_else(|| stem.to_string());
+    if name.is_empty()
+        || !name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || "_-".contains(c))
+    {
+        return Err(err(
+            "name",
+            format!("`{name}` is not a name (letters, digits, `_`, `-`)"),
+        ));
+    }
+    Ok((tf, name))
+}
+
+/// The checks every task file passes, robot or model: target motion, cost, horizon, network
+/// and training.
+fn check_common(
+    tf: &TaskFile,
+    err: &impl Fn(&str, String) -> TaskFileError,
+) -> Result<(), TaskFileError> {
+    let fraction = |field: &str, v: f64| {
+        if (0.0..=1.0).contains(&v) {
+            Ok(())
+        } else {
+            Err(err(field, format!("{v} is not a fraction in [0, 1]")))
+        }
+    };
+    let m = &tf.target_motion;
+    if !(m.speed.is_finite() && m.speed >= 0.0) {
+        return Err(err(
+            "target_motion.speed",
+            format!("{} is not a speed (m/s, finite, ≥ 0)", m.speed),
+        ));
+    }
+    fraction("target_motion.fraction", m.fraction)?;
+    let c = &tf.cost;
+    for (f, v) in [
+        ("cost.task", c.task),
+        ("cost.effort", c.effort),
+        ("cost.velocity", c.velocity),
+        ("cost.limit", c.limit),
+        ("cost.terminal", c.terminal),
+        ("cost.terminal_velocity", c.terminal_velocity),
+        ("cost.position_limit", c.position_limit),
+        ("cost.posture", c.posture),
+    ] {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(err(f, format!("{v} is not a finite weight ≥ 0")));
+        }
+    }
+    if c.task <= 0.0 {
+        return Err(err("cost.task", "must be positive".into()));
+    }
+    let h = tf.horizon;
+    if !(h.h.is_finite() && h.h > 0.0) {
+        return Err(err(
+            "horizon.h",
+            format!("{} is not a positive step (s)", h.h),
+        ));
+    }
+    if !(1..=10_000).contains(&h.steps) {
+        return Err(err(
+            "horizon.steps",
+            format!("{} is not in 1..=10000", h.steps),
+        ));
+    }
+    if tf.network.hidden.contains(&0) {
+        return Err(err(
+            "network.hidden",
+            "layer widths must be positive".into(),
+        ));
+    }
+    {
+        use crate::policy::Feature;
+        let f = &tf.network.features;
+        let dup = f.iter().enumerate().any(|(i, x)| f[..i].contains(x));
+        if f.is_empty() || dup {
+            return Err(err(
+                "network.features",
+                "a non-empty list without repeats".into(),
+            ));
+        }
+        if !f.iter().any(Feature::sees_target) {
+            return Err(err(
+                "network.features",
+                "the policy must see the target: list `target`, `task_error` or \
+                 `{ task_error_in = JOINT }`"
+                    .into(),
+            ));
+        }
+    }
+    let t = &tf.training;
+    if let Some(k) = t.sample_steps {
+        if k == 0 || k > tf.horizon.steps {
+            return Err(err(
+                "training.sample_steps",
+                format!("{k} is not in 1..={} (horizon.steps)", tf.horizon.steps),
+            ));
+        }
+    }
+    if t.trials == 0 {
+        return Err(err("training.trials", "at least one trial".into()));
+    }
+    fraction("training.widen_ranges", t.widen_ranges)?;
+    for (f, v) in [
+        ("training.alpha", t.alpha),
+        ("training.rho", t.rho),
+        ("training.kappa", t.kappa),
+        ("training.control_scale", t.control_scale),
+    ] {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(err(f, format!("{v} is not finite and ≥ 0")));
+        }
+    }
+    if tf.cost.task_term == TaskTerm::Velocity && m.speed > 0.0 {
+        return Err(err(
+            "target_motion.speed",
+            "a velocity target (`cost.task_term = \"velocity\"`) does not move: leave the speed 0"
+                .into(),
+        ));
+    }
+    if let Some(f) = t.max_failed_fraction {
+        if !(0.0..1.0).contains(&f) {
+            return Err(err(
+                "training.max_failed_fraction",
+                format!("{f} is not a fraction in [0, 1)"),
+            ));
+        }
+    }
+    Ok(())
 }
 
 fn moving_names(robot: &RobotDescription) -> String {

@@ -268,8 +268,12 @@ pub fn task_named(name: &str) -> Result<Task> {
         return Ok(Task::new(TaskKind::Swimmer)?);
     }
     if name.ends_with(".toml") || name.contains(std::path::MAIN_SEPARATOR) || name.contains('/') {
-        let spec = TaskSpec::from_path(std::path::Path::new(name))?;
-        return Ok(Task::from_spec(&spec)?);
+        return Ok(
+            match msgs::task_file::AnyTaskSpec::from_path(std::path::Path::new(name))? {
+                msgs::task_file::AnyTaskSpec::Robot(spec) => Task::from_spec(&spec)?,
+                msgs::task_file::AnyTaskSpec::Model(spec) => Task::from_model_spec(&spec)?,
+            },
+        );
     }
     match TaskSpec::shipped(name) {
         Some(spec) => Ok(Task::from_spec(&spec?)?),

@@ -49,7 +49,8 @@ use std::collections::BTreeMap;
 use msgs::policy::Feature;
 pub use msgs::task_file::EffortReference;
 use msgs::task_file::{
-    default_features, TargetMotionSection, TargetSpec, TaskFileError, TaskSpec, TrainingSection,
+    default_features, CostSection, HorizonSection, ModelSection, ModelTaskSpec, NetworkSection,
+    TargetMotionSection, TargetSpec, TaskFileError, TaskSpec, TrainingSection,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -120,22 +121,9 @@ pub struct CostWeights {
     pub task_term: TaskTerm,
 }
 
-/// The quantity the task term (`w_task`, `w_terminal`) compares with the target.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum TaskTerm {
-    /// `p(q_{t+1}) − target` (m).
-    #[default]
-    Position,
-    /// `(p(q_{t+1}) − p(q_t))/h − target` (m/s): the task point's velocity over the step.
-    Velocity,
-}
-
-impl TaskTerm {
-    pub fn is_position(&self) -> bool {
-        *self == TaskTerm::Position
-    }
-}
+/// The quantity the task term (`w_task`, `w_terminal`) compares with the target: the task
+/// file's `cost.task_term`.
+pub use msgs::task_file::TaskTerm;
 
 fn is_zero(x: &f64) -> bool {
     *x == 0.0
@@ -315,139 +303,117 @@ impl Task {
         Ok(task)
     }
 
-    /// The rolling ball (paper section IV-A; every number in `docs/tasks.md`): roll the centre
-    /// to a goal on the ground, `L = Σ h (‖p − goal‖² + 0.01 ‖u‖² + 10⁻³ ‖q̇‖²)`. Trials start at
-    /// rest on the ground, `x, y` uniform in ±1 m, heading uniform in ±π, spin 0; the goal (a task
-    /// parameter the network sees) is uniform in ±0.5 m at the rest height. The contact is the
-    /// rigid law ([`crate::model::ContactLaw::Rigid`], decision 029) at the task's step. The
-    /// network sees what the cost and the dynamics depend on, in the ball's own frame (turned
-    /// by its heading): the goal error, the forward and sideways speed, and the heading and
-    /// spin rates; so a reach looks the same whatever the heading and wherever the ball is.
+    /// The rolling ball (paper section IV-A; every number in `docs/tasks.md`): its shipped task
+    /// file `tasks/ball.toml` (compiled in). Roll the centre to a goal on the ground,
+    /// `L = Σ h (‖p − goal‖² + 0.01 ‖u‖² + 10⁻³ ‖q̇‖²)`. Trials start at rest on the ground, `x, y`
+    /// uniform in ±1 m, heading uniform in ±π, spin 0; the goal (a task parameter the network
+    /// sees) is uniform in ±0.5 m at the rest height. The contact is the rigid law
+    /// ([`crate::model::ContactLaw::Rigid`], decision 029) at the task's step. The network sees
+    /// what the cost and the dynamics depend on, in the ball's own frame (turned by its
+    /// heading): the goal error, the forward and sideways speed, and the heading and spin rates;
+    /// so a reach looks the same whatever the heading and wherever the ball is.
     pub fn ball() -> Result<Task, TaskError> {
-        use std::f64::consts::PI;
-        let ball = crate::model::Ball::new(crate::model::BallParams {
-            law: crate::model::ContactLaw::Rigid { time_step: H },
-            ..crate::model::BallParams::default()
-        })?;
-        let z = ball.rest_height();
-        let names = ball.joint_names().to_vec();
-        let identity = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
-        Ok(Task {
-            name: TaskKind::Ball.name(),
-            weights: CostWeights {
-                task: 1.0,
-                effort: 0.01,
-                velocity: 1e-3,
-                limit: 1.0,
-                effort_reference: EffortReference::Zero,
-                terminal: 0.0,
-                terminal_velocity: 0.0,
-                position_limit: 0.0,
-                posture: 0.0,
-                task_term: TaskTerm::Position,
-            },
-            h: H,
-            horizon: T,
-            init_range: vec![(-1.0, 1.0), (-1.0, 1.0), (z, z), (-PI, PI), (0.0, 0.0)],
-            task_link: "ball".into(),
-            target_motion: TargetMotionSection::default(),
-            targets: TargetSpec::Box {
-                frame: "world".into(),
-                rot: identity,
-                pos: [0.0; 3],
-                min: [
-                    -msgs::robots::BALL.goal_range,
-                    -msgs::robots::BALL.goal_range,
-                    z,
-                ],
-                max: [
-                    msgs::robots::BALL.goal_range,
-                    msgs::robots::BALL.goal_range,
-                    z,
-                ],
-            },
-            locked: BTreeMap::new(),
-            file_hash: None,
-            hidden: vec![20, 20],
-            features: vec![
-                Feature::TaskErrorIn(names[3].clone()),
-                Feature::PlanarVelocityIn(names[..2].iter().chain(&names[3..4]).cloned().collect()),
-                Feature::Velocities(names[3..].to_vec()),
-            ],
-            training: TrainingSection::default(),
-            max_failed_fraction: crate::train::MAX_FAILED_FRACTION,
-            gravity_compensation: false,
-            model: TaskModel::Ball(ball),
-            trajectory_cache: None,
-        })
+        Task::shipped_model("ball")
     }
 
-    /// The swimmer (paper section IV-B; every number in `docs/tasks.md`): reach and hold a target
-    /// forward velocity of the centre of mass against the current, `L = Σ h (100 ‖ṗ − (v*, 0)‖² +
-    /// 0.5 ‖u‖² + 10⁻³ ‖q̇‖²)` with `ṗ` the centre of mass's velocity over each step. With a
-    /// velocity weight of 1 and effort 0.01 (the ball's), a 0.1 m/s error cost as much as 1 N·m
-    /// of stroke and the optimum often did not swim; with effort 0.01 against 100, every optimum
-    /// pressed its torques onto the (then 2 N·m) limit, whose penalty's kink then broke the gains
-    /// (decision 020). The water's current pushes with a body force too (0.3 N), so a glide loses
-    /// speed and the optima stroke cyclically instead of kicking and coasting (decision 027). The
-    /// joints' ±1.75 rad range is in the cost (`position_limit` 1000): without it most optima
-    /// folded a joint to 2–4 rad, which the evaluation rollout's stops (and a real swimmer's
-    /// body) do not allow, so no policy could follow them (decision 026). Trials start at rest
-    /// at the origin, heading uniform in ±π, joints uniform in ±1 rad; the target velocity `v*`
-    /// (a task parameter the network sees) is uniform in 0–0.15 m/s along `+x`. The network sees the target, the heading as `sin, cos`, the joint angles and every
-    /// velocity, not the position in the water, on which nothing depends.
+    /// The swimmer (paper section IV-B; every number in `docs/tasks.md`): its shipped task file
+    /// `tasks/swimmer.toml` (compiled in). Reach and hold a target forward velocity of the
+    /// centre of mass against the current, `L = Σ h (100 ‖ṗ − (v*, 0)‖² + 0.5 ‖u‖² +
+    /// 10⁻³ ‖q̇‖²)` with `ṗ` the centre of mass's velocity over each step. With a velocity weight
+    /// of 1 and effort 0.01 (the ball's), a 0.1 m/s error cost as much as 1 N·m of stroke and
+    /// the optimum often did not swim; with effort 0.01 against 100, every optimum pressed its
+    /// torques onto the (then 2 N·m) limit, whose penalty's kink then broke the gains (decision
+    /// 020). The water's current pushes with a body force too (0.3 N), so a glide loses speed and
+    /// the optima stroke cyclically instead of kicking and coasting (decision 027). The joints'
+    /// ±1.75 rad range is in the cost (`position_limit` 1000): without it most optima folded a
+    /// joint to 2–4 rad, which the evaluation rollout's stops (and a real swimmer's body) do not
+    /// allow, so no policy could follow them (decision 026). Trials start at rest at the origin,
+    /// heading uniform in ±π, joints uniform in ±1 rad; the target velocity `v*` (a task
+    /// parameter the network sees) is uniform in 0–0.15 m/s along `+x`. The network sees the
+    /// target, the heading as `sin, cos`, the joint angles and every velocity, not the position
+    /// in the water, on which nothing depends. 64×64 at α = 0.1: the optima's impulsive strokes
+    /// are fitted far better than by 20×20 at α = 1 (control loss 0.63 against 1.53; decision
+    /// 026). Up to 30 % of a run's trials may fail: about one in five ends on the torque limit
+    /// without gains (decision 020).
     pub fn swimmer() -> Result<Task, TaskError> {
-        use std::f64::consts::PI;
-        let swimmer = crate::model::Swimmer::new(crate::model::SwimmerParams::default())?;
-        let names = swimmer.joint_names().to_vec();
+        Task::shipped_model("swimmer")
+    }
+
+    /// A shipped model task, as the built-in `ball` and `swimmer`: no file hash, so that their
+    /// policies' metadata are those of the built-in tasks.
+    fn shipped_model(name: &str) -> Result<Task, TaskError> {
+        let spec = ModelTaskSpec::shipped(name).expect("compiled in")?;
+        let mut task = Task::from_model_spec(&spec)?;
+        task.file_hash = None;
+        Ok(task)
+    }
+
+    /// The task a checked task file on one of the trainer's own models describes
+    /// (`[model]`: the ball or the swimmer).
+    pub fn from_model_spec(spec: &ModelTaskSpec) -> Result<Task, TaskError> {
         let identity = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
-        Ok(Task {
-            name: TaskKind::Swimmer.name(),
-            weights: CostWeights {
-                task: 100.0,
-                effort: 0.5,
-                velocity: 1e-3,
-                limit: 1.0,
-                effort_reference: EffortReference::Zero,
-                terminal: 0.0,
-                terminal_velocity: 0.0,
-                position_limit: 1000.0,
-                posture: 0.0,
-                task_term: TaskTerm::Velocity,
-            },
-            h: H,
-            horizon: T,
-            init_range: vec![(0.0, 0.0), (0.0, 0.0), (-PI, PI), (-1.0, 1.0), (-1.0, 1.0)],
-            task_link: "swimmer".into(),
-            target_motion: TargetMotionSection::default(),
-            targets: TargetSpec::Box {
-                frame: "world".into(),
-                rot: identity,
-                pos: [0.0; 3],
-                min: [msgs::robots::SWIMMER_TARGET_SPEEDS.0, 0.0, 0.0],
-                max: [msgs::robots::SWIMMER_TARGET_SPEEDS.1, 0.0, 0.0],
-            },
-            locked: BTreeMap::new(),
-            file_hash: None,
-            // 64×64 and α = 0.1: the optima's impulsive strokes are fitted far better than by
-            // 20×20 at α = 1 (control loss 0.63 against 1.53; decision 026).
-            hidden: vec![64, 64],
-            features: vec![
-                Feature::Target,
-                Feature::SinCos(vec![names[2].clone()]),
-                Feature::Positions(names[3..].to_vec()),
-                Feature::JointVelocities,
-            ],
-            training: TrainingSection {
-                alpha: 0.1,
-                ..TrainingSection::default()
-            },
-            // About one trial in five ends on the torque limit without gains (decision 020).
-            max_failed_fraction: 0.3,
-            gravity_compensation: false,
-            model: TaskModel::Swimmer(swimmer),
-            trajectory_cache: None,
-        })
+        // The model's own refusal of a number, as the file's: one line naming it.
+        let refused = |e: String| {
+            TaskError::File(TaskFileError {
+                file: spec.source.clone(),
+                field: "model".into(),
+                message: e,
+            })
+        };
+        let (model, task_link, lift) = match &spec.model {
+            ModelSection::Ball(n) => {
+                let defaults = crate::model::BallParams::default();
+                let ball = crate::model::Ball::new(crate::model::BallParams {
+                    radius: n.radius,
+                    mass: n.mass,
+                    contact: crate::model::contact::SoftContact {
+                        friction: n.friction,
+                        ..defaults.contact
+                    },
+                    turn_effort: n.turn_effort,
+                    spin_effort: n.spin_effort,
+                    law: crate::model::ContactLaw::Rigid {
+                        time_step: spec.horizon.h,
+                    },
+                    ..defaults
+                })
+                .map_err(|e| refused(e.to_string()))?;
+                // The file's height is above the rest height.
+                let z = ball.rest_height();
+                (TaskModel::Ball(ball), "ball", [0.0, 0.0, z])
+            }
+            ModelSection::Swimmer(n) => (
+                TaskModel::Swimmer(
+                    crate::model::Swimmer::new(*n).map_err(|e| refused(e.to_string()))?,
+                ),
+                "swimmer",
+                [0.0; 3],
+            ),
+        };
+        debug_assert_eq!(model.joint_names(), spec.coordinates.as_slice());
+        let mut init_range = spec.ranges.clone();
+        if lift[2] != 0.0 {
+            init_range[2] = (init_range[2].0 + lift[2], init_range[2].1 + lift[2]);
+        }
+        let (min, max) = spec.targets;
+        let mut task = Task::nlink_settings(spec.name.clone(), model, task_link);
+        task.init_range = init_range;
+        task.targets = TargetSpec::Box {
+            frame: "world".into(),
+            rot: identity,
+            pos: [0.0; 3],
+            min: std::array::from_fn(|k| min[k] + lift[k]),
+            max: std::array::from_fn(|k| max[k] + lift[k]),
+        };
+        task.file_hash = Some(spec.hash.clone());
+        task.set_sections(
+            &spec.cost,
+            &spec.horizon,
+            spec.target_motion,
+            &spec.network,
+            spec.training,
+        );
+        Ok(task)
     }
 
     /// The task a checked task file describes (locked joints become fixed joints of the chain).
@@ -498,7 +464,26 @@ impl Task {
 
     /// The cost, horizon, trial distributions, inputs and training of a task file.
     fn set_from_spec(&mut self, spec: &TaskSpec) {
-        let c = spec.cost;
+        self.init_range = spec.ranges.clone();
+        self.targets = spec.targets.clone();
+        self.set_sections(
+            &spec.cost,
+            &spec.horizon,
+            spec.target_motion,
+            &spec.network,
+            spec.training,
+        );
+    }
+
+    /// The sections every task file has: cost, horizon, target motion, network, training.
+    fn set_sections(
+        &mut self,
+        c: &CostSection,
+        horizon: &HorizonSection,
+        target_motion: TargetMotionSection,
+        network: &NetworkSection,
+        training: TrainingSection,
+    ) {
         self.weights = CostWeights {
             task: c.task,
             effort: c.effort,
@@ -509,17 +494,18 @@ impl Task {
             terminal_velocity: c.terminal_velocity,
             position_limit: c.position_limit,
             posture: c.posture,
-            task_term: TaskTerm::Position,
+            task_term: c.task_term,
         };
-        self.h = spec.horizon.h;
-        self.horizon = spec.horizon.steps;
-        self.init_range = spec.ranges.clone();
-        self.targets = spec.targets.clone();
-        self.target_motion = spec.target_motion;
-        self.hidden = spec.network.hidden.clone();
-        self.features = spec.network.features.clone();
-        self.training = spec.training;
-        self.gravity_compensation = spec.network.gravity_compensation;
+        self.h = horizon.h;
+        self.horizon = horizon.steps;
+        self.target_motion = target_motion;
+        self.hidden = network.hidden.clone();
+        self.features = network.features.clone();
+        self.training = training;
+        self.max_failed_fraction = training
+            .max_failed_fraction
+            .unwrap_or(crate::train::MAX_FAILED_FRACTION);
+        self.gravity_compensation = network.gravity_compensation;
     }
 
     /// The trajectory problem of one trial: this task's model, weights, time step and horizon.
