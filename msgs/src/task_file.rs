@@ -7,8 +7,10 @@
 //! the simulator's start pose and drag plane. Every refusal is one line naming the file and the
 //! field: `tasks/x.toml: robot.urdf: cannot read …`.
 //!
-//! The shipped tasks (`tasks/*.toml` with their robots) are compiled in ([`SHIPPED`]), so the
-//! programs run from anywhere: [`TaskSpec::shipped`] reads one by name.
+//! The shipped tasks (`tasks/*.toml` with their robots) are compiled in ([`SHIPPED`], and the
+//! trainer's own models' [`SHIPPED_MODELS`]), so the programs run from anywhere:
+//! [`TaskSpec::shipped`] and [`ModelTaskSpec::shipped`] read one by name. A file with `[model]`
+//! instead of `[robot]` is one of the trainer's own models, read by [`ModelTaskSpec`].
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -609,6 +611,21 @@ impl ModelTaskSpec {
             }
         };
         check_common(&tf, &err)?;
+        check_model_numbers(&model, &err)?;
+        if tf.cost.effort_reference == EffortReference::Gravity {
+            return Err(err(
+                "cost.effort_reference",
+                "a model task's effort is measured from zero (its unactuated coordinates hold \
+                 no load): give `effort_reference = \"zero\"`"
+                    .into(),
+            ));
+        }
+        if tf.network.gravity_compensation {
+            return Err(err(
+                "network.gravity_compensation",
+                "needs a robot's links and masses (a URDF); a model task has none".into(),
+            ));
+        }
         let (names, base) = model.coordinates();
         let coordinates: Vec<String> = names.iter().map(|n| n.to_string()).collect();
         if tf.trials.range_margin != default_margin() {
@@ -676,6 +693,12 @@ impl ModelTaskSpec {
                     return Err(err(
                         "targets.min",
                         "the ball's goals are on the ground: z (above the rest height) is 0".into(),
+                    ));
+                }
+                if matches!(model, ModelSection::Swimmer(_)) && (min[2] != 0.0 || max[2] != 0.0) {
+                    return Err(err(
+                        "targets.min",
+                        "the swimmer moves in the plane: the target's z is 0".into(),
                     ));
                 }
                 (*min, *max)
@@ -860,6 +883,14 @@ impl TaskSpec {
             }
         };
         check_common(&tf, &err)?;
+        if tf.cost.task_term == TaskTerm::Velocity {
+            return Err(err(
+                "cost.task_term",
+                "a robot's task reaches a point (`position`); `velocity` is the swimmer's \
+                 (`[model] kind = \"swimmer\"`)"
+                    .into(),
+            ));
+        }
         let urdf = read_robot(&rs.urdf).map_err(|m| err("robot.urdf", m))?;
         let mut robot =
             RobotDescription::from_urdf(&urdf).map_err(|e| err("robot.urdf", e.to_string()))?;
@@ -1125,6 +1156,73 @@ fn read_file(text: &str, file: &str, stem: &str) -> Result<(TaskFile, String), T
         ));
     }
     Ok((tf, name))
+}
+
+/// A model's numbers (`[model]`), each named in its refusal: finite; sizes, masses, densities
+/// and torque limits positive (the limits at most the policy file's
+/// [`crate::policy::MAX_CONTROL_LIMIT`]); coefficients ≥ 0; at least one drag segment. The
+/// current and its force may point anywhere.
+fn check_model_numbers(
+    model: &ModelSection,
+    err: &impl Fn(&str, String) -> TaskFileError,
+) -> Result<(), TaskFileError> {
+    // (field, value, the sign it must have: Some(true) > 0, Some(false) ≥ 0, None any; a torque
+    // limit)
+    let numbers: Vec<(&str, f64, Option<bool>, bool)> = match model {
+        ModelSection::Ball(b) => vec![
+            ("radius", b.radius, Some(true), false),
+            ("mass", b.mass, Some(true), false),
+            ("friction", b.friction, Some(false), false),
+            ("turn_effort", b.turn_effort, Some(true), true),
+            ("spin_effort", b.spin_effort, Some(true), true),
+        ],
+        ModelSection::Swimmer(w) => {
+            if w.segments == 0 {
+                return Err(err(
+                    "model.segments",
+                    "at least one drag segment per link".into(),
+                ));
+            }
+            vec![
+                ("link_length", w.link_length, Some(true), false),
+                ("link_diameter", w.link_diameter, Some(true), false),
+                ("current", w.current[0], None, false),
+                ("current", w.current[1], None, false),
+                ("current_force", w.current_force[0], None, false),
+                ("current_force", w.current_force[1], None, false),
+                ("joint_effort", w.joint_effort, Some(true), true),
+                ("joint_range", w.joint_range, Some(true), false),
+                ("density", w.density, Some(true), false),
+                (
+                    "normal_coefficient",
+                    w.normal_coefficient,
+                    Some(false),
+                    false,
+                ),
+                ("axial_coefficient", w.axial_coefficient, Some(false), false),
+                ("smoothing_speed", w.smoothing_speed, Some(true), false),
+            ]
+        }
+    };
+    let max = crate::policy::MAX_CONTROL_LIMIT;
+    for (field, v, sign, limit) in numbers {
+        let f = format!("model.{field}");
+        if !v.is_finite() {
+            return Err(err(&f, format!("{v} is not finite")));
+        }
+        match sign {
+            Some(true) if v <= 0.0 => return Err(err(&f, format!("{v} must be positive"))),
+            Some(false) if v < 0.0 => return Err(err(&f, format!("{v} must be ≥ 0"))),
+            _ => {}
+        }
+        if limit && v > max {
+            return Err(err(
+                &f,
+                format!("{v} is over the policy file's control limit {max}"),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// The checks every task file passes, robot or model: target motion, cost, horizon, network

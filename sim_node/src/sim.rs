@@ -182,8 +182,9 @@ impl SimTask {
     }
 
     /// The task a policy file was trained on, from its metadata alone: a built-in task (`arm`,
-    /// `nlinkN`, no task hash) or a shipped task file whose hash matches. A policy from any other
-    /// task file needs that file (`--task FILE.toml`).
+    /// `nlinkN`, `ball`, `swimmer`, no task hash) or a shipped task file whose hash matches (the
+    /// ball's and the swimmer's included). A policy from any other robot's task file needs that
+    /// file (`--task FILE.toml`); one from a changed ball or swimmer file is refused.
     pub fn for_policy(meta: &msgs::policy::PolicyMeta) -> Result<SimTask, String> {
         let name = meta.task.as_str();
         let task = match &meta.task_hash {
@@ -194,10 +195,16 @@ impl SimTask {
                 Some(n) if (1..=50).contains(&n) => SimTask::nlink(n),
                 _ => return Err(format!("the policy names task `{name}`, which is not built in: pass its task file with --task FILE.toml")),
             },
-            Some(hash) => match msgs::task_file::TaskSpec::shipped(name) {
-                Some(Ok(spec)) if &spec.hash == hash => SimTask::from_spec(&spec),
-                _ => return Err(format!("the policy was trained on task file `{name}` (hash {hash}), which is not a shipped task file with that hash: pass it with --task FILE.toml")),
-            },
+            Some(hash) => {
+                use msgs::task_file::{ModelTaskSpec, TaskSpec};
+                let model = ModelTaskSpec::shipped(name).and_then(Result::ok);
+                match (model, TaskSpec::shipped(name).and_then(Result::ok)) {
+                    (Some(spec), _) if &spec.hash == hash && name == "ball" => SimTask::ball(),
+                    (Some(spec), _) if &spec.hash == hash => SimTask::swimmer(),
+                    (_, Some(spec)) if &spec.hash == hash => SimTask::from_spec(&spec),
+                    _ => return Err(format!("the policy was trained on task file `{name}` (hash {hash}), which is not a shipped task file with that hash: pass it with --task FILE.toml (a robot's; sim_node simulates the shipped ball and swimmer only)")),
+                }
+            }
         };
         if task.task_input != meta.task_input {
             return Err(format!(

@@ -127,4 +127,19 @@ fn a_ball_policy_sets_up_the_ball() {
     wrong.task_input = msgs::policy::TaskInput::target_velocity();
     let e = SimTask::for_policy(&wrong).unwrap_err();
     assert!(e.contains("TwistStamped"), "{e}");
+    // Trained from `tasks/ball.toml` read from disk (`trainer train --task tasks/ball.toml`),
+    // the policy carries the file's hash: the shipped file's is the shipped ball; another
+    // ball file's (another radius, say) is refused, sim_node having the shipped numbers only.
+    let spec = msgs::task_file::ModelTaskSpec::shipped("ball")
+        .unwrap()
+        .unwrap();
+    let mut from_file = policy.meta().clone();
+    from_file.task_hash = Some(spec.hash);
+    assert_eq!(
+        format!("{:?}", SimTask::for_policy(&from_file).unwrap()),
+        format!("{:?}", SimTask::ball())
+    );
+    from_file.task_hash = Some("0123456789abcdef".into());
+    let e = SimTask::for_policy(&from_file).unwrap_err();
+    assert!(e.contains("shipped ball and swimmer only"), "{e}");
 }

@@ -16,13 +16,20 @@ fn every_shipped_urdf_loads_with_positive_masses_and_a_task_link() {
         v.sort();
         v
     };
+    // The robots' task files; the trainer's own models (`[model]`: the ball, the swimmer) have
+    // no URDF, and their files are checked in trainer/tests/model_task_files.rs.
     let specs: Vec<msgs::task_file::TaskSpec> = files("tasks", "toml")
         .iter()
-        .map(|p| {
-            msgs::task_file::TaskSpec::from_path(p)
+        .filter_map(|p| {
+            match msgs::task_file::AnyTaskSpec::from_path(p)
                 .unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+            {
+                msgs::task_file::AnyTaskSpec::Robot(spec) => Some(*spec),
+                msgs::task_file::AnyTaskSpec::Model(_) => None,
+            }
         })
         .collect();
+    assert!(specs.len() >= 6, "the robots' task files: {}", specs.len());
     let robots = files("robots", "urdf");
     for path in &robots {
         let text = std::fs::read_to_string(path).unwrap();

@@ -160,8 +160,9 @@ pub struct IterationRecord {
     pub dual_residual: f64,
     /// ρ of this iteration's steps (4) and (6).
     pub rho: f64,
-    /// Trajectories whose task Hessian at `X^L` was not positive definite (their gains came
-    /// from the fallback); 0 with `gains = admm-problem`.
+    /// Trajectories whose gains came from the fallback: their task Hessian at `X^L` was not
+    /// positive definite (with `gains = admm-problem`: problem (4)'s was not, and they kept the
+    /// previous iteration's gains).
     pub gain_fallbacks: usize,
     /// Mean over all samples of the first control's row `∂u₀/∂q` of the gains taught, of the
     /// gains of problem (4), and of the task-cost gains (over the trajectories where they exist).
@@ -512,6 +513,7 @@ pub fn trajectory_problem<'a>(
 
 /// A row of `n` coordinates, `values[k]` at `commands[k]` and zero elsewhere.
 fn scatter(commands: &[usize], values: &[f64], n: usize) -> Vec<f64> {
+    debug_assert_eq!(commands.len(), values.len());
     let mut out = vec![0.0; n];
     for (&i, &v) in commands.iter().zip(values) {
         out[i] = v;
@@ -598,14 +600,19 @@ pub fn gain_targets(
 ) -> anyhow::Result<GainChoice> {
     let n = task.model.dof();
     let commands = crate::policy::command_indices(task);
-    let admm = commanded_gains(&commands, feedback_gains(p, sol)?);
+    // Problem (4)'s own Hessian can be indefinite too where a torque presses on its limit (the
+    // swimmer's optima do, decision 020): its gains are then the trajectory's previous ones.
+    let (admm, admm_failed) = match feedback_gains(p, sol) {
+        Ok(g) => (commanded_gains(&commands, g), false),
+        Err(_) => (s.gains.clone(), true),
+    };
     let plain = task.problem(&s.trial);
     let task_gains = feedback_gains(&plain, sol)
         .ok()
         .map(|g| commanded_gains(&commands, g));
     let (admm_q0, task_q0) = (sum_q0(&admm, n), task_gains.as_ref().map(|g| sum_q0(g, n)));
     let (gains, fell_back) = match (opts.gains, task_gains) {
-        (GainTargets::AdmmProblem, _) => (admm, false),
+        (GainTargets::AdmmProblem, _) => (admm, admm_failed),
         (GainTargets::Task, Some(g)) => (g, false),
         (GainTargets::Task, None) => {
             let g = match opts.gain_fallback {
@@ -926,7 +933,7 @@ pub fn train_admm_observed(
         for (s, r) in states.iter_mut().zip(updated) {
             let r = r?;
             unconverged += usize::from(!r.converged);
-            gain_fallbacks += usize::from(r.fell_back && opts.gains == GainTargets::Task);
+            gain_fallbacks += usize::from(r.fell_back);
             worst_cost_increase = worst_cost_increase.max(r.cost - s.cost);
             change_num += norm2(&r.xl, &s.xl, &sx) + norm2(&r.ul, &s.ul, &su);
             change_den += sq_norm(&r.xl, &sx) + sq_norm(&r.ul, &su);

@@ -173,6 +173,12 @@ pub struct CompareArgs {
     /// closed loop (0 leaves it out).
     #[arg(long, default_value_t = 2)]
     pub closed_loop_rounds: usize,
+    /// Keep the training trials' optimal trajectories in this directory and take them from it
+    /// (as `train --trajectories`): the methods, ADMM's first step and the same-time run then
+    /// share one optimization of each trial, and a rerun none. The timing table's trajectory
+    /// optimization then counts only the trials solved in this run.
+    #[arg(long, value_name = "DIR")]
+    pub trajectories: Option<PathBuf>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -581,6 +587,11 @@ fn compare(args: CompareArgs) -> Result<()> {
     };
     match (args.task.as_str(), args.links) {
         ("nlink", None) => {
+            if args.trajectories.is_some() {
+                bail!(
+                    "--trajectories applies to one task (the scaling runs three: give --links N)"
+                );
+            }
             let rows = crate::compare::scaling(&[2, 5, 10], &opts, &args.report)?;
             for (n, r) in rows {
                 println!(
@@ -590,12 +601,13 @@ fn compare(args: CompareArgs) -> Result<()> {
             }
         }
         (task, links) => {
-            let task = TaskArgs {
+            let mut task = TaskArgs {
                 task: task.to_string(),
                 links,
                 urdf: None,
             }
             .task()?;
+            task.trajectory_cache = open_cache(args.trajectories.as_deref())?;
             let report = crate::compare::compare_task(&task, &opts, &args.report)?;
             for m in &report.performance {
                 println!(
@@ -606,6 +618,7 @@ fn compare(args: CompareArgs) -> Result<()> {
             for c in &report.claims {
                 println!("{c}");
             }
+            print_cache(&task);
         }
     }
     println!("wrote the report to {}", args.report.display());

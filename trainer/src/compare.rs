@@ -149,7 +149,9 @@ fn run_methods(task: &Task, opts: &CompareOptions, trials: usize) -> Result<Meth
             },
         )?;
         let seconds = start.elapsed().as_secs_f64();
-        traj_seconds = report.trajectory_seconds;
+        // The longer of the two: with a trajectory cache, the first run solves and the second
+        // reads its solutions back.
+        traj_seconds = f64::max(traj_seconds, report.trajectory_seconds);
         reg_seconds[k] = report.regression_seconds;
         totals[k] = seconds;
         let e = evaluate(task, &policy, opts.seed + 1, opts.test_trials)?;
@@ -325,6 +327,15 @@ pub fn compare_task(task: &Task, opts: &CompareOptions, dir: &Path) -> Result<Co
                 a
             ));
         }
+    }
+    if let Some(c) = &task.trajectory_cache {
+        let n = c.counts();
+        claims.push(format!(
+            "Trajectories from the cache {} ({} trials from it, {} solved in this run): the timing table's trajectory optimization counts only those solved.",
+            c.dir().display(),
+            n.hits,
+            n.misses
+        ));
     }
     let mut report = CompareReport {
         task: task.name.clone(),

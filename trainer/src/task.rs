@@ -413,6 +413,21 @@ impl Task {
             &spec.network,
             spec.training,
         );
+        // The features against the model's chain (the task point and the joint frames
+        // `task_error_in` needs: the ball's chain is its centre and heading, the swimmer has
+        // none), here rather than when a trained network is packed.
+        msgs::policy::FeatureMap::for_joints(
+            task.model.joint_names(),
+            task.features.clone(),
+            crate::policy::model_chain(&task.model),
+        )
+        .map_err(|e| {
+            TaskError::File(TaskFileError {
+                file: spec.source.clone(),
+                field: "network.features".into(),
+                message: e.to_string(),
+            })
+        })?;
         Ok(task)
     }
 

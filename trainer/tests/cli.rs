@@ -50,6 +50,15 @@ fn optimize_out_writes_states_controls_and_gains_of_the_documented_shapes() {
 #[test]
 fn bad_arguments_give_one_clear_line_and_fail() {
     let dir = tmp_dir("cli-bad");
+    // A ball task file with an impossible number.
+    let bad_ball = dir.join("bad_ball.toml");
+    std::fs::write(
+        &bad_ball,
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../tasks/ball.toml"))
+            .unwrap()
+            .replace("radius = 0.1", "radius = -0.1"),
+    )
+    .unwrap();
     let broken = dir.join("broken.urdf");
     std::fs::write(&broken, "<robot name=\"x\"><link name=\"a\"></robot").unwrap();
     let missing = dir.join("missing.urdf");
@@ -140,13 +149,11 @@ fn bad_arguments_give_one_clear_line_and_fail() {
             vec![
                 "train".into(),
                 "--task".into(),
-                "swimmer".into(),
-                "--method".into(),
-                "admm".into(),
+                bad_ball.display().to_string(),
                 "--out".into(),
                 dir.join("x.safetensors").display().to_string(),
             ],
-            "ADMM is built for fully actuated tasks",
+            "model.radius: -0.1 must be positive",
         ),
     ];
     for (args, needle) in cases {

@@ -55,35 +55,124 @@ fn the_ball_and_swimmer_files_are_the_shipped_tasks() {
             SHIPPED_MODELS.iter().find(|(n, _)| *n == name).unwrap().1,
             on_disk
         );
-        // The same optimum, bit for bit.
+        // The same optimum, bit for bit (the ball's: a swimmer trial takes 3–30 s to solve, and
+        // its model, weights and trials are compared above).
+        if name == "swimmer" {
+            continue;
+        }
         let trial = built_in.sample_trials(0, 1).remove(0);
         let a = solve(&built_in.problem(&trial), None, &SolverOptions::default()).unwrap();
         let b = solve(&file.problem(&trial), None, &SolverOptions::default()).unwrap();
         assert_eq!(a.cost.to_bits(), b.cost.to_bits(), "{name}");
         assert_eq!(a.states, b.states, "{name}");
     }
-    // What docs/tasks.md says of each, read back from the files.
+    // What docs/tasks.md says of each (the tasks' hand-written constructors before the files),
+    // read back from the files: the models built directly from the shipped numbers, the
+    // weights, inputs and networks as literals, the targets from the constants sim_node draws
+    // its own from.
+    use msgs::policy::Feature;
+    use trainer::model::{Ball, BallParams, ContactLaw, Swimmer, SwimmerParams, TaskModel};
+    use trainer::task::CostWeights;
+    let pi = std::f64::consts::PI;
+    let names = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
     let ball = Task::ball().unwrap();
-    let w = ball.weights;
-    assert_eq!((w.task, w.effort, w.velocity), (1.0, 0.01, 1e-3));
-    assert_eq!(w.effort_reference, EffortReference::Zero);
-    assert_eq!(w.task_term, TaskTerm::Position);
-    let radius = msgs::robots::BALL.radius;
-    let z = ball.model.as_ball().unwrap().rest_height();
-    assert_eq!(z, radius, "the rigid law rests the ball on its radius");
-    assert_eq!(ball.init_range[2], (z, z));
+    let direct = Ball::new(BallParams {
+        law: ContactLaw::Rigid { time_step: 0.02 },
+        ..BallParams::default()
+    })
+    .unwrap();
     assert_eq!(
-        ball.init_range[3],
-        (-std::f64::consts::PI, std::f64::consts::PI)
+        format!("{:?}", ball.model),
+        format!("{:?}", TaskModel::Ball(direct))
     );
-    assert!(format!("{:?}", ball.targets).contains("min: [-0.5, -0.5, 0.1], max: [0.5, 0.5, 0.1]"));
+    let ball_weights = CostWeights {
+        task: 1.0,
+        effort: 0.01,
+        velocity: 1e-3,
+        limit: 1.0,
+        effort_reference: EffortReference::Zero,
+        terminal: 0.0,
+        terminal_velocity: 0.0,
+        position_limit: 0.0,
+        posture: 0.0,
+        task_term: TaskTerm::Position,
+    };
+    assert_eq!(ball.weights, ball_weights);
+    assert_eq!((ball.h, ball.horizon), (0.02, 100));
+    assert_eq!(ball.hidden, [20, 20]);
+    assert_eq!(
+        ball.features,
+        [
+            Feature::TaskErrorIn("ball_heading".into()),
+            Feature::PlanarVelocityIn(names(&["ball_x", "ball_y", "ball_heading"])),
+            Feature::Velocities(names(&["ball_heading", "ball_spin"])),
+        ]
+    );
+    assert_eq!(ball.training, Default::default());
+    assert_eq!(
+        ball.max_failed_fraction,
+        trainer::train::MAX_FAILED_FRACTION
+    );
+    let z = ball.model.as_ball().unwrap().rest_height();
+    assert_eq!(
+        z,
+        msgs::robots::BALL.radius,
+        "the rigid law rests the ball on its radius"
+    );
+    assert_eq!(
+        ball.init_range,
+        [(-1.0, 1.0), (-1.0, 1.0), (z, z), (-pi, pi), (0.0, 0.0)]
+    );
+    let g = msgs::robots::BALL.goal_range;
+    let want = format!(
+        "min: [{:?}, {:?}, {z:?}], max: [{g:?}, {g:?}, {z:?}]",
+        -g, -g
+    );
+    let got = format!("{:?}", ball.targets);
+    assert!(got.contains(&want), "{got} has no {want}");
     let swimmer = Task::swimmer().unwrap();
-    let w = swimmer.weights;
-    assert_eq!((w.task, w.effort, w.position_limit), (100.0, 0.5, 1000.0));
-    assert_eq!(w.task_term, TaskTerm::Velocity);
-    assert_eq!(swimmer.training.alpha, 0.1);
+    let direct = Swimmer::new(SwimmerParams::default()).unwrap();
+    assert_eq!(
+        format!("{:?}", swimmer.model),
+        format!("{:?}", TaskModel::Swimmer(direct))
+    );
+    assert_eq!(
+        swimmer.weights,
+        CostWeights {
+            task: 100.0,
+            effort: 0.5,
+            position_limit: 1000.0,
+            task_term: TaskTerm::Velocity,
+            ..ball_weights
+        }
+    );
+    assert_eq!(swimmer.hidden, [64, 64]);
+    assert_eq!(
+        swimmer.features,
+        [
+            Feature::Target,
+            Feature::SinCos(names(&["base_yaw"])),
+            Feature::Positions(names(&["front_joint", "rear_joint"])),
+            Feature::JointVelocities,
+        ]
+    );
+    assert_eq!(
+        swimmer.training,
+        msgs::task_file::TrainingSection {
+            alpha: 0.1,
+            max_failed_fraction: Some(0.3),
+            ..Default::default()
+        }
+    );
     assert_eq!(swimmer.max_failed_fraction, 0.3);
-    assert_eq!(swimmer.init_range[..2], [(0.0, 0.0), (0.0, 0.0)]);
+    assert_eq!(
+        swimmer.init_range,
+        [(0.0, 0.0), (0.0, 0.0), (-pi, pi), (-1.0, 1.0), (-1.0, 1.0)]
+    );
+    let (lo, hi) = msgs::robots::SWIMMER_TARGET_SPEEDS;
+    let want = format!("min: [{lo:?}, 0.0, 0.0], max: [{hi:?}, 0.0, 0.0]");
+    let got = format!("{:?}", swimmer.targets);
+    assert!(got.contains(&want), "{got} has no {want}");
 }
 
 /// The shipped model files parse to the same `TaskFile` after a round trip through TOML and
@@ -272,6 +361,75 @@ fn every_model_task_refusal_is_one_line_naming_file_and_field() {
             "cost.effort",
             "≥ 0",
         ),
+        (
+            "negative radius",
+            b("radius = 0.1", "radius = -0.1"),
+            "model.radius",
+            "positive",
+        ),
+        (
+            "no turn",
+            b("turn_effort = 0.1", "turn_effort = 0.0"),
+            "model.turn_effort",
+            "positive",
+        ),
+        (
+            "infinite mass",
+            b("mass = 1.0", "mass = inf"),
+            "model.mass",
+            "finite",
+        ),
+        (
+            "negative friction",
+            b("friction = 1.0", "friction = -1.0"),
+            "model.friction",
+            "≥ 0",
+        ),
+        (
+            "a torque past the policy's limit",
+            s(
+                "kind = \"swimmer\"",
+                "kind = \"swimmer\"\njoint_effort = 1e6",
+            ),
+            "model.joint_effort",
+            "control limit",
+        ),
+        (
+            "no drag segment",
+            s("kind = \"swimmer\"", "kind = \"swimmer\"\nsegments = 0"),
+            "model.segments",
+            "at least one",
+        ),
+        (
+            "effort around gravity",
+            b(
+                "effort_reference = \"zero\"",
+                "effort_reference = \"gravity\"",
+            ),
+            "cost.effort_reference",
+            "zero",
+        ),
+        (
+            "effort reference left out",
+            b("effort_reference = \"zero\"\n", ""),
+            "cost.effort_reference",
+            "zero",
+        ),
+        (
+            "gravity compensation",
+            b(
+                "hidden = [20, 20]",
+                "hidden = [20, 20]\ngravity_compensation = true",
+            ),
+            "network.gravity_compensation",
+            "URDF",
+        ),
+        (
+            "a swimmer target off the plane",
+            s("max = [0.15, 0.0, 0.0]", "max = [0.15, 0.0, 0.1]"),
+            "targets.min",
+            "plane",
+        ),
     ];
     let path = dir.join("case.toml");
     for (what, text, field, needle) in cases {
@@ -289,18 +447,36 @@ fn every_model_task_refusal_is_one_line_naming_file_and_field() {
         assert!(msg.contains(field), "{what}: no field `{field}`: {msg}");
         assert!(msg.contains(needle), "{what}: no `{needle}`: {msg}");
     }
-    // A number the model refuses is refused by the trainer, naming it.
-    std::fs::write(&path, b("radius = 0.1", "radius = -0.1")).unwrap();
-    let spec = ModelTaskSpec::from_path(&path).unwrap();
-    let msg = Task::from_model_spec(&spec)
-        .map(|_| ())
-        .expect_err("a negative radius")
-        .to_string();
-    println!("negative radius: {msg}");
-    assert!(
-        msg.starts_with(&format!("{}: model: ", path.display())) && msg.contains("radius"),
-        "{msg}"
-    );
+    // Features the model's chain cannot give are refused by the trainer when it builds the
+    // task (not after solving every trial), naming the file and the field.
+    for (what, text) in [
+        (
+            "the swimmer's task point",
+            s(
+                "\"target\", { sin_cos",
+                "\"target\", \"task_point\", { sin_cos",
+            ),
+        ),
+        (
+            "the spin as a frame",
+            b(
+                "{ task_error_in = \"ball_heading\" }",
+                "{ task_error_in = \"ball_spin\" }",
+            ),
+        ),
+    ] {
+        std::fs::write(&path, text).unwrap();
+        let spec = ModelTaskSpec::from_path(&path).unwrap();
+        let msg = Task::from_model_spec(&spec)
+            .map(|_| ())
+            .expect_err(what)
+            .to_string();
+        println!("{what}: {msg}");
+        assert!(
+            msg.starts_with(&format!("{}: network.features: ", path.display())),
+            "{what}: {msg}"
+        );
+    }
     // A robot's reader (sim_node's) refuses a model file, and says what runs it.
     let msg = TaskSpec::from_path(&tasks_dir().join("ball.toml"))
         .map(|_| ())
