@@ -438,14 +438,7 @@ fn every_model_task_refusal_is_one_line_naming_file_and_field() {
             .map(|_| ())
             .expect_err(what)
             .to_string();
-        println!("{what}: {msg}");
-        assert!(!msg.contains('\n'), "{what}: not one line: {msg}");
-        assert!(
-            msg.starts_with(&format!("{}: ", path.display())),
-            "{what}: no file: {msg}"
-        );
-        assert!(msg.contains(field), "{what}: no field `{field}`: {msg}");
-        assert!(msg.contains(needle), "{what}: no `{needle}`: {msg}");
+        common::assert_refusal(what, &msg, &path, field, needle);
     }
     // Features the model's chain cannot give are refused by the trainer when it builds the
     // task (not after solving every trial), naming the file and the field.

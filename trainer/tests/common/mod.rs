@@ -183,3 +183,16 @@ pub fn worst_against(
         .fold(0.0, f64::max);
     worst / scale
 }
+
+/// A task file's refusal `msg` of case `what` (the file at `path`): one line, starting with the
+/// file, naming `field` and saying `needle`.
+pub fn assert_refusal(what: &str, msg: &str, path: &std::path::Path, field: &str, needle: &str) {
+    println!("{what}: {msg}");
+    assert!(!msg.contains('\n'), "{what}: not one line: {msg}");
+    assert!(
+        msg.starts_with(&format!("{}: ", path.display())),
+        "{what}: no file: {msg}"
+    );
+    assert!(msg.contains(field), "{what}: no field `{field}`: {msg}");
+    assert!(msg.contains(needle), "{what}: no `{needle}`: {msg}");
+}
