@@ -754,7 +754,7 @@ impl AnyTaskSpec {
         if describes_model(&text) {
             ModelTaskSpec::parse(&text, &file, &stem).map(|s| AnyTaskSpec::Model(Box::new(s)))
         } else {
-            TaskSpec::from_path(path).map(|s| AnyTaskSpec::Robot(Box::new(s)))
+            TaskSpec::parse_at(path, &text, &file, &stem).map(|s| AnyTaskSpec::Robot(Box::new(s)))
         }
     }
 
@@ -816,8 +816,18 @@ impl TaskSpec {
     /// Reads a task file and the robot it names.
     pub fn from_path(path: &Path) -> Result<TaskSpec, TaskFileError> {
         let (file, text, stem) = read_path(path)?;
+        TaskSpec::parse_at(path, &text, &file, &stem)
+    }
+
+    /// [`TaskSpec::parse`] of the text read from `path`, its robot read relative to it.
+    fn parse_at(
+        path: &Path,
+        text: &str,
+        file: &str,
+        stem: &str,
+    ) -> Result<TaskSpec, TaskFileError> {
         let dir = path.parent().unwrap_or(Path::new("."));
-        TaskSpec::parse(&text, &file, &stem, |p| {
+        TaskSpec::parse(text, file, stem, |p| {
             std::fs::read_to_string(dir.join(p))
                 .map_err(|e| format!("cannot read {}: {e}", dir.join(p).display()))
         })

@@ -117,10 +117,13 @@ pub fn model_chain(model: &TaskModel) -> Option<KinematicChain> {
 
 /// The feature map of a task's policy.
 pub fn feature_map(task: &Task) -> FeatureMap {
+    try_feature_map(task).expect("the task's features are checked against its model")
+}
+
+/// [`feature_map`], or why the task's features do not fit its model's joints and chain.
+pub fn try_feature_map(task: &Task) -> Result<FeatureMap, String> {
     let names = task.model.joint_names();
-    let chain = model_chain(&task.model);
-    FeatureMap::for_joints(names, task.features.clone(), chain)
-        .expect("the task's features are checked against its model")
+    FeatureMap::for_joints(names, task.features.clone(), model_chain(&task.model))
 }
 
 /// Packs a trained network into a validated policy.

@@ -392,8 +392,8 @@ impl Task {
         };
         debug_assert_eq!(model.joint_names(), spec.coordinates.as_slice());
         let mut init_range = spec.ranges.clone();
-        if lift[2] != 0.0 {
-            init_range[2] = (init_range[2].0 + lift[2], init_range[2].1 + lift[2]);
+        for (r, l) in init_range.iter_mut().zip(lift) {
+            *r = (r.0 + l, r.1 + l);
         }
         let (min, max) = spec.targets;
         let mut task = Task::nlink_settings(spec.name.clone(), model, task_link);
@@ -416,16 +416,11 @@ impl Task {
         // The features against the model's chain (the task point and the joint frames
         // `task_error_in` needs: the ball's chain is its centre and heading, the swimmer has
         // none), here rather than when a trained network is packed.
-        msgs::policy::FeatureMap::for_joints(
-            task.model.joint_names(),
-            task.features.clone(),
-            crate::policy::model_chain(&task.model),
-        )
-        .map_err(|e| {
+        crate::policy::try_feature_map(&task).map_err(|message| {
             TaskError::File(TaskFileError {
                 file: spec.source.clone(),
                 field: "network.features".into(),
-                message: e.to_string(),
+                message,
             })
         })?;
         Ok(task)
