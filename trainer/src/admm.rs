@@ -35,7 +35,7 @@ use crate::regression::{
 };
 use crate::task::{Task, Trial};
 use crate::train::solve_trials;
-use crate::trajopt::{feedback_gains, solve, AdmmTerms, Gains, Problem, SolverOptions};
+use crate::trajopt::{feedback_gains, solve, AdmmTerms, Gains, Physics, Problem, SolverOptions};
 
 /// Hyper-parameters of an ADMM run.
 #[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
@@ -210,6 +210,9 @@ pub struct TrialState {
     pub gains: Gains,
     pub q: Vec<Vec<f64>>,
     pub cost: f64,
+    /// The multipliers of the physics residuals `X^L` ended with (`None` for a fully actuated
+    /// model): the next warm start begins from them ([`Problem::warm_physics`]).
+    pub physics: Option<Physics>,
     /// `X^R` (T+1 × 2n), `U^R` (T × m).
     pub xr: Vec<Vec<f64>>,
     pub ur: Vec<Vec<f64>>,
@@ -482,6 +485,7 @@ pub fn admm_weights(sx: &[f64], su: &[f64], control_scale: f64) -> (Vec<f64>, Ve
 /// `ρ/2‖W_x(x_t − X^R_t + X^λ_t)‖² + ρ/2‖W_u(u_t − U^R_t + U^λ_t)‖²`. `u_weight` and the
 /// control rows of `s` are the policy's commands; the problem's terms span every coordinate,
 /// with weight zero on an unactuated one (its force is a physics residual, not a command).
+/// The physics multipliers start from `X^L`'s ([`TrialState::physics`], decision 031).
 pub fn trajectory_problem<'a>(
     task: &'a Task,
     s: &TrialState,
@@ -498,6 +502,9 @@ pub fn trajectory_problem<'a>(
     let commands = crate::policy::command_indices(task);
     let n = task.model.dof();
     let mut p = task.problem(&s.trial);
+    if let Some(physics) = &s.physics {
+        p.warm_physics(physics);
+    }
     p.admm = Some(AdmmTerms {
         rho,
         x_weight: x_weight.to_vec(),
@@ -564,6 +571,7 @@ struct Solved {
     xl: Rows,
     ul: Rows,
     q: Rows,
+    physics: Option<Physics>,
     gains: Gains,
     cost: f64,
     converged: bool,
@@ -847,6 +855,7 @@ pub fn train_admm_observed(
             gains: commanded_gains(&commands, g),
             q: s.q,
             cost: s.cost,
+            physics: s.physics,
         })
         .collect();
     // Trials that failed (at most `Task::max_failed_fraction`) are left out of the whole run.
@@ -917,6 +926,7 @@ pub fn train_admm_observed(
                     ul: commanded(&commands, &sol.controls),
                     xl: sol.states,
                     q: sol.q,
+                    physics: sol.physics,
                     gains,
                     cost: sol.cost,
                     converged: sol.converged,
@@ -949,6 +959,7 @@ pub fn train_admm_observed(
             s.xl = r.xl;
             s.ul = r.ul;
             s.q = r.q;
+            s.physics = r.physics;
             s.gains = r.gains;
             s.cost = r.cost;
         }

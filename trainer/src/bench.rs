@@ -247,6 +247,10 @@ fn trajopt(args: &BenchArgs) -> Result<()> {
         )?;
         let mut moved = problem.clone();
         moved.target[0] += 0.01;
+        // An underactuated model's warm start keeps the multipliers too (decision 031).
+        if let Some(physics) = &solution.physics {
+            moved.warm_physics(physics);
+        }
         let warm = time(args.reps, || {
             Ok(solve(&moved, Some(&solution.q[1..]), &options)?.iterations)
         })?;

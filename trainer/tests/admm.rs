@@ -161,6 +161,7 @@ fn made_up_state(task: &Task) -> TrialState {
         gains,
         q: sol.q,
         cost: sol.cost,
+        physics: sol.physics,
         trial,
     }
 }
@@ -361,6 +362,10 @@ fn trajectory_step_on_the_ball_penalizes_its_commands_only() {
     let p = trajectory_problem(&task, &s, rho, &xw, &uw);
     let terms = p.admm.as_ref().unwrap();
     assert_eq!(terms.u_weight, [0.0, 0.0, 0.0, uw[0], uw[1]]);
+    // The step starts from X^L's multipliers, at the model's weight (decision 031).
+    let carried = s.physics.as_ref().expect("X^L's multipliers");
+    assert_eq!(p.physics, carried.at_weight(task.model.physics_weight()));
+    assert!(p.physics.shift.iter().flatten().any(|&x| x != 0.0));
     let sol = solve(&p, Some(&s.q[1..]), &SolverOptions::default()).unwrap();
     assert!(sol.converged);
     assert!(

@@ -68,6 +68,27 @@ fn swimmer_physics_vanish_and_gains_match_reoptimization() {
         println!("step {t}: gains against constrained re-optimization: {e:.2e}");
         assert!(e < 5e-3, "step {t}: {e}");
     }
+    // A warm start from the optimum with its multipliers stays there in a few iterations;
+    // from the positions alone the first solve leaves the constraints and the updates find
+    // the multipliers again (decision 031).
+    let mut warm = p.clone();
+    warm.warm_physics(s.physics.as_ref().expect("an underactuated solve"));
+    let again = solve(&warm, Some(&s.q[1..]), &opts).unwrap();
+    let positions_only = solve(&p, Some(&s.q[1..]), &opts).unwrap();
+    println!(
+        "warm from the optimum: {} iterations with its multipliers (cost {:.10e}), {} without \
+         (cost {:.10e})",
+        again.iterations, again.cost, positions_only.iterations, positions_only.cost
+    );
+    assert!(again.converged && again.physics_residual <= 1e-9);
+    assert!(
+        (again.cost - s.cost).abs() <= 1e-8 * s.cost,
+        "{} vs {}",
+        again.cost,
+        s.cost
+    );
+    assert!(again.iterations <= 10, "{} iterations", again.iterations);
+    assert!(positions_only.iterations > again.iterations);
 }
 
 /// A swimmer policy from a few short trajectories: it commands the two joints only (the base's

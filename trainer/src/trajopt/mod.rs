@@ -57,6 +57,22 @@ impl Physics {
         }
     }
 
+    /// The same multipliers `λ_t = −μ s_t` at the weight `weight`: the shift scaled by
+    /// `μ / weight`. A solution's [`Solution::physics`] is at the last solve's raised weight
+    /// ([`GAIN_PHYSICS_FACTOR`]); a warm start from it at the model's weight keeps its
+    /// multipliers this way ([`Problem::warm_physics`]).
+    pub fn at_weight(&self, weight: f64) -> Physics {
+        let k = self.weight / weight;
+        Physics {
+            weight,
+            shift: self
+                .shift
+                .iter()
+                .map(|row| row.iter().map(|x| x * k).collect())
+                .collect(),
+        }
+    }
+
     /// The shift of coordinate `i` at step `t`.
     #[inline]
     pub(crate) fn shift(&self, t: usize, i: usize) -> f64 {
@@ -184,6 +200,16 @@ impl<'a, M: Model> Problem<'a, M> {
 
     pub fn dof(&self) -> usize {
         self.model.dof()
+    }
+
+    /// Starts the method of multipliers from `from`'s multipliers (a previous solution's
+    /// [`Solution::physics`], at whatever weight it ended), at this problem's weight. A warm
+    /// start of an underactuated model needs them as much as the positions: without them the
+    /// first solve leaves the constraints and the updates find the multipliers again from zero
+    /// (on the swimmer's seed-0 trials 0 and 1, warm from their own optima, 375 and 62
+    /// iterations against 5 with them; decision 031). `from` must have one row per step.
+    pub fn warm_physics(&mut self, from: &Physics) {
+        self.physics.shift = from.at_weight(self.physics.weight).shift;
     }
 
     /// Where the target is when the robot is at `q_step` ([`moving_target`]).

@@ -233,7 +233,8 @@ impl<M: Model> Problem<'_, M> {
 /// Solves a trajectory problem by Levenberg–Marquardt.
 ///
 /// `warm` is an initial guess for `q_1 … q_T` (a previous solution); without it the guess of
-/// [`Problem::initial_guess`] is used. The result reports whether the convergence test was met
+/// [`Problem::initial_guess`] is used. The multipliers of the physics residuals start from
+/// `problem.physics` (a previous solution's: [`Problem::warm_physics`]; none: zero). The result reports whether the convergence test was met
 /// within the iteration cap; a solution that did not converge is still the best point found.
 ///
 /// With unactuated coordinates the physics residuals are constraints, met by the method of

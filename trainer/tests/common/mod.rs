@@ -106,11 +106,10 @@ pub fn reoptimized_columns<M: trainer::model::Model + Clone>(
         tail.q0 = (0..n).map(|i| x[i] + dx[i]).collect();
         tail.v0 = (0..n).map(|i| x[n + i] + dx[n + i]).collect();
         if let Some(physics) = &s.physics {
-            let k = physics.weight / base.physics.weight;
-            tail.physics.shift = physics.shift[t..]
-                .iter()
-                .map(|row| row.iter().map(|x| x * k).collect())
-                .collect();
+            tail.warm_physics(&trainer::trajopt::Physics {
+                weight: physics.weight,
+                shift: physics.shift[t..].to_vec(),
+            });
         }
         let r = trainer::trajopt::solve(&tail, Some(&s.q[t + 1..]), opts).unwrap();
         assert!(
