@@ -179,6 +179,14 @@ pub struct CompareArgs {
     /// optimization then counts only the trials solved in this run.
     #[arg(long, value_name = "DIR")]
     pub trajectories: Option<PathBuf>,
+    /// Hidden layer widths of every method's network, comma separated [default: the paper's
+    /// 10,10 (section IV-E), not the task's]
+    #[arg(long, value_delimiter = ',')]
+    pub hidden: Option<Vec<usize>>,
+    /// Weight α of the gain term of eq. (8) for Regression+Gains and ADMM [default: the
+    /// paper's 1, not the task's]
+    #[arg(long)]
+    pub alpha: Option<f64>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -576,12 +584,19 @@ fn train_admm(args: TrainArgs) -> Result<()> {
 }
 
 fn compare(args: CompareArgs) -> Result<()> {
+    let paper = crate::admm::AdmmOptions::default();
+    let admm = crate::admm::AdmmOptions {
+        hidden: args.hidden.unwrap_or_else(|| paper.hidden.clone()),
+        alpha: args.alpha.unwrap_or(paper.alpha),
+        ..paper
+    };
+    crate::train::check_network_options(args.trials, &admm.hidden, admm.alpha)?;
     let opts = crate::compare::CompareOptions {
         trials: args.trials,
         small_trials: args.small_trials,
         test_trials: args.test_trials,
         seed: args.seed,
-        admm: crate::admm::AdmmOptions::default(),
+        admm,
         max_iterations: 1000,
         closed_loop_rounds: args.closed_loop_rounds,
     };

@@ -155,6 +155,25 @@ fn bad_arguments_give_one_clear_line_and_fail() {
             ],
             "model.radius: -0.1 must be positive",
         ),
+        (
+            vec![
+                "compare".into(),
+                "--task".into(),
+                "nlink2".into(),
+                "--hidden".into(),
+                "10,0".into(),
+            ],
+            "hidden layer widths must be positive",
+        ),
+        (
+            vec![
+                "compare".into(),
+                "--task".into(),
+                "nlink2".into(),
+                "--alpha=-1".into(),
+            ],
+            "α must be finite and ≥ 0",
+        ),
     ];
     for (args, needle) in cases {
         let out = trainer()

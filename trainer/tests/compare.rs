@@ -33,8 +33,13 @@ fn compare_writes_report_json_and_plots() {
         .iter()
         .any(|c| c.contains("closed-loop teacher")));
     assert_eq!(report.admm_iterations.len(), 2);
+    assert_eq!(report.hidden, [6]);
+    assert_eq!(report.alpha, AdmmOptions::default().alpha);
+    assert_eq!(report.task_error_unit, "m");
     let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
     for needle in [
+        "with a 6 network and α = 1.",
+        "| method | trials | expected cost | mean final distance (mm) | worst (mm) |",
         "## Performance (V-A)",
         "## Small dataset (V-B)",
         "## Timing",
