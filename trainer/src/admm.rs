@@ -173,6 +173,9 @@ pub struct IterationRecord {
     pub validation_cost: Option<f64>,
     /// Trajectory solves of this iteration that hit the iteration cap.
     pub unconverged: usize,
+    /// Levenberg–Marquardt iterations of this iteration's solves of (4), all trials together
+    /// (multiplier updates included).
+    pub solver_iterations: usize,
     /// The largest increase of one trial's task cost in this iteration.
     pub worst_cost_increase: f64,
     /// Relative change of `(X^L, U^L)` or of `(X^R, U^R)` in this iteration, the larger.
@@ -575,6 +578,7 @@ struct Solved {
     gains: Gains,
     cost: f64,
     converged: bool,
+    iterations: usize,
     /// The task Hessian at `X^L` was not positive definite.
     fell_back: bool,
     /// Row `∂u₀/∂q` summed over the steps: of problem (4)'s gains, and of the task's (if any).
@@ -930,6 +934,7 @@ pub fn train_admm_observed(
                     gains,
                     cost: sol.cost,
                     converged: sol.converged,
+                    iterations: sol.iterations,
                     fell_back,
                     admm_q0,
                     task_q0,
@@ -938,11 +943,13 @@ pub fn train_admm_observed(
             .collect();
         let (mut change_num, mut change_den) = (0.0, 0.0);
         let (mut unconverged, mut worst_cost_increase) = (0, f64::NEG_INFINITY);
+        let mut solver_iterations = 0;
         let mut gain_fallbacks = 0;
         let (mut admm_q0, mut task_q0, mut task_count) = (vec![0.0; n], vec![0.0; n], 0);
         for (s, r) in states.iter_mut().zip(updated) {
             let r = r?;
             unconverged += usize::from(!r.converged);
+            solver_iterations += r.iterations;
             gain_fallbacks += usize::from(r.fell_back);
             worst_cost_increase = worst_cost_increase.max(r.cost - s.cost);
             change_num += norm2(&r.xl, &s.xl, &sx) + norm2(&r.ul, &s.ul, &su);
@@ -1050,6 +1057,7 @@ pub fn train_admm_observed(
             task_gain_q0: task_q0,
             validation_cost,
             unconverged,
+            solver_iterations,
             worst_cost_increase,
             change,
             trajectory_seconds,

@@ -913,3 +913,44 @@ fn validation_returns_the_best_network_seen() {
         (None, None)
     );
 }
+
+/// ADMM on the swimmer (0.6 s trials): every problem (4) converges with its physics met, and
+/// each solve of (4) starts from the multipliers `X^L` ended with (decision 031). The first
+/// iteration's problems are their optima's own (`X^R = X^L`, no duals), so with the multipliers
+/// they stop at once: 2.7 solver iterations per trial, against 30.3 with the carrying removed
+/// from `trajectory_problem`. On these short trials the later iterations differ less (17.7 and
+/// 20.3 against 27.7 and 28.0); `trainer/tests/swimmer.rs` measures the gap on one trial.
+#[test]
+fn admm_on_the_swimmer_starts_each_solve_from_the_last_multipliers() {
+    let mut task = Task::swimmer().unwrap();
+    task.horizon = 30;
+    let opts = AdmmOptions {
+        trials: 3,
+        seed: 0,
+        hidden: vec![6],
+        iterations: 3,
+        tolerance: 0.0,
+        first_fit_iterations: 100,
+        fit_iterations: 30,
+        validation_trials: 0,
+        ..AdmmOptions::default()
+    };
+    let (policy, report) = train_admm(&task, &opts, |_| {}).unwrap();
+    assert_eq!(report.iterations.len(), 3);
+    for it in &report.iterations {
+        let per_solve = it.solver_iterations as f64 / opts.trials as f64;
+        println!(
+            "iteration {}: {per_solve:.1} solver iterations per trial, primal residual {:.3}",
+            it.iteration, it.primal_residual
+        );
+        assert_eq!(it.unconverged, 0, "{it:?}");
+        assert!(it.primal_residual.is_finite() && it.primal_residual > 0.0);
+        assert!(per_solve <= 60.0, "iteration {}: {per_solve}", it.iteration);
+    }
+    let first = report.iterations[0].solver_iterations as f64 / opts.trials as f64;
+    assert!(
+        first <= 10.0,
+        "{first} solver iterations per trial in iteration 1"
+    );
+    assert_eq!(policy.meta().command_names, ["front_joint", "rear_joint"]);
+}
