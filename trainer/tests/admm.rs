@@ -426,28 +426,42 @@ fn reconstruction_on_the_ball_minimizes_eq_6_over_its_commands() {
     reconstruction_minimizes_eq_6_on(&Task::ball().unwrap(), &sx, &su, 0.7, T / 4);
 }
 
+/// A short ADMM run end to end on an underactuated task: three trials, a 6-unit network and
+/// `iterations` iterations (no stopping rule, no validation).
+fn short_run(seed: u64, iterations: usize) -> AdmmOptions {
+    AdmmOptions {
+        trials: 3,
+        seed,
+        hidden: vec![6],
+        iterations,
+        tolerance: 0.0,
+        first_fit_iterations: 100,
+        fit_iterations: 30,
+        validation_trials: 0,
+        ..AdmmOptions::default()
+    }
+}
+
+/// Every iteration of a [`short_run`] ran, each problem (4) converged, and the primal residual
+/// is a finite, positive number.
+fn assert_iterations_ran(report: &trainer::admm::AdmmReport, opts: &AdmmOptions) {
+    assert_eq!(report.iterations.len(), opts.iterations);
+    for it in &report.iterations {
+        assert_eq!(it.unconverged, 0, "{it:?}");
+        assert!(it.primal_residual.is_finite() && it.primal_residual > 0.0);
+    }
+}
+
 #[test]
 fn admm_trains_the_ball() {
     // ADMM end to end on an underactuated task with contact: the policy commands the turn and
     // the spin, every problem (4) converges with its physics residuals met, and the run is
     // reproducible bit for bit.
     let task = Task::ball().unwrap();
-    let opts = AdmmOptions {
-        trials: 3,
-        seed: 5,
-        hidden: vec![6],
-        iterations: 2,
-        tolerance: 0.0,
-        first_fit_iterations: 100,
-        fit_iterations: 30,
-        validation_trials: 0,
-        ..AdmmOptions::default()
-    };
+    let opts = short_run(5, 2);
     let (policy, report) = train_admm(&task, &opts, |_| {}).unwrap();
-    assert_eq!(report.iterations.len(), 2);
+    assert_iterations_ran(&report, &opts);
     for it in &report.iterations {
-        assert_eq!(it.unconverged, 0, "{it:?}");
-        assert!(it.primal_residual.is_finite() && it.primal_residual > 0.0);
         assert!(it.reconstruction_cost.is_finite());
         assert_eq!(it.task_gain_q0.len(), 5);
     }
@@ -924,27 +938,15 @@ fn validation_returns_the_best_network_seen() {
 fn admm_on_the_swimmer_starts_each_solve_from_the_last_multipliers() {
     let mut task = Task::swimmer().unwrap();
     task.horizon = 30;
-    let opts = AdmmOptions {
-        trials: 3,
-        seed: 0,
-        hidden: vec![6],
-        iterations: 3,
-        tolerance: 0.0,
-        first_fit_iterations: 100,
-        fit_iterations: 30,
-        validation_trials: 0,
-        ..AdmmOptions::default()
-    };
+    let opts = short_run(0, 3);
     let (policy, report) = train_admm(&task, &opts, |_| {}).unwrap();
-    assert_eq!(report.iterations.len(), 3);
+    assert_iterations_ran(&report, &opts);
     for it in &report.iterations {
         let per_solve = it.solver_iterations as f64 / opts.trials as f64;
         println!(
             "iteration {}: {per_solve:.1} solver iterations per trial, primal residual {:.3}",
             it.iteration, it.primal_residual
         );
-        assert_eq!(it.unconverged, 0, "{it:?}");
-        assert!(it.primal_residual.is_finite() && it.primal_residual > 0.0);
         assert!(per_solve <= 60.0, "iteration {}: {per_solve}", it.iteration);
     }
     let first = report.iterations[0].solver_iterations as f64 / opts.trials as f64;

@@ -234,8 +234,9 @@ impl<M: Model> Problem<'_, M> {
 ///
 /// `warm` is an initial guess for `q_1 … q_T` (a previous solution); without it the guess of
 /// [`Problem::initial_guess`] is used. The multipliers of the physics residuals start from
-/// `problem.physics` (a previous solution's: [`Problem::warm_physics`]; none: zero). The result reports whether the convergence test was met
-/// within the iteration cap; a solution that did not converge is still the best point found.
+/// `problem.physics` (a previous solution's: [`Problem::warm_physics`]; none: zero). The
+/// result reports whether the convergence test was met within the iteration cap; a solution
+/// that did not converge is still the best point found.
 ///
 /// With unactuated coordinates the physics residuals are constraints, met by the method of
 /// multipliers ([`super::Physics`]): up to [`SolverOptions::physics_updates`] more solves, each
