@@ -209,6 +209,12 @@ pub struct CostSection {
     /// the task term does not see. Off by default.
     #[serde(default)]
     pub posture: f64,
+    /// Squared drag forces of the fluid on the body, per second: `h·w·Σ_s ‖F_s‖²/ℓ_s` over the
+    /// drag segments (force `F_s` in N on a segment `ℓ_s` long), about `h·w·∫‖f‖² ds` with `f`
+    /// the drag per metre of body. The swimmer's penalty on high drag forces (paper section
+    /// IV-B); a model without drag refuses a positive weight. Off by default.
+    #[serde(default)]
+    pub drag: f64,
     /// What the task term compares with the target: the task point's `position` (the reaches,
     /// the default) or its `velocity` over each step (m/s; the swimmer's forward speed).
     #[serde(default)]
@@ -274,6 +280,7 @@ impl Default for CostSection {
             terminal_velocity: 0.0,
             position_limit: DEFAULT_POSITION_LIMIT_WEIGHT,
             posture: 0.0,
+            drag: 0.0,
             task_term: TaskTerm::Position,
         }
     }
@@ -612,6 +619,15 @@ impl ModelTaskSpec {
         };
         check_common(&tf, &err)?;
         check_model_numbers(&model, &err)?;
+        if tf.cost.drag > 0.0 && !matches!(model, ModelSection::Swimmer(_)) {
+            return Err(err(
+                "cost.drag",
+                format!(
+                    "the {} moves in no fluid: only the swimmer has drag forces to penalize",
+                    model.kind()
+                ),
+            ));
+        }
         if tf.cost.effort_reference == EffortReference::Gravity {
             return Err(err(
                 "cost.effort_reference",
@@ -893,6 +909,14 @@ impl TaskSpec {
             }
         };
         check_common(&tf, &err)?;
+        if tf.cost.drag > 0.0 {
+            return Err(err(
+                "cost.drag",
+                "a robot from a URDF moves in no fluid: only the swimmer \
+                 (`[model] kind = \"swimmer\"`) has drag forces to penalize"
+                    .into(),
+            ));
+        }
         if tf.cost.task_term == TaskTerm::Velocity {
             return Err(err(
                 "cost.task_term",
@@ -1266,6 +1290,7 @@ fn check_common(
         ("cost.terminal_velocity", c.terminal_velocity),
         ("cost.position_limit", c.position_limit),
         ("cost.posture", c.posture),
+        ("cost.drag", c.drag),
     ] {
         if !(v.is_finite() && v >= 0.0) {
             return Err(err(f, format!("{v} is not a finite weight ≥ 0")));

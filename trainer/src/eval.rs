@@ -110,6 +110,14 @@ pub fn rollout_cost_steps(
     let vmax = model.velocity_limits();
     let bounds = model.position_limits();
     let posture = task.posture_reference();
+    let mut drag = vec![
+        0.0;
+        if w.drag > 0.0 {
+            model.drag_force_count()
+        } else {
+            0
+        }
+    ];
     let h = task.h;
     // The last step's task error: the final distance, or the final velocity error.
     let mut last = 0.0;
@@ -118,6 +126,13 @@ pub fn rollout_cost_steps(
         if w.gravity_referenced() {
             model.inverse_dynamics(&q, &zero, &zero, &mut hold);
         }
+        // The drag of the state the control acts in, as the optimizer's stage t.
+        let drag2: f64 = if drag.is_empty() {
+            0.0
+        } else {
+            model.drag_forces(&q, &v, &mut drag);
+            drag.iter().map(|f| f * f).sum()
+        };
         let (q1, v1) = step_saturated(model, h, &q, &v, &u, &vmax, bounds)
             .ok_or_else(|| anyhow::anyhow!("singular mass matrix"))?;
         let q0 = std::mem::replace(&mut q, q1);
@@ -129,7 +144,7 @@ pub fn rollout_cost_steps(
         }
         let u2: f64 = u.iter().zip(&hold).map(|(x, g)| (x - g).powi(2)).sum();
         let v2: f64 = v.iter().map(|x| x * x).sum();
-        let mut step = w.task * d2 + w.effort * u2 + w.velocity * v2;
+        let mut step = w.task * d2 + w.effort * u2 + w.velocity * v2 + w.drag * drag2;
         if w.posture > 0.0 {
             let p2: f64 = q.iter().zip(&posture).map(|(x, r)| (x - r).powi(2)).sum();
             step += w.posture * p2;

@@ -9,7 +9,9 @@
 //! plus, only where a torque exceeds its URDF effort limit, `w_limit·(|u| − u_max)²`, and only
 //! where a joint leaves its URDF position limits, `h·w_position_limit·(q_t − bound)²`, and with a
 //! posture weight, `Σ_{t=1..T} h·w_posture·‖q_t − q̄‖²` (`q̄` the middle of the trial ranges,
-//! [`Task::posture_reference`]; zero on the built-in tasks, 1e-2 on the Panda: decision 021).
+//! [`Task::posture_reference`]; zero on the built-in tasks, 1e-2 on the Panda: decision 021),
+//! and with a drag weight (the swimmer's), `Σ_{t=0..T−1} h·w_drag·Σ_s ‖F_s(q_t, q̇_t)‖²/ℓ_s` over
+//! the fluid's drag forces on the body's segments ([`crate::model::Model::drag_forces`]).
 //! `g(q) = ID(q, 0, 0)` is the holding torque (gravity, and any static load the model carries);
 //! with `effort_reference = zero` it is left out and the effort term is the paper's `‖u_t‖²`.
 //!
@@ -115,6 +117,11 @@ pub struct CostWeights {
     /// zero.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub posture: f64,
+    /// Weight of the squared drag forces of the fluid, per second (m/(N²·s)):
+    /// `h·w·Σ_s ‖F_s‖²/ℓ_s` at each stage's `(q_t, q̇_t)` ([`crate::model::Model::drag_forces`]).
+    /// The swimmer's penalty on high drag forces. Left out of the JSON when zero.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub drag: f64,
     /// What the task term measures: the task point's position against the target (the reaches)
     /// or its velocity (the swimmer). Left out of the JSON for positions.
     #[serde(default, skip_serializing_if = "TaskTerm::is_position")]
@@ -453,6 +460,7 @@ impl Task {
                 terminal_velocity: 0.0,
                 position_limit: msgs::task_file::DEFAULT_POSITION_LIMIT_WEIGHT,
                 posture: 0.0,
+                drag: 0.0,
                 task_term: TaskTerm::Position,
             },
             h: H,
@@ -504,6 +512,7 @@ impl Task {
             terminal_velocity: c.terminal_velocity,
             position_limit: c.position_limit,
             posture: c.posture,
+            drag: c.drag,
             task_term: c.task_term,
         };
         self.h = horizon.h;

@@ -96,6 +96,7 @@ fn check(terms: Terms) {
         terminal_velocity: terms.terminal_velocity,
         position_limit: 0.0,
         posture: terms.posture,
+        drag: 0.0,
         task_term: trainer::task::TaskTerm::Position,
     };
     // Weights w_x, w_u: the ADMM terms are ρ/2‖W(x − x̄)‖², so Q gains ρ/2·W_x² and R ρ/2·W_u².
@@ -252,6 +253,7 @@ fn the_holding_torque_changes_the_gains_here() {
                 terminal_velocity: 0.0,
                 position_limit: 0.0,
                 posture: 0.0,
+                drag: 0.0,
                 task_term: trainer::task::TaskTerm::Position,
             },
             admm: None,

@@ -27,6 +27,7 @@ fn reaching_weights() -> CostWeights {
         terminal_velocity: 0.0,
         position_limit: 0.0,
         posture: 0.0,
+        drag: 0.0,
         task_term: trainer::task::TaskTerm::Position,
     }
 }

@@ -287,6 +287,7 @@ fn every_refusal_is_one_line_naming_file_and_field() {
         ("unknown target kind", edit("kind = \"reachable\"", "kind = \"sphere\""), "line", "sphere"),
         ("negative weight", edit("effort = 1e-4", "effort = -1.0"), "cost.effort", "≥ 0"),
         ("negative posture weight", edit("[horizon]", "posture = -0.1\n[horizon]"), "cost.posture", "≥ 0"),
+        ("drag on an arm", edit("[horizon]", "drag = 1.0\n[horizon]"), "cost.drag", "only the swimmer"),
         ("zero step", edit("h = 0.02", "h = 0.0"), "horizon.h", "positive"),
         ("zero width", edit("hidden = [40, 40]", "hidden = [40, 0]"), "network.hidden", "positive"),
         ("repeated feature", edit(ARM_FEATURES, "features = [\"target\", \"target\"]"), "network.features", "without repeats"),

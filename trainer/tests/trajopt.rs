@@ -199,6 +199,16 @@ fn invalid_problems_are_refused_with_a_reason() {
     assert!(
         matches!(solve(&p, None, &o), Err(SolveError::Invalid(m)) if m.contains("posture weight must be"))
     );
+    // The arm moves in no fluid: a drag weight is refused, as is a non-finite one.
+    let mut p = base.clone();
+    p.weights.drag = 0.5;
+    assert!(
+        matches!(solve(&p, None, &o), Err(SolveError::Invalid(m)) if m.contains("drag weight needs a model with drag"))
+    );
+    p.weights.drag = f64::INFINITY;
+    assert!(
+        matches!(solve(&p, None, &o), Err(SolveError::Invalid(m)) if m.contains("drag weight must be"))
+    );
     let p = base.clone();
     let bad = SolverOptions {
         physics_final_factor: 0.5,

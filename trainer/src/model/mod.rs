@@ -237,6 +237,18 @@ pub trait Model: Send + Sync {
         crate::trajopt::UNACTUATED_WEIGHT
     }
 
+    /// How many numbers [`Model::drag_forces`] writes: 0 for a body in no fluid (the default).
+    fn drag_force_count(&self) -> usize {
+        0
+    }
+
+    /// The drag forces of the fluid on the body at `(q, q̇)`, each segment's force divided by
+    /// the square root of its length, `F_s/√ℓ_s` (N/√m), so that the sum of their squares is
+    /// `Σ_s ‖F_s‖²/ℓ_s ≈ ∫‖f‖² ds` (`f` the drag per metre of body) whatever the number of
+    /// segments: the cost's drag term (`CostWeights::drag`). Writes
+    /// [`Model::drag_force_count`] numbers; the default, no fluid, writes none.
+    fn drag_forces<S: Scalar>(&self, _q: &[S], _v: &[S], _out: &mut [S]) {}
+
     /// A cold-start guess `q_1 … q_T` of the system's own for reaching `target` from `q0` at
     /// rest, where the generic one of [`crate::trajopt::init`] (inverse kinematics and a
     /// minimum-jerk reach) does not give the optimizer a physical start. Default: none.

@@ -366,6 +366,22 @@ impl Model for Swimmer {
         }
     }
 
+    /// Two numbers per drag segment (links × segments, the order of
+    /// [`Swimmer::drag_segments`]).
+    fn drag_force_count(&self) -> usize {
+        2 * 3 * self.drag.segments
+    }
+
+    /// Each segment's drag `F_s / √ℓ_s`, x then y (the current's body force is no drag: it
+    /// stays out).
+    fn drag_forces<S: Scalar>(&self, q: &[S], v: &[S], out: &mut [S]) {
+        let k = 1.0 / self.drag.segment_length().sqrt();
+        for (seg, o) in self.drag_segments(q, v).iter().zip(out.chunks_exact_mut(2)) {
+            o[0] = seg.force[0] * k;
+            o[1] = seg.force[1] * k;
+        }
+    }
+
     /// The rigid-body mass matrix (the drag does not depend on `q̈`).
     fn mass_matrix(&self, q: &[f64]) -> DMatrix<f64> {
         self.chain.mass_matrix(q)

@@ -149,6 +149,12 @@ impl Model for TaskModel {
     fn initial_guess(&self, q0: &[f64], target: [f64; 3], horizon: usize) -> Option<Vec<Vec<f64>>> {
         each!(self, m => m.initial_guess(q0, target, horizon))
     }
+    fn drag_force_count(&self) -> usize {
+        each!(self, m => m.drag_force_count())
+    }
+    fn drag_forces<S: Scalar>(&self, q: &[S], v: &[S], out: &mut [S]) {
+        each!(self, m => m.drag_forces(q, v, out))
+    }
     fn forward_dynamics(&self, q: &[f64], v: &[f64], tau: &[f64]) -> Option<Vec<f64>> {
         each!(self, m => m.forward_dynamics(q, v, tau))
     }

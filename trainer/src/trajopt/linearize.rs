@@ -4,9 +4,9 @@
 //! Jacobian comes from `3n` forward-mode passes with `Dual64` through the same generic inverse
 //! dynamics the model uses everywhere; second-order terms come from hyper-dual passes.
 
-use num_dual::Dual64;
 #[cfg(test)]
 use num_dual::HyperDual;
+use num_dual::{Dual64, HyperDual64};
 
 use super::band::Band;
 use super::{Problem, Solution};
@@ -87,6 +87,26 @@ impl StageWork {
             gjac: vec![0.0; n * n],
             erow: vec![0.0; 3 * n],
             dp0: vec![[0.0; 3]; n],
+        }
+    }
+}
+
+/// Scratch of the drag rows' Jacobian ([`Problem::drag_jacobian`]).
+struct DragWork {
+    rows: usize,
+    z: Vec<Dual64>,
+    r: Vec<Dual64>,
+    /// `rows × 2n`, row-major.
+    jac: Vec<f64>,
+}
+
+impl DragWork {
+    fn new(n: usize, rows: usize) -> Self {
+        DragWork {
+            rows,
+            z: vec![Dual64::from_re(0.0); 2 * n],
+            r: vec![Dual64::from_re(0.0); rows],
+            jac: vec![0.0; rows * 2 * n],
         }
     }
 }
@@ -197,6 +217,7 @@ impl<M: Model> Problem<'_, M> {
         let sp = self.position_limit_scale();
         let posture = self.posture_reference().is_some();
         let so = self.posture_scale();
+        let mut drag = DragWork::new(n, lay.admm_u - lay.drag);
         for t in 0..self.horizon {
             let st = self.task_scale(t);
             let sv = self.velocity_scale(t);
@@ -316,6 +337,22 @@ impl<M: Model> Problem<'_, M> {
                         blk[hi * nz + hi] += so * so;
                     }
                 }
+                // Drag rows: functions of (q_{t−1}, q_t), differentiated by 2n dual passes.
+                if drag.rows > 0 {
+                    self.drag_jacobian(z, &mut drag);
+                    let rd = &r[lay.drag..lay.admm_u];
+                    for (k, &rk) in rd.iter().enumerate() {
+                        work.erow[..2 * n].copy_from_slice(&drag.jac[k * 2 * n..(k + 1) * 2 * n]);
+                        work.erow[2 * n..].iter_mut().for_each(|x| *x = 0.0);
+                        add_row(
+                            &work.erow,
+                            1.0,
+                            rk,
+                            &mut lin.grad[base..base + nz],
+                            &mut blk,
+                        );
+                    }
+                }
                 for a in 0..nz {
                     for b in 0..=a {
                         let s = blk[a * nz + b];
@@ -429,6 +466,47 @@ impl<M: Model> Problem<'_, M> {
         }
     }
 
+    /// The drag residuals' Jacobian over `(q_{t−1}, q_t)` (row-major `rows × 2n`) into
+    /// `w.jac`: one dual pass per coordinate of `z`'s first two blocks.
+    fn drag_jacobian(&self, z: &[f64], w: &mut DragWork) {
+        let n = self.dof();
+        for (d, x) in w.z.iter_mut().zip(&z[..2 * n]) {
+            *d = Dual64::from_re(*x);
+        }
+        for d in 0..2 * n {
+            w.z[d].eps = 1.0;
+            self.drag_residuals(&w.z[..n], &w.z[n..], &mut w.r);
+            w.z[d].eps = 0.0;
+            for (k, rk) in w.r.iter().enumerate() {
+                w.jac[k * 2 * n + d] = rk.eps;
+            }
+        }
+    }
+
+    /// Adds `Σ_k r_k ∇²r_k` of stage `t`'s drag residuals `r` (functions of `q_{t−1}, q_t`) to
+    /// the band: hyper-dual passes over the pairs of those `2n` coordinates.
+    pub(crate) fn add_drag_newton_term(&self, t: usize, z: &[f64], r: &[f64], hess: &mut Band) {
+        let n = self.dof();
+        let mut zh: Vec<HyperDual64> = z[..2 * n]
+            .iter()
+            .map(|&x| HyperDual64::from_re(x))
+            .collect();
+        let mut rh = vec![HyperDual64::from_re(0.0); r.len()];
+        for a in 0..2 * n {
+            for b in 0..=a {
+                zh[a].eps1 = 1.0;
+                zh[b].eps2 = 1.0;
+                self.drag_residuals(&zh[..n], &zh[n..], &mut rh);
+                zh[a].eps1 = 0.0;
+                zh[b].eps2 = 0.0;
+                let s: f64 = r.iter().zip(&rh).map(|(x, y)| x * y.eps1eps2).sum();
+                if s != 0.0 {
+                    hess.add_lower(t * n + a, t * n + b, s);
+                }
+            }
+        }
+    }
+
     /// `∂p/∂q` of the task point at `q`; `dp[j][k] = ∂p_k/∂q_j`.
     fn task_jacobian(&self, q: &[f64], dp: &mut [[f64; 3]]) {
         self.model.task_jacobian(q, dp);
@@ -475,7 +553,8 @@ impl<M: Model> Problem<'_, M> {
 
     /// Adds the exact second-order term of the control-dependent residuals,
     /// `Σ_i w_i ∇²u_i(z)` with `w_i = Σ_k r_k ∂r_k/∂u_i`, for every stage: with it, `hess` is
-    /// the exact Hessian of the objective (halved).
+    /// the exact Hessian of the objective (halved). The drag rows' own curvature
+    /// (`Σ_k r_k ∇²r_k`, where the drag term is on) is added with it.
     ///
     /// The inverse dynamics are linear in `q̈` (and the damping term linear in `z`), so only the
     /// `(q, q̇)` block and the `q`–`q̈` cross block are nonzero; they are computed in `(q, q̇, q̈)` coordinates and mapped to the
@@ -514,9 +593,17 @@ impl<M: Model> Problem<'_, M> {
                 );
             }
             add_stage_hessian(h, n, &hy, t * n, &mut lin.hess);
+            if self.drag_on() {
+                let lay = self.layout();
+                let r = &lin.res[t * m + lay.drag..t * m + lay.admm_u];
+                self.add_drag_newton_term(t, z, r, &mut lin.hess);
+            }
         }
     }
 
+    /// The hyper-dual reference of [`Self::add_effort_newton_terms`]'s inverse-dynamics part
+    /// (the drag rows' curvature, the same passes there, is checked against finite differences
+    /// instead).
     #[cfg(test)]
     pub(crate) fn add_effort_newton_terms_hyperdual(&self, qe: &[f64], lin: &mut Linearization) {
         let n = self.dof();

@@ -233,13 +233,20 @@ impl<'a, M: Model> Problem<'a, M> {
         } else {
             0
         };
-        let admm_u = 4 * n + 3 + posture_rows;
+        let drag = 4 * n + 3 + posture_rows;
+        let drag_rows = if self.drag_on() {
+            self.model.drag_force_count()
+        } else {
+            0
+        };
+        let admm_u = drag + drag_rows;
         Layout {
             limit: n,
             task: 2 * n,
             velocity: 2 * n + 3,
             position_limit: 3 * n + 3,
             posture: 4 * n + 3,
+            drag,
             admm_u,
             admm_x: admm_u + n,
             len: if self.admm.is_some() {
@@ -283,7 +290,7 @@ impl<'a, M: Model> Problem<'a, M> {
 
     /// The residuals of stage `t` (control `u_t`, state `x_{t+1}`), written into `r`:
     /// `[effort (n) | limit (n) | task (3) | velocity (n) | position limit (n) | posture (n, where
-    /// on) | ADMM control (n) | ADMM state (2n)]`.
+    /// on) | drag (the model's drag forces, where on) | ADMM control (n) | ADMM state (2n)]`.
     /// `z = (q_{t−1}, q_t, q_{t+1})`; `u` receives the control.
     pub(crate) fn stage_residuals<S: Scalar>(
         &self,
@@ -365,6 +372,9 @@ impl<'a, M: Model> Problem<'a, M> {
                 r[lay.posture + i] = (qp[i] - reference[i]) * so;
             }
         }
+        if self.drag_on() {
+            self.drag_residuals(qm, q, &mut r[lay.drag..lay.admm_u]);
+        }
         if let Some(ad) = &self.admm {
             let s = (0.5 * ad.rho).sqrt();
             for i in 0..n {
@@ -426,6 +436,29 @@ impl<'a, M: Model> Problem<'a, M> {
         match &self.posture {
             Some(p) if self.weights.posture > 0.0 => Some(p),
             _ => None,
+        }
+    }
+
+    /// Whether the drag term is on: a positive weight and a model with drag forces.
+    #[inline]
+    pub(crate) fn drag_on(&self) -> bool {
+        self.weights.drag > 0.0 && self.model.drag_force_count() > 0
+    }
+
+    /// A stage's drag residuals `√(h·w_drag)·F_s(q_t, v_t)/√ℓ_s` from `q_{t−1}` and `q_t`: the
+    /// drag of the stage's inverse dynamics, at `v_t = (q_t − q_{t−1})/h`.
+    #[inline]
+    pub(crate) fn drag_residuals<S: Scalar>(&self, qm: &[S], q: &[S], r: &mut [S]) {
+        let n = q.len();
+        let ih = 1.0 / self.h;
+        let mut v = [S::zero(); MAX_DOF];
+        for i in 0..n {
+            v[i] = (q[i] - qm[i]) * ih;
+        }
+        self.model.drag_forces(q, &v[..n], r);
+        let sd = (self.h * self.weights.drag).sqrt();
+        for x in r.iter_mut() {
+            *x *= sd;
         }
     }
 
@@ -523,6 +556,8 @@ pub(crate) struct Layout {
     pub position_limit: usize,
     /// Only meaningful where [`Problem::posture_reference`] is `Some`.
     pub posture: usize,
+    /// The drag rows run from here to `admm_u` (none where [`Problem::drag_on`] is false).
+    pub drag: usize,
     pub admm_u: usize,
     pub admm_x: usize,
     pub len: usize,

@@ -155,6 +155,15 @@ impl<M: Model> Problem<'_, M> {
                 w.posture
             ));
         }
+        if !(w.drag.is_finite() && w.drag >= 0.0) {
+            return bad(format!(
+                "the drag weight must be finite and ≥ 0 (got {})",
+                w.drag
+            ));
+        }
+        if w.drag > 0.0 && self.model.drag_force_count() == 0 {
+            return bad("a drag weight needs a model with drag forces (the swimmer's)".into());
+        }
         if w.posture > 0.0 {
             match &self.posture {
                 Some(r) if r.len() == n && r.iter().all(|x| x.is_finite()) => {}
@@ -553,7 +562,8 @@ pub(crate) enum Phase {
     Residuals,
     /// Residuals, the stage Jacobians and the Gauss–Newton matrix and gradient.
     GaussNewton,
-    /// The exact second-order term of the inverse dynamics (the Newton iteration's extra).
+    /// The exact second-order terms of the inverse dynamics and of the drag rows (the Newton
+    /// iteration's extra).
     NewtonTerms,
     /// Copy, damping and banded Cholesky of the trailing `T·n` unknowns.
     Factorization,

@@ -354,7 +354,7 @@ fn holding_torque_effort_derivatives_match_finite_differences() {
 /// augmented Lagrangian's), away from an optimum: gradient and exact Hessian against central
 /// differences, and the task cost without the physics residuals.
 #[test]
-fn velocity_task_and_shifted_physics_derivatives_match_finite_differences() {
+fn velocity_task_drag_and_shifted_physics_derivatives_match_finite_differences() {
     use crate::model::{Swimmer, SwimmerParams, TaskModel};
     use crate::task::{CostWeights, EffortReference, TaskTerm};
     let model = TaskModel::Swimmer(Swimmer::new(SwimmerParams::default()).unwrap());
@@ -370,6 +370,7 @@ fn velocity_task_and_shifted_physics_derivatives_match_finite_differences() {
         terminal_velocity: 0.0,
         position_limit: 0.0,
         posture: 0.0,
+        drag: 3.0,
         task_term: TaskTerm::Velocity,
     };
     let mut p = Problem {
@@ -407,7 +408,24 @@ fn velocity_task_and_shifted_physics_derivatives_match_finite_differences() {
     // round-off; with a negligible physics weight the task terms are checked on their own scale.
     let mut light = p.clone();
     light.physics.weight = 1e-8;
-    for (what, q, tol) in [("all terms", &p, 3e-9), ("without physics", &light, 1e-7)] {
+    // And with the ADMM rows after the drag rows (the layout moves them along).
+    let mut admm = light.clone();
+    admm.admm = Some(AdmmTerms {
+        rho: 0.3,
+        x_weight: (0..2 * n).map(|i| 0.5 + 0.25 * i as f64).collect(),
+        u_weight: (0..n).map(|i| 2.0 - 0.3 * i as f64).collect(),
+        x_ref: (0..=horizon)
+            .map(|t| (0..2 * n).map(|i| 0.1 * ((t + i) as f64).sin()).collect())
+            .collect(),
+        u_ref: (0..horizon)
+            .map(|t| (0..n).map(|i| ((t * i) as f64).cos()).collect())
+            .collect(),
+    });
+    for (what, q, tol) in [
+        ("all terms", &p, 3e-9),
+        ("without physics", &light, 1e-7),
+        ("without physics, with ADMM terms", &admm, 1e-7),
+    ] {
         let (g, hh) = check(q);
         println!("{what}: gradient {g:e}, Hessian {hh:e} (relative to the largest entry)");
         assert!(
@@ -415,11 +433,33 @@ fn velocity_task_and_shifted_physics_derivatives_match_finite_differences() {
             "{what}: gradient {g:e}, Hessian {hh:e}"
         );
     }
+    // The drag rows' own curvature is far above the differences' error, so leaving it out
+    // would fail the check above.
+    let mut dl = Linearization::new(n, m, horizon);
+    light.linearize(&qe, false, &mut dl);
+    let mut curvature = super::band::Band::zeros(qe.len(), 3 * n - 1);
+    let lay = light.layout();
+    for t in 0..horizon {
+        let z = &qe[t * n..(t + 3) * n];
+        light.add_drag_newton_term(
+            t,
+            z,
+            &dl.res[t * m + lay.drag..t * m + lay.admm_u],
+            &mut curvature,
+        );
+    }
+    let largest = (2 * n..qe.len())
+        .flat_map(|i| (2 * n..=i).map(move |j| (i, j)))
+        .fold(0.0f64, |a, (i, j)| a.max(curvature.get(i, j).abs()));
+    let [_, _, hworst, _] = finite_difference_errors(&light, &qe);
+    println!("the drag rows' curvature: largest entry {largest:e}, the check's error {hworst:e}");
+    assert!(largest > 1e3 * hworst);
     let mut lin = Linearization::new(n, m, horizon);
     p.linearize(&qe, false, &mut lin);
     // The task cost by hand: velocity error, effort on the two joints, velocity regularizer.
     let q: Vec<&[f64]> = (0..=horizon + 1).map(|j| &qe[j * n..(j + 1) * n]).collect();
     let mut want = 0.0;
+    let mut drag_cost = 0.0;
     for t in 0..horizon {
         let (pa, pb) = (model.task_point(q[t + 1]), model.task_point(q[t + 2]));
         let st2 = p.h * weights.task
@@ -440,12 +480,29 @@ fn velocity_task_and_shifted_physics_derivatives_match_finite_differences() {
             * (0..n)
                 .map(|i| ((q[t + 2][i] - q[t + 1][i]) / p.h).powi(2))
                 .sum::<f64>();
+        // The drag term from the segments' forces: h·w·Σ_s ‖F_s‖²/ℓ at (q_t, v_t).
+        let TaskModel::Swimmer(sw) = &model else {
+            unreachable!()
+        };
+        let v: Vec<f64> = (0..n).map(|i| (q[t + 1][i] - q[t][i]) / p.h).collect();
+        let ell = sw.drag.segment_length();
+        let f2: f64 = sw
+            .drag_segments(q[t + 1], &v)
+            .iter()
+            .map(|s| (s.force[0].powi(2) + s.force[1].powi(2)) / ell)
+            .sum();
+        assert!(f2 > 0.0);
+        drag_cost += p.h * weights.drag * f2;
         let limits = model.effort_limits();
         want += weights.limit
             * (3..n)
                 .map(|i| (u[i].abs() - limits[i]).max(0.0).powi(2))
                 .sum::<f64>();
     }
+    // The drag term is a measurable part of it (the test could fail without it).
+    println!("drag term {drag_cost:e} of the task cost {want:e}");
+    assert!(drag_cost > 1e-3 * want);
+    want += drag_cost;
     assert!(
         (lin.task_cost - want).abs() < 1e-12 * want,
         "task cost {} against {want} by hand",

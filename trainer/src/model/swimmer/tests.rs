@@ -396,3 +396,47 @@ fn bad_parameters_are_refused() {
         assert_eq!(Swimmer::new(p).unwrap_err(), SwimmerError::Invalid);
     }
 }
+
+/// The cost's drag measure `Σ_s ‖F_s‖²/ℓ_s` ([`Model::drag_forces`]) is an integral over the
+/// body's length. A straight swimmer moving crosswise at `u` in still water measures exactly
+/// `3L (½ρC_n d)² u² (u² + v_s²)`, whatever the number of segments. A turning, bending one
+/// measures with 4 segments per link 5.9 % less than with 64: the midpoint rule on an
+/// integrand quartic in a speed that grows along each turning link (bounded here by 10 %).
+#[test]
+fn the_cost_drag_measure_is_a_length_integral() {
+    let still = |k: usize| {
+        let mut s = Swimmer::new(SwimmerParams {
+            current: [0.0, 0.0],
+            current_force: [0.0, 0.0],
+            ..SwimmerParams::default()
+        })
+        .unwrap();
+        s.drag.segments = k;
+        s
+    };
+    let measure = |s: &Swimmer, q: &[f64], v: &[f64]| {
+        let mut f = vec![0.0; s.drag_force_count()];
+        assert_eq!(f.len(), 6 * s.drag.segments);
+        s.drag_forces(q, v, &mut f);
+        f.iter().map(|x| x * x).sum::<f64>()
+    };
+    let u = 0.2;
+    let p = SwimmerParams::default();
+    let c = 0.5 * p.density * p.normal_coefficient * p.link_diameter;
+    let want = 3.0 * p.link_length * c * c * u * u * (u * u + p.smoothing_speed.powi(2));
+    for k in [1, 4, 64] {
+        let got = measure(&still(k), &[0.0; 5], &[0.0, u, 0.0, 0.0, 0.0]);
+        assert!(
+            (got - want).abs() < 1e-12 * want,
+            "{k} segments: {got} against {want}"
+        );
+    }
+    let (q, v) = ([0.1, -0.2, 0.4, 0.9, -0.7], [0.05, 0.1, 0.6, -2.0, 1.5]);
+    let coarse = measure(&still(4), &q, &v);
+    let fine = measure(&still(64), &q, &v);
+    println!("a bending stroke: {coarse:.5} with 4 segments per link, {fine:.5} with 64");
+    assert!(
+        (coarse - fine).abs() < 0.1 * fine,
+        "{coarse} against {fine}"
+    );
+}
