@@ -95,6 +95,7 @@ fn the_ball_and_swimmer_files_are_the_shipped_tasks() {
         terminal_velocity: 0.0,
         position_limit: 0.0,
         posture: 0.0,
+        drag: 0.0,
         task_term: TaskTerm::Position,
     };
     assert_eq!(ball.weights, ball_weights);
@@ -143,6 +144,7 @@ fn the_ball_and_swimmer_files_are_the_shipped_tasks() {
             effort: 0.5,
             position_limit: 1000.0,
             task_term: TaskTerm::Velocity,
+            drag: 0.01,
             ..ball_weights
         }
     );
@@ -288,6 +290,18 @@ fn every_model_task_refusal_is_one_line_naming_file_and_field() {
             b("[trials]", "[trials]\nrange_margin = 0.2"),
             "trials.range_margin",
             "trials.ranges",
+        ),
+        (
+            "drag on the ball",
+            b("[cost]\n", "[cost]\ndrag = 1.0\n"),
+            "cost.drag",
+            "only the swimmer",
+        ),
+        (
+            "a negative drag weight",
+            s("drag = 0.01", "drag = -1.0"),
+            "cost.drag",
+            "≥ 0",
         ),
         (
             "joint past its range",

@@ -11,8 +11,8 @@ use trainer::trajopt::{solve, SolverOptions};
 /// A short swimmer problem (0.6 s) of one trial: a stroke starts within it. Without the
 /// joint-range term (decision 026): these tests check the physics constraints and their gains,
 /// and the range term's kink at ±1.75 rad stalled the constrained re-optimization of the gain
-/// check (1319 iterations, 2.6e-8 N left against its 1e-9 tolerance); the range is checked by
-/// its own test below.
+/// check (1319 iterations, 2.6e-8 N left against its 1e-9 tolerance, measured before the drag
+/// term); the range is checked by its own test below.
 fn short_task() -> Task {
     let mut task = Task::new(TaskKind::Swimmer).unwrap();
     task.horizon = 30;
@@ -56,15 +56,20 @@ fn swimmer_physics_vanish_and_gains_match_reoptimization() {
         penalty.physics_residual
     );
     assert!(penalty.physics_residual > 1e4 * s.physics_residual.max(1e-12));
-    // The gains are the exact derivative of their objective's minimizer...
+    // The gains are the exact derivative of their objective's minimizer... The perturbations are
+    // a tenth of the default (1e-5 rad, 1e-4 rad/s): the drag's smoothed `|u|·u` bends within
+    // 1 mm/s of zero relative speed, and 1e-3 m/s steps across that bend put the central
+    // differences' own error at 2.3e-2 on step 20 (3.5e-4 at a tenth: the error falls as the
+    // step's square, the differences', not the gains').
+    let scale = 0.1;
     for t in [0, 10, 20] {
-        let e = common::worst_against(&p, &s, t, 1.0, true);
+        let e = common::worst_against(&p, &s, t, scale, true);
         println!("step {t}: gains against re-optimization with the multipliers held: {e:.2e}");
         assert!(e < 1e-3, "step {t}: {e}");
     }
     // ...and near the constrained one's, by O(1/μ') (decision 020).
     for t in [0, 10, 20] {
-        let e = common::worst_against(&p, &s, t, 1.0, false);
+        let e = common::worst_against(&p, &s, t, scale, false);
         println!("step {t}: gains against constrained re-optimization: {e:.2e}");
         assert!(e < 5e-3, "step {t}: {e}");
     }
@@ -163,10 +168,10 @@ fn swimmer_policy_commands_its_joints_and_evaluates() {
 /// training trial 2 of seed 0 fell from +0.115 to −0.05 m/s within 0.5 s: no policy could
 /// follow such data (decision 026); trial 1's optimum cost 0.105 and its replay 0.369, with a
 /// joint at 3.0 rad. The penalty is soft: an optimum may end a few milliradians past the range
-/// (1.7507 and 1.7600 rad for these two, against the current's force of decision 027; 1.7509
-/// and 1.7548 before it), where the stop then takes the joint's speed, so the replay matches in
-/// cost (within 0.02 % and 0.44 % here: 0.7720 against 0.7721, 2.0050 against 2.0138), not to
-/// rounding.
+/// (1.7522 and 1.7622 rad for these two with the drag penalty of decision 032; 1.7507 and
+/// 1.7600 without it), where the stop then takes the joint's speed, so the replay matches in
+/// cost (within 0.14 % and 4.1 % here: 1.3854 against 1.3873, 3.3202 against 3.4568; 0.02 % and
+/// 0.44 % without the drag penalty), not to rounding.
 #[test]
 fn swimmer_optima_stay_in_the_joint_range_and_replay_in_the_eval_rollout() {
     let task = Task::new(TaskKind::Swimmer).unwrap();
@@ -199,4 +204,63 @@ fn swimmer_optima_stay_in_the_joint_range_and_replay_in_the_eval_rollout() {
             s.cost
         );
     }
+}
+
+/// The rollout of `trainer eval` charges the drag term as the optimizer does: the same controls
+/// (a stroke of both joints) rolled out with and without a drag weight cost apart by
+/// `h·w·Σ_t Σ_s ‖F_s(q_t, q̇_t)‖²/ℓ_s`, summed here from the segments' own forces along the
+/// rollout (the optimizer's side of the same sum is checked in the unit test
+/// `velocity_task_drag_and_shifted_physics_derivatives_match_finite_differences`).
+#[test]
+fn the_eval_rollout_charges_the_drag_forces() {
+    let mut task = Task::new(TaskKind::Swimmer).unwrap();
+    task.weights.drag = 0.0;
+    let trainer::model::TaskModel::Swimmer(sw) = task.model.clone() else {
+        unreachable!()
+    };
+    let trial = &task.sample_trials(3, 1)[0];
+    let stroke = |t: usize, u: &mut [f64]| {
+        let s = t as f64 * task.h;
+        u.fill(0.0);
+        u[3] = 0.8 * (6.0 * s).sin();
+        u[4] = -0.8 * (6.0 * s + 1.0).sin();
+    };
+    let mut states = Vec::new();
+    let (dry, _) = trainer::eval::rollout_cost_with(&task, trial, |t, q, v, u| {
+        states.push((q.to_vec(), v.to_vec()));
+        stroke(t, u);
+        Ok(())
+    })
+    .unwrap();
+    let w = 2.5;
+    let mut wet_task = task.clone();
+    wet_task.weights.drag = w;
+    let (wet, _) = trainer::eval::rollout_cost_with(&wet_task, trial, |t, _, _, u| {
+        stroke(t, u);
+        Ok(())
+    })
+    .unwrap();
+    let ell = sw.drag.segment_length();
+    let want: f64 = states
+        .iter()
+        .map(|(q, v)| {
+            let f2: f64 = sw
+                .drag_segments(q, v)
+                .iter()
+                .map(|s| (s.force[0].powi(2) + s.force[1].powi(2)) / ell)
+                .sum();
+            task.h * w * f2
+        })
+        .sum();
+    println!("without drag term {dry:.6e}, with {wet:.6e}, the term by hand {want:.6e}");
+    assert_eq!(states.len(), task.horizon);
+    assert!(
+        want > 0.01 * dry,
+        "the drag term {want} is too small to be checked"
+    );
+    assert!(
+        ((wet - dry) - want).abs() <= 1e-10 * want,
+        "the rollout's drag term {} against {want} by hand",
+        wet - dry
+    );
 }
