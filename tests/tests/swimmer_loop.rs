@@ -191,7 +191,7 @@ async fn the_swimmer_holds_target_velocities_over_zenoh_in_lockstep() {
         mean_velocity(&report),
         mean_velocity(&still)
     );
-    // Measured: 0.113 against 0.967. The swimmer holds its place against the current far
+    // Measured: 0.100 against 0.967 (0.113 before the drag penalty). The swimmer holds its place against the current far
     // better than it makes the target speed (docs/tasks.md, "Swimmer").
     assert!(mean_velocity(&report) < 0.3 * mean_velocity(&still));
     println!(
@@ -199,7 +199,7 @@ async fn the_swimmer_holds_target_velocities_over_zenoh_in_lockstep() {
          control {:.3} m/s",
         policy_error, still_error
     );
-    // Measured (policies/swimmer.safetensors, jumps of seed 1): policy 0.131, no control 0.945
+    // Measured (policies/swimmer.safetensors, jumps of seed 1): policy 0.115, no control 0.945
     // (it drifts back with the current at about 1 m/s).
     assert!(
         policy_error < 0.5 * still_error && policy_error < 0.2,
@@ -212,7 +212,8 @@ async fn the_swimmer_holds_target_velocities_over_zenoh_in_lockstep() {
     let still_strokes = still.strokes.as_ref().unwrap();
     assert_eq!(still_strokes.count, 0, "a swimmer at rest does not stroke");
     let period = strokes.median_period.expect("at least two strokes");
-    // About 28 s after start-up: at the optima's period of 0.56 s, some fifty strokes.
+    // About 28 s after start-up: 27 strokes, median period 0.93 s (51 at 0.46 s before the
+    // drag penalty).
     assert!(
         strokes.count >= 20 && (0.1..2.0).contains(&period),
         "{strokes:?}"
