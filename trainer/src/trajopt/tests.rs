@@ -6,6 +6,22 @@ use super::{AdmmTerms, Problem};
 use crate::model::Model;
 use crate::task::{Task, TaskKind, H};
 
+/// ADMM terms of eq. (4) with every weight and reference different, for `n` coordinates over
+/// `horizon` steps.
+fn admm_terms(n: usize, horizon: usize) -> AdmmTerms {
+    AdmmTerms {
+        rho: 0.3,
+        x_weight: (0..2 * n).map(|i| 0.5 + 0.25 * i as f64).collect(),
+        u_weight: (0..n).map(|i| 2.0 - 0.3 * i as f64).collect(),
+        x_ref: (0..=horizon)
+            .map(|t| (0..2 * n).map(|i| 0.1 * ((t + i) as f64).sin()).collect())
+            .collect(),
+        u_ref: (0..horizon)
+            .map(|t| (0..n).map(|i| ((t * i) as f64).cos()).collect())
+            .collect(),
+    }
+}
+
 /// An arm problem with every residual block active (ADMM terms included), away from optimum.
 fn setup(task: &Task, horizon: usize) -> (Problem<'_, crate::model::TaskModel>, Vec<f64>) {
     let trial = task.sample_trials(7, 1).pop().unwrap();
@@ -20,17 +36,7 @@ fn setup(task: &Task, horizon: usize) -> (Problem<'_, crate::model::TaskModel>, 
     p.posture = Some((0..n).map(|i| 0.3 - 0.2 * i as f64).collect());
     // A target that moves (the task rows then differ per stage).
     p.target_velocity = [0.04, -0.03, 0.05];
-    p.admm = Some(AdmmTerms {
-        rho: 0.3,
-        x_weight: (0..2 * n).map(|i| 0.5 + 0.25 * i as f64).collect(),
-        u_weight: (0..n).map(|i| 2.0 - 0.3 * i as f64).collect(),
-        x_ref: (0..=horizon)
-            .map(|t| (0..2 * n).map(|i| 0.1 * ((t + i) as f64).sin()).collect())
-            .collect(),
-        u_ref: (0..horizon)
-            .map(|t| (0..n).map(|i| ((t * i) as f64).cos()).collect())
-            .collect(),
-    });
+    p.admm = Some(admm_terms(n, horizon));
     let mut guess = p.initial_guess();
     for (t, q) in guess.iter_mut().enumerate() {
         for (i, x) in q.iter_mut().enumerate() {
@@ -410,17 +416,7 @@ fn velocity_task_drag_and_shifted_physics_derivatives_match_finite_differences()
     light.physics.weight = 1e-8;
     // And with the ADMM rows after the drag rows (the layout moves them along).
     let mut admm = light.clone();
-    admm.admm = Some(AdmmTerms {
-        rho: 0.3,
-        x_weight: (0..2 * n).map(|i| 0.5 + 0.25 * i as f64).collect(),
-        u_weight: (0..n).map(|i| 2.0 - 0.3 * i as f64).collect(),
-        x_ref: (0..=horizon)
-            .map(|t| (0..2 * n).map(|i| 0.1 * ((t + i) as f64).sin()).collect())
-            .collect(),
-        u_ref: (0..horizon)
-            .map(|t| (0..n).map(|i| ((t * i) as f64).cos()).collect())
-            .collect(),
-    });
+    admm.admm = Some(admm_terms(n, horizon));
     for (what, q, tol) in [
         ("all terms", &p, 3e-9),
         ("without physics", &light, 1e-7),

@@ -348,21 +348,25 @@ fn undulation_produces_net_forward_thrust() {
     assert!(umax <= SwimmerParams::default().joint_effort, "{umax}");
 }
 
+/// The shipped swimmer in still water (no current, no current force) with `k` drag segments
+/// per link.
+fn still_water(k: usize) -> Swimmer {
+    let mut s = Swimmer::new(SwimmerParams {
+        current: [0.0, 0.0],
+        current_force: [0.0, 0.0],
+        ..SwimmerParams::default()
+    })
+    .unwrap();
+    s.drag.segments = k;
+    s
+}
+
 /// The segment count resolves the drag of the turning links: the stroke's speed with the
 /// shipped 4 segments per link is within 5 % of 16 segments (printed: 1, 2, 4, 8, 16).
 #[test]
 fn drag_segments_resolve_the_stroke() {
     let lag = std::f64::consts::FRAC_PI_2;
-    let speed = |k: usize| {
-        let mut s = Swimmer::new(SwimmerParams {
-            current: [0.0, 0.0],
-            current_force: [0.0, 0.0],
-            ..SwimmerParams::default()
-        })
-        .unwrap();
-        s.drag.segments = k;
-        stroke_speed(&s, 0.6, lag).0[0]
-    };
+    let speed = |k: usize| stroke_speed(&still_water(k), 0.6, lag).0[0];
     let speeds: Vec<(usize, f64)> = [1, 2, 4, 8, 16].iter().map(|&k| (k, speed(k))).collect();
     println!("stroke speed by segments per link: {speeds:?}");
     let fine = speeds[4].1;
@@ -404,16 +408,6 @@ fn bad_parameters_are_refused() {
 /// integrand quartic in a speed that grows along each turning link (bounded here by 10 %).
 #[test]
 fn the_cost_drag_measure_is_a_length_integral() {
-    let still = |k: usize| {
-        let mut s = Swimmer::new(SwimmerParams {
-            current: [0.0, 0.0],
-            current_force: [0.0, 0.0],
-            ..SwimmerParams::default()
-        })
-        .unwrap();
-        s.drag.segments = k;
-        s
-    };
     let measure = |s: &Swimmer, q: &[f64], v: &[f64]| {
         let mut f = vec![0.0; s.drag_force_count()];
         assert_eq!(f.len(), 6 * s.drag.segments);
@@ -425,15 +419,15 @@ fn the_cost_drag_measure_is_a_length_integral() {
     let c = 0.5 * p.density * p.normal_coefficient * p.link_diameter;
     let want = 3.0 * p.link_length * c * c * u * u * (u * u + p.smoothing_speed.powi(2));
     for k in [1, 4, 64] {
-        let got = measure(&still(k), &[0.0; 5], &[0.0, u, 0.0, 0.0, 0.0]);
+        let got = measure(&still_water(k), &[0.0; 5], &[0.0, u, 0.0, 0.0, 0.0]);
         assert!(
             (got - want).abs() < 1e-12 * want,
             "{k} segments: {got} against {want}"
         );
     }
     let (q, v) = ([0.1, -0.2, 0.4, 0.9, -0.7], [0.05, 0.1, 0.6, -2.0, 1.5]);
-    let coarse = measure(&still(4), &q, &v);
-    let fine = measure(&still(64), &q, &v);
+    let coarse = measure(&still_water(4), &q, &v);
+    let fine = measure(&still_water(64), &q, &v);
     println!("a bending stroke: {coarse:.5} with 4 segments per link, {fine:.5} with 64");
     assert!(
         (coarse - fine).abs() < 0.1 * fine,
