@@ -93,7 +93,6 @@ impl StageWork {
 
 /// Scratch of the drag rows' Jacobian ([`Problem::drag_jacobian`]).
 struct DragWork {
-    rows: usize,
     z: Vec<Dual64>,
     r: Vec<Dual64>,
     /// `rows × 2n`, row-major.
@@ -103,7 +102,6 @@ struct DragWork {
 impl DragWork {
     fn new(n: usize, rows: usize) -> Self {
         DragWork {
-            rows,
             z: vec![Dual64::from_re(0.0); 2 * n],
             r: vec![Dual64::from_re(0.0); rows],
             jac: vec![0.0; rows * 2 * n],
@@ -338,12 +336,12 @@ impl<M: Model> Problem<'_, M> {
                     }
                 }
                 // Drag rows: functions of (q_{t−1}, q_t), differentiated by 2n dual passes.
-                if drag.rows > 0 {
+                if lay.admm_u > lay.drag {
                     self.drag_jacobian(z, &mut drag);
                     let rd = &r[lay.drag..lay.admm_u];
+                    work.erow[2 * n..].iter_mut().for_each(|x| *x = 0.0);
                     for (k, &rk) in rd.iter().enumerate() {
                         work.erow[..2 * n].copy_from_slice(&drag.jac[k * 2 * n..(k + 1) * 2 * n]);
-                        work.erow[2 * n..].iter_mut().for_each(|x| *x = 0.0);
                         add_row(
                             &work.erow,
                             1.0,
@@ -484,22 +482,29 @@ impl<M: Model> Problem<'_, M> {
     }
 
     /// Adds `Σ_k r_k ∇²r_k` of stage `t`'s drag residuals `r` (functions of `q_{t−1}, q_t`) to
-    /// the band: hyper-dual passes over the pairs of those `2n` coordinates.
-    pub(crate) fn add_drag_newton_term(&self, t: usize, z: &[f64], r: &[f64], hess: &mut Band) {
+    /// the band: hyper-dual passes over the pairs of those `2n` coordinates. `zh` (`2n` long)
+    /// and `rh` (as long as `r`) are scratch.
+    pub(crate) fn add_drag_newton_term(
+        &self,
+        t: usize,
+        z: &[f64],
+        r: &[f64],
+        zh: &mut [HyperDual64],
+        rh: &mut [HyperDual64],
+        hess: &mut Band,
+    ) {
         let n = self.dof();
-        let mut zh: Vec<HyperDual64> = z[..2 * n]
-            .iter()
-            .map(|&x| HyperDual64::from_re(x))
-            .collect();
-        let mut rh = vec![HyperDual64::from_re(0.0); r.len()];
+        for (d, x) in zh.iter_mut().zip(&z[..2 * n]) {
+            *d = HyperDual64::from_re(*x);
+        }
         for a in 0..2 * n {
             for b in 0..=a {
                 zh[a].eps1 = 1.0;
                 zh[b].eps2 = 1.0;
-                self.drag_residuals(&zh[..n], &zh[n..], &mut rh);
+                self.drag_residuals(&zh[..n], &zh[n..], rh);
                 zh[a].eps1 = 0.0;
                 zh[b].eps2 = 0.0;
-                let s: f64 = r.iter().zip(&rh).map(|(x, y)| x * y.eps1eps2).sum();
+                let s: f64 = r.iter().zip(rh.iter()).map(|(x, y)| x * y.eps1eps2).sum();
                 if s != 0.0 {
                     hess.add_lower(t * n + a, t * n + b, s);
                 }
@@ -567,6 +572,9 @@ impl<M: Model> Problem<'_, M> {
         let mut y = vec![0.0; ny];
         let mut hy = vec![0.0; ny * ny];
         let mut hg = vec![0.0; ny * ny];
+        let lay = self.layout();
+        let mut zh = vec![HyperDual64::from_re(0.0); 2 * n];
+        let mut rh = vec![HyperDual64::from_re(0.0); lay.admm_u - lay.drag];
         for t in 0..self.horizon {
             let z = &qe[t * n..t * n + ny];
             let w = self.control_weights(&lin.res[t * m..(t + 1) * m]);
@@ -593,10 +601,9 @@ impl<M: Model> Problem<'_, M> {
                 );
             }
             add_stage_hessian(h, n, &hy, t * n, &mut lin.hess);
-            if self.drag_on() {
-                let lay = self.layout();
+            if lay.admm_u > lay.drag {
                 let r = &lin.res[t * m + lay.drag..t * m + lay.admm_u];
-                self.add_drag_newton_term(t, z, r, &mut lin.hess);
+                self.add_drag_newton_term(t, z, r, &mut zh, &mut rh, &mut lin.hess);
             }
         }
     }

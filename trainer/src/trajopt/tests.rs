@@ -435,12 +435,16 @@ fn velocity_task_drag_and_shifted_physics_derivatives_match_finite_differences()
     light.linearize(&qe, false, &mut dl);
     let mut curvature = super::band::Band::zeros(qe.len(), 3 * n - 1);
     let lay = light.layout();
+    let zero = num_dual::HyperDual64::from_re(0.0);
+    let (mut zh, mut rh) = (vec![zero; 2 * n], vec![zero; lay.admm_u - lay.drag]);
     for t in 0..horizon {
         let z = &qe[t * n..(t + 3) * n];
         light.add_drag_newton_term(
             t,
             z,
             &dl.res[t * m + lay.drag..t * m + lay.admm_u],
+            &mut zh,
+            &mut rh,
             &mut curvature,
         );
     }
